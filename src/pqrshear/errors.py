@@ -1,0 +1,96 @@
+"""The pqrshear exception hierarchy.
+
+Every exception subclasses :class:`PqrshearError` and the builtin it refines
+(``ValueError``, ``RuntimeError`` ...), so ``except ValueError`` keeps working
+for callers that do not know pqrshear.  Each carries the offending value as
+``.value`` and pickles (errors cross process-pool and Dask workers).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "PqrshearError",
+    "PqrshearValueError",
+    "ShapeRangeError",
+    "JacobianError",
+    "ObservationError",
+    "MissingPSFError",
+    "ModelError",
+    "PriorError",
+    "ConfigError",
+    "FitError",
+    "CampaignError",
+    "InputFileError",
+]
+
+
+class PqrshearError(Exception):
+    """Base class of every pqrshear error.
+
+    Parameters
+    ----------
+    message : str
+        What went wrong, naming the argument or key.
+    value : object, optional
+        The offending value (kept for programs that inspect the error).
+    """
+
+    def __init__(self, message: str, value: object = None):
+        super().__init__(message, value)
+        self.message = message
+        self.value = value
+
+    def __str__(self) -> str:
+        return self.message
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.message!r}, value={self.value!r})"
+
+
+class PqrshearValueError(PqrshearError, ValueError):
+    """An argument has a value pqrshear cannot use."""
+
+
+class ShapeRangeError(PqrshearValueError):
+    """A shape or shear has modulus ``|g| >= 1`` (or is not finite)."""
+
+
+class JacobianError(PqrshearValueError):
+    """A Jacobian is singular or not finite."""
+
+
+class ObservationError(PqrshearValueError):
+    """An image, weight map or PSF observation is malformed."""
+
+
+class MissingPSFError(ObservationError):
+    """An operation needs a PSF that the observation does not have."""
+
+
+class ModelError(PqrshearValueError):
+    """Unknown model name or a parameter vector of the wrong size or range."""
+
+
+class PriorError(PqrshearValueError):
+    """A prior was given invalid parameters."""
+
+
+class ConfigError(PqrshearValueError):
+    """A configuration key is unknown or has a bad value; ``.key`` names it."""
+
+    def __init__(self, message: str, value: object = None, key: str | None = None):
+        PqrshearError.__init__(self, message, value)
+        self.args = (message, value, key)
+        self.key = key
+
+
+class FitError(PqrshearError, RuntimeError):
+    """A fit could not be carried out at all (failures of a fit that ran are flags)."""
+
+
+class CampaignError(PqrshearError, RuntimeError):
+    """A campaign directory or task is inconsistent with the request."""
+
+
+class InputFileError(PqrshearError, OSError):
+    """An input file is missing or malformed; the message names file, HDU and object."""

@@ -1,0 +1,279 @@
+"""Per-galaxy P_i, Q_i, R_i: averages of the prior's P, Q, R over likelihood samples.
+
+Each galaxy's samples explore its likelihood times the non-shape priors, *without* the
+shape prior; then ``P_i = <P(g | s0)>``, ``Q_i = <Q>``, ``R_i = <R>`` over the samples
+(weighted means for importance samples).  The ensemble needs the ratios
+
+    qp_i   = Q_i / P_i                                   (2,)
+    curv_i = Q_i Q_i^T / P_i^2 - R_i / P_i               (2, 2)
+
+and a ratio of sample means is biased at O(1 / n_samples).  With
+``correction="jackknife"`` each galaxy's samples are cut into ``n_groups`` contiguous
+blocks and ``qp_i``, ``curv_i`` are replaced by their delete-a-group jackknife
+estimates ``K t - (K - 1) mean_k t_(k)``, which removes the O(1/n) term.  The ensemble
+sums (:mod:`.ensemble`) always use ``qp`` and ``curv`` from :class:`GalaxyPQR`, so they
+pick up the correction.  Blocks must be longer than the sample autocorrelation length
+(order MCMC samples by step within each walker, or use independent samples).
+
+Measured bias (``benchmarks/bench_sample_bias.py``; shape-only toy: ring pairs from the
+BA prior, shear (0.08, 0), each galaxy's likelihood a Gaussian of width 0.3 in g around
+its noisy observed shape, expansion about the true shear), m per number of samples::
+
+    n_samples   m (plain)              m (jackknife, 10 groups)
+       50       (-2.47 +- 0.02)e-2     (-1.4 +- 2.0)e-4
+      200       (-6.21 +- 0.06)e-3     (-0.1 +- 0.6)e-4
+     1000       (-1.24 +- 0.03)e-3     ( 0.1 +- 0.3)e-4
+
+The plain bias scales as 1/n (about -1.24 / n); the jackknife leaves nothing measurable
+(at least 30 times smaller).  The errors are jackknife errors over ring pairs (from the
+fixed sample and noise draws the bias is the mean over many galaxies; see the benchmark).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PqrshearValueError
+from ..priors.shape import ShapePrior
+
+__all__ = ["GalaxyPQR", "galaxy_pqr", "pqr_terms"]
+
+CORRECTIONS = (None, "jackknife")
+
+
+@dataclass(frozen=True)
+class GalaxyPQR:
+    """Per-galaxy BA14 terms at one expansion shear.
+
+    Attributes
+    ----------
+    P : ndarray, shape (n,)
+        Sample means of ``P(g | s0)`` (un-normalised prior).
+    Q : ndarray, shape (n, 2)
+    R : ndarray, shape (n, 2, 2)
+    qp : ndarray, shape (n, 2)
+        ``Q / P`` (bias-corrected if ``correction`` is set); NaN where not ``usable``.
+    curv : ndarray, shape (n, 2, 2)
+        ``Q Q^T / P^2 - R / P`` (bias-corrected if ``correction`` is set); NaN where not
+        ``usable``.
+    usable : ndarray of bool, shape (n,)
+        ``P > 0`` and the terms are finite (with a correction: also in every jackknife
+        subsample).  Unusable galaxies are dropped by the ensemble, and counted.
+    expand : ndarray, shape (2,)
+        The expansion shear ``s0``.
+    correction : str or None
+        ``None`` or ``"jackknife"``.
+    """
+
+    P: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    qp: np.ndarray
+    curv: np.ndarray
+    usable: np.ndarray
+    expand: np.ndarray
+    correction: str | None = None
+
+    def __len__(self) -> int:
+        return self.P.shape[0]
+
+    @classmethod
+    def from_pqr(cls, P, Q, R, expand=(0.0, 0.0)) -> GalaxyPQR:
+        """Wrap per-galaxy ``P (n,), Q (n, 2), R (n, 2, 2)`` without correction."""
+        P, Q, R = _check_pqr(P, Q, R)
+        qp, curv, usable = pqr_terms(P, Q, R)
+        return cls(P, Q, R, qp, curv, usable, _as_expand(expand), None)
+
+
+def _as_expand(expand):
+    e = np.asarray(expand, dtype=np.float64)
+    if e.shape != (2,) or not np.all(np.isfinite(e)):
+        raise PqrshearValueError(f"expand must be a finite pair (s1, s2); got {expand!r}", expand)
+    return e
+
+
+def _check_pqr(P, Q, R):
+    P = np.asarray(P, dtype=np.float64)
+    Q = np.asarray(Q, dtype=np.float64)
+    R = np.asarray(R, dtype=np.float64)
+    n = P.shape[0] if P.ndim == 1 else -1
+    if P.ndim != 1 or Q.shape != (n, 2) or R.shape != (n, 2, 2):
+        raise PqrshearValueError(
+            f"need P (n,), Q (n, 2), R (n, 2, 2); got {P.shape}, {Q.shape}, {R.shape}",
+            value=(P.shape, Q.shape, R.shape),
+        )
+    return P, Q, R
+
+
+def pqr_terms(P, Q, R):
+    """The ensemble terms of each galaxy from its P, Q, R.
+
+    Parameters
+    ----------
+    P : array_like, shape (n,)
+    Q : array_like, shape (n, 2)
+    R : array_like, shape (n, 2, 2)
+
+    Returns
+    -------
+    qp : ndarray, shape (n, 2)
+        ``Q / P``, NaN where not usable.
+    curv : ndarray, shape (n, 2, 2)
+        ``Q Q^T / P^2 - R / P``, NaN where not usable.
+    usable : ndarray of bool, shape (n,)
+        ``P > 0`` and every term finite.
+    """
+    P, Q, R = _check_pqr(P, Q, R)
+    return _terms(P, Q, R)
+
+
+def _terms(P, Q, R):
+    # works for any leading axes: P (..., ), Q (..., 2), R (..., 2, 2)
+    pos = P > 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(pos, 1.0 / np.where(pos, P, 1.0), np.nan)
+        qp = Q * inv[..., None]
+        curv = qp[..., :, None] * qp[..., None, :] - R * inv[..., None, None]
+    usable = pos & np.all(np.isfinite(qp), axis=-1) & np.all(np.isfinite(curv), axis=(-2, -1))
+    qp = np.where(usable[..., None], qp, np.nan)
+    curv = np.where(usable[..., None, None], curv, np.nan)
+    return qp, curv, usable
+
+
+def galaxy_pqr(
+    prior: ShapePrior,
+    g1,
+    g2,
+    weights=None,
+    expand=(0.0, 0.0),
+    correction: str | None = None,
+    n_groups: int = 10,
+) -> GalaxyPQR:
+    """Average the prior's P, Q, R over each galaxy's likelihood samples.
+
+    Parameters
+    ----------
+    prior : ShapePrior
+        The shape prior (e.g. :class:`~pqrshear.priors.BAPrior`).
+    g1, g2 : array_like, shape (n_gal, n_samples)
+        Shape samples of each galaxy (a 1-D array is one galaxy).  Samples with
+        ``|g| >= 1`` have zero prior density and contribute zeros.
+    weights : array_like, shape (n_gal, n_samples), optional
+        Non-negative importance weights; each galaxy needs a positive total.
+    expand : (float, float)
+        The expansion shear ``s0``.
+    correction : {None, "jackknife"}
+        Finite-sample bias correction of ``Q/P`` and ``QQ^T/P^2 - R/P`` (module notes).
+    n_groups : int
+        Number of contiguous sample blocks of the jackknife (2 <= n_groups <= n_samples).
+        Blocks differ in size by at most one sample when ``n_samples`` is not a multiple.
+
+    Returns
+    -------
+    GalaxyPQR
+        ``P, Q, R`` are always the plain (weighted) means; ``qp, curv`` are corrected when
+        ``correction`` is set.
+
+    Raises
+    ------
+    PqrshearValueError
+        Mismatched shapes, bad weights, unknown correction or bad ``n_groups``.
+    ShapeRangeError
+        ``|expand| >= 1``.
+    """
+    if correction not in CORRECTIONS:
+        raise PqrshearValueError(
+            f"correction must be one of {CORRECTIONS}; got {correction!r}", correction
+        )
+    if not isinstance(prior, ShapePrior):
+        raise PqrshearValueError(
+            f"prior must be a ShapePrior; got {type(prior).__name__}", prior
+        )
+    g1 = np.asarray(g1, dtype=np.float64)
+    g2 = np.asarray(g2, dtype=np.float64)
+    if g1.ndim == 1 and g2.ndim == 1:
+        g1, g2 = g1[None, :], g2[None, :]
+    if g1.shape != g2.shape or g1.ndim != 2:
+        raise PqrshearValueError(
+            f"g1 and g2 must both have shape (n_gal, n_samples); got {g1.shape}, {g2.shape}",
+            value=(g1.shape, g2.shape),
+        )
+    n_gal, n_samp = g1.shape
+    if n_samp == 0:
+        raise PqrshearValueError("each galaxy needs at least one sample", value=g1.shape)
+    s0 = _as_expand(expand)
+    w = _check_weights(weights, g1.shape)
+
+    p, q, r = prior.pqr(g1, g2, s0[0], s0[1])  # (n_gal, n_samp), (..., 2), (..., 2, 2)
+    if w is None:
+        sums_p = p.sum(axis=1)
+        sums_q = q.sum(axis=1)
+        sums_r = r.sum(axis=1)
+        wsum = np.full(n_gal, float(n_samp))
+    else:
+        sums_p = np.einsum("ij,ij->i", w, p)
+        sums_q = np.einsum("ij,ijk->ik", w, q)
+        sums_r = np.einsum("ij,ijkl->ikl", w, r)
+        wsum = w.sum(axis=1)
+    P = sums_p / wsum
+    Q = sums_q / wsum[:, None]
+    R = sums_r / wsum[:, None, None]
+    qp, curv, usable = _terms(P, Q, R)
+
+    if correction == "jackknife":
+        qp, curv, usable = _jackknife_terms(
+            p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups
+        )
+    return GalaxyPQR(P, Q, R, qp, curv, usable, s0, correction)
+
+
+def _check_weights(weights, shape):
+    if weights is None:
+        return None
+    w = np.asarray(weights, dtype=np.float64)
+    if w.shape != shape:
+        raise PqrshearValueError(
+            f"weights must have the samples' shape {shape}; got {w.shape}", value=w.shape
+        )
+    if not np.all(np.isfinite(w)) or np.any(w < 0.0):
+        raise PqrshearValueError("weights must be finite and >= 0", value="weights")
+    if np.any(w.sum(axis=1) <= 0.0):
+        raise PqrshearValueError("every galaxy needs a positive total weight", value="weights")
+    return w
+
+
+def _jackknife_terms(p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups):
+    n_gal, n_samp = p.shape
+    if isinstance(n_groups, bool) or not isinstance(n_groups, (int, np.integer)):
+        raise PqrshearValueError(f"n_groups must be an integer; got {n_groups!r}", n_groups)
+    if not 2 <= n_groups <= n_samp:
+        raise PqrshearValueError(
+            f"n_groups must be in [2, n_samples={n_samp}]; got {n_groups}", value=n_groups
+        )
+    starts = np.linspace(0, n_samp, n_groups + 1).astype(np.int64)[:-1]
+    if w is None:
+        gp = np.add.reduceat(p, starts, axis=1)  # (n_gal, K)
+        gq = np.add.reduceat(q, starts, axis=1)
+        gr = np.add.reduceat(r, starts, axis=1)
+        gw = np.add.reduceat(np.ones(n_samp), starts)[None, :]
+    else:
+        gp = np.add.reduceat(w * p, starts, axis=1)
+        gq = np.add.reduceat(w[..., None] * q, starts, axis=1)
+        gr = np.add.reduceat(w[..., None, None] * r, starts, axis=1)
+        gw = np.add.reduceat(w, starts, axis=1)
+    # leave-one-group-out means, shape (n_gal, K, ...)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lw = wsum[:, None] - gw
+        lp = (sums_p[:, None] - gp) / lw
+        lq = (sums_q[:, None, :] - gq) / lw[..., None]
+        lr = (sums_r[:, None, :, :] - gr) / lw[..., None, None]
+    lqp, lcurv, lusable = _terms(lp, lq, lr)
+    ok = usable & np.all(lusable, axis=1)
+    k = float(n_groups)
+    qp_c = k * qp - (k - 1.0) * lqp.mean(axis=1)
+    curv_c = k * curv - (k - 1.0) * lcurv.mean(axis=1)
+    qp_c = np.where(ok[:, None], qp_c, np.nan)
+    curv_c = np.where(ok[:, None, None], curv_c, np.nan)
+    return qp_c, curv_c, ok

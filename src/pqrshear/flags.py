@@ -1,0 +1,72 @@
+"""Named bit flags for fits and catalog rows.
+
+A flag value of zero means success.  Flags combine with ``|``; use
+:func:`flags_to_string` to read them and :func:`flag_names` to list them.
+"""
+
+from __future__ import annotations
+
+__all__ = ["FLAGS", "flag_names", "flags_to_string", "NO_FLAGS"]
+
+NO_FLAGS = 0
+
+# Observation / input problems
+BAD_INPUT = 2**0
+NO_PSF = 2**1
+# PSF fit
+PSF_FIT_FAILED = 2**2
+# LM fit
+LM_NO_CONVERGE = 2**3
+LM_SINGULAR_COV = 2**4
+LM_AT_BOUNDS = 2**5
+NONFINITE = 2**6
+# samplers
+LOW_ACCEPTANCE = 2**7
+LOW_ESS = 2**8
+SAMPLER_FAILED = 2**9
+# estimator
+P_NONPOSITIVE = 2**10
+PAIR_DROPPED = 2**11
+# generic
+EXCEPTION = 2**12
+LM_AT_START = 2**13
+
+FLAGS: dict[str, int] = {
+    "BAD_INPUT": BAD_INPUT,
+    "NO_PSF": NO_PSF,
+    "PSF_FIT_FAILED": PSF_FIT_FAILED,
+    "LM_NO_CONVERGE": LM_NO_CONVERGE,
+    "LM_SINGULAR_COV": LM_SINGULAR_COV,
+    "LM_AT_BOUNDS": LM_AT_BOUNDS,
+    "NONFINITE": NONFINITE,
+    "LOW_ACCEPTANCE": LOW_ACCEPTANCE,
+    "LOW_ESS": LOW_ESS,
+    "SAMPLER_FAILED": SAMPLER_FAILED,
+    "P_NONPOSITIVE": P_NONPOSITIVE,
+    "PAIR_DROPPED": PAIR_DROPPED,
+    "EXCEPTION": EXCEPTION,
+    "LM_AT_START": LM_AT_START,
+}
+
+_NAME_OF = {v: k for k, v in FLAGS.items()}
+
+
+def flag_names(flags: int) -> list[str]:
+    """Names of the bits set in ``flags``; unknown bits appear as ``BIT_k``."""
+    flags = int(flags)
+    if flags < 0:
+        raise ValueError(f"flags must be non-negative, got {flags}")
+    names = []
+    bit = 0
+    while flags >> bit:
+        value = 1 << bit
+        if flags & value:
+            names.append(_NAME_OF.get(value, f"BIT_{bit}"))
+        bit += 1
+    return names
+
+
+def flags_to_string(flags: int) -> str:
+    """Human-readable ``"A|B"`` form of ``flags``; ``"OK"`` for zero."""
+    names = flag_names(flags)
+    return "|".join(names) if names else "OK"

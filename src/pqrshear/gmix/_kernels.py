@@ -1,0 +1,240 @@
+"""Compiled kernels of the mixtures: fill, convolve, render and log-likelihood.
+
+Layouts (all float64, C-contiguous):
+
+- mixture ``gm``: shape (ngauss, 6), columns ``p, v, u, irr, irc, icc`` (flux, centre,
+  covariance in sky units);
+- model table: shape (2, ncomp), rows ``p`` and ``f`` (see :mod:`.models`);
+- pixels: shape (4, npix), rows ``v, u, data, sqrt(weight)`` plus ``row_start``
+  (int64, nrow + 1) for the rows of the weighted pixels;
+- jacobian: ``row0, col0, dvdrow, dvdcol, dudrow, dudcol``.
+
+The pixel loop runs Gaussians-outer, pixels-inner over contiguous arrays, is branch-free
+and calls only the inline :func:`~._fastexp.gauss_kernel`, so LLVM vectorises it.  Each
+Gaussian visits only the rows where its chi^2 can be below the tail cut-off; since the
+cut-off makes the value exactly zero beyond it, the skipping changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numba import njit
+from ._fastexp import CHI2_MAX, gauss_kernel
+
+P, V, U, IRR, IRC, ICC = 0, 1, 2, 3, 4, 5
+TWO_PI = 2.0 * math.pi
+
+
+@njit
+def fill_from_pars(pars, table, gm):
+    """Fill ``gm`` (ncomp, 6) from ``pars = (v, u, g1, g2, T, flux)``; False if invalid.
+
+    Invalid: non-finite values, ``|g| >= 1`` or ``T < 0``.
+    """
+    v, u, g1, g2, T, flux = pars[0], pars[1], pars[2], pars[3], pars[4], pars[5]
+    gsq = g1 * g1 + g2 * g2
+    if not (gsq < 1.0 and T >= 0.0 and math.isfinite(v) and math.isfinite(u)
+            and math.isfinite(T) and math.isfinite(flux)):
+        return False
+    fac = 2.0 / (1.0 + gsq)  # e = 2 g / (1 + |g|^2)
+    e1 = g1 * fac
+    e2 = g2 * fac
+    for i in range(table.shape[1]):
+        Ti = T * table[1, i]
+        gm[i, P] = flux * table[0, i]
+        gm[i, V] = v
+        gm[i, U] = u
+        gm[i, IRR] = 0.5 * Ti * (1.0 - e1)
+        gm[i, IRC] = 0.5 * Ti * e2
+        gm[i, ICC] = 0.5 * Ti * (1.0 + e1)
+    return True
+
+
+@njit
+def convolve_fill(obj, psf, out):
+    """Convolve mixture ``obj`` with ``psf`` into ``out`` (len(obj) * len(psf) rows).
+
+    The PSF flux is normalised to one and its overall centroid removed (offsets between
+    its components are kept), so the object's centre is the centre of the result.
+    Returns False if a component has a non-positive determinant.
+    """
+    npsf = psf.shape[0]
+    psum = 0.0
+    pv = 0.0
+    pu = 0.0
+    for j in range(npsf):
+        psum += psf[j, P]
+        pv += psf[j, P] * psf[j, V]
+        pu += psf[j, P] * psf[j, U]
+    pv /= psum
+    pu /= psum
+    k = 0
+    ok = True
+    for i in range(obj.shape[0]):
+        for j in range(npsf):
+            out[k, P] = obj[i, P] * psf[j, P] / psum
+            out[k, V] = obj[i, V] + psf[j, V] - pv
+            out[k, U] = obj[i, U] + psf[j, U] - pu
+            irr = obj[i, IRR] + psf[j, IRR]
+            irc = obj[i, IRC] + psf[j, IRC]
+            icc = obj[i, ICC] + psf[j, ICC]
+            out[k, IRR] = irr
+            out[k, IRC] = irc
+            out[k, ICC] = icc
+            if not irr * icc - irc * irc > 0.0:
+                ok = False
+            k += 1
+    return ok
+
+
+@njit(fastmath={"contract"})
+def add_gaussians(gm, pix, row_start, jac, model):
+    """Add the mixture ``gm`` (flux per pixel) to ``model`` at the pixels.
+
+    The caller guarantees positive determinants.
+    """
+    row0, col0 = jac[0], jac[1]
+    dvdcol, dudcol = jac[3], jac[5]
+    jdet = jac[2] * jac[5] - jac[3] * jac[4]
+    area = abs(jdet)
+    nrow = row_start.size - 1
+    vv = pix[0]
+    uu = pix[1]
+    for k in range(gm.shape[0]):
+        irr, irc, icc = gm[k, IRR], gm[k, IRC], gm[k, ICC]
+        det = irr * icc - irc * irc
+        idet = 1.0 / det
+        drr = icc * idet
+        drc = irc * idet
+        dcc = irr * idet
+        norm = gm[k, P] * area / (TWO_PI * math.sqrt(det))
+        v0, u0 = gm[k, V], gm[k, U]
+        # rows where chi^2 >= CHI2_MAX for every column: chi^2 >= drow^2 / var(row)
+        var_row = (dudcol * dudcol * irr - 2.0 * dudcol * dvdcol * irc
+                   + dvdcol * dvdcol * icc) / (jdet * jdet)
+        half = math.sqrt(CHI2_MAX * var_row)
+        rowc = row0 + (dudcol * v0 - dvdcol * u0) / jdet
+        r_lo = max(int(math.ceil(rowc - half)), 0)
+        r_hi = min(int(math.floor(rowc + half)), nrow - 1)
+        if r_hi < r_lo:
+            continue
+        # slices start at zero, so the index is provably non-negative and numba emits no
+        # wrap-around check, which would stop the vectorisation
+        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+        vs = vv[i0:i1]
+        us = uu[i0:i1]
+        ms = model[i0:i1]
+        for i in range(vs.size):
+            dv = vs[i] - v0
+            du = us[i] - u0
+            chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+            ms[i] += norm * gauss_kernel(chi2)
+
+
+@njit(fastmath={"reassoc", "contract"})
+def chi2_sum(pix, model):
+    """``sum(((model - data) * sqrt(w))^2)`` over the pixels."""
+    data = pix[2]
+    sqrtw = pix[3]
+    s = 0.0
+    for i in range(model.size):
+        r = (model[i] - data[i]) * sqrtw[i]
+        s += r * r
+    return s
+
+
+@njit
+def loglike_gmix(gm, pix, row_start, jac, model):
+    """Log-likelihood of a filled mixture (already convolved) against the pixels."""
+    model[:] = 0.0
+    add_gaussians(gm, pix, row_start, jac, model)
+    return -0.5 * chi2_sum(pix, model)
+
+
+@njit
+def loglike_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model):
+    """Log-likelihood of one parameter vector: fill, convolve, evaluate; -inf if invalid."""
+    if not fill_from_pars(pars, table, gm_obj):
+        return -np.inf
+    if not convolve_fill(gm_obj, psf, gm_conv):
+        return -np.inf
+    return loglike_gmix(gm_conv, pix, row_start, jac, model)
+
+
+@njit
+def loglike_pars_batch(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, out):
+    """:func:`loglike_pars` for every row of ``pars`` (n, 6) into ``out`` (n,)."""
+    for n in range(pars.shape[0]):
+        out[n] = loglike_pars(pars[n], table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+
+
+@njit
+def model_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model):
+    """Fill ``model`` with the convolved model of ``pars`` at the pixels; False if invalid."""
+    model[:] = 0.0
+    if not fill_from_pars(pars, table, gm_obj):
+        return False
+    if not convolve_fill(gm_obj, psf, gm_conv):
+        return False
+    add_gaussians(gm_conv, pix, row_start, jac, model)
+    return True
+
+
+@njit(fastmath={"contract"})
+def render(gm, jac, nsub, image):
+    """Add the mixture to ``image`` (nrow, ncol) as flux per pixel.
+
+    With ``nsub > 1`` each pixel is the mean over an ``nsub x nsub`` grid of sub-pixel
+    centres, which integrates the profile over the (square, in pixel space) pixel.
+    """
+    nrow, ncol = image.shape
+    row0, col0 = jac[0], jac[1]
+    dvdrow, dvdcol, dudrow, dudcol = jac[2], jac[3], jac[4], jac[5]
+    area = abs(dvdrow * dudcol - dvdcol * dudrow)
+    step = 1.0 / nsub
+    off0 = -0.5 + 0.5 * step
+    scale = area / (nsub * nsub)
+    ngauss = gm.shape[0]
+    norms = np.empty(ngauss)
+    dinv = np.empty((ngauss, 3))
+    for k in range(ngauss):
+        irr, irc, icc = gm[k, IRR], gm[k, IRC], gm[k, ICC]
+        det = irr * icc - irc * irc
+        dinv[k, 0] = icc / det
+        dinv[k, 1] = irc / det
+        dinv[k, 2] = irr / det
+        norms[k] = gm[k, P] * scale / (TWO_PI * math.sqrt(det))
+    for r in range(nrow):
+        for a in range(nsub):
+            drow = r + off0 + a * step - row0
+            for c in range(ncol):
+                acc = 0.0
+                for b in range(nsub):
+                    dcol = c + off0 + b * step - col0
+                    v = dvdrow * drow + dvdcol * dcol
+                    u = dudrow * drow + dudcol * dcol
+                    for k in range(ngauss):
+                        dv = v - gm[k, V]
+                        du = u - gm[k, U]
+                        chi2 = (dinv[k, 0] * dv * dv + dinv[k, 2] * du * du
+                                - 2.0 * dinv[k, 1] * dv * du)
+                        acc += norms[k] * gauss_kernel(chi2)
+                image[r, c] += acc
+
+
+@njit
+def residuals_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, out):
+    """``out[:npix] = (model - data) sqrt(w)`` for ``pars``; False (and NaN) if invalid."""
+    ok = model_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+    data = pix[2]
+    sqrtw = pix[3]
+    if not ok:
+        for i in range(model.size):
+            out[i] = np.nan
+        return False
+    for i in range(model.size):
+        out[i] = (model[i] - data[i]) * sqrtw[i]
+    return True

@@ -1,0 +1,58 @@
+"""Gaussian-mixture tables of the galaxy models (Hogg & Lang 2013, ngmix normalisation).
+
+Component ``i`` of a model with flux ``F`` and size ``T`` has flux ``F p_i`` and size
+``T f_i`` with the common shape.  ``sum(p) = 1`` and ``sum(p f) = 1``, so the mixture's
+flux is ``F`` and its second moment ``T``.  The dev table is the one without ngmix's
+historical 1.025 rescaling of ``f``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ModelError
+
+__all__ = ["MODELS", "model_table", "T_OVER_R50_SQ", "NPARS"]
+
+NPARS = 6  # (v, u, g1, g2, T, flux)
+
+_EXP_P = [0.00061601229677880041, 0.0079461395724623237, 0.053280454055540001,
+          0.21797364640726541, 0.45496740582554868, 0.26521634184240478]
+_EXP_F = [0.002467115141477932, 0.018147435573256168, 0.07944063151366336,
+          0.27137669897479122, 0.79782256866993773, 2.1623306025075739]
+
+_DEV_P = [6.5288960012625658e-05, 0.00044199216814302695, 0.0020859587871659754,
+          0.0075913681418996841, 0.02260266219257237, 0.056532254390212859,
+          0.11939049233042602, 0.20969545753234975, 0.29254151133139222,
+          0.28905301416582552]
+_DEV_F = [2.9934935706271918e-07, 3.4651596338231207e-06, 2.4807910570562753e-05,
+          1.4307404300535354e-04, 7.2753169298239500e-04, 3.4582464394427260e-03,
+          1.6086645440719100e-02, 7.7006776775654429e-02, 4.1012562102501476e-01,
+          2.9812509778548648e+00]
+
+
+def _table(p, f):
+    t = np.array([p, f], dtype=np.float64)
+    t.setflags(write=False)
+    return t
+
+
+#: name -> array of shape (2, ncomp): row 0 the flux fractions p, row 1 the size factors f
+MODELS: dict[str, np.ndarray] = {
+    "gauss": _table([1.0], [1.0]),
+    "exp": _table(_EXP_P, _EXP_F),
+    "dev": _table(_DEV_P, _DEV_F),
+}
+
+#: T / r50^2 of the round mixtures (r50: half-light radius); see FACTS.md
+T_OVER_R50_SQ = {"gauss": 1.4427, "exp": 2.0912, "dev": 6.3249}
+
+
+def model_table(model: str) -> np.ndarray:
+    """The (2, ncomp) table of ``model``; :class:`ModelError` for an unknown name."""
+    try:
+        return MODELS[model]
+    except (KeyError, TypeError):
+        raise ModelError(
+            f"unknown model {model!r}; choose one of {sorted(MODELS)}", model
+        ) from None
