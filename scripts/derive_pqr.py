@@ -49,6 +49,7 @@ def main() -> int:
 
     check("D = |1 - conj(s) g|^2", absden2 - D)
     check("|g - s|^2 = N", num2 - ((g1 - s1) ** 2 + (g2 - s2) ** 2))
+    check("|g0|^2 D = N", sp.cancel(g0 * sp.conjugate(g0) * absden2) - num2)
     # 1 - |g0|^2 = (D - N) / D; the identity is D - N = (1 - G)(1 - S)
     check("D - N = (1 - G)(1 - S)", D - ((g1 - s1) ** 2 + (g2 - s2) ** 2) - (1 - G) * (1 - S))
 

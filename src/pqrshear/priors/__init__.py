@@ -1,12 +1,13 @@
 """Priors: the shape prior with its shear derivatives (P, Q, R) for BA14.
 
 ``ShapePrior`` is the interface any shape prior implements (generic finite-difference
-P, Q, R); ``BAPrior`` is the BA14 prior with analytic, compiled P, Q, R.
+P, Q, R); ``BAPrior`` is the BA14 prior with analytic, compiled P, Q, R.  The
+non-shape priors (centre, size, flux) and their combination ``JointPrior`` live in
+:mod:`.nonshape`.
 """
 
+from .nonshape import CenterPrior, FlatPrior, GaussianPrior, JointPrior, LogNormalPrior
 from .shape import BAPrior, ShapePrior
 
-# Non-shape priors (centre, size, flux: priors/nonshape.py) are added here by their
-# author; keep this list of exports in sync with __all__.
-
-__all__ = ["ShapePrior", "BAPrior"]
+__all__ = ["ShapePrior", "BAPrior", "CenterPrior", "FlatPrior", "GaussianPrior",
+           "JointPrior", "LogNormalPrior"]

@@ -1,0 +1,549 @@
+"""Campaign configuration: a validated, nested, hashable description of one simulation run.
+
+A configuration has five parts, each a frozen dataclass whose field defaults are the
+choices of the paper (Sheldon 2014, section 3; see ``../shared/FACTS.md``)::
+
+    seed                 root seed of every random stream
+    sim.*                galaxy population, PSF, noise, shear           (SimConfig)
+    fit.*                galaxy model and likelihood sampler            (FitConfig)
+    estimate.*           BA14 expansion point, per-galaxy corrections   (EstimateConfig)
+    run.*                task size, workers, Dask scheduler or cluster  (RunConfig)
+
+:func:`load_config` reads YAML onto these defaults, applies ``key=value`` overrides and
+validates everything: an unknown key, a value of the wrong type or a bad value raises
+:class:`~pqrshear.errors.ConfigError` whose ``.key`` is the dotted key.  Without a file
+:func:`load_config` gives the built-in *default campaign*: the defaults plus
+:data:`DEFAULT_CAMPAIGN` (the fast sampler, a few thousand pairs), which finishes in about
+a minute on two cores; ``configs/default.yaml`` lists it in full.
+
+Two hashes identify a configuration (:meth:`Config.hash`): the *science hash* leaves out
+the keys that cannot change any catalog row (``sim.n_pairs``, which a campaign may grow,
+and the executor settings ``run.n_workers``, ``run.scheduler``, ``run.cluster``,
+``run.progress``); a campaign directory accepts a configuration only with its science hash.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any
+
+import yaml
+
+from .errors import ConfigError
+
+__all__ = [
+    "Config",
+    "SimConfig",
+    "FitConfig",
+    "IsampleConfig",
+    "EstimateConfig",
+    "RunConfig",
+    "DEFAULT_CAMPAIGN",
+    "EXECUTOR_KEYS",
+    "load_config",
+    "config_from_dict",
+    "parse_override",
+    "apply_overrides",
+    "describe_defaults",
+]
+
+MODELS = ("exp", "dev", "gauss")
+BACKENDS = ("mixture", "galsim")
+SAMPLERS = ("emcee", "isample")
+EXPANSIONS = ("zero", "truth", "iterate")
+CORRECTIONS = (None, "jackknife")
+
+#: keys that cannot change a catalog row; left out of the science hash
+EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
+
+#: overrides of the defaults that make the built-in default campaign (``pqrshear run``)
+DEFAULT_CAMPAIGN: dict[str, Any] = {
+    "sim": {"n_pairs": 2000, "s2n": 50.0},
+    "fit": {"sampler": "isample"},
+    "run": {"pairs_per_task": 50},
+}
+
+
+# --------------------------------------------------------------------------- validators
+def _fail(key, msg, value):
+    raise ConfigError(f"config key '{key}': {msg}; got {value!r}", value=value, key=key)
+
+
+def _int(key, v, minimum=None):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _fail(key, "must be an integer", v)
+    if isinstance(v, float):
+        if not (math.isfinite(v) and v.is_integer()):
+            _fail(key, "must be an integer", v)
+        v = int(v)
+    if minimum is not None and v < minimum:
+        _fail(key, f"must be >= {minimum}", v)
+    return int(v)
+
+
+def _float(key, v, minimum=None, positive=False, allow_inf=False):
+    if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
+        return math.inf
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _fail(key, "must be a number" + (" or 'inf'" if allow_inf else ""), v)
+    v = float(v)
+    if math.isnan(v) or (math.isinf(v) and not (allow_inf and v > 0)):
+        _fail(key, "must be finite" + (" or +inf" if allow_inf else ""), v)
+    if positive and not v > 0:
+        _fail(key, "must be > 0", v)
+    if minimum is not None and v < minimum:
+        _fail(key, f"must be >= {minimum}", v)
+    return v
+
+
+def _choice(key, v, choices):
+    if v not in choices or isinstance(v, bool):
+        _fail(key, f"must be one of {', '.join(map(str, choices))}", v)
+    return v
+
+
+def _bool(key, v):
+    if not isinstance(v, bool):
+        _fail(key, "must be true or false", v)
+    return v
+
+
+def _opt_str(key, v):
+    if v is not None and not (isinstance(v, str) and v.strip()):
+        _fail(key, "must be a non-empty string or null", v)
+    return v
+
+
+def _shear(key, v):
+    if not isinstance(v, (list, tuple)) or len(v) != 2:
+        _fail(key, "must be a list of two numbers [g1, g2]", v)
+    s = tuple(_float(f"{key}[{i}]", x) for i, x in enumerate(v))
+    if math.hypot(*s) >= 1.0:
+        _fail(key, "must have |shear| < 1", list(v))
+    return s
+
+
+def _mapping(key, v):
+    if not isinstance(v, dict):
+        _fail(key, "must be a mapping", v)
+    for k in v:
+        if not isinstance(k, str):
+            _fail(f"{key}.{k}", "keys must be strings", k)
+    return v
+
+
+def _cluster(key, v):
+    """``run.cluster``: null or {class, kwargs, adapt, scale} (a dask-jobqueue cluster)."""
+    if v is None:
+        return None
+    v = _mapping(key, v)
+    known = {"class", "kwargs", "adapt", "scale"}
+    for k in v:
+        if k not in known:
+            _fail(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(known))})", v[k])
+    if "class" not in v:
+        _fail(f"{key}.class", "is required (e.g. dask_jobqueue.SLURMCluster)", None)
+    cls = v["class"]
+    if not (isinstance(cls, str) and "." in cls.strip(". ")):
+        _fail(f"{key}.class", "must be a dotted import path like dask_jobqueue.SLURMCluster", cls)
+    out = {"class": cls, "kwargs": copy.deepcopy(_mapping(f"{key}.kwargs", v.get("kwargs", {})))}
+    adapt = v.get("adapt")
+    if adapt is not None:
+        adapt = _mapping(f"{key}.adapt", adapt)
+        for k in adapt:
+            if k not in ("minimum", "maximum"):
+                _fail(f"{key}.adapt.{k}", "unknown key (known: minimum, maximum)", adapt[k])
+        lo = _int(f"{key}.adapt.minimum", adapt.get("minimum", 0), 0)
+        hi = _int(f"{key}.adapt.maximum", adapt.get("maximum", max(lo, 1)), 1)
+        if hi < lo:
+            _fail(f"{key}.adapt.maximum", "must be >= adapt.minimum", hi)
+        adapt = {"minimum": lo, "maximum": hi}
+    scale = v.get("scale")
+    if scale is not None:
+        scale = _int(f"{key}.scale", scale, 1)
+    if adapt is not None and scale is not None:
+        _fail(f"{key}.scale", "give adapt or scale, not both", scale)
+    out["adapt"] = adapt
+    out["scale"] = scale
+    return out
+
+
+def _f(default, doc, check, **kw):
+    """A dataclass field carrying its documentation and validator."""
+    meta = {"doc": doc, "check": check}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta, **kw)
+    return field(default=default, metadata=meta, **kw)
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class SimConfig:
+    """``sim``: the simulated ring-pair population (paper section 3)."""
+
+    model: str = _f("exp", "galaxy profile: exp (Sersic n=1), dev (n=4) or gauss",
+                    lambda k, v: _choice(k, v, MODELS))
+    backend: str = _f("mixture", "renderer: mixture (Gaussian mixtures, nsub x nsub "
+                      "sub-pixels; the paper's) or galsim (true Sersic, exact pixel)",
+                      lambda k, v: _choice(k, v, BACKENDS))
+    n_pairs: int = _f(10000, "number of ring pairs (2 objects each); may grow for an "
+                      "existing campaign, which extends it", lambda k, v: _int(k, v, 1))
+    s2n: float = _f(50.0, "matched S/N of the mean, round galaxy; 'inf' for no noise "
+                    "(the paper's grid is 10 ... 1000)",
+                    lambda k, v: _float(k, v, positive=True, allow_inf=True))
+    shear: tuple = _f((0.08, 0.0), "constant reduced shear [g1, g2] applied to both "
+                      "members", _shear)
+    T_mean: float = _f(4.0, "mean of the log-normal T = <x^2>+<y^2> (pixels^2); 4 gives "
+                       "post-PSF FWHM about 1.2 x PSF FWHM",
+                       lambda k, v: _float(k, v, positive=True))
+    T_scatter: float = _f(0.3, "fractional scatter (sd/mean) of T",
+                          lambda k, v: _float(k, v, minimum=0.0))
+    flux_mean: float = _f(100.0, "mean of the log-normal flux",
+                          lambda k, v: _float(k, v, positive=True))
+    flux_sigma: float = _f(30.0, "standard deviation of the log-normal flux",
+                           lambda k, v: _float(k, v, minimum=0.0))
+    cen_sigma: float = _f(0.1, "sigma of the Gaussian centre offsets (pixels), each axis",
+                          lambda k, v: _float(k, v, minimum=0.0))
+    shape_sigma: float = _f(0.3, "sigma of the BA14 shape prior P0 (truth and estimator)",
+                            lambda k, v: _float(k, v, positive=True))
+    psf_sigma: float = _f(math.sqrt(2.0), "sigma of the round Gaussian PSF (pixels)",
+                          lambda k, v: _float(k, v, positive=True))
+    nsub: int = _f(16, "sub-pixels per axis of the mixture renderer",
+                   lambda k, v: _int(k, v, 1))
+    stamp_nsigma: float = _f(5.0, "stamp half-size in sigma of the convolved object",
+                             lambda k, v: _float(k, v, positive=True))
+    noise_cancel: bool = _f(False, "second member's noise = first member's rotated by 90 "
+                            "degrees (cancels the pair's noise-driven scatter)", _bool)
+
+
+@dataclass(frozen=True)
+class IsampleConfig:
+    """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
+
+    n_samples: int = _f(2000, "number of importance samples per galaxy",
+                        lambda k, v: _int(k, v, 2))
+    df: float = _f(2.1, "degrees of freedom of the Student-t proposal",
+                   lambda k, v: _float(k, v, positive=True))
+    ifactor: float = _f(1.0, "scale of the proposal covariance relative to the LM one",
+                        lambda k, v: _float(k, v, positive=True))
+
+
+@dataclass(frozen=True)
+class FitConfig:
+    """``fit``: the galaxy model fitted and the likelihood sampler (paper section 4)."""
+
+    model: str | None = _f(None, "model fitted; null = sim.model (the paper fits the true "
+                           "family)", lambda k, v: None if v is None else _choice(k, v, MODELS))
+    sampler: str = _f("emcee", "likelihood sampler: emcee (the paper's) or isample "
+                      "(fast importance sampling)", lambda k, v: _choice(k, v, SAMPLERS))
+    nwalkers: int = _f(80, "emcee walkers", lambda k, v: _int(k, v, 2))
+    burnin: int = _f(400, "emcee burn-in steps per walker", lambda k, v: _int(k, v, 0))
+    nstep: int = _f(200, "emcee steps per walker kept as samples", lambda k, v: _int(k, v, 1))
+    a: float = _f(2.0, "emcee stretch-move scale a", lambda k, v: _float(k, v, minimum=1.0))
+    isample: IsampleConfig = field(default_factory=IsampleConfig,
+                                   metadata={"doc": "importance-sampler settings"})
+
+
+@dataclass(frozen=True)
+class EstimateConfig:
+    """``estimate``: the BA14 ensemble estimate (paper sections 2 and 4)."""
+
+    expand: str = _f("truth", "expansion shear: zero, truth (the paper's) or iterate",
+                     lambda k, v: _choice(k, v, EXPANSIONS))
+    stencil_step: float = _f(0.01, "spacing of the 3x3 stencil of expansion points around "
+                             "the true shear (used by expand=iterate)",
+                             lambda k, v: _float(k, v, positive=True))
+    max_iter: int = _f(20, "iterations of expand=iterate at most", lambda k, v: _int(k, v, 1))
+    tol: float = _f(1e-10, "expand=iterate stops when a step is shorter than tol",
+                    lambda k, v: _float(k, v, positive=True))
+    correction: str | None = _f(None, "per-galaxy ratio-bias correction: null (the paper's "
+                                "plain means) or jackknife",
+                                lambda k, v: _choice(k, v, CORRECTIONS))
+    n_groups: int = _f(10, "sample groups of the per-galaxy jackknife correction",
+                       lambda k, v: _int(k, v, 2))
+    blocks_per_task: int = _f(10, "jackknife blocks of pairs stored per task",
+                              lambda k, v: _int(k, v, 1))
+    max_jackknife_groups: int = _f(1000, "blocks are merged into at most this many "
+                                   "jackknife groups", lambda k, v: _int(k, v, 2))
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``run``: how the work is split and where it runs (never changes a catalog row)."""
+
+    pairs_per_task: int = _f(100, "ring pairs per task (one FITS catalog each)",
+                             lambda k, v: _int(k, v, 1))
+    n_workers: int | None = _f(None, "local worker processes; null = all usable cores; "
+                               "1 = run in this process",
+                               lambda k, v: None if v is None else _int(k, v, 1))
+    scheduler: str | None = _f(None, "address of a running Dask scheduler, e.g. "
+                               "tcp://host:8786", _opt_str)
+    cluster: dict | None = _f(None, "a Dask cluster as data: {class: dask_jobqueue.SLURMCluster,"
+                              " kwargs: {...}, adapt: {minimum, maximum} or scale: N}",
+                              _cluster)
+    progress: bool = _f(True, "show a progress bar (only on a terminal)", _bool)
+    measure: str | None = _f(None, "'module:function' measuring one ring pair; null = the "
+                             "built-in simulate-and-fit (pqrshear.campaign.task.measure_pair)",
+                             _opt_str)
+
+
+@dataclass(frozen=True)
+class Config:
+    """A complete, validated campaign configuration.
+
+    Build with :func:`load_config` or :func:`config_from_dict`; never mutate (use
+    :meth:`replace` or :func:`apply_overrides`).
+    """
+
+    seed: int = _f(314159, "root seed; task k uses SeedSequence(seed, spawn_key=(k,))",
+                   lambda k, v: _int(k, v, 0))
+    sim: SimConfig = field(default_factory=SimConfig, metadata={"doc": "simulation"})
+    fit: FitConfig = field(default_factory=FitConfig, metadata={"doc": "fitting"})
+    estimate: EstimateConfig = field(default_factory=EstimateConfig,
+                                     metadata={"doc": "shear estimate"})
+    run: RunConfig = field(default_factory=RunConfig, metadata={"doc": "execution"})
+
+    @property
+    def fit_model(self) -> str:
+        """The model fitted (``fit.model``, or ``sim.model`` when that is null)."""
+        return self.fit.model or self.sim.model
+
+    def get(self, key: str):
+        """The value of a dotted key, e.g. ``cfg.get("sim.s2n")``."""
+        obj = self
+        for part in key.split("."):
+            if not dataclasses.is_dataclass(obj) or part not in _field_names(type(obj)):
+                raise ConfigError(f"unknown config key '{key}'", value=key, key=key)
+            obj = getattr(obj, part)
+        return obj
+
+    def to_dict(self) -> dict:
+        """Plain nested dict (lists, not tuples; ``inf`` as the string ``'inf'``)."""
+        return _to_plain(self)
+
+    def to_yaml(self) -> str:
+        """The resolved configuration as YAML (round-trips through :func:`config_from_dict`)."""
+        return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
+
+    def hash(self, science: bool = True) -> str:
+        """A stable 16-hex-digit hash of the configuration.
+
+        Parameters
+        ----------
+        science : bool
+            Leave out :data:`EXECUTOR_KEYS` (the default): configurations with equal science
+            hashes produce identical catalog rows for the tasks they share.
+        """
+        d = self.to_dict()
+        if science:
+            for key in EXECUTOR_KEYS:
+                sec, name = key.split(".")
+                d[sec].pop(name)
+        text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    def replace(self, **overrides) -> Config:
+        """A new validated config with dotted-key overrides: ``cfg.replace(**{"sim.s2n": 10})``."""
+        return apply_overrides(self, overrides)
+
+
+def _field_names(cls):
+    return [f.name for f in dataclasses.fields(cls)]
+
+
+def _to_plain(obj):
+    if dataclasses.is_dataclass(obj):
+        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, (list, tuple)):
+        return [_to_plain(x) for x in obj]
+    if isinstance(obj, dict):
+        return {k: _to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, float) and math.isinf(obj):
+        return "inf" if obj > 0 else "-inf"
+    return obj
+
+
+# --------------------------------------------------------------------------- building
+def _build(cls, data, prefix):
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", data)
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise ConfigError(
+                f"unknown config key '{prefix}{key}' (known in "
+                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(names)})",
+                value=data[key], key=f"{prefix}{key}",
+            )
+    kwargs = {}
+    for name, f in names.items():
+        key = prefix + name
+        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+        if sub is not None and dataclasses.is_dataclass(sub):
+            kwargs[name] = _build(sub, data.get(name), key + ".")
+        elif name in data:
+            kwargs[name] = f.metadata["check"](key, data[name])
+    return cls(**kwargs)
+
+
+def _cross_check(cfg: Config) -> Config:
+    reach = math.hypot(*cfg.sim.shear) + math.sqrt(2.0) * cfg.estimate.stencil_step
+    if reach >= 1.0:
+        _fail("estimate.stencil_step", "the stencil around sim.shear leaves |s| < 1",
+              cfg.estimate.stencil_step)
+    if cfg.run.scheduler is not None and cfg.run.cluster is not None:
+        _fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+    if cfg.run.measure is not None and ":" not in cfg.run.measure:
+        _fail("run.measure", "must look like 'package.module:function'", cfg.run.measure)
+    return cfg
+
+
+def config_from_dict(data: dict | None, base: dict | None = None) -> Config:
+    """Validate a nested dict (e.g. parsed YAML) laid over ``base`` (default: the defaults).
+
+    Parameters
+    ----------
+    data : dict or None
+        Values to set; missing keys keep their defaults.
+    base : dict, optional
+        A nested dict applied before ``data`` (e.g. :data:`DEFAULT_CAMPAIGN`).
+
+    Returns
+    -------
+    Config
+
+    Raises
+    ------
+    ConfigError
+        Unknown key, wrong type or bad value; ``.key`` is the dotted key.
+    """
+    merged = _merge(copy.deepcopy(base or {}), copy.deepcopy(data or {}), "")
+    return _cross_check(_build(Config, merged, ""))
+
+
+def _merge(into, new, prefix):
+    if not isinstance(new, dict):
+        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", new)
+    for k, v in new.items():
+        if isinstance(v, dict) and isinstance(into.get(k), dict) and k != "cluster":
+            _merge(into[k], v, f"{prefix}{k}.")
+        else:
+            into[k] = v
+    return into
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """Split ``"key=value"``; the value is parsed as a YAML scalar or flow collection.
+
+    ``"sim.s2n=inf"`` gives ``("sim.s2n", "inf")`` (accepted as infinity by ``sim.s2n``),
+    ``"sim.shear=[0.02, 0]"`` a list, ``"fit.model=null"`` None.
+    """
+    if not isinstance(text, str) or "=" not in text:
+        raise ConfigError(f"override must look like key=value; got {text!r}", text, None)
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    if not key:
+        raise ConfigError(f"override has an empty key: {text!r}", text, None)
+    try:
+        value = yaml.safe_load(raw) if raw.strip() else None
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config key '{key}': cannot parse {raw!r}: {exc}", raw, key) from None
+    return key, value
+
+
+def _set_dotted(data: dict, key: str, value):
+    parts = key.split(".")
+    node = data
+    for i, part in enumerate(parts[:-1]):
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = node[part] = {}
+        elif not isinstance(nxt, dict):
+            raise ConfigError(f"config key '{'.'.join(parts[: i + 1])}' is not a section",
+                              value=key, key=key)
+        node = nxt
+    node[parts[-1]] = value
+
+
+def apply_overrides(cfg: Config, overrides) -> Config:
+    """A new config with overrides applied and validated.
+
+    Parameters
+    ----------
+    cfg : Config
+    overrides : mapping or iterable
+        ``{"sim.s2n": 10}`` or ``["sim.s2n=10", ...]`` (strings parsed by
+        :func:`parse_override`).
+    """
+    if isinstance(overrides, dict):
+        items = list(overrides.items())
+    else:
+        items = [parse_override(o) if isinstance(o, str) else tuple(o) for o in overrides]
+    data = cfg.to_dict()
+    for key, value in items:
+        _set_dotted(data, key, value)
+    return config_from_dict(data)
+
+
+def load_config(path: str | os.PathLike | None = None, overrides=()) -> Config:
+    """Read a YAML configuration (or the default campaign) and apply overrides.
+
+    Parameters
+    ----------
+    path : path-like or None
+        YAML file laid over the defaults; None gives the built-in default campaign
+        (defaults plus :data:`DEFAULT_CAMPAIGN`).
+    overrides : iterable of str or mapping
+        ``key=value`` strings (``--set``) or a ``{dotted key: value}`` mapping.
+
+    Returns
+    -------
+    Config
+
+    Raises
+    ------
+    ConfigError
+        The file is missing or not YAML (``.key`` is None) or a key or value is bad.
+    """
+    if path is None:
+        cfg = config_from_dict({}, base=DEFAULT_CAMPAIGN)
+    else:
+        try:
+            with open(path, encoding="utf-8") as fh:
+                data = yaml.safe_load(fh)
+        except OSError as exc:
+            raise ConfigError(f"cannot read config file {os.fspath(path)!r}: "
+                              f"{exc.strerror or exc}", value=os.fspath(path)) from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}",
+                              value=os.fspath(path)) from None
+        cfg = config_from_dict(data)
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return cfg
+
+
+def describe_defaults() -> list[tuple[str, Any, str]]:
+    """``(dotted key, default, documentation)`` for every key, in schema order."""
+    rows = []
+
+    def walk(cls, prefix):
+        inst = cls()
+        for f in dataclasses.fields(cls):
+            sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
+            if sub is not None and dataclasses.is_dataclass(sub):
+                walk(sub, f"{prefix}{f.name}.")
+            else:
+                rows.append((prefix + f.name, _to_plain(getattr(inst, f.name)),
+                             f.metadata.get("doc", "")))
+
+    walk(Config, "")
+    return rows

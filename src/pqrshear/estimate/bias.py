@@ -1,0 +1,135 @@
+"""Multiplicative and additive shear bias, ``s_est = (1 + m) s_true + c``, per component.
+
+For one true shear, ``m_k = s_est_k / s_true_k - 1`` on components with a non-zero true
+shear, and ``c_k = s_est_k - s_true_k`` on the others (m and c cannot be separated with one
+shear); the errors come from the covariance given (use a jackknife over ring pairs, not
+the formal ``C``).  For several shears, a weighted straight-line fit per component.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PqrshearValueError
+
+__all__ = ["BiasResult", "bias_single", "bias_linear"]
+
+
+@dataclass(frozen=True)
+class BiasResult:
+    """m and c per shear component, with errors; NaN where not determined.
+
+    Attributes
+    ----------
+    m, m_err, c, c_err : ndarray, shape (2,)
+    n_shears : int
+        Number of true shears used.
+    """
+
+    m: np.ndarray
+    m_err: np.ndarray
+    c: np.ndarray
+    c_err: np.ndarray
+    n_shears: int
+
+    def m_within(self, n_sigma: float = 3.0) -> bool:
+        """True if every determined ``|m|`` is within ``n_sigma`` of zero."""
+        ok = np.isfinite(self.m)
+        return bool(np.all(np.abs(self.m[ok]) <= n_sigma * self.m_err[ok]))
+
+
+def _pair(x, name):
+    a = np.asarray(x, dtype=np.float64)
+    if a.shape != (2,) or not np.all(np.isfinite(a)):
+        raise PqrshearValueError(f"{name} must be a finite pair; got {x!r}", value=x)
+    return a
+
+
+def bias_single(shear_est, shear_true, cov) -> BiasResult:
+    """m and c from one estimated shear.
+
+    Parameters
+    ----------
+    shear_est, shear_true : array_like, shape (2,)
+    cov : array_like, shape (2, 2) or (2,)
+        Covariance of ``shear_est`` (or its standard errors, shape (2,)).
+
+    Returns
+    -------
+    BiasResult
+        ``m_k`` where ``shear_true_k != 0`` (error ``sigma_k / |s_true_k|``), else ``c_k``.
+    """
+    est = _pair(shear_est, "shear_est")
+    true = _pair(shear_true, "shear_true")
+    cov = np.asarray(cov, dtype=np.float64)
+    if cov.shape == (2, 2):
+        err = np.sqrt(np.diag(cov))
+    elif cov.shape == (2,):
+        err = cov.copy()
+    else:
+        raise PqrshearValueError(f"cov must have shape (2, 2) or (2,); got {cov.shape}", cov)
+    if not np.all(np.isfinite(err)) or np.any(err < 0):
+        raise PqrshearValueError("errors must be finite and >= 0", value=err.tolist())
+    nz = true != 0.0
+    m = np.where(nz, est / np.where(nz, true, 1.0) - 1.0, np.nan)
+    m_err = np.where(nz, err / np.abs(np.where(nz, true, 1.0)), np.nan)
+    c = np.where(nz, np.nan, est - true)
+    c_err = np.where(nz, np.nan, err)
+    return BiasResult(m, m_err, c, c_err, 1)
+
+
+def bias_linear(shears_est, shears_true, errors=None) -> BiasResult:
+    """m and c from a straight-line fit ``est = (1 + m) true + c`` per component.
+
+    Parameters
+    ----------
+    shears_est, shears_true : array_like, shape (n, 2)
+        At least two distinct true values per component.
+    errors : array_like, shape (n, 2), optional
+        Standard errors of ``shears_est`` (weights ``1/err^2``; the parameter errors are the
+        formal ones).  Without them the fit is unweighted and the errors are scaled by the
+        residual scatter (needs ``n >= 3``).
+
+    Returns
+    -------
+    BiasResult
+        A component whose true values are all equal gets NaN m and c.
+    """
+    est = np.asarray(shears_est, dtype=np.float64)
+    true = np.asarray(shears_true, dtype=np.float64)
+    if est.ndim != 2 or est.shape[1] != 2 or true.shape != est.shape:
+        raise PqrshearValueError(
+            f"shears must have shape (n, 2); got {est.shape} and {true.shape}",
+            value=(est.shape, true.shape),
+        )
+    n = est.shape[0]
+    if errors is None:
+        if n < 3:
+            raise PqrshearValueError("an unweighted fit needs at least 3 shears", value=n)
+        err = np.ones_like(est)
+    else:
+        err = np.asarray(errors, dtype=np.float64)
+        if err.shape != est.shape or not np.all(np.isfinite(err)) or np.any(err <= 0):
+            raise PqrshearValueError("errors must have shape (n, 2) and be > 0", value="errors")
+    if not (np.all(np.isfinite(est)) and np.all(np.isfinite(true))):
+        raise PqrshearValueError("shears must be finite", value="shears")
+    m = np.full(2, np.nan)
+    m_err = np.full(2, np.nan)
+    c = np.full(2, np.nan)
+    c_err = np.full(2, np.nan)
+    for k in range(2):
+        x, y, w = true[:, k], est[:, k], 1.0 / err[:, k] ** 2
+        if np.ptp(x) == 0.0:
+            continue
+        A = np.stack([x, np.ones(n)], axis=1)
+        F = A.T @ (w[:, None] * A)
+        cov = np.linalg.inv(F)
+        slope, icpt = cov @ (A.T @ (w * y))
+        if errors is None:
+            resid = y - (slope * x + icpt)
+            cov = cov * (resid @ resid) / (n - 2)
+        m[k], c[k] = slope - 1.0, icpt
+        m_err[k], c_err[k] = np.sqrt(cov[0, 0]), np.sqrt(cov[1, 1])
+    return BiasResult(m, m_err, c, c_err, n)

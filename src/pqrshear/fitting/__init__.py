@@ -1,0 +1,11 @@
+"""Fitting: PSF mixtures, maximum-likelihood galaxy fits, likelihood sampling."""
+
+from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy
+from .lm import LMFit, fit_lm, guess_pars
+from .posterior import LogPosterior
+from .psf import PSFFit, fit_psf
+from .samplers import SampleResult, sample_emcee, sample_importance, start_walkers
+
+__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
+           "LogPosterior", "PSFFit", "fit_psf", "SampleResult", "sample_emcee",
+           "sample_importance", "start_walkers"]

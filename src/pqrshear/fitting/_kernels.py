@@ -1,0 +1,300 @@
+"""Compiled kernels of the fitters: model derivatives for LM, EM for PSF mixtures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numba import njit
+from ..gmix._fastexp import CHI2_MAX, gauss_kernel
+from ..gmix._kernels import TWO_PI, convolve_fill, fill_from_pars, loglike_pars
+from ..priors._nonshape_kernels import logprior_one, n_residuals, prior_residuals
+
+
+@njit(fastmath={"contract"})
+def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, dmodel):
+    """Model flux per pixel and its derivatives with respect to ``(v, u, g1, g2, T, flux)``.
+
+    ``model`` (npix,) and ``dmodel`` (6, npix) are overwritten.  Returns False for
+    invalid parameters.  The derivative of a normalised Gaussian with respect to its
+    covariance ``C`` is ``G (w w^T - C^-1) / 2`` with ``w = C^-1 x``.
+    """
+    model[:] = 0.0
+    dmodel[:, :] = 0.0
+    if not fill_from_pars(pars, table, gm_obj):
+        return False
+    if not convolve_fill(gm_obj, psf, gm_conv):
+        return False
+    g1, g2, T, flux = pars[2], pars[3], pars[4], pars[5]
+    gsq = g1 * g1 + g2 * g2
+    den = 1.0 + gsq
+    e1 = 2.0 * g1 / den
+    e2 = 2.0 * g2 / den
+    de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
+    de1dg2 = -4.0 * g1 * g2 / (den * den)
+    de2dg1 = de1dg2
+    de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
+
+    row0 = jac[0]
+    dvdcol, dudcol = jac[3], jac[5]
+    jdet = jac[2] * jac[5] - jac[3] * jac[4]
+    area = abs(jdet)
+    nrow = row_start.size - 1
+    npsf = psf.shape[0]
+    psum = 0.0
+    for j in range(npsf):
+        psum += psf[j, 0]
+    for k in range(gm_conv.shape[0]):
+        i = k // npsf
+        j = k - i * npsf
+        f = table[1, i]
+        pfrac = table[0, i] * psf[j, 0] / psum  # flux fraction of this component
+        irr, irc, icc = gm_conv[k, 3], gm_conv[k, 4], gm_conv[k, 5]
+        det = irr * icc - irc * irc
+        idet = 1.0 / det
+        drr = icc * idet
+        drc = irc * idet
+        dcc = irr * idet
+        norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
+        v0, u0 = gm_conv[k, 1], gm_conv[k, 2]
+        var_row = (dudcol * dudcol * irr - 2.0 * dudcol * dvdcol * irc
+                   + dvdcol * dvdcol * icc) / (jdet * jdet)
+        half = math.sqrt(CHI2_MAX * var_row)
+        rowc = row0 + (dudcol * v0 - dvdcol * u0) / jdet
+        r_lo = max(int(math.ceil(rowc - half)), 0)
+        r_hi = min(int(math.floor(rowc + half)), nrow - 1)
+        if r_hi < r_lo:
+            continue
+        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+        cT_vv = 0.5 * f * (1.0 - e1)
+        cT_vu = 0.5 * f * e2
+        cT_uu = 0.5 * f * (1.0 + e1)
+        ce = 0.5 * T * f
+        for n in range(i0, i1):
+            dv = pix[0, n] - v0
+            du = pix[1, n] - u0
+            chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+            g_unit = norm1 * gauss_kernel(chi2)
+            gval = g_unit * flux
+            a = drr * dv - drc * du
+            b = dcc * du - drc * dv
+            mvv = a * a - drr
+            muu = b * b - dcc
+            mvu = a * b + drc
+            model[n] += gval
+            dmodel[0, n] += gval * a
+            dmodel[1, n] += gval * b
+            dgde1 = 0.5 * gval * ce * (muu - mvv)
+            dgde2 = gval * ce * mvu
+            dmodel[2, n] += dgde1 * de1dg1 + dgde2 * de2dg1
+            dmodel[3, n] += dgde1 * de1dg2 + dgde2 * de2dg2
+            dmodel[4, n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
+            dmodel[5, n] += g_unit
+    return True
+
+
+@njit
+def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
+    """Expectation-maximisation fit of the mixture ``gm`` (ngauss, 6) to pixel values.
+
+    ``image_vals`` must be non-negative (flux per pixel at sky positions ``vv, uu``).
+    Updates ``gm`` in place; ``out_info`` receives (iterations, the last largest fractional
+    change of a component's flux or T, converged flag).  The fit reproduces the pixelised moments, so a PSF fitted
+    this way absorbs the pixel response.
+    """
+    ngauss = gm.shape[0]
+    npix = image_vals.size
+    total = 0.0
+    for n in range(npix):
+        total += image_vals[n]
+    sums = np.zeros((ngauss, 6))
+    tau = np.zeros(ngauss)
+    converged = 0.0
+    frac = np.inf
+    it = 0
+    for it in range(1, maxiter + 1):
+        sums[:, :] = 0.0
+        dets = np.empty(ngauss)
+        for k in range(ngauss):
+            dets[k] = gm[k, 3] * gm[k, 5] - gm[k, 4] * gm[k, 4]
+            if not dets[k] > 0.0:
+                out_info[0] = it
+                out_info[1] = np.inf
+                out_info[2] = 0.0
+                return
+        for n in range(npix):
+            s = 0.0
+            for k in range(ngauss):
+                dv = vv[n] - gm[k, 1]
+                du = uu[n] - gm[k, 2]
+                chi2 = (gm[k, 5] * dv * dv + gm[k, 3] * du * du
+                        - 2.0 * gm[k, 4] * dv * du) / dets[k]
+                tau[k] = gm[k, 0] / math.sqrt(dets[k]) * math.exp(-0.5 * chi2)
+                s += tau[k]
+            if s <= 0.0:
+                continue
+            w = image_vals[n] / s
+            for k in range(ngauss):
+                t = tau[k] * w
+                sums[k, 0] += t
+                sums[k, 1] += t * vv[n]
+                sums[k, 2] += t * uu[n]
+                sums[k, 3] += t * vv[n] * vv[n]
+                sums[k, 4] += t * vv[n] * uu[n]
+                sums[k, 5] += t * uu[n] * uu[n]
+        frac = 0.0
+        for k in range(ngauss):
+            sk = sums[k, 0]
+            if not sk > 0.0:
+                out_info[0] = it
+                out_info[1] = np.inf
+                out_info[2] = 0.0
+                return
+            v0 = sums[k, 1] / sk
+            u0 = sums[k, 2] / sk
+            T_k_old = gm[k, 3] + gm[k, 5]
+            p_k_old = gm[k, 0]
+            gm[k, 0] = sk  # image values are flux per pixel
+            gm[k, 1] = v0
+            gm[k, 2] = u0
+            gm[k, 3] = sums[k, 3] / sk - v0 * v0
+            gm[k, 4] = sums[k, 4] / sk - v0 * u0
+            gm[k, 5] = sums[k, 5] / sk - u0 * u0
+            T_k = gm[k, 3] + gm[k, 5]
+            frac = max(frac, abs(T_k - T_k_old) / max(abs(T_k), 1e-300),
+                       abs(sk - p_k_old) / total)
+        if frac < tol:
+            converged = 1.0
+            break
+    out_info[0] = it
+    out_info[1] = frac
+    out_info[2] = converged
+
+
+@njit
+def _residuals_and_jacobian(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model,
+                            dmodel, ptable, pres, pdres, r, J):
+    """Fill the stacked residuals ``r`` (npix + nres) and Jacobian ``J`` (npix + nres, 6)."""
+    if not model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv,
+                            model, dmodel):
+        return False
+    npix = model.size
+    data = pix[2]
+    sqrtw = pix[3]
+    for n in range(npix):
+        r[n] = (model[n] - data[n]) * sqrtw[n]
+        for p in range(6):
+            J[n, p] = dmodel[p, n] * sqrtw[n]
+    nres = pres.size
+    if nres:
+        prior_residuals(pars, ptable, pres, pdres)
+        for k in range(nres):
+            r[npix + k] = pres[k]
+            for p in range(6):
+                J[npix + k, p] = pdres[k, p]
+    for n in range(r.size):
+        if not math.isfinite(r[n]):
+            return False
+    return True
+
+
+@njit
+def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out_x, out_info):
+    """Compiled Levenberg-Marquardt (Marquardt's diagonal scaling) with analytic Jacobian.
+
+    ``out_info`` receives (status, iterations, function evaluations, cost, lambda):
+    status 1 converged on the step size, 2 on the cost change, 0 hit ``maxiter``,
+    -1 invalid start, -2 damping grew without an improving step.
+    """
+    ncomp = table.shape[1] * psf.shape[0]
+    gm_obj = np.empty((table.shape[1], 6))
+    gm_conv = np.empty((ncomp, 6))
+    npix = pix.shape[1]
+    model = np.empty(npix)
+    dmodel = np.empty((6, npix))
+    nres = n_residuals(ptable)
+    pres = np.empty(nres)
+    pdres = np.empty((nres, 6))
+    m = npix + nres
+    r = np.empty(m)
+    J = np.empty((m, 6))
+    r_try = np.empty(m)
+    J_try = np.empty((m, 6))
+    x = x0.copy()
+    nfev = 1
+    if not _residuals_and_jacobian(x, table, psf, pix, row_start, jac, gm_obj, gm_conv,
+                                   model, dmodel, ptable, pres, pdres, r, J):
+        out_x[:] = x
+        out_info[0] = -1.0
+        out_info[1] = 0.0
+        out_info[2] = nfev
+        out_info[3] = np.inf
+        out_info[4] = np.nan
+        return
+    cost = 0.5 * np.dot(r, r)
+    JTJ = J.T @ J
+    g = J.T @ r
+    lam = 1e-3
+    status = 0
+    it = 0
+    A = np.empty((6, 6))
+    x_try = np.empty(6)
+    for it in range(1, maxiter + 1):
+        improved = False
+        while lam < 1e12:
+            for a in range(6):
+                for b in range(6):
+                    A[a, b] = JTJ[a, b]
+                A[a, a] = JTJ[a, a] * (1.0 + lam) + 1e-300
+            delta = np.linalg.solve(A, -g)
+            for a in range(6):
+                x_try[a] = x[a] + delta[a]
+            nfev += 1
+            ok = _residuals_and_jacobian(x_try, table, psf, pix, row_start, jac, gm_obj,
+                                         gm_conv, model, dmodel, ptable, pres, pdres,
+                                         r_try, J_try)
+            cost_try = 0.5 * np.dot(r_try, r_try) if ok else np.inf
+            if cost_try < cost:
+                improved = True
+                break
+            lam *= 10.0
+        if not improved:
+            status = -2
+            break
+        small_step = True
+        for a in range(6):
+            if abs(delta[a]) > xtol * (abs(x[a]) + xtol):
+                small_step = False
+        dcost = cost - cost_try
+        x[:] = x_try
+        r[:] = r_try
+        J[:, :] = J_try
+        cost = cost_try
+        JTJ = J.T @ J
+        g = J.T @ r
+        lam = max(lam * 0.1, 1e-9)
+        if small_step:
+            status = 1
+            break
+        if dcost <= ftol * cost:
+            status = 2
+            break
+    out_x[:] = x
+    out_info[0] = status
+    out_info[1] = it
+    out_info[2] = nfev
+    out_info[3] = cost
+    out_info[4] = lam
+
+
+@njit
+def logpost_batch(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model, out):
+    """Log-likelihood plus the non-shape log-priors for every row of ``pars`` (n, 6)."""
+    for n in range(pars.shape[0]):
+        lp = logprior_one(pars[n], ptable)
+        if lp == -np.inf:
+            out[n] = -np.inf
+            continue
+        out[n] = lp + loglike_pars(pars[n], table, psf, pix, row_start, jac, gm_obj,
+                                   gm_conv, model)

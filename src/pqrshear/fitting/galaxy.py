@@ -1,0 +1,154 @@
+"""One entry point per galaxy: PSF fit, LM fit, likelihood sampling, with failures as flags."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import flags as F
+from ..errors import MissingPSFError, PqrshearError
+from ..gmix.likelihood import Likelihood
+from .lm import LMFit, fit_lm
+from .posterior import LogPosterior
+from .psf import PSFFit, fit_psf
+from .samplers import SampleResult, sample_emcee, sample_importance
+
+__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS"]
+
+SAMPLERS = ("isample", "emcee", "none")
+
+_NAN6 = np.full(6, np.nan)
+
+
+@dataclass
+class GalaxyFit:
+    """Everything measured for one galaxy.
+
+    Attributes
+    ----------
+    flags : int
+        OR of all stages' flags; 0 is a clean fit.  A galaxy whose ``samples`` is None
+        (PSF or LM failure) cannot enter the estimator and is counted as flagged.
+    psf : PSFFit or None
+    lm : LMFit or None
+    samples : SampleResult or None
+    model : str
+    seconds : dict
+        Wall time of each stage (``psf``, ``lm``, ``sample``).
+    error : str
+        The message of an exception turned into the ``EXCEPTION`` flag, if any.
+    """
+
+    flags: int
+    model: str
+    psf: PSFFit | None = None
+    lm: LMFit | None = None
+    samples: SampleResult | None = None
+    seconds: dict = field(default_factory=dict)
+    error: str = ""
+
+    @property
+    def pars(self) -> np.ndarray:
+        return self.lm.pars if self.lm is not None else _NAN6.copy()
+
+    @property
+    def pars_err(self) -> np.ndarray:
+        return self.lm.pars_err if self.lm is not None else _NAN6.copy()
+
+    @property
+    def s2n(self) -> float:
+        return self.lm.s2n if self.lm is not None else np.nan
+
+    @property
+    def nlike(self) -> int:
+        """Likelihood evaluations: LM function evaluations plus the sampler's."""
+        n = self.lm.nfev if self.lm is not None else 0
+        return n + (self.samples.nlike if self.samples is not None else 0)
+
+    @property
+    def usable(self) -> bool:
+        """True when there are samples to average P, Q, R over."""
+        return self.samples is not None and not (self.flags & (F.SAMPLER_FAILED | F.EXCEPTION))
+
+
+def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
+               rng: np.random.Generator | None = None, psf_ngauss: int = 1,
+               psf_gmix=None, lm_kw: dict | None = None,
+               sampler_kw: dict | None = None) -> GalaxyFit:
+    """Measure one galaxy: fit the PSF image, find the maximum likelihood, sample.
+
+    Parameters
+    ----------
+    obs : Observation
+        The galaxy stamp with its PSF observation (``obs.psf``) unless ``psf_gmix`` is
+        given.
+    model : {"exp", "dev", "gauss"}
+    prior : JointPrior, optional
+        Non-shape priors used in LM and in sampling (the shape prior is never applied).
+    sampler : {"isample", "emcee", "none"}
+        ``"isample"``: importance sampling from a Student-t around the LM point (fast);
+        ``"emcee"``: the paper's affine-invariant MCMC; ``"none"``: LM only.
+    rng : numpy.random.Generator
+        Required for the samplers (the only source of randomness).
+    psf_ngauss : int
+        Gaussians in the PSF fit (1 in the paper).
+    psf_gmix : GMix, optional
+        A PSF mixture to use instead of fitting ``obs.psf``.
+    lm_kw, sampler_kw : dict, optional
+        Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
+
+    Returns
+    -------
+    GalaxyFit
+        Never raises for a bad galaxy: problems become flags (``NO_PSF``,
+        ``PSF_FIT_FAILED``, ``LM_*``, ``LOW_*``, ``SAMPLER_FAILED``, ``EXCEPTION``).
+        Programming errors (an unknown sampler name, a missing ``rng``) do raise.
+    """
+    if sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+    if sampler != "none" and rng is None:
+        raise ValueError("fit_galaxy needs rng=numpy.random.Generator for sampling")
+    lm_kw = dict(lm_kw or {})
+    sampler_kw = dict(sampler_kw or {})
+    result = GalaxyFit(flags=0, model=model)
+    t0 = time.perf_counter()
+    try:
+        # the PSF
+        if psf_gmix is None:
+            if not obs.has_psf:
+                raise MissingPSFError("the observation has no PSF image to fit")
+            result.psf = fit_psf(obs.psf, ngauss=psf_ngauss)
+            result.flags |= result.psf.flags
+            if result.psf.gmix is None:
+                result.seconds["psf"] = time.perf_counter() - t0
+                return result
+            psf_gmix = result.psf.gmix
+        t1 = time.perf_counter()
+        result.seconds["psf"] = t1 - t0
+        # maximum likelihood
+        result.lm = fit_lm(obs, psf_gmix, model=model, prior=prior, rng=rng, **lm_kw)
+        result.flags |= result.lm.flags
+        t2 = time.perf_counter()
+        result.seconds["lm"] = t2 - t1
+        if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
+            return result
+        # sampling
+        logpost = LogPosterior(Likelihood(model, obs, psf_gmix), prior)
+        if sampler == "emcee":
+            result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
+                                          **sampler_kw)
+        else:
+            result.samples = sample_importance(logpost, result.lm.pars, result.lm.cov, rng,
+                                               **sampler_kw)
+        result.flags |= result.samples.flags
+        result.seconds["sample"] = time.perf_counter() - t2
+    except MissingPSFError as err:
+        result.flags |= F.NO_PSF
+        result.error = str(err)
+    except (PqrshearError, ValueError, RuntimeError, np.linalg.LinAlgError,
+            FloatingPointError) as err:
+        result.flags |= F.EXCEPTION
+        result.error = f"{type(err).__name__}: {err}"
+    return result

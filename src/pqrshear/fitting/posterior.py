@@ -1,0 +1,47 @@
+"""The log-posterior the samplers explore: likelihood times the non-shape priors."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..gmix.likelihood import Likelihood
+from ..gmix.models import NPARS
+from . import _kernels
+
+__all__ = ["LogPosterior"]
+
+_NO_PRIOR = np.zeros((6, 3))
+
+
+class LogPosterior:
+    """``ln L(pars) + ln p(pars)`` without the shape prior, evaluated in compiled batches.
+
+    Parameters
+    ----------
+    like : Likelihood
+        The galaxy likelihood (model, observation, PSF mixture).
+    prior : JointPrior, optional
+        Non-shape priors; its shape slot is ignored (BA14 averages P, Q, R over the
+        likelihood, so the shape prior must not be in the samples).
+    """
+
+    def __init__(self, like: Likelihood, prior=None):
+        self.like = like
+        self.prior = prior
+        self._ptable = prior.table if prior is not None else _NO_PRIOR
+        self.ncalls = 0
+
+    def __call__(self, pars) -> np.ndarray:
+        """Log-posterior of ``pars`` (n, 6) -> (n,); ``-inf`` where invalid."""
+        pars = np.ascontiguousarray(pars, dtype=np.float64)
+        if pars.ndim == 1:
+            return self(pars[None, :])[0]
+        if pars.shape[1] != NPARS:
+            raise ValueError(f"pars must have shape (n, 6), got {pars.shape}")
+        out = np.empty(pars.shape[0])
+        like = self.like
+        _kernels.logpost_batch(pars, like.table, like._psf, like._pix, like._row_start,
+                               like._jac, self._ptable, like._gm_obj, like._gm_conv,
+                               like._model, out)
+        self.ncalls += pars.shape[0]
+        return out

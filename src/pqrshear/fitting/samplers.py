@@ -1,0 +1,240 @@
+"""Exploring a galaxy's likelihood surface: emcee at the paper's settings, and importance
+sampling from a Student-t proposal built on the LM fit.
+
+Both return a :class:`SampleResult`: samples of ``(v, u, g1, g2, T, flux)`` from the
+likelihood times the non-shape priors (never the shape prior), with weights.
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import flags as F
+
+__all__ = ["SampleResult", "sample_emcee", "sample_importance", "start_walkers"]
+
+
+@dataclass
+class SampleResult:
+    """Samples of one galaxy's posterior without the shape prior.
+
+    Attributes
+    ----------
+    samples : ndarray (n, 6)
+        ``(v, u, g1, g2, T, flux)``.
+    weights : ndarray (n,)
+        Non-negative weights (ones for MCMC); zero for samples outside the support.
+    ess : float
+        Effective sample size: ``(sum w)^2 / sum w^2`` for importance samples; the number
+        of samples over the integrated autocorrelation time of g for MCMC.
+    nlike : int
+        Likelihood evaluations.
+    flags : int
+        ``LOW_ACCEPTANCE``, ``LOW_ESS``, ``SAMPLER_FAILED`` bits.
+    sampler : str
+        ``"emcee"`` or ``"isample"``.
+    diagnostics : dict
+        Acceptance rate and autocorrelation time (emcee), iterations and proposal (isample).
+    """
+
+    samples: np.ndarray
+    weights: np.ndarray
+    ess: float
+    nlike: int
+    flags: int
+    sampler: str
+    diagnostics: dict = field(default_factory=dict)
+
+    @property
+    def g(self) -> np.ndarray:
+        """The shape samples, (n, 2)."""
+        return self.samples[:, 2:4]
+
+    def mean(self) -> np.ndarray:
+        """Weighted mean of the samples (6,)."""
+        w = self.weights
+        return (w @ self.samples) / w.sum()
+
+    def cov(self) -> np.ndarray:
+        """Weighted covariance of the samples (6, 6)."""
+        w = self.weights / self.weights.sum()
+        d = self.samples - w @ self.samples
+        return (d * w[:, None]).T @ d
+
+
+def _valid(pars):
+    return ((pars[:, 2] ** 2 + pars[:, 3] ** 2 < 1.0) & (pars[:, 4] > 0) & (pars[:, 5] > 0)
+            & np.all(np.isfinite(pars), axis=1))
+
+
+def _widths(center, cov):
+    err = np.sqrt(np.abs(np.diag(cov))) if cov is not None else np.full(6, np.nan)
+    fallback = np.array([0.1, 0.1, 0.05, 0.05, 0.1 * abs(center[4]) + 1e-3,
+                         0.1 * abs(center[5]) + 1e-3])
+    return np.where(np.isfinite(err) & (err > 0), err, fallback)
+
+
+def start_walkers(center, cov, nwalkers, rng: np.random.Generator, logpost=None,
+                  max_rounds: int = 100):
+    """Walkers from a Gaussian around ``center`` with the LM errors, truncated to valid values.
+
+    Valid: ``T > 0``, ``flux > 0``, ``|g| < 1`` and (if ``logpost`` is given) a finite
+    log-posterior.  Invalid draws are redrawn.
+    """
+    width = _widths(center, cov)
+    p0 = np.empty((nwalkers, 6))
+    need = np.ones(nwalkers, dtype=bool)
+    for _ in range(max_rounds):
+        k = int(need.sum())
+        if k == 0:
+            break
+        draw = center + width * rng.standard_normal((k, 6))
+        ok = _valid(draw)
+        if logpost is not None and ok.any():
+            lp = np.full(k, -np.inf)
+            lp[ok] = logpost(draw[ok])
+            ok &= np.isfinite(lp)
+        idx = np.flatnonzero(need)[ok]
+        p0[idx] = draw[ok]
+        need[idx] = False
+    if need.any():
+        raise RuntimeError("could not place the walkers at valid starting points")
+    return p0
+
+
+def sample_emcee(logpost, center, cov, rng: np.random.Generator, nwalkers: int = 80,
+                 burnin: int = 400, nstep: int = 200, a: float = 2.0,
+                 min_acceptance: float = 0.2) -> SampleResult:
+    """Affine-invariant ensemble MCMC (emcee's stretch move), the paper's settings by default.
+
+    Parameters
+    ----------
+    logpost : callable
+        Vectorised log-posterior (n, 6) -> (n,); called with each half of the ensemble
+        at once (emcee's stretch move updates the two halves in turn).
+    center, cov : ndarray
+        LM best fit and covariance; the walkers start around it (:func:`start_walkers`).
+    rng : numpy.random.Generator
+        The only source of randomness: emcee's own generator is seeded from it.
+    nwalkers, burnin, nstep, a : int, int, int, float
+        80 walkers, 400 burn-in steps, then 200 steps, stretch scale 2 (the paper).
+    min_acceptance : float
+        Below this mean acceptance rate the result is flagged ``LOW_ACCEPTANCE``.
+    """
+    import emcee
+
+    p0 = start_walkers(np.asarray(center, float), cov, nwalkers, rng, logpost)
+    sampler = emcee.EnsembleSampler(nwalkers, 6, logpost, vectorize=True,
+                                    moves=emcee.moves.StretchMove(a=a))
+    seed = int(rng.integers(0, 2**32 - 1))
+    sampler.random_state = np.random.RandomState(seed).get_state()
+    state = sampler.run_mcmc(p0, burnin, progress=False) if burnin > 0 else p0
+    sampler.reset()
+    sampler.run_mcmc(state, nstep, progress=False)
+    chain = sampler.get_chain()  # (nstep, nwalkers, 6)
+    acceptance = float(np.mean(sampler.acceptance_fraction))
+    # 200 steps are shorter than emcee's 50 tau rule: the estimate is a rough guide
+    emcee_log = logging.getLogger("emcee")
+    level = emcee_log.level
+    emcee_log.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            tau_g = float(np.max(emcee.autocorr.integrated_time(chain[:, :, 2:4], quiet=True)))
+    except Exception:  # too short a chain for any estimate
+        tau_g = np.nan
+    finally:
+        emcee_log.setLevel(level)
+    samples = chain.reshape(-1, 6)
+    n = samples.shape[0]
+    ess = n / tau_g if np.isfinite(tau_g) and tau_g > 1 else float(n)
+    flags = 0
+    if acceptance < min_acceptance:
+        flags |= F.LOW_ACCEPTANCE
+    return SampleResult(samples=samples, weights=np.ones(n), ess=ess,
+                        nlike=nwalkers * (burnin + nstep) + nwalkers, flags=flags,
+                        sampler="emcee",
+                        diagnostics=dict(acceptance=acceptance, tau_g=tau_g,
+                                         nwalkers=nwalkers, burnin=burnin, nstep=nstep, a=a))
+
+
+def _regularised_cholesky(cov, center):
+    cov = np.array(cov, dtype=float)
+    if not np.all(np.isfinite(cov)):
+        cov = np.diag(_widths(center, None) ** 2)
+    cov = 0.5 * (cov + cov.T)
+    vals, vecs = np.linalg.eigh(cov)
+    floor = 1e-12 * max(vals.max(), 1e-300)
+    vals = np.clip(vals, floor, None)
+    return vecs * np.sqrt(vals), vals
+
+
+def _student_t_draws(center, chol, df, n, rng):
+    z = rng.standard_normal((n, 6))
+    w = rng.chisquare(df, n) / df
+    y = z / np.sqrt(w)[:, None]
+    x = center + y @ chol.T
+    # log density up to a constant: Mahalanobis distance of y in unit covariance
+    maha = np.einsum("ij,ij->i", y, y)
+    logq = -0.5 * (df + 6) * np.log1p(maha / df)
+    return x, logq
+
+
+def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
+                      df: float = 4.0, scale: float = 1.2, min_ess_frac: float = 0.3,
+                      max_iter: int = 2, low_ess: float = 50.0) -> SampleResult:
+    """Importance sampling from a multivariate Student-t proposal around the LM fit.
+
+    The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
+    ``scale^2 cov`` (heavier tails than the Gaussian, so the weights stay bounded).
+    If the effective sample size falls below ``min_ess_frac * n_samples``, the proposal is
+    rebuilt once from the weighted mean and covariance of the samples and a fresh set is
+    drawn (``max_iter = 2`` proposals at most).
+
+    Returns
+    -------
+    SampleResult
+        Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
+        ``LOW_ESS`` if the final effective sample size is below ``low_ess``.
+    """
+    center = np.asarray(center, dtype=float)
+    prop_center = center.copy()
+    prop_cov = np.asarray(cov, dtype=float) * scale**2
+    nlike = 0
+    history = []
+    for it in range(max_iter):
+        chol, _ = _regularised_cholesky(prop_cov, prop_center)
+        x, logq = _student_t_draws(prop_center, chol, df, n_samples, rng)
+        ok = _valid(x)
+        lp = np.full(n_samples, -np.inf)
+        if ok.any():
+            lp[ok] = logpost(x[ok])
+        nlike += int(ok.sum())
+        logw = lp - logq
+        finite = np.isfinite(logw)
+        if not finite.any():
+            history.append(0.0)
+            continue
+        w = np.zeros(n_samples)
+        w[finite] = np.exp(logw[finite] - logw[finite].max())
+        ess = float(w.sum() ** 2 / np.sum(w * w))
+        history.append(ess)
+        if ess >= min_ess_frac * n_samples or it == max_iter - 1:
+            break
+        wn = w / w.sum()
+        prop_center = wn @ x
+        d = x - prop_center
+        prop_cov = (d * wn[:, None]).T @ d * scale**2
+    else:  # every proposal gave zero weight
+        return SampleResult(samples=np.full((1, 6), np.nan), weights=np.zeros(1), ess=0.0,
+                            nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
+                            sampler="isample", diagnostics=dict(ess_history=history))
+    flags = F.LOW_ESS if ess < low_ess else 0
+    return SampleResult(samples=x, weights=w, ess=ess, nlike=nlike, flags=flags,
+                        sampler="isample",
+                        diagnostics=dict(ess_history=history, iterations=len(history),
+                                         df=df, scale=scale))
