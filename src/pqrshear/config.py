@@ -92,14 +92,14 @@ def _float(key, v, minimum=None, positive=False, allow_inf=False):
         return math.inf
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         _fail(key, "must be a number" + (" or 'inf'" if allow_inf else ""), v)
-    v = float(v)
-    if math.isnan(v) or (math.isinf(v) and not (allow_inf and v > 0)):
+    x = float(v)
+    if math.isnan(x) or (math.isinf(x) and not (allow_inf and x > 0)):
         _fail(key, "must be finite" + (" or +inf" if allow_inf else ""), v)
-    if positive and not v > 0:
+    if positive and not x > 0:
         _fail(key, "must be > 0", v)
-    if minimum is not None and v < minimum:
+    if minimum is not None and x < minimum:
         _fail(key, f"must be >= {minimum}", v)
-    return v
+    return x
 
 
 def _choice(key, v, choices):
@@ -329,7 +329,7 @@ class Config:
 
     def to_yaml(self) -> str:
         """The resolved configuration as YAML (round-trips through :func:`config_from_dict`)."""
-        return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=None)
+        return yaml.safe_dump(self.to_dict(), sort_keys=False, default_flow_style=False)
 
     def hash(self, science: bool = True) -> str:
         """A stable 16-hex-digit hash of the configuration.

@@ -99,9 +99,9 @@ def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
     """Expectation-maximisation fit of the mixture ``gm`` (ngauss, 6) to pixel values.
 
     ``image_vals`` must be non-negative (flux per pixel at sky positions ``vv, uu``).
-    Updates ``gm`` in place; ``out_info`` receives (iterations, the last largest fractional
-    change of a component's flux or T, converged flag).  The fit reproduces the pixelised moments, so a PSF fitted
-    this way absorbs the pixel response.
+    Updates ``gm`` in place; ``out_info`` receives (iterations, the last largest
+    fractional change of a component's flux or T, converged flag).  The fit reproduces
+    the pixelised moments, so a PSF fitted this way absorbs the pixel response.
     """
     ngauss = gm.shape[0]
     npix = image_vals.size
@@ -240,7 +240,7 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
     it = 0
     A = np.empty((6, 6))
     x_try = np.empty(6)
-    for it in range(1, maxiter + 1):
+    for it in range(1, maxiter + 1):  # noqa: B007 (reported after the loop)
         improved = False
         while lam < 1e12:
             for a in range(6):

@@ -96,7 +96,7 @@ def add_gaussians(gm, pix, row_start, jac, model):
 
     The caller guarantees positive determinants.
     """
-    row0, col0 = jac[0], jac[1]
+    row0 = jac[0]
     dvdcol, dudcol = jac[3], jac[5]
     jdet = jac[2] * jac[5] - jac[3] * jac[4]
     area = abs(jdet)

@@ -1,0 +1,81 @@
+"""Atomic file writes: a temporary file in the same folder, fsync, then ``os.replace``.
+
+A reader (or a campaign resumed after ``kill -9``) sees either the old file or the complete
+new one, never a partial file.  Temporary files are named ``.NAME.tmp-PID-N`` and
+:func:`remove_stale_temporaries` clears those a killed writer left behind.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_write_json",
+           "remove_stale_temporaries", "TMP_MARK"]
+
+TMP_MARK = ".tmp-"
+_counter = itertools.count()
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (same-folder temporary file, fsync, replace).
+
+    Parameters
+    ----------
+    path : path-like
+        Destination; its folder must exist.
+    data : bytes
+    """
+    path = os.fspath(path)
+    folder, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{name}{TMP_MARK}{os.getpid()}-{next(_counter)}")
+    try:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    try:  # make the rename itself durable; not possible on every platform
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def atomic_write_text(path, text: str) -> None:
+    """:func:`atomic_write_bytes` for UTF-8 text."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON, atomically (NaN and inf are refused)."""
+    atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+
+
+def remove_stale_temporaries(folder) -> int:
+    """Delete temporary files left in ``folder`` by killed writers; return how many."""
+    n = 0
+    try:
+        names = os.listdir(folder)
+    except FileNotFoundError:
+        return 0
+    for name in names:
+        if name.startswith(".") and TMP_MARK in name:
+            try:
+                os.unlink(os.path.join(folder, name))
+                n += 1
+            except OSError:
+                pass
+    return n

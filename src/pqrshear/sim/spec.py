@@ -1,0 +1,239 @@
+"""The galaxy population and observing set-up of a ring-test simulation (Sheldon 2014, sec. 3).
+
+:class:`SimSpec` is a frozen, validated description of one simulation run: the galaxy model
+and rendering backend, the distributions of size, flux, centre and intrinsic shape, the PSF,
+the constant shear, the matched S/N that sets the noise, and the stamp geometry.
+
+Units.  Sizes (``T_mean``, ``psf_T``) are in sky units squared and ``cen_sigma`` in sky
+units; with the default pixel scale of 1 these are pixels, as in the paper.
+
+Stamp size.  Every stamp of a run (both pair members and the PSF) has the same, square,
+odd size, fixed by the *mean* galaxy: ``n = 2 ceil(stamp_nsigma sigma) + 1`` pixels with
+``sigma = sqrt((T_mean + psf_T) / 2) / scale`` the per-axis r.m.s. size of the mean round
+galaxy after the PSF.  The defaults give ``sigma = 2`` px and ``n = 21`` (the paper's
+"about 2 x 5 sigma").  A fixed size keeps all stamps of a run alike (array batching, the same
+weight map); galaxies in the far tail of the size distribution are cut at a smaller
+multiple of their own sigma, which loses a little information but biases nothing, because
+the fitter models exactly the pixels it is given.  An odd size puts the stamp centre, the
+sky origin of the Jacobian at ``((n-1)/2, (n-1)/2)``, on a pixel centre; an explicit even
+``stamp_size`` is allowed and then the centre is a pixel corner (``Jacobian.centred`` and
+GalSim's ``true_center`` agree either way).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib.util
+import math
+import numbers
+from dataclasses import dataclass
+
+from ..errors import ConfigError, ShapeRangeError
+from ..gmix.models import MODELS
+from ..jacobian import Jacobian
+
+__all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
+
+#: rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles
+BACKENDS = ("mixture", "galsim")
+
+
+def lognormal_params(mean: float, sd: float) -> tuple[float, float]:
+    """``(mu, sigma)`` of ``ln x`` for a log-normal with linear ``mean`` and ``sd``.
+
+    ``mu = ln(mean) - ln(1 + sd^2/mean^2) / 2`` and ``sigma^2 = ln(1 + sd^2/mean^2)``
+    (FACTS.md), so that ``E[x] = mean`` and ``sd(x) = sd``.
+
+    Parameters
+    ----------
+    mean : float
+        Linear mean, > 0.
+    sd : float
+        Linear standard deviation, >= 0 (0 gives the constant ``mean``).
+    """
+    var_log = math.log1p((sd / mean) ** 2)
+    return math.log(mean) - 0.5 * var_log, math.sqrt(var_log)
+
+
+def _number(value, key, *, positive=False, nonneg=False, allow_inf=False):
+    if isinstance(value, bool):
+        raise ConfigError(f"{key} must be a number, got {value!r}", value, key=key)
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{key} must be a number, got {value!r}", value, key=key) from None
+    if math.isnan(x) or (math.isinf(x) and not (allow_inf and x > 0)):
+        raise ConfigError(f"{key} must be finite, got {x}", x, key=key)
+    if positive and not x > 0:
+        raise ConfigError(f"{key} must be > 0, got {x}", x, key=key)
+    if nonneg and not x >= 0:
+        raise ConfigError(f"{key} must be >= 0, got {x}", x, key=key)
+    return x
+
+
+def _integer(value, key, minimum):
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise ConfigError(f"{key} must be an integer, got {value!r}", value, key=key)
+    value = int(value)
+    if value < minimum:
+        raise ConfigError(f"{key} must be >= {minimum}, got {value}", value, key=key)
+    return value
+
+
+@dataclass(frozen=True)
+class SimSpec:
+    """One ring-test simulation run: galaxy population, PSF, shear, noise and stamps.
+
+    Parameters
+    ----------
+    model : {"exp", "dev", "gauss"}
+        Galaxy profile: Sersic n = 1, n = 4 or a Gaussian.
+    backend : {"mixture", "galsim"}
+        ``"mixture"`` renders the Gaussian-mixture model (as in the paper) integrated over
+        ``nsub x nsub`` sub-pixels; ``"galsim"`` draws GalSim's true profiles with exact
+        pixel convolution (needs the ``galsim`` package).
+    T_mean : float
+        Mean of the log-normal size distribution; ``T = <v^2> + <u^2>`` is the trace of
+        the *intrinsic* (pre-shear) covariance of the mixture model (see
+        :mod:`pqrshear.sim.backends` for the matching GalSim size).
+    T_scatter : float
+        Fractional scatter of ``T``: its standard deviation is ``T_scatter * T_mean``.
+    flux_mean, flux_sd : float
+        Linear mean and standard deviation of the log-normal total flux.
+    cen_sigma : float
+        Standard deviation of the Gaussian centre offset in each of ``v`` and ``u``
+        (sky units), relative to the stamp centre.
+    shape_sigma : float
+        ``sigma`` of the BA14 prior ``P0(g)`` the intrinsic shapes are drawn from.
+    psf_T : float
+        ``T`` of the round Gaussian PSF (4: ``sigma = sqrt(2)`` pixels).
+    shear : (float, float)
+        Constant reduced shear applied to both pair members, ``|shear| < 1``.
+    s2n : float
+        Matched S/N of the mean, round galaxy, which sets one noise level for the whole run;
+        ``inf`` for no noise.
+    noise_cancel : bool
+        Give pair member 2 the 90-degree rotation of member 1's noise field
+        (see :func:`pqrshear.sim.simulate_pair`).
+    nsub : int
+        Sub-pixels per side for the mixture backend (16 in the paper).
+    scale : float
+        Pixel scale (sky units per pixel).
+    stamp_size : int or None
+        Side of the square stamps in pixels; None for the rule in the module docstring.
+    stamp_nsigma : float
+        Half-width of the stamp in units of the mean galaxy's post-PSF sigma (rule only).
+
+    Raises
+    ------
+    ConfigError
+        Unknown model or backend, ``backend="galsim"`` without GalSim, a non-numeric,
+        non-finite or out-of-range number (``T_mean <= 0``, ``s2n <= 0``, ``nsub < 1``,
+        ...) or a non-boolean ``noise_cancel``; ``.key`` names the field.
+    ShapeRangeError
+        ``|shear| >= 1`` or a non-finite shear.
+    """
+
+    model: str = "exp"
+    backend: str = "mixture"
+    T_mean: float = 4.0
+    T_scatter: float = 0.3
+    flux_mean: float = 100.0
+    flux_sd: float = 30.0
+    cen_sigma: float = 0.1
+    shape_sigma: float = 0.3
+    psf_T: float = 4.0
+    shear: tuple[float, float] = (0.08, 0.0)
+    s2n: float = 100.0
+    noise_cancel: bool = False
+    nsub: int = 16
+    scale: float = 1.0
+    stamp_size: int | None = None
+    stamp_nsigma: float = 5.0
+
+    def __post_init__(self):
+        put = object.__setattr__
+        if not isinstance(self.model, str) or self.model not in MODELS:
+            raise ConfigError(f"unknown model {self.model!r}; choose one of {sorted(MODELS)}",
+                              self.model, key="model")
+        if not isinstance(self.backend, str) or self.backend not in BACKENDS:
+            raise ConfigError(f"unknown backend {self.backend!r}; choose one of {BACKENDS}",
+                              self.backend, key="backend")
+        if self.backend == "galsim" and importlib.util.find_spec("galsim") is None:
+            raise ConfigError("backend='galsim' needs the galsim package (pip install galsim)",
+                              self.backend, key="backend")
+        put(self, "T_mean", _number(self.T_mean, "T_mean", positive=True))
+        put(self, "T_scatter", _number(self.T_scatter, "T_scatter", nonneg=True))
+        put(self, "flux_mean", _number(self.flux_mean, "flux_mean", positive=True))
+        put(self, "flux_sd", _number(self.flux_sd, "flux_sd", nonneg=True))
+        put(self, "cen_sigma", _number(self.cen_sigma, "cen_sigma", nonneg=True))
+        put(self, "shape_sigma", _number(self.shape_sigma, "shape_sigma", positive=True))
+        put(self, "psf_T", _number(self.psf_T, "psf_T", positive=True))
+        put(self, "s2n", _number(self.s2n, "s2n", positive=True, allow_inf=True))
+        put(self, "scale", _number(self.scale, "scale", positive=True))
+        put(self, "stamp_nsigma", _number(self.stamp_nsigma, "stamp_nsigma", positive=True))
+        put(self, "nsub", _integer(self.nsub, "nsub", 1))
+        if self.stamp_size is not None:
+            put(self, "stamp_size", _integer(self.stamp_size, "stamp_size", 3))
+        if not isinstance(self.noise_cancel, bool):
+            raise ConfigError(f"noise_cancel must be True or False, got {self.noise_cancel!r}",
+                              self.noise_cancel, key="noise_cancel")
+        try:
+            s1, s2 = self.shear
+            s1, s2 = float(s1), float(s2)
+        except (TypeError, ValueError):
+            raise ConfigError(f"shear must be a pair (g1, g2), got {self.shear!r}",
+                              self.shear, key="shear") from None
+        if not (math.isfinite(s1) and math.isfinite(s2)) or math.hypot(s1, s2) >= 1.0:
+            raise ShapeRangeError(f"shear must be finite with |shear| < 1, got ({s1}, {s2})",
+                                  (s1, s2))
+        put(self, "shear", (s1, s2))
+
+    # derived geometry --------------------------------------------------------
+    @property
+    def mean_sigma_pixels(self) -> float:
+        """Per-axis r.m.s. size, in pixels, of the mean round galaxy after the PSF."""
+        return math.sqrt(0.5 * (self.T_mean + self.psf_T)) / self.scale
+
+    @property
+    def size(self) -> int:
+        """Side of every stamp of the run, in pixels (see the module docstring)."""
+        if self.stamp_size is not None:
+            return self.stamp_size
+        return 2 * math.ceil(self.stamp_nsigma * self.mean_sigma_pixels) + 1
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(nrow, ncol)`` of every stamp."""
+        return (self.size, self.size)
+
+    @property
+    def jacobian(self) -> Jacobian:
+        """The stamps' Jacobian: square pixels of side ``scale``, origin at the centre."""
+        return Jacobian.centred(self.shape, self.scale)
+
+    @property
+    def noisy(self) -> bool:
+        """Whether noise is added (``s2n`` finite)."""
+        return math.isfinite(self.s2n)
+
+    # convenience -------------------------------------------------------------
+    def replace(self, **changes) -> SimSpec:
+        """A validated copy with some fields changed (:func:`dataclasses.replace`)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict:
+        """Plain-``dict`` form (the shear as a list), for configuration files."""
+        out = dataclasses.asdict(self)
+        out["shear"] = list(self.shear)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SimSpec:
+        """Build from a mapping; an unknown key raises :class:`ConfigError` naming it."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in names:
+                raise ConfigError(f"unknown simulation setting {key!r}; known: {sorted(names)}",
+                                  data[key], key=key)
+        return cls(**data)

@@ -1,0 +1,215 @@
+import numpy as np
+import pytest
+
+from pqrshear import GMix, Jacobian, Observation
+from pqrshear import flags as F
+from pqrshear.errors import ObservationError
+from pqrshear.fitting import (LogPosterior, fit_galaxy, fit_lm, fit_psf, sample_emcee,
+                              sample_importance)
+from pqrshear.gmix import Likelihood
+from pqrshear.priors import CenterPrior, FlatPrior, GaussianPrior, JointPrior, LogNormalPrior
+
+NSUB = 16
+
+
+def _stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None):
+    psf = GMix.gaussian(psf_T)
+    pjac = Jacobian.centred((25, 25)).with_origin(12.0, 12.0)
+    pjac = Jacobian(12.0, 12.0, jac.dvdrow, jac.dvdcol, jac.dudrow, jac.dudcol)
+    psf_im = psf.render((25, 25), pjac, nsub=NSUB)
+    psf_obs = Observation(psf_im / psf_im.sum(), jacobian=pjac)
+    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=NSUB)
+    if rng is not None:
+        im = im + rng.normal(0, noise, shape)
+    return Observation(im, np.full(shape, 1 / noise**2), jac, psf=psf_obs)
+
+
+def test_psf_fit_recovers_T(skew_jacobian):
+    pjac = skew_jacobian.with_origin(12.0, 12.0)
+    im = GMix.gaussian(4.0, g1=0.05).render((25, 25), pjac, nsub=NSUB)
+    res = fit_psf(Observation(im, jacobian=pjac))
+    assert res.flags == 0
+    # EM reproduces the pixelised moments: T + the pixel's (1/12 per axis, in sky units)
+    pixel_T = (pjac.dvdrow**2 + pjac.dvdcol**2 + pjac.dudrow**2 + pjac.dudcol**2) / 12
+    assert res.T == pytest.approx(4.0 + pixel_T, rel=2e-3)
+    assert res.resid < 1e-3
+
+
+def test_psf_fit_multi_gaussian():
+    psf = GMix([[0.7, 0, 0, 1.5, 0, 1.5], [0.3, 0, 0, 6, 0.3, 6]])
+    obs = Observation(psf.render((31, 31), nsub=NSUB))
+    one, two = fit_psf(obs, 1), fit_psf(obs, 2, tol=1e-6)
+    assert two.flags == 0 and two.resid < 1e-3 < one.resid
+    assert fit_psf(Observation(np.zeros((5, 5)) - 1.0)).flags & F.PSF_FIT_FAILED
+
+
+# tolerances: at noise 1e-3 the statistical errors are ~1e-5; what remains is the
+# paper's approximation of the pixel by the fitted PSF (measured below 2e-3 in T and
+# 3e-4 in g for these sizes)
+@pytest.mark.parametrize("model", ["gauss", "exp", "dev"])
+def test_lm_recovers_truth_high_s2n(model, skew_jacobian, rng):
+    truth = np.array([0.3, -0.2, 0.2, -0.1, 6.0, 100.0])
+    jac = skew_jacobian.with_origin(16.0, 16.2)
+    obs = _stamp(model, truth, jac, rng=rng)
+    psf = fit_psf(obs.psf).gmix
+    res = fit_lm(obs, psf, model)
+    assert res.flags == 0, F.flags_to_string(res.flags)
+    np.testing.assert_allclose(res.pars[:2], truth[:2], atol=2e-3)
+    np.testing.assert_allclose(res.pars[2:4], truth[2:4], atol=1e-3)
+    assert res.pars[4] == pytest.approx(truth[4], rel=1e-2)
+    assert res.pars[5] == pytest.approx(truth[5], rel=3e-3)
+    assert res.chi2 / res.dof < 2.0
+    # the reference scipy MINPACK path lands on the same optimum
+    ref = fit_lm(obs, psf, model, method="scipy")
+    np.testing.assert_allclose(ref.pars, res.pars, rtol=1e-5, atol=1e-6)
+
+
+def test_lm_with_priors_and_perturbed_tries(rng):
+    truth = np.array([0.05, 0.02, 0.1, 0.3, 4.0, 80.0])
+    obs = _stamp("exp", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.5, rng=rng)
+    psf = fit_psf(obs.psf).gmix
+    prior = JointPrior.paper()
+    res = fit_lm(obs, psf, "exp", prior)
+    assert res.flags == 0
+    assert np.all(np.isfinite(res.cov)) and np.all(res.pars_err > 0)
+    # an invalid starting point (|g| > 1) fails and is retried from perturbed guesses
+    bad = fit_lm(obs, psf, "exp", prior, guess=[0, 0, 1.2, 0.0, 4, 80], rng=rng)
+    assert bad.ntry >= 2 and bad.flags == 0
+    np.testing.assert_allclose(bad.pars, res.pars, rtol=1e-4, atol=1e-4)
+
+
+def test_prior_residual_forms():
+    ln = LogNormalPrior(4.0, 1.2)
+    x = np.array([0.7, 2.0, 4.0, 9.0])
+    np.testing.assert_allclose(-0.5 * ln.residual(x) ** 2,
+                               ln.log_density(x) - ln.log_density(ln.mode), rtol=1e-10)
+    h = 1e-6
+    np.testing.assert_allclose(ln.dresidual(x), (ln.residual(x + h) - ln.residual(x - h))
+                               / (2 * h), rtol=1e-5)
+    g = GaussianPrior(1.0, 0.5)
+    np.testing.assert_allclose(g.residual(2.0), 2.0)
+    f = FlatPrior(0, 1)
+    assert f.residual(0.5) == 0 and f.residual(2.0) > 0
+    samples = ln.sample(200_000, np.random.default_rng(1))
+    assert samples.mean() == pytest.approx(4.0, rel=0.01)
+    assert samples.std() == pytest.approx(1.2, rel=0.02)
+    jp = JointPrior(center=CenterPrior(0.1), T=ln)
+    assert jp.log_density(np.array([0, 0, 0, 0, -1.0, 1])) == -np.inf
+
+
+# ---- samplers against a known Gaussian target ------------------------------------------
+
+MEAN = np.array([0.1, -0.1, 0.2, -0.05, 4.0, 100.0])
+SIG = np.array([0.05, 0.05, 0.1, 0.1, 0.4, 5.0])
+CORR = np.eye(6)
+CORR[2, 3] = CORR[3, 2] = 0.4
+CORR[4, 5] = CORR[5, 4] = -0.5
+COV = CORR * np.outer(SIG, SIG)
+
+
+def _gauss_logpost(mean, cov):
+    icov = np.linalg.inv(cov)
+
+    def logpost(x):
+        d = np.atleast_2d(x) - mean
+        return -0.5 * np.einsum("ij,jk,ik->i", d, icov, d)
+
+    return logpost
+
+
+def _agrees(res, mean, cov, nsig=5.0):
+    """Mean within nsig MC errors (sigma/sqrt(ESS)), variances within nsig sqrt(2/ESS)."""
+    m = res.mean()
+    c = res.cov()
+    ess = res.ess
+    sig = np.sqrt(np.diag(cov))
+    ok_mean = np.all(np.abs(m - mean) < nsig * sig / np.sqrt(ess))
+    ok_var = np.all(np.abs(np.diag(c) / np.diag(cov) - 1) < nsig * np.sqrt(2 / ess))
+    return bool(ok_mean and ok_var)
+
+
+@pytest.mark.parametrize("sampler", ["emcee", "isample"])
+def test_samplers_reproduce_known_gaussian(sampler):
+    rng = np.random.default_rng(7)
+    logpost = _gauss_logpost(MEAN, COV)
+    # start from a deliberately imperfect "LM" point and covariance
+    start = MEAN + 0.5 * SIG
+    if sampler == "emcee":
+        res = sample_emcee(logpost, start, COV * 0.5, rng)
+        assert 0.2 < res.diagnostics["acceptance"] < 0.8
+    else:
+        res = sample_importance(logpost, start, COV * 1.5, rng, n_samples=4000)
+    assert res.flags == 0
+    assert _agrees(res, MEAN, COV)
+    # negative control: the same samples do not pass for a target shifted by 0.5 sigma
+    shifted = MEAN + 0.5 * SIG
+    assert not _agrees(res, shifted, COV)
+    assert not _agrees(res, MEAN, COV * 1.5)
+
+
+def test_importance_iterates_on_poor_proposal():
+    rng = np.random.default_rng(3)
+    logpost = _gauss_logpost(MEAN, COV)
+    res = sample_importance(logpost, MEAN + 3 * SIG, COV * 0.2, rng, n_samples=2000)
+    hist = res.diagnostics["ess_history"]
+    assert len(hist) == 2 and hist[1] > hist[0]
+    assert _agrees(res, MEAN, COV)
+
+
+def test_samplers_on_galaxy_match_lm_covariance(rng):
+    """High-S/N single Gaussian: the posterior is close to the LM Gaussian."""
+    truth = np.array([0.1, -0.05, 0.1, 0.05, 6.0, 200.0])
+    obs = _stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
+                 rng=rng)
+    psf = fit_psf(obs.psf).gmix
+    lm = fit_lm(obs, psf, "gauss")
+    logpost = LogPosterior(Likelihood("gauss", obs, psf))
+    for res in (sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1),
+                                  n_samples=4000),
+                sample_emcee(logpost, lm.pars, lm.cov, np.random.default_rng(2),
+                             burnin=200, nstep=200)):
+        assert res.flags == 0
+        assert _agrees(res, lm.pars, lm.cov, nsig=6.0), res.sampler
+    assert logpost.ncalls > 0
+
+
+@pytest.mark.parametrize("sampler", ["isample", "emcee"])
+def test_fit_galaxy_seeded(sampler, rng):
+    obs = _stamp("exp", np.array([0, 0, 0.1, 0.0, 4, 100]), Jacobian.centred((21, 21)),
+                 shape=(21, 21), noise=0.3, rng=rng)
+    kw = dict(sampler_kw=dict(burnin=20, nstep=20)) if sampler == "emcee" else {}
+    prior = JointPrior.paper()
+    a = fit_galaxy(obs, "exp", prior, sampler, np.random.default_rng(5), **kw)
+    b = fit_galaxy(obs, "exp", prior, sampler, np.random.default_rng(5), **kw)
+    c = fit_galaxy(obs, "exp", prior, sampler, np.random.default_rng(6), **kw)
+    assert a.flags == 0 and a.usable
+    np.testing.assert_array_equal(a.samples.samples, b.samples.samples)
+    np.testing.assert_array_equal(a.samples.weights, b.samples.weights)
+    assert not np.array_equal(a.samples.samples, c.samples.samples)
+    assert a.nlike > a.lm.nfev
+
+
+def test_fit_galaxy_bad_inputs_become_flags(rng):
+    shape = (21, 21)
+    im = rng.normal(0, 1, shape)
+    # no PSF
+    res = fit_galaxy(Observation(im), "exp", sampler="isample", rng=rng)
+    assert res.flags & F.NO_PSF and not res.usable
+    # a PSF image with no flux
+    psf_obs = Observation(np.zeros(shape), np.ones(shape))
+    res = fit_galaxy(Observation(im, psf=psf_obs), "exp", sampler="isample", rng=rng)
+    assert res.flags & F.PSF_FIT_FAILED and not res.usable
+    # galaxy off the stamp: pure noise in the stamp
+    obs = _stamp("exp", np.array([40.0, 40.0, 0, 0, 4, 100]), Jacobian.centred(shape),
+                 shape=shape, noise=1.0, rng=rng)
+    res = fit_galaxy(obs, "exp", JointPrior.paper(), "isample", rng)
+    assert res.flags != 0 or res.s2n < 5  # flagged, or measured as noise
+    # NaN pixels and zero weights are refused when the observation is built
+    bad = np.ones(shape)
+    bad[3, 3] = np.nan
+    with pytest.raises(ObservationError, match="non-finite"):
+        Observation(bad)
+    with pytest.raises(ObservationError, match="zero everywhere"):
+        Observation(np.ones(shape), np.zeros(shape))
+    with pytest.raises(ValueError, match="sampler"):
+        fit_galaxy(obs, "exp", sampler="metropolis", rng=rng)
