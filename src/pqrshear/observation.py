@@ -29,12 +29,17 @@ class PixelData:
         pixels of rows ``r0..r1`` are ``row_start[r0]:row_start[r1 + 1]``.
     rows, cols : ndarray of int64
         Image indices of the kept pixels.
+    geometry : ndarray, shape (8,)
+        The Jacobian's ``row0, col0, dvdrow, dvdcol, dudrow, dudcol`` followed by the
+        image's ``ncol, nrow``: what the pixel kernels need to find a pixel from its row
+        and column.
     """
 
     array: np.ndarray
     row_start: np.ndarray
     rows: np.ndarray
     cols: np.ndarray
+    geometry: np.ndarray
 
     @property
     def v(self) -> np.ndarray:
@@ -206,8 +211,10 @@ class Observation:
         array[3] = np.sqrt(self._weight[keep])
         array.setflags(write=False)
         row_start.setflags(write=False)
+        geometry = np.concatenate([self._jacobian.asarray(), [ncol, nrow]])
+        geometry.setflags(write=False)
         return PixelData(array, row_start, rows[keep].astype(np.int64),
-                         cols[keep].astype(np.int64))
+                         cols[keep].astype(np.int64), geometry)
 
     def with_image(self, image) -> Observation:
         """A copy with a new image (same weight, Jacobian and PSF)."""

@@ -13,7 +13,8 @@ With the per-object terms ``qp = Q/P`` and ``curv = QQ^T/P^2 - R/P`` (after any 
 bias correction) each task sums them over the kept objects of each *block* of its pairs
 (:class:`BlockSums`: ``blocks_per_task`` blocks, about 6 E floats each), separately at
 every expansion point.  A ring pair is kept at a point when neither member is flagged by
-the fit and both have usable terms there (``P > 0``, finite), so dropping stays pairwise.
+the fit and both have usable terms there (``P > 0``, finite), so dropping stays pairwise; on the stencil a pair is kept
+only when usable at all nine points, so the nine sums describe one ensemble.
 Everything downstream needs only these sums:
 
 * ``expand="zero"`` / ``"truth"``: the BA14 estimate ``s0 + C sum qp`` at point 0 / 5.
@@ -152,13 +153,16 @@ class BlockSums:
         out_curv = np.zeros((nb, e, 2, 2))
         n_used = np.zeros((nb, e), dtype=np.int64)
         n_unusable = np.zeros((nb, e), dtype=np.int64)
+        # the stencil points share one kept set, so that the interpolant sees one ensemble
+        on_stencil = np.all(usable[:, 1:], axis=1) if e > 1 else usable[:, 0]
         for k in range(e):
-            keep = keep_mask(ok_fit & usable[:, k], pair)
+            ok = usable[:, k] if k == ZERO_INDEX else on_stencil
+            keep = keep_mask(ok_fit & ok, pair)
             kb = block[keep]
             np.add.at(out_qp[:, k], kb, qp[keep, k])
             np.add.at(out_curv[:, k], kb, curv[keep, k])
             n_used[:, k] = np.bincount(kb, minlength=nb)
-            n_unusable[:, k] = np.bincount(block[ok_fit & ~usable[:, k]], minlength=nb)
+            n_unusable[:, k] = np.bincount(block[ok_fit & ~ok], minlength=nb)
         return cls(
             points, out_qp, out_curv, n_used, n_unusable,
             np.bincount(block, minlength=nb), np.bincount(block[~ok_fit], minlength=nb),

@@ -290,7 +290,7 @@ class IterationResult:
 def iterate_shear(
     pqr_at: Callable,
     start=(0.0, 0.0),
-    tol: float = 1e-8,
+    tol: float = 1e-6,
     max_iter: int = 10,
     pair_ids=None,
 ) -> IterationResult:
@@ -305,7 +305,10 @@ def iterate_shear(
     start : (float, float)
         First expansion shear.
     tol : float
-        Stop when the estimate moves by less than ``tol`` (Euclidean) in one step.
+        Stop when the estimate moves by less than ``tol`` (Euclidean) in one step.  The
+        convergence is quadratic (each error is about a quarter of the previous one
+        squared, noiseless ring at 0.08: steps 8.1e-2, 9.6e-4, 2.2e-7), so the returned
+        estimate, computed at the last expansion point, is good to about ``tol^2``.
     max_iter : int
         Maximum number of calls of ``pqr_at``.
     pair_ids : array_like, optional

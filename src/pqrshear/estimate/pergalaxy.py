@@ -15,18 +15,23 @@ sums (:mod:`.ensemble`) always use ``qp`` and ``curv`` from :class:`GalaxyPQR`, 
 pick up the correction.  Blocks must be longer than the sample autocorrelation length
 (order MCMC samples by step within each walker, or use independent samples).
 
-Measured bias (``benchmarks/bench_sample_bias.py``; shape-only toy: ring pairs from the
-BA prior, shear (0.08, 0), each galaxy's likelihood a Gaussian of width 0.3 in g around
-its noisy observed shape, expansion about the true shear), m per number of samples::
+Measured bias (``PYTHONPATH=src python benchmarks/bench_sample_bias.py --pairs 30000``,
+70 s on 2 cores; shape-only toy: 30,000 ring pairs from the BA prior, shear (0.08, 0),
+each galaxy observed with additive Gaussian noise of width 0.3 in g and its likelihood
+the Gaussian of width 0.3 around the observed shape; expansion about the true shear).
+Bias of m against the number of samples, on common data (see the benchmark), with
+jackknife errors over ring pairs::
 
-    n_samples   m (plain)              m (jackknife, 10 groups)
-       50       (-2.47 +- 0.02)e-2     (-1.4 +- 2.0)e-4
-      200       (-6.21 +- 0.06)e-3     (-0.1 +- 0.6)e-4
-     1000       (-1.24 +- 0.03)e-3     ( 0.1 +- 0.3)e-4
+    n_samples   plain                  jackknife (10 groups)    n * plain
+       50       (-1.69 +- 0.08)e-2     (-2.5 +- 0.6)e-3         -0.85
+      200       (-5.09 +- 0.39)e-3     (-6.7 +- 3.1)e-4         -1.02
+     1000       (-1.15 +- 0.13)e-3     (-0.4 +- 1.0)e-4         -1.15
 
-The plain bias scales as 1/n (about -1.24 / n); the jackknife leaves nothing measurable
-(at least 30 times smaller).  The errors are jackknife errors over ring pairs (from the
-fixed sample and noise draws the bias is the mean over many galaxies; see the benchmark).
+The plain bias approaches -1.2 / n; the jackknife removes 85-90 % of it at 50 and 200
+samples and leaves nothing measurable at 1000.  Delete-one (50 groups at 50 samples)
+does no better: -2.7e-3.  At 50 samples the correction makes 0.07 % of the galaxies
+unusable (all of a galaxy's few samples with ``|g| < 1`` fall in one block, so leaving
+it out gives ``P = 0``), against 0.01 % without it; none at 1000 samples.
 """
 
 from __future__ import annotations

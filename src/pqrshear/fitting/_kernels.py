@@ -7,8 +7,8 @@ import math
 import numpy as np
 
 from .._numba import njit
-from ..gmix._fastexp import CHI2_MAX, gauss_kernel
-from ..gmix._kernels import TWO_PI, convolve_fill, fill_from_pars, loglike_pars
+from ..gmix._fastexp import gauss_kernel
+from ..gmix._kernels import TWO_PI, convolve_fill, fill_from_pars, loglike_pars, row_band
 from ..priors._nonshape_kernels import logprior_one, n_residuals, prior_residuals
 
 
@@ -36,11 +36,8 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
     de2dg1 = de1dg2
     de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
 
-    row0 = jac[0]
-    dvdcol, dudcol = jac[3], jac[5]
     jdet = jac[2] * jac[5] - jac[3] * jac[4]
     area = abs(jdet)
-    nrow = row_start.size - 1
     npsf = psf.shape[0]
     psum = 0.0
     for j in range(npsf):
@@ -58,39 +55,32 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
         dcc = irr * idet
         norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
         v0, u0 = gm_conv[k, 1], gm_conv[k, 2]
-        var_row = (dudcol * dudcol * irr - 2.0 * dudcol * dvdcol * irc
-                   + dvdcol * dvdcol * icc) / (jdet * jdet)
-        half = math.sqrt(CHI2_MAX * var_row)
-        rowc = row0 + (dudcol * v0 - dvdcol * u0) / jdet
-        r_lo = max(int(math.ceil(rowc - half)), 0)
-        r_hi = min(int(math.floor(rowc + half)), nrow - 1)
-        if r_hi < r_lo:
-            continue
-        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+        r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
         cT_vv = 0.5 * f * (1.0 - e1)
         cT_vu = 0.5 * f * e2
         cT_uu = 0.5 * f * (1.0 + e1)
         ce = 0.5 * T * f
-        for n in range(i0, i1):
-            dv = pix[0, n] - v0
-            du = pix[1, n] - u0
-            chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
-            g_unit = norm1 * gauss_kernel(chi2)
-            gval = g_unit * flux
-            a = drr * dv - drc * du
-            b = dcc * du - drc * dv
-            mvv = a * a - drr
-            muu = b * b - dcc
-            mvu = a * b + drc
-            model[n] += gval
-            dmodel[0, n] += gval * a
-            dmodel[1, n] += gval * b
-            dgde1 = 0.5 * gval * ce * (muu - mvv)
-            dgde2 = gval * ce * mvu
-            dmodel[2, n] += dgde1 * de1dg1 + dgde2 * de2dg1
-            dmodel[3, n] += dgde1 * de1dg2 + dgde2 * de2dg2
-            dmodel[4, n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
-            dmodel[5, n] += g_unit
+        if r_hi >= r_lo:
+            for n in range(row_start[r_lo], row_start[r_hi + 1]):
+                dv = pix[0, n] - v0
+                du = pix[1, n] - u0
+                chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+                g_unit = norm1 * gauss_kernel(chi2)
+                gval = g_unit * flux
+                a = drr * dv - drc * du
+                b = dcc * du - drc * dv
+                mvv = a * a - drr
+                muu = b * b - dcc
+                mvu = a * b + drc
+                model[n] += gval
+                dmodel[0, n] += gval * a
+                dmodel[1, n] += gval * b
+                dgde1 = 0.5 * gval * ce * (muu - mvv)
+                dgde2 = gval * ce * mvu
+                dmodel[2, n] += dgde1 * de1dg1 + dgde2 * de2dg1
+                dmodel[3, n] += dgde1 * de1dg2 + dgde2 * de2dg2
+                dmodel[4, n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
+                dmodel[5, n] += g_unit
     return True
 
 

@@ -2,9 +2,11 @@
 
 ``exp(x) = 2^n exp(r)``: ``n`` is the nearest integer to ``x log2(e)`` found by a
 truncating float-to-int conversion (``math.floor`` would stop the vectorisation),
-``r = (x log2(e) - n) ln 2`` lies in ``[-ln2/2, ln2/2]``, ``exp(r)`` is a degree-8
-Taylor polynomial (truncation error below 4e-10 relative, so no visible step where
-``n`` changes), and ``2^n`` is built directly as the float64 bit pattern
+``r = (x log2(e) - n) ln 2`` lies in ``[-ln2/2, ln2/2]``, ``exp(r)`` is the degree-6
+polynomial interpolating exp at the Chebyshev nodes of that interval (near-minimax:
+relative error below 2.6e-9, oscillating about zero, so unbiased; the step where ``n``
+changes is the difference of the errors at the two ends, 3.9e-9; the coefficients are
+made by :func:`_chebyshev_coefficients`), and ``2^n`` is built directly as the float64 bit pattern
 ``(1023 + n) << 52``.  Valid for ``-700 < x <= 0``; callers clamp.
 """
 
@@ -19,6 +21,27 @@ from .._numba import njit
 
 LOG2E = 1.4426950408889634
 LN2 = 0.6931471805599453
+
+
+def _chebyshev_coefficients(degree: int = 6) -> np.ndarray:
+    """Power-series coefficients of the Chebyshev interpolant of exp on [-ln2/2, ln2/2]."""
+    from numpy.polynomial import chebyshev, polynomial
+
+    half = LN2 / 2
+    cheb = chebyshev.Chebyshev.interpolate(np.exp, degree, domain=[-half, half])
+    return cheb.convert(kind=polynomial.Polynomial, domain=[-half, half],
+                        window=[-half, half]).coef
+
+
+# _chebyshev_coefficients(6), written out so that numba sees constants
+_C0, _C1, _C2, _C3, _C4, _C5, _C6 = (
+    1.0,
+    1.0000000377162153,
+    0.5000000047117972,
+    0.16666415514649002,
+    0.041666352896198126,
+    0.008375126398416404,
+    0.001394110846934711)
 
 # far-tail cut-off in chi^2 = -2 ln(value/peak): 1 below CHI2_TAPER_START, a C^1
 # smoothstep down to exactly 0 at CHI2_MAX (6.3 sigma).  exp(-16) = 1.1e-7 of the
@@ -41,12 +64,11 @@ def _int64_bits_as_float64(typingctx, x):
 
 @njit(inline="always", fastmath={"contract"})
 def exp_neg(x):
-    """exp(x) for ``-700 < x <= 0`` (branch-free; relative error < 4e-10)."""
+    """exp(x) for ``-700 < x <= 0`` (branch-free; relative error < 2.6e-9)."""
     y = x * LOG2E
     n = np.int64(y - 0.5)  # truncation toward zero of a negative number: nearest integer
     r = (y - n) * LN2
-    p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (
-        1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0 + r * (1.0 / 40320.0))))))))
+    p = _C0 + r * (_C1 + r * (_C2 + r * (_C3 + r * (_C4 + r * (_C5 + r * _C6)))))
     return p * _int64_bits_as_float64((n + 1023) << 52)
 
 

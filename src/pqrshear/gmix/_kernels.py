@@ -7,7 +7,8 @@ Layouts (all float64, C-contiguous):
 - model table: shape (2, ncomp), rows ``p`` and ``f`` (see :mod:`.models`);
 - pixels: shape (4, npix), rows ``v, u, data, sqrt(weight)`` plus ``row_start``
   (int64, nrow + 1) for the rows of the weighted pixels;
-- jacobian: ``row0, col0, dvdrow, dvdcol, dudrow, dudcol``.
+- jacobian: ``row0, col0, dvdrow, dvdcol, dudrow, dudcol``; the pixel kernels take the
+  pixel geometry, the same followed by ``ncol, nrow`` (``PixelData.geometry``).
 
 The pixel loop runs Gaussians-outer, pixels-inner over contiguous arrays, is branch-free
 and calls only the inline :func:`~._fastexp.gauss_kernel`, so LLVM vectorises it.  Each
@@ -90,17 +91,36 @@ def convolve_fill(obj, psf, out):
     return ok
 
 
-@njit(fastmath={"contract"})
-def add_gaussians(gm, pix, row_start, jac, model):
-    """Add the mixture ``gm`` (flux per pixel) to ``model`` at the pixels.
+@njit(inline="always")
+def row_band(irr, irc, icc, v0, u0, jac):
+    """Rows ``r_lo..r_hi`` where a Gaussian's chi^2 can be below ``CHI2_MAX``.
 
-    The caller guarantees positive determinants.
+    chi^2 >= (row offset)^2 / var(row) in every column, with var(row) the row variance
+    of the Gaussian in pixel coordinates.  ``jac`` is the pixel geometry (Jacobian, then
+    ``ncol, nrow``).
     """
     row0 = jac[0]
     dvdcol, dudcol = jac[3], jac[5]
     jdet = jac[2] * jac[5] - jac[3] * jac[4]
+    var_row = (dudcol * dudcol * irr - 2.0 * dudcol * dvdcol * irc
+               + dvdcol * dvdcol * icc) / (jdet * jdet)
+    half = math.sqrt(CHI2_MAX * var_row)
+    rowc = row0 + (dudcol * v0 - dvdcol * u0) / jdet
+    r_lo = max(int(math.ceil(rowc - half)), 0)
+    r_hi = min(int(math.floor(rowc + half)), int(jac[7]) - 1)
+    return r_lo, r_hi
+
+
+@njit(fastmath={"contract"})
+def add_gaussians(gm, pix, row_start, jac, model):
+    """Add the mixture ``gm`` (flux per pixel) to ``model`` at the pixels.
+
+    ``jac`` is the pixel geometry: the Jacobian's six numbers, then ``ncol`` and ``nrow``.
+    Each Gaussian visits only the rows where its chi^2 can be below the tail cut-off
+    (beyond it the value is exactly zero).  The caller guarantees positive determinants.
+    """
+    jdet = jac[2] * jac[5] - jac[3] * jac[4]
     area = abs(jdet)
-    nrow = row_start.size - 1
     vv = pix[0]
     uu = pix[1]
     for k in range(gm.shape[0]):
@@ -112,21 +132,19 @@ def add_gaussians(gm, pix, row_start, jac, model):
         dcc = irr * idet
         norm = gm[k, P] * area / (TWO_PI * math.sqrt(det))
         v0, u0 = gm[k, V], gm[k, U]
-        # rows where chi^2 >= CHI2_MAX for every column: chi^2 >= drow^2 / var(row)
-        var_row = (dudcol * dudcol * irr - 2.0 * dudcol * dvdcol * irc
-                   + dvdcol * dvdcol * icc) / (jdet * jdet)
-        half = math.sqrt(CHI2_MAX * var_row)
-        rowc = row0 + (dudcol * v0 - dvdcol * u0) / jdet
-        r_lo = max(int(math.ceil(rowc - half)), 0)
-        r_hi = min(int(math.floor(rowc + half)), nrow - 1)
+        r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
         if r_hi < r_lo:
             continue
-        # slices start at zero, so the index is provably non-negative and numba emits no
-        # wrap-around check, which would stop the vectorisation
-        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
-        vs = vv[i0:i1]
-        us = uu[i0:i1]
-        ms = model[i0:i1]
+        # one long contiguous loop over the rows of the band vectorises far better than
+        # short loops over the ellipse's columns in each row (measured 0.66 against
+        # 1.2 ns per pixel and Gaussian on 32x32 stamps: the short loops' scalar
+        # remainders dominate).  Slices start at zero, so the index is provably
+        # non-negative and numba emits no wrap-around check, which would stop the
+        # vectorisation.
+        j0, j1 = row_start[r_lo], row_start[r_hi + 1]
+        vs = vv[j0:j1]
+        us = uu[j0:j1]
+        ms = model[j0:j1]
         for i in range(vs.size):
             dv = vs[i] - v0
             du = us[i] - u0

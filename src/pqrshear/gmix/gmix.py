@@ -197,7 +197,7 @@ class GMix:
         pixels = obs.pixels
         model = np.zeros(pixels.npix)
         _kernels.add_gaussians(self._data, pixels.array, pixels.row_start,
-                               obs.jacobian.asarray(), model)
+                               pixels.geometry, model)
         return model
 
     def loglike(self, obs) -> float:
@@ -209,7 +209,7 @@ class GMix:
         pixels = obs.pixels
         model = np.empty(pixels.npix)
         return float(_kernels.loglike_gmix(self._data, pixels.array, pixels.row_start,
-                                           obs.jacobian.asarray(), model))
+                                           pixels.geometry, model))
 
     def s2n(self, obs) -> float:
         """Matched signal-to-noise ratio ``sqrt(sum(model^2 w))`` of this model in ``obs``."""

@@ -54,7 +54,7 @@ class Likelihood:
         pixels = obs.pixels
         self._pix = pixels.array
         self._row_start = pixels.row_start
-        self._jac = obs.jacobian.asarray()
+        self._jac = pixels.geometry
         ncomp = self.table.shape[1]
         self._psf = np.ascontiguousarray(psf.data)
         self._gm_obj = np.empty((ncomp, 6))

@@ -59,9 +59,11 @@ def atomic_write_text(path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
-def atomic_write_json(path, obj) -> None:
-    """Write ``obj`` as indented JSON, atomically (NaN and inf are refused)."""
-    atomic_write_text(path, json.dumps(obj, indent=1, allow_nan=False) + "\n")
+def atomic_write_json(path, obj, indent: int | None = 1) -> None:
+    """Write ``obj`` as JSON, atomically (NaN and inf are refused; ``indent=None``: compact)."""
+    seps = (",", ":") if indent is None else None
+    atomic_write_text(path, json.dumps(obj, indent=indent, separators=seps,
+                                       allow_nan=False) + "\n")
 
 
 def remove_stale_temporaries(folder) -> int:

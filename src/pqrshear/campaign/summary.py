@@ -1,0 +1,210 @@
+"""Summaries of a campaign from its partial sums alone: shear, jackknife errors, m and c.
+
+:func:`summarize` reads only ``manifest.json`` and the ``sums/`` files (never the
+catalogs), so a campaign spread over several machines can be summarised from the small
+files, and an extended campaign simply has more of them.  The main result uses
+``estimate.expand``; ``by_expand`` holds all three (``zero``, ``truth``, ``iterate``),
+which is what Figure 1 needs from a single run.  Timing keys (``seconds_per_object``,
+``wall_seconds_per_object``, ``cpu_seconds``) differ between runs of one configuration;
+everything else is identical for identical catalogs (:data:`TIMING_KEYS`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from ..errors import CampaignError, PqrshearValueError
+from ..io import atomic_write_json
+from .expansion import (
+    CENTER_INDEX,
+    ZERO_INDEX,
+    BlockSums,
+    estimate_at_point,
+    estimate_iterate,
+)
+from .store import CampaignDir
+
+__all__ = ["summarize", "format_summary", "TIMING_KEYS", "SUMMARY_FILE"]
+
+SUMMARY_FILE = "summary.json"
+#: keys of the summary that hold timings (excluded when comparing runs)
+TIMING_KEYS = ("seconds_per_object", "wall_seconds_per_object", "cpu_seconds")
+
+
+def _num(x):
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def _vec(a):
+    return [_num(v) for v in np.asarray(a, dtype=np.float64).ravel()]
+
+
+def _bias(shear, err, true):
+    nz = true != 0.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = np.where(nz, shear / np.where(nz, true, 1.0) - 1.0, np.nan)
+        m_err = np.where(nz, err / np.abs(np.where(nz, true, 1.0)), np.nan)
+    c = np.where(nz, np.nan, shear - true)
+    c_err = np.where(nz, np.nan, err)
+    return m, m_err, c, c_err
+
+
+def _result(est: dict, true) -> dict:
+    shear = np.asarray(est["shear"], dtype=np.float64)
+    err = np.sqrt(np.diag(est["cov"]))
+    m, m_err, c, c_err = _bias(shear, err, true)
+    return {
+        "shear": _vec(shear), "shear_err": _vec(err), "shear_cov": _vec(est["cov"]),
+        "shear_err_formal": _vec(np.sqrt(np.abs(np.diag(est["cov_formal"])))),
+        "m": _vec(m), "m_err": _vec(m_err), "c": _vec(c), "c_err": _vec(c_err),
+        "expansion_point": _vec(est["expand"]), "iterations": int(est["n_iter"]),
+        "converged": bool(est["converged"]), "extrapolated": bool(est["extrapolated"]),
+        "n_used": int(est["n_used"]), "jackknife_groups": int(est["n_groups"]),
+    }
+
+
+def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
+    """Summarise a campaign directory from its partial sums.
+
+    Parameters
+    ----------
+    path : path-like
+        Campaign directory.
+    write : bool
+        Also write ``summary.json`` there (atomically).
+    max_groups : int, optional
+        Jackknife groups at most (default ``estimate.max_jackknife_groups``).
+
+    Returns
+    -------
+    dict
+        ``shear``, ``shear_err`` (jackknife over blocks of ring pairs), ``shear_true``,
+        ``m``, ``m_err``, ``c``, ``c_err`` (per component; null where undetermined: m
+        needs a non-zero true component, c a zero one), ``iterations``, ``converged``,
+        ``n_objects``, ``n_used``, ``n_flagged``, ``n_unusable`` (P <= 0 or non-finite),
+        ``n_dropped`` (all not used), ``n_dropped_partner``, task counts, ``s2n``,
+        ``model``, ``backend``, ``sampler``, ``seconds_per_object`` (core-seconds),
+        ``by_expand`` and provenance.
+
+    Raises
+    ------
+    CampaignError
+        Not a campaign, or no finished task.
+    """
+    store = CampaignDir(path)
+    man = store.read_manifest()
+    cfg = store.config()
+    tasks = store.tasks(cfg)
+    done = sorted(k for k in store.done_indices() if k < len(tasks))
+    if not done:
+        raise CampaignError(f"{store.path}: no finished task to summarise", value=store.path)
+    records = [store.read_task(k) for k in done]
+    blocks = BlockSums.concat([r.sums for r in records])
+    est = cfg.estimate
+    groups = int(max_groups or est.max_jackknife_groups)
+    true = np.asarray(cfg.sim.shear, dtype=np.float64)
+
+    by_expand, errors = {}, {}
+    for name in ("zero", "truth", "iterate"):
+        try:
+            if name == "iterate":
+                e = estimate_iterate(blocks, est.stencil_step, est.tol, est.max_iter, groups)
+            else:
+                idx = ZERO_INDEX if name == "zero" else CENTER_INDEX
+                e = estimate_at_point(blocks, idx, groups)
+            by_expand[name] = _result(e, true)
+        except PqrshearValueError as exc:
+            errors[name] = str(exc)
+    main_name = est.expand
+    if main_name not in by_expand:
+        raise CampaignError(f"{store.path}: no estimate with expand={main_name}: "
+                            f"{errors.get(main_name)}", value=main_name)
+    main = by_expand[main_name]
+    idx = {"zero": ZERO_INDEX, "truth": CENTER_INDEX, "iterate": CENTER_INDEX}[main_name]
+    n_objects = int(blocks.n_objects.sum())
+    n_flagged = int(blocks.n_flagged.sum())
+    n_unusable = int(blocks.n_unusable[:, idx].sum())
+    n_used = main["n_used"]
+    cpu = float(sum(r.timing.get("cpu_s", 0.0) for r in records))
+    wall = float(sum(r.timing.get("wall_s", 0.0) for r in records))
+    failed = {int(k): v for k, v in man.get("failed", {}).items() if int(k) not in done}
+    s2n = cfg.sim.s2n
+    out = {
+        **{k: main[k] for k in ("shear", "shear_err", "shear_cov", "shear_err_formal")},
+        "shear_true": _vec(true),
+        **{k: main[k] for k in ("m", "m_err", "c", "c_err")},
+        "expand": main_name,
+        "expansion_point": main["expansion_point"],
+        "iterations": main["iterations"],
+        "converged": main["converged"],
+        "extrapolated": main["extrapolated"],
+        "jackknife_groups": main["jackknife_groups"],
+        "n_objects": n_objects,
+        "n_used": n_used,
+        "n_flagged": n_flagged,
+        "n_unusable": n_unusable,
+        "n_dropped": n_objects - n_used,
+        "n_dropped_partner": n_objects - n_used - n_flagged - n_unusable,
+        "n_pairs": int(blocks.n_pairs.sum()),
+        "n_tasks": len(tasks),
+        "n_tasks_done": len(done),
+        "n_tasks_failed": len(failed),
+        "complete": len(done) == len(tasks),
+        "s2n": "inf" if math.isinf(s2n) else s2n,
+        "model": cfg.sim.model,
+        "fit_model": cfg.fit_model,
+        "backend": cfg.sim.backend,
+        "sampler": cfg.fit.sampler,
+        "seed": cfg.seed,
+        "config_hash": cfg.hash(),
+        "seconds_per_object": cpu / n_objects if n_objects else None,
+        "wall_seconds_per_object": wall / n_objects if n_objects else None,
+        "cpu_seconds": cpu,
+        "by_expand": by_expand,
+        "expand_errors": errors,
+    }
+    if write:
+        atomic_write_json(os.path.join(store.path, SUMMARY_FILE), out)
+    return out
+
+
+def _fmt(x, err=None, scale=1.0):
+    if x is None:
+        return "-"
+    if err is None:
+        return f"{x * scale:.6g}"
+    return f"{x * scale:+.5f} +/- {err * scale:.5f}" if err is not None else f"{x:.6g}"
+
+
+def format_summary(s: dict) -> str:
+    """A short human-readable report of a summary dict."""
+    lines = [
+        f"model {s['model']} (fit {s['fit_model']}), backend {s['backend']}, "
+        f"sampler {s['sampler']}, S/N {s['s2n']}, true shear {s['shear_true']}",
+        f"objects {s['n_objects']}: used {s['n_used']}, flagged {s['n_flagged']}, "
+        f"P<=0 {s['n_unusable']}, dropped with partner {s['n_dropped_partner']}; tasks "
+        f"{s['n_tasks_done']}/{s['n_tasks']} done, {s['n_tasks_failed']} failed",
+    ]
+    for name, r in s["by_expand"].items():
+        mark = "*" if name == s["expand"] else " "
+        parts = [f"{mark} expand {name:8s} g1 {_fmt(r['shear'][0], r['shear_err'][0])}",
+                 f"g2 {_fmt(r['shear'][1], r['shear_err'][1])}"]
+        for k in (0, 1):
+            if r["m"][k] is not None:
+                parts.append(f"m{k + 1} {_fmt(r['m'][k], r['m_err'][k])}")
+            if r["c"][k] is not None:
+                parts.append(f"c{k + 1} {_fmt(r['c'][k], r['c_err'][k])}")
+        if name == "iterate":
+            parts.append(f"({r['iterations']} iterations"
+                         f"{'' if r['converged'] else ', NOT converged'}"
+                         f"{', extrapolated' if r['extrapolated'] else ''})")
+        lines.append("  ".join(parts))
+    spo = s.get("seconds_per_object")
+    if spo is not None:
+        lines.append(f"{spo:.4g} core-seconds per object ({1.0 / spo if spo else 0:.4g} "
+                     "objects per core-second)")
+    return "\n".join(lines)

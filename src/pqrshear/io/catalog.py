@@ -1,0 +1,120 @@
+"""FITS catalogs: one binary-table row per object, written atomically and read back native.
+
+A catalog file holds an empty primary HDU, the ``CATALOG`` table (header keywords carry
+the provenance: seed, task, configuration hash ...) and optional further tables (for
+campaigns, ``EXPAND``: the expansion shears of the P, Q, R columns).  Nothing
+time-dependent is written, so equal inputs give byte-identical files.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+
+from ..errors import InputFileError
+from .atomic import atomic_write_bytes
+
+__all__ = ["write_catalog", "read_catalog", "read_header", "catalog_bytes"]
+
+CATALOG_EXT = "CATALOG"
+
+
+def _to_native(arr: np.ndarray) -> np.ndarray:
+    native = arr.dtype.newbyteorder("=")
+    return np.ascontiguousarray(arr.astype(native, copy=False))
+
+
+def catalog_bytes(rows: np.ndarray, header: dict | None = None,
+                  extensions: dict | None = None) -> bytes:
+    """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
+    from astropy.io import fits
+
+    if not isinstance(rows, np.ndarray) or rows.dtype.names is None:
+        raise TypeError("rows must be a numpy structured array")
+    hdus = [fits.PrimaryHDU()]
+    table = fits.BinTableHDU(data=rows, name=CATALOG_EXT)
+    for key, value in (header or {}).items():
+        table.header[key] = value
+    hdus.append(table)
+    for name, data in (extensions or {}).items():
+        hdus.append(fits.BinTableHDU(data=data, name=name))
+    buf = io.BytesIO()
+    fits.HDUList(hdus).writeto(buf, output_verify="exception")
+    return buf.getvalue()
+
+
+def write_catalog(path, rows: np.ndarray, header: dict | None = None,
+                  extensions: dict | None = None) -> None:
+    """Write a catalog atomically (temporary file, then ``os.replace``).
+
+    Parameters
+    ----------
+    path : path-like
+    rows : numpy structured array
+        One row per object; sub-array fields become multi-dimensional columns (TDIM).
+    header : dict, optional
+        Keywords (at most 8 characters) for the ``CATALOG`` header; a value may be a
+        ``(value, comment)`` tuple.
+    extensions : dict of str to structured array, optional
+        Further tables, by EXTNAME.
+    """
+    atomic_write_bytes(path, catalog_bytes(rows, header, extensions))
+
+
+def read_catalog(path, ext: str = CATALOG_EXT):
+    """Read one table of a catalog.
+
+    Parameters
+    ----------
+    path : path-like
+    ext : str
+        EXTNAME of the table (default ``CATALOG``).
+
+    Returns
+    -------
+    rows : numpy structured array
+        In native byte order (FITS is big-endian), ready for compiled code.
+    header : dict
+        The table's header keywords (structural FITS keywords left out).
+
+    Raises
+    ------
+    InputFileError
+        Missing or unreadable file, or no such table; the message names file and HDU.
+    """
+    from astropy.io import fits
+
+    path = os.fspath(path)
+    try:
+        with fits.open(path, memmap=False) as hdul:
+            if ext not in hdul:
+                raise InputFileError(f"{path}: no HDU named {ext!r}", value=path)
+            hdu = hdul[ext]
+            rows = _to_native(np.asarray(hdu.data))
+            header = {k: v for k, v in hdu.header.items() if not _structural(k)}
+    except InputFileError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"{path}: cannot read FITS catalog ({exc})", value=path) from None
+    return rows, header
+
+
+def read_header(path, ext: str = CATALOG_EXT) -> dict:
+    """The non-structural header keywords of one table of a catalog."""
+    from astropy.io import fits
+
+    path = os.fspath(path)
+    try:
+        hdr = fits.getheader(path, ext)
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputFileError(f"{path}: cannot read header of {ext!r} ({exc})", path) from None
+    return {k: v for k, v in hdr.items() if not _structural(k)}
+
+
+_STRUCT = ("XTENSION", "BITPIX", "NAXIS", "PCOUNT", "GCOUNT", "TFIELDS", "EXTNAME")
+
+
+def _structural(key: str) -> bool:
+    return key in _STRUCT or key.startswith(("NAXIS", "TTYPE", "TFORM", "TDIM", "TNULL"))

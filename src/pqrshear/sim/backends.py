@@ -1,0 +1,223 @@
+"""Rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles.
+
+Both backends describe a galaxy by its sheared shape ``g`` (reduced shear), its
+shear-invariant size ``T_round = 2 sqrt(det C)`` (the ``T`` of the round galaxy of equal
+area), its total flux and its centre ``(v, u)``, and render it convolved with the round
+Gaussian PSF, as flux per pixel on the run's stamp.
+
+Sizes.  The population's ``T`` (:attr:`SimSpec.T_mean`) is the trace of the *intrinsic*
+covariance of the mixture model, ``T = T_round / sqrt(1 - |e0|^2)``; a shear keeps the
+area, so ``T_round`` is unchanged by it and the sheared mixture has trace
+``T_round / sqrt(1 - |e|^2)``.  GalSim's ``shear()`` keeps the area too, so the GalSim
+galaxy is the round profile with half-light radius ``r50 = sqrt(T_round / (T/r50^2))``,
+using the round mixture's ``T/r50^2`` (:data:`~pqrshear.gmix.models.T_OVER_R50_SQ`; for the
+Gaussian the exact ``1/ln 2``), then ``.shear(g1=, g2=)``.  For the Gaussian the two
+backends draw the same galaxy; for exp and dev the same half-light radius and shape (the
+mixtures approximate the profiles: 5e-4 of the peak for exp, about 2 % for dev, whose
+mixture lacks the far wings).
+
+Pixels.  ``"mixture"`` integrates the convolved mixture over each pixel with the
+``nsub x nsub`` midpoint rule (:mod:`._kernels`; leading error
+``h^2/24 * laplacian`` with ``h = 1/nsub``: 8e-5 of the peak for the mean galaxy at
+``nsub = 16``); ``"galsim"`` uses ``drawImage(method="auto")``, an exact convolution with
+the pixel by FFT.
+
+GalSim accuracy and cost.  All GalSim profiles use :data:`GALSIM_GSPARAMS`
+(``folding_threshold = 1e-3``, ``maxk_threshold = 1e-4``, ``maximum_fft_size = 16384``),
+five times tighter than GalSim's defaults at no measurable cost on these stamps: with a
+``sigma = sqrt(2)`` px PSF the k-range is set by the PSF, and a dev galaxy of the default
+population has ``r50 = 0.8`` px, so even the untruncated de Vaucouleurs profile needs only
+small FFTs (about 0.5 ms per stamp).  The dev profile is therefore *not* truncated: the
+GalSim backend is the true profile, wings included; about 2 % of a mean dev galaxy's flux
+falls outside a 21-pixel stamp.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+
+from ..gmix import GMix
+from ..gmix.models import T_OVER_R50_SQ
+from ..shear import g_to_e
+from ._kernels import render_subpixel
+
+__all__ = ["GALSIM_GSPARAMS", "MixtureBackend", "GalSimBackend", "get_backend",
+           "fwhm_ratio"]
+
+#: GalSim accuracy settings used by the "galsim" backend (keyword arguments of GSParams)
+GALSIM_GSPARAMS = {"folding_threshold": 1.0e-3, "maxk_threshold": 1.0e-4,
+                   "maximum_fft_size": 16384}
+
+#: T / r50^2 of the round profiles as used to size GalSim's profiles
+_T_OVER_R50_SQ = dict(T_OVER_R50_SQ, gauss=1.0 / math.log(2.0))
+
+
+def trace_from_round(T_round: float, g1: float, g2: float) -> float:
+    """Trace ``T`` of the covariance with shape ``g`` and area-equivalent size ``T_round``.
+
+    ``T = T_round / sqrt(1 - |e|^2)`` with ``e`` the distortion of ``g``.
+    """
+    e1, e2 = g_to_e(g1, g2)
+    return float(T_round / math.sqrt(1.0 - float(e1 * e1 + e2 * e2)))
+
+
+class MixtureBackend:
+    """Gaussian-mixture models convolved with the Gaussian PSF, ``nsub`` sub-pixels.
+
+    Parameters
+    ----------
+    model : str
+        Mixture model name.
+    psf_T : float
+        ``T`` of the round Gaussian PSF.
+    shape : (int, int)
+        Stamp shape.
+    jacobian : Jacobian
+        Stamp Jacobian.
+    nsub : int
+        Sub-pixels per side.
+    """
+
+    name = "mixture"
+
+    def __init__(self, model, psf_T, shape, jacobian, nsub):
+        self.model = model
+        self.shape = tuple(shape)
+        self.jacobian = jacobian
+        self.nsub = int(nsub)
+        self.psf_gmix = GMix.gaussian(psf_T)
+        self._jac = jacobian.asarray()
+
+    def _render(self, gm: GMix) -> np.ndarray:
+        image = np.zeros(self.shape)
+        render_subpixel(gm.data, self._jac, self.nsub, image)
+        return image
+
+    def galaxy_gmix(self, g1, g2, T_round, flux, v=0.0, u=0.0) -> GMix:
+        """The (pre-PSF) mixture of the galaxy."""
+        T = trace_from_round(T_round, g1, g2)
+        return GMix.from_model(self.model, (v, u, g1, g2, T, flux))
+
+    def galaxy(self, g1, g2, T_round, flux, v=0.0, u=0.0) -> np.ndarray:
+        """Noise-free image of the galaxy convolved with the PSF (flux per pixel).
+
+        Parameters
+        ----------
+        g1, g2 : float
+            Sheared shape (reduced shear).
+        T_round : float
+            Area-equivalent size ``2 sqrt(det C)``.
+        flux : float
+            Total flux.
+        v, u : float
+            Centre in sky coordinates relative to the stamp centre.
+        """
+        gm = self.galaxy_gmix(g1, g2, T_round, flux, v, u).convolve(self.psf_gmix)
+        return self._render(gm)
+
+    def psf(self) -> np.ndarray:
+        """Noise-free PSF image (pixel-integrated), normalised to unit sum."""
+        image = self._render(self.psf_gmix)
+        return image / image.sum()
+
+
+class GalSimBackend:
+    """GalSim's Gaussian, Exponential or DeVaucouleurs, convolved with a Gaussian PSF.
+
+    Drawn with ``method="auto"`` (exact pixel convolution) on an ``ImageD`` whose WCS is
+    the stamp Jacobian; the centre offset is passed as ``offset`` in pixels from the stamp
+    centre.  Same parameters as :class:`MixtureBackend` (``nsub`` is not used).
+    """
+
+    name = "galsim"
+
+    def __init__(self, model, psf_T, shape, jacobian, nsub=None):
+        import galsim
+
+        self._galsim = galsim
+        self.model = model
+        self.shape = tuple(shape)
+        self.jacobian = jacobian
+        self.gsparams = galsim.GSParams(**GALSIM_GSPARAMS)
+        self.psf_profile = galsim.Gaussian(sigma=math.sqrt(0.5 * psf_T), gsparams=self.gsparams)
+        self._wcs = jacobian.to_galsim()
+
+    def galaxy_profile(self, g1, g2, T_round, flux):
+        """The (pre-PSF, centred) GalSim profile of the galaxy."""
+        galsim = self._galsim
+        r50 = math.sqrt(T_round / _T_OVER_R50_SQ[self.model])
+        if self.model == "gauss":
+            prof = galsim.Gaussian(sigma=math.sqrt(0.5 * T_round), flux=flux,
+                                   gsparams=self.gsparams)
+        elif self.model == "exp":
+            prof = galsim.Exponential(half_light_radius=r50, flux=flux, gsparams=self.gsparams)
+        else:
+            prof = galsim.DeVaucouleurs(half_light_radius=r50, flux=flux,
+                                        gsparams=self.gsparams)
+        return prof.shear(g1=float(g1), g2=float(g2))
+
+    def _draw(self, prof, v=0.0, u=0.0) -> np.ndarray:
+        galsim = self._galsim
+        nrow, ncol = self.shape
+        image = galsim.ImageD(ncol, nrow, wcs=self._wcs)
+        jac = self.jacobian
+        row, col = jac.sky_to_pixel(v, u)
+        # the Jacobian origin of the run's stamps is GalSim's true centre; allow any origin
+        offset = galsim.PositionD(float(col) - 0.5 * (ncol - 1), float(row) - 0.5 * (nrow - 1))
+        prof.drawImage(image, method="auto", offset=offset)
+        return np.array(image.array, dtype=np.float64)
+
+    def galaxy(self, g1, g2, T_round, flux, v=0.0, u=0.0) -> np.ndarray:
+        """Noise-free image of the galaxy convolved with the PSF; see
+        :meth:`MixtureBackend.galaxy`."""
+        prof = self._galsim.Convolve([self.galaxy_profile(g1, g2, T_round, flux),
+                                      self.psf_profile], gsparams=self.gsparams)
+        return self._draw(prof, v, u)
+
+    def psf(self) -> np.ndarray:
+        """Noise-free PSF image (pixel-convolved), normalised to unit sum."""
+        image = self._draw(self.psf_profile)
+        return image / image.sum()
+
+
+@functools.lru_cache(maxsize=32)
+def _backend(backend, model, psf_T, shape, jacobian, nsub):
+    cls = MixtureBackend if backend == "mixture" else GalSimBackend
+    return cls(model, psf_T, shape, jacobian, nsub)
+
+
+def get_backend(spec) -> MixtureBackend | GalSimBackend:
+    """The (cached) backend that renders the galaxies and PSF of ``spec``."""
+    return _backend(spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub)
+
+
+def fwhm_ratio(spec) -> float:
+    """Post-PSF FWHM of the mean round galaxy over the PSF FWHM (no pixel).
+
+    The mixture backend solves for the half-maximum radius of the analytic radial profile;
+    the GalSim backend uses ``calculateFWHM`` of the convolved profile drawn at 1/50 pixel.
+    """
+    psf_fwhm = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(0.5 * spec.psf_T)
+    be = get_backend(spec)
+    if be.name == "mixture":
+        from scipy.optimize import brentq
+
+        gm = be.galaxy_gmix(0.0, 0.0, spec.T_mean, 1.0).convolve(be.psf_gmix)
+        p = gm.data[:, 0]
+        var = gm.data[:, 3]  # round: irr = icc = sigma^2
+
+        def profile(r):
+            return float(np.sum(p / var * np.exp(-0.5 * r * r / var)))
+
+        half = 0.5 * profile(0.0)
+        rmax = 10.0 * math.sqrt(var.max())
+        fwhm = 2.0 * brentq(lambda r: profile(r) - half, 0.0, rmax, xtol=1e-12)
+    else:
+        prof = be._galsim.Convolve([be.galaxy_profile(0.0, 0.0, spec.T_mean, 1.0),
+                                    be.psf_profile])
+        step = psf_fwhm / 150.0
+        fwhm = prof.calculateFWHM(scale=step, size=int(20 * psf_fwhm / step))
+    return fwhm / psf_fwhm

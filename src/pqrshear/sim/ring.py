@@ -1,0 +1,279 @@
+"""Ring-test pairs: a galaxy and its 90-degree rotated partner, both sheared, with noise.
+
+Each pair draws one galaxy from the population of a :class:`~pqrshear.sim.SimSpec`
+(intrinsic shape ``g0`` from the BA14 prior, log-normal ``T`` and flux, Gaussian centre
+offset in sky coordinates ``(v, u)``).  Member 2 is member 1 with the intrinsic shape
+rotated by 90 degrees (``g0 -> -g0``) and the same ``T``, flux and centre; then the same
+shear ``s`` acts on both, ``g = (g0 + s) / (1 + conj(s) g0)``, keeping each galaxy's area.
+
+Noise cancellation.  With ``noise_cancel`` member 2's noise field is ``np.rot90`` of member
+1's, i.e. the pixel noise rotated by +90 degrees about the stamp centre (the Jacobian
+origin; the square stamp and its sub-pixel grid are invariant under this rotation).  A
+rotated noise field cancels noise only together with a rotated galaxy: rotating member 1's
+noise-free image by 90 degrees gives a galaxy with shape ``-(g0 + s)/(1 + conj(s) g0)``
+centred at the rotated offset ``R c``, whereas member 2 has ``(-g0 + s)/(1 - conj(s) g0)``
+centred at ``c``.  At zero shear and zero offset member 2 *is* the rotated member 1,
+noise included, so a rotation-equivariant fit returns exactly opposite shapes and the pair
+cancels both shape noise and pixel noise.  With a shear (not rotated, by design: it is the
+signal) and an offset (the paper's set-up keeps it) the two differ at first order in
+``s`` and ``c``, so the noise of the pair's mean shape is strongly reduced but not removed.
+Each member's noise alone is unchanged by the trick: a permutation of i.i.d. Gaussian
+pixels is i.i.d. Gaussian with the same sigma, and both members carry the same uniform
+weight.  Only the correlation between the two members changes, and a pair is the unit of
+every resampling.
+
+Random streams.  Per pair, in this order: the shape, ``T``, the flux, the centre ``(v, u)``
+and two unit-variance noise fields, always, whatever ``s2n`` and ``noise_cancel`` (which
+only scale or replace the fields).  The same seed therefore gives the same galaxies and
+the same noise pattern at every S/N, with and without noise cancellation.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import PqrshearValueError
+from ..observation import Observation
+from ..priors import BAPrior
+from ..shear import g_to_e, shear_shape
+from .backends import get_backend, trace_from_round
+from .noise import noise_sigma, psf_observation, weight_sigma
+from .spec import SimSpec, lognormal_params
+
+__all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs"]
+
+
+@dataclass(frozen=True, eq=False)
+class GalaxyTruth:
+    """What went into one simulated image.
+
+    Attributes
+    ----------
+    g0 : (float, float)
+        Intrinsic shape (reduced shear), before the shear.
+    g : (float, float)
+        Sheared shape, ``shear_shape(g0, shear)``.
+    T : float
+        The population draw: trace of the intrinsic covariance of the mixture model.
+    T_round : float
+        Area-equivalent size ``T sqrt(1 - |e0|^2)``, invariant under the shear.
+    T_sheared : float
+        Trace of the sheared covariance, ``T_round / sqrt(1 - |e|^2)``: the ``T`` of the
+        rendered mixture, and what a fit of the right model estimates.
+    flux : float
+        Total flux (the stamp holds slightly less).
+    cen : (float, float)
+        Centre offset ``(v, u)`` in sky units from the stamp centre.
+    noise_sigma : float
+        Standard deviation of the added pixel noise (0 for no noise).
+    s2n_true : float
+        Matched S/N of the noise-free image, ``sqrt(sum(image^2)) / noise_sigma``
+        (``inf`` without noise).
+    pars : ndarray, shape (6,)
+        ``(v, u, g1, g2, T_sheared, flux)``: the true parameters in the fitter's convention.
+    image : ndarray
+        The noise-free image (read-only).
+    noise : ndarray
+        The noise field added to it (read-only).
+    """
+
+    g0: tuple[float, float]
+    g: tuple[float, float]
+    T: float
+    T_round: float
+    T_sheared: float
+    flux: float
+    cen: tuple[float, float]
+    noise_sigma: float
+    s2n_true: float
+    pars: np.ndarray
+    image: np.ndarray
+    noise: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Pair:
+    """A ring pair: two observations, each with the PSF observation attached, and truth.
+
+    Attributes
+    ----------
+    obs : (Observation, Observation)
+        Member 1 and member 2 (intrinsic shape ``g0`` and ``-g0``); ``obs[i].psf`` is the
+        PSF image to be fitted, ``obs[i].meta["member"]`` is ``i``.
+    truth : (GalaxyTruth, GalaxyTruth)
+        Truth of each member.
+    shear : (float, float)
+        The applied shear.
+    psf_T : float
+        True ``T`` of the (pre-pixel) Gaussian PSF.
+    index : int or None
+        Position in the :func:`simulate_pairs` sequence.
+    """
+
+    obs: tuple[Observation, Observation]
+    truth: tuple[GalaxyTruth, GalaxyTruth]
+    shear: tuple[float, float]
+    psf_T: float
+    index: int | None = None
+
+    def __iter__(self):
+        return iter(self.obs)
+
+
+def _check_spec(spec):
+    if not isinstance(spec, SimSpec):
+        raise PqrshearValueError(f"spec must be a SimSpec, got {type(spec).__name__}", spec)
+
+
+def _draw_intrinsic(spec, prior, rng):
+    """One galaxy: ``g0`` (2,), intrinsic trace ``T``, flux, centre ``(v, u)``."""
+    g1, g2 = prior.sample(1, rng)
+    mu_T, sig_T = lognormal_params(spec.T_mean, spec.T_scatter * spec.T_mean)
+    mu_F, sig_F = lognormal_params(spec.flux_mean, spec.flux_sd)
+    T = float(rng.lognormal(mu_T, sig_T))
+    flux = float(rng.lognormal(mu_F, sig_F))
+    v, u = rng.normal(0.0, 1.0, size=2) * spec.cen_sigma
+    return (float(g1[0]), float(g2[0])), T, flux, (float(v), float(u))
+
+
+def sample_population(spec: SimSpec, n: int, rng=None) -> dict:
+    """Draw ``n`` galaxies' intrinsic parameters from the population of ``spec``.
+
+    The same distributions as :func:`simulate_pair` (not the same draws: these are
+    vectorised).
+
+    Parameters
+    ----------
+    spec : SimSpec
+    n : int
+        Number of galaxies, >= 0.
+    rng : numpy.random.Generator or seed, optional
+        Passed through :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    dict
+        ``g1, g2`` (intrinsic shapes), ``T`` (intrinsic trace), ``flux``, ``v``, ``u``:
+        arrays of shape (n,).
+    """
+    _check_spec(spec)
+    n = _check_count(n, "n")
+    rng = np.random.default_rng(rng)
+    g1, g2 = BAPrior(spec.shape_sigma).sample(n, rng)
+    mu_T, sig_T = lognormal_params(spec.T_mean, spec.T_scatter * spec.T_mean)
+    mu_F, sig_F = lognormal_params(spec.flux_mean, spec.flux_sd)
+    T = rng.lognormal(mu_T, sig_T, size=n)
+    flux = rng.lognormal(mu_F, sig_F, size=n)
+    cen = rng.normal(0.0, 1.0, size=(n, 2)) * spec.cen_sigma
+    return {"g1": g1, "g2": g2, "T": T, "flux": flux, "v": cen[:, 0], "u": cen[:, 1]}
+
+
+def _readonly(a):
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
+    be = get_backend(spec)
+    g0, T, flux, (v, u) = _draw_intrinsic(spec, prior, rng)
+    z1 = rng.standard_normal(spec.shape)
+    z2 = rng.standard_normal(spec.shape)
+    if spec.noise_cancel:
+        z2 = np.ascontiguousarray(np.rot90(z1))
+    e1, e2 = g_to_e(*g0)
+    T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
+    weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
+    s1, s2 = spec.shear
+    obs, truth = [], []
+    for member, (z, sign) in enumerate(((z1, 1.0), (z2, -1.0))):
+        g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
+        gs1, gs2 = shear_shape(g0m[0], g0m[1], s1, s2)
+        gs1, gs2 = float(gs1), float(gs2)
+        image = be.galaxy(gs1, gs2, T_round, flux, v, u)
+        noise = sigma * z
+        T_sheared = trace_from_round(T_round, gs1, gs2)
+        s2n_true = (math.sqrt(float(np.sum(image * image))) / sigma if sigma > 0
+                    else math.inf)
+        truth.append(GalaxyTruth(
+            g0=g0m, g=(gs1, gs2), T=T, T_round=T_round, T_sheared=T_sheared, flux=flux,
+            cen=(v, u), noise_sigma=sigma, s2n_true=s2n_true,
+            pars=_readonly([v, u, gs1, gs2, T_sheared, flux]),
+            image=_readonly(image), noise=_readonly(noise)))
+        meta = {"member": member} if index is None else {"member": member, "pair": index}
+        obs.append(Observation(image + noise, weight, spec.jacobian, psf=psf_obs, meta=meta))
+    return Pair(obs=tuple(obs), truth=tuple(truth), shear=spec.shear, psf_T=spec.psf_T,
+                index=index)
+
+
+def simulate_pair(spec: SimSpec, rng=None) -> Pair:
+    """Simulate one ring pair of ``spec`` (see the module docstring for the design).
+
+    Parameters
+    ----------
+    spec : SimSpec
+        Population, PSF, shear, noise and stamps.
+    rng : numpy.random.Generator or seed, optional
+        The only source of randomness (through :func:`numpy.random.default_rng`, so a
+        Generator is used and advanced in place).
+
+    Returns
+    -------
+    Pair
+        Two observations with the PSF observation attached, and their truth.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from pqrshear.sim import SimSpec, simulate_pair
+    >>> pair = simulate_pair(SimSpec(model="exp", s2n=50), np.random.default_rng(1))
+    >>> pair.obs[0].shape, pair.truth[1].g0 == tuple(-x for x in pair.truth[0].g0)
+    ((21, 21), True)
+    """
+    _check_spec(spec)
+    rng = np.random.default_rng(rng)
+    return _make_pair(spec, rng, BAPrior(spec.shape_sigma), psf_observation(spec),
+                      noise_sigma(spec), weight_sigma(spec), None)
+
+
+def simulate_pairs(spec: SimSpec, n_pairs: int, rng=None):
+    """Iterate over ``n_pairs`` ring pairs of ``spec``, drawn in sequence from ``rng``.
+
+    ``Pair.index`` and ``obs[i].meta["pair"]`` count from 0.  The arguments are checked
+    when this is called, not on the first iteration.
+
+    Parameters
+    ----------
+    spec : SimSpec
+    n_pairs : int
+        Number of pairs, >= 0.
+    rng : numpy.random.Generator or seed, optional
+        As for :func:`simulate_pair`; ``simulate_pairs(spec, n, seed)`` gives the same
+        pairs as ``n`` calls of ``simulate_pair`` with one generator made from ``seed``.
+
+    Yields
+    ------
+    Pair
+    """
+    _check_spec(spec)
+    n_pairs = _check_count(n_pairs, "n_pairs")
+    rng = np.random.default_rng(rng)
+    prior = BAPrior(spec.shape_sigma)
+    psf_obs = psf_observation(spec)
+    sigma, wsigma = noise_sigma(spec), weight_sigma(spec)
+
+    def generate():
+        for index in range(n_pairs):
+            yield _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index)
+
+    return generate()
+
+
+def _check_count(n, name):
+    if isinstance(n, bool) or not isinstance(n, numbers.Integral) or n < 0:
+        raise PqrshearValueError(f"{name} must be a non-negative integer, got {n!r}", n)
+    return int(n)
