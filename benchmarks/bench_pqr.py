@@ -5,7 +5,12 @@ Run:  PYTHONPATH=src python benchmarks/bench_pqr.py [--n 100000] [--repeat 20]
 Reports the best of ``--repeat`` timings in ns per sample for: the public ``pqr`` call
 (validation, allocation, kernel), the bare compiled kernel writing into preallocated
 arrays, and ``pqr_numerical`` (nine evaluations of the sheared density in numpy).
-Target: <= 50 ns per sample for the analytic path.
+Target: <= 50 ns per sample for the analytic path.  Measured (2 shared cores, AVX-512)::
+
+    # n = 100000 samples, best of 20; ns per sample
+                  s0  pqr (public)  kernel only  finite diff  fd / pqr
+          (0.0, 0.0)          17.4         16.1        272.9      15.7
+       (0.05, -0.03)          17.5         16.2        270.1      15.4
 """
 
 from __future__ import annotations

@@ -16,6 +16,17 @@ partition the pool), the galaxies and their noise are common, so b(n) is the O(1
 ratio bias with a small error.  Errors: jackknife over groups of ring pairs.
 
 Run:  PYTHONPATH=src python benchmarks/bench_sample_bias.py [--pairs 20000] [--pool 2000]
+
+Measured (``--pairs 30000``, default otherwise; 70 s on 2 shared cores)::
+
+    # pairs dropped (P <= 0 in some subsample, same pairs for every row): 218
+    n_samples              bias plain          bias jackknife    n*bias
+           50    -1.693e-02 +- 8.0e-04    -2.463e-03 +- 5.9e-04    -0.847
+          200    -5.089e-03 +- 3.9e-04    -6.692e-04 +- 3.1e-04    -1.018
+         1000    -1.154e-03 +- 1.3e-04    -3.918e-05 +- 1.0e-04    -1.154
+
+With ``--groups 50`` (delete-one at 50 samples), 10,000 pairs: -1.85e-2 plain,
+-2.7e-3 +- 1.2e-3 corrected at 50 samples; -5.0e-3 and -0.4e-4 +- 5.2e-4 at 200.
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ from pqrshear import GMix, Jacobian, Observation
 from pqrshear import flags as F
 from pqrshear.errors import ObservationError
 from pqrshear.fitting import (LogPosterior, fit_galaxy, fit_lm, fit_psf, sample_emcee,
-                              sample_importance)
+                              sample_ensemble, sample_importance)
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import CenterPrior, FlatPrior, GaussianPrior, JointPrior, LogNormalPrior
 
@@ -173,11 +173,53 @@ def test_samplers_on_galaxy_match_lm_covariance(rng):
     assert logpost.ncalls > 0
 
 
-@pytest.mark.parametrize("sampler", ["isample", "emcee"])
+def test_compiled_ensemble_matches_known_gaussian_posterior(rng):
+    """The compiled stretch-move sampler on a high-S/N gauss galaxy, whose posterior is
+    the LM Gaussian; a shifted target is the negative control."""
+    truth = np.array([0.1, -0.05, 0.1, 0.05, 6.0, 200.0])
+    obs = _stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
+                 rng=rng)
+    psf = fit_psf(obs.psf).gmix
+    lm = fit_lm(obs, psf, "gauss")
+    logpost = LogPosterior(Likelihood("gauss", obs, psf))
+    res = sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(9))
+    assert res.flags == 0 and 0.3 < res.diagnostics["acceptance"] < 0.7
+    assert _agrees(res, lm.pars, lm.cov, nsig=6.0)
+    assert not _agrees(res, lm.pars + 0.5 * lm.pars_err, lm.cov, nsig=6.0)
+    again = sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(9))
+    np.testing.assert_array_equal(res.samples, again.samples)
+
+
+def test_compiled_ensemble_agrees_with_emcee_at_low_s2n(rng):
+    """At S/N ~ 15 the posterior is far from Gaussian; emcee and the compiled sampler
+    must give the same moments of g within their joint Monte-Carlo error."""
+    obs = _stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), Jacobian.centred((21, 21)),
+                 shape=(21, 21), noise=1.0, rng=rng)
+    psf = fit_psf(obs.psf).gmix
+    prior = JointPrior.paper()
+    lm = fit_lm(obs, psf, "exp", prior)
+    logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
+    ens = [sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(k))
+           for k in range(4)]
+    emc = [sample_emcee(logpost, lm.pars, lm.cov, np.random.default_rng(100 + k))
+           for k in range(4)]
+    # repeat-to-repeat scatter is the honest Monte-Carlo error of 200-step chains
+    m_ens = np.array([r.mean()[2:4] for r in ens])
+    m_emc = np.array([r.mean()[2:4] for r in emc])
+    err = np.sqrt(m_ens.var(axis=0, ddof=1) / 4 + m_emc.var(axis=0, ddof=1) / 4)
+    diff = m_ens.mean(axis=0) - m_emc.mean(axis=0)
+    assert np.all(np.abs(diff) < 4 * err + 1e-3), (diff, err)
+    sd_ens = np.mean([np.sqrt(np.diag(r.cov())[2:4]) for r in ens], axis=0)
+    sd_emc = np.mean([np.sqrt(np.diag(r.cov())[2:4]) for r in emc], axis=0)
+    np.testing.assert_allclose(sd_ens, sd_emc, rtol=0.1)
+
+
+@pytest.mark.parametrize("sampler", ["isample", "emcee", "ensemble"])
 def test_fit_galaxy_seeded(sampler, rng):
     obs = _stamp("exp", np.array([0, 0, 0.1, 0.0, 4, 100]), Jacobian.centred((21, 21)),
                  shape=(21, 21), noise=0.3, rng=rng)
-    kw = dict(sampler_kw=dict(burnin=20, nstep=20)) if sampler == "emcee" else {}
+    kw = dict(sampler_kw=dict(burnin=20, nstep=20)) if sampler in ("emcee", "ensemble") \
+        else {}
     prior = JointPrior.paper()
     a = fit_galaxy(obs, "exp", prior, sampler, np.random.default_rng(5), **kw)
     b = fit_galaxy(obs, "exp", prior, sampler, np.random.default_rng(5), **kw)

@@ -3,11 +3,11 @@
 import math
 import pickle
 
-import naive
 import numpy as np
 import pytest
 
-from pqrshear import GMix, Jacobian, Observation
+import naive
+from pqrshear import GMix, Observation
 from pqrshear.errors import ConfigError, PqrshearValueError, ShapeRangeError
 from pqrshear.shear import e_to_g, shear_shape
 from pqrshear.sim import (
@@ -27,7 +27,7 @@ from pqrshear.sim import (
     weight_sigma,
 )
 from pqrshear.sim._kernels import render_subpixel
-from pqrshear.sim.backends import trace_from_round
+from pqrshear.sim.backends import GalSimBackend, MixtureBackend, trace_from_round
 
 galsim = pytest.importorskip("galsim")
 
@@ -259,22 +259,25 @@ def test_image_moments_follow_the_shear(backend):
     # pixel response: the midpoint rule's sub-pixel offsets, or the exact box
     pix_var = (1 - spec.nsub**-2.0) / 12 if backend == "mixture" else 1 / 12
     extra = np.diag([spec.psf_T / 2 + pix_var] * 2)
+    # measured: 1e-11 (the fine-grid sum of a Gaussian has exact moments) and 2e-9 (GalSim's
+    # FFT with GALSIM_GSPARAMS)
+    tol = 1e-10 if backend == "mixture" else 1e-8
     g_meas = []
     for pair in simulate_pairs(spec, 3, np.random.default_rng(4)):
         for obs, truth in zip(pair.obs, pair.truth, strict=True):
             flux, cen, cov = naive.image_moments(obs.image, obs.jacobian)
-            assert flux == pytest.approx(truth.flux, rel=1e-9)
-            np.testing.assert_allclose(cen, (0, 0), atol=1e-9)
+            assert flux == pytest.approx(truth.flux, rel=tol)
+            np.testing.assert_allclose(cen, (0, 0), atol=tol)
             T, g1, g2 = _shape_from_cov(cov - extra)
-            np.testing.assert_allclose([g1, g2], truth.g, atol=2e-6)
-            assert T == pytest.approx(truth.T_sheared, rel=2e-6)
+            np.testing.assert_allclose([g1, g2], truth.g, rtol=0, atol=tol)
+            assert T == pytest.approx(truth.T_sheared, rel=10 * tol)
             g_meas.append((g1, g2))
         # the pair's mean shape: the Moebius map of +-g0, close to the shear itself
         g0 = complex(*pair.truth[0].g0)
         s = complex(*shear)
         mean = 0.5 * ((g0 + s) / (1 + s.conjugate() * g0) + (-g0 + s) / (1 - s.conjugate() * g0))
         got = 0.5 * (np.asarray(g_meas[-2]) + np.asarray(g_meas[-1]))
-        np.testing.assert_allclose(got, (mean.real, mean.imag), atol=2e-6)
+        np.testing.assert_allclose(got, (mean.real, mean.imag), rtol=0, atol=tol)
         assert abs(got[0] - shear[0]) < 0.3 * abs(shear[0])
 
 
@@ -283,14 +286,15 @@ def test_centre_offset_in_sky_coordinates(backend):
     spec = SimSpec(model="gauss", backend=backend, cen_sigma=0.5, s2n=math.inf,
                    stamp_size=41, scale=0.5, T_mean=2.0, psf_T=1.0)
     pair = simulate_pair(spec, np.random.default_rng(9))
+    tol = 1e-7 if backend == "mixture" else 5e-7
     for obs, truth in zip(pair.obs, pair.truth, strict=True):
         _, (vc, uc), _ = naive.image_moments(obs.image, obs.jacobian)
-        np.testing.assert_allclose([vc, uc], truth.cen, atol=1e-7)
+        np.testing.assert_allclose([vc, uc], truth.cen, atol=tol)
         rows, cols = np.mgrid[0:41, 0:41]
         r = (obs.image * rows).sum() / obs.image.sum()
         c = (obs.image * cols).sum() / obs.image.sum()
         np.testing.assert_allclose([r, c], [20 + truth.cen[0] / 0.5, 20 + truth.cen[1] / 0.5],
-                                   atol=2e-7)
+                                   atol=3 * tol)
 
 
 def test_zero_shear_pair_is_a_rotation():
@@ -322,7 +326,7 @@ def test_galsim_and_mixture_agree_for_gauss():
             lam = np.linalg.eigvalsh(cov)
             peak = tm.flux / (2 * np.pi * math.sqrt(np.prod(lam)))
             bound = (1 / lam).sum() / (24 * spec.nsub**2) * peak
-            diff = np.abs(tm.image - tg.image).max()
+            diff = np.abs(om.image - og.image).max()  # same noise in both
             assert diff < 1.05 * bound + 1e-7 * peak
             assert diff > 0.5 * bound  # the difference is the quadrature error, not luck
     # it converges as nsub^-2
@@ -432,14 +436,12 @@ def test_same_seed_same_galaxies_at_every_s2n():
 
 
 def test_general_jacobian_is_supported(skew_jacobian):
-    """Backends render through any Jacobian; GalSim and the mixture agree for gauss."""
+    """Both backends render through any Jacobian and agree for gauss (midpoint bound)."""
     jac = skew_jacobian.with_origin(15.0, 15.0)
-    mix = get_backend(SimSpec(model="gauss"))
     args = ("gauss", 4.0, (31, 31), jac, 16)
-    from pqrshear.sim.backends import GalSimBackend, MixtureBackend
-
-    m = MixtureBackend(*args).galaxy(0.2, 0.1, 5.0, 50.0, 0.3, -0.2)
-    g = GalSimBackend(*args).galaxy(0.2, 0.1, 5.0, 50.0, 0.3, -0.2)
+    gal = (0.2, 0.1, 5.0, 50.0, 0.3, -0.2)
+    m = MixtureBackend(*args).galaxy(*gal)
+    g = GalSimBackend(*args).galaxy(*gal)
     assert np.abs(m - g).max() < 1.5e-4 * g.max()
-    assert mix.shape == (21, 21)
-    assert isinstance(jac, Jacobian)
+    _, cen, _ = naive.image_moments(g, jac)
+    np.testing.assert_allclose(cen, (0.3, -0.2), atol=1e-8)

@@ -13,8 +13,9 @@ With the per-object terms ``qp = Q/P`` and ``curv = QQ^T/P^2 - R/P`` (after any 
 bias correction) each task sums them over the kept objects of each *block* of its pairs
 (:class:`BlockSums`: ``blocks_per_task`` blocks, about 6 E floats each), separately at
 every expansion point.  A ring pair is kept at a point when neither member is flagged by
-the fit and both have usable terms there (``P > 0``, finite), so dropping stays pairwise; on the stencil a pair is kept
-only when usable at all nine points, so the nine sums describe one ensemble.
+the fit and both have usable terms there (``P > 0``, finite), so dropping stays pairwise;
+on the stencil a pair is kept only when usable at all nine points, so the nine sums
+describe one ensemble.
 Everything downstream needs only these sums:
 
 * ``expand="zero"`` / ``"truth"``: the BA14 estimate ``s0 + C sum qp`` at point 0 / 5.

@@ -288,3 +288,66 @@ def logpost_batch(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv
             continue
         out[n] = lp + loglike_pars(pars[n], table, psf, pix, row_start, jac, gm_obj,
                                    gm_conv, model)
+
+
+@njit
+def logpost_one(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model):
+    lp = logprior_one(pars, ptable)
+    if lp == -np.inf:
+        return -np.inf
+    return lp + loglike_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+
+
+@njit
+def stretch_ensemble(walkers, lp, table, psf, pix, row_start, jac, ptable, a, nburn,
+                     perm, partner, uz, uacc, chain, chain_lp):
+    """Goodman & Weare's affine-invariant ensemble sampler with the stretch move.
+
+    The algorithm of emcee's ``StretchMove`` (two halves updated in turn, each from the
+    other's current positions, halves re-drawn at random every step), compiled, with all
+    random numbers drawn beforehand by the caller: ``perm`` (nsteps, nwalkers) a
+    permutation per step (the first half of it is updated first), ``partner``
+    (nsteps, nwalkers) uniform in [0, 1) choosing the partner in the other half, ``uz``
+    and ``uacc`` (nsteps, nwalkers) uniforms for the stretch factor and the acceptance.
+
+    ``walkers`` (nwalkers, 6) and ``lp`` (nwalkers,) are updated in place; steps after
+    the first ``nburn`` are stored in ``chain`` (nsteps - nburn, nwalkers, 6) and
+    ``chain_lp``.  Returns the number of accepted moves after burn-in.
+    """
+    nsteps, nwalkers = perm.shape
+    ndim = walkers.shape[1]
+    half = nwalkers // 2
+    gm_obj = np.empty((table.shape[1], 6))
+    gm_conv = np.empty((table.shape[1] * psf.shape[0], 6))
+    model = np.empty(pix.shape[1])
+    proposal = np.empty(ndim)
+    accepted = 0
+    for step in range(nsteps):
+        for split in range(2):
+            if split == 0:
+                lo, hi, olo, ohi = 0, half, half, nwalkers
+            else:
+                lo, hi, olo, ohi = half, nwalkers, 0, half
+            nother = ohi - olo
+            # the other half's positions are frozen during this half's update
+            frozen = np.empty((nother, ndim))
+            for m in range(nother):
+                frozen[m] = walkers[perm[step, olo + m]]
+            for s in range(lo, hi):
+                k = perm[step, s]
+                j = int(partner[step, s] * nother)
+                z = ((a - 1.0) * uz[step, s] + 1.0) ** 2 / a
+                for d in range(ndim):
+                    proposal[d] = frozen[j, d] + z * (walkers[k, d] - frozen[j, d])
+                lp_new = logpost_one(proposal, table, psf, pix, row_start, jac, ptable,
+                                     gm_obj, gm_conv, model)
+                log_ratio = (ndim - 1.0) * math.log(z) + lp_new - lp[k]
+                if math.log(uacc[step, s]) < log_ratio:
+                    walkers[k] = proposal
+                    lp[k] = lp_new
+                    if step >= nburn:
+                        accepted += 1
+        if step >= nburn:
+            chain[step - nburn] = walkers
+            chain_lp[step - nburn] = lp
+    return accepted

@@ -13,11 +13,11 @@ from ..gmix.likelihood import Likelihood
 from .lm import LMFit, fit_lm
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
-from .samplers import SampleResult, sample_emcee, sample_importance
+from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
 
 __all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS"]
 
-SAMPLERS = ("isample", "emcee", "none")
+SAMPLERS = ("isample", "emcee", "ensemble", "none")
 
 _NAN6 = np.full(6, np.nan)
 
@@ -87,9 +87,11 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     model : {"exp", "dev", "gauss"}
     prior : JointPrior, optional
         Non-shape priors used in LM and in sampling (the shape prior is never applied).
-    sampler : {"isample", "emcee", "none"}
+    sampler : {"isample", "emcee", "ensemble", "none"}
         ``"isample"``: importance sampling from a Student-t around the LM point (fast);
-        ``"emcee"``: the paper's affine-invariant MCMC; ``"none"``: LM only.
+        ``"emcee"``: the paper's affine-invariant MCMC with emcee; ``"ensemble"``: the
+        same MCMC compiled (same moves and settings, several times faster);
+        ``"none"``: LM only.
     rng : numpy.random.Generator
         Required for the samplers (the only source of randomness).
     psf_ngauss : int
@@ -139,6 +141,9 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         if sampler == "emcee":
             result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
                                           **sampler_kw)
+        elif sampler == "ensemble":
+            result.samples = sample_ensemble(logpost, result.lm.pars, result.lm.cov, rng,
+                                             **sampler_kw)
         else:
             result.samples = sample_importance(logpost, result.lm.pars, result.lm.cov, rng,
                                                **sampler_kw)

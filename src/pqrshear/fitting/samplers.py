@@ -1,5 +1,6 @@
-"""Exploring a galaxy's likelihood surface: emcee at the paper's settings, and importance
-sampling from a Student-t proposal built on the LM fit.
+"""Exploring a galaxy's likelihood surface: emcee at the paper's settings, the same
+ensemble sampler compiled, and importance sampling from a Student-t proposal built on
+the LM fit.
 
 Both return a :class:`SampleResult`: samples of ``(v, u, g1, g2, T, flux)`` from the
 likelihood times the non-shape priors (never the shape prior), with weights.
@@ -15,7 +16,8 @@ import numpy as np
 
 from .. import flags as F
 
-__all__ = ["SampleResult", "sample_emcee", "sample_importance", "start_walkers"]
+__all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance",
+           "start_walkers", "safe_start"]
 
 
 @dataclass
@@ -36,7 +38,7 @@ class SampleResult:
     flags : int
         ``LOW_ACCEPTANCE``, ``LOW_ESS``, ``SAMPLER_FAILED`` bits.
     sampler : str
-        ``"emcee"`` or ``"isample"``.
+        ``"emcee"``, ``"ensemble"`` or ``"isample"``.
     diagnostics : dict
         Acceptance rate and autocorrelation time (emcee), iterations and proposal (isample).
     """
@@ -78,13 +80,42 @@ def _widths(center, cov):
     return np.where(np.isfinite(err) & (err > 0), err, fallback)
 
 
+MAX_G_WIDTH = 0.5
+MAX_START_G = 0.9
+
+
+def safe_start(center, cov):
+    """Centre and covariance to start a sampler from, robust to LM fits at the boundary.
+
+    At low S/N the LM shape can sit at ``|g| -> 1`` with enormous formal errors.  The
+    shape of the start is pulled inside ``|g| <= 0.9`` and the shape errors are capped
+    at 0.5 (scaling the covariance's g rows and columns, so correlations are kept); the
+    samplers then find the surface themselves.
+    """
+    center = np.array(center, dtype=float)
+    gmod = np.hypot(center[2], center[3])
+    if gmod > MAX_START_G:
+        center[2:4] *= MAX_START_G / gmod
+    if cov is None or not np.all(np.isfinite(cov)):
+        cov = np.diag(_widths(center, None) ** 2)
+    cov = np.array(cov, dtype=float)
+    scale = np.ones(6)
+    for i in (2, 3):
+        sd = np.sqrt(abs(cov[i, i]))
+        if sd > MAX_G_WIDTH:
+            scale[i] = MAX_G_WIDTH / sd
+    return center, cov * np.outer(scale, scale)
+
+
 def start_walkers(center, cov, nwalkers, rng: np.random.Generator, logpost=None,
                   max_rounds: int = 100):
     """Walkers from a Gaussian around ``center`` with the LM errors, truncated to valid values.
 
     Valid: ``T > 0``, ``flux > 0``, ``|g| < 1`` and (if ``logpost`` is given) a finite
-    log-posterior.  Invalid draws are redrawn.
+    log-posterior.  Invalid draws are redrawn.  The start goes through
+    :func:`safe_start` first.
     """
+    center, cov = safe_start(center, cov)
     width = _widths(center, cov)
     p0 = np.empty((nwalkers, 6))
     need = np.ones(nwalkers, dtype=bool)
@@ -137,6 +168,59 @@ def sample_emcee(logpost, center, cov, rng: np.random.Generator, nwalkers: int =
     sampler.run_mcmc(state, nstep, progress=False)
     chain = sampler.get_chain()  # (nstep, nwalkers, 6)
     acceptance = float(np.mean(sampler.acceptance_fraction))
+    return _chain_result(chain, acceptance, nwalkers * (burnin + nstep) + nwalkers,
+                         min_acceptance, "emcee",
+                         dict(nwalkers=nwalkers, burnin=burnin, nstep=nstep, a=a))
+
+
+def sample_ensemble(logpost, center, cov, rng: np.random.Generator, nwalkers: int = 80,
+                    burnin: int = 400, nstep: int = 200, a: float = 2.0,
+                    min_acceptance: float = 0.2) -> SampleResult:
+    """The paper's affine-invariant MCMC, compiled: same moves and settings as emcee.
+
+    Goodman & Weare's stretch move on two halves of the ensemble, as in emcee's
+    ``StretchMove`` (random halves each step), with the whole chain in one compiled call
+    and every random number drawn beforehand from ``rng``.  Draws differ from emcee's
+    (different random streams) but sample the same distribution; the tests check both
+    against known targets and against each other.
+
+    Parameters
+    ----------
+    logpost : LogPosterior
+        Must be a :class:`~pqrshear.fitting.LogPosterior` (its compiled parts are used).
+    center, cov, rng, nwalkers, burnin, nstep, a, min_acceptance
+        As for :func:`sample_emcee`.
+    """
+    from . import _kernels
+
+    if nwalkers % 2 or nwalkers < 4:
+        raise ValueError(f"nwalkers must be even and >= 4, got {nwalkers}")
+    like = logpost.like
+    p0 = start_walkers(np.asarray(center, float), cov, nwalkers, rng, logpost)
+    lp0 = logpost(p0)
+    nsteps = burnin + nstep
+    perm = np.argsort(rng.random((nsteps, nwalkers)), axis=1)
+    partner = rng.random((nsteps, nwalkers))
+    uz = rng.random((nsteps, nwalkers))
+    uacc = rng.random((nsteps, nwalkers))
+    chain = np.empty((nstep, nwalkers, 6))
+    chain_lp = np.empty((nstep, nwalkers))
+    walkers = np.ascontiguousarray(p0)
+    accepted = _kernels.stretch_ensemble(walkers, lp0, like.table, like._psf, like._pix,
+                                         like._row_start, like._jac, logpost._ptable,
+                                         float(a), burnin, perm, partner, uz, uacc,
+                                         chain, chain_lp)
+    nlike = nwalkers * nsteps + nwalkers
+    logpost.ncalls += nwalkers * nsteps
+    acceptance = accepted / (nwalkers * nstep) if nstep else np.nan
+    return _chain_result(chain, acceptance, nlike, min_acceptance, "ensemble",
+                         dict(nwalkers=nwalkers, burnin=burnin, nstep=nstep, a=a))
+
+
+def _chain_result(chain, acceptance, nlike, min_acceptance, name, diagnostics):
+    """SampleResult of an ensemble chain (nstep, nwalkers, 6)."""
+    import emcee
+
     # 200 steps are shorter than emcee's 50 tau rule: the estimate is a rough guide
     emcee_log = logging.getLogger("emcee")
     level = emcee_log.level
@@ -152,14 +236,10 @@ def sample_emcee(logpost, center, cov, rng: np.random.Generator, nwalkers: int =
     samples = chain.reshape(-1, 6)
     n = samples.shape[0]
     ess = n / tau_g if np.isfinite(tau_g) and tau_g > 1 else float(n)
-    flags = 0
-    if acceptance < min_acceptance:
-        flags |= F.LOW_ACCEPTANCE
-    return SampleResult(samples=samples, weights=np.ones(n), ess=ess,
-                        nlike=nwalkers * (burnin + nstep) + nwalkers, flags=flags,
-                        sampler="emcee",
-                        diagnostics=dict(acceptance=acceptance, tau_g=tau_g,
-                                         nwalkers=nwalkers, burnin=burnin, nstep=nstep, a=a))
+    flags = F.LOW_ACCEPTANCE if acceptance < min_acceptance else 0
+    return SampleResult(samples=samples, weights=np.ones(n), ess=ess, nlike=nlike,
+                        flags=flags, sampler=name,
+                        diagnostics=dict(acceptance=acceptance, tau_g=tau_g, **diagnostics))
 
 
 def _regularised_cholesky(cov, center):
@@ -190,7 +270,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     """Importance sampling from a multivariate Student-t proposal around the LM fit.
 
     The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
-    ``scale^2 cov`` (heavier tails than the Gaussian, so the weights stay bounded).
+    ``scale^2 cov`` (heavier tails than the Gaussian, so the weights stay bounded), after
+    :func:`safe_start`.
     If the effective sample size falls below ``min_ess_frac * n_samples``, the proposal is
     rebuilt once from the weighted mean and covariance of the samples and a fresh set is
     drawn (``max_iter = 2`` proposals at most).
@@ -201,9 +282,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
         ``LOW_ESS`` if the final effective sample size is below ``low_ess``.
     """
-    center = np.asarray(center, dtype=float)
-    prop_center = center.copy()
-    prop_cov = np.asarray(cov, dtype=float) * scale**2
+    prop_center, prop_cov = safe_start(center, cov)
+    prop_cov = prop_cov * scale**2
     nlike = 0
     history = []
     for it in range(max_iter):

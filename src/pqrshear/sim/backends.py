@@ -22,14 +22,20 @@ Pixels.  ``"mixture"`` integrates the convolved mixture over each pixel with the
 ``nsub = 16``); ``"galsim"`` uses ``drawImage(method="auto")``, an exact convolution with
 the pixel by FFT.
 
-GalSim accuracy and cost.  All GalSim profiles use :data:`GALSIM_GSPARAMS`
-(``folding_threshold = 1e-3``, ``maxk_threshold = 1e-4``, ``maximum_fft_size = 16384``),
-five times tighter than GalSim's defaults at no measurable cost on these stamps: with a
-``sigma = sqrt(2)`` px PSF the k-range is set by the PSF, and a dev galaxy of the default
-population has ``r50 = 0.8`` px, so even the untruncated de Vaucouleurs profile needs only
-small FFTs (about 0.5 ms per stamp).  The dev profile is therefore *not* truncated: the
-GalSim backend is the true profile, wings included; about 2 % of a mean dev galaxy's flux
-falls outside a 21-pixel stamp.
+GalSim accuracy and cost.  All GalSim profiles use :data:`GALSIM_GSPARAMS`:
+``maxk_threshold = 1e-5`` and ``kvalue_accuracy = xvalue_accuracy = 1e-8`` (GalSim's
+defaults, 1e-3 and 1e-5, leave errors of 2e-7 of the peak and 2e-6 of the flux, enough
+to shift the shape of a large galaxy by 3e-5), ``folding_threshold = 1e-3`` (default
+5e-3) and ``maximum_fft_size = 16384``.  Against a drawing with every tolerance at 1e-6 or
+tighter, a sheared, offset galaxy of the default population then differs by 2e-10
+(gauss), 6e-8 (exp) and 4e-7 (dev) of its peak.  The k-range is set by the
+``sigma = sqrt(2)`` px PSF, and a default dev galaxy has ``r50 = 0.8`` px, so even the
+untruncated de Vaucouleurs profile needs only small FFTs: measured 0.3 ms per stamp for
+gauss and exp, 0.6 ms for dev at ``T = 4`` and 1.7 ms at ``T = 20`` (a tighter
+``folding_threshold`` of 3e-4 doubles the latter and changes the stamp by < 1e-8 of the
+peak).  The dev profile is therefore *not* truncated: the GalSim backend is the true
+profile, wings included; about 2 % of a mean dev galaxy's flux falls outside a 21-pixel
+stamp.
 """
 
 from __future__ import annotations
@@ -48,7 +54,8 @@ __all__ = ["GALSIM_GSPARAMS", "MixtureBackend", "GalSimBackend", "get_backend",
            "fwhm_ratio"]
 
 #: GalSim accuracy settings used by the "galsim" backend (keyword arguments of GSParams)
-GALSIM_GSPARAMS = {"folding_threshold": 1.0e-3, "maxk_threshold": 1.0e-4,
+GALSIM_GSPARAMS = {"folding_threshold": 1.0e-3, "maxk_threshold": 1.0e-5,
+                   "kvalue_accuracy": 1.0e-8, "xvalue_accuracy": 1.0e-8,
                    "maximum_fft_size": 16384}
 
 #: T / r50^2 of the round profiles as used to size GalSim's profiles

@@ -1,0 +1,82 @@
+"""Per-galaxy cost of the fitting stages (issue: fitting).
+
+For exp and dev galaxies on 32x32 stamps at S/N 10 and 100 (the paper's galaxy: T = 4,
+flux 100, PSF sigma sqrt(2) px, 16x16 sub-pixel rendering), prints the wall time of the
+PSF fit, the LM fit, the paper-setting MCMC (emcee, 80 walkers, 400 + 200 steps), the
+importance sampler (1000 Student-t samples), their sums, and the likelihood calls of each.
+
+    python benchmarks/bench_fit.py [--ngal 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from pqrshear import GMix, Observation
+from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_emcee, sample_importance
+from pqrshear.gmix import Likelihood
+from pqrshear.priors import JointPrior
+
+SIZE = 32
+
+
+def make_obs(model, s2n, rng):
+    psf = GMix.gaussian(4.0)
+    psf_im = psf.render((25, 25), nsub=16)
+    psf_obs = Observation(psf_im / psf_im.sum())
+    mean = GMix.from_model(model, (0, 0, 0, 0, 4.0, 100.0)).convolve(psf).render(
+        (SIZE, SIZE), nsub=16)
+    sigma = np.sqrt(np.sum(mean**2)) / s2n
+    g = rng.uniform(-0.3, 0.3, 2)
+    im = GMix.from_model(model, (0.05, -0.05, g[0], g[1], 4.0, 100.0)).convolve(psf).render(
+        (SIZE, SIZE), nsub=16)
+    im += rng.normal(0, sigma, im.shape)
+    return Observation(im, np.full(im.shape, 1 / sigma**2), psf=psf_obs)
+
+
+def timed(func):
+    t0 = time.perf_counter()
+    out = func()
+    return out, time.perf_counter() - t0
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ngal", type=int, default=5, help="galaxies per row (median)")
+    args = parser.parse_args(argv)
+    rng = np.random.default_rng(42)
+    prior = JointPrior.paper()
+    # compile everything once
+    obs = make_obs("exp", 100, rng)
+    for model in ("exp", "dev"):
+        p = fit_psf(obs.psf).gmix
+        lm = fit_lm(obs, p, model, prior)
+        lp = LogPosterior(Likelihood(model, obs, p), prior)
+        sample_importance(lp, lm.pars, lm.cov, rng)
+        sample_emcee(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
+    print("| model | S/N | PSF fit ms | LM fit ms | PSF+LM ms | emcee (paper) s | "
+          "isample ms | PSF+LM+isample ms | calls LM | calls emcee | calls isample |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for model in ("exp", "dev"):
+        for s2n in (10, 100):
+            rows = []
+            for _ in range(args.ngal):
+                obs = make_obs(model, s2n, rng)
+                psf, t_psf = timed(lambda obs=obs: fit_psf(obs.psf))
+                lm, t_lm = timed(lambda obs=obs, psf=psf: fit_lm(obs, psf.gmix, model, prior))
+                lp = LogPosterior(Likelihood(model, obs, psf.gmix), prior)
+                mc, t_mc = timed(lambda lp=lp, lm=lm: sample_emcee(lp, lm.pars, lm.cov, rng))
+                im, t_is = timed(lambda lp=lp, lm=lm: sample_importance(lp, lm.pars, lm.cov,
+                                                                        rng))
+                rows.append((t_psf, t_lm, t_mc, t_is, lm.nfev, mc.nlike, im.nlike))
+            t_psf, t_lm, t_mc, t_is, n_lm, n_mc, n_is = np.median(np.array(rows), axis=0)
+            print(f"| {model} | {s2n} | {t_psf * 1e3:.3f} | {t_lm * 1e3:.3f} | "
+                  f"{(t_psf + t_lm) * 1e3:.3f} | {t_mc:.3f} | {t_is * 1e3:.2f} | "
+                  f"{(t_psf + t_lm + t_is) * 1e3:.2f} | {n_lm:.0f} | {n_mc:.0f} | {n_is:.0f} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,165 @@
+"""The ``pqrshear`` command line: ``run``, ``summarize``, ``plot``, ``config``.
+
+``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
+is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
+configuration or campaign directory (the message names the key; nothing is written),
+130 interrupted.
+
+Examples::
+
+    pqrshear run                                   # the built-in default campaign
+    pqrshear run configs/paper/fig2/dev-s2n010.yaml --out runs/dev-010 --set sim.n_pairs=20000
+    pqrshear run cfg.yaml --out runs/x --scheduler tcp://10.0.0.5:8786
+    pqrshear summarize runs/dev-010
+    pqrshear plot runs/fig2/* --out fig2.png       # writes fig2.png and fig2.pdf
+    pqrshear config --keys                         # every key, its default and meaning
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import PqrshearError
+
+__all__ = ["main", "build_parser"]
+
+DEFAULT_OUT = "pqrshear-run"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (subcommands run, summarize, plot, config)."""
+    p = argparse.ArgumentParser(prog="pqrshear", description="BA14 shear ring-test campaigns")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    r = sub.add_parser("run", help="run, resume or extend a campaign")
+    r.add_argument("config", nargs="?", help="YAML configuration (default: the built-in "
+                   "default campaign)")
+    r.add_argument("--out", default=DEFAULT_OUT, help=f"campaign directory ({DEFAULT_OUT})")
+    r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a configuration key (YAML value), repeatable")
+    r.add_argument("--scheduler", help="address of a running Dask scheduler")
+    r.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--quiet", action="store_true", help="print only errors")
+
+    s = sub.add_parser("summarize", help="summarise a campaign from its partial sums")
+    s.add_argument("dir", help="campaign directory")
+    s.add_argument("--json", action="store_true", help="print summary.json instead of text")
+
+    pl = sub.add_parser("plot", help="draw Figure 1 or 2 from campaign directories")
+    pl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
+    pl.add_argument("--out", required=True, help="output file; PNG and PDF are both written")
+    pl.add_argument("--figure", choices=("auto", "1", "2"), default="auto",
+                    help="1: bias vs true shear; 2: bias vs S/N; auto: from the runs")
+    pl.add_argument("--expand", help="Figure 2: comma-separated expansions to draw from "
+                    "every run, e.g. truth,iterate (default: each run's estimate.expand)")
+
+    c = sub.add_parser("config", help="print the resolved configuration and its hash")
+    c.add_argument("config", nargs="?", help="YAML configuration (default campaign if none)")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    c.add_argument("--keys", action="store_true", help="list every key with its default")
+    return p
+
+
+def _err(msg: str) -> None:
+    print(f"pqrshear: error: {msg}", file=sys.stderr)
+
+
+def _cmd_run(args) -> int:
+    from .campaign import format_summary, run_campaign, summarize
+    from .config import load_config
+
+    overrides = list(args.overrides)
+    if args.workers is not None:
+        overrides.append(f"run.n_workers={args.workers}")
+    if args.scheduler:
+        overrides.append(f"run.scheduler={json.dumps(args.scheduler)}")
+    if args.no_progress:
+        overrides.append("run.progress=false")
+    cfg = load_config(args.config, overrides)
+    say = (lambda *a: None) if args.quiet else print
+    report = run_campaign(cfg, args.out)
+    say(f"campaign {report.path}: {report.n_tasks} tasks, {report.n_skipped} already done, "
+        f"{report.n_run} run" + (f" on {report.executor}" if report.executor else "")
+        + f" in {report.wall_s:.1f} s")
+    for k, text in sorted(report.failures.items()):
+        first = text.strip().splitlines()[0] if text.strip() else "?"
+        print(f"task {k} failed: {first}", file=sys.stderr)
+    if report.n_skipped + report.n_run - report.n_failed > 0:
+        try:
+            say(format_summary(summarize(report.path)))
+        except PqrshearError as exc:
+            _err(f"cannot summarise: {exc}")
+            return 1
+    if report.failures:
+        _err(f"{len(report.failures)} task(s) failed (errors in {report.path}/manifest.json); "
+             "run the same command again to retry them")
+        return 1
+    return 0
+
+
+def _cmd_summarize(args) -> int:
+    from .campaign import format_summary, summarize
+
+    s = summarize(args.dir)
+    print(json.dumps(s, indent=1) if args.json else format_summary(s))
+    return 0
+
+
+def _cmd_plot(args) -> int:
+    from .plots import plot_campaigns
+
+    expand = None
+    if args.expand:
+        expand = [e.strip() for e in args.expand.split(",") if e.strip()]
+        bad = [e for e in expand if e not in ("zero", "truth", "iterate")]
+        if bad:
+            _err(f"--expand: unknown expansion {bad[0]!r} (zero, truth, iterate)")
+            return 2
+    for path in plot_campaigns(args.dirs, args.out, figure=args.figure, expand=expand):
+        print(path)
+    return 0
+
+
+def _cmd_config(args) -> int:
+    from .config import describe_defaults, load_config
+
+    if args.keys:
+        for key, default, doc in describe_defaults():
+            print(f"{key:32s} {json.dumps(default):>20s}  {doc}")
+        return 0
+    cfg = load_config(args.config, args.overrides)
+    print(f"# science hash {cfg.hash()}  (full {cfg.hash(science=False)})")
+    print(cfg.to_yaml(), end="")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default ``sys.argv[1:]``).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    handler = {"run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,
+               "config": _cmd_config}[args.command]
+    try:
+        return handler(args)
+    except PqrshearError as exc:
+        _err(str(exc))
+        return 2
+    except KeyboardInterrupt:
+        _err("interrupted; run the same command again to resume")
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

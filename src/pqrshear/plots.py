@@ -1,0 +1,192 @@
+"""The paper's figures from campaign directories (matplotlib, Agg backend).
+
+Figure 1: ``Delta g / g`` against the true shear in zero-noise runs, expanded about zero
+(blue circles) and about the truth (red diamonds), with the best-fitting quadratic
+``Delta g / g = a g^2`` of the former.  Figure 2: ``Delta g / g`` against the matched S/N,
+one series per model (and expansion), with error bars.  Both show the requirement bands
+``|Delta g / g| < 4e-3`` (light grey, current surveys) and ``2e-3`` (dark grey, planned).
+``Delta g / g`` is ``m`` of the component with the larger true shear.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from .errors import CampaignError
+
+__all__ = ["load_summaries", "plot_campaigns", "figure1", "figure2", "quadratic_coefficient",
+           "BANDS"]
+
+#: requirement bands on |Delta g / g|: (half-width, colour, label)
+BANDS = ((4e-3, "0.88", "current surveys (4e-3)"), (2e-3, "0.7", "planned surveys (2e-3)"))
+
+
+def load_summaries(dirs) -> list[dict]:
+    """Summaries of campaign directories (recomputed from the partial sums when possible,
+    else read from ``summary.json``)."""
+    from .campaign import summarize
+    from .campaign.store import MANIFEST
+
+    out = []
+    for d in dirs:
+        if os.path.isfile(os.path.join(d, MANIFEST)):
+            s = summarize(d, write=False)
+        else:
+            path = os.path.join(d, "summary.json")
+            try:
+                with open(path, encoding="utf-8") as fh:
+                    s = json.load(fh)
+            except (OSError, ValueError) as exc:
+                raise CampaignError(f"{d}: neither a campaign nor a summary.json ({exc})",
+                                    value=d) from None
+        s["_dir"] = os.fspath(d)
+        out.append(s)
+    return out
+
+
+def _component(s: dict) -> int:
+    t = np.abs(np.asarray(s["shear_true"], dtype=float))
+    return int(np.argmax(t))
+
+
+def _m(result: dict, k: int):
+    m, e = result["m"][k], result["m_err"][k]
+    return (math.nan if m is None else m), (math.nan if e is None else e)
+
+
+def _s2n(s):
+    return math.inf if s["s2n"] in ("inf", None) else float(s["s2n"])
+
+
+def quadratic_coefficient(g, dg, err=None) -> tuple[float, float]:
+    """Weighted least-squares ``a`` (and its error) of ``dg = a g^2``."""
+    g, dg = np.asarray(g, float), np.asarray(dg, float)
+    w = np.ones_like(g) if err is None else 1.0 / np.maximum(np.asarray(err, float), 1e-12) ** 2
+    ok = np.isfinite(g) & np.isfinite(dg) & np.isfinite(w)
+    x = g[ok] ** 2
+    denom = float(np.sum(w[ok] * x * x))
+    if denom == 0.0:
+        return math.nan, math.nan
+    return float(np.sum(w[ok] * x * dg[ok]) / denom), float(1.0 / math.sqrt(denom))
+
+
+def _bands(ax):
+    for half, colour, label in BANDS:
+        ax.axhspan(-half, half, color=colour, zorder=0, label=label, lw=0)
+    ax.axhline(0.0, color="k", lw=0.6, zorder=1)
+
+
+def figure1(summaries):
+    """Figure 1: Delta g / g against true shear, expansion about zero and about truth."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    _bands(ax)
+    g = np.array([abs(s["shear_true"][_component(s)]) for s in summaries])
+    order = np.argsort(g)
+    series = (("zero", "o", "tab:blue", "expanded about zero"),
+              ("truth", "D", "tab:red", "expanded about the true shear"))
+    fitted = None
+    for name, marker, colour, label in series:
+        pts = [(_m(s["by_expand"][name], _component(s)) if name in s["by_expand"]
+                else (math.nan, math.nan)) for s in summaries]
+        y = np.array([p[0] for p in pts])[order]
+        e = np.array([p[1] for p in pts])[order]
+        ax.errorbar(g[order], y, yerr=np.where(np.isfinite(e), e, 0.0), fmt=marker,
+                    color=colour, label=label, ms=5, capsize=2, zorder=3)
+        if name == "zero":
+            fitted = quadratic_coefficient(g[order], y, e if np.all(e > 0) else None)
+    if fitted is not None and math.isfinite(fitted[0]):
+        xx = np.linspace(0.0, g.max() * 1.05, 200)
+        ax.plot(xx, fitted[0] * xx ** 2, "k-", lw=1,
+                label=rf"$\Delta g/g = {fitted[0]:.2f}\,g^2$", zorder=2)
+    ax.set_xlabel(r"true shear $g$")
+    ax.set_ylabel(r"$\Delta g / g$")
+    ax.set_xlim(0.0, g.max() * 1.05)
+    ax.legend(fontsize=8, loc="upper left")
+    fig.tight_layout()
+    return fig
+
+
+def figure2(summaries, expand=None):
+    """Figure 2: Delta g / g against matched S/N, per model and expansion.
+
+    ``expand``: expansions to draw (e.g. ``["truth", "iterate"]``); default each run's own.
+    """
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    _bands(ax)
+    groups: dict[tuple, list] = {}
+    for s in summaries:
+        for name in (expand or [s["expand"]]):
+            if name in s["by_expand"]:
+                groups.setdefault((s["model"], name), []).append((s, s["by_expand"][name]))
+    markers = {"exp": ("o", "tab:blue"), "dev": ("s", "tab:red"), "gauss": ("^", "tab:green")}
+    multi = len({k[1] for k in groups}) > 1
+    names = sorted({k[1] for k in groups})
+    for (model, name), items in sorted(groups.items()):
+        x = np.array([_s2n(s) for s, _ in items])
+        me = np.array([_m(r, _component(s)) for s, r in items])
+        order = np.argsort(x)
+        marker, colour = markers.get(model, ("v", "k"))
+        shift = 1.0 + 0.04 * names.index(name)  # dodge the series of one model
+        err = np.where(np.isfinite(me[order, 1]), me[order, 1], 0.0)
+        ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker, color=colour,
+                    fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
+                    zorder=3, label=model + (f" ({name})" if multi else ""))
+    ax.set_xscale("log")
+    ax.set_xlabel(r"matched $S/N$")
+    ax.set_ylabel(r"$\Delta g / g$")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def plot_campaigns(dirs, out, figure: str = "auto", expand=None) -> list[str]:
+    """Draw Figure 1 or 2 from campaign directories and write PNG and PDF.
+
+    Parameters
+    ----------
+    dirs : sequence of path-like
+    out : path-like
+        Output name; ``fig.png`` (or ``fig.pdf`` or ``fig``) writes ``fig.png`` and
+        ``fig.pdf``.
+    figure : {"auto", "1", "2"}
+        ``auto``: Figure 1 when every run is noise-free and the true shears differ.
+    expand : list of str, optional
+        Figure 2 only: expansions to draw from every run (default: each run's own).
+
+    Returns
+    -------
+    list of str
+        The files written.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    summaries = load_summaries(dirs)
+    if not summaries:
+        raise CampaignError("no campaign directories given", value=dirs)
+    if figure == "auto":
+        shears = {abs(s["shear_true"][_component(s)]) for s in summaries}
+        noiseless = all(math.isinf(_s2n(s)) for s in summaries)
+        figure = "1" if noiseless and len(shears) > 1 else "2"
+    fig = figure1(summaries) if figure == "1" else figure2(summaries, expand)
+    stem, ext = os.path.splitext(os.fspath(out))
+    if ext.lower() not in (".png", ".pdf"):
+        stem = os.fspath(out)
+    folder = os.path.dirname(stem)
+    if folder:
+        os.makedirs(folder, exist_ok=True)
+    paths = [stem + ".png", stem + ".pdf"]
+    for p in paths:
+        fig.savefig(p, dpi=150, metadata={"CreationDate": None} if p.endswith(".pdf") else None)
+    plt.close(fig)
+    return paths
