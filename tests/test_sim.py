@@ -8,6 +8,7 @@ import pytest
 
 import naive
 from pqrshear import GMix, Observation
+from pqrshear._numba import njit
 from pqrshear.errors import ConfigError, PqrshearValueError, ShapeRangeError
 from pqrshear.shear import e_to_g, shear_shape
 from pqrshear.sim import (
@@ -26,10 +27,22 @@ from pqrshear.sim import (
     simulate_pairs,
     weight_sigma,
 )
-from pqrshear.sim._kernels import render_subpixel
+from pqrshear.sim._kernels import exp_neg, render_subpixel
 from pqrshear.sim.backends import GalSimBackend, MixtureBackend, trace_from_round
 
-galsim = pytest.importorskip("galsim")
+try:
+    import galsim
+except ImportError:  # the mixture backend needs no GalSim
+    galsim = None
+
+needs_galsim = pytest.mark.skipif(galsim is None, reason="galsim is not installed")
+BACKENDS = ["mixture", pytest.param("galsim", marks=needs_galsim)]
+
+
+@njit
+def _exp_array(x, out):
+    for i in range(x.size):
+        out[i] = exp_neg(x[i])
 
 
 def _shape_from_cov(cov):
@@ -144,15 +157,24 @@ def test_subpixel_kernel_matches_naive_sum(nsub, skew_jacobian):
         for b in offs:
             v, u = jac.pixel_to_sky(rows + a, cols + b)
             ref += naive.eval_mixture(comps, v, u, jac.area) / nsub**2
-    assert np.abs(ours - ref).max() < 1e-8 * ref.max()
+    # exact to round-off, pixel by pixel, far tails included
+    assert np.abs(ours / ref - 1).max() < 1e-12
     # and GMix.render (the likelihood kernel's tail cut-off is at 1e-7 of a peak)
     gm = GMix(comps)
     assert np.abs(ours - gm.render(shape, jac, nsub=nsub)).max() < 1e-6 * ref.max()
 
 
+def test_kernel_exp_is_accurate():
+    """The renderer's own exp: about 1 ulp on [-700, 0], independent of the fitter's."""
+    x = -np.concatenate([np.linspace(0, 1, 20001), np.linspace(0, 700, 200001)[:-1]])
+    out = np.empty_like(x)
+    _exp_array(x, out)
+    np.testing.assert_allclose(out, np.exp(x), rtol=1e-15, atol=0)
+
+
 # ----------------------------------------------------------------------- noise
 @pytest.mark.parametrize("model, backend", [("exp", "mixture"), ("dev", "mixture"),
-                                            ("exp", "galsim")])
+                                            pytest.param("exp", "galsim", marks=needs_galsim)])
 def test_noise_level_gives_requested_matched_s2n(model, backend):
     spec = SimSpec(model=model, backend=backend, s2n=23.0)
     sigma = noise_sigma(spec)
@@ -249,7 +271,7 @@ def test_ring_partners():
     assert pickle.loads(pickle.dumps(pair)).truth[1].g == t2.g
 
 
-@pytest.mark.parametrize("backend", ["mixture", "galsim"])
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_image_moments_follow_the_shear(backend):
     """Noise-free large gauss galaxies: unweighted image moments minus PSF and pixel give
     the sheared shapes and sizes of the truth."""
@@ -281,7 +303,7 @@ def test_image_moments_follow_the_shear(backend):
         assert abs(got[0] - shear[0]) < 0.3 * abs(shear[0])
 
 
-@pytest.mark.parametrize("backend", ["mixture", "galsim"])
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_centre_offset_in_sky_coordinates(backend):
     spec = SimSpec(model="gauss", backend=backend, cen_sigma=0.5, s2n=math.inf,
                    stamp_size=41, scale=0.5, T_mean=2.0, psf_T=1.0)
@@ -302,10 +324,11 @@ def test_zero_shear_pair_is_a_rotation():
     for model in ("exp", "dev"):
         spec = SimSpec(model=model, shear=(0.0, 0.0), cen_sigma=0.0, s2n=math.inf)
         t1, t2 = simulate_pair(spec, 2).truth
-        assert np.abs(t2.image - np.rot90(t1.image)).max() < 1e-9 * t1.image.max()
+        assert np.abs(t2.image - np.rot90(t1.image)).max() < 1e-13 * t1.image.max()
 
 
 # ----------------------------------------------------------------- backends
+@needs_galsim
 def test_galsim_and_mixture_agree_for_gauss():
     """Pixel-level agreement of the 16x16 midpoint rule with GalSim's exact pixel.
 
@@ -338,6 +361,7 @@ def test_galsim_and_mixture_agree_for_gauss():
     assert 3.6 < d16 / d32 < 4.4
 
 
+@needs_galsim
 @pytest.mark.parametrize("model, tol", [("exp", 1e-3), ("dev", 3e-2)])
 def test_galsim_profiles_close_to_mixtures(model, tol):
     """Same r50 and shape: exp agrees to 5e-4 of the peak, dev to about 2 % (FACTS)."""
@@ -348,6 +372,7 @@ def test_galsim_profiles_close_to_mixtures(model, tol):
     assert np.abs(mix - gal).max() < tol * gal.max()
 
 
+@needs_galsim
 def test_fwhm_ratio_of_mean_galaxy():
     assert fwhm_ratio(SimSpec(model="gauss")) == pytest.approx(math.sqrt(2), rel=1e-9)
     exp = fwhm_ratio(SimSpec(model="exp"))
@@ -357,7 +382,7 @@ def test_fwhm_ratio_of_mean_galaxy():
     assert fwhm_ratio(SimSpec(model="exp", backend="galsim")) == pytest.approx(exp, abs=2e-3)
 
 
-@pytest.mark.parametrize("backend", ["mixture", "galsim"])
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_psf_observation(backend):
     spec = SimSpec(backend=backend)
     psf = psf_observation(spec)
@@ -435,6 +460,7 @@ def test_same_seed_same_galaxies_at_every_s2n():
     np.testing.assert_allclose(p_lo.truth[0].noise, ratio * p_hi.truth[0].noise, rtol=1e-12)
 
 
+@needs_galsim
 def test_general_jacobian_is_supported(skew_jacobian):
     """Both backends render through any Jacobian and agree for gauss (midpoint bound)."""
     jac = skew_jacobian.with_origin(15.0, 15.0)

@@ -6,6 +6,8 @@ concurrent jobs sharing a home directory).  ``NUMBA_CACHE_DIR`` moves the cache.
 
 from __future__ import annotations
 
+import glob
+import hashlib
 import os
 
 import numba
@@ -37,6 +39,56 @@ def _prefer_512_bit_vectors() -> None:
 
 
 _prefer_512_bit_vectors()
+
+_PACKAGE = os.path.dirname(os.path.abspath(__file__))
+
+
+def _kernel_sources() -> list[str]:
+    pattern = ("_kernels.py", "_fastexp.py", "_numba.py")
+    files = []
+    for root, _dirs, names in os.walk(_PACKAGE):
+        files += [os.path.join(root, n) for n in names if n.endswith(pattern)]
+    return sorted(files)
+
+
+def _drop_stale_cache() -> None:
+    """Delete the package's numba cache files when any kernel source changed.
+
+    numba revalidates a cached function against its own file only, so a kernel that
+    inlines a function from another file (every pixel loop inlines the fast exp) would
+    keep stale machine code after that file changes.  A hash of all kernel sources,
+    kept beside the cache, catches it.  Read-only installs are left alone (numba then
+    caches elsewhere or not at all).
+    """
+    if not CACHE:
+        return
+    digest = hashlib.sha256()
+    for path in _kernel_sources():
+        with open(path, "rb") as fh:
+            digest.update(fh.read())
+    stamp_dir = os.path.join(_PACKAGE, "__pycache__")
+    stamp = os.path.join(stamp_dir, "numba_kernel_sources.sha256")
+    new = digest.hexdigest()
+    try:
+        with open(stamp) as fh:
+            if fh.read().strip() == new:
+                return
+    except OSError:
+        pass
+    try:
+        for path in glob.glob(os.path.join(_PACKAGE, "**", "__pycache__", "*.nb[ic]"),
+                              recursive=True):
+            os.remove(path)
+        os.makedirs(stamp_dir, exist_ok=True)
+        tmp = f"{stamp}.{os.getpid()}"
+        with open(tmp, "w") as fh:
+            fh.write(new)
+        os.replace(tmp, stamp)
+    except OSError:
+        pass
+
+
+_drop_stale_cache()
 
 
 def njit(*args, **kwargs):

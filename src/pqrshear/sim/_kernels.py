@@ -13,8 +13,8 @@ column, on a fine row ``y``, have
 so ``exp(-chi2(b)/2) = G_0 E^b K_b`` with ``G_0 = exp(-chi2(0)/2)``,
 ``E = exp(-h (M_rc dy + M_cc dx_0))`` and ``K_b = exp(-M_cc (b h)^2 / 2)``.  ``E``
 factorises again into a fine-row part and a pixel-column part.  Per fine row and pixel
-column this costs one ``exp`` (the inline, vectorisable polynomial of
-:mod:`pqrshear.gmix._fastexp`, relative error < 4e-10) and ``2 nsub`` multiplications,
+column this costs one ``exp`` (the inline, vectorisable :func:`exp_neg` below, accurate
+to about 2 ulp) and ``2 nsub`` multiplications,
 vectorised over the fine rows.  The recurrences run over at most ``nsub`` steps, so their
 round-off stays below ``1e-14`` relative; ``chi2`` is clamped at 1400, so values below
 ``exp(-700)`` of a component's peak come out as about ``exp(-700)`` (harmless).
@@ -25,12 +25,59 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.extending import intrinsic
 
 from .._numba import njit
-from ..gmix._fastexp import exp_neg
 
 TWO_PI = 2.0 * math.pi
 CHI2_CLAMP = 1400.0  # exp_neg needs -700 < x
+LOG2E = 1.4426950408889634
+# Cody-Waite split of ln 2: LN2_HI has 32 significant bits, so n * LN2_HI is exact
+LN2_HI = 0.6931471803691238
+LN2_LO = 1.9082149292705877e-10
+_INV_FACT = tuple(1.0 / math.factorial(k) for k in range(14))
+
+
+@intrinsic
+def _bits_to_float64(typingctx, x):
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+@njit(inline="always", fastmath={"contract"})
+def exp_neg(x):
+    """``exp(x)`` for ``-700 < x <= 0`` to about 2 ulp, branch-free (vectorises).
+
+    ``x = n ln2 + r`` with ``n`` the nearest integer to ``x log2(e)`` (truncating
+    conversion), ``r`` by the Cody-Waite two-part ``ln 2`` (``|r| <= ln2/2``), ``exp(r)``
+    by its degree-13 Taylor polynomial (truncation below 5e-18) and ``2^n`` as the bit
+    pattern ``(1023 + n) << 52``.  Independent of the likelihood's fast exp on purpose:
+    the simulated truth must not share the fitter's approximation errors.
+    """
+    n = np.int64(x * LOG2E - 0.5)
+    r = (x - n * LN2_HI) - n * LN2_LO
+    c = _INV_FACT
+    p = c[13]
+    p = c[12] + r * p
+    p = c[11] + r * p
+    p = c[10] + r * p
+    p = c[9] + r * p
+    p = c[8] + r * p
+    p = c[7] + r * p
+    p = c[6] + r * p
+    p = c[5] + r * p
+    p = c[4] + r * p
+    p = c[3] + r * p
+    p = c[2] + r * p
+    p = c[1] + r * p
+    p = c[0] + r * p
+    return p * _bits_to_float64((n + 1023) << 52)
 
 
 @njit(fastmath={"contract"})

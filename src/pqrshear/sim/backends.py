@@ -196,9 +196,19 @@ def _backend(backend, model, psf_T, shape, jacobian, nsub):
     return cls(model, psf_T, shape, jacobian, nsub)
 
 
+def backend_key(spec) -> tuple:
+    """The fields of ``spec`` that fix its backend (hashable; keys the caches)."""
+    return (spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub)
+
+
+def backend_from_key(key: tuple) -> MixtureBackend | GalSimBackend:
+    """The (cached) backend of a :func:`backend_key`."""
+    return _backend(*key)
+
+
 def get_backend(spec) -> MixtureBackend | GalSimBackend:
     """The (cached) backend that renders the galaxies and PSF of ``spec``."""
-    return _backend(spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub)
+    return _backend(*backend_key(spec))
 
 
 def fwhm_ratio(spec) -> float:

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from ..observation import Observation
-from .backends import get_backend
+from .backends import backend_from_key, backend_key
 
 __all__ = ["ZERO_NOISE_REFERENCE_S2N", "PSF_NOISE_FRACTION", "mean_galaxy_image",
            "noise_sigma", "weight_sigma", "psf_observation"]
@@ -38,28 +38,10 @@ PSF_NOISE_FRACTION = 1.0e-4
 
 
 @functools.lru_cache(maxsize=64)
-def _mean_image(backend_key, T_mean, flux_mean):
-    be = get_backend(backend_key)
-    image = be.galaxy(0.0, 0.0, T_mean, flux_mean)
+def _mean_image(key, T_mean, flux_mean):
+    image = backend_from_key(key).galaxy(0.0, 0.0, T_mean, flux_mean)
     image.setflags(write=False)
     return image
-
-
-class _BackendKey:
-    """The fields of a spec that fix its backend (hashable, for the caches)."""
-
-    __slots__ = ("backend", "model", "psf_T", "shape", "jacobian", "nsub", "_key")
-
-    def __init__(self, spec):
-        self.backend, self.model, self.psf_T = spec.backend, spec.model, spec.psf_T
-        self.shape, self.jacobian, self.nsub = spec.shape, spec.jacobian, spec.nsub
-        self._key = (self.backend, self.model, self.psf_T, self.shape, self.jacobian, self.nsub)
-
-    def __hash__(self):
-        return hash(self._key)
-
-    def __eq__(self, other):
-        return isinstance(other, _BackendKey) and other._key == self._key
 
 
 def mean_galaxy_image(spec) -> np.ndarray:
@@ -68,7 +50,7 @@ def mean_galaxy_image(spec) -> np.ndarray:
     ``T = T_mean`` (round, so trace and area size agree), ``flux = flux_mean``, ``g = 0``,
     no offset, convolved with the PSF and rendered by ``spec``'s backend.
     """
-    return _mean_image(_BackendKey(spec), spec.T_mean, spec.flux_mean)
+    return _mean_image(backend_key(spec), spec.T_mean, spec.flux_mean)
 
 
 def _sigma_at(spec, s2n: float) -> float:
@@ -95,8 +77,8 @@ def weight_sigma(spec) -> float:
 
 
 @functools.lru_cache(maxsize=64)
-def _psf_image(backend_key):
-    image = get_backend(backend_key).psf()
+def _psf_image(key):
+    image = backend_from_key(key).psf()
     image.setflags(write=False)
     return image
 
@@ -109,7 +91,7 @@ def psf_observation(spec) -> Observation:
     run's stamp and Jacobian, with the uniform weight described in the module docstring.
     It is meant to be fitted; the true PSF ``T`` is in each pair's truth.
     """
-    image = _psf_image(_BackendKey(spec))
+    image = _psf_image(backend_key(spec))
     sigma = PSF_NOISE_FRACTION * float(image.max())
     weight = np.full(image.shape, 1.0 / (sigma * sigma))
     return Observation(image, weight, spec.jacobian, meta={"kind": "psf"})

@@ -95,7 +95,10 @@ class SimSpec:
     T_mean : float
         Mean of the log-normal size distribution; ``T = <v^2> + <u^2>`` is the trace of
         the *intrinsic* (pre-shear) covariance of the mixture model (see
-        :mod:`pqrshear.sim.backends` for the matching GalSim size).
+        :mod:`pqrshear.sim.backends` for the matching GalSim size).  With the default PSF,
+        ``T_mean = 4`` gives the mean galaxy a post-PSF FWHM of 1.281 (exp), 1.130 (dev)
+        and 1.414 (gauss) times the PSF's (:func:`~pqrshear.sim.fwhm_ratio`), the paper's
+        "about 1.2".
     T_scatter : float
         Fractional scatter of ``T``: its standard deviation is ``T_scatter * T_mean``.
     flux_mean, flux_sd : float

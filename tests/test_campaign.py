@@ -1,0 +1,583 @@
+"""Campaigns: plan and seeds, partial sums and expansion points, storage, resume after
+SIGKILL, extension, refusal of changed configs, failures, executors (process pool, Dask).
+
+The measurement is injected: ``fake_measure`` stands in for simulate-and-fit with shape
+samples drawn around each member's (noisy) sheared shape, so the BA14 sums, the stencil
+iteration and the jackknife run on real prior terms in milliseconds.  It is importable as
+``test_campaign:fake_measure`` (tests/ is on sys.path), which is how spawned pool workers,
+Dask workers and ``python -m pqrshear.cli`` subprocesses get it (``run.measure``).
+"""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from pqrshear.campaign import (
+    CENTER_INDEX,
+    ZERO_INDEX,
+    BlockSums,
+    CampaignDir,
+    ObjectMeasurement,
+    ProcessExecutor,
+    ProgressBar,
+    SerialExecutor,
+    estimate_at_point,
+    estimate_iterate,
+    expansion_points,
+    from_fit_result,
+    pair_rng,
+    plan_tasks,
+    run_campaign,
+    run_task,
+    summarize,
+    task_seed_sequence,
+)
+from pqrshear.campaign.expansion import biquadratic_weights
+from pqrshear.campaign.summary import TIMING_KEYS
+from pqrshear.campaign.task import _object_terms, _sim_spec, resolve_measure
+from pqrshear.config import load_config
+from pqrshear.errors import CampaignError, ConfigError
+from pqrshear.estimate import galaxy_pqr, iterate_shear, jackknife_shear, pqr_terms
+from pqrshear.flags import LM_NO_CONVERGE
+from pqrshear.io import read_catalog, write_catalog
+from pqrshear.priors import BAPrior
+from pqrshear.shear import shear_shape
+
+TESTS = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(TESTS)
+N_SAMPLES = 40
+
+
+# --------------------------------------------------------------------------- fakes
+def fake_measure(config, pair_id, rng):
+    """Ring pair from the BA prior; samples = noisy sheared shape + Gaussian scatter.
+
+    Noise ``3 / s2n`` per component (none for ``s2n = inf``: every sample is the true
+    sheared shape).  Optional, for the kill test: sleeps ``PQR_TEST_SLEEP`` seconds per
+    pair and appends ``PQR_TEST_TAG pair_id`` to ``PQR_TEST_LOG``.
+    """
+    log = os.environ.get("PQR_TEST_LOG")
+    if log:
+        with open(log, "a") as fh:
+            fh.write(f"{os.environ.get('PQR_TEST_TAG', '-')} {pair_id}\n")
+    delay = float(os.environ.get("PQR_TEST_SLEEP", "0"))
+    if delay:
+        time.sleep(delay)
+    g0 = BAPrior(config.sim.shape_sigma).sample(1, rng)
+    s1, s2 = config.sim.shear
+    sig = 0.0 if np.isinf(config.sim.s2n) else 3.0 / config.sim.s2n
+    out = []
+    for sign in (1.0, -1.0):
+        a1, a2 = sign * float(g0[0][0]), sign * float(g0[1][0])
+        g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
+        o1, o2 = g1 + sig * rng.standard_normal(), g2 + sig * rng.standard_normal()
+        x1 = o1 + sig * rng.standard_normal(N_SAMPLES)
+        x2 = o2 + sig * rng.standard_normal(N_SAMPLES)
+        out.append(ObjectMeasurement(
+            truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
+            flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
+            pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n, nlike=N_SAMPLES))
+    return out
+
+
+def failing_measure(config, pair_id, rng):
+    """Like fake_measure, but pairs 20..29 raise (task 2 with 10 pairs per task)."""
+    if 20 <= pair_id < 30:
+        raise RuntimeError(f"boom in pair {pair_id}")
+    return fake_measure(config, pair_id, rng)
+
+
+def flagging_measure(config, pair_id, rng):
+    """Like fake_measure, but member 1 of every 7th pair has a fit flag."""
+    out = fake_measure(config, pair_id, rng)
+    if pair_id % 7 == 0:
+        out[1].flags = LM_NO_CONVERGE
+    return out
+
+
+def cfg_for(**over):
+    base = {"sim.n_pairs": 60, "sim.s2n": 20, "run.pairs_per_task": 10,
+            "run.measure": "test_campaign:fake_measure", "run.progress": False,
+            "estimate.blocks_per_task": 5}
+    base.update(over)
+    return load_config(overrides=base)
+
+
+def read_json(path):
+    with open(path, encoding="utf-8") as fh:
+        return json.load(fh)
+
+
+def read_bytes(path):
+    with open(path, "rb") as fh:
+        return fh.read()
+
+
+def catalogs(path):
+    folder = os.path.join(path, "catalogs")
+    return {n: read_bytes(os.path.join(folder, n)) for n in sorted(os.listdir(folder))}
+
+
+def sums_without_timing(path):
+    folder = os.path.join(path, "sums")
+    out = {}
+    for n in sorted(os.listdir(folder)):
+        d = read_json(os.path.join(folder, n))
+        d.pop("timing")
+        out[n] = d
+    return out
+
+
+def strip_timing(s):
+    return {k: v for k, v in s.items() if k not in TIMING_KEYS}
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted serial run of the standard small campaign."""
+    path = str(tmp_path_factory.mktemp("ref") / "run")
+    report = run_campaign(cfg_for(), path, executor=SerialExecutor())
+    assert report.complete
+    return path
+
+
+# --------------------------------------------------------------------------- plan and seeds
+def test_plan_covers_pairs_and_is_prefix_stable():
+    tasks = plan_tasks(250, 100)
+    assert [(t.index, t.first_pair, t.n_pairs) for t in tasks] == [
+        (0, 0, 100), (1, 100, 100), (2, 200, 50)]
+    assert plan_tasks(1000, 100)[:2] == tasks[:2]
+    assert np.array_equal(tasks[2].pair_ids, np.arange(200, 250))
+    with pytest.raises(ValueError):
+        plan_tasks(0, 10)
+
+
+def test_task_seeds_do_not_depend_on_task_count():
+    for n_tasks in (3, 50):
+        children = np.random.SeedSequence(42).spawn(n_tasks)
+        for k in (0, 2):
+            assert np.array_equal(children[k].generate_state(4),
+                                  task_seed_sequence(42, k).generate_state(4))
+    # pair streams are the task stream's children and differ from each other
+    kids = task_seed_sequence(42, 1).spawn(3)
+    a = pair_rng(42, 1, 2).random(3)
+    assert np.array_equal(a, np.random.default_rng(kids[2]).random(3))
+    assert not np.array_equal(a, pair_rng(42, 1, 1).random(3))
+    assert not np.array_equal(a, pair_rng(42, 2, 2).random(3))
+
+
+# --------------------------------------------------------------------------- expansion
+def test_biquadratic_weights_exact_for_biquadratics():
+    rng = np.random.default_rng(1)
+    from pqrshear.campaign.expansion import STENCIL
+
+    grid = np.array(STENCIL, dtype=float)
+    for _ in range(5):
+        c = rng.normal(size=(3, 3))  # f = sum c_ab x^a y^b, a, b <= 2
+        def f(x, y, c=c):
+            return sum(c[a, b] * x ** a * y ** b for a in range(3) for b in range(3))
+        vals = f(grid[:, 0], grid[:, 1])
+        t = rng.uniform(-1.5, 1.5, size=(7, 2))
+        assert np.allclose(biquadratic_weights(t) @ vals, f(t[:, 0], t[:, 1]), atol=1e-12)
+    assert np.allclose(biquadratic_weights(rng.normal(size=(4, 2))).sum(axis=1), 1.0)
+    assert np.allclose(biquadratic_weights(grid), np.eye(9))
+
+
+def _toy_ensemble(s2n, shear, n_pairs=300, seed=3):
+    cfg = load_config(overrides={"sim.s2n": s2n, "sim.shear": list(shear)})
+    objs = []
+    for j in range(n_pairs):
+        objs += fake_measure(cfg, j, pair_rng(seed, 0, j))
+    return cfg, objs, np.repeat(np.arange(n_pairs), 2)
+
+
+@pytest.mark.parametrize("s2n,shear", [(20.0, (0.08, 0.0)), (10.0, (0.2, 0.05))])
+def test_stencil_iteration_matches_exact_reexpansion(s2n, shear):
+    cfg, objs, pair = _toy_ensemble(s2n, shear)
+    prior = BAPrior(0.3)
+    pts = expansion_points(shear, 0.01)
+    _, _, _, qp, curv, usable = _object_terms(objs, pts, prior, None, 10)
+    blocks = BlockSums.from_terms(pts, qp, curv, usable, np.zeros(len(objs), int), pair, 10)
+    it = estimate_iterate(blocks, 0.01)
+    g1 = np.stack([o.g1 for o in objs])
+    g2 = np.stack([o.g2 for o in objs])
+    exact = iterate_shear(lambda s0: galaxy_pqr(prior, g1, g2, expand=s0), start=shear,
+                          tol=1e-12, pair_ids=pair)
+    d = np.hypot(*(exact.shear - np.asarray(shear)))
+    assert it["converged"] and not it["extrapolated"]
+    # documented interpolation error: about 1e-4 d (allow 1e-3 d + round-off)
+    assert np.all(np.abs(it["shear"] - exact.shear) < 1e-3 * d + 1e-12)
+    assert abs(it["n_iter"] - exact.n_iter) <= 1
+
+
+def test_point_estimate_and_jackknife_match_estimate_module():
+    cfg, objs, pair = _toy_ensemble(15.0, (0.08, 0.0), n_pairs=80)
+    prior = BAPrior(0.3)
+    pts = expansion_points((0.08, 0.0), 0.01)
+    P, Q, R, qp, curv, usable = _object_terms(objs, pts, prior, None, 10)
+    # one block per pair: the block jackknife is the pair jackknife of pqrshear.estimate
+    blocks = BlockSums.from_terms(pts, qp, curv, usable, np.zeros(len(objs), int), pair, 80)
+    for idx in (ZERO_INDEX, CENTER_INDEX):
+        ours = estimate_at_point(blocks, idx)
+        ref = jackknife_shear((P[:, idx], Q[:, idx], R[:, idx]), pair, expand=pts[idx])
+        assert np.allclose(ours["shear"], ref.shear, rtol=0, atol=1e-14)
+        assert np.allclose(ours["cov"], ref.cov, rtol=1e-10, atol=0)
+        assert ours["n_groups"] == 80
+
+
+def test_flagged_objects_drop_their_pair():
+    cfg, objs, pair = _toy_ensemble(20.0, (0.08, 0.0), n_pairs=20)
+    flags = np.zeros(len(objs), int)
+    flags[3] = LM_NO_CONVERGE  # pair 1
+    objs[10].g1[:] = 1.5  # pair 5: every sample outside the disk, P = 0
+    objs[10].g2[:] = 0.0
+    pts = expansion_points((0.08, 0.0), 0.01)
+    _, _, _, qp, curv, usable = _object_terms(objs, pts, BAPrior(0.3), None, 10)
+    b = BlockSums.from_terms(pts, qp, curv, usable, flags, pair, 4)
+    assert b.n_used.sum(axis=0).tolist() == [36] * 10
+    assert b.n_flagged.sum() == 1 and b.n_unusable[:, CENTER_INDEX].sum() == 1
+    assert b.n_pairs.tolist() == [5, 5, 5, 5] and b.n_objects.sum() == 40
+    back = BlockSums.from_dict(json.loads(json.dumps(b.to_dict())))
+    assert all(np.array_equal(getattr(back, a), getattr(b, a)) for a in (
+        "points", "sum_qp", "sum_curv", "n_used", "n_unusable", "n_objects", "n_pairs"))
+
+
+# --------------------------------------------------------------------------- science
+def test_zero_noise_campaign_quadratic_bias_about_zero(tmp_path):
+    g = 0.08
+    cfg = cfg_for(**{"sim.s2n": "inf", "sim.shear": [g, 0.0], "sim.n_pairs": 400,
+                     "run.pairs_per_task": 100})
+    run_campaign(cfg, tmp_path / "run", executor=SerialExecutor())
+    s = summarize(tmp_path / "run")
+    m_zero = s["by_expand"]["zero"]["m"][0]
+    assert abs(m_zero / (1.85 * g * g) - 1.0) < 0.1  # FACTS: Delta g/g ~ 1.85 g^2
+    assert abs(s["by_expand"]["truth"]["m"][0]) < 1e-4
+    assert abs(s["by_expand"]["iterate"]["m"][0]) < 1e-4
+    assert s["by_expand"]["iterate"]["converged"]
+    assert abs(s["by_expand"]["truth"]["c"][1]) < 1e-6
+
+
+def test_noisy_campaign_recovers_shear_and_summary_keys(reference):
+    s = summarize(reference)
+    for key in ("shear", "shear_err", "shear_true", "m", "m_err", "c", "c_err", "n_objects",
+                "n_used", "n_flagged", "s2n", "model", "backend", "sampler",
+                "seconds_per_object", "iterations", "n_dropped"):
+        assert key in s
+    assert s["n_objects"] == 120 and s["n_used"] == 120 and s["n_flagged"] == 0
+    assert s["shear_true"] == [0.08, 0.0] and s["s2n"] == 20.0 and s["model"] == "exp"
+    assert abs(s["m"][0]) < 3 * s["m_err"][0] and abs(s["c"][1]) < 3 * s["c_err"][1]
+    assert s["m"][1] is None and s["c"][0] is None
+    assert s["jackknife_groups"] == 30 and s["seconds_per_object"] > 0
+    on_disk = read_json(os.path.join(reference, "summary.json"))
+    assert strip_timing(on_disk) == strip_timing(s)
+
+
+def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
+    store = CampaignDir(reference)
+    rows, hdr = read_catalog(store.catalog_path(3))
+    cfg = store.config()
+    assert hdr["SEED"] == cfg.seed and hdr["TASK"] == 3 and hdr["CFGHASH"] == cfg.hash()
+    assert hdr["EXPTRUTH"] == CENTER_INDEX and hdr["NPAIRS"] == 10
+    assert rows.dtype.isnative and len(rows) == 20
+    assert rows["pair_id"].tolist() == list(np.repeat(np.arange(30, 40), 2))
+    assert rows["id"].tolist() == list(range(60, 80)) and rows["member"].tolist() == [0, 1] * 10
+    assert np.allclose(rows["true_g01"][0::2], -rows["true_g01"][1::2])
+    assert rows["P"].shape == (20, 10) and rows["R"].shape == (20, 10, 2, 2)
+    expand, _ = read_catalog(store.catalog_path(3), "EXPAND")
+    assert np.allclose(expand["s1"][CENTER_INDEX], 0.08)
+    # the partial sums follow from the catalog alone
+    qp, curv, usable = pqr_terms(rows["P"].reshape(-1), rows["Q"].reshape(-1, 2),
+                                 rows["R"].reshape(-1, 2, 2))
+    rebuilt = BlockSums.from_terms(expand[["s1", "s2"]].tolist(), qp.reshape(20, 10, 2),
+                                   curv.reshape(20, 10, 2, 2), usable.reshape(20, 10),
+                                   rows["flags"], rows["pair_id"] - 30, 5)
+    stored = store.read_task(3).sums
+    assert np.array_equal(rebuilt.sum_qp, stored.sum_qp)
+    assert np.array_equal(rebuilt.sum_curv, stored.sum_curv)
+
+
+def test_task_outputs_are_independent_of_run_order():
+    cfg = cfg_for()
+    t = plan_tasks(60, 10)
+    a = run_task(cfg, t[4])
+    run_task(cfg, t[1])
+    b = run_task(cfg, t[4])
+    assert a.rows.tobytes() == b.rows.tobytes()
+
+
+def test_correction_columns_and_flags(tmp_path):
+    cfg = cfg_for(**{"estimate.correction": "jackknife", "sim.n_pairs": 28,
+                     "run.measure": "test_campaign:flagging_measure"})
+    run_campaign(cfg, tmp_path / "r", executor=SerialExecutor())
+    rows, _ = read_catalog(CampaignDir(tmp_path / "r").catalog_path(0))
+    assert "qp" in rows.dtype.names and "curv" in rows.dtype.names
+    s = summarize(tmp_path / "r")
+    assert s["n_flagged"] == 4 and s["n_used"] == 48 and s["n_dropped_partner"] == 4
+
+
+# --------------------------------------------------------------------------- executors
+def test_process_pool_bit_identical_to_serial(reference, tmp_path):
+    report = run_campaign(cfg_for(), tmp_path / "pool", executor=ProcessExecutor(2))
+    assert report.complete and report.executor == "2 local processes"
+    assert catalogs(tmp_path / "pool") == catalogs(reference)
+    assert sums_without_timing(tmp_path / "pool") == sums_without_timing(reference)
+    assert strip_timing(summarize(tmp_path / "pool")) == strip_timing(summarize(reference))
+
+
+def _wait_for(pred, timeout, what):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if pred():
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_dask_cli_scheduler_and_workers_bit_identical(reference, tmp_path):
+    pytest.importorskip("distributed")
+    dask_cli = shutil.which("dask")
+    if dask_cli is None:
+        pytest.skip("no dask command")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]))
+    sched_file = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [dask_cli, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
+             "--scheduler-file", str(sched_file)], env=env, stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL, start_new_session=True))
+        _wait_for(sched_file.exists, 60, "the scheduler file")
+        procs.append(subprocess.Popen(
+            [dask_cli, "worker", "--scheduler-file", str(sched_file), "--nworkers", "2",
+             "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"], env=env,
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        _wait_for(lambda: json.loads(sched_file.read_text()).get("address"), 30, "address")
+        address = json.loads(sched_file.read_text())["address"]
+        import distributed
+
+        with distributed.Client(address, timeout="30s") as client:
+            client.wait_for_workers(2, timeout=60)
+        report = run_campaign(cfg_for(), tmp_path / "dask", scheduler=address)
+        assert report.complete and "Dask" in report.executor
+        assert catalogs(tmp_path / "dask") == catalogs(reference)
+        assert sums_without_timing(tmp_path / "dask") == sums_without_timing(reference)
+    finally:
+        for p in reversed(procs):
+            os.killpg(p.pid, signal.SIGTERM)
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+
+def test_dask_cluster_described_in_config(reference, tmp_path):
+    pytest.importorskip("distributed")
+    cluster = {"class": "distributed.LocalCluster",
+               "kwargs": {"n_workers": 1, "threads_per_worker": 2, "processes": False,
+                          "dashboard_address": None}, "scale": 1}
+    cfg = cfg_for(**{"run.cluster": cluster, "sim.n_pairs": 30})
+    report = run_campaign(cfg, tmp_path / "c")
+    assert report.complete and "distributed.LocalCluster" in report.executor
+    ref = catalogs(reference)
+    assert catalogs(tmp_path / "c") == {k: ref[k] for k in list(ref)[:3]}
+
+
+def test_science_core_never_imports_dask(tmp_path):
+    code = ("import sys; sys.path.insert(0, %r)\n"
+            "from pqrshear.campaign import run_campaign, summarize, SerialExecutor\n"
+            "from test_campaign import cfg_for\n"
+            "run_campaign(cfg_for(**{'sim.n_pairs': 10}), %r, executor=SerialExecutor())\n"
+            "summarize(%r)\n"
+            "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]\n"
+            "assert not bad, bad\n") % (TESTS, str(tmp_path / "r"), str(tmp_path / "r"))
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+# --------------------------------------------------------------------------- resume, extend
+def test_resume_after_sigkill_no_task_twice(reference, tmp_path):
+    out = tmp_path / "killed"
+    log = tmp_path / "pairs.log"
+    args = [sys.executable, "-m", "pqrshear.cli", "run", "--out", str(out), "--no-progress",
+            "--workers", "2", "--set", "sim.n_pairs=60", "--set", "sim.s2n=20",
+            "--set", "run.pairs_per_task=10", "--set", "run.measure=test_campaign:fake_measure",
+            "--set", "run.progress=false", "--set", "estimate.blocks_per_task=5"]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]),
+               PQR_TEST_LOG=str(log), PQR_TEST_SLEEP="0.08", PQR_TEST_TAG="first")
+    proc = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    sums = out / "sums"
+    try:
+        _wait_for(lambda: sums.is_dir() and len(os.listdir(sums)) >= 2, 90, "two tasks")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool, like a lost node
+        proc.wait()
+    done_before = CampaignDir(out).done_indices()
+    assert 2 <= len(done_before) < 6
+    env.update(PQR_TEST_TAG="second", PQR_TEST_SLEEP="0")
+    rc = subprocess.run(args, env=env, cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert rc.returncode == 0, rc.stderr
+    assert "already done" in rc.stdout
+    second = [int(line.split()[1]) for line in log.read_text().splitlines()
+              if line.startswith("second")]
+    assert second and not {p // 10 for p in second} & done_before  # nothing done re-ran
+    assert len(second) == len(set(second))
+    assert catalogs(out) == catalogs(reference)
+    assert sums_without_timing(out) == sums_without_timing(reference)
+    assert strip_timing(summarize(out)) == strip_timing(summarize(reference))
+    assert not [n for n in os.listdir(out / "catalogs") if n.startswith(".")]
+
+
+def test_extend_campaign_matches_direct_run(reference, tmp_path, monkeypatch):
+    log = tmp_path / "log"
+    monkeypatch.setenv("PQR_TEST_LOG", str(log))
+    out = tmp_path / "grow"
+    run_campaign(cfg_for(**{"sim.n_pairs": 25}), out, executor=SerialExecutor())
+    assert sorted(CampaignDir(out).done_indices()) == [0, 1, 2]
+    log.write_text("")
+    report = run_campaign(cfg_for(), out, executor=SerialExecutor())
+    assert report.n_skipped == 2 and report.n_run == 4  # short task 2 is redone in full
+    ran = {int(line.split()[1]) // 10 for line in log.read_text().splitlines()}
+    assert ran == {2, 3, 4, 5}
+    assert catalogs(out) == catalogs(reference)
+    assert strip_timing(summarize(out)) == strip_timing(summarize(reference))
+
+
+def _snapshot(path):
+    snap = {}
+    for folder, _, files in os.walk(path):
+        for n in files:
+            if n != ".lock":
+                p = os.path.join(folder, n)
+                snap[p] = read_bytes(p)
+    return snap
+
+
+def test_changed_config_refused_and_directory_untouched(reference, tmp_path):
+    out = tmp_path / "c"
+    shutil.copytree(reference, out)
+    before = _snapshot(out)
+    with pytest.raises(CampaignError) as err:
+        run_campaign(cfg_for(**{"sim.s2n": 30}), out)
+    assert "sim.s2n" in str(err.value)
+    with pytest.raises(ConfigError) as err:
+        run_campaign(cfg_for(**{"sim.n_pairs": 50}), out)
+    assert err.value.key == "sim.n_pairs"
+    assert _snapshot(out) == before
+    # executor settings may change: nothing to run, nothing rewritten but the manifest
+    report = run_campaign(cfg_for(**{"run.n_workers": 3}), out)
+    assert report.n_run == 0 and report.n_skipped == 6
+    assert catalogs(out) == catalogs(reference)
+
+
+def test_not_a_campaign_directory(tmp_path):
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "other.txt").write_text("mine")
+    with pytest.raises(CampaignError):
+        run_campaign(cfg_for(), tmp_path / "x")
+    assert os.listdir(tmp_path / "x") == ["other.txt"]
+
+
+def test_failing_task_recorded_others_finish(tmp_path):
+    out = tmp_path / "f"
+    cfg = cfg_for(**{"run.measure": "test_campaign:failing_measure"})
+    report = run_campaign(cfg, out, executor=SerialExecutor())
+    assert report.n_failed == 1 and list(report.failures) == [2]
+    assert "boom in pair 20" in report.failures[2]
+    man = read_json(out / "manifest.json")
+    assert list(man["failed"]) == ["2"] and "RuntimeError" in man["failed"]["2"]
+    assert sorted(CampaignDir(out).done_indices()) == [0, 1, 3, 4, 5]
+    s = summarize(out)
+    assert s["n_tasks_failed"] == 1 and not s["complete"] and s["n_objects"] == 100
+    # a fixed measurement retries only the failed task
+    report = run_campaign(cfg, out, measure=fake_measure, executor=SerialExecutor())
+    assert report.n_run == 1 and report.complete
+    assert read_json(out / "manifest.json")["failed"] == {}
+
+
+def test_failing_task_in_process_pool(tmp_path):
+    cfg = cfg_for(**{"run.measure": "test_campaign:failing_measure", "sim.n_pairs": 40})
+    report = run_campaign(cfg, tmp_path / "f", executor=ProcessExecutor(2))
+    assert list(report.failures) == [2] and report.n_run == 4
+
+
+def test_second_concurrent_run_refused(tmp_path):
+    out = tmp_path / "l"
+    run_campaign(cfg_for(**{"sim.n_pairs": 10}), out, executor=SerialExecutor())
+    store = CampaignDir(out)
+    store.lock()
+    try:
+        with pytest.raises(CampaignError, match="another pqrshear run"):
+            run_campaign(cfg_for(**{"sim.n_pairs": 10}), out)
+    finally:
+        store.unlock()
+
+
+# --------------------------------------------------------------------------- pieces
+def test_progress_bar_degrades_to_nothing():
+    import io
+
+    class TTY(io.StringIO):
+        def isatty(self):
+            return True
+
+    plain = io.StringIO()
+    with ProgressBar(3, stream=plain) as bar:
+        bar.update()
+    assert plain.getvalue() == ""
+    off = TTY()
+    with ProgressBar(3, enabled=False, stream=off) as bar:
+        bar.update()
+    assert off.getvalue() == ""
+    tty = TTY()
+    with ProgressBar(4, stream=tty, unit_per_task=20, min_interval=0) as bar:
+        bar.update()
+        bar.update(failed=True)
+    text = tty.getvalue()
+    assert "2/4 tasks" in text and "ETA" in text and "obj/s" in text and "1 failed" in text
+
+
+def test_atomic_catalog_write_keeps_old_file(tmp_path, monkeypatch):
+    rows = np.zeros(3, dtype=[("a", "f8"), ("b", "i4", (2,))])
+    path = tmp_path / "c.fits"
+    write_catalog(path, rows, {"SEED": 1})
+    old = path.read_bytes()
+
+    def broken(*a):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", broken)
+    with pytest.raises(OSError):
+        write_catalog(path, np.ones(3, dtype=rows.dtype), {"SEED": 2})
+    assert path.read_bytes() == old and os.listdir(tmp_path) == ["c.fits"]
+
+
+def test_measure_adapter_helpers():
+    from dataclasses import dataclass
+    from types import SimpleNamespace
+
+    @dataclass
+    class Spec:
+        model: str
+        s2n: float
+        shear: tuple
+
+    spec = _sim_spec(Spec, cfg_for(**{"sim.s2n": "inf"}))
+    assert spec == Spec("exp", float("inf"), (0.08, 0.0))
+    samples = np.arange(24.0).reshape(4, 6) / 100
+    res = SimpleNamespace(flags=0, pars=np.ones(6), pars_err=np.ones(6), s2n=12.0, nlike=99,
+                          samples=samples, weights=np.ones(4), ess=3.5)
+    m = from_fit_result({"g1": 0.1}, res)
+    assert np.array_equal(m.g1, samples[:, 2]) and np.array_equal(m.g2, samples[:, 3])
+    assert m.nlike == 99 and m.ess == 3.5
+    assert resolve_measure(cfg_for()) is fake_measure
+    with pytest.raises(CampaignError):
+        resolve_measure(cfg_for(**{"run.measure": "no_such_module:f"}))
