@@ -45,7 +45,7 @@ from pqrshear.campaign.task import _object_terms, _sim_spec, resolve_measure
 from pqrshear.config import load_config
 from pqrshear.errors import CampaignError, ConfigError
 from pqrshear.estimate import galaxy_pqr, iterate_shear, jackknife_shear, pqr_terms
-from pqrshear.flags import LM_NO_CONVERGE
+from pqrshear.flags import EXCEPTION, LM_NO_CONVERGE, LOW_ESS
 from pqrshear.io import read_catalog, write_catalog
 from pqrshear.priors import BAPrior
 from pqrshear.shear import shear_shape
@@ -95,10 +95,13 @@ def failing_measure(config, pair_id, rng):
 
 
 def flagging_measure(config, pair_id, rng):
-    """Like fake_measure, but member 1 of every 7th pair has a fit flag."""
+    """Like fake_measure; member 1 of every 7th pair has a dropping flag (EXCEPTION),
+    member 0 of every 5th a warning flag (LOW_ESS) that keeps it."""
     out = fake_measure(config, pair_id, rng)
     if pair_id % 7 == 0:
-        out[1].flags = LM_NO_CONVERGE
+        out[1].flags = EXCEPTION
+    if pair_id % 5 == 0:
+        out[0].flags |= LOW_ESS
     return out
 
 
@@ -244,9 +247,11 @@ def test_flagged_objects_drop_their_pair():
     assert b.n_used.sum(axis=0).tolist() == [36] * 10
     assert b.n_flagged.sum() == 1 and b.n_unusable[:, CENTER_INDEX].sum() == 1
     assert b.n_pairs.tolist() == [5, 5, 5, 5] and b.n_objects.sum() == 40
+    assert b.n_rejected.sum() == 1
     back = BlockSums.from_dict(json.loads(json.dumps(b.to_dict())))
     assert all(np.array_equal(getattr(back, a), getattr(b, a)) for a in (
-        "points", "sum_qp", "sum_curv", "n_used", "n_unusable", "n_objects", "n_pairs"))
+        "points", "sum_qp", "sum_curv", "n_used", "n_unusable", "n_objects", "n_flagged",
+        "n_rejected", "n_pairs"))
 
 
 # --------------------------------------------------------------------------- science
@@ -290,6 +295,12 @@ def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
     assert rows["id"].tolist() == list(range(60, 80)) and rows["member"].tolist() == [0, 1] * 10
     assert np.allclose(rows["true_g01"][0::2], -rows["true_g01"][1::2])
     assert rows["P"].shape == (20, 10) and rows["R"].shape == (20, 10, 2, 2)
+    conf, _ = read_catalog(store.catalog_path(3), "CONFIG")
+    stored_cfg = json.loads(conf["json"][0].decode())
+    assert stored_cfg == cfg.science_dict() and "n_pairs" not in stored_cfg["sim"]
+    from pqrshear.config import config_from_dict
+
+    assert config_from_dict(stored_cfg).hash() == hdr["CFGHASH"]
     expand, _ = read_catalog(store.catalog_path(3), "EXPAND")
     assert np.allclose(expand["s1"][CENTER_INDEX], 0.08)
     # the partial sums follow from the catalog alone
@@ -319,7 +330,13 @@ def test_correction_columns_and_flags(tmp_path):
     rows, _ = read_catalog(CampaignDir(tmp_path / "r").catalog_path(0))
     assert "qp" in rows.dtype.names and "curv" in rows.dtype.names
     s = summarize(tmp_path / "r")
-    assert s["n_flagged"] == 4 and s["n_used"] == 48 and s["n_dropped_partner"] == 4
+    # pairs 0, 7, 14, 21 rejected; 0, 5, 10, 15, 20, 25 flagged LOW_ESS (kept unless rejected)
+    assert s["n_flagged"] == 10 and s["n_rejected"] == 4
+    assert s["n_used"] == 48 and s["n_dropped_partner"] == 4
+    cfg2 = cfg.replace(**{"estimate.drop_flags": ["EXCEPTION", "LOW_ESS"]})
+    run_campaign(cfg2, tmp_path / "r2", executor=SerialExecutor())
+    s2 = summarize(tmp_path / "r2")
+    assert s2["n_rejected"] == 10 and s2["n_used"] == 56 - 2 * 9  # 9 pairs dropped
 
 
 # --------------------------------------------------------------------------- executors
@@ -368,6 +385,11 @@ def test_dask_cli_scheduler_and_workers_bit_identical(reference, tmp_path):
         assert report.complete and "Dask" in report.executor
         assert catalogs(tmp_path / "dask") == catalogs(reference)
         assert sums_without_timing(tmp_path / "dask") == sums_without_timing(reference)
+        # the real simulation and fit, too
+        real = load_config(overrides=REAL)
+        run_campaign(real, tmp_path / "real-dask", scheduler=address)
+        run_campaign(real, tmp_path / "real-serial", executor=SerialExecutor())
+        assert catalogs(tmp_path / "real-dask") == catalogs(tmp_path / "real-serial")
     finally:
         for p in reversed(procs):
             os.killpg(p.pid, signal.SIGTERM)
@@ -392,13 +414,14 @@ def test_dask_cluster_described_in_config(reference, tmp_path):
 
 
 def test_science_core_never_imports_dask(tmp_path):
-    code = ("import sys; sys.path.insert(0, %r)\n"
+    out = str(tmp_path / "r")
+    code = (f"import sys; sys.path.insert(0, {TESTS!r})\n"
             "from pqrshear.campaign import run_campaign, summarize, SerialExecutor\n"
             "from test_campaign import cfg_for\n"
-            "run_campaign(cfg_for(**{'sim.n_pairs': 10}), %r, executor=SerialExecutor())\n"
-            "summarize(%r)\n"
+            f"run_campaign(cfg_for(**{{'sim.n_pairs': 10}}), {out!r}, executor=SerialExecutor())\n"
+            f"summarize({out!r})\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]\n"
-            "assert not bad, bad\n") % (TESTS, str(tmp_path / "r"), str(tmp_path / "r"))
+            "assert not bad, bad\n")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
@@ -581,3 +604,52 @@ def test_measure_adapter_helpers():
     assert resolve_measure(cfg_for()) is fake_measure
     with pytest.raises(CampaignError):
         resolve_measure(cfg_for(**{"run.measure": "no_such_module:f"}))
+
+
+# --------------------------------------------------------------------------- the real adapter
+REAL = {"sim.n_pairs": 4, "run.pairs_per_task": 2, "fit.sampler": "isample",
+        "fit.isample.n_samples": 200, "run.progress": False, "estimate.blocks_per_task": 2}
+
+
+def test_real_measurement_wiring():
+    from pqrshear.campaign.task import sim_spec
+    from pqrshear.sim import simulate_pair
+
+    cfg = load_config(overrides=REAL)
+    out = run_task(cfg, plan_tasks(4, 2)[1])
+    rows = out.rows
+    pair = simulate_pair(sim_spec(cfg), pair_rng(cfg.seed, 1, 0))  # the first pair of task 1
+    for m in (0, 1):
+        t = pair.truth[m]
+        assert rows["true_g1"][m] == t.g[0] and rows["true_g02"][m] == t.g0[1]
+        assert rows["true_T"][m] == t.T_sheared and rows["true_noise"][m] == t.noise_sigma
+    assert rows["true_g01"][0] == -rows["true_g01"][1]
+    assert np.all(rows["n_samples"] == 200) and np.all(rows["nlike"] > 200)
+    assert np.all(np.isfinite(rows["pars"])) and np.all(rows["ess"] > 0)
+    assert np.all(rows["P"][:, CENTER_INDEX] > 0) and rows["usable"].all()
+    assert np.all(np.abs(rows["pars"][:, 2] - rows["true_g1"]) < 0.3)
+
+
+def test_real_campaign_serial_and_pool_identical(tmp_path):
+    cfg = load_config(overrides=REAL)
+    run_campaign(cfg, tmp_path / "s", executor=SerialExecutor())
+    run_campaign(cfg, tmp_path / "p", executor=ProcessExecutor(2))
+    assert catalogs(tmp_path / "s") == catalogs(tmp_path / "p")
+    s = summarize(tmp_path / "p")
+    assert s["n_objects"] == 8 and s["sampler"] == "isample" and s["seconds_per_object"] > 0
+
+
+def test_simulation_checks_run_before_anything_is_written(tmp_path, monkeypatch):
+    import importlib.util
+
+    real_find_spec = importlib.util.find_spec
+
+    def no_galsim(name, *args, **kw):
+        return None if name == "galsim" else real_find_spec(name, *args, **kw)
+
+    monkeypatch.setattr(importlib.util, "find_spec", no_galsim)
+    cfg = load_config(overrides={**REAL, "sim.backend": "galsim"})
+    with pytest.raises(ConfigError) as err:
+        run_campaign(cfg, tmp_path / "g")
+    assert err.value.key == "sim.backend" and "sim.backend" in str(err.value)
+    assert not (tmp_path / "g").exists()

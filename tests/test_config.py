@@ -32,13 +32,14 @@ def test_defaults_are_the_papers_choices():
     c = config_from_dict({})
     assert (c.sim.model, c.sim.backend) == ("exp", "mixture")
     assert c.sim.T_mean == 4.0 and c.sim.T_scatter == 0.3
-    assert (c.sim.flux_mean, c.sim.flux_sigma) == (100.0, 30.0)
+    assert (c.sim.flux_mean, c.sim.flux_sd) == (100.0, 30.0)
     assert c.sim.cen_sigma == 0.1 and c.sim.shape_sigma == 0.3
-    assert c.sim.psf_sigma == math.sqrt(2.0) and c.sim.nsub == 16
+    assert c.sim.psf_T == 4.0 and c.sim.nsub == 16  # T = 2 sigma^2, sigma = sqrt(2) px
     assert c.sim.shear == (0.08, 0.0)
     assert c.fit.sampler == "emcee" and c.fit_model == "exp"
     assert (c.fit.nwalkers, c.fit.burnin, c.fit.nstep, c.fit.a) == (80, 400, 200, 2.0)
     assert c.estimate.expand == "truth" and c.estimate.correction is None
+    assert c.fit.psf_ngauss == 1 and c.fit.isample.n_samples == 2000
 
 
 def test_required_keys_exist():
@@ -95,6 +96,10 @@ def test_every_key_documented():
     ("fit.a=0.5", "fit.a"),
     ("fit.model=sersic", "fit.model"),
     ("fit.isample.n_samples=1", "fit.isample.n_samples"),
+    ("fit.isample.scale=0", "fit.isample.scale"),
+    ("estimate.drop_flags=[EXCEPTION, OOPS]", "estimate.drop_flags[1]"),
+    ("estimate.drop_flags=EXCEPTION", "estimate.drop_flags"),
+    ("sim.stamp_size=2", "sim.stamp_size"),
     ("estimate.expand=somewhere", "estimate.expand"),
     ("estimate.correction=bootstrap", "estimate.correction"),
     ("estimate.stencil_step=0.7", "estimate.stencil_step"),

@@ -55,16 +55,18 @@ __all__ = [
 
 MODELS = ("exp", "dev", "gauss")
 BACKENDS = ("mixture", "galsim")
-SAMPLERS = ("emcee", "isample")
+SAMPLERS = ("emcee", "ensemble", "isample")
 EXPANSIONS = ("zero", "truth", "iterate")
 CORRECTIONS = (None, "jackknife")
+#: fit flags that make an object unusable by default (as ``GalaxyFit.usable``): no samples
+DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION")
 
 #: keys that cannot change a catalog row; left out of the science hash
 EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
 
 #: overrides of the defaults that make the built-in default campaign (``pqrshear run``)
 DEFAULT_CAMPAIGN: dict[str, Any] = {
-    "sim": {"n_pairs": 2000, "s2n": 50.0},
+    "sim": {"n_pairs": 4000, "s2n": 50.0},
     "fit": {"sampler": "isample"},
     "run": {"pairs_per_task": 50},
 }
@@ -129,6 +131,17 @@ def _shear(key, v):
     return s
 
 
+def _flag_list(key, v):
+    from .flags import FLAGS
+
+    if not isinstance(v, (list, tuple)):
+        _fail(key, "must be a list of flag names", v)
+    for i, name in enumerate(v):
+        if name not in FLAGS:
+            _fail(f"{key}[{i}]", f"unknown flag (known: {', '.join(FLAGS)})", name)
+    return tuple(v)
+
+
 def _mapping(key, v):
     if not isinstance(v, dict):
         _fail(key, "must be a mapping", v)
@@ -177,7 +190,9 @@ def _cluster(key, v):
 def _f(default, doc, check, **kw):
     """A dataclass field carrying its documentation and validator."""
     meta = {"doc": doc, "check": check}
-    if isinstance(default, (dict, list)):
+    if isinstance(default, list):
+        default = tuple(default)
+    if isinstance(default, dict):
         return field(default_factory=lambda: copy.deepcopy(default), metadata=meta, **kw)
     return field(default=default, metadata=meta, **kw)
 
@@ -206,18 +221,20 @@ class SimConfig:
                           lambda k, v: _float(k, v, minimum=0.0))
     flux_mean: float = _f(100.0, "mean of the log-normal flux",
                           lambda k, v: _float(k, v, positive=True))
-    flux_sigma: float = _f(30.0, "standard deviation of the log-normal flux",
-                           lambda k, v: _float(k, v, minimum=0.0))
+    flux_sd: float = _f(30.0, "standard deviation of the log-normal flux",
+                        lambda k, v: _float(k, v, minimum=0.0))
     cen_sigma: float = _f(0.1, "sigma of the Gaussian centre offsets (pixels), each axis",
                           lambda k, v: _float(k, v, minimum=0.0))
     shape_sigma: float = _f(0.3, "sigma of the BA14 shape prior P0 (truth and estimator)",
                             lambda k, v: _float(k, v, positive=True))
-    psf_sigma: float = _f(math.sqrt(2.0), "sigma of the round Gaussian PSF (pixels)",
-                          lambda k, v: _float(k, v, positive=True))
+    psf_T: float = _f(4.0, "T = 2 sigma^2 of the round Gaussian PSF (pixels^2); 4 is "
+                      "sigma = sqrt(2) px", lambda k, v: _float(k, v, positive=True))
     nsub: int = _f(16, "sub-pixels per axis of the mixture renderer",
                    lambda k, v: _int(k, v, 1))
-    stamp_nsigma: float = _f(5.0, "stamp half-size in sigma of the convolved object",
+    stamp_nsigma: float = _f(5.0, "stamp half-size in sigma of the mean convolved galaxy",
                              lambda k, v: _float(k, v, positive=True))
+    stamp_size: int | None = _f(None, "stamp side in pixels; null = from stamp_nsigma",
+                                lambda k, v: None if v is None else _int(k, v, 3))
     noise_cancel: bool = _f(False, "second member's noise = first member's rotated by 90 "
                             "degrees (cancels the pair's noise-driven scatter)", _bool)
 
@@ -226,12 +243,12 @@ class SimConfig:
 class IsampleConfig:
     """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
 
-    n_samples: int = _f(2000, "number of importance samples per galaxy",
+    n_samples: int = _f(2000, "importance samples per galaxy (the 2015 ngmix variant's)",
                         lambda k, v: _int(k, v, 2))
-    df: float = _f(2.1, "degrees of freedom of the Student-t proposal",
+    df: float = _f(4.0, "degrees of freedom of the Student-t proposal",
                    lambda k, v: _float(k, v, positive=True))
-    ifactor: float = _f(1.0, "scale of the proposal covariance relative to the LM one",
-                        lambda k, v: _float(k, v, positive=True))
+    scale: float = _f(1.2, "proposal scale matrix = scale^2 x the LM covariance",
+                      lambda k, v: _float(k, v, positive=True))
 
 
 @dataclass(frozen=True)
@@ -240,12 +257,15 @@ class FitConfig:
 
     model: str | None = _f(None, "model fitted; null = sim.model (the paper fits the true "
                            "family)", lambda k, v: None if v is None else _choice(k, v, MODELS))
-    sampler: str = _f("emcee", "likelihood sampler: emcee (the paper's) or isample "
-                      "(fast importance sampling)", lambda k, v: _choice(k, v, SAMPLERS))
+    sampler: str = _f("emcee", "likelihood sampler: emcee (the paper's), ensemble (the same "
+                      "MCMC compiled) or isample (fast importance sampling)",
+                      lambda k, v: _choice(k, v, SAMPLERS))
     nwalkers: int = _f(80, "emcee walkers", lambda k, v: _int(k, v, 2))
     burnin: int = _f(400, "emcee burn-in steps per walker", lambda k, v: _int(k, v, 0))
     nstep: int = _f(200, "emcee steps per walker kept as samples", lambda k, v: _int(k, v, 1))
     a: float = _f(2.0, "emcee stretch-move scale a", lambda k, v: _float(k, v, minimum=1.0))
+    psf_ngauss: int = _f(1, "Gaussians of the PSF fit (1 in the paper)",
+                         lambda k, v: _int(k, v, 1))
     isample: IsampleConfig = field(default_factory=IsampleConfig,
                                    metadata={"doc": "importance-sampler settings"})
 
@@ -267,6 +287,8 @@ class EstimateConfig:
                                 lambda k, v: _choice(k, v, CORRECTIONS))
     n_groups: int = _f(10, "sample groups of the per-galaxy jackknife correction",
                        lambda k, v: _int(k, v, 2))
+    drop_flags: tuple = _f(list(DROP_FLAGS), "fit flags that drop an object's ring pair (an "
+                          "object without samples is always dropped)", _flag_list)
     blocks_per_task: int = _f(10, "jackknife blocks of pairs stored per task",
                               lambda k, v: _int(k, v, 1))
     max_jackknife_groups: int = _f(1000, "blocks are merged into at most this many "
@@ -340,17 +362,29 @@ class Config:
             Leave out :data:`EXECUTOR_KEYS` (the default): configurations with equal science
             hashes produce identical catalog rows for the tasks they share.
         """
+        d = self.science_dict() if science else self.to_dict()
+        return hashlib.sha256(_canonical(d).encode()).hexdigest()[:16]
+
+    def science_dict(self) -> dict:
+        """:meth:`to_dict` without :data:`EXECUTOR_KEYS` (what every catalog stores)."""
         d = self.to_dict()
-        if science:
-            for key in EXECUTOR_KEYS:
-                sec, name = key.split(".")
-                d[sec].pop(name)
-        text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        for key in EXECUTOR_KEYS:
+            sec, name = key.split(".")
+            d[sec].pop(name)
+        return d
+
+    def science_json(self) -> str:
+        """Canonical JSON of :meth:`science_dict` (sorted keys, no spaces); its hash is
+        :meth:`hash`."""
+        return _canonical(self.science_dict())
 
     def replace(self, **overrides) -> Config:
         """A new validated config with dotted-key overrides: ``cfg.replace(**{"sim.s2n": 10})``."""
         return apply_overrides(self, overrides)
+
+
+def _canonical(d) -> str:
+    return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
 def _field_names(cls):

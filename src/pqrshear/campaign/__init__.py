@@ -33,14 +33,18 @@ from .task import (
     TaskOutput,
     catalog_dtype,
     execute_task,
+    fit_prior,
     from_fit_result,
     measure_pair,
     run_task,
+    sampler_kw,
+    sim_spec,
 )
 
 __all__ = [
     "Task", "plan_tasks", "task_seed_sequence", "pair_rng",
-    "ObjectMeasurement", "from_fit_result", "measure_pair", "run_task", "execute_task",
+    "ObjectMeasurement", "from_fit_result", "measure_pair", "sim_spec", "fit_prior",
+    "sampler_kw", "run_task", "execute_task",
     "TaskOutput", "catalog_dtype", "TRUTH_KEYS",
     "BlockSums", "expansion_points", "estimate_at_point", "estimate_iterate",
     "POINT_NAMES", "ZERO_INDEX", "CENTER_INDEX",

@@ -12,11 +12,11 @@ Every object's P, Q, R are evaluated at a fixed set of ``E = 10`` expansion shea
 With the per-object terms ``qp = Q/P`` and ``curv = QQ^T/P^2 - R/P`` (after any per-galaxy
 bias correction) each task sums them over the kept objects of each *block* of its pairs
 (:class:`BlockSums`: ``blocks_per_task`` blocks, about 6 E floats each), separately at
-every expansion point.  A ring pair is kept at a point when neither member is flagged by
-the fit and both have usable terms there (``P > 0``, finite), so dropping stays pairwise;
-on the stencil a pair is kept only when usable at all nine points, so the nine sums
-describe one ensemble.
-Everything downstream needs only these sums:
+every expansion point.  A ring pair is kept at a point when neither member is rejected
+(a fit flag in ``estimate.drop_flags``, or no samples) and both have usable terms there
+(``P > 0``, finite), so dropping stays pairwise; on the stencil a pair is kept only when
+usable at all nine points, so the nine sums describe one ensemble.  Everything downstream
+needs only these sums:
 
 * ``expand="zero"`` / ``"truth"``: the BA14 estimate ``s0 + C sum qp`` at point 0 / 5.
 * ``expand="iterate"``: the summed terms are smooth in ``s0``; their biquadratic
@@ -41,7 +41,6 @@ catalogs keep every object's terms for finer resampling.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,9 +101,10 @@ class BlockSums:
     n_used : ndarray of int, shape (B, E)
         Objects entering the sums at each point.
     n_unusable : ndarray of int, shape (B, E)
-        Unflagged objects whose own terms are unusable (``P <= 0``, non-finite).
-    n_objects, n_flagged, n_pairs : ndarray of int, shape (B,)
-        Objects, objects with fit flags, ring pairs in each block.
+        Objects not rejected whose own terms are unusable (``P <= 0``, non-finite).
+    n_objects, n_flagged, n_rejected, n_pairs : ndarray of int, shape (B,)
+        Objects, objects with any fit flag, objects rejected (by a dropping flag or
+        without samples), ring pairs in each block.
     """
 
     points: np.ndarray
@@ -114,6 +114,7 @@ class BlockSums:
     n_unusable: np.ndarray
     n_objects: np.ndarray
     n_flagged: np.ndarray
+    n_rejected: np.ndarray
     n_pairs: np.ndarray
 
     @property
@@ -121,7 +122,8 @@ class BlockSums:
         return int(self.sum_qp.shape[0])
 
     @classmethod
-    def from_terms(cls, points, qp, curv, usable, flags, pair_index, n_blocks) -> BlockSums:
+    def from_terms(cls, points, qp, curv, usable, flags, pair_index, n_blocks,
+                   rejected=None) -> BlockSums:
         """Sum per-object terms into blocks of consecutive pairs.
 
         Parameters
@@ -131,11 +133,13 @@ class BlockSums:
         curv : array_like, shape (n, E, 2, 2)
         usable : array_like of bool, shape (n, E)
         flags : array_like of int, shape (n,)
-            Fit flags; a flagged object drops its pair at every point.
+            Fit flags (counted in ``n_flagged``).
         pair_index : array_like of int, shape (n,)
             Pair of each object, ``0 .. n_pairs-1`` within the task (pairs are consecutive).
         n_blocks : int
             Requested number of blocks (at most the number of pairs).
+        rejected : array_like of bool, shape (n,), optional
+            Objects that drop their pair at every point; default ``flags != 0``.
         """
         points = np.asarray(points, dtype=np.float64)
         qp = np.asarray(qp, dtype=np.float64)
@@ -149,7 +153,7 @@ class BlockSums:
         n_pairs = int(pair.max()) + 1 if n else 0
         nb = max(1, min(int(n_blocks), n_pairs))
         block = pair * nb // max(n_pairs, 1)
-        ok_fit = flags == 0
+        ok_fit = ~(flags != 0 if rejected is None else np.asarray(rejected, dtype=bool))
         out_qp = np.zeros((nb, e, 2))
         out_curv = np.zeros((nb, e, 2, 2))
         n_used = np.zeros((nb, e), dtype=np.int64)
@@ -166,7 +170,8 @@ class BlockSums:
             n_unusable[:, k] = np.bincount(block[ok_fit & ~ok], minlength=nb)
         return cls(
             points, out_qp, out_curv, n_used, n_unusable,
-            np.bincount(block, minlength=nb), np.bincount(block[~ok_fit], minlength=nb),
+            np.bincount(block, minlength=nb), np.bincount(block[flags != 0], minlength=nb),
+            np.bincount(block[~ok_fit], minlength=nb),
             np.bincount(np.unique(pair) * nb // max(n_pairs, 1), minlength=nb),
         )
 
@@ -183,7 +188,7 @@ class BlockSums:
                                          value=(pts.tolist(), p.points.tolist()))
         return cls(pts, *(np.concatenate([getattr(p, a) for p in parts]) for a in (
             "sum_qp", "sum_curv", "n_used", "n_unusable", "n_objects", "n_flagged",
-            "n_pairs")))
+            "n_rejected", "n_pairs")))
 
     def to_dict(self) -> dict:
         """Plain lists for JSON (floats round-trip exactly)."""
@@ -195,6 +200,7 @@ class BlockSums:
             "n_unusable": self.n_unusable.tolist(),
             "n_objects": self.n_objects.tolist(),
             "n_flagged": self.n_flagged.tolist(),
+            "n_rejected": self.n_rejected.tolist(),
             "n_pairs": self.n_pairs.tolist(),
         }
 
@@ -212,6 +218,7 @@ class BlockSums:
                 np.asarray(d["n_unusable"], dtype=np.int64).reshape(-1, e),
                 np.asarray(d["n_objects"], dtype=np.int64).reshape(-1),
                 np.asarray(d["n_flagged"], dtype=np.int64).reshape(-1),
+                np.asarray(d["n_rejected"], dtype=np.int64).reshape(-1),
                 np.asarray(d["n_pairs"], dtype=np.int64).reshape(-1),
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -381,8 +388,3 @@ def estimate_iterate(blocks: BlockSums, step: float, tol: float = 1e-10, max_ite
             "extrapolated": bool(np.any(t > 1.5)) if np.all(np.isfinite(t)) else True,
             "replicates_converged": int(done[1:].sum())}
 
-
-def finite_or_none(x):
-    """A float, or None when not finite (for JSON)."""
-    x = float(x)
-    return x if math.isfinite(x) else None

@@ -11,7 +11,7 @@ from .executors import make_executor
 from .plan import Task
 from .progress import ProgressBar
 from .store import CampaignDir
-from .task import execute_task
+from .task import execute_task, sim_spec
 
 __all__ = ["RunReport", "run_campaign"]
 
@@ -87,6 +87,8 @@ def run_campaign(config: Config, out, *, executor=None, measure: Callable | None
         ``out`` holds another campaign, shrinks it, or is in use; nothing is written then.
     """
     t0 = time.perf_counter()
+    if measure is None and config.run.measure is None:
+        sim_spec(config)  # the simulation's own checks, before anything is written
     store = CampaignDir(out)
     store.prepare(config)
     try:

@@ -4,7 +4,9 @@ Layout::
 
     DIR/config.yaml            the resolved configuration (human-readable copy)
     DIR/manifest.json          format, science hash, config, done tasks, failed tasks
-    DIR/catalogs/task-K.fits   one FITS catalog per task (written atomically)
+    DIR/catalogs/task-K.fits   one FITS catalog per task (written atomically): CATALOG
+                               (one row per object), EXPAND (expansion shears), CONFIG
+                               (the science configuration as JSON)
     DIR/sums/task-K.json       its partial sums and timing: the task's *done marker*
     DIR/summary.json           written by :func:`~pqrshear.campaign.summarize`
 
@@ -242,8 +244,10 @@ class CampaignDir:
 
     def write_task(self, out: TaskOutput) -> None:
         """Store a finished task: the catalog, then the sums file (the done marker)."""
-        write_catalog(self.catalog_path(out.task), out.rows, out.header,
-                      {"EXPAND": out.expand_table})
+        ext = {"EXPAND": out.expand_table}
+        if out.config_table is not None:
+            ext["CONFIG"] = out.config_table
+        write_catalog(self.catalog_path(out.task), out.rows, out.header, ext)
         atomic_write_json(self.sums_path(out.task), {
             "format": FORMAT,
             "task": out.task.index,

@@ -85,7 +85,8 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         ``shear``, ``shear_err`` (jackknife over blocks of ring pairs), ``shear_true``,
         ``m``, ``m_err``, ``c``, ``c_err`` (per component; null where undetermined: m
         needs a non-zero true component, c a zero one), ``iterations``, ``converged``,
-        ``n_objects``, ``n_used``, ``n_flagged``, ``n_unusable`` (P <= 0 or non-finite),
+        ``n_objects``, ``n_used``, ``n_flagged`` (any fit flag), ``n_rejected`` (a flag of
+        ``estimate.drop_flags`` or no samples), ``n_unusable`` (P <= 0 or non-finite),
         ``n_dropped`` (all not used), ``n_dropped_partner``, task counts, ``s2n``,
         ``model``, ``backend``, ``sampler``, ``seconds_per_object`` (core-seconds),
         ``by_expand`` and provenance.
@@ -127,6 +128,7 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     idx = {"zero": ZERO_INDEX, "truth": CENTER_INDEX, "iterate": CENTER_INDEX}[main_name]
     n_objects = int(blocks.n_objects.sum())
     n_flagged = int(blocks.n_flagged.sum())
+    n_rejected = int(blocks.n_rejected.sum())
     n_unusable = int(blocks.n_unusable[:, idx].sum())
     n_used = main["n_used"]
     cpu = float(sum(r.timing.get("cpu_s", 0.0) for r in records))
@@ -146,9 +148,10 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         "n_objects": n_objects,
         "n_used": n_used,
         "n_flagged": n_flagged,
+        "n_rejected": n_rejected,
         "n_unusable": n_unusable,
         "n_dropped": n_objects - n_used,
-        "n_dropped_partner": n_objects - n_used - n_flagged - n_unusable,
+        "n_dropped_partner": n_objects - n_used - n_rejected - n_unusable,
         "n_pairs": int(blocks.n_pairs.sum()),
         "n_tasks": len(tasks),
         "n_tasks_done": len(done),
@@ -172,12 +175,12 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     return out
 
 
-def _fmt(x, err=None, scale=1.0):
+def _fmt(x, err=None):
     if x is None:
         return "-"
     if err is None:
-        return f"{x * scale:.6g}"
-    return f"{x * scale:+.5f} +/- {err * scale:.5f}" if err is not None else f"{x:.6g}"
+        return f"{x:+.5f}"
+    return f"{x:+.5f} +/- {err:.5f}"
 
 
 def format_summary(s: dict) -> str:
@@ -185,8 +188,9 @@ def format_summary(s: dict) -> str:
     lines = [
         f"model {s['model']} (fit {s['fit_model']}), backend {s['backend']}, "
         f"sampler {s['sampler']}, S/N {s['s2n']}, true shear {s['shear_true']}",
-        f"objects {s['n_objects']}: used {s['n_used']}, flagged {s['n_flagged']}, "
-        f"P<=0 {s['n_unusable']}, dropped with partner {s['n_dropped_partner']}; tasks "
+        f"objects {s['n_objects']}: used {s['n_used']}, with fit flags {s['n_flagged']} "
+        f"(rejected {s['n_rejected']}), P<=0 {s['n_unusable']}, dropped with partner "
+        f"{s['n_dropped_partner']}; tasks "
         f"{s['n_tasks_done']}/{s['n_tasks']} done, {s['n_tasks_failed']} failed",
     ]
     for name, r in s["by_expand"].items():

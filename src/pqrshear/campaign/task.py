@@ -28,9 +28,9 @@ import numpy as np
 
 from .. import __version__
 from ..config import Config
-from ..errors import CampaignError, FitError
+from ..errors import CampaignError, ConfigError
 from ..estimate import galaxy_pqr
-from ..flags import EXCEPTION
+from ..flags import FLAGS
 from ..priors import BAPrior
 from .expansion import CENTER_INDEX, POINT_NAMES, ZERO_INDEX, BlockSums, expansion_points
 from .plan import Task, pair_rng
@@ -39,7 +39,11 @@ __all__ = [
     "TRUTH_KEYS",
     "ObjectMeasurement",
     "from_fit_result",
+    "truth_of",
     "measure_pair",
+    "sim_spec",
+    "fit_prior",
+    "sampler_kw",
     "resolve_measure",
     "catalog_dtype",
     "TaskOutput",
@@ -48,8 +52,9 @@ __all__ = [
 ]
 
 #: truth columns, stored as ``true_<key>``: centre offset (v, u), intrinsic shape (g01,
-#: g02), sheared shape (g1, g2), size T, flux, matched S/N and noise sigma of the image
-TRUTH_KEYS = ("v", "u", "g01", "g02", "g1", "g2", "T", "flux", "s2n", "noise")
+#: g02), sheared shape (g1, g2), T of the sheared model (what a fit estimates), the
+#: population's intrinsic T0, flux, matched S/N of the image and its noise sigma
+TRUTH_KEYS = ("v", "u", "g01", "g02", "g1", "g2", "T", "T0", "flux", "s2n", "noise")
 N_PARS = 6
 
 
@@ -62,11 +67,13 @@ class ObjectMeasurement:
     truth : dict
         Simulation truth, keys from :data:`TRUTH_KEYS` (missing keys are stored as NaN).
     flags : int
-        Fit flags (:mod:`pqrshear.flags`); non-zero drops the object's pair.
+        Fit flags (:mod:`pqrshear.flags`); one of ``estimate.drop_flags`` (by default the
+        failures: no PSF, sampler failed, exception) drops the object's pair, others are
+        recorded only.
     g1, g2 : ndarray, shape (n,)
         Shape samples of the likelihood (times the non-shape priors).
     weights : ndarray, shape (n,) or None
-        Importance weights; None for equally weighted (MCMC) samples.
+        Non-negative sample weights (importance sampling); None for equal weights.
     pars, pars_err : ndarray, shape (6,)
         Best-fit ``v, u, g1, g2, T, flux`` and errors (NaN if unknown).
     s2n, ess : float
@@ -88,91 +95,134 @@ class ObjectMeasurement:
 
 
 def from_fit_result(truth: dict, result) -> ObjectMeasurement:
-    """Convert a fit result (``.flags, .pars, .pars_err, .s2n, .nlike, .samples (n, 6),
-    .weights, .ess``; samples ordered ``v, u, g1, g2, T, flux``) to a measurement."""
+    """Convert a fit result to a measurement.
+
+    Parameters
+    ----------
+    truth : dict
+        Truth columns (:data:`TRUTH_KEYS`).
+    result : GalaxyFit or similar
+        ``.flags``, ``.pars``, ``.pars_err``, ``.s2n``, ``.nlike`` and ``.samples``: either a
+        :class:`~pqrshear.fitting.SampleResult` (``.samples (n, 6)``, ``.weights``,
+        ``.ess``), an array ``(n, 6)`` (then ``result.weights``, ``result.ess``), or None
+        (no samples: the object is rejected).  Samples are ordered ``v, u, g1, g2, T, flux``.
+    """
     samples = getattr(result, "samples", None)
+    holder = result
+    if samples is not None and hasattr(samples, "samples"):  # a SampleResult
+        holder, samples = samples, samples.samples
     if samples is None:
         g1 = g2 = np.zeros(0)
+        weights = None
     else:
         samples = np.asarray(samples, dtype=np.float64)
         g1, g2 = samples[:, 2].copy(), samples[:, 3].copy()
-    weights = getattr(result, "weights", None)
+        weights = getattr(holder, "weights", None)
     return ObjectMeasurement(
         truth=dict(truth), flags=int(result.flags), g1=g1, g2=g2,
         weights=None if weights is None else np.asarray(weights, dtype=np.float64),
         pars=np.asarray(getattr(result, "pars", np.full(N_PARS, np.nan)), dtype=np.float64),
         pars_err=np.asarray(getattr(result, "pars_err", np.full(N_PARS, np.nan)), np.float64),
-        s2n=float(getattr(result, "s2n", math.nan)), ess=float(getattr(result, "ess", math.nan)),
+        s2n=float(getattr(result, "s2n", math.nan)),
+        ess=float(getattr(holder, "ess", math.nan)) if samples is not None else math.nan,
         nlike=int(getattr(result, "nlike", 0)),
     )
 
 
-def _failed_measurement(truth: dict) -> ObjectMeasurement:
-    return ObjectMeasurement(truth=dict(truth), flags=EXCEPTION, g1=np.zeros(0), g2=np.zeros(0))
+def truth_of(truth) -> dict:
+    """Truth columns of a :class:`pqrshear.sim.GalaxyTruth`."""
+    return {"v": truth.cen[0], "u": truth.cen[1], "g01": truth.g0[0], "g02": truth.g0[1],
+            "g1": truth.g[0], "g2": truth.g[1], "T": truth.T_sheared, "T0": truth.T,
+            "flux": truth.flux, "s2n": truth.s2n_true, "noise": truth.noise_sigma}
 
 
 # --------------------------------------------------------------------------- the adapter
+def sim_spec(config: Config):
+    """The :class:`pqrshear.sim.SimSpec` of a configuration (``sim.*`` minus ``n_pairs``).
+
+    Raises
+    ------
+    ConfigError
+        The simulation refuses a setting (e.g. ``sim.backend = galsim`` without GalSim);
+        ``.key`` is the dotted config key.
+    """
+    from ..sim import SimSpec
+
+    return _sim_spec(SimSpec, config)
+
+
+def fit_prior(config: Config):
+    """The fit's non-shape priors: the true distributions of the simulation (the paper)."""
+    from ..priors import JointPrior
+
+    s = config.sim
+    return JointPrior.paper(T_mean=s.T_mean, T_frac=s.T_scatter, flux_mean=s.flux_mean,
+                            flux_sd=s.flux_sd, center_sigma=s.cen_sigma,
+                            shape=BAPrior(s.shape_sigma))
+
+
+def sampler_kw(config: Config) -> dict:
+    """Keyword arguments of the configured sampler for ``fit_galaxy(sampler_kw=...)``."""
+    f = config.fit
+    if f.sampler == "isample":
+        return {"n_samples": f.isample.n_samples, "df": f.isample.df, "scale": f.isample.scale}
+    return {"nwalkers": f.nwalkers, "burnin": f.burnin, "nstep": f.nstep, "a": f.a}
+
+
 def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     """Simulate one ring pair and fit both members: the adapter to ``sim`` and ``fitting``.
 
-    Contract assumed (the only code that depends on it):
-    ``pqrshear.sim.SimSpec(**fields)`` with fields named like ``config.sim`` (those it
-    lacks are not passed), ``pqrshear.sim.simulate_pair(spec, rng)`` returning two members
-    with ``.obs`` (an :class:`~pqrshear.Observation` with its PSF) and ``.truth`` (a
-    mapping with :data:`TRUTH_KEYS`), and
-    ``pqrshear.fitting.fit_galaxy(obs, model=, prior=, sampler=, rng=)`` as described in
-    :func:`from_fit_result`.  A :class:`~pqrshear.errors.FitError` (a fit that could not run)
-    flags the object ``EXCEPTION``; any other exception fails the task.
+    The only code that calls :func:`pqrshear.sim.simulate_pair` and
+    :func:`pqrshear.fitting.fit_galaxy`: the pair of :func:`sim_spec`, each member fitted
+    with ``fit.model`` (default ``sim.model``), the priors of :func:`fit_prior` (the true
+    distributions), ``fit.sampler`` with :func:`sampler_kw`, and ``fit.psf_ngauss``
+    Gaussians for the PSF image.  Failures of a fit are flags (``fit_galaxy`` never raises
+    for a bad galaxy); an exception fails the task.
 
     Parameters
     ----------
     config : Config
     pair_id : int
-        Global pair id (for messages).
+        Global pair id (unused: the stream carries the identity).
     rng : numpy.random.Generator
-        The pair's stream; the simulation and both fits draw from it in order.
+        The pair's stream; the simulation and then both fits draw from it in order.
 
     Returns
     -------
     list of two ObjectMeasurement
     """
-    try:
-        from .. import fitting, sim
-    except ImportError as exc:
-        raise CampaignError(
-            f"the built-in measurement needs pqrshear.sim and pqrshear.fitting ({exc}); "
-            "set run.measure to another measure function", value=pair_id) from None
-    spec = _sim_spec(sim.SimSpec, config)
-    pair = sim.simulate_pair(spec, rng)
-    sampler = {"name": config.fit.sampler, "nwalkers": config.fit.nwalkers,
-               "burnin": config.fit.burnin, "nstep": config.fit.nstep, "a": config.fit.a,
-               "n_samples": config.fit.isample.n_samples, "df": config.fit.isample.df,
-               "ifactor": config.fit.isample.ifactor}
+    from ..fitting import fit_galaxy
+    from ..sim import simulate_pair
+
+    spec = sim_spec(config)
+    prior = fit_prior(config)
+    kw = sampler_kw(config)
+    pair = simulate_pair(spec, rng)
     out = []
-    for member in pair:
-        truth = dict(member.truth)
-        try:
-            result = fitting.fit_galaxy(member.obs, model=config.fit_model,
-                                        prior=getattr(spec, "fit_prior", None),
-                                        sampler=sampler, rng=rng)
-        except FitError:
-            out.append(_failed_measurement(truth))
-            continue
-        out.append(from_fit_result(truth, result))
+    for obs, truth in zip(pair.obs, pair.truth, strict=True):
+        result = fit_galaxy(obs, model=config.fit_model, prior=prior,
+                            sampler=config.fit.sampler, rng=rng,
+                            psf_ngauss=config.fit.psf_ngauss, sampler_kw=kw)
+        out.append(from_fit_result(truth_of(truth), result))
     return out
 
 
 def _sim_spec(spec_cls, config: Config):
     import dataclasses
 
-    values = config.to_dict()["sim"]
+    values = dict(config.to_dict()["sim"])
     values["s2n"] = config.sim.s2n
     values["shear"] = tuple(config.sim.shear)
+    values.pop("n_pairs", None)
     if dataclasses.is_dataclass(spec_cls):
         names = {f.name for f in dataclasses.fields(spec_cls)}
         values = {k: v for k, v in values.items() if k in names}
-    values.pop("n_pairs", None)
-    return spec_cls(**values)
+    try:
+        return spec_cls(**values)
+    except ConfigError as exc:
+        key = f"sim.{exc.key}" if exc.key else "sim"
+        raise ConfigError(f"config key '{key}': {exc.message}", value=exc.value,
+                          key=key) from None
 
 
 def resolve_measure(config: Config, measure: Callable | None = None) -> Callable:
@@ -266,6 +316,9 @@ class TaskOutput:
         Name and shear of every expansion point.
     timing : dict
         ``cpu_s`` (thread CPU seconds), ``wall_s``, ``host``: kept out of the catalog.
+    config_table : numpy structured array
+        One row, column ``json``: the science configuration (:meth:`Config.science_json`,
+        whose hash is the header's ``CFGHASH``), stored as the catalog's ``CONFIG`` table.
     """
 
     task: Task
@@ -274,6 +327,7 @@ class TaskOutput:
     header: dict
     expand_table: np.ndarray
     timing: dict
+    config_table: np.ndarray | None = None
 
 
 def expand_table(points) -> np.ndarray:
@@ -341,8 +395,12 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     rows["P"], rows["Q"], rows["R"], rows["usable"] = P, Q, R, usable
     if corrected:
         rows["qp"], rows["curv"] = qp, curv
+    drop = 0
+    for name in est.drop_flags:
+        drop |= FLAGS[name]
+    rejected = ((rows["flags"] & drop) != 0) | (rows["n_samples"] == 0)
     sums = BlockSums.from_terms(points, qp, curv, usable, rows["flags"],
-                                pair_ids - task.first_pair, est.blocks_per_task)
+                                pair_ids - task.first_pair, est.blocks_per_task, rejected)
     header = {
         "SEED": (config.seed, "root seed"),
         "TASK": (task.index, "stream SeedSequence(SEED, spawn_key=(TASK,))"),
@@ -364,7 +422,9 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     }
     timing = {"cpu_s": time.thread_time() - t_cpu, "wall_s": time.perf_counter() - t_wall,
               "host": socket.gethostname()}
-    return TaskOutput(task, rows, sums, header, expand_table(points), timing)
+    text = config.science_json().encode()
+    cfg_table = np.array([(text,)], dtype=[("json", f"S{len(text)}")])
+    return TaskOutput(task, rows, sums, header, expand_table(points), timing, cfg_table)
 
 
 def execute_task(config: Config, task: Task, measure: Callable | None = None,

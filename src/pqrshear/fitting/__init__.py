@@ -4,8 +4,14 @@ from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy
 from .lm import LMFit, fit_lm, guess_pars
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
-from .samplers import (SampleResult, safe_start, sample_emcee, sample_ensemble,
-                       sample_importance, start_walkers)
+from .samplers import (
+                       SampleResult,
+                       safe_start,
+                       sample_emcee,
+                       sample_ensemble,
+                       sample_importance,
+                       start_walkers,
+)
 
 __all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
            "LogPosterior", "PSFFit", "fit_psf", "SampleResult", "sample_emcee",
