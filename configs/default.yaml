@@ -62,8 +62,9 @@ fit:
   # Gaussians of the PSF fit (1 in the paper)
   psf_ngauss: 1
   isample:
-    # importance samples per galaxy (the 2015 ngmix variant's)
-    n_samples: 2000
+    # importance samples per galaxy (with the jackknife correction the ratio bias at 1000 is
+    # below 1e-4, docs: estimate.correction)
+    n_samples: 1000
     # degrees of freedom of the Student-t proposal
     df: 4.0
     # proposal scale matrix = scale^2 x the LM covariance
@@ -78,8 +79,9 @@ estimate:
   max_iter: 20
   # expand=iterate stops when a step is shorter than tol
   tol: 1.0e-10
-  # per-galaxy ratio-bias correction: null (the paper's plain means) or jackknife
-  correction: null
+  # per-galaxy ratio-bias correction of Q/P: jackknife (default; removes the O(1/n_samples)
+  # bias) or null (the paper's plain means)
+  correction: jackknife
   # sample groups of the per-galaxy jackknife correction
   n_groups: 10
   # fit flags that drop an object's ring pair (an object without samples is always dropped)

@@ -38,7 +38,9 @@ def test_defaults_are_the_papers_choices():
     assert c.sim.shear == (0.08, 0.0)
     assert c.fit.sampler == "emcee" and c.fit_model == "exp"
     assert (c.fit.nwalkers, c.fit.burnin, c.fit.nstep, c.fit.a) == (80, 400, 200, 2.0)
-    assert c.estimate.expand == "truth" and c.estimate.correction is None
+    assert c.estimate.expand == "truth"
+    # not a paper setting: the per-galaxy ratio-bias correction is on by default
+    assert c.estimate.correction == "jackknife"
     assert c.fit.psf_ngauss == 1 and c.fit.isample.n_samples == 2000
 
 

@@ -243,7 +243,8 @@ class SimConfig:
 class IsampleConfig:
     """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
 
-    n_samples: int = _f(2000, "importance samples per galaxy (the 2015 ngmix variant's)",
+    n_samples: int = _f(1000, "importance samples per galaxy (with the jackknife correction "
+                        "the ratio bias at 1000 is below 1e-4, docs: estimate.correction)",
                         lambda k, v: _int(k, v, 2))
     df: float = _f(4.0, "degrees of freedom of the Student-t proposal",
                    lambda k, v: _float(k, v, positive=True))
@@ -282,8 +283,9 @@ class EstimateConfig:
     max_iter: int = _f(20, "iterations of expand=iterate at most", lambda k, v: _int(k, v, 1))
     tol: float = _f(1e-10, "expand=iterate stops when a step is shorter than tol",
                     lambda k, v: _float(k, v, positive=True))
-    correction: str | None = _f(None, "per-galaxy ratio-bias correction: null (the paper's "
-                                "plain means) or jackknife",
+    correction: str | None = _f("jackknife", "per-galaxy ratio-bias correction of Q/P: "
+                                "jackknife (default; removes the O(1/n_samples) bias) or "
+                                "null (the paper's plain means)",
                                 lambda k, v: _choice(k, v, CORRECTIONS))
     n_groups: int = _f(10, "sample groups of the per-galaxy jackknife correction",
                        lambda k, v: _int(k, v, 2))

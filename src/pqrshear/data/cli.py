@@ -1,0 +1,271 @@
+"""Command-line subcommands for real data: ``measure``, ``fit-prior``, ``shear``.
+
+:func:`add_data_commands` registers them on the ``pqrshear`` parser's subparsers; each
+subparser sets ``handler`` to a function ``handler(args) -> int``.  The same commands run
+stand-alone through :func:`main_measure`, :func:`main_fit_prior` and :func:`main_shear`
+(``argv`` without the program name, returning the exit status).  Exit status: 0 success (a
+run cut short by ``--max-chunks`` included), 1 some chunks failed, 2 a bad input file,
+catalog or configuration (the message names file, HDU, column or key), 130 interrupted.
+
+Examples::
+
+    pqrshear measure tile.meds.fits --out tile.cat.fits --config prior.yaml --workers 16
+    pqrshear measure tile.meds.fits --out tile.cat.fits --scheduler tcp://10.0.0.5:8786
+    pqrshear fit-prior deep.cat.fits --min-s2n 100 --out prior.yaml
+    pqrshear shear tile*.cat.fits --select s2n:10: --bin T:0.1,0.3,1,inf --out shear.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import Counter
+
+from .. import flags as F
+from ..errors import PqrshearError
+
+__all__ = ["add_data_commands", "main_measure", "main_fit_prior", "main_shear",
+           "cmd_measure", "cmd_fit_prior", "cmd_shear", "parse_flags"]
+
+
+def _err(msg: str) -> None:
+    print(f"pqrshear: error: {msg}", file=sys.stderr)
+
+
+def parse_flags(text: str | None) -> int:
+    """``"LOW_ESS,LM_AT_BOUNDS"`` or an integer to a flag mask (None or empty: 0)."""
+    if not text:
+        return 0
+    text = text.strip()
+    if text.isdigit():
+        return int(text)
+    mask = 0
+    for name in text.replace("|", ",").split(","):
+        name = name.strip().upper()
+        if name not in F.FLAGS:
+            raise argparse.ArgumentTypeError(
+                f"unknown flag {name!r} (known: {', '.join(F.FLAGS)})")
+        mask |= F.FLAGS[name]
+    return mask
+
+
+# --------------------------------------------------------------------------- arguments
+def _measure_args(p):
+    p.add_argument("input", metavar="INPUT", help="MEDS file or pqrshear stamp file")
+    p.add_argument("--out", required=True, help="output FITS catalog (OUT.parts holds the "
+                   "work in progress; run the same command again to resume)")
+    p.add_argument("--config", help="YAML configuration (e.g. the output of fit-prior); "
+                   "default: the paper's priors, exp model, importance sampling")
+    p.add_argument("--set", dest="overrides", action="append", default=[],
+                   metavar="KEY=VALUE", help="override a configuration key, repeatable")
+    p.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler")
+    p.add_argument("--max-chunks", type=int, help="run at most this many chunks now")
+    p.add_argument("--overwrite", action="store_true",
+                   help="discard an existing catalog or OUT.parts of another request")
+    p.add_argument("--keep-parts", action="store_true", help="keep OUT.parts at the end")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--print-config", action="store_true",
+                   help="print the resolved configuration and exit")
+    p.add_argument("--quiet", action="store_true", help="print only errors")
+
+
+def _selection_args(p):
+    p.add_argument("--select", action="append", default=[], metavar="COL:MIN:MAX",
+                   help="keep MIN <= COL <= MAX (either may be empty), repeatable")
+    p.add_argument("--allow-flags", type=parse_flags, default=0, metavar="FLAGS",
+                   help="flag names (comma-separated) or a bit mask that do not exclude")
+
+
+def _fit_prior_args(p):
+    p.add_argument("catalogs", nargs="+", metavar="DEEP_CATALOG",
+                   help="deep, high-S/N catalog(s) with maximum-likelihood fits")
+    p.add_argument("--out", help="YAML file to write (default: print)")
+    p.add_argument("--min-s2n", type=float, help="keep objects with s2n >= this")
+    _selection_args(p)
+    p.add_argument("--ext", default="CATALOG", help="table HDU (default CATALOG, else the "
+                   "first table)")
+    p.add_argument("--g-cols", default="g1,g2", help="shape columns (default g1,g2)")
+    p.add_argument("--T-col", default="T", help="size column (default T)")
+    p.add_argument("--flux-col", default="flux", help="flux column (default flux)")
+    p.add_argument("--flags-col", default="flags", help="flags column (default flags)")
+    p.add_argument("--s2n-col", default="s2n", help="S/N column (default s2n)")
+
+
+def _shear_args(p):
+    p.add_argument("catalogs", nargs="+", metavar="CATALOG",
+                   help="measurement catalogs (their sums are combined)")
+    _selection_args(p)
+    p.add_argument("--bin", metavar="COL:EDGES", help="per-bin results, EDGES comma-separated"
+                   " (bins [E_k, E_k+1))")
+    p.add_argument("--method", choices=("iterate", "fixed", "zero"), default="iterate",
+                   help="estimate reported as 'shear': iterate the expansion point on the "
+                   "stencil (default), fixed at the stencil centre, or about zero")
+    p.add_argument("--jackknife", type=int, default=100,
+                   help="jackknife groups of contiguous objects (default 100)")
+    p.add_argument("--pair-col", help="column of group ids (ring pairs) kept or dropped "
+                   "together")
+    p.add_argument("--out", help="JSON file to write (default: print)")
+
+
+def add_data_commands(subparsers) -> None:
+    """Register ``measure``, ``fit-prior`` and ``shear`` on an argparse subparsers object.
+
+    Each subparser's ``handler`` default is the function to call with the parsed args.
+    """
+    m = subparsers.add_parser("measure", help="fit every object of a MEDS or stamp file",
+                              description=cmd_measure.__doc__)
+    _measure_args(m)
+    m.set_defaults(handler=cmd_measure)
+    f = subparsers.add_parser("fit-prior", help="fit T, flux and shape priors to a deep "
+                              "catalog", description=cmd_fit_prior.__doc__)
+    _fit_prior_args(f)
+    f.set_defaults(handler=cmd_fit_prior)
+    s = subparsers.add_parser("shear", help="ensemble shear from measurement catalogs",
+                              description=cmd_shear.__doc__)
+    _shear_args(s)
+    s.set_defaults(handler=cmd_shear)
+
+
+# --------------------------------------------------------------------------- handlers
+def _guard(fn, args) -> int:
+    try:
+        return fn(args)
+    except PqrshearError as exc:
+        _err(str(exc))
+        return 2
+    except argparse.ArgumentTypeError as exc:
+        _err(str(exc))
+        return 2
+    except KeyboardInterrupt:
+        _err("interrupted; run the same command again to resume")
+        return 130
+
+
+def cmd_measure(args) -> int:
+    """Fit every object of a MEDS or stamp file and write a catalog with P, Q, R."""
+    return _guard(_measure, args)
+
+
+def _measure(args) -> int:
+    from .config import load_measure_config
+    from .runner import measure_file
+
+    cfg = load_measure_config(args.config, args.overrides)
+    if args.print_config:
+        print(f"# science hash {cfg.hash()}")
+        print(cfg.to_yaml(), end="")
+        return 0
+    say = (lambda *a: None) if args.quiet else print
+    report = measure_file(args.input, args.out, cfg, workers=args.workers,
+                          scheduler=args.scheduler,
+                          progress=False if args.no_progress else None,
+                          max_chunks=args.max_chunks, overwrite=args.overwrite,
+                          keep_parts=args.keep_parts)
+    for note in report.notes:
+        say(note)
+    say(f"{report.n_objects} objects in {report.n_chunks} chunks: {report.n_skipped} already "
+        f"done, {report.n_run} run" + (f" on {report.executor}" if report.executor else "")
+        + f" in {report.wall_s:.1f} s")
+    if report.complete and report.n_run + report.n_skipped:
+        _flag_summary(report.out, say)
+    for k, text in sorted(report.failures.items()):
+        first = text.strip().splitlines()[0] if text.strip() else "?"
+        print(f"chunk {k} failed: {first}", file=sys.stderr)
+    if report.failures:
+        _err(f"{len(report.failures)} chunk(s) failed (errors in {report.out}.parts/"
+             "manifest.json); run the same command again to retry them")
+        return 1
+    if not report.complete:
+        say(f"incomplete: run the same command again to measure the rest into {report.out}")
+    return 0
+
+
+def _flag_summary(path, say) -> None:
+    from ..io import read_catalog
+
+    rows, _ = read_catalog(path)
+    flagged = rows[rows["flags"] != 0]
+    say(f"catalog {path}: {len(rows)} rows, {len(flagged)} flagged")
+    counts = Counter(name for f in flagged["flags"] for name in F.flag_names(int(f)))
+    for name, n in counts.most_common():
+        say(f"  {name}: {n}")
+    bad = flagged[(flagged["flags"] & (F.BAD_INPUT | F.NO_PSF)) != 0]
+    for msg in bad["message"][:5]:
+        print(f"  {msg.decode(errors='replace')}", file=sys.stderr)
+    if len(bad) > 5:
+        print(f"  ... and {len(bad) - 5} more bad objects (column 'message')", file=sys.stderr)
+
+
+def _write_or_print(text, out) -> None:
+    if out:
+        from ..io import atomic_write_text
+
+        atomic_write_text(out, text)
+    else:
+        sys.stdout.write(text)
+
+
+def cmd_fit_prior(args) -> int:
+    """Fit log-normal T and flux priors and the BA14 shape width to a deep catalog."""
+    return _guard(_fit_prior, args)
+
+
+def _fit_prior(args) -> int:
+    from .prior_fit import fit_prior_catalogs
+    from .shear import parse_select
+
+    g_cols = tuple(c.strip() for c in args.g_cols.split(","))
+    if len(g_cols) != 2:
+        raise argparse.ArgumentTypeError(f"--g-cols needs two names, got {args.g_cols!r}")
+    fit = fit_prior_catalogs(args.catalogs, [parse_select(s) for s in args.select],
+                             min_s2n=args.min_s2n, allow_flags=args.allow_flags, ext=args.ext,
+                             g_cols=g_cols, T_col=args.T_col, flux_col=args.flux_col,
+                             flags_col=args.flags_col, s2n_col=args.s2n_col)
+    _write_or_print(fit.to_yaml(), args.out)
+    return 0
+
+
+def cmd_shear(args) -> int:
+    """Ensemble BA14 shear, with jackknife covariance, from one or more catalogs."""
+    return _guard(_shear, args)
+
+
+def _shear(args) -> int:
+    from .shear import parse_bin, parse_select, read_terms, shear_report
+
+    selections = [parse_select(s) for s in args.select]
+    bins = parse_bin(args.bin) if args.bin else None
+    columns = [c for c, _, _ in selections] + ([bins[0]] if bins else [])
+    terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
+    report = shear_report(terms, selections, bins, allow_flags=args.allow_flags,
+                          jackknife=args.jackknife, method=args.method)
+    _write_or_print(json.dumps(report, indent=1) + "\n", args.out)
+    return 0 if "error" not in report else 1
+
+
+# --------------------------------------------------------------------------- stand-alone
+def _standalone(prog, add, handler, argv) -> int:
+    p = argparse.ArgumentParser(prog=prog, description=handler.__doc__)
+    add(p)
+    try:
+        args = p.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2)
+        return int(exc.code or 0)
+    return handler(args)
+
+
+def main_measure(argv=None) -> int:
+    """``pqrshear measure`` without the main parser; returns the exit status."""
+    return _standalone("pqrshear measure", _measure_args, cmd_measure, argv)
+
+
+def main_fit_prior(argv=None) -> int:
+    """``pqrshear fit-prior`` without the main parser; returns the exit status."""
+    return _standalone("pqrshear fit-prior", _fit_prior_args, cmd_fit_prior, argv)
+
+
+def main_shear(argv=None) -> int:
+    """``pqrshear shear`` without the main parser; returns the exit status."""
+    return _standalone("pqrshear shear", _shear_args, cmd_shear, argv)

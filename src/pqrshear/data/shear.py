@@ -1,0 +1,420 @@
+"""Ensemble shear from measurement catalogs: selection, bins, expansion-point iteration, errors.
+
+Input: one or more catalogs of ``pqrshear measure`` (or campaign catalogs, which share the
+layout) holding per-object BA14 terms at 10 expansion points (zero, then a 3x3 stencil about
+``s0``; :mod:`pqrshear.data.measure`).  Everything below is built from additive sums, so
+catalogs combine exactly: measuring a survey in pieces and passing all the pieces gives the
+sums of the whole.
+
+Which objects enter.  An object enters when it passes every selection, its flags are zero
+(bits in ``allow_flags`` are ignored), and its terms are usable (``P > 0``, finite): at
+point 0 on its own, on the stencil at all nine points (so the nine sums describe one
+ensemble).  With groups (``pair_col``: ring pairs in simulations) a group with an object that
+fails these tests, among the selected objects, is dropped whole.
+
+Three estimates, each with a delete-a-group jackknife covariance over contiguous blocks of
+objects (in input order, catalogs one after another; groups are never split) and the formal
+covariance ``C``:
+
+``zero``
+    BA14 expanded about zero, ``C sum Q/P`` (biased by about ``1.85 |s|^2`` relative).
+``fixed``
+    Expanded about the stencil centre ``s0``: ``s0 + C sum Q/P``.
+``iterate``
+    The fixed point of the BA14 iteration, found on the stencil sums
+    (:mod:`pqrshear.data.stencil`; equal to exact re-expansion to < 1e-7 within four steps).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..campaign.expansion import CENTER_INDEX, STENCIL, ZERO_INDEX
+from ..errors import InputFileError, PqrshearValueError
+from ..estimate import keep_mask, pqr_terms
+from .measure import finite
+from .stencil import TESTED_REACH, stencil_fixed_point
+
+__all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
+           "shear_estimates", "shear_report", "METHODS"]
+
+METHODS = ("iterate", "fixed", "zero")
+
+
+@dataclass
+class CatalogTerms:
+    """The BA14 terms of one or more catalogs, concatenated.
+
+    Attributes
+    ----------
+    paths : list of str
+    n_rows : list of int
+        Rows of each catalog.
+    points : ndarray (E, 2)
+        Expansion shears (the same in every catalog).
+    step : float
+        Stencil spacing.
+    center_index : int
+    shape_sigma : float or None
+        The BA14 prior width used for the terms (None if the catalogs do not say).
+    qp, curv, usable, flags : ndarray
+        ``(n, E, 2)``, ``(n, E, 2, 2)``, ``(n, E)``, ``(n,)``.
+    groups : ndarray of int (n,)
+        Group key of every object (its global row number unless ``pair_col`` was given).
+    columns : dict of str to ndarray
+        Scalar columns read for selection and binning.
+    """
+
+    paths: list
+    n_rows: list
+    points: np.ndarray
+    step: float
+    center_index: int
+    shape_sigma: float | None
+    qp: np.ndarray
+    curv: np.ndarray
+    usable: np.ndarray
+    flags: np.ndarray
+    groups: np.ndarray
+    columns: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.flags.size)
+
+
+def _read_one(path, columns, pair_col):
+    from astropy.io import fits
+
+    path = os.fspath(path)
+    try:
+        hdul = fits.open(path, memmap=True)
+    except (OSError, ValueError) as exc:
+        raise InputFileError(f"{path}: cannot read FITS catalog ({exc})", value=path) from None
+    with hdul:
+        names = {h.name.upper() for h in hdul}
+        for ext in ("CATALOG", "EXPAND"):
+            if ext not in names:
+                raise InputFileError(f"{path}: no '{ext}' HDU; not a pqrshear catalog",
+                                     value=ext)
+        hdr = hdul["CATALOG"].header
+        data = hdul["CATALOG"].data
+        have = {n.lower(): n for n in data.columns.names}
+        need = ["flags", "P", "Q", "R", "usable"] + list(columns) \
+            + ([pair_col] if pair_col else [])
+        missing = [c for c in need if c.lower() not in have]
+        if missing:
+            raise InputFileError(f"{path}: HDU 'CATALOG' has no column(s) "
+                                 f"{', '.join(missing)}", value=missing)
+
+        def col(name):
+            a = np.asarray(data[have[name.lower()]])
+            return a.astype(a.dtype.newbyteorder("="))
+
+        exp = hdul["EXPAND"].data
+        points = np.column_stack([np.asarray(exp["s1"], float), np.asarray(exp["s2"], float)])
+        n = len(data)
+        e = points.shape[0]
+        if "qp" in have and "curv" in have:
+            qp, curv = col("qp").reshape(n, e, 2), col("curv").reshape(n, e, 2, 2)
+            usable = col("usable").reshape(n, e).astype(bool)
+        else:
+            qp, curv, usable = pqr_terms(col("P").reshape(-1), col("Q").reshape(-1, 2),
+                                         col("R").reshape(-1, 2, 2))
+            qp, curv = qp.reshape(n, e, 2), curv.reshape(n, e, 2, 2)
+            usable = usable.reshape(n, e) & col("usable").reshape(n, e).astype(bool)
+        cols = {}
+        for c in columns:
+            a = col(c)
+            if a.ndim != 1:
+                raise PqrshearValueError(f"{path}: column {c!r} has shape {a.shape[1:]} per "
+                                         "row; only scalar columns can select or bin", c)
+            cols[c] = a.astype(np.float64) if a.dtype.kind in "biuf" else a
+        meta = {"step": hdr.get("STEP"), "center": hdr.get("EXPCEN", hdr.get("EXPTRUTH",
+                                                                             CENTER_INDEX)),
+                "sigma": hdr.get("SHSIGMA")}
+        pairs = col(pair_col).astype(np.int64) if pair_col else None
+        return points, qp, curv, usable, col("flags").astype(np.int64), cols, pairs, meta
+
+
+def read_terms(paths, columns=(), pair_col: str | None = None) -> CatalogTerms:
+    """Read and concatenate the BA14 terms of catalogs.
+
+    Parameters
+    ----------
+    paths : sequence of path-like
+    columns : sequence of str
+        Scalar columns to read as well (for :func:`select_mask` and bins).
+    pair_col : str, optional
+        Column of group ids (ring pairs): a group enters or is dropped whole.
+
+    Raises
+    ------
+    InputFileError
+        A catalog is missing, unreadable or lacks a column or HDU.
+    PqrshearValueError
+        Catalogs with different expansion points, stencil steps or shape-prior widths
+        (their sums cannot be added), naming the two files.
+    """
+    paths = [os.fspath(p) for p in paths]
+    if not paths:
+        raise PqrshearValueError("no catalogs given", value=paths)
+    columns = list(dict.fromkeys(columns))
+    parts = [_read_one(p, columns, pair_col) for p in paths]
+    p0, m0 = parts[0][0], parts[0][7]
+    for path, part in zip(paths[1:], parts[1:], strict=True):
+        pts, meta = part[0], part[7]
+        for what, a, b in (("expansion points", p0.tolist(), pts.tolist()),
+                           ("stencil step", m0["step"], meta["step"]),
+                           ("shape-prior sigma", m0["sigma"], meta["sigma"])):
+            if a != b and not (what == "shape-prior sigma" and None in (a, b)):
+                raise PqrshearValueError(f"{paths[0]} and {path} differ in {what} ({a} vs "
+                                         f"{b}); their sums cannot be combined", (a, b))
+    step = m0["step"]
+    if step is None:
+        raise InputFileError(f"{paths[0]}: header keyword STEP (stencil spacing) missing",
+                             value="STEP")
+    n_rows = [len(part[4]) for part in parts]
+    offsets = np.concatenate([[0], np.cumsum(n_rows)])
+    if pair_col:
+        keys = np.concatenate([np.column_stack([np.full(len(part[6]), k), part[6]])
+                               for k, part in enumerate(parts)])
+        groups = np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1) \
+            if len(keys) else np.zeros(0, np.int64)
+    else:
+        groups = np.arange(offsets[-1], dtype=np.int64)
+    cols = {c: np.concatenate([part[5][c] for part in parts]) for c in columns}
+    return CatalogTerms(
+        paths, n_rows, p0, float(step), int(m0["center"]),
+        None if m0["sigma"] is None else float(m0["sigma"]),
+        np.concatenate([part[1] for part in parts]), np.concatenate([part[2] for part in parts]),
+        np.concatenate([part[3] for part in parts]), np.concatenate([part[4] for part in parts]),
+        groups.astype(np.int64), cols)
+
+
+def _number(text, default, what):
+    text = text.strip()
+    if text == "":
+        return default
+    try:
+        return float(text)
+    except ValueError:
+        raise PqrshearValueError(f"{what}: {text!r} is not a number", text) from None
+
+
+def parse_select(text: str) -> tuple[str, float, float]:
+    """``"COL:MIN:MAX"`` (either bound may be empty) to ``(col, lo, hi)``, ``lo <= x <= hi``."""
+    parts = text.split(":")
+    if len(parts) != 3 or not parts[0].strip():
+        raise PqrshearValueError(f"--select must look like COL:MIN:MAX; got {text!r}", text)
+    lo = _number(parts[1], -math.inf, f"--select {text}")
+    hi = _number(parts[2], math.inf, f"--select {text}")
+    if not lo <= hi:
+        raise PqrshearValueError(f"--select {text}: MIN must be <= MAX", text)
+    return parts[0].strip(), lo, hi
+
+
+def parse_bin(text: str) -> tuple[str, np.ndarray]:
+    """``"COL:E0,E1,...,En"`` to ``(col, edges)``; bins are ``[E_k, E_k+1)``."""
+    col, sep, rest = text.partition(":")
+    if not sep or not col.strip():
+        raise PqrshearValueError(f"--bin must look like COL:E0,E1,...; got {text!r}", text)
+    edges = np.array([_number(x, math.nan, f"--bin {text}") for x in rest.split(",")])
+    if edges.size < 2 or not np.all(np.diff(edges) > 0) or np.isnan(edges).any():
+        raise PqrshearValueError(f"--bin {text}: need at least two increasing edges", text)
+    return col.strip(), edges
+
+
+def select_mask(terms: CatalogTerms, selections) -> np.ndarray:
+    """Objects passing every ``(col, lo, hi)`` selection (NaN values fail)."""
+    mask = np.ones(terms.n, dtype=bool)
+    for col, lo, hi in selections:
+        x = terms.columns[col]
+        with np.errstate(invalid="ignore"):
+            mask &= (x >= lo) & (x <= hi)
+    return mask
+
+
+def _entering(terms, mask, allow_flags):
+    ok_fit = (terms.flags & ~np.int64(allow_flags)) == 0
+    on_stencil = np.all(terms.usable[:, 1:], axis=1)
+    sel = np.flatnonzero(mask)
+    groups = np.unique(terms.groups[sel], return_inverse=True)[1].reshape(-1)
+    keep0 = np.zeros(terms.n, dtype=bool)
+    keeps = np.zeros(terms.n, dtype=bool)
+    keep0[sel] = keep_mask(ok_fit[sel] & terms.usable[sel, ZERO_INDEX], groups)
+    keeps[sel] = keep_mask(ok_fit[sel] & on_stencil[sel], groups)
+    rank = np.full(terms.n, -1, dtype=np.int64)
+    rank[sel] = groups
+    return keep0, keeps, rank, ok_fit
+
+
+def _block_sums(terms, keep0, keeps, rank, n_blocks):
+    n_groups = int(rank.max()) + 1 if rank.size and rank.max() >= 0 else 0
+    nb = max(1, min(int(n_blocks), n_groups))
+    e = terms.points.shape[0]
+    sqp = np.zeros((nb, e, 2))
+    scurv = np.zeros((nb, e, 2, 2))
+    for k in range(e):
+        keep = keep0 if k == ZERO_INDEX else keeps
+        block = rank[keep] * nb // max(n_groups, 1)
+        np.add.at(sqp[:, k], block, terms.qp[keep, k])
+        np.add.at(scurv[:, k], block, terms.curv[keep, k])
+    return sqp, scurv
+
+
+def _solve(qp, curv):
+    a, b, c, d = curv[..., 0, 0], curv[..., 0, 1], curv[..., 1, 0], curv[..., 1, 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = a * d - b * c
+        return np.stack([(d * qp[..., 0] - b * qp[..., 1]) / det,
+                         (-c * qp[..., 0] + a * qp[..., 1]) / det], axis=-1)
+
+
+def _jackknife(reps):
+    reps = reps[np.all(np.isfinite(reps), axis=1)]
+    k = reps.shape[0]
+    if k < 2:
+        return np.full((2, 2), np.nan), k
+    dev = reps - reps.mean(axis=0)
+    return (k - 1.0) / k * (dev.T @ dev), k
+
+
+def _result(method, shear, reps, cov_formal, expand, n_used, **extra):
+    cov, k = _jackknife(reps)
+    out = {"method": method, "shear": [finite(x) for x in shear],
+           "err": [finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(cov)],
+           "cov": [[finite(x) for x in r] for r in cov],
+           "err_formal": [finite(math.sqrt(v)) if v >= 0 else None
+                          for v in np.diag(cov_formal)],
+           "cov_formal": [[finite(x) for x in r] for r in cov_formal],
+           "expand": [finite(x) for x in expand], "n_used": int(n_used), "n_groups": k}
+    out.update(extra)
+    return out
+
+
+def shear_estimates(terms: CatalogTerms, mask=None, allow_flags: int = 0,
+                    jackknife: int = 100) -> dict:
+    """The ``zero``, ``fixed`` and ``iterate`` estimates for the selected objects.
+
+    Parameters
+    ----------
+    terms : CatalogTerms
+    mask : ndarray of bool, optional
+        Objects to consider (default all).
+    allow_flags : int
+        Flag bits that do not exclude an object.
+    jackknife : int
+        Number of jackknife groups (contiguous blocks of objects; fewer if there are fewer
+        objects or groups).
+
+    Returns
+    -------
+    dict
+        ``n_selected``, ``n_flagged`` (selected and flagged), and per method a dict with
+        ``shear``, ``err``, ``cov`` (jackknife), ``err_formal``, ``cov_formal``, ``expand``,
+        ``n_used``, ``n_groups``; ``iterate`` adds ``n_iter``, ``converged``, ``reach``
+        (steps from the stencil centre) and ``within_tested``.  A method with no usable
+        object has ``error`` instead.
+    """
+    mask = np.ones(terms.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+    keep0, keeps, rank, ok_fit = _entering(terms, mask, allow_flags)
+    out = {"n_selected": int(mask.sum()), "n_flagged": int((mask & ~ok_fit).sum())}
+    sqp, scurv = _block_sums(terms, keep0, keeps, rank, jackknife)
+    tqp, tcurv = sqp.sum(axis=0), scurv.sum(axis=0)
+    rqp, rcurv = tqp[None] - sqp, tcurv[None] - scurv
+    pts = terms.points
+    for method, k, n_used in (("zero", ZERO_INDEX, keep0.sum()),
+                              ("fixed", terms.center_index, keeps.sum())):
+        if n_used == 0:
+            out[method] = {"method": method, "error": "no usable objects", "n_used": 0}
+            continue
+        shear = pts[k] + _solve(tqp[k], tcurv[k])
+        reps = pts[k] + _solve(rqp[:, k], rcurv[:, k])
+        with np.errstate(invalid="ignore"):
+            formal = np.linalg.inv(tcurv[k]) if np.isfinite(tcurv[k]).all() and \
+                abs(np.linalg.det(tcurv[k])) > 0 else np.full((2, 2), np.nan)
+        out[method] = _result(method, shear, reps, formal, pts[k], n_used)
+    if keeps.sum() == 0:
+        out["iterate"] = {"method": "iterate", "error": "no usable objects", "n_used": 0}
+        return out
+    center = pts[terms.center_index]
+    _check_stencil(terms)
+    allqp = np.concatenate([tqp[None], rqp])[:, 1:]
+    allcurv = np.concatenate([tcurv[None], rcurv])[:, 1:]
+    res = stencil_fixed_point(center, terms.step, allqp, allcurv)
+    reach = float(res["reach"][0])
+    out["iterate"] = _result(
+        "iterate", res["shear"][0], res["shear"][1:], res["cov_formal"][0], res["shear"][0],
+        keeps.sum(), n_iter=int(res["n_iter"][0]), converged=bool(res["converged"][0]),
+        reach=finite(reach), within_tested=bool(reach <= TESTED_REACH))
+    return out
+
+
+def _check_stencil(terms):
+    expect = terms.points[terms.center_index] + np.array(STENCIL, float) * terms.step
+    if not np.allclose(terms.points[1:], expect, rtol=0, atol=1e-12):
+        raise PqrshearValueError("the catalogs' expansion points are not the 3x3 stencil of "
+                                 f"step {terms.step} about point {terms.center_index}",
+                                 terms.points.tolist())
+
+
+def shear_report(terms: CatalogTerms, selections=(), bins=None, allow_flags: int = 0,
+                 jackknife: int = 100, method: str = "iterate") -> dict:
+    """Everything ``pqrshear shear`` prints: the estimates for the selection and per bin.
+
+    Parameters
+    ----------
+    terms : CatalogTerms
+    selections : sequence of (col, lo, hi)
+    bins : (col, edges), optional
+        Per-bin estimates for ``edges[k] <= col < edges[k+1]`` (within the selection).
+    allow_flags, jackknife :
+        See :func:`shear_estimates`.
+    method : {"iterate", "fixed", "zero"}
+        The estimate reported as ``shear`` and ``cov`` at the top of each result.
+
+    Returns
+    -------
+    dict
+        JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``allow_flags``,
+        ``method``, ``shear``, ``err``, ``cov``, ``estimates`` (all three) and, with
+        ``bins``, ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
+    """
+    if method not in METHODS:
+        raise PqrshearValueError(f"method must be one of {METHODS}; got {method!r}", method)
+    mask = select_mask(terms, selections)
+
+    def one(m):
+        est = shear_estimates(terms, m, allow_flags, jackknife)
+        chosen = est[method]
+        res = {"n_selected": est["n_selected"], "n_flagged": est["n_flagged"],
+               "shear": chosen.get("shear"), "err": chosen.get("err"),
+               "cov": chosen.get("cov"), "estimates": {k: est[k] for k in METHODS}}
+        if "error" in chosen:
+            res["error"] = chosen["error"]
+        return res
+
+    report = {"catalogs": terms.paths, "n_rows": terms.n_rows,
+              "stencil": {"center": terms.points[terms.center_index].tolist(),
+                          "step": terms.step},
+              "shape_sigma": terms.shape_sigma,
+              "selection": [{"column": c, "min": finite(lo), "max": finite(hi)}
+                            for c, lo, hi in selections],
+              "allow_flags": int(allow_flags), "method": method}
+    report.update(one(mask))
+    if bins is not None:
+        col, edges = bins
+        x = terms.columns[col]
+        rows = []
+        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
+            with np.errstate(invalid="ignore"):
+                r = one(mask & (x >= lo) & (x < hi))
+            r = {"lo": finite(lo), "hi": finite(hi), **r}
+            rows.append(r)
+        report["bins"] = {"column": col, "edges": [finite(e) for e in edges], "results": rows}
+    return report

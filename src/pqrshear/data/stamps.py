@@ -1,0 +1,251 @@
+"""The pqrshear stamp format: image, weight and PSF cubes plus a table, in one FITS file.
+
+Any pipeline can write it (``docs/stamp_format.md`` is the reference)::
+
+    HDU 0  primary   header PQRSTAMP = 1 (format version; optional for readers)
+    IMAGE            image, (n, nrow, ncol): the stamps (a 2-D image: one stamp)
+    WEIGHT           image, same shape: inverse variance, >= 0 (0 masks a pixel)
+    PSF              image, (n, prow, pcol) one PSF per object, or (prow, pcol) or
+                     (1, prow, pcol): one PSF for all
+    OBJECTS          binary table, n rows: id, row0, col0, dvdrow, dvdcol, dudrow, dudcol;
+                     optional psf_row0, psf_col0 (default the PSF stamp centre) and
+                     psf_dvdrow, psf_dvdcol, psf_dudrow, psf_dudcol (default the stamp's);
+                     further scalar numeric columns are carried into the catalogs
+
+:func:`write_stamps` writes it (float64, atomically), :class:`StampFile` reads it.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+
+import numpy as np
+
+from ..errors import InputFileError, ObservationError
+from ..io import atomic_write_bytes
+from ..observation import Observation
+from .sources import StampSource, checked_observation, scalar_columns
+
+__all__ = ["StampFile", "write_stamps", "FORMAT_VERSION", "JACOBIAN_COLUMNS"]
+
+FORMAT_VERSION = 1
+JACOBIAN_COLUMNS = ("row0", "col0", "dvdrow", "dvdcol", "dudrow", "dudcol")
+PSF_COLUMNS = ("psf_row0", "psf_col0", "psf_dvdrow", "psf_dvdcol", "psf_dudrow",
+               "psf_dudcol")
+_STRUCTURAL = {"id", *JACOBIAN_COLUMNS, *PSF_COLUMNS}
+
+
+class StampFile(StampSource):
+    """A stamp file opened for reading (layout in the module notes).
+
+    Parameters
+    ----------
+    path : path-like
+
+    Raises
+    ------
+    InputFileError
+        Missing or unreadable file, a missing HDU or column, cubes of different shapes, a
+        table whose length is not the number of stamps, or an unknown format version.
+    """
+
+    kind = "stamps"
+
+    def __init__(self, path):
+        from astropy.io import fits
+
+        self.path = os.path.abspath(os.fspath(path))
+        if not os.path.exists(self.path):
+            raise InputFileError(f"{self.path}: no such file", value=self.path)
+        try:
+            self._hdul = fits.open(self.path, memmap=True)
+            names = {h.name.upper() for h in self._hdul}
+        except (OSError, ValueError) as exc:
+            raise InputFileError(f"{self.path}: not a readable FITS file ({exc})",
+                                 value=self.path) from None
+        try:
+            self._open(names)
+        except BaseException:
+            self._hdul.close()
+            raise
+
+    def _cube(self, name, names):
+        p = self.path
+        if name not in names:
+            raise InputFileError(f"{p}: stamp file has no '{name}' HDU (found: "
+                                 f"{', '.join(sorted(names))})", value=name)
+        hdu = self._hdul[name]
+        if not hdu.is_image or hdu.data is None:
+            raise InputFileError(f"{p}: HDU '{name}' must be a non-empty image", value=name)
+        data = hdu.data
+        if data.ndim == 2:
+            data = data[None]
+        if data.ndim != 3:
+            raise InputFileError(f"{p}: HDU '{name}' must be 2-D or 3-D (n, nrow, ncol), "
+                                 f"got shape {data.shape}", value=data.shape)
+        return data
+
+    def _open(self, names):
+        p = self.path
+        version = self._hdul[0].header.get("PQRSTAMP", FORMAT_VERSION)
+        if version != FORMAT_VERSION:
+            raise InputFileError(f"{p}: stamp format version PQRSTAMP = {version!r}; this "
+                                 f"pqrshear reads version {FORMAT_VERSION}", value=version)
+        self._image = self._cube("IMAGE", names)
+        self._weight = self._cube("WEIGHT", names)
+        self._psf = self._cube("PSF", names)
+        n = self._image.shape[0]
+        if self._weight.shape != self._image.shape:
+            raise InputFileError(f"{p}: HDU 'WEIGHT' has shape {self._weight.shape} but "
+                                 f"'IMAGE' has {self._image.shape}; they must match",
+                                 value=(self._weight.shape, self._image.shape))
+        if self._psf.shape[0] not in (1, n):
+            raise InputFileError(f"{p}: HDU 'PSF' holds {self._psf.shape[0]} PSF images for "
+                                 f"{n} stamps; give one per stamp or one for all",
+                                 value=self._psf.shape)
+        if "OBJECTS" not in names:
+            raise InputFileError(f"{p}: stamp file has no 'OBJECTS' HDU (found: "
+                                 f"{', '.join(sorted(names))})", value="OBJECTS")
+        hdu = self._hdul["OBJECTS"]
+        if hdu.is_image or hdu.data is None:
+            raise InputFileError(f"{p}: HDU 'OBJECTS' must be a non-empty binary table",
+                                 value="OBJECTS")
+        table = np.asarray(hdu.data)
+        cols = {c.lower(): c for c in table.dtype.names}
+        missing = [c for c in ("id",) + JACOBIAN_COLUMNS if c not in cols]
+        if missing:
+            raise InputFileError(f"{p}: HDU 'OBJECTS' lacks column(s) {', '.join(missing)}",
+                                 value=missing)
+        if len(table) != n:
+            raise InputFileError(f"{p}: HDU 'OBJECTS' has {len(table)} rows for {n} stamps "
+                                 "in 'IMAGE'", value=(len(table), n))
+        self._table = table
+        self._col = cols
+        self.ids = np.asarray(table[cols["id"]]).astype(np.int64)
+        self.shared_psf = self._psf.shape[0] == 1 and n != 1
+
+    @property
+    def stamp_shape(self) -> tuple[int, int]:
+        return tuple(self._image.shape[1:])
+
+    def _value(self, name, index, default):
+        col = self._col.get(name)
+        return float(self._table[col][index]) if col is not None else float(default)
+
+    def _read(self, index) -> Observation:
+        jac = tuple(self._value(c, index, np.nan) for c in JACOBIAN_COLUMNS)
+        psf = self._psf[0 if self._psf.shape[0] == 1 else index]
+        prow, pcol = (psf.shape[0] - 1) / 2.0, (psf.shape[1] - 1) / 2.0
+        pjac = (self._value("psf_row0", index, prow), self._value("psf_col0", index, pcol)) \
+            + tuple(self._value("psf_" + c, index, jac[2 + k])
+                    for k, c in enumerate(JACOBIAN_COLUMNS[2:]))
+        meta = {"id": int(self.ids[index]), "index": int(index)}
+        return checked_observation(self._image[index], self._weight[index], jac, psf, pjac,
+                                   meta=meta)
+
+    def get_observation(self, index: int) -> Observation:
+        """The observation of stamp ``index``; InputFileError naming the object if it is bad."""
+        rec = self.read(index)
+        if rec.obs is None:
+            raise InputFileError(rec.message, value=index)
+        return rec.obs
+
+    def extra_columns(self):
+        """Scalar numeric ``OBJECTS`` columns other than the id and Jacobians."""
+        return scalar_columns(self._table, _STRUCTURAL, self.path, "OBJECTS")
+
+    def close(self) -> None:
+        """Close the file."""
+        hdul = getattr(self, "_hdul", None)
+        if hdul is not None:
+            self._image = self._weight = self._psf = None
+            hdul.close()
+            self._hdul = None
+
+    def __repr__(self):
+        return f"StampFile({self.path!r}, n_objects={self.n_objects})"
+
+
+def _jac_row(jac):
+    return [jac.row0, jac.col0, jac.dvdrow, jac.dvdcol, jac.dudrow, jac.dudcol]
+
+
+def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | None = None,
+                 overwrite: bool = False) -> None:
+    """Write observations (each with its PSF) in the stamp format, atomically, as float64.
+
+    Parameters
+    ----------
+    path : path-like
+    observations : sequence of Observation
+        Stamps of one shape, each with a PSF observation; PSFs of one shape.
+    ids : array_like of int, optional
+        Object ids (default ``0 .. n-1``, or ``obs.meta["id"]`` when every stamp has one).
+    columns : dict of str to array_like, optional
+        Further per-object scalar columns for the ``OBJECTS`` table.
+    shared_psf : bool, optional
+        Store one PSF for all; default: when every PSF image and PSF Jacobian are equal.
+    overwrite : bool
+        Replace an existing file.
+
+    Raises
+    ------
+    ObservationError
+        No observations, a stamp without PSF, or stamps (PSFs) of different shapes.
+    FileExistsError
+        ``path`` exists and ``overwrite`` is False.
+    """
+    from astropy.io import fits
+
+    obs = list(observations)
+    if not obs:
+        raise ObservationError("write_stamps needs at least one observation", value=0)
+    for k, o in enumerate(obs):
+        if not isinstance(o, Observation) or not o.has_psf:
+            raise ObservationError(f"observation {k} is not an Observation with a PSF", k)
+        if o.shape != obs[0].shape or o.psf.shape != obs[0].psf.shape:
+            raise ObservationError(f"observation {k}: stamp {o.shape} / PSF {o.psf.shape} "
+                                   f"differ from the first ({obs[0].shape} / "
+                                   f"{obs[0].psf.shape}); pad with zero weight", k)
+    path = os.fspath(path)
+    if os.path.exists(path) and not overwrite:
+        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+    n = len(obs)
+    if ids is None:
+        metas = [o.meta.get("id") for o in obs]
+        ids = metas if all(m is not None for m in metas) else np.arange(n)
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if ids.size != n:
+        raise ObservationError(f"ids has {ids.size} entries for {n} observations", ids.size)
+    if shared_psf is None:
+        p0 = obs[0].psf
+        shared_psf = all(np.array_equal(o.psf.image, p0.image)
+                         and o.psf.jacobian == p0.jacobian for o in obs)
+    psf_list = [obs[0].psf] if shared_psf else [o.psf for o in obs]
+    table = {"id": ids}
+    jac = np.array([_jac_row(o.jacobian) for o in obs])
+    pjac = np.array([_jac_row((psf_list[0] if shared_psf else o.psf).jacobian) for o in obs])
+    for k, name in enumerate(JACOBIAN_COLUMNS):
+        table[name] = jac[:, k]
+    for k, name in enumerate(PSF_COLUMNS):
+        table[name] = pjac[:, k]
+    for name, values in (columns or {}).items():
+        if name.lower() in _STRUCTURAL:
+            raise ObservationError(f"column {name!r} is reserved by the stamp format", name)
+        table[name] = np.asarray(values).reshape(n)
+    rec = np.zeros(n, dtype=[(k, v.dtype) for k, v in table.items()])
+    for k, v in table.items():
+        rec[k] = v
+    primary = fits.PrimaryHDU()
+    primary.header["PQRSTAMP"] = (FORMAT_VERSION, "pqrshear stamp format version")
+    hdus = fits.HDUList([
+        primary,
+        fits.ImageHDU(np.stack([o.image for o in obs]), name="IMAGE"),
+        fits.ImageHDU(np.stack([o.weight for o in obs]), name="WEIGHT"),
+        fits.ImageHDU(np.stack([p.image for p in psf_list]), name="PSF"),
+        fits.BinTableHDU(rec, name="OBJECTS"),
+    ])
+    buf = io.BytesIO()
+    hdus.writeto(buf, output_verify="exception")
+    atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,187 @@
+"""Iterating the BA14 expansion point on stored stencil sums, without the samples.
+
+The BA14 iteration ``s <- s + C(s) sum_i Q_i(s)/P_i(s)``, ``C^-1 = sum_i (QQ^T/P^2 - R/P)``,
+is Newton's method for the maximum of ``L(s) = sum_i ln P_i(s)``: ``Q/P`` is the gradient of
+``ln P_i`` and ``QQ^T/P^2 - R/P`` minus its Hessian.  A catalog stores, for every object, these
+terms at the nine points of a 3x3 stencil ``s0 + h (i, j)`` (:mod:`pqrshear.data.measure`), so
+the sums give the *exact* gradient and Hessian of ``L`` at nine points: 45 numbers.  We fit
+them by least squares with a polynomial of degree 6 in ``t = (s - s0)/h`` (27 coefficients,
+no constant), then maximise the polynomial by Newton's method from ``t = 0``.  Every
+jackknife replicate is fitted and maximised the same way (the fit is linear: one
+pseudo-inverse serves all replicates).
+
+Accuracy (shape-only toy: 8,000 objects, intrinsic shapes from the BA prior in ring pairs,
+noise 0.1 in g, 200 likelihood samples each; the error is the distance between the stencil
+estimate and the exact fixed point found by re-expanding at every step with
+:func:`~pqrshear.estimate.iterate_shear`; stencil about zero; ``tests/test_data_shear.py``
+checks the 0.03 and 0.08 cases)::
+
+    |s|     zero-point BA14   biquadratic, h=0.01   degree 6, h=0.01   h=0.02     h=0.03
+    0.01    1.6e-6            3.3e-7                6e-15              1.3e-13    3.1e-12
+    0.02    1.1e-5            2.6e-6                5e-13              6.5e-13    7.5e-12
+    0.03    3.4e-5            1.0e-5                1.2e-11            4.7e-13    1.0e-11
+    0.05    1.6e-4            6.0e-5                7.1e-10            4.0e-10    7.9e-11
+    0.08    5.8e-4            2.1e-4                1.5e-8             1.2e-8     7.9e-9
+
+(the "zero-point" column is the single expansion about zero, whose relative bias is about
+``1.85 |s|^2`` (FACTS.md; 1.1-1.6 |s|^2 here); the biquadratic column is the
+tensor-product interpolant of :func:`pqrshear.campaign.estimate_iterate`).  With the
+default ``h = 0.02`` the stencil estimate equals exact re-expansion to better than 1e-7 in
+shear for ``|s - s0| <= 0.08``, i.e. out to four steps; the result reports the distance
+``reach`` in steps, and beyond four steps the accuracy has not been measured.  With a
+per-galaxy ratio-bias correction (``estimate.correction``) the stored terms are not exact
+derivatives of one function; the least-squares fit still applies but the table does not.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..campaign.expansion import STENCIL
+
+__all__ = ["DEGREE", "monomials", "design_matrix", "fit_coefficients", "grad_hess",
+           "maximise", "stencil_fixed_point"]
+
+DEGREE = 6
+TESTED_REACH = 4.0
+
+
+def monomials(degree: int = DEGREE) -> list[tuple[int, int]]:
+    """Exponents ``(a, b)`` of ``t1^a t2^b`` with ``1 <= a + b <= degree``."""
+    return [(a, d - a) for d in range(1, degree + 1) for a in range(d, -1, -1)]
+
+
+def _pw(x, p):
+    x = np.asarray(x, dtype=np.float64)
+    return np.where(p >= 0, x ** np.maximum(p, 0), 0.0)
+
+
+def _basis(t, monos):
+    """Gradient (..., 2, m) and Hessian (..., 3, m) of each monomial at ``t`` (..., 2)."""
+    t = np.asarray(t, dtype=np.float64)
+    a = np.array([m[0] for m in monos], dtype=np.float64)
+    b = np.array([m[1] for m in monos], dtype=np.float64)
+    t1, t2 = t[..., 0, None], t[..., 1, None]
+    g1 = a * _pw(t1, a - 1) * _pw(t2, b)
+    g2 = b * _pw(t1, a) * _pw(t2, b - 1)
+    h11 = a * (a - 1) * _pw(t1, a - 2) * _pw(t2, b)
+    h12 = a * b * _pw(t1, a - 1) * _pw(t2, b - 1)
+    h22 = b * (b - 1) * _pw(t1, a) * _pw(t2, b - 2)
+    return np.stack([g1, g2], axis=-2), np.stack([h11, h12, h22], axis=-2)
+
+
+def design_matrix(degree: int = DEGREE) -> np.ndarray:
+    """Rows ``dL/dt1, dL/dt2, d2L/dt1^2, d2L/dt1dt2, d2L/dt2^2`` at each stencil node (45, m)."""
+    monos = monomials(degree)
+    nodes = np.array(STENCIL, dtype=np.float64)
+    g, h = _basis(nodes, monos)
+    return np.concatenate([g, h], axis=1).reshape(-1, len(monos))
+
+
+def _targets(sum_qp, sum_curv, step):
+    # sum_qp (R, 9, 2), sum_curv (R, 9, 2, 2) -> (R, 45) in t units
+    off = 0.5 * (sum_curv[..., 0, 1] + sum_curv[..., 1, 0])
+    y = np.stack([step * sum_qp[..., 0], step * sum_qp[..., 1],
+                  -step**2 * sum_curv[..., 0, 0], -step**2 * off,
+                  -step**2 * sum_curv[..., 1, 1]], axis=-1)
+    return y.reshape(y.shape[0], -1)
+
+
+def fit_coefficients(sum_qp, sum_curv, step: float, degree: int = DEGREE) -> np.ndarray:
+    """Least-squares polynomial coefficients (R, m) of ``L(t)`` for R sets of stencil sums.
+
+    Parameters
+    ----------
+    sum_qp : array_like, shape (R, 9, 2)
+        ``sum Q/P`` at the stencil points (in :data:`~pqrshear.campaign.expansion.STENCIL`
+        order).
+    sum_curv : array_like, shape (R, 9, 2, 2)
+        ``sum QQ^T/P^2 - R/P`` at the same points.
+    step : float
+        The stencil spacing ``h``.
+    """
+    sum_qp = np.asarray(sum_qp, dtype=np.float64)
+    sum_curv = np.asarray(sum_curv, dtype=np.float64)
+    pinv = np.linalg.pinv(design_matrix(degree))
+    return _targets(sum_qp, sum_curv, float(step)) @ pinv.T
+
+
+def grad_hess(coef, t, degree: int = DEGREE):
+    """Gradient (R, 2) and Hessian (R, 2, 2) of the polynomials ``coef`` (R, m) at ``t`` (R, 2)."""
+    g, h = _basis(t, monomials(degree))
+    grad = np.einsum("rkm,rm->rk", g, coef)
+    hh = np.einsum("rkm,rm->rk", h, coef)
+    hess = np.stack([hh[:, 0], hh[:, 1], hh[:, 1], hh[:, 2]], axis=-1).reshape(-1, 2, 2)
+    return grad, hess
+
+
+def maximise(coef, tol: float = 1e-12, max_iter: int = 50, max_step: float = 2.0,
+             degree: int = DEGREE):
+    """Newton's method for the stationary point of each polynomial, from ``t = 0``.
+
+    Steps are shortened to at most ``max_step`` stencil units.  Returns ``t`` (R, 2),
+    iterations (R,), converged (R,) and the Hessian at the end (R, 2, 2).
+    """
+    coef = np.asarray(coef, dtype=np.float64)
+    r = coef.shape[0]
+    t = np.zeros((r, 2))
+    n_iter = np.zeros(r, dtype=np.int64)
+    done = np.zeros(r, dtype=bool)
+    for _ in range(max_iter):
+        act = ~done
+        if not act.any():
+            break
+        g, h = grad_hess(coef[act], t[act], degree)
+        det = h[:, 0, 0] * h[:, 1, 1] - h[:, 0, 1] * h[:, 1, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dt = -np.stack([h[:, 1, 1] * g[:, 0] - h[:, 0, 1] * g[:, 1],
+                            -h[:, 1, 0] * g[:, 0] + h[:, 0, 0] * g[:, 1]], axis=-1) \
+                / det[:, None]
+        norm = np.hypot(dt[:, 0], dt[:, 1])
+        bad = ~np.isfinite(norm)
+        scale = np.where(norm > max_step, max_step / np.where(norm > 0, norm, 1.0), 1.0)
+        dt = np.where(bad[:, None], 0.0, dt * scale[:, None])
+        idx = np.flatnonzero(act)
+        t[idx] += dt
+        n_iter[idx] += 1
+        stop = bad | (norm < tol)
+        done[idx[stop]] = True
+        done[idx[bad]] = True
+        t[idx[bad]] = np.nan
+    _, hess = grad_hess(coef, np.nan_to_num(t), degree)
+    conv = done & np.all(np.isfinite(t), axis=1)
+    return t, n_iter, conv, hess
+
+
+def stencil_fixed_point(center, step: float, sum_qp, sum_curv, degree: int = DEGREE,
+                        tol: float = 1e-12, max_iter: int = 50) -> dict:
+    """The BA14 fixed point from stencil sums, for the full sample and its replicates.
+
+    Parameters
+    ----------
+    center : (float, float)
+        Stencil centre ``s0``.
+    step : float
+        Stencil spacing ``h``.
+    sum_qp, sum_curv : array_like, shape (R, 9, 2) and (R, 9, 2, 2)
+        Stencil sums; row 0 is the full sample, rows 1.. jackknife replicates (or any other
+        resamples).
+
+    Returns
+    -------
+    dict
+        ``shear`` (R, 2), ``cov_formal`` (R, 2, 2) (``-`` the inverse Hessian of the fitted
+        ``L`` in shear units), ``n_iter``, ``converged`` (R,), ``reach`` (R,): the distance
+        of the fixed point from ``s0`` in steps (max over components).
+    """
+    center = np.asarray(center, dtype=np.float64).reshape(2)
+    coef = fit_coefficients(sum_qp, sum_curv, step, degree)
+    t, n_iter, conv, hess = maximise(coef, tol=tol, max_iter=max_iter, degree=degree)
+    shear = center + t * step
+    hs = hess / step**2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        det = hs[:, 0, 0] * hs[:, 1, 1] - hs[:, 0, 1] * hs[:, 1, 0]
+        inv = np.stack([hs[:, 1, 1], -hs[:, 0, 1], -hs[:, 1, 0], hs[:, 0, 0]],
+                       axis=-1).reshape(-1, 2, 2) / det[:, None, None]
+    return {"shear": shear, "cov_formal": -inv, "n_iter": n_iter, "converged": conv,
+            "reach": np.max(np.abs(t), axis=1)}
