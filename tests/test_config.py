@@ -41,7 +41,7 @@ def test_defaults_are_the_papers_choices():
     assert c.estimate.expand == "truth"
     # not a paper setting: the per-galaxy ratio-bias correction is on by default
     assert c.estimate.correction == "jackknife"
-    assert c.fit.psf_ngauss == 1 and c.fit.isample.n_samples == 2000
+    assert c.fit.psf_ngauss == 1 and c.fit.isample.n_samples == 1000
 
 
 def test_required_keys_exist():

@@ -122,7 +122,7 @@ def test_meds_maps_columns_to_observations(tmp_path):
 
 
 def test_meds_scalar_columns_and_rectangular_psf(tmp_path):
-    path = write(meds_hdus(scalar_columns=True, rect_psf=True, ncutout=[1, 1, 1]),
+    path = write(meds_hdus(n=3, scalar_columns=True, rect_psf=True, ncutout=[1, 1, 1]),
                  tmp_path / "m.fits")
     with MEDSFile(path) as m:
         assert m.nmax == 1
