@@ -45,6 +45,9 @@ sim:
   # second member's noise = first member's rotated by 90 degrees (cancels the pair's noise-
   # driven scatter)
   noise_cancel: false
+  # T: the drawn T is the sheared galaxy's trace, the fitted parameter (the paper's); area:
+  # the shear keeps the area (then the T prior mismatches at low S/N)
+  size_under_shear: T
 fit:
   # model fitted; null = sim.model (the paper fits the true family)
   model: null

@@ -303,12 +303,14 @@ def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
     assert config_from_dict(stored_cfg).hash() == hdr["CFGHASH"]
     expand, _ = read_catalog(store.catalog_path(3), "EXPAND")
     assert np.allclose(expand["s1"][CENTER_INDEX], 0.08)
-    # the partial sums follow from the catalog alone
-    qp, curv, usable = pqr_terms(rows["P"].reshape(-1), rows["Q"].reshape(-1, 2),
-                                 rows["R"].reshape(-1, 2, 2))
-    rebuilt = BlockSums.from_terms(expand[["s1", "s2"]].tolist(), qp.reshape(20, 10, 2),
-                                   curv.reshape(20, 10, 2, 2), usable.reshape(20, 10),
-                                   rows["flags"], rows["pair_id"] - 30, 5)
+    # the partial sums follow from the catalog alone: from its (bias-corrected) terms,
+    # and without the per-galaxy correction from its plain P, Q, R as well
+    rebuilt = BlockSums.from_terms(expand[["s1", "s2"]].tolist(), rows["qp"], rows["curv"],
+                                   rows["usable"], rows["flags"], rows["pair_id"] - 30, 5)
+    if cfg.estimate.correction is None:
+        qp, curv, usable = pqr_terms(rows["P"].reshape(-1), rows["Q"].reshape(-1, 2),
+                                     rows["R"].reshape(-1, 2, 2))
+        np.testing.assert_array_equal(qp.reshape(20, 10, 2), rows["qp"])
     stored = store.read_task(3).sums
     assert np.array_equal(rebuilt.sum_qp, stored.sum_qp)
     assert np.array_equal(rebuilt.sum_curv, stored.sum_curv)
@@ -653,3 +655,16 @@ def test_simulation_checks_run_before_anything_is_written(tmp_path, monkeypatch)
         run_campaign(cfg, tmp_path / "g")
     assert err.value.key == "sim.backend" and "sim.backend" in str(err.value)
     assert not (tmp_path / "g").exists()
+
+
+def test_read_catalog_decodes_logical_columns(tmp_path):
+    """FITS logical columns come back as booleans, not as the bytes T/F (84/70)."""
+    from pqrshear.io import read_catalog, write_catalog
+
+    rows = np.zeros(3, dtype=[("a", "f8"), ("usable", "?", (10,))])
+    rows["usable"][0, 3] = True
+    rows["usable"][1] = True
+    write_catalog(str(tmp_path / "x.fits"), rows)
+    back, _ = read_catalog(str(tmp_path / "x.fits"))
+    assert back["usable"].dtype == bool
+    np.testing.assert_array_equal(back["usable"], rows["usable"])

@@ -15,7 +15,7 @@ galsim = pytest.importorskip("galsim")
 
 from pqrshear.data import StampFile, open_stamps, read_terms, shear_report, write_stamps  # noqa: E402
 from pqrshear.data.cli import main_measure, main_shear  # noqa: E402
-from pqrshear.io import read_catalog  # noqa: E402
+from pqrshear.data.measure import read_rows  # noqa: E402
 
 SHEAR = (0.05, -0.03)
 N_PAIRS = 300
@@ -149,7 +149,7 @@ def measured(tmp_path_factory):
 
 
 def test_meds_end_to_end_recovers_shear(measured, capsys):
-    rows, hdr = read_catalog(measured["catalog"])
+    rows, hdr = read_rows(measured["catalog"])
     assert len(rows) == 2 * N_PAIRS
     assert np.array_equal(rows["id"], 1000 + np.arange(2 * N_PAIRS))
     assert np.array_equal(rows["index"], np.arange(2 * N_PAIRS))
@@ -204,8 +204,8 @@ def test_stamp_format_round_trip_gives_identical_rows(measured, tmp_path):
     assert len(list((tmp_path / "stamps.cat.fits.parts").glob("chunk-*.fits"))) == 2
     assert main_measure(args) == 0
     assert not (tmp_path / "stamps.cat.fits.parts").exists()
-    mine, hdr = read_catalog(out)
-    ref, _ = read_catalog(measured["catalog"])
+    mine, hdr = read_rows(out)
+    ref, _ = read_rows(measured["catalog"])
     assert hdr["INKIND"] == "stamps"
     for name in mine.dtype.names:
         a, b = mine[name], ref[name][:n]
@@ -218,7 +218,7 @@ def test_stamp_format_round_trip_gives_identical_rows(measured, tmp_path):
 
 
 def test_catalogs_combine_exactly(measured, tmp_path):
-    rows, hdr = read_catalog(measured["catalog"])
+    rows, hdr = read_rows(measured["catalog"])
     with fits.open(measured["catalog"]) as h:
         expand = np.asarray(h["EXPAND"].data)
     from pqrshear.io import write_catalog

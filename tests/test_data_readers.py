@@ -404,3 +404,16 @@ def test_single_2d_stamp_and_one_psf(tmp_path):
     with StampFile(tmp_path / "two_d.fits") as s:
         b = s.get_observation(0)
         assert np.array_equal(b.image, o.image) and b.psf.jacobian == o.psf.jacobian
+
+
+def test_carried_columns_are_renamed_on_a_clash():
+    from pqrshear.data.measure import attach_columns, catalog_dtype
+
+    rows = np.zeros(2, dtype=catalog_dtype())
+    rows["flags"] = [0, 8]
+    extra = np.zeros(2, dtype=[("flags", "i2"), ("z", "f4"), ("in_flags", "f8")])
+    extra["flags"], extra["z"] = [3, 4], [0.5, 0.7]
+    out = attach_columns(rows, extra)
+    assert out["flags"].tolist() == [0, 8] and out["z"].tolist() == pytest.approx([0.5, 0.7])
+    assert out["in_flags"].tolist() == [3, 4] and "in_in_flags" in out.dtype.names
+    assert attach_columns(rows, None) is rows

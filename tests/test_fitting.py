@@ -4,8 +4,15 @@ import pytest
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear import flags as F
 from pqrshear.errors import ObservationError
-from pqrshear.fitting import (LogPosterior, fit_galaxy, fit_lm, fit_psf, sample_emcee,
-                              sample_ensemble, sample_importance)
+from pqrshear.fitting import (
+    LogPosterior,
+    fit_galaxy,
+    fit_lm,
+    fit_psf,
+    sample_emcee,
+    sample_ensemble,
+    sample_importance,
+)
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import CenterPrior, FlatPrior, GaussianPrior, JointPrior, LogNormalPrior
 

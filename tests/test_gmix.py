@@ -1,9 +1,9 @@
 import pickle
 
-import naive
 import numpy as np
 import pytest
 
+import naive
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear.errors import ModelError, ShapeRangeError
 from pqrshear.gmix import MODELS, Likelihood, loglike_batch

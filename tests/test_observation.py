@@ -51,7 +51,7 @@ def test_jacobian_checks():
 
 
 def test_jacobian_roundtrips(skew_jacobian):
-    galsim = pytest.importorskip("galsim")
+    pytest.importorskip("galsim")
     j = skew_jacobian
     back = Jacobian.from_galsim(j.to_galsim(), row0=j.row0, col0=j.col0)
     assert back == j

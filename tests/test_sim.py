@@ -243,8 +243,20 @@ def test_zero_noise_run():
 
 
 # ------------------------------------------------------------------ ring pairs
+def test_size_under_shear_T_keeps_the_fitted_T():
+    """The paper's set-up: the drawn T is the trace of the sheared galaxy."""
+    spec = SimSpec(model="exp", shear=(0.05, -0.03), s2n=30.0)
+    assert spec.size_under_shear == "T"
+    pair = simulate_pair(spec, np.random.default_rng(4))
+    for t in pair.truth:
+        assert t.T_sheared == pytest.approx(t.T, rel=1e-12)
+        assert t.pars[4] == pytest.approx(t.T, rel=1e-12)
+    with pytest.raises(ConfigError, match="size_under_shear"):
+        SimSpec(size_under_shear="volume")
+
+
 def test_ring_partners():
-    spec = SimSpec(model="dev", shear=(0.05, -0.03), s2n=30.0)
+    spec = SimSpec(model="dev", shear=(0.05, -0.03), s2n=30.0, size_under_shear="area")
     pair = simulate_pair(spec, np.random.default_rng(21))
     assert isinstance(pair, Pair) and pair.index is None
     t1, t2 = pair.truth
@@ -350,7 +362,8 @@ def test_galsim_and_mixture_agree_for_gauss():
             peak = tm.flux / (2 * np.pi * math.sqrt(np.prod(lam)))
             bound = (1 / lam).sum() / (24 * spec.nsub**2) * peak
             diff = np.abs(om.image - og.image).max()  # same noise in both
-            assert diff < 1.05 * bound + 1e-7 * peak
+            # O(h^4) terms add a few per cent at nsub = 16
+            assert diff < 1.1 * bound + 1e-7 * peak
             assert diff > 0.5 * bound  # the difference is the quadrature error, not luck
     # it converges as nsub^-2
     t = pm.truth[0]

@@ -1,4 +1,5 @@
-"""The ``pqrshear`` command line: ``run``, ``summarize``, ``plot``, ``config``.
+"""The ``pqrshear`` command line: ``run``, ``summarize``, ``plot``, ``config``, and for real
+data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`).
 
 ``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
 is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
@@ -21,6 +22,7 @@ import argparse
 import json
 import sys
 
+from .data.cli import add_data_commands
 from .errors import PqrshearError
 
 __all__ = ["main", "build_parser"]
@@ -29,7 +31,7 @@ DEFAULT_OUT = "pqrshear-run"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (subcommands run, summarize, plot, config)."""
+    """The argument parser (run, summarize, plot, config, measure, fit-prior, shear)."""
     p = argparse.ArgumentParser(prog="pqrshear", description="BA14 shear ring-test campaigns")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
@@ -55,6 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="1: bias vs true shear; 2: bias vs S/N; auto: from the runs")
     pl.add_argument("--expand", help="Figure 2: comma-separated expansions to draw from "
                     "every run, e.g. truth,iterate (default: each run's estimate.expand)")
+
+    add_data_commands(sub)  # measure, fit-prior, shear: real data (pqrshear.data.cli)
 
     c = sub.add_parser("config", help="print the resolved configuration and its hash")
     c.add_argument("config", nargs="?", help="YAML configuration (default campaign if none)")
@@ -149,8 +153,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
         return int(exc.code or 0)
-    handler = {"run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,
-               "config": _cmd_config}[args.command]
+    handler = getattr(args, "handler", None) or {
+        "run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,
+        "config": _cmd_config}[args.command]
     try:
         return handler(args)
     except PqrshearError as exc:

@@ -237,6 +237,10 @@ class SimConfig:
                                 lambda k, v: None if v is None else _int(k, v, 3))
     noise_cancel: bool = _f(False, "second member's noise = first member's rotated by 90 "
                             "degrees (cancels the pair's noise-driven scatter)", _bool)
+    size_under_shear: str = _f("T", "T: the drawn T is the sheared galaxy's trace, the "
+                               "fitted parameter (the paper's); area: the shear keeps the "
+                               "area (then the T prior mismatches at low S/N)",
+                               lambda k, v: _choice(k, v, ("T", "area")))
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ jackknife), :mod:`.store` (directory, manifest, resume), :mod:`.executors` (seri
 process pool, Dask), :mod:`.runner`, :mod:`.summary`, :mod:`.progress`.
 """
 
+from .compare import compare_campaigns
 from .executors import DaskExecutor, ProcessExecutor, SerialExecutor, make_executor
 from .expansion import (
     CENTER_INDEX,
@@ -50,4 +51,5 @@ __all__ = [
     "POINT_NAMES", "ZERO_INDEX", "CENTER_INDEX",
     "CampaignDir", "SerialExecutor", "ProcessExecutor", "DaskExecutor", "make_executor",
     "ProgressBar", "RunReport", "run_campaign", "summarize", "format_summary", "TIMING_KEYS",
+    "compare_campaigns",
 ]

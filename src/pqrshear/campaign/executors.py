@@ -84,13 +84,27 @@ class ProcessExecutor:
             self._pool = None
         return False
 
+    MAX_RESTARTS = 3
+
+    def _restart(self):
+        self.__exit__(None)
+        self.__enter__()
+
     def imap_unordered(self, fn: Callable, args_list: Sequence[tuple]) -> Iterator:
+        """Yield ``(i, result)`` as tasks finish.
+
+        A worker that dies breaks the pool: its in-flight tasks come back as errors, and
+        the pool is restarted (at most ``MAX_RESTARTS`` times; after that every remaining
+        task is an error) so that the rest of the campaign goes on.
+        """
         from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
 
         window = 2 * self.n_workers
         pending = {}
         it = iter(enumerate(args_list))
         exhausted = False
+        restarts = 0
         while True:
             while not exhausted and len(pending) < window:
                 try:
@@ -98,7 +112,15 @@ class ProcessExecutor:
                 except StopIteration:
                     exhausted = True
                     break
-                pending[self._pool.submit(fn, *args)] = i
+                try:
+                    pending[self._pool.submit(fn, *args)] = i
+                except BrokenProcessPool as exc:
+                    if restarts >= self.MAX_RESTARTS:
+                        yield i, ("error", _error_text(exc))
+                        continue
+                    restarts += 1
+                    self._restart()
+                    pending[self._pool.submit(fn, *args)] = i
             if not pending:
                 return
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -183,9 +183,9 @@ def _measure(args) -> int:
 
 
 def _flag_summary(path, say) -> None:
-    from ..io import read_catalog
+    from .measure import read_rows
 
-    rows, _ = read_catalog(path)
+    rows, _ = read_rows(path)
     flagged = rows[rows["flags"] != 0]
     say(f"catalog {path}: {len(rows)} rows, {len(flagged)} flagged")
     counts = Counter(name for f in flagged["flags"] for name in F.flag_names(int(f)))

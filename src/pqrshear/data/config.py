@@ -10,6 +10,9 @@ section 3) where the paper makes one::
     input.*       which MEDS cutout, neighbour masking                        (InputSection)
     run.*         chunk size, workers, Dask scheduler or cluster, progress    (RunSection)
 
+Not the paper's: the per-galaxy jackknife correction of the ratio bias is on by default, with
+1000 importance samples (the campaign defaults; :mod:`pqrshear.estimate.pergalaxy`).
+
 Units.  Every prior is in the units of the stamps' Jacobians (sky units, e.g. arcsec and
 arcsec^2 when the Jacobian maps pixels to arcsec).  The defaults are the paper's, for unit
 pixel scale (``T_mean = 4``, ``flux_mean = 100``, ``cen_sigma = 0.1``); real data need their
@@ -166,7 +169,8 @@ class FitSection:
                       _choice(SAMPLERS))
     psf_ngauss: int = _f(1, "Gaussians fitted to each PSF image (1 in the paper)",
                          _int(1, 3))
-    n_samples: int = _f(2000, "isample: importance samples per galaxy", _int(2))
+    n_samples: int = _f(1000, "isample: importance samples per galaxy (with the jackknife "
+                        "correction the ratio bias at 1000 is below 1e-4)", _int(2))
     df: float = _f(4.0, "isample: degrees of freedom of the Student-t proposal",
                    _float(positive=True))
     scale: float = _f(1.2, "isample: proposal scale relative to the LM covariance",
@@ -221,8 +225,9 @@ class EstimateSection:
     stencil_step: float = _f(0.02, "spacing h of the stencil; pqrshear shear iterates the "
                              "expansion point on it (docs: pqrshear.data.stencil)",
                              _float(positive=True))
-    correction: str | None = _f(None, "per-galaxy ratio-bias correction of Q/P and "
-                                "QQ^T/P^2 - R/P: null (plain means) or jackknife",
+    correction: str | None = _f("jackknife", "per-galaxy ratio-bias correction of Q/P and "
+                                "QQ^T/P^2 - R/P: jackknife (default; removes the "
+                                "O(1/n_samples) bias) or null (the paper's plain means)",
                                 _choice(CORRECTIONS))
     n_groups: int = _f(10, "sample groups of the jackknife correction", _int(2))
 

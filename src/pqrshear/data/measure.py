@@ -30,7 +30,7 @@ from .config import MeasureConfig
 from .sources import StampRecord
 
 __all__ = ["N_POINTS", "CENTER_INDEX", "ZERO_INDEX", "PAR_NAMES", "MESSAGE_LEN",
-           "catalog_dtype", "measure_points", "object_rng", "measure_records",
+           "catalog_dtype", "read_rows", "measure_points", "object_rng", "measure_records",
            "measure_chunk", "catalog_header", "expand_table", "attach_columns"]
 
 N_POINTS = len(POINT_NAMES)
@@ -213,6 +213,46 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str) -
         "EXPCEN": (CENTER_INDEX, "P,Q,R index expanded about s0"),
         "CORRECT": (str(est.correction), "per-galaxy ratio-bias correction"),
     }
+
+
+def read_rows(path, ext: str = "CATALOG"):
+    """Read a catalog table as a native structured array and its header keywords.
+
+    Unlike a plain ``numpy.asarray`` of the FITS records, logical columns come back as
+    booleans (FITS stores them as the bytes ``T``/``F``); strings stay bytes.
+
+    Raises
+    ------
+    InputFileError
+        Missing or unreadable file or table (names file and HDU).
+    """
+    from astropy.io import fits
+
+    from ..errors import InputFileError
+
+    try:
+        with fits.open(path, memmap=False) as hdul:
+            if ext not in hdul:
+                raise InputFileError(f"{path}: no HDU named {ext!r}", value=ext)
+            hdu = hdul[ext]
+            cols = {n: np.asarray(hdu.data[n]) for n in hdu.data.dtype.names}
+            for n, v in cols.items():
+                if v.dtype.kind == "U":  # astropy decodes strings; keep them bytes
+                    cols[n] = np.char.encode(v, "utf-8").astype(f"S{max(1, v.dtype.itemsize // 4)}")
+            header = {k: v for k, v in hdu.header.items()
+                      if not k.startswith(("NAXIS", "TTYPE", "TFORM", "TDIM", "TNULL"))
+                      and k not in ("XTENSION", "BITPIX", "PCOUNT", "GCOUNT", "TFIELDS",
+                                    "EXTNAME")}
+    except InputFileError:
+        raise
+    except (OSError, ValueError, TypeError) as exc:
+        raise InputFileError(f"{path}: cannot read FITS catalog ({exc})", value=path) from None
+    n = len(next(iter(cols.values()))) if cols else 0
+    rows = np.zeros(n, dtype=[(k, v.dtype.newbyteorder("="), v.shape[1:])
+                              for k, v in cols.items()])
+    for k, v in cols.items():
+        rows[k] = v
+    return rows, header
 
 
 def finite(x) -> float | None:

@@ -241,7 +241,7 @@ class MEDSFile(StampSource):
 
     def extra_columns(self):
         """Scalar numeric ``object_data`` columns other than the MEDS structure (``id`` too)."""
-        return scalar_columns(self._cat, _STRUCTURAL, self.path, "object_data")
+        return scalar_columns(self._cat, _STRUCTURAL)
 
     def close(self) -> None:
         """Close the file."""

@@ -184,6 +184,7 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     need = list(g_cols) + [T_col, flux_col] + [c for c, _, _ in selections]
     if min_s2n is not None:
         need.append(s2n_col)
+    need = list(dict.fromkeys(need))
     data = {c: [] for c in need}
     flags = []
     sources = []

@@ -33,7 +33,6 @@ from .. import __version__
 from ..errors import CampaignError, InputFileError
 from ..io import (
     atomic_write_json,
-    read_catalog,
     read_header,
     remove_stale_temporaries,
     write_catalog,
@@ -46,8 +45,9 @@ from .measure import (
     expand_table,
     measure_chunk,
     measure_points,
+    read_rows,
 )
-from .sources import open_stamps
+from .sources import input_kind, open_stamps
 
 __all__ = ["MeasureReport", "measure_file", "PartsDir", "make_measure_executor"]
 
@@ -263,6 +263,80 @@ def _chunks(n, size):
     return [(k, k * size, min(n, (k + 1) * size)) for k in range(-(-n // size))]
 
 
+@dataclass
+class _Job:
+    """One measurement request while it runs: what chunks need to be read and written."""
+
+    cfg: MeasureConfig
+    source: object
+    opts: dict
+    parts: PartsDir
+    identity: dict
+    input_path: str
+    size: int
+    n_chunks: int
+    extra: np.ndarray | None = None
+
+    def write_manifest(self) -> None:
+        self.parts.write_manifest(self.cfg, self.identity, self.input_path, self.size,
+                                  self.n_chunks)
+
+    def run(self, todo, report, executor, progress, stream) -> None:
+        """Measure the chunks ``todo`` on ``executor``, writing each as it finishes."""
+        from ..campaign.progress import ProgressBar
+
+        cfg, parts = self.cfg, self.parts
+        report.executor = executor.description
+        show = cfg.run.progress if progress is None else progress
+        bar = ProgressBar(len(todo), enabled=show, stream=stream, unit_per_task=self.size)
+        bounds = {k: (a, b) for k, a, b in todo}
+
+        def args():  # read lazily: only the chunks in flight are in memory
+            for k, a, b in todo:
+                yield cfg, k, self.source.records(a, b, **self.opts)
+
+        last = time.monotonic()
+        try:
+            with executor, bar:
+                for i, (status, payload) in executor.imap_unordered(measure_chunk, args()):
+                    report.n_run += 1
+                    if status == "ok":
+                        k, rows = payload
+                        a, b = bounds[k]
+                        extra = None if self.extra is None else self.extra[a:b]
+                        write_catalog(parts.chunk_path(k), attach_columns(rows, extra))
+                        parts.failed.pop(k, None)
+                    else:
+                        report.n_failed += 1
+                        parts.failed[todo[i][0]] = payload[-8000:]
+                    bar.update(failed=status != "ok")
+                    now = time.monotonic()
+                    if status != "ok" or now - last > MANIFEST_INTERVAL:
+                        self.write_manifest()
+                        last = now
+        except (CampaignError, InputFileError):
+            raise
+        except Exception as exc:  # noqa: BLE001 - e.g. a broken process pool, a lost scheduler
+            raise CampaignError(f"the executor ({report.executor}) failed: "
+                                f"{type(exc).__name__}: {exc}; finished chunks are kept in "
+                                f"{parts.path}, run the same command again to resume",
+                                value=report.executor) from exc
+        finally:  # also on KeyboardInterrupt: the manifest reflects what is done
+            self.write_manifest()
+
+    def finish(self, out, chunks) -> np.ndarray:
+        """Assemble the chunks into the catalog ``out`` (atomically); return its rows."""
+        cfg = self.cfg
+        rows = _assemble(self.parts, chunks) if chunks else attach_columns(
+            np.zeros(0, dtype=catalog_dtype()), self.extra)
+        header = catalog_header(cfg, self.identity, os.path.basename(self.input_path))
+        text = yaml.safe_dump(_science_dict(cfg), sort_keys=False).encode()
+        cfg_table = np.array([(text,)], dtype=[("yaml", f"S{max(1, len(text))}")])
+        write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
+                                          "CONFIG": cfg_table})
+        return rows
+
+
 def measure_file(input_path, out, config: MeasureConfig | None = None, *, workers=None,
                  scheduler=None, progress: bool | None = None, max_chunks: int | None = None,
                  overwrite: bool = False, keep_parts: bool = False, stream=None,
@@ -301,24 +375,19 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     InputFileError
         The input is missing or malformed (names file, HDU, column).
     CampaignError
-        ``out`` or ``OUT.parts`` belongs to another request, or is in use.
+        ``out`` or ``OUT.parts`` belongs to another request or is in use, or the executor
+        failed (finished chunks are kept).
     """
-    from ..campaign.progress import ProgressBar
-
     t0 = time.perf_counter()
     cfg = config or load_measure_config()
     out = os.path.abspath(os.fspath(out))
     input_path = os.path.abspath(os.fspath(input_path))
-    opts = {}
-    source = open_stamps(input_path)
-    if source.kind == "meds" and not cfg.input.mask_neighbours:
-        source.close()
-        source = open_stamps(input_path, kind="meds", mask_neighbours=False)
+    meds = input_kind(input_path) == "meds"
+    source = open_stamps(input_path, "meds" if meds else "stamps",
+                         **({"mask_neighbours": cfg.input.mask_neighbours} if meds else {}))
     parts = PartsDir(out + ".parts")
     try:
         identity = source.identity()
-        if source.kind == "meds":
-            opts["cutout"] = cfg.input.cutout
         n = source.n_objects
         if overwrite:
             if os.path.exists(out):
@@ -326,14 +395,15 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
             parts.remove()
         elif os.path.exists(out) and not os.path.isdir(parts.path):
             _existing_catalog(out, cfg, identity)
-            report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
-                                   complete=True)
+            report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)), complete=True)
             report.notes.append(f"{out} is already complete; nothing to do")
             report.wall_s = time.perf_counter() - t0
             return report
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
         size = parts.prepare(cfg, identity, cfg.run.chunk_size)
         chunks = _chunks(n, size)
+        job = _Job(cfg, source, {"cutout": cfg.input.cutout} if meds else {}, parts, identity,
+                   input_path, size, len(chunks), source.extra_columns())
         report = MeasureReport(out, n, len(chunks))
         if size != cfg.run.chunk_size:
             report.notes.append(f"resuming with the chunk size {size} of {parts.path} "
@@ -343,20 +413,14 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         report.n_skipped = len(chunks) - len(todo)
         if max_chunks is not None:
             todo = todo[: max(0, int(max_chunks))]
-        extra = source.extra_columns()
-        parts.write_manifest(cfg, identity, input_path, size, len(chunks))
+        job.write_manifest()
         if todo:
-            _run_chunks(cfg, source, opts, todo, extra, parts, report, identity, input_path,
-                        size, workers, scheduler, executor, progress, stream, ProgressBar)
-        report.failures = {k: v for k, v in parts.failed.items() if k not in parts.done()}
-        if len(parts.done() & {c[0] for c in chunks}) == len(chunks):
-            rows = _assemble(parts, chunks) if chunks else attach_columns(
-                np.zeros(0, dtype=catalog_dtype()), extra)
-            header = catalog_header(cfg, identity, os.path.basename(input_path))
-            text = yaml.safe_dump(_science_dict(cfg), sort_keys=False).encode()
-            cfg_table = np.array([(text,)], dtype=[("yaml", f"S{max(1, len(text))}")])
-            write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
-                                              "CONFIG": cfg_table})
+            job.run(todo, report, executor or make_measure_executor(cfg, workers, scheduler),
+                    progress, stream)
+        done = parts.done()
+        report.failures = {k: v for k, v in parts.failed.items() if k not in done}
+        if all(k in done for k, _, _ in chunks):
+            rows = job.finish(out, chunks)
             report.complete = True
             report.n_flagged = int(np.count_nonzero(rows["flags"]))
             if not keep_parts:
@@ -368,45 +432,10 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         source.close()
 
 
-def _run_chunks(cfg, source, opts, todo, extra, parts, report, identity, input_path, size,
-                workers, scheduler, executor, progress, stream, ProgressBar):
-    ex = executor or make_measure_executor(cfg, workers, scheduler)
-    report.executor = ex.description
-    show = cfg.run.progress if progress is None else progress
-    bar = ProgressBar(len(todo), enabled=show, stream=stream, unit_per_task=size)
-    bounds = {k: (a, b) for k, a, b in todo}
-
-    def args():
-        for k, a, b in todo:
-            yield cfg, k, source.records(a, b, **opts)
-
-    last = time.monotonic()
-    try:
-        with ex, bar:
-            for i, (status, payload) in ex.imap_unordered(measure_chunk, args()):
-                report.n_run += 1
-                if status == "ok":
-                    k, rows = payload
-                    a, b = bounds[k]
-                    rows = attach_columns(rows, None if extra is None else extra[a:b])
-                    write_catalog(parts.chunk_path(k), rows)
-                    parts.failed.pop(k, None)
-                else:
-                    report.n_failed += 1
-                    parts.failed[todo[i][0]] = payload[-8000:]
-                bar.update(failed=status != "ok")
-                now = time.monotonic()
-                if status != "ok" or now - last > MANIFEST_INTERVAL:
-                    parts.write_manifest(cfg, identity, input_path, size, report.n_chunks)
-                    last = now
-    finally:  # also on KeyboardInterrupt: the manifest reflects what is done
-        parts.write_manifest(cfg, identity, input_path, size, report.n_chunks)
-
-
 def _assemble(parts, chunks) -> np.ndarray:
     pieces = []
     for k, a, b in chunks:
-        rows, _ = read_catalog(parts.chunk_path(k))
+        rows, _ = read_rows(parts.chunk_path(k))
         if len(rows) != b - a:
             raise CampaignError(f"{parts.chunk_path(k)} holds {len(rows)} rows, expected "
                                 f"{b - a}; delete it and run again", value=k)

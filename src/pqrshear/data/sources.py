@@ -169,6 +169,10 @@ class StampSource:
         except ObjectProblem as exc:
             return StampRecord(index, oid, None, exc.flag, f"{self._where(index)}: "
                                f"{exc.message}")
+        except (OSError, ValueError, TypeError, IndexError, KeyError) as exc:
+            # e.g. a damaged compressed HDU: this object is lost, the others are not
+            return StampRecord(index, oid, None, F.BAD_INPUT, f"{self._where(index)}: cannot "
+                               f"be read ({type(exc).__name__}: {exc})")
         return StampRecord(index, oid, obs)
 
     def records(self, start: int, stop: int, **kw) -> list[StampRecord]:
@@ -199,7 +203,7 @@ class StampSource:
         return False
 
 
-def scalar_columns(table, skip, path, hdu) -> np.ndarray | None:
+def scalar_columns(table, skip) -> np.ndarray | None:
     """The scalar numeric (or boolean) columns of a FITS table not in ``skip``, native order."""
     if table is None or table.dtype.names is None:
         return None

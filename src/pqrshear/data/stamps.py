@@ -153,7 +153,7 @@ class StampFile(StampSource):
 
     def extra_columns(self):
         """Scalar numeric ``OBJECTS`` columns other than the id and Jacobians."""
-        return scalar_columns(self._table, _STRUCTURAL, self.path, "OBJECTS")
+        return scalar_columns(self._table, _STRUCTURAL)
 
     def close(self) -> None:
         """Close the file."""

@@ -28,9 +28,10 @@ checks the 0.03 and 0.08 cases)::
 tensor-product interpolant of :func:`pqrshear.campaign.estimate_iterate`).  With the
 default ``h = 0.02`` the stencil estimate equals exact re-expansion to better than 1e-7 in
 shear for ``|s - s0| <= 0.08``, i.e. out to four steps; the result reports the distance
-``reach`` in steps, and beyond four steps the accuracy has not been measured.  With a
-per-galaxy ratio-bias correction (``estimate.correction``) the stored terms are not exact
-derivatives of one function; the least-squares fit still applies but the table does not.
+``reach`` in steps, and beyond four steps the accuracy has not been measured.  With the
+per-galaxy jackknife correction (``estimate.correction``, the default) the stored terms are
+not exact derivatives of one function any more; the same measurement with the correction on
+(reference: exact re-expansion with the correction) gives the same table to within 10 %.
 """
 
 from __future__ import annotations

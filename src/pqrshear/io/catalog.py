@@ -26,6 +26,29 @@ def _to_native(arr: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(arr.astype(native, copy=False))
 
 
+def _table_rows(data) -> np.ndarray:
+    """A FITS table as a native-order structured array, logical columns as ``bool``.
+
+    ``np.asarray`` of an astropy ``FITS_rec`` keeps logical columns as their raw bytes
+    (``b"T"`` = 84, ``b"F"`` = 70), which ``astype(bool)`` would read as all True;
+    logical columns are taken through ``FITS_rec.field``, which decodes them (strings
+    stay bytes).
+    """
+    raw = np.asarray(data)
+    logical = {c.name for c in data.columns if str(c.format).endswith("L")}
+    fields = []
+    columns = {}
+    for name in raw.dtype.names:
+        col = np.asarray(data.field(name) if name in logical else raw[name])
+        col = col.astype(col.dtype.newbyteorder("="), copy=False)
+        columns[name] = col
+        fields.append((name, col.dtype, col.shape[1:]))
+    rows = np.empty(len(raw), dtype=fields)
+    for name, col in columns.items():
+        rows[name] = col
+    return rows
+
+
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
                   extensions: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
@@ -92,7 +115,7 @@ def read_catalog(path, ext: str = CATALOG_EXT):
             if ext not in hdul:
                 raise InputFileError(f"{path}: no HDU named {ext!r}", value=path)
             hdu = hdul[ext]
-            rows = _to_native(np.asarray(hdu.data))
+            rows = _table_rows(hdu.data)
             header = {k: v for k, v in hdu.header.items() if not _structural(k)}
     except InputFileError:
         raise

@@ -194,6 +194,10 @@ def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
         g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
         gs1, gs2 = shear_shape(g0m[0], g0m[1], s1, s2)
         gs1, gs2 = float(gs1), float(gs2)
+        if spec.size_under_shear == "T":
+            # the drawn T is the trace of the sheared galaxy, the fitted parameter
+            es1, es2 = g_to_e(gs1, gs2)
+            T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
         image = be.galaxy(gs1, gs2, T_round, flux, v, u)
         noise = sigma * z
         T_sheared = trace_from_round(T_round, gs1, gs2)

@@ -36,6 +36,7 @@ __all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
 
 #: rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles
 BACKENDS = ("mixture", "galsim")
+SIZE_UNDER_SHEAR = ("T", "area")
 
 
 def lognormal_params(mean: float, sd: float) -> tuple[float, float]:
@@ -118,6 +119,15 @@ class SimSpec:
     noise_cancel : bool
         Give pair member 2 the 90-degree rotation of member 1's noise field
         (see :func:`pqrshear.sim.simulate_pair`).
+    size_under_shear : {"T", "area"}
+        What the shear does to the size.  ``"T"`` (default, the paper's set-up): the
+        drawn ``T`` is the trace of the *sheared* galaxy, the parameter the fit measures,
+        so the fit's T prior is exactly the distribution of the fitted parameter.
+        ``"area"``: the shear keeps the area (the drawn ``T`` is the intrinsic trace and
+        the sheared trace is ``T_round / sqrt(1 - |e|^2)``), as lensing does; the sheared
+        sizes then correlate with the intrinsic shapes at first order in the shear, the
+        shape-blind T prior no longer matches them, and at low S/N, where that prior
+        matters, the shear is biased by several per cent (measured in the README).
     nsub : int
         Sub-pixels per side for the mixture backend (16 in the paper).
     scale : float
@@ -149,6 +159,7 @@ class SimSpec:
     shear: tuple[float, float] = (0.08, 0.0)
     s2n: float = 100.0
     noise_cancel: bool = False
+    size_under_shear: str = "T"
     nsub: int = 16
     scale: float = 1.0
     stamp_size: int | None = None
@@ -178,6 +189,10 @@ class SimSpec:
         put(self, "nsub", _integer(self.nsub, "nsub", 1))
         if self.stamp_size is not None:
             put(self, "stamp_size", _integer(self.stamp_size, "stamp_size", 3))
+        if self.size_under_shear not in SIZE_UNDER_SHEAR:
+            raise ConfigError(f"size_under_shear must be one of {SIZE_UNDER_SHEAR}, got "
+                              f"{self.size_under_shear!r}", self.size_under_shear,
+                              key="size_under_shear")
         if not isinstance(self.noise_cancel, bool):
             raise ConfigError(f"noise_cancel must be True or False, got {self.noise_cancel!r}",
                               self.noise_cancel, key="noise_cancel")

@@ -1,0 +1,133 @@
+"""The validation campaigns of the README's "Validation" section, in one resumable script.
+
+Each run is a campaign directory under ``results/validation/NAME`` (catalogs are written
+there too but not committed: ``*.fits`` is ignored; the partial sums in ``sums/``, the
+manifest, the resolved config and ``summary.json`` are committed, so any machine can
+extend a point with ``--scale``).  Rerunning skips finished work.
+
+    python scripts/validate.py                      # everything, in plan order
+    python scripts/validate.py --only fig2-exp      # runs whose name starts so
+    python scripts/validate.py --only fig2 --scale 4  # four times the pairs (extends)
+    python scripts/validate.py --list
+
+Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at S/N 10,
+0.2 at S/N 35 and 0.006 at S/N 1000 for noise-cancelled exp pairs with the fast sampler):
+
+- ``fig1-*``: zero noise, true shear 0.01 ... 0.20 (Figure 1); each run gives the
+  expansions about zero, about the truth and iterated.  ``fig1ctl-nsub1-*``: the same
+  with the truth drawn at pixel centres, where the fitted model is exact.
+- ``fig2-{exp,dev}-sNNNN``: matched S/N 10 ... 1000, shear 0.08, noise-cancelled ring
+  pairs, the fast sampler (isample) at its defaults (Figure 2).
+- ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
+  compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
+- ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
+  mixtures.
+- ``sampler-{ensemble,isample}-{exp,dev}-sNNNN``: the paper's MCMC (compiled, same moves
+  and settings as emcee) beside the fast sampler on the same galaxies.
+- ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
+  samples per galaxy on images, with and without the per-galaxy correction (same
+  galaxies in every run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from pqrshear.campaign import format_summary, run_campaign, summarize
+from pqrshear.config import load_config
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = os.path.join(ROOT, "configs", "paper")
+OUT = os.path.join(ROOT, "results", "validation")
+
+S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
+FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
+FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
+
+
+def _fig2_file(model, s2n):
+    return os.path.join(PAPER, "fig2", f"{model}-s2n{s2n:04d}.yaml")
+
+
+def plan():
+    runs = []
+    for name in sorted(os.listdir(os.path.join(PAPER, "fig1"))):
+        if name.endswith(".yaml"):
+            runs.append(dict(name=f"fig1-{name[:-5]}", path=os.path.join(PAPER, "fig1", name),
+                             set={"fit.sampler": "isample", "sim.n_pairs": 500,
+                                  "run.pairs_per_task": 100}))
+    for g in ("001", "004", "010", "020"):
+        # the control: truth rendered at pixel centres (nsub = 1), so that the fitted
+        # model (PSF fit absorbing the pixel) is exact; isolates the pixel approximation
+        runs.append(dict(name=f"fig1ctl-nsub1-exp-g{g}",
+                         path=os.path.join(PAPER, "fig1", f"exp-g{g}.yaml"),
+                         set={"fit.sampler": "isample", "sim.n_pairs": 500, "sim.nsub": 1,
+                              "run.pairs_per_task": 100}))
+    for model in ("exp", "dev"):
+        for s2n in S2N:
+            n = FIG2_PAIRS.get(s2n, 2000)
+            runs.append(dict(name=f"fig2-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                             set={**FAST, "sim.n_pairs": n, "run.pairs_per_task": 250}))
+    runs.append(dict(name="noisecancel-exp-s0035-independent", path=_fig2_file("exp", 35),
+                     set={**FAST, "sim.noise_cancel": False, "sim.n_pairs": 10000,
+                          "run.pairs_per_task": 250}))
+    for model in ("exp", "dev"):
+        for s2n, n in ((35, 10000), (1000, 2000)):
+            runs.append(dict(name=f"modelbias-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                             set={**FAST, "sim.backend": "galsim", "sim.n_pairs": n,
+                                  "run.pairs_per_task": 250}))
+    for model in ("exp", "dev"):
+        for s2n in (10, 35, 1000):
+            for sampler in ("isample", "ensemble"):
+                runs.append(dict(name=f"sampler-{sampler}-{model}-s{s2n:04d}",
+                                 path=_fig2_file(model, s2n),
+                                 set={**FAST, "fit.sampler": sampler, "sim.n_pairs": 300,
+                                      "run.pairs_per_task": 50}))
+    for n_samples in (100, 300, 1000):
+        for corr in ("plain", "jackknife"):
+            runs.append(dict(name=f"nsamples-exp-s0015-n{n_samples:04d}-{corr}",
+                             path=_fig2_file("exp", 15),
+                             set={**FAST, "fit.isample.n_samples": n_samples,
+                                  "estimate.correction": None if corr == "plain" else corr,
+                                  "sim.n_pairs": 8000, "run.pairs_per_task": 250}))
+    return runs
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description="pqrshear validation campaigns")
+    parser.add_argument("--only", action="append", default=[],
+                        help="run only names starting with this (repeatable)")
+    parser.add_argument("--scale", type=float, default=1.0,
+                        help="multiply every run's n_pairs (grows existing runs)")
+    parser.add_argument("--workers", type=int, default=None, help="local worker processes")
+    parser.add_argument("--list", action="store_true", help="list the plan and exit")
+    args = parser.parse_args(argv)
+    runs = [r for r in plan() if not args.only or any(r["name"].startswith(p)
+                                                        for p in args.only)]
+    if args.list:
+        for r in runs:
+            print(r["name"], os.path.relpath(r["path"], ROOT), r["set"])
+        return 0
+    status = 0
+    for r in runs:
+        overrides = dict(r["set"])
+        overrides["sim.n_pairs"] = int(round(overrides["sim.n_pairs"] * args.scale))
+        overrides["run.progress"] = False
+        cfg = load_config(r["path"], overrides)
+        out = os.path.join(OUT, r["name"])
+        t0 = time.time()
+        report = run_campaign(cfg, out, n_workers=args.workers, progress=False)
+        summary = summarize(out)
+        print(f"== {r['name']}: {report.n_run} tasks run, {report.n_skipped} skipped, "
+              f"{time.time() - t0:.0f} s", flush=True)
+        print(format_summary(summary), flush=True)
+        if not report.complete:
+            status = 1
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())

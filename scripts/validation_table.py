@@ -1,0 +1,144 @@
+"""Generate the README's validation tables from the committed summaries.
+
+Reads ``results/validation/*/summary.json`` (written by ``pqrshear summarize``, from the
+partial sums alone) and rewrites the part of README.md between the markers
+``<!-- validation:start -->`` and ``<!-- validation:end -->``.
+
+    python scripts/validation_table.py           # rewrite README.md
+    python scripts/validation_table.py --check   # exit 1 if README.md is out of date
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+import sys
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "results", "validation")
+README = os.path.join(ROOT, "README.md")
+START, END = "<!-- validation:start -->", "<!-- validation:end -->"
+
+
+def load():
+    out = {}
+    for path in sorted(glob.glob(os.path.join(RESULTS, "*", "summary.json"))):
+        with open(path) as fh:
+            out[os.path.basename(os.path.dirname(path))] = json.load(fh)
+    return out
+
+
+def _m(s, expand="truth"):
+    e = s["by_expand"][expand]
+    return e["m"][0], e["m_err"][0]
+
+
+def _fmt(v, err, scale=1e3):
+    return f"{v * scale:+.2f} ± {err * scale:.2f}"
+
+
+def _hours(s):
+    return s["cpu_seconds"] / 3600.0
+
+
+def quadratic_coefficient(runs):
+    """Fit (m_zero - m_truth) = a g^2 over the Figure 1 runs; returns a, its error."""
+    g, d, e = [], [], []
+    for s in runs:
+        mz, ez = _m(s, "zero")
+        mt, _ = _m(s, "truth")
+        g.append(s["shear_true"][0])
+        d.append(mz - mt)
+        e.append(ez)
+    g, d, e = map(np.asarray, (g, d, e))
+    x = g**2
+    w = 1 / e**2
+    a = np.sum(w * x * d) / np.sum(w * x * x)
+    err = 1 / np.sqrt(np.sum(w * x * x))
+    chi2 = np.sum(w * (d - a * x) ** 2)
+    # with a quartic term: d = a4 g^2 + b4 g^4
+    design = np.column_stack([x, x * x]) * np.sqrt(w)[:, None]
+    cov = np.linalg.inv(design.T @ design)
+    coef = cov @ design.T @ (d * np.sqrt(w))
+    chi2_4 = np.sum(w * (d - coef[0] * x - coef[1] * x * x) ** 2)
+    quartic = (coef[0], np.sqrt(cov[0, 0]), coef[1], np.sqrt(cov[1, 1]), chi2_4)
+    return a, err, chi2, len(g) - 1, quartic
+
+
+def tables(summaries) -> str:
+    lines = []
+    fig1 = [s for n, s in summaries.items() if n.startswith("fig1-")]
+    ctl = {n: s for n, s in summaries.items() if n.startswith("fig1ctl-")}
+    total = sum(_hours(s) for s in summaries.values())
+    if fig1:
+        fig1.sort(key=lambda s: s["shear_true"][0])
+        a, err, chi2, dof, (a4, ea4, b4, eb4, chi2_4) = quadratic_coefficient(fig1)
+        lines += ["**Figure 1** (zero noise, exp, 500 ring pairs per shear; m in units of "
+                  "1e-3, jackknife errors over ring pairs):", "",
+                  "| true g1 | m, about zero | m, about the truth | m, iterated | "
+                  "m about the truth, truth drawn at pixel centres |",
+                  "|---|---|---|---|---|"]
+        for s in fig1:
+            g = s["shear_true"][0]
+            key = f"fig1ctl-nsub1-exp-g{round(g * 100):03d}"
+            c = _fmt(*_m(ctl[key])) if key in ctl else ""
+            lines.append(f"| {g:.2f} | {_fmt(*_m(s, 'zero'))} | {_fmt(*_m(s, 'truth'))} | "
+                         f"{_fmt(*_m(s, 'iterate'))} | {c} |")
+        lines += ["", f"Expansion about zero: Delta g/g - (the same about the truth) = a g^2 "
+                  f"with **a = {a:.3f} ± {err:.3f}** (chi^2 = {chi2:.1f} for {dof} degrees "
+                  "of freedom; the paper: about 1.9).  With a quartic term, "
+                  f"a g^2 + b g^4: a = {a4:.3f} ± {ea4:.3f}, b = {b4:.2f} ± {eb4:.2f} "
+                  f"(chi^2 = {chi2_4:.1f} for {dof - 1}).", ""]
+    fig2 = [s for n, s in summaries.items() if n.startswith("fig2-")]
+    if fig2:
+        fig2.sort(key=lambda s: (s["model"], s["s2n"]))
+        lines += ["**Figure 2** (shear 0.08, noise-cancelled ring pairs, the fast sampler "
+                  "at its defaults; m in units of 1e-3):", "",
+                  "| model | S/N | m, about the truth | m, iterated | objects | "
+                  "core-seconds per object | core-hours |",
+                  "|---|---|---|---|---|---|---|"]
+        for s in fig2:
+            lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*_m(s))} | "
+                         f"{_fmt(*_m(s, 'iterate'))} | {s['n_objects']} | "
+                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
+        lines.append("")
+    other = {n: s for n, s in summaries.items()
+             if not n.startswith(("fig1-", "fig2-", "fig1ctl-"))}
+    if other:
+        lines += ["**Other runs** (m about the truth, units of 1e-3):", "",
+                  "| run | backend | sampler | S/N | m | objects | core-seconds per object | "
+                  "core-hours |", "|---|---|---|---|---|---|---|---|"]
+        for n, s in other.items():
+            lines.append(f"| {n} | {s['backend']} | {s['sampler']} | {s['s2n']:g} | "
+                         f"{_fmt(*_m(s))} | {s['n_objects']} | "
+                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
+        lines.append("")
+    lines.append(f"Total: {len(summaries)} runs, {total:.2f} core-hours.")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true")
+    args = parser.parse_args(argv)
+    with open(README) as fh:
+        text = fh.read()
+    i, j = text.index(START) + len(START), text.index(END)
+    new = text[:i] + "\n" + tables(load()) + "\n" + text[j:]
+    if args.check:
+        if new != text:
+            print("README.md validation tables are out of date: run "
+                  "python scripts/validation_table.py", file=sys.stderr)
+            return 1
+        return 0
+    with open(README, "w") as fh:
+        fh.write(new)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

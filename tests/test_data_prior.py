@@ -1,0 +1,144 @@
+"""Priors from deep catalogs (fit-prior) and the measure configuration they feed."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from pqrshear.data import fit_lognormal, fit_prior_catalogs, fit_shape_sigma, load_measure_config
+from pqrshear.data.cli import main_fit_prior
+from pqrshear.data.config import describe_measure_keys
+from pqrshear.errors import ConfigError, InputFileError, PqrshearValueError
+from pqrshear.io import write_catalog
+from pqrshear.priors import BAPrior, JointPrior, LogNormalPrior
+
+
+@pytest.mark.parametrize("sigma", [0.2, 0.3, 0.45])
+def test_shape_sigma_maximum_likelihood(sigma):
+    rng = np.random.default_rng(int(sigma * 100))
+    est = []
+    for _ in range(8):
+        g1, g2 = BAPrior(sigma).sample(4000, rng)
+        s, err, n = fit_shape_sigma(g1, g2)
+        assert n == 4000
+        est.append((s, err))
+    est = np.array(est)
+    # unbiased within the spread, and the curvature error matches the spread
+    assert abs(est[:, 0].mean() - sigma) < 3 * est[:, 1].mean() / math.sqrt(8)
+    assert 0.5 < est[:, 0].std(ddof=1) / est[:, 1].mean() < 1.6
+
+
+def test_shape_sigma_refuses_what_it_cannot_fit():
+    rng = np.random.default_rng(0)
+    with pytest.raises(PqrshearValueError, match="at least 2"):
+        fit_shape_sigma([0.1, 2.0], [0.0, 0.0])
+    # shapes piled up near |g| = 1 are not of the BA14 form: the width runs to its bound
+    r = np.sqrt(rng.uniform(0.9, 0.99, 1000))
+    with pytest.raises(PqrshearValueError, match="bound"):
+        fit_shape_sigma(r, 0 * r)
+
+
+def test_lognormal_maximum_likelihood():
+    rng = np.random.default_rng(2)
+    x = LogNormalPrior(0.28, 0.085).sample(50000, rng)
+    mean, sd, n = fit_lognormal(np.concatenate([x, [-1.0, np.nan, 0.0]]))
+    assert n == 50000
+    assert mean == pytest.approx(0.28, rel=0.01) and sd == pytest.approx(0.085, rel=0.02)
+    with pytest.raises(PqrshearValueError, match="equal"):
+        fit_lognormal([2.0, 2.0, 2.0])
+
+
+def _deep_catalog(path, rng, n=6000):
+    g1, g2 = BAPrior(0.26).sample(n, rng)
+    rows = np.zeros(n, dtype=[("id", "i8"), ("flags", "i4"), ("g1", "f8"), ("g2", "f8"),
+                              ("T", "f8"), ("flux", "f8"), ("s2n", "f8")])
+    rows["g1"], rows["g2"] = g1, g2
+    rows["T"] = LogNormalPrior(0.3, 0.1).sample(n, rng)
+    rows["flux"] = LogNormalPrior(250.0, 90.0).sample(n, rng)
+    rows["s2n"] = rng.uniform(20, 400, n)
+    rows["flags"][:50] = 8          # flagged: dropped
+    rows["g1"][:50] = 0.99          # (and would distort the fit)
+    write_catalog(path, rows)
+    return rows
+
+
+def test_fit_prior_cli_writes_a_usable_config(tmp_path, capsys):
+    rows = _deep_catalog(tmp_path / "deep.fits", np.random.default_rng(4))
+    out = tmp_path / "prior.yaml"
+    assert main_fit_prior([str(tmp_path / "deep.fits"), "--min-s2n", "50",
+                           "--out", str(out)]) == 0
+    text = out.read_text()
+    assert text.startswith("# pqrshear fit-prior")
+    pri = yaml.safe_load(text)["prior"]
+    assert pri["shape_sigma"] == pytest.approx(0.26, abs=0.01)
+    assert pri["T_mean"] == pytest.approx(0.3, rel=0.03)
+    assert pri["flux_sd"] == pytest.approx(90.0, rel=0.06)
+    cfg = load_measure_config(out)
+    jp = cfg.prior.joint_prior()
+    assert isinstance(jp, JointPrior) and jp.shape == BAPrior(pri["shape_sigma"])
+    assert jp.T.mean == pri["T_mean"] and jp.flux.sigma == pri["flux_sd"]
+    n_used = int(((rows["flags"] == 0) & (rows["s2n"] >= 50)).sum())
+    assert f"{n_used} after cuts" in text
+    # printing, selections, other column names, errors naming file and column
+    assert main_fit_prior([str(tmp_path / "deep.fits"), "--select", "T:0:0.5"]) == 0
+    assert "prior:" in capsys.readouterr().out
+    assert main_fit_prior([str(tmp_path / "deep.fits"), "--T-col", "size"]) == 2
+    assert "deep.fits: HDU 'CATALOG' has no column(s) size" in capsys.readouterr().err
+    assert main_fit_prior([str(tmp_path / "deep.fits"), "--min-s2n", "1e6"]) == 2
+    assert "only 0 objects pass" in capsys.readouterr().err
+    with pytest.raises(InputFileError, match="cannot read catalog"):
+        fit_prior_catalogs([tmp_path / "missing.fits"])
+
+
+# ----------------------------------------------------------------------------- config
+def test_defaults_are_the_papers_priors():
+    cfg = load_measure_config()
+    jp = cfg.prior.joint_prior()
+    ref = JointPrior.paper(shape=BAPrior(0.3))
+    assert np.array_equal(jp.table, ref.table) and jp.shape == ref.shape
+    assert cfg.fit.model == "exp" and cfg.fit.sampler == "isample"
+    assert cfg.estimate.expand == (0.0, 0.0) and cfg.estimate.stencil_step == 0.02
+    # not paper settings: the project's defaults (ratio-bias correction, 1000 samples)
+    assert cfg.estimate.correction == "jackknife" and cfg.fit.n_samples == 1000
+    keys = [k for k, _, _ in describe_measure_keys()]
+    assert "prior.T_mean" in keys and "run.chunk_size" in keys
+
+
+def test_config_errors_name_the_key(tmp_path):
+    with pytest.raises(ConfigError, match="unknown config key 'prior.T_men'") as e:
+        load_measure_config(overrides=["prior.T_men=3"])
+    assert e.value.key == "prior.T_men"
+    for override, key in (("fit.sampler=mcmc", "fit.sampler"), ("prior.T_sd=-1", "prior.T_sd"),
+                          ("estimate.expand=[0.9, 0.9]", "estimate.expand"),
+                          ("run.chunk_size=0", "run.chunk_size"),
+                          ("fit.psf_ngauss=4", "fit.psf_ngauss"),
+                          ("input.mask_neighbours=3", "input.mask_neighbours"),
+                          ("estimate.stencil_step=0.9", "estimate.stencil_step"),
+                          ("run.cluster={kwargs: {}}", "run.cluster.class")):
+        with pytest.raises(ConfigError) as e:
+            load_measure_config(overrides=[override])
+        assert e.value.key == key, override
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("prior: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_measure_config(bad)
+    with pytest.raises(ConfigError, match="cannot read config file"):
+        load_measure_config(tmp_path / "missing.yaml")
+    with pytest.raises(ConfigError, match="unknown config key 'sim'"):
+        load_measure_config(overrides={"sim.s2n": 10})
+
+
+def test_config_hash_and_null_priors():
+    a = load_measure_config()
+    b = a.replace(["run.n_workers=4", "run.chunk_size=7"])
+    assert a.hash() == b.hash() and a.hash(science=False) != b.hash(science=False)
+    assert a.hash() != a.replace({"prior.T_mean": 5.0}).hash()
+    c = a.replace(["prior.T_mean=null", "prior.cen_sigma=null"])
+    jp = c.prior.joint_prior()
+    assert jp.T is None and jp.center is None and jp.flux is not None
+    assert load_measure_config(overrides=[]).to_dict() == a.to_dict()
+    back = yaml.safe_load(a.to_yaml())
+    assert load_measure_config(overrides={"seed": back["seed"]}).hash() == a.hash()

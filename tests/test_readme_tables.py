@@ -1,0 +1,22 @@
+"""The README's validation tables are generated from the committed summaries, not typed."""
+
+import os
+import sys
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+
+import validation_table  # noqa: E402
+
+
+def test_readme_validation_tables_are_current():
+    assert validation_table.main(["--check"]) == 0
+
+
+def test_check_detects_a_stale_table(tmp_path, monkeypatch):
+    readme = tmp_path / "README.md"
+    with open(validation_table.README) as fh:
+        text = fh.read()
+    readme.write_text(text.replace("Total:", "Total (edited by hand):"))
+    monkeypatch.setattr(validation_table, "README", str(readme))
+    assert validation_table.main(["--check"]) == 1
