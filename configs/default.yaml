@@ -72,6 +72,9 @@ fit:
     df: 4.0
     # proposal scale matrix = scale^2 x the LM covariance
     scale: 1.2
+    # weight of the proposal's defensive component, uniform in g on the disk (0.5 when the LM
+    # shape is at the boundary)
+    defensive: 0.1
 estimate:
   # expansion shear: zero, truth (the paper's) or iterate
   expand: truth

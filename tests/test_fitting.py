@@ -157,10 +157,55 @@ def test_samplers_reproduce_known_gaussian(sampler):
 def test_importance_iterates_on_poor_proposal():
     rng = np.random.default_rng(3)
     logpost = _gauss_logpost(MEAN, COV)
-    res = sample_importance(logpost, MEAN + 3 * SIG, COV * 0.2, rng, n_samples=2000)
+    res = sample_importance(logpost, MEAN + 3 * SIG, COV * 0.2, rng, n_samples=2000,
+                            defensive=0.0)
     hist = res.diagnostics["ess_history"]
     assert len(hist) == 2 and hist[1] > hist[0]
     assert _agrees(res, MEAN, COV)
+
+
+def test_defensive_proposal_is_normalised():
+    """E_q[p / q] = 1 for a normalised target p inside the disk; a wrong norm fails."""
+    from pqrshear.fitting.samplers import _DefensiveProposal
+
+    rng = np.random.default_rng(11)
+    mean = np.array([0.0, 0.0, 0.05, -0.02, 4.0, 100.0])
+    sig = np.array([0.1, 0.1, 0.08, 0.08, 0.5, 5.0])
+    cov = np.diag(sig**2)
+    prop = _DefensiveProposal(mean + 0.3 * sig, cov * 1.5, df=4.0, alpha=0.5)
+    x = prop.draw(200_000, rng)
+    logp = (-0.5 * np.sum(((x - mean) / sig) ** 2, axis=1)
+            - 3 * np.log(2 * np.pi) - np.sum(np.log(sig)))
+    ratio = np.exp(logp - prop.log_density(x))
+    err = ratio.std() / np.sqrt(ratio.size)
+    assert abs(ratio.mean() - 1) < 5 * err
+    assert abs(2 * ratio.mean() - 1) > 5 * err  # a density off by a factor 2 is caught
+
+
+def test_importance_at_the_boundary_matches_mcmc(rng):
+    """Low S/N, maximum likelihood at |g| -> 1 with meaningless errors: the defensive
+    component keeps the effective sample size up and the moments of g agree with the
+    compiled MCMC; without it the sampler collapses onto a few samples."""
+    prior = JointPrior.paper()
+    found = None
+    for seed in range(200):
+        obs = _stamp("exp", np.array([0, 0, 0.1, 0.3, 3.5, 80]), Jacobian.centred((21, 21)),
+                     shape=(21, 21), noise=2.2, rng=np.random.default_rng(seed))
+        psf = fit_psf(obs.psf).gmix
+        lm = fit_lm(obs, psf, "exp", prior)
+        if lm.flags & F.LM_AT_BOUNDS:
+            found = (obs, psf, lm)
+            break
+    assert found is not None
+    obs, psf, lm = found
+    logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
+    res = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1), n_samples=2000)
+    bare = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1), n_samples=2000,
+                             defensive=0.0, defensive_broad=0.0)
+    assert res.ess > 200 and res.ess > 10 * bare.ess
+    mc = sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(2))
+    err = np.sqrt(np.diag(mc.cov())[2:4] / res.ess + np.diag(mc.cov())[2:4] / mc.ess)
+    assert np.all(np.abs(res.mean()[2:4] - mc.mean()[2:4]) < 4 * err)
 
 
 def test_samplers_on_galaxy_match_lm_covariance(rng):

@@ -89,6 +89,13 @@ def _int(key, v, minimum=None):
     return int(v)
 
 
+def _fraction(key, v):
+    x = _float(key, v, minimum=0.0)
+    if not x < 1.0:
+        _fail(key, "must be < 1", v)
+    return x
+
+
 def _float(key, v, minimum=None, positive=False, allow_inf=False):
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
@@ -254,6 +261,9 @@ class IsampleConfig:
                    lambda k, v: _float(k, v, positive=True))
     scale: float = _f(1.2, "proposal scale matrix = scale^2 x the LM covariance",
                       lambda k, v: _float(k, v, positive=True))
+    defensive: float = _f(0.1, "weight of the proposal's defensive component, uniform in g "
+                          "on the disk (0.5 when the LM shape is at the boundary)",
+                          lambda k, v: _fraction(k, v))
 
 
 @dataclass(frozen=True)

@@ -165,7 +165,8 @@ def sampler_kw(config: Config) -> dict:
     """Keyword arguments of the configured sampler for ``fit_galaxy(sampler_kw=...)``."""
     f = config.fit
     if f.sampler == "isample":
-        return {"n_samples": f.isample.n_samples, "df": f.isample.df, "scale": f.isample.scale}
+        return {"n_samples": f.isample.n_samples, "df": f.isample.df, "scale": f.isample.scale,
+                "defensive": f.isample.defensive}
     return {"nwalkers": f.nwalkers, "burnin": f.burnin, "nstep": f.nstep, "a": f.a}
 
 

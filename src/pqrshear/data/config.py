@@ -78,6 +78,13 @@ def _int(minimum=None, maximum=None):
     return check
 
 
+def _fraction(key, v):
+    x = _float(minimum=0.0)(key, v)
+    if not x < 1.0:
+        _fail(key, "must be < 1", v)
+    return x
+
+
 def _float(positive=False, minimum=None, optional=False):
     def check(key, v):
         if v is None and optional:
@@ -175,6 +182,9 @@ class FitSection:
                    _float(positive=True))
     scale: float = _f(1.2, "isample: proposal scale relative to the LM covariance",
                       _float(positive=True))
+    defensive: float = _f(0.1, "isample: weight of the proposal's defensive component, "
+                          "uniform in g on the disk (0.5 when the LM shape is at the "
+                          "boundary)", _fraction)
     nwalkers: int = _f(80, "ensemble/emcee: walkers", _int(4))
     burnin: int = _f(400, "ensemble/emcee: burn-in steps per walker", _int(0))
     nstep: int = _f(200, "ensemble/emcee: steps per walker kept as samples", _int(1))
@@ -183,7 +193,8 @@ class FitSection:
     def sampler_kw(self) -> dict:
         """Keyword arguments of the sampler for :func:`~pqrshear.fitting.fit_galaxy`."""
         if self.sampler == "isample":
-            return {"n_samples": self.n_samples, "df": self.df, "scale": self.scale}
+            return {"n_samples": self.n_samples, "df": self.df, "scale": self.scale,
+                    "defensive": self.defensive}
         return {"nwalkers": self.nwalkers, "burnin": self.burnin, "nstep": self.nstep,
                 "a": self.a}
 

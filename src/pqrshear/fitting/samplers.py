@@ -253,25 +253,84 @@ def _regularised_cholesky(cov, center):
     return vecs * np.sqrt(vals), vals
 
 
-def _student_t_draws(center, chol, df, n, rng):
-    z = rng.standard_normal((n, 6))
-    w = rng.chisquare(df, n) / df
-    y = z / np.sqrt(w)[:, None]
-    x = center + y @ chol.T
-    # log density up to a constant: Mahalanobis distance of y in unit covariance
-    maha = np.einsum("ij,ij->i", y, y)
-    logq = -0.5 * (df + 6) * np.log1p(maha / df)
-    return x, logq
+_OTHERS = np.array([0, 1, 4, 5])  # v, u, T, flux
+
+
+class _DefensiveProposal:
+    """Student-t around the LM fit, mixed with a component uniform in g on the unit disk.
+
+    ``q = (1 - alpha) t_6(x; mu, S) + alpha t_4(x_other; mu_other, S_other) / pi``, with
+    ``x_other = (v, u, T, flux)``.  The second, "defensive" component (Hesterberg 1995)
+    bounds the weights wherever the posterior in g is broader than the t: at low S/N the
+    maximum-likelihood shape often sits at ``|g| -> 1`` with meaningless errors while the
+    posterior spreads over much of the disk.  Both components are normalised densities.
+    """
+
+    def __init__(self, center, cov, df, alpha):
+        self.center = np.asarray(center, dtype=float)
+        self.df = float(df)
+        self.alpha = float(alpha)
+        chol, vals = _regularised_cholesky(cov, self.center)
+        self.chol = chol
+        self.inv_chol = (chol / vals).T  # = Lambda^-1/2 V^T for chol = V Lambda^1/2
+        self.log_norm = self._t_log_norm(6, 0.5 * np.sum(np.log(vals)))
+        sub = np.asarray(cov, dtype=float)[np.ix_(_OTHERS, _OTHERS)] \
+            if np.all(np.isfinite(cov)) else chol[_OTHERS] @ chol[_OTHERS].T
+        sub_chol, sub_vals = _regularised_cholesky(sub, self.center[_OTHERS])
+        self.sub_chol = sub_chol
+        self.sub_inv_chol = (sub_chol / sub_vals).T
+        self.sub_log_norm = self._t_log_norm(4, 0.5 * np.sum(np.log(sub_vals))) - np.log(np.pi)
+
+    def _t_log_norm(self, d, half_log_det):
+        from math import lgamma, log, pi
+
+        nu = self.df
+        return lgamma(0.5 * (nu + d)) - lgamma(0.5 * nu) - 0.5 * d * log(nu * pi) - half_log_det
+
+    def draw(self, n, rng):
+        x = np.empty((n, 6))
+        n_def = int(rng.binomial(n, self.alpha)) if self.alpha > 0 else 0
+        z = rng.standard_normal((n - n_def, 6)) / np.sqrt(
+            rng.chisquare(self.df, n - n_def) / self.df)[:, None]
+        x[: n - n_def] = self.center + z @ self.chol.T
+        if n_def:
+            zo = rng.standard_normal((n_def, 4)) / np.sqrt(
+                rng.chisquare(self.df, n_def) / self.df)[:, None]
+            xo = self.center[_OTHERS] + zo @ self.sub_chol.T
+            r = np.sqrt(rng.random(n_def))
+            phi = 2 * np.pi * rng.random(n_def)
+            x[n - n_def:, 0] = xo[:, 0]
+            x[n - n_def:, 1] = xo[:, 1]
+            x[n - n_def:, 2] = r * np.cos(phi)
+            x[n - n_def:, 3] = r * np.sin(phi)
+            x[n - n_def:, 4] = xo[:, 2]
+            x[n - n_def:, 5] = xo[:, 3]
+        return x
+
+    def log_density(self, x):
+        y = (x - self.center) @ self.inv_chol.T
+        lq = self.log_norm - 0.5 * (self.df + 6) * np.log1p(np.einsum("ij,ij->i", y, y) / self.df)
+        if self.alpha <= 0:
+            return lq
+        yo = (x[:, _OTHERS] - self.center[_OTHERS]) @ self.sub_inv_chol.T
+        lq2 = self.sub_log_norm - 0.5 * (self.df + 4) * np.log1p(
+            np.einsum("ij,ij->i", yo, yo) / self.df)
+        lq2 = np.where(x[:, 2] ** 2 + x[:, 3] ** 2 < 1.0, lq2, -np.inf)
+        return np.logaddexp(np.log1p(-self.alpha) + lq, np.log(self.alpha) + lq2)
 
 
 def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
-                      df: float = 4.0, scale: float = 1.2, min_ess_frac: float = 0.3,
+                      df: float = 4.0, scale: float = 1.2, defensive: float = 0.1,
+                      defensive_broad: float = 0.5, min_ess_frac: float = 0.3,
                       max_iter: int = 2, low_ess: float = 50.0) -> SampleResult:
     """Importance sampling from a multivariate Student-t proposal around the LM fit.
 
     The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
-    ``scale^2 cov`` (heavier tails than the Gaussian, so the weights stay bounded), after
-    :func:`safe_start`.
+    ``scale^2 cov`` (heavier tails than the Gaussian), after :func:`safe_start`, mixed
+    with a defensive component uniform in g over the unit disk (see
+    :class:`_DefensiveProposal`) of weight ``defensive``, or ``defensive_broad`` when the
+    LM shape errors exceed 0.5 or the LM shape sits at ``|g| > 0.9`` (the fit at the
+    boundary: the posterior in g is broad).
     If the effective sample size falls below ``min_ess_frac * n_samples``, the proposal is
     rebuilt once from the weighted mean and covariance of the samples and a fresh set is
     drawn (``max_iter = 2`` proposals at most).
@@ -282,13 +341,19 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
         ``LOW_ESS`` if the final effective sample size is below ``low_ess``.
     """
+    center = np.asarray(center, dtype=float)
+    g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
+    broad = (not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH)
+             or np.hypot(center[2], center[3]) > MAX_START_G)
+    alpha = defensive_broad if broad else defensive
     prop_center, prop_cov = safe_start(center, cov)
     prop_cov = prop_cov * scale**2
     nlike = 0
     history = []
     for it in range(max_iter):
-        chol, _ = _regularised_cholesky(prop_cov, prop_center)
-        x, logq = _student_t_draws(prop_center, chol, df, n_samples, rng)
+        proposal = _DefensiveProposal(prop_center, prop_cov, df, alpha)
+        x = proposal.draw(n_samples, rng)
+        logq = proposal.log_density(x)
         ok = _valid(x)
         lp = np.full(n_samples, -np.inf)
         if ok.any():
@@ -317,4 +382,4 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     return SampleResult(samples=x, weights=w, ess=ess, nlike=nlike, flags=flags,
                         sampler="isample",
                         diagnostics=dict(ess_history=history, iterations=len(history),
-                                         df=df, scale=scale))
+                                         df=df, scale=scale, defensive=alpha))
