@@ -208,14 +208,18 @@ def test_importance_at_the_boundary_matches_mcmc(rng):
     assert np.all(np.abs(res.mean()[2:4] - mc.mean()[2:4]) < 4 * err)
 
 
-def test_samplers_on_galaxy_match_lm_covariance(rng):
-    """High-S/N single Gaussian: the posterior is close to the LM Gaussian."""
+def _bright_gauss_posterior(rng):
+    """LM fit and posterior of a high-S/N gauss galaxy (its posterior is the LM Gaussian)."""
     truth = np.array([0.1, -0.05, 0.1, 0.05, 6.0, 200.0])
     obs = _stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
                  rng=rng)
     psf = fit_psf(obs.psf).gmix
-    lm = fit_lm(obs, psf, "gauss")
-    logpost = LogPosterior(Likelihood("gauss", obs, psf))
+    return fit_lm(obs, psf, "gauss"), LogPosterior(Likelihood("gauss", obs, psf))
+
+
+def test_samplers_on_galaxy_match_lm_covariance(rng):
+    """High-S/N single Gaussian: the posterior is close to the LM Gaussian."""
+    lm, logpost = _bright_gauss_posterior(rng)
     for res in (sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1),
                                   n_samples=4000),
                 sample_emcee(logpost, lm.pars, lm.cov, np.random.default_rng(2),
@@ -228,12 +232,7 @@ def test_samplers_on_galaxy_match_lm_covariance(rng):
 def test_compiled_ensemble_matches_known_gaussian_posterior(rng):
     """The compiled stretch-move sampler on a high-S/N gauss galaxy, whose posterior is
     the LM Gaussian; a shifted target is the negative control."""
-    truth = np.array([0.1, -0.05, 0.1, 0.05, 6.0, 200.0])
-    obs = _stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
-                 rng=rng)
-    psf = fit_psf(obs.psf).gmix
-    lm = fit_lm(obs, psf, "gauss")
-    logpost = LogPosterior(Likelihood("gauss", obs, psf))
+    lm, logpost = _bright_gauss_posterior(rng)
     res = sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(9))
     assert res.flags == 0 and 0.3 < res.diagnostics["acceptance"] < 0.7
     assert _agrees(res, lm.pars, lm.cov, nsig=6.0)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import json
 import math
 import os
 from dataclasses import dataclass, field
@@ -35,6 +34,17 @@ from typing import Any
 
 import yaml
 
+from ._validate import build as _build
+from ._validate import canonical_json as _canonical
+from ._validate import check_bool as _bool
+from ._validate import check_choice as _choice
+from ._validate import check_float as _float
+from ._validate import check_int as _int
+from ._validate import check_opt_str as _opt_str
+from ._validate import check_shear, describe, read_yaml, to_plain
+from ._validate import config_field as _f
+from ._validate import fail as _fail
+from ._validate import merge as _merge
 from .errors import ConfigError
 
 __all__ = [
@@ -73,22 +83,8 @@ DEFAULT_CAMPAIGN: dict[str, Any] = {
 
 
 # --------------------------------------------------------------------------- validators
-def _fail(key, msg, value):
-    raise ConfigError(f"config key '{key}': {msg}; got {value!r}", value=value, key=key)
-
-
-def _int(key, v, minimum=None):
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(key, "must be an integer", v)
-    if isinstance(v, float):
-        if not (math.isfinite(v) and v.is_integer()):
-            _fail(key, "must be an integer", v)
-        v = int(v)
-    if minimum is not None and v < minimum:
-        _fail(key, f"must be >= {minimum}", v)
-    return int(v)
-
-
+# _fail, _int, _float, _choice, _bool, _opt_str and _f are pqrshear._validate's (shared
+# with pqrshear.data.config)
 def _fraction(key, v):
     x = _float(key, v, minimum=0.0)
     if not x < 1.0:
@@ -96,46 +92,8 @@ def _fraction(key, v):
     return x
 
 
-def _float(key, v, minimum=None, positive=False, allow_inf=False):
-    if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
-        return math.inf
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        _fail(key, "must be a number" + (" or 'inf'" if allow_inf else ""), v)
-    x = float(v)
-    if math.isnan(x) or (math.isinf(x) and not (allow_inf and x > 0)):
-        _fail(key, "must be finite" + (" or +inf" if allow_inf else ""), v)
-    if positive and not x > 0:
-        _fail(key, "must be > 0", v)
-    if minimum is not None and x < minimum:
-        _fail(key, f"must be >= {minimum}", v)
-    return x
-
-
-def _choice(key, v, choices):
-    if v not in choices or isinstance(v, bool):
-        _fail(key, f"must be one of {', '.join(map(str, choices))}", v)
-    return v
-
-
-def _bool(key, v):
-    if not isinstance(v, bool):
-        _fail(key, "must be true or false", v)
-    return v
-
-
-def _opt_str(key, v):
-    if v is not None and not (isinstance(v, str) and v.strip()):
-        _fail(key, "must be a non-empty string or null", v)
-    return v
-
-
 def _shear(key, v):
-    if not isinstance(v, (list, tuple)) or len(v) != 2:
-        _fail(key, "must be a list of two numbers [g1, g2]", v)
-    s = tuple(_float(f"{key}[{i}]", x) for i, x in enumerate(v))
-    if math.hypot(*s) >= 1.0:
-        _fail(key, "must have |shear| < 1", list(v))
-    return s
+    return check_shear(key, v, "[g1, g2]", "|shear|")
 
 
 def _flag_list(key, v):
@@ -192,16 +150,6 @@ def _cluster(key, v):
     out["adapt"] = adapt
     out["scale"] = scale
     return out
-
-
-def _f(default, doc, check, **kw):
-    """A dataclass field carrying its documentation and validator."""
-    meta = {"doc": doc, "check": check}
-    if isinstance(default, list):
-        default = tuple(default)
-    if isinstance(default, dict):
-        return field(default_factory=lambda: copy.deepcopy(default), metadata=meta, **kw)
-    return field(default=default, metadata=meta, **kw)
 
 
 # --------------------------------------------------------------------------- sections
@@ -399,51 +347,16 @@ class Config:
         return apply_overrides(self, overrides)
 
 
-def _canonical(d) -> str:
-    return json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
 def _field_names(cls):
     return [f.name for f in dataclasses.fields(cls)]
 
 
 def _to_plain(obj):
-    if dataclasses.is_dataclass(obj):
-        return {f.name: _to_plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [_to_plain(x) for x in obj]
-    if isinstance(obj, dict):
-        return {k: _to_plain(v) for k, v in obj.items()}
-    if isinstance(obj, float) and math.isinf(obj):
-        return "inf" if obj > 0 else "-inf"
-    return obj
+    return to_plain(obj, inf_as_text=True)
 
 
 # --------------------------------------------------------------------------- building
-def _build(cls, data, prefix):
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", data)
-    names = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            raise ConfigError(
-                f"unknown config key '{prefix}{key}' (known in "
-                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(names)})",
-                value=data[key], key=f"{prefix}{key}",
-            )
-    kwargs = {}
-    for name, f in names.items():
-        key = prefix + name
-        sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-        if sub is not None and dataclasses.is_dataclass(sub):
-            kwargs[name] = _build(sub, data.get(name), key + ".")
-        elif name in data:
-            kwargs[name] = f.metadata["check"](key, data[name])
-    return cls(**kwargs)
-
-
+# _build and _merge are pqrshear._validate's
 def _cross_check(cfg: Config) -> Config:
     reach = math.hypot(*cfg.sim.shear) + math.sqrt(2.0) * cfg.estimate.stencil_step
     if reach >= 1.0:
@@ -479,17 +392,6 @@ def config_from_dict(data: dict | None, base: dict | None = None) -> Config:
     return _cross_check(_build(Config, merged, ""))
 
 
-def _merge(into, new, prefix):
-    if not isinstance(new, dict):
-        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", new)
-    for k, v in new.items():
-        if isinstance(v, dict) and isinstance(into.get(k), dict) and k != "cluster":
-            _merge(into[k], v, f"{prefix}{k}.")
-        else:
-            into[k] = v
-    return into
-
-
 def parse_override(text: str) -> tuple[str, Any]:
     """Split ``"key=value"``; the value is parsed as a YAML scalar or flow collection.
 
@@ -507,6 +409,13 @@ def parse_override(text: str) -> tuple[str, Any]:
     except yaml.YAMLError as exc:
         raise ConfigError(f"config key '{key}': cannot parse {raw!r}: {exc}", raw, key) from None
     return key, value
+
+
+def override_items(overrides) -> list[tuple[str, Any]]:
+    """``(dotted key, value)`` pairs of a mapping, or of ``key=value`` strings and pairs."""
+    if isinstance(overrides, dict):
+        return list(overrides.items())
+    return [parse_override(o) if isinstance(o, str) else tuple(o) for o in overrides]
 
 
 def _set_dotted(data: dict, key: str, value):
@@ -533,12 +442,8 @@ def apply_overrides(cfg: Config, overrides) -> Config:
         ``{"sim.s2n": 10}`` or ``["sim.s2n=10", ...]`` (strings parsed by
         :func:`parse_override`).
     """
-    if isinstance(overrides, dict):
-        items = list(overrides.items())
-    else:
-        items = [parse_override(o) if isinstance(o, str) else tuple(o) for o in overrides]
     data = cfg.to_dict()
-    for key, value in items:
+    for key, value in override_items(overrides):
         _set_dotted(data, key, value)
     return config_from_dict(data)
 
@@ -566,16 +471,7 @@ def load_config(path: str | os.PathLike | None = None, overrides=()) -> Config:
     if path is None:
         cfg = config_from_dict({}, base=DEFAULT_CAMPAIGN)
     else:
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = yaml.safe_load(fh)
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {os.fspath(path)!r}: "
-                              f"{exc.strerror or exc}", value=os.fspath(path)) from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}",
-                              value=os.fspath(path)) from None
-        cfg = config_from_dict(data)
+        cfg = config_from_dict(read_yaml(path))
     if overrides:
         cfg = apply_overrides(cfg, overrides)
     return cfg
@@ -583,17 +479,4 @@ def load_config(path: str | os.PathLike | None = None, overrides=()) -> Config:
 
 def describe_defaults() -> list[tuple[str, Any, str]]:
     """``(dotted key, default, documentation)`` for every key, in schema order."""
-    rows = []
-
-    def walk(cls, prefix):
-        inst = cls()
-        for f in dataclasses.fields(cls):
-            sub = f.default_factory if f.default_factory is not dataclasses.MISSING else None
-            if sub is not None and dataclasses.is_dataclass(sub):
-                walk(sub, f"{prefix}{f.name}.")
-            else:
-                rows.append((prefix + f.name, _to_plain(getattr(inst, f.name)),
-                             f.metadata.get("doc", "")))
-
-    walk(Config, "")
-    return rows
+    return describe(Config, _to_plain)

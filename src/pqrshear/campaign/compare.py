@@ -60,10 +60,10 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
         full.append(s0 + _solve(gqp.sum(axis=0), gcurv.sum(axis=0)))
         reps.append(s0 + _solve(gqp.sum(axis=0)[None] - gqp, gcurv.sum(axis=0)[None] - gcurv))
     for name, f, r in (("a", full[0], reps[0]), ("b", full[1], reps[1])):
-        cov, k = _jackknife(f, r)
+        cov, k = _jackknife(r)
         out[f"m_{name}"] = float(f[0] / g_true - 1)
         out[f"m_{name}_err"] = float(np.sqrt(cov[0, 0]) / abs(g_true))
-    cov, k = _jackknife(full[0] - full[1], reps[0] - reps[1])
+    cov, k = _jackknife(reps[0] - reps[1])
     out["dm"] = out["m_a"] - out["m_b"]
     out["dm_err"] = float(np.sqrt(cov[0, 0]) / abs(g_true))
     out["n_groups"] = k

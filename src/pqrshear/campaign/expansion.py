@@ -54,6 +54,7 @@ __all__ = [
     "ZERO_INDEX",
     "CENTER_INDEX",
     "expansion_points",
+    "expand_table",
     "BlockSums",
     "group_blocks",
     "estimate_at_point",
@@ -86,6 +87,16 @@ def expansion_points(center, step: float) -> np.ndarray:
     c = np.asarray(center, dtype=np.float64).reshape(2)
     offs = np.array(STENCIL, dtype=np.float64) * float(step)
     return np.vstack([np.zeros((1, 2)), c[None, :] + offs])
+
+
+def expand_table(points) -> np.ndarray:
+    """The ``EXPAND`` table: ``index``, ``name``, ``s1``, ``s2`` of every expansion point."""
+    t = np.zeros(len(points), dtype=[("index", "i2"), ("name", "S16"), ("s1", "f8"),
+                                     ("s2", "f8")])
+    t["index"] = np.arange(len(points))
+    t["name"] = [n.encode() for n in POINT_NAMES]
+    t["s1"], t["s2"] = points[:, 0], points[:, 1]
+    return t
 
 
 @dataclass
@@ -232,7 +243,8 @@ def group_blocks(n_blocks: int, max_groups: int) -> np.ndarray:
 
 
 def _solve(sqp, scurv):
-    # sqp (..., 2), scurv (..., 2, 2) -> scurv^-1 sqp (NaN where singular)
+    # sqp (..., 2), scurv (..., 2, 2) -> scurv^-1 sqp (NaN where singular); also used by
+    # .compare and pqrshear.data.shear
     a, b = scurv[..., 0, 0], scurv[..., 0, 1]
     c, d = scurv[..., 1, 0], scurv[..., 1, 1]
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -250,7 +262,9 @@ def _inv(m):
     return np.array([[d, -b], [-c, a]]) / det
 
 
-def _jackknife(full, reps):
+def _jackknife(reps):
+    # delete-a-group jackknife covariance of the finite replicates (R, 2), and R; also used
+    # by .compare and pqrshear.data.shear
     reps = reps[np.all(np.isfinite(reps), axis=1)]
     k = reps.shape[0]
     if k < 2:
@@ -291,7 +305,7 @@ def estimate_at_point(blocks: BlockSums, index: int, max_groups: int = 1000) -> 
         raise PqrshearValueError("no usable objects at this expansion point", value=index)
     shear = s0 + _solve(tqp, tcurv)
     reps = s0 + _solve(tqp[None] - gqp, tcurv[None] - gcurv)
-    cov, k = _jackknife(shear, reps)
+    cov, k = _jackknife(reps)
     return {"shear": shear, "cov": cov, "cov_formal": _inv(tcurv), "expand": s0,
             "n_groups": k, "n_used": n_used, "n_iter": 1, "converged": True,
             "extrapolated": False}
@@ -378,7 +392,7 @@ def estimate_iterate(blocks: BlockSums, step: float, tol: float = 1e-10, max_ite
     allcurv = np.concatenate([tcurv[None], tcurv[None] - gcurv])
     s, n_iter, done = _iterate(center, float(step), allqp, allcurv, tol, max_iter)
     shear = s[0]
-    cov, k = _jackknife(shear, s[1:])
+    cov, k = _jackknife(s[1:])
     t = np.abs((shear - center) / step)
     w = biquadratic_weights((shear - center) / step)
     curv_at = np.einsum("k,kde->de", w, tcurv)

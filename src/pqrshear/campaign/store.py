@@ -35,6 +35,13 @@ from ..io import (
     remove_stale_temporaries,
     write_catalog,
 )
+from ..io.workdir import (
+    has_visible_entries,
+    lock_directory,
+    progress_fields,
+    read_manifest,
+    unlock_directory,
+)
 from .expansion import BlockSums
 from .plan import Task, plan_tasks
 from .task import TaskOutput
@@ -54,16 +61,6 @@ class TaskRecord:
     n_pairs: int
     sums: BlockSums
     timing: dict
-
-
-def _ranges(indices):
-    out = []
-    for k in sorted(indices):
-        if out and out[-1][1] == k - 1:
-            out[-1][1] = k
-        else:
-            out.append([k, k])
-    return out
 
 
 def _diff_keys(a: dict, b: dict, prefix=""):
@@ -100,18 +97,11 @@ class CampaignDir:
 
     def read_manifest(self) -> dict:
         """The manifest as a dict; CampaignError if missing or corrupt."""
-        try:
-            with open(self.manifest_path, encoding="utf-8") as fh:
-                man = json.load(fh)
-        except FileNotFoundError:
+        man = read_manifest(self.manifest_path, FORMAT,
+                            lambda exc: f"{self.manifest_path} is unreadable: {exc}")
+        if man is None:
             raise CampaignError(f"{self.path} is not a pqrshear campaign (no {MANIFEST})",
-                                value=self.path) from None
-        except (OSError, ValueError) as exc:
-            raise CampaignError(f"{self.manifest_path} is unreadable: {exc}",
-                                value=self.path) from None
-        if man.get("format") != FORMAT:
-            raise CampaignError(f"{self.manifest_path}: unknown format {man.get('format')!r}",
-                                value=man.get("format"))
+                                value=self.path)
         return man
 
     def config(self) -> Config:
@@ -161,24 +151,14 @@ class CampaignDir:
     # ------------------------------------------------------------------ writing
     def lock(self) -> None:
         """Take the directory's lock (refuse a second concurrent run)."""
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not on POSIX: no locking
-            return
-        fd = os.open(os.path.join(self.path, ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise CampaignError(f"another pqrshear run is using {self.path}",
-                                value=self.path) from None
-        self._lock_fd = fd
+        fd = lock_directory(self.path, f"another pqrshear run is using {self.path}")
+        if fd is not None:
+            self._lock_fd = fd
 
     def unlock(self) -> None:
         """Release the lock taken by :meth:`lock`."""
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        unlock_directory(self._lock_fd)
+        self._lock_fd = None
 
     def prepare(self, config: Config) -> None:
         """Create the directory for ``config``, or check it against an existing campaign.
@@ -202,8 +182,7 @@ class CampaignDir:
             if config.sim.n_pairs > old:
                 self._extend(old, config)
         else:
-            if os.path.isdir(self.path) and [n for n in os.listdir(self.path)
-                                             if not n.startswith(".")]:
+            if has_visible_entries(self.path):
                 raise CampaignError(f"{self.path} is not empty and holds no {MANIFEST}; "
                                     "choose a new directory", value=self.path)
             os.makedirs(self.path, exist_ok=True)
@@ -269,17 +248,13 @@ class CampaignDir:
         """Rewrite the manifest from the files present (atomically)."""
         cfg = config or self.config_
         tasks = self.tasks(cfg)
-        done = {k for k in self.done_indices() if k < len(tasks)}
-        failed = {k: v for k, v in self.failed.items() if k not in done}
         man = {
             "format": FORMAT,
             "pqrshear_version": __version__,
             "config_hash": cfg.hash(),
             "config": cfg.to_dict(),
             "n_tasks": len(tasks),
-            "n_done": len(done),
-            "done": _ranges(done),
-            "failed": {str(k): failed[k] for k in sorted(failed)},
+            **progress_fields(self.done_indices(), self.failed, len(tasks)),
         }
         atomic_write_json(self.manifest_path, man)
         return man

@@ -32,7 +32,7 @@ from ..errors import CampaignError, ConfigError
 from ..estimate import galaxy_pqr
 from ..flags import FLAGS
 from ..priors import BAPrior
-from .expansion import CENTER_INDEX, POINT_NAMES, ZERO_INDEX, BlockSums, expansion_points
+from .expansion import CENTER_INDEX, ZERO_INDEX, BlockSums, expand_table, expansion_points
 from .plan import Task, pair_rng
 
 __all__ = [
@@ -329,16 +329,6 @@ class TaskOutput:
     expand_table: np.ndarray
     timing: dict
     config_table: np.ndarray | None = None
-
-
-def expand_table(points) -> np.ndarray:
-    """The ``EXPAND`` table: ``index``, ``name``, ``s1``, ``s2`` of every expansion point."""
-    t = np.zeros(len(points), dtype=[("index", "i2"), ("name", "S16"), ("s1", "f8"),
-                                     ("s2", "f8")])
-    t["index"] = np.arange(len(points))
-    t["name"] = [n.encode() for n in POINT_NAMES]
-    t["s1"], t["s2"] = points[:, 0], points[:, 1]
-    return t
 
 
 def run_task(config: Config, task: Task, measure: Callable | None = None,

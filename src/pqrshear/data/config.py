@@ -28,17 +28,30 @@ change a catalog row (every object has its own random stream).
 from __future__ import annotations
 
 import copy
-import dataclasses
 import hashlib
-import json
 import math
-import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import yaml
 
-from ..config import parse_override
+from .._validate import build as _build
+from .._validate import (
+    canonical_json,
+    check_choice,
+    check_float,
+    check_int,
+    check_shear,
+    describe,
+    read_yaml,
+    to_plain,
+)
+from .._validate import check_bool as _bool
+from .._validate import check_opt_str as _opt_str
+from .._validate import config_field as _f
+from .._validate import fail as _fail
+from .._validate import merge as _merge
+from ..config import override_items
 from ..errors import ConfigError
 
 __all__ = [
@@ -59,22 +72,11 @@ CORRECTIONS = (None, "jackknife")
 
 
 # --------------------------------------------------------------------------- validators
-def _fail(key, msg, value):
-    raise ConfigError(f"config key '{key}': {msg}; got {value!r}", value=value, key=key)
-
-
+# The checks are pqrshear._validate's (shared with pqrshear.config); here the keyed ones
+# are wrapped as factories of check(key, value).  _fail, _bool, _opt_str, _f: imported.
 def _int(minimum=None, maximum=None):
     def check(key, v):
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            _fail(key, "must be an integer", v)
-        if isinstance(v, float) and not (math.isfinite(v) and v.is_integer()):
-            _fail(key, "must be an integer", v)
-        v = int(v)
-        if minimum is not None and v < minimum:
-            _fail(key, f"must be >= {minimum}", v)
-        if maximum is not None and v > maximum:
-            _fail(key, f"must be <= {maximum}", v)
-        return v
+        return check_int(key, v, minimum, maximum)
     return check
 
 
@@ -87,48 +89,18 @@ def _fraction(key, v):
 
 def _float(positive=False, minimum=None, optional=False):
     def check(key, v):
-        if v is None and optional:
-            return None
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            _fail(key, "must be a number" + (" or null" if optional else ""), v)
-        x = float(v)
-        if not math.isfinite(x):
-            _fail(key, "must be finite", v)
-        if positive and not x > 0:
-            _fail(key, "must be > 0", v)
-        if minimum is not None and x < minimum:
-            _fail(key, f"must be >= {minimum}", v)
-        return x
+        return check_float(key, v, minimum, positive, optional=optional)
     return check
 
 
 def _choice(choices):
     def check(key, v):
-        if isinstance(v, bool) or v not in choices:
-            _fail(key, f"must be one of {', '.join(map(str, choices))}", v)
-        return v
+        return check_choice(key, v, choices)
     return check
 
 
-def _bool(key, v):
-    if not isinstance(v, bool):
-        _fail(key, "must be true or false", v)
-    return v
-
-
-def _opt_str(key, v):
-    if v is not None and not (isinstance(v, str) and v.strip()):
-        _fail(key, "must be a non-empty string or null", v)
-    return v
-
-
 def _shear(key, v):
-    if not isinstance(v, (list, tuple)) or len(v) != 2:
-        _fail(key, "must be a list of two numbers [s1, s2]", v)
-    s = tuple(_float()(f"{key}[{i}]", x) for i, x in enumerate(v))
-    if math.hypot(*s) >= 1.0:
-        _fail(key, "must have |s| < 1", list(v))
-    return s
+    return check_shear(key, v, "[s1, s2]", "|s|")
 
 
 def _cluster(key, v):
@@ -153,11 +125,6 @@ def _cluster(key, v):
         _int(1)(f"{key}.scale", v["scale"])
     return {"class": cls, "kwargs": copy.deepcopy(v.get("kwargs") or {}),
             "adapt": copy.deepcopy(v.get("adapt")), "scale": v.get("scale")}
-
-
-def _f(default, doc, check):
-    """A dataclass field carrying its documentation and validator."""
-    return field(default=default, metadata={"doc": doc, "check": check})
 
 
 def _section(cls, doc):
@@ -291,8 +258,7 @@ class MeasureConfig:
         d = self.to_dict()
         if science:
             d.pop("run")
-        text = json.dumps(d, sort_keys=True, separators=(",", ":"), allow_nan=False)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        return hashlib.sha256(canonical_json(d).encode()).hexdigest()[:16]
 
     def replace(self, overrides) -> MeasureConfig:
         """A new validated config with overrides (``{"fit.model": "dev"}`` or ``["k=v"]``)."""
@@ -300,37 +266,10 @@ class MeasureConfig:
 
 
 def _plain(obj):
-    if dataclasses.is_dataclass(obj):
-        return {f.name: _plain(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(x) for x in obj]
-    if isinstance(obj, dict):
-        return {k: _plain(v) for k, v in obj.items()}
-    return obj
+    return to_plain(obj)
 
 
-def _is_section(f):
-    return f.default_factory is not dataclasses.MISSING
-
-
-def _build(cls, data, prefix):
-    if data is None:
-        data = {}
-    if not isinstance(data, dict):
-        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", data)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in fields:
-            where = prefix.rstrip(".") or "the top level"
-            raise ConfigError(f"unknown config key '{prefix}{key}' (known in {where}: "
-                              f"{', '.join(fields)})", value=data[key], key=f"{prefix}{key}")
-    kwargs = {}
-    for name, f in fields.items():
-        if _is_section(f):
-            kwargs[name] = _build(f.default_factory, data.get(name), f"{prefix}{name}.")
-        elif name in data:
-            kwargs[name] = f.metadata["check"](prefix + name, data[name])
-    return cls(**kwargs)
+# _build and _merge are pqrshear._validate's
 
 
 def _cross_check(cfg: MeasureConfig) -> MeasureConfig:
@@ -341,17 +280,6 @@ def _cross_check(cfg: MeasureConfig) -> MeasureConfig:
     if cfg.run.scheduler is not None and cfg.run.cluster is not None:
         _fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
     return cfg
-
-
-def _merge(into, new, prefix):
-    if not isinstance(new, dict):
-        _fail(prefix.rstrip(".") or "<top level>", "must be a mapping", new)
-    for k, v in new.items():
-        if isinstance(v, dict) and isinstance(into.get(k), dict) and k != "cluster":
-            _merge(into[k], v, f"{prefix}{k}.")
-        else:
-            into[k] = v
-    return into
 
 
 def measure_config_from_dict(data: dict | None) -> MeasureConfig:
@@ -367,12 +295,8 @@ def measure_config_from_dict(data: dict | None) -> MeasureConfig:
 
 
 def _apply(base: dict, overrides) -> MeasureConfig:
-    if isinstance(overrides, dict):
-        items = list(overrides.items())
-    else:
-        items = [parse_override(o) if isinstance(o, str) else tuple(o) for o in overrides]
     data = copy.deepcopy(base)
-    for key, value in items:
+    for key, value in override_items(overrides):
         parts = key.split(".")
         node = data
         for i, part in enumerate(parts[:-1]):
@@ -406,31 +330,11 @@ def load_measure_config(path=None, overrides=()) -> MeasureConfig:
     """
     data: Any = {}
     if path is not None:
-        try:
-            with open(path, encoding="utf-8") as fh:
-                data = yaml.safe_load(fh) or {}
-        except OSError as exc:
-            raise ConfigError(f"cannot read config file {os.fspath(path)!r}: "
-                              f"{exc.strerror or exc}", value=os.fspath(path)) from None
-        except yaml.YAMLError as exc:
-            raise ConfigError(f"config file {os.fspath(path)!r} is not valid YAML: {exc}",
-                              value=os.fspath(path)) from None
+        data = read_yaml(path) or {}
     cfg = measure_config_from_dict(data)
     return cfg.replace(overrides) if overrides else cfg
 
 
 def describe_measure_keys() -> list[tuple[str, Any, str]]:
     """``(dotted key, default, documentation)`` for every key, in schema order."""
-    rows = []
-
-    def walk(cls, prefix):
-        inst = cls()
-        for f in dataclasses.fields(cls):
-            if _is_section(f):
-                walk(f.default_factory, f"{prefix}{f.name}.")
-            else:
-                rows.append((prefix + f.name, _plain(getattr(inst, f.name)),
-                             f.metadata.get("doc", "")))
-
-    walk(MeasureConfig, "")
-    return rows
+    return describe(MeasureConfig, _plain)

@@ -24,7 +24,13 @@ import numpy as np
 
 from .. import __version__
 from .. import flags as F
-from ..campaign.expansion import CENTER_INDEX, POINT_NAMES, ZERO_INDEX, expansion_points
+from ..campaign.expansion import (
+    CENTER_INDEX,
+    POINT_NAMES,
+    ZERO_INDEX,
+    expand_table,
+    expansion_points,
+)
 from ..estimate import galaxy_pqr
 from .config import MeasureConfig
 from .sources import StampRecord
@@ -178,16 +184,6 @@ def attach_columns(rows: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
     for new, n in pairs:
         out[new] = extra[n]
     return out
-
-
-def expand_table(points) -> np.ndarray:
-    """The ``EXPAND`` table: ``index``, ``name``, ``s1``, ``s2`` of every expansion point."""
-    t = np.zeros(len(points), dtype=[("index", "i2"), ("name", "S16"), ("s1", "f8"),
-                                     ("s2", "f8")])
-    t["index"] = np.arange(len(points))
-    t["name"] = [n.encode() for n in POINT_NAMES]
-    t["s1"], t["s2"] = points[:, 0], points[:, 1]
-    return t
 
 
 def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str) -> dict:

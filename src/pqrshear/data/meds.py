@@ -83,23 +83,9 @@ class MEDSFile(StampSource):
     kind = "meds"
 
     def __init__(self, path, mask_neighbours: bool = True):
-        from astropy.io import fits
-
         self.path = os.path.abspath(os.fspath(path))
         self.mask_neighbours = bool(mask_neighbours)
-        if not os.path.exists(self.path):
-            raise InputFileError(f"{self.path}: no such file", value=self.path)
-        try:
-            self._hdul = fits.open(self.path, memmap=True)
-            names = {h.name.lower() for h in self._hdul}
-        except (OSError, ValueError) as exc:
-            raise InputFileError(f"{self.path}: not a readable FITS file ({exc})",
-                                 value=self.path) from None
-        try:
-            self._open(names)
-        except BaseException:
-            self._hdul.close()
-            raise
+        self._open_fits(str.lower)
 
     def _open(self, names):
         p = self.path

@@ -20,7 +20,6 @@ count and ids), else the run is refused, naming what differs.  The chunk size of
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import time
@@ -36,6 +35,13 @@ from ..io import (
     read_header,
     remove_stale_temporaries,
     write_catalog,
+)
+from ..io.workdir import (
+    has_visible_entries,
+    lock_directory,
+    progress_fields,
+    read_manifest,
+    unlock_directory,
 )
 from .config import MeasureConfig, load_measure_config
 from .measure import (
@@ -96,16 +102,6 @@ class MeasureReport:
     wall_s: float = 0.0
 
 
-def _ranges(indices):
-    out = []
-    for k in sorted(indices):
-        if out and out[-1][1] == k - 1:
-            out[-1][1] = k
-        else:
-            out.append([k, k])
-    return out
-
-
 class PartsDir:
     """The ``OUT.parts`` directory of a measurement in progress (see the module notes)."""
 
@@ -127,25 +123,15 @@ class PartsDir:
         return {int(m.group(1)) for m in map(_CHUNK_RE.match, names) if m}
 
     def read_manifest(self) -> dict | None:
-        try:
-            with open(self.manifest_path, encoding="utf-8") as fh:
-                man = json.load(fh)
-        except FileNotFoundError:
-            return None
-        except (OSError, ValueError) as exc:
-            raise CampaignError(f"{self.manifest_path} is unreadable ({exc}); remove "
-                                f"{self.path} to start again", value=self.path) from None
-        if man.get("format") != FORMAT:
-            raise CampaignError(f"{self.manifest_path}: unknown format {man.get('format')!r}",
-                                value=man.get("format"))
-        return man
+        return read_manifest(self.manifest_path, FORMAT,
+                             lambda exc: f"{self.manifest_path} is unreadable ({exc}); remove "
+                                         f"{self.path} to start again")
 
     def prepare(self, cfg: MeasureConfig, identity: dict, chunk_size: int) -> int:
         """Create or check the directory; lock it; return the chunk size to use."""
         man = self.read_manifest()
         if man is None:
-            if os.path.isdir(self.path) and [n for n in os.listdir(self.path)
-                                             if not n.startswith(".")]:
+            if has_visible_entries(self.path):
                 raise CampaignError(f"{self.path} exists, is not empty and holds no "
                                     f"{MANIFEST}; remove it or choose another --out",
                                     value=self.path)
@@ -171,33 +157,20 @@ class PartsDir:
         return chunk_size
 
     def _lock(self):
-        try:
-            import fcntl
-        except ImportError:  # pragma: no cover - not POSIX
-            return
-        fd = os.open(os.path.join(self.path, ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise CampaignError(f"another pqrshear measure is using {self.path}",
-                                value=self.path) from None
-        self._lock_fd = fd
+        fd = lock_directory(self.path, f"another pqrshear measure is using {self.path}")
+        if fd is not None:
+            self._lock_fd = fd
 
     def unlock(self) -> None:
-        if self._lock_fd is not None:
-            os.close(self._lock_fd)
-            self._lock_fd = None
+        unlock_directory(self._lock_fd)
+        self._lock_fd = None
 
     def write_manifest(self, cfg, identity, input_path, chunk_size, n_chunks) -> None:
-        done = {k for k in self.done() if k < n_chunks}
-        failed = {k: v for k, v in self.failed.items() if k not in done}
         atomic_write_json(self.manifest_path, {
             "format": FORMAT, "pqrshear_version": __version__,
             "config_hash": cfg.hash(), "config": _science_dict(cfg),
             "input": dict(identity, path=input_path), "chunk_size": chunk_size,
-            "n_chunks": n_chunks, "n_done": len(done), "done": _ranges(done),
-            "failed": {str(k): failed[k] for k in sorted(failed)},
+            "n_chunks": n_chunks, **progress_fields(self.done(), self.failed, n_chunks),
         })
 
     def remove(self) -> None:

@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..campaign.expansion import CENTER_INDEX, STENCIL, ZERO_INDEX
+from ..campaign.expansion import CENTER_INDEX, STENCIL, ZERO_INDEX, _jackknife, _solve
 from ..errors import InputFileError, PqrshearValueError
 from ..estimate import keep_mask, pqr_terms
 from .measure import finite
@@ -265,23 +265,6 @@ def _block_sums(terms, keep0, keeps, rank, n_blocks):
         np.add.at(sqp[:, k], block, terms.qp[keep, k])
         np.add.at(scurv[:, k], block, terms.curv[keep, k])
     return sqp, scurv
-
-
-def _solve(qp, curv):
-    a, b, c, d = curv[..., 0, 0], curv[..., 0, 1], curv[..., 1, 0], curv[..., 1, 1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        det = a * d - b * c
-        return np.stack([(d * qp[..., 0] - b * qp[..., 1]) / det,
-                         (-c * qp[..., 0] + a * qp[..., 1]) / det], axis=-1)
-
-
-def _jackknife(reps):
-    reps = reps[np.all(np.isfinite(reps), axis=1)]
-    k = reps.shape[0]
-    if k < 2:
-        return np.full((2, 2), np.nan), k
-    dev = reps - reps.mean(axis=0)
-    return (k - 1.0) / k * (dev.T @ dev), k
 
 
 def _result(method, shear, reps, cov_formal, expand, n_used, **extra):

@@ -182,6 +182,29 @@ class StampSource:
     def _read(self, index, **kw) -> Observation:  # pragma: no cover - abstract
         raise NotImplementedError
 
+    def _open_fits(self, hdu_name) -> None:
+        """Open ``self.path`` (memory-mapped) into ``self._hdul`` and check its structure.
+
+        ``hdu_name`` maps an HDU's name to the spelling the reader's :meth:`_open` expects
+        (``str.lower`` or ``str.upper``); ``_open(names)`` gets the set of names and raises
+        :class:`~pqrshear.errors.InputFileError`, in which case the file is closed again.
+        """
+        from astropy.io import fits
+
+        if not os.path.exists(self.path):
+            raise InputFileError(f"{self.path}: no such file", value=self.path)
+        try:
+            self._hdul = fits.open(self.path, memmap=True)
+            names = {hdu_name(h.name) for h in self._hdul}
+        except (OSError, ValueError) as exc:
+            raise InputFileError(f"{self.path}: not a readable FITS file ({exc})",
+                                 value=self.path) from None
+        try:
+            self._open(names)
+        except BaseException:
+            self._hdul.close()
+            raise
+
     def extra_columns(self):
         """Scalar numeric columns of the input table to carry into catalogs (or None)."""
         return None

@@ -53,22 +53,8 @@ class StampFile(StampSource):
     kind = "stamps"
 
     def __init__(self, path):
-        from astropy.io import fits
-
         self.path = os.path.abspath(os.fspath(path))
-        if not os.path.exists(self.path):
-            raise InputFileError(f"{self.path}: no such file", value=self.path)
-        try:
-            self._hdul = fits.open(self.path, memmap=True)
-            names = {h.name.upper() for h in self._hdul}
-        except (OSError, ValueError) as exc:
-            raise InputFileError(f"{self.path}: not a readable FITS file ({exc})",
-                                 value=self.path) from None
-        try:
-            self._open(names)
-        except BaseException:
-            self._hdul.close()
-            raise
+        self._open_fits(str.upper)
 
     def _cube(self, name, names):
         p = self.path

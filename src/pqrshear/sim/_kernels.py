@@ -25,11 +25,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from llvmlite import ir
-from numba import types
-from numba.extending import intrinsic
 
 from .._numba import njit
+
+# the bit cast only (no arithmetic): this exp is otherwise independent of the fitter's
+from ..gmix._fastexp import _int64_bits_as_float64 as _bits_to_float64
 
 TWO_PI = 2.0 * math.pi
 CHI2_CLAMP = 1400.0  # exp_neg needs -700 < x
@@ -38,16 +38,6 @@ LOG2E = 1.4426950408889634
 LN2_HI = 0.6931471803691238
 LN2_LO = 1.9082149292705877e-10
 _INV_FACT = tuple(1.0 / math.factorial(k) for k in range(14))
-
-
-@intrinsic
-def _bits_to_float64(typingctx, x):
-    sig = types.float64(types.int64)
-
-    def codegen(context, builder, signature, args):
-        return builder.bitcast(args[0], ir.DoubleType())
-
-    return sig, codegen
 
 
 @njit(inline="always", fastmath={"contract"})
