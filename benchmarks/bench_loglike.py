@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from pqrshear import GMix, Observation
-from pqrshear._numba import njit
+import numba
 from pqrshear.gmix import Likelihood
 from pqrshear.gmix import _kernels as K
 
@@ -30,7 +30,8 @@ import naive  # noqa: E402
 PARS = np.array([0.1, -0.2, 0.2, -0.1, 4.0, 100.0])
 
 
-@njit
+# not cached on disk: a cache here would not see changes of the kernels it inlines
+@numba.njit
 def _bare_batch(gm, pix, row_start, jac, model, n):
     s = 0.0
     for _ in range(n):

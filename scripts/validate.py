@@ -9,6 +9,7 @@ extend a point with ``--scale``).  Rerunning skips finished work.
     python scripts/validate.py --only fig2-exp      # runs whose name starts so
     python scripts/validate.py --only fig2 --scale 4  # four times the pairs (extends)
     python scripts/validate.py --list
+    python scripts/validate.py --only fig2 --target-sigma 5e-4 --scheduler tcp://HOST:8786
 
 Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at S/N 10,
 0.2 at S/N 35 and 0.006 at S/N 1000 for noise-cancelled exp pairs with the fast sampler):
@@ -32,6 +33,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
 import sys
 import time
@@ -96,6 +99,17 @@ def plan():
     return runs
 
 
+def pairs_for_sigma(out, target):
+    """Ring pairs a run needs for sigma_m = ``target``, from its committed summary."""
+    path = os.path.join(out, "summary.json")
+    if not os.path.exists(path):
+        return None
+    with open(path) as fh:
+        s = json.load(fh)
+    err = s["by_expand"]["truth"]["m_err"][0]
+    return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="pqrshear validation campaigns")
     parser.add_argument("--only", action="append", default=[],
@@ -103,6 +117,11 @@ def main(argv=None) -> int:
     parser.add_argument("--scale", type=float, default=1.0,
                         help="multiply every run's n_pairs (grows existing runs)")
     parser.add_argument("--workers", type=int, default=None, help="local worker processes")
+    parser.add_argument("--scheduler", default=None,
+                        help="address of a running Dask scheduler (e.g. tcp://host:8786)")
+    parser.add_argument("--target-sigma", type=float, default=None,
+                        help="grow each run to reach this sigma_m, estimated from its "
+                        "committed summary (sigma_m scales as 1/sqrt(n_pairs))")
     parser.add_argument("--list", action="store_true", help="list the plan and exit")
     args = parser.parse_args(argv)
     runs = [r for r in plan() if not args.only or any(r["name"].startswith(p)
@@ -115,11 +134,18 @@ def main(argv=None) -> int:
     for r in runs:
         overrides = dict(r["set"])
         overrides["sim.n_pairs"] = int(round(overrides["sim.n_pairs"] * args.scale))
+        out = os.path.join(OUT, r["name"])
+        if args.target_sigma is not None:
+            need = pairs_for_sigma(out, args.target_sigma)
+            if need is None:
+                print(f"== {r['name']}: no committed summary to scale from; skipped")
+                continue
+            overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need)
         overrides["run.progress"] = False
         cfg = load_config(r["path"], overrides)
-        out = os.path.join(OUT, r["name"])
         t0 = time.time()
-        report = run_campaign(cfg, out, n_workers=args.workers, progress=False)
+        report = run_campaign(cfg, out, n_workers=args.workers, scheduler=args.scheduler,
+                              progress=False)
         summary = summarize(out)
         print(f"== {r['name']}: {report.n_run} tasks run, {report.n_skipped} skipped, "
               f"{time.time() - t0:.0f} s", flush=True)

@@ -106,6 +106,20 @@ def tables(summaries) -> str:
                          f"{_fmt(*_m(s, 'iterate'))} | {s['n_objects']} | "
                          f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
         lines.append("")
+    if fig2:
+        lines += ["**Cost of the full-precision Figure 2** (sigma_m = 5e-4 at every point, "
+                  "from each point's measured sigma_m sqrt(pairs) and core-seconds per "
+                  "object; run with `python scripts/validate.py --only fig2 --target-sigma "
+                  "5e-4 --scheduler tcp://HOST:8786`):", "",
+                  "| model | S/N | pairs needed | core-hours |", "|---|---|---|---|"]
+        total_need = 0.0
+        for s in fig2:
+            pairs = s["n_pairs"] * (_m(s)[1] / 5e-4) ** 2
+            hours = pairs * 2 * s["seconds_per_object"] / 3600
+            total_need += hours
+            lines.append(f"| {s['model']} | {s['s2n']:g} | {pairs:,.0f} | {hours:,.1f} |")
+        lines += ["", f"In all about {total_need:,.0f} core-hours "
+                  f"({total_need / 1000:.1f} hours on 1000 cores).", ""]
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-"))}
     if other:

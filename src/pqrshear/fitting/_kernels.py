@@ -60,27 +60,39 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
         cT_vu = 0.5 * f * e2
         cT_uu = 0.5 * f * (1.0 + e1)
         ce = 0.5 * T * f
-        if r_hi >= r_lo:
-            for n in range(row_start[r_lo], row_start[r_hi + 1]):
-                dv = pix[0, n] - v0
-                du = pix[1, n] - u0
-                chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
-                g_unit = norm1 * gauss_kernel(chi2)
-                gval = g_unit * flux
-                a = drr * dv - drc * du
-                b = dcc * du - drc * dv
-                mvv = a * a - drr
-                muu = b * b - dcc
-                mvu = a * b + drc
-                model[n] += gval
-                dmodel[0, n] += gval * a
-                dmodel[1, n] += gval * b
-                dgde1 = 0.5 * gval * ce * (muu - mvv)
-                dgde2 = gval * ce * mvu
-                dmodel[2, n] += dgde1 * de1dg1 + dgde2 * de2dg1
-                dmodel[3, n] += dgde1 * de1dg2 + dgde2 * de2dg2
-                dmodel[4, n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
-                dmodel[5, n] += g_unit
+        if r_hi < r_lo:
+            continue
+        # zero-based slices: no wrap-around checks, so the loop vectorises
+        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+        vs = pix[0, i0:i1]
+        us = pix[1, i0:i1]
+        ms = model[i0:i1]
+        d0 = dmodel[0, i0:i1]
+        d1 = dmodel[1, i0:i1]
+        d2 = dmodel[2, i0:i1]
+        d3 = dmodel[3, i0:i1]
+        d4 = dmodel[4, i0:i1]
+        d5 = dmodel[5, i0:i1]
+        for n in range(vs.size):
+            dv = vs[n] - v0
+            du = us[n] - u0
+            chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+            g_unit = norm1 * gauss_kernel(chi2)
+            gval = g_unit * flux
+            a = drr * dv - drc * du
+            b = dcc * du - drc * dv
+            mvv = a * a - drr
+            muu = b * b - dcc
+            mvu = a * b + drc
+            ms[n] += gval
+            d0[n] += gval * a
+            d1[n] += gval * b
+            dgde1 = 0.5 * gval * ce * (muu - mvv)
+            dgde2 = gval * ce * mvu
+            d2[n] += dgde1 * de1dg1 + dgde2 * de2dg1
+            d3[n] += dgde1 * de1dg2 + dgde2 * de2dg2
+            d4[n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
+            d5[n] += g_unit
     return True
 
 
