@@ -16,7 +16,14 @@ import time
 import numpy as np
 
 from pqrshear import GMix, Observation
-from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_emcee, sample_importance
+from pqrshear.fitting import (
+    LogPosterior,
+    fit_lm,
+    fit_psf,
+    sample_emcee,
+    sample_ensemble,
+    sample_importance,
+)
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import JointPrior
 
@@ -57,9 +64,11 @@ def main(argv=None):
         lp = LogPosterior(Likelihood(model, obs, p), prior)
         sample_importance(lp, lm.pars, lm.cov, rng)
         sample_emcee(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
+        sample_ensemble(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
     print("| model | S/N | PSF fit ms | LM fit ms | PSF+LM ms | emcee (paper) s | "
-          "isample ms | PSF+LM+isample ms | calls LM | calls emcee | calls isample |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "compiled ensemble (paper settings) s | isample ms | PSF+LM+isample ms | calls LM | "
+          "calls emcee | calls isample |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for model in ("exp", "dev"):
         for s2n in (10, 100):
             rows = []
@@ -69,12 +78,13 @@ def main(argv=None):
                 lm, t_lm = timed(lambda obs=obs, psf=psf: fit_lm(obs, psf.gmix, model, prior))
                 lp = LogPosterior(Likelihood(model, obs, psf.gmix), prior)
                 mc, t_mc = timed(lambda lp=lp, lm=lm: sample_emcee(lp, lm.pars, lm.cov, rng))
+                _, t_en = timed(lambda lp=lp, lm=lm: sample_ensemble(lp, lm.pars, lm.cov, rng))
                 im, t_is = timed(lambda lp=lp, lm=lm: sample_importance(lp, lm.pars, lm.cov,
                                                                         rng))
-                rows.append((t_psf, t_lm, t_mc, t_is, lm.nfev, mc.nlike, im.nlike))
-            t_psf, t_lm, t_mc, t_is, n_lm, n_mc, n_is = np.median(np.array(rows), axis=0)
+                rows.append((t_psf, t_lm, t_mc, t_en, t_is, lm.nfev, mc.nlike, im.nlike))
+            t_psf, t_lm, t_mc, t_en, t_is, n_lm, n_mc, n_is = np.median(np.array(rows), axis=0)
             print(f"| {model} | {s2n} | {t_psf * 1e3:.3f} | {t_lm * 1e3:.3f} | "
-                  f"{(t_psf + t_lm) * 1e3:.3f} | {t_mc:.3f} | {t_is * 1e3:.2f} | "
+                  f"{(t_psf + t_lm) * 1e3:.3f} | {t_mc:.3f} | {t_en:.3f} | {t_is * 1e3:.2f} | "
                   f"{(t_psf + t_lm + t_is) * 1e3:.2f} | {n_lm:.0f} | {n_mc:.0f} | {n_is:.0f} |")
 
 

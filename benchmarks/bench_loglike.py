@@ -17,10 +17,10 @@ import subprocess
 import sys
 import time
 
+import numba
 import numpy as np
 
 from pqrshear import GMix, Observation
-import numba
 from pqrshear.gmix import Likelihood
 from pqrshear.gmix import _kernels as K
 

@@ -25,6 +25,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   mixtures.
 - ``sampler-{ensemble,isample}-{exp,dev}-sNNNN``: the paper's MCMC (compiled, same moves
   and settings as emcee) beside the fast sampler on the same galaxies.
+- ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
+  ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -89,6 +91,11 @@ def plan():
                                  path=_fig2_file(model, s2n),
                                  set={**FAST, "fit.sampler": sampler, "sim.n_pairs": 300,
                                       "run.pairs_per_task": 50}))
+    # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
+    # the S/N 53 point (same galaxies: compare with compare_campaigns)
+    runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),
+                     set={**FAST, "fit.sampler": "ensemble", "sim.n_pairs": 2000,
+                          "run.pairs_per_task": 250}))
     for n_samples in (100, 300, 1000):
         for corr in ("plain", "jackknife"):
             runs.append(dict(name=f"nsamples-exp-s0015-n{n_samples:04d}-{corr}",
