@@ -1,7 +1,7 @@
 # The built-in default campaign of `pqrshear run` (no CONFIG), every key listed.
 # Defaults are the paper's choices (Sheldon 2014, section 3) except the keys marked
-# [default campaign]: the fast importance sampler, 4000 ring pairs at S/N 50 and 50 pairs
-# per task, so that it finishes in about a minute on two cores.
+# [default campaign]: the fast importance sampler, 4000 noise-cancelled ring pairs at S/N 50
+# and 50 pairs per task, so that it finishes in about a minute on two cores.
 # `pqrshear config --keys` prints the same table; tests check this file equals the
 # built-in default (pqrshear.config.DEFAULT_CAMPAIGN).
 
@@ -44,7 +44,8 @@ sim:
   stamp_size: null
   # second member's noise = first member's rotated by 90 degrees (cancels the pair's noise-
   # driven scatter)
-  noise_cancel: false
+  # [default campaign]
+  noise_cancel: true
   # T: the drawn T is the sheared galaxy's trace, the fitted parameter (the paper's); area:
   # the shear keeps the area (then the T prior mismatches at low S/N)
   size_under_shear: T

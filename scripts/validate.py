@@ -25,6 +25,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   mixtures.
 - ``sampler-{ensemble,isample}-{exp,dev}-sNNNN``: the paper's MCMC (compiled, same moves
   and settings as emcee) beside the fast sampler on the same galaxies.
+- ``size-{T,area}-exp-s0023``: the same galaxies with the drawn T as the sheared trace
+  (the default) or kept area under the shear (paired: the T prior mismatch).
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
@@ -91,6 +93,11 @@ def plan():
                                  path=_fig2_file(model, s2n),
                                  set={**FAST, "fit.sampler": sampler, "sim.n_pairs": 300,
                                       "run.pairs_per_task": 50}))
+    # the size prior under an area-preserving shear: the same galaxies, sized two ways
+    for size in ("T", "area"):
+        runs.append(dict(name=f"size-{size}-exp-s0023", path=_fig2_file("exp", 23),
+                         set={**FAST, "sim.size_under_shear": size, "sim.n_pairs": 4000,
+                              "run.pairs_per_task": 250}))
     # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),

@@ -69,6 +69,28 @@ def quadratic_coefficient(runs):
     return a, err, chi2, len(g) - 1, quartic
 
 
+PAIRS = (
+    [(f"sampler-isample-{m}-s{s}", f"sampler-ensemble-{m}-s{s}")
+     for m in ("exp", "dev") for s in ("0010", "0035", "1000")]
+    + [("fig2-dev-s0053", "diag-ensemble-dev-s0053"),
+       ("size-area-exp-s0023", "size-T-exp-s0023")]
+    + [(f"nsamples-exp-s0015-n{n}-{c}", "nsamples-exp-s0015-n1000-jackknife")
+       for n in ("0100", "0300") for c in ("plain", "jackknife")]
+    + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
+)
+
+
+def paired_rows(summaries):
+    from pqrshear.campaign import compare_campaigns
+
+    rows = []
+    for a, b in PAIRS:
+        if a in summaries and b in summaries:
+            rows.append((a, b, compare_campaigns(os.path.join(RESULTS, a),
+                                                 os.path.join(RESULTS, b))))
+    return rows
+
+
 def tables(summaries) -> str:
     lines = []
     fig1 = [s for n, s in summaries.items() if n.startswith("fig1-")]
@@ -130,6 +152,16 @@ def tables(summaries) -> str:
             lines.append(f"| {n} | {s['backend']} | {s['sampler']} | {s['s2n']:g} | "
                          f"{_fmt(*_m(s))} | {s['n_objects']} | "
                          f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
+        lines.append("")
+    paired = paired_rows(summaries)
+    if paired:
+        lines += ["**Paired comparisons** (two runs on the same galaxies; Delta m = m(a) - "
+                  "m(b) about the truth with a jackknife leaving the same block out of both, "
+                  "`pqrshear.campaign.compare_campaigns`; units of 1e-3):", "",
+                  "| a | b | m(a) | m(b) | Delta m |", "|---|---|---|---|---|"]
+        for a, b, d in paired:
+            lines.append(f"| {a} | {b} | {_fmt(d['m_a'], d['m_a_err'])} | "
+                         f"{_fmt(d['m_b'], d['m_b_err'])} | {_fmt(d['dm'], d['dm_err'])} |")
         lines.append("")
     lines.append(f"Total: {len(summaries)} runs, {total:.2f} core-hours.")
     return "\n".join(lines)

@@ -76,7 +76,7 @@ EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster",
 
 #: overrides of the defaults that make the built-in default campaign (``pqrshear run``)
 DEFAULT_CAMPAIGN: dict[str, Any] = {
-    "sim": {"n_pairs": 4000, "s2n": 50.0},
+    "sim": {"n_pairs": 4000, "s2n": 50.0, "noise_cancel": True},
     "fit": {"sampler": "isample"},
     "run": {"pairs_per_task": 50},
 }

@@ -2,7 +2,7 @@ seed: 1100
 sim:
   model: dev
   backend: mixture
-  n_pairs: 20000
+  n_pairs: 161149
   s2n: 10.0
   shear:
   - 0.08

@@ -2,7 +2,7 @@ seed: 1103
 sim:
   model: dev
   backend: mixture
-  n_pairs: 10000
+  n_pairs: 18369
   s2n: 35.0
   shear:
   - 0.08
