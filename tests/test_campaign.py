@@ -476,6 +476,26 @@ def test_extend_campaign_matches_direct_run(reference, tmp_path, monkeypatch):
     assert strip_timing(summarize(out)) == strip_timing(summarize(reference))
 
 
+def test_small_files_alone_resume_and_extend(reference, tmp_path, monkeypatch):
+    """A campaign copied without its catalogs (manifest, config, sums: what results/
+    commits) summarises identically, reruns nothing, and extends with new tasks only."""
+    import shutil
+
+    log = tmp_path / "log"
+    monkeypatch.setenv("PQR_TEST_LOG", str(log))
+    out = tmp_path / "small"
+    run_campaign(cfg_for(**{"sim.n_pairs": 40}), out, executor=SerialExecutor())
+    before = strip_timing(summarize(out, write=False))
+    shutil.rmtree(out / "catalogs")
+    assert strip_timing(summarize(out, write=False)) == before
+    log.write_text("")
+    report = run_campaign(cfg_for(**{"sim.n_pairs": 40}), out, executor=SerialExecutor())
+    assert report.n_run == 0 and log.read_text() == ""
+    report = run_campaign(cfg_for(), out, executor=SerialExecutor())
+    assert report.n_run == 2  # tasks 4 and 5 of the full plan only
+    assert sums_without_timing(out) == sums_without_timing(reference)
+
+
 def _snapshot(path):
     snap = {}
     for folder, _, files in os.walk(path):

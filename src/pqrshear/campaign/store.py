@@ -129,8 +129,14 @@ class CampaignDir:
         return out
 
     def done_indices(self) -> set[int]:
-        """Tasks whose sums file and catalog both exist."""
-        return self._present(self.sums_dir, "json") & self._present(self.catalog_dir, "fits")
+        """Tasks whose sums file exists.
+
+        The sums file is written (atomically) after the task's catalog, so it marks a
+        finished task.  Catalogs may be deleted or left behind: a campaign copied as its
+        small files alone (manifest, config and ``sums/``) resumes and extends without
+        re-running its finished tasks.
+        """
+        return self._present(self.sums_dir, "json")
 
     def tasks(self, config: Config | None = None) -> list[Task]:
         """The plan of the campaign (from ``config`` or the stored configuration)."""
