@@ -62,6 +62,14 @@ def check_int(key, v, minimum=None, maximum=None):
     return int(v)
 
 
+def check_fraction(key, v):
+    """A number in ``[0, 1)`` as float (e.g. a mixture weight)."""
+    x = check_float(key, v, minimum=0.0)
+    if not x < 1.0:
+        fail(key, "must be < 1", v)
+    return x
+
+
 def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=False):
     """A finite number as float (``allow_inf``: also +inf or the string 'inf'; ``optional``:
     also None)."""

@@ -39,6 +39,7 @@ from ._validate import canonical_json as _canonical
 from ._validate import check_bool as _bool
 from ._validate import check_choice as _choice
 from ._validate import check_float as _float
+from ._validate import check_fraction as _fraction
 from ._validate import check_int as _int
 from ._validate import check_opt_str as _opt_str
 from ._validate import check_shear, describe, read_yaml, to_plain
@@ -85,12 +86,6 @@ DEFAULT_CAMPAIGN: dict[str, Any] = {
 # --------------------------------------------------------------------------- validators
 # _fail, _int, _float, _choice, _bool, _opt_str and _f are pqrshear._validate's (shared
 # with pqrshear.data.config)
-def _fraction(key, v):
-    x = _float(key, v, minimum=0.0)
-    if not x < 1.0:
-        _fail(key, "must be < 1", v)
-    return x
-
 
 def _shear(key, v):
     return check_shear(key, v, "[g1, g2]", "|shear|")

@@ -47,6 +47,7 @@ from .._validate import (
     to_plain,
 )
 from .._validate import check_bool as _bool
+from .._validate import check_fraction as _fraction
 from .._validate import check_opt_str as _opt_str
 from .._validate import config_field as _f
 from .._validate import fail as _fail
@@ -79,12 +80,6 @@ def _int(minimum=None, maximum=None):
         return check_int(key, v, minimum, maximum)
     return check
 
-
-def _fraction(key, v):
-    x = _float(minimum=0.0)(key, v)
-    if not x < 1.0:
-        _fail(key, "must be < 1", v)
-    return x
 
 
 def _float(positive=False, minimum=None, optional=False):
