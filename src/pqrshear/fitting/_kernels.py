@@ -291,23 +291,21 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
 
 
 @njit
-def logpost_batch(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model, out):
-    """Log-likelihood plus the non-shape log-priors for every row of ``pars`` (n, 6)."""
-    for n in range(pars.shape[0]):
-        lp = logprior_one(pars[n], ptable)
-        if lp == -np.inf:
-            out[n] = -np.inf
-            continue
-        out[n] = lp + loglike_pars(pars[n], table, psf, pix, row_start, jac, gm_obj,
-                                   gm_conv, model)
-
-
-@njit
 def logpost_one(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model):
+    """Log-likelihood plus the non-shape log-priors of one vector; ``-inf`` outside a
+    prior's support (the likelihood is then not evaluated)."""
     lp = logprior_one(pars, ptable)
     if lp == -np.inf:
         return -np.inf
     return lp + loglike_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+
+
+@njit
+def logpost_batch(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model, out):
+    """:func:`logpost_one` for every row of ``pars`` (n, 6)."""
+    for n in range(pars.shape[0]):
+        out[n] = logpost_one(pars[n], table, psf, pix, row_start, jac, ptable, gm_obj,
+                             gm_conv, model)
 
 
 @njit

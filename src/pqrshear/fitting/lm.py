@@ -11,6 +11,7 @@ from .. import flags as F
 from ..gmix import GMix
 from ..gmix.likelihood import Likelihood
 from ..priors import _nonshape_kernels as _nsk
+from ..priors.nonshape import prior_table
 from . import _kernels
 
 __all__ = ["LMFit", "fit_lm", "guess_pars"]
@@ -133,9 +134,6 @@ def _covariance(jac):
     return 0.5 * (cov + cov.T)
 
 
-_NO_PRIOR = np.zeros((6, 3))
-
-
 def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
            rng: np.random.Generator | None = None, ntry: int = 3, xtol: float = 1e-6,
            ftol: float = 1e-8, maxiter: int = 200, method: str = "compiled") -> LMFit:
@@ -175,7 +173,7 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
     if method not in ("compiled", "scipy"):
         raise ValueError(f"method must be 'compiled' or 'scipy', got {method!r}")
     like = Likelihood(model, obs, psf)
-    ptable = prior.table if prior is not None else _NO_PRIOR
+    ptable = prior_table(prior)
     problem = _Problem(like, ptable)
     psf_T = psf.moments()[0]
     if rng is None:

@@ -6,12 +6,10 @@ import numpy as np
 
 from ..gmix.likelihood import Likelihood
 from ..gmix.models import NPARS
+from ..priors.nonshape import prior_table
 from . import _kernels
 
 __all__ = ["LogPosterior"]
-
-_NO_PRIOR = np.zeros((6, 3))
-
 
 class LogPosterior:
     """``ln L(pars) + ln p(pars)`` without the shape prior, evaluated in compiled batches.
@@ -28,7 +26,7 @@ class LogPosterior:
     def __init__(self, like: Likelihood, prior=None):
         self.like = like
         self.prior = prior
-        self._ptable = prior.table if prior is not None else _NO_PRIOR
+        self._ptable = prior_table(prior)
         self.ncalls = 0
 
     def __call__(self, pars) -> np.ndarray:

@@ -19,7 +19,8 @@ import numpy as np
 from ..errors import PriorError
 from . import _nonshape_kernels as _k
 
-__all__ = ["GaussianPrior", "CenterPrior", "LogNormalPrior", "FlatPrior", "JointPrior"]
+__all__ = ["GaussianPrior", "CenterPrior", "LogNormalPrior", "FlatPrior", "JointPrior",
+           "prior_table"]
 
 
 def _kernel_residual(table_row, x):
@@ -270,3 +271,12 @@ class JointPrior:
     def __repr__(self):
         return (f"JointPrior(center={self.center!r}, T={self.T!r}, flux={self.flux!r}, "
                 f"shape={self.shape!r})")
+
+
+_NO_PRIOR_TABLE = np.zeros((6, 3))
+_NO_PRIOR_TABLE.setflags(write=False)
+
+
+def prior_table(prior) -> np.ndarray:
+    """The compiled (6, 3) table of a :class:`JointPrior`, or the empty one for None."""
+    return _NO_PRIOR_TABLE if prior is None else prior.table

@@ -54,19 +54,8 @@ def exp_neg(x):
     r = (x - n * LN2_HI) - n * LN2_LO
     c = _INV_FACT
     p = c[13]
-    p = c[12] + r * p
-    p = c[11] + r * p
-    p = c[10] + r * p
-    p = c[9] + r * p
-    p = c[8] + r * p
-    p = c[7] + r * p
-    p = c[6] + r * p
-    p = c[5] + r * p
-    p = c[4] + r * p
-    p = c[3] + r * p
-    p = c[2] + r * p
-    p = c[1] + r * p
-    p = c[0] + r * p
+    for k in range(12, -1, -1):  # Horner; LLVM unrolls the constant trip count
+        p = c[k] + r * p
     return p * _bits_to_float64((n + 1023) << 52)
 
 
