@@ -65,6 +65,9 @@ fit:
   a: 2.0
   # Gaussians of the PSF fit (1 in the paper)
   psf_ngauss: 1
+  # points per axis approximating the pixel's box response in the PSF (pqrshear.gmix.pixel):
+  # 0 = the paper's pixel-centre models, 2 (4x the likelihood cost) or 3 (9x)
+  pixel_integration: 0
   isample:
     # importance samples per galaxy (with the jackknife correction the ratio bias at 1000 is
     # below 1e-4, docs: estimate.correction)

@@ -17,8 +17,13 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``fig1-*``: zero noise, true shear 0.01 ... 0.20 (Figure 1); each run gives the
   expansions about zero, about the truth and iterated.  ``fig1ctl-nsub1-*``: the same
   with the truth drawn at pixel centres, where the fitted model is exact.
+  ``fig1pix-*``: the same with ``fit.pixel_integration: 2``, the pixel's box response
+  built into the PSF (:mod:`pqrshear.gmix.pixel`), so that the model is exact without
+  changing the truth.
 - ``fig2-{exp,dev}-sNNNN``: matched S/N 10 ... 1000, shear 0.08, noise-cancelled ring
   pairs, the fast sampler (isample) at its defaults (Figure 2).
+- ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 123 up, again with
+  ``fit.pixel_integration: 2``.
 - ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
   compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
 - ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
@@ -53,6 +58,8 @@ OUT = os.path.join(ROOT, "results", "validation")
 S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
+# Figure 2 points repeated with the pixel's box response in the PSF
+PIXEL_S2N = (123, 187, 285, 433, 658, 1000)
 
 
 def _fig2_file(model, s2n):
@@ -73,11 +80,23 @@ def plan():
                          path=os.path.join(PAPER, "fig1", f"exp-g{g}.yaml"),
                          set={"fit.sampler": "isample", "sim.n_pairs": 500, "sim.nsub": 1,
                               "run.pairs_per_task": 100}))
+    for name in sorted(os.listdir(os.path.join(PAPER, "fig1"))):
+        # Figure 1 again with the pixel's box response in the PSF: no pixel approximation
+        if name.endswith(".yaml"):
+            runs.append(dict(name=f"fig1pix-{name[:-5]}", path=os.path.join(PAPER, "fig1", name),
+                             set={"fit.sampler": "isample", "fit.pixel_integration": 2,
+                                  "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
     for model in ("exp", "dev"):
         for s2n in S2N:
             n = FIG2_PAIRS.get(s2n, 2000)
             runs.append(dict(name=f"fig2-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
                              set={**FAST, "sim.n_pairs": n, "run.pairs_per_task": 250}))
+    for model in ("exp", "dev"):
+        for s2n in PIXEL_S2N:
+            runs.append(dict(name=f"fig2pix-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                             set={**FAST, "fit.pixel_integration": 2,
+                                  "sim.n_pairs": FIG2_PAIRS.get(s2n, 2000),
+                                  "run.pairs_per_task": 250}))
     runs.append(dict(name="noisecancel-exp-s0035-independent", path=_fig2_file("exp", 35),
                      set={**FAST, "sim.noise_cancel": False, "sim.n_pairs": 10000,
                           "run.pairs_per_task": 250}))
@@ -102,6 +121,15 @@ def plan():
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),
                      set={**FAST, "fit.sampler": "ensemble", "sim.n_pairs": 2000,
+                          "run.pairs_per_task": 250}))
+    # the same: the pixel's box in the PSF, and 4 times the importance samples (paired
+    # with the first 2000 pairs of each fig2-dev point)
+    for s2n in (23, 35, 53, 81):
+        runs.append(dict(name=f"diag-pix-dev-s{s2n:04d}", path=_fig2_file("dev", s2n),
+                         set={**FAST, "fit.pixel_integration": 2, "sim.n_pairs": 2000,
+                              "run.pairs_per_task": 250}))
+    runs.append(dict(name="diag-n4000-dev-s0053", path=_fig2_file("dev", 53),
+                     set={**FAST, "fit.isample.n_samples": 4000, "sim.n_pairs": 2000,
                           "run.pairs_per_task": 250}))
     for n_samples in (100, 300, 1000):
         for corr in ("plain", "jackknife"):

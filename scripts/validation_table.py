@@ -77,7 +77,19 @@ PAIRS = (
     + [(f"nsamples-exp-s0015-n{n}-{c}", "nsamples-exp-s0015-n1000-jackknife")
        for n in ("0100", "0300") for c in ("plain", "jackknife")]
     + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
+    + [(f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
+       for m in ("exp", "dev") for s in (123, 187, 285, 433, 658, 1000)]
+    + [(f"diag-pix-dev-s{s:04d}", f"fig2-dev-s{s:04d}") for s in (23, 35, 53, 81)]
+    + [("diag-n4000-dev-s0053", "fig2-dev-s0053")]
 )
+
+
+def weighted_mean(values):
+    """Inverse-variance mean of ``(m, err)`` pairs: mean, error, chi^2, degrees of freedom."""
+    m, e = np.array(values).T
+    w = 1 / e**2
+    mean = np.sum(w * m) / np.sum(w)
+    return mean, 1 / np.sqrt(np.sum(w)), float(np.sum(w * (m - mean) ** 2)), len(m) - 1
 
 
 def paired_rows(summaries):
@@ -95,38 +107,61 @@ def tables(summaries) -> str:
     lines = []
     fig1 = [s for n, s in summaries.items() if n.startswith("fig1-")]
     ctl = {n: s for n, s in summaries.items() if n.startswith("fig1ctl-")}
+    pix = {n: s for n, s in summaries.items() if n.startswith(("fig1pix-", "fig2pix-"))}
     total = sum(_hours(s) for s in summaries.values())
     if fig1:
         fig1.sort(key=lambda s: s["shear_true"][0])
         a, err, chi2, dof, (a4, ea4, b4, eb4, chi2_4) = quadratic_coefficient(fig1)
-        lines += ["**Figure 1** (zero noise, exp, 500 ring pairs per shear; m in units of "
-                  "1e-3, jackknife errors over ring pairs):", "",
+        lines += ["**Figure 1** (zero noise, exp; m in units of 1e-3, jackknife errors over "
+                  "ring pairs).  The paper's fit (`fig1-*`, 500 ring pairs per shear); the "
+                  "control with the truth drawn at pixel centres (`fig1ctl-nsub1-*`, 500 "
+                  "pairs); and the pixel's box built into the PSF, "
+                  "`fit.pixel_integration: 2` (`fig1pix-*`, 2000 pairs):", "",
                   "| true g1 | m, about zero | m, about the truth | m, iterated | "
-                  "m about the truth, truth drawn at pixel centres |",
-                  "|---|---|---|---|---|"]
+                  "m about the truth, truth drawn at pixel centres | "
+                  "m about the truth, box in the PSF | m iterated, box in the PSF |",
+                  "|---|---|---|---|---|---|---|"]
+        pix1 = []
         for s in fig1:
             g = s["shear_true"][0]
             key = f"fig1ctl-nsub1-exp-g{round(g * 100):03d}"
             c = _fmt(*_m(ctl[key])) if key in ctl else ""
+            p = pix.get(f"fig1pix-exp-g{round(g * 100):03d}")
+            pt = _fmt(*_m(p)) if p else ""
+            pi = _fmt(*_m(p, "iterate")) if p else ""
+            if p:
+                pix1.append(p)
             lines.append(f"| {g:.2f} | {_fmt(*_m(s, 'zero'))} | {_fmt(*_m(s, 'truth'))} | "
-                         f"{_fmt(*_m(s, 'iterate'))} | {c} |")
+                         f"{_fmt(*_m(s, 'iterate'))} | {c} | {pt} | {pi} |")
         lines += ["", f"Expansion about zero: Delta g/g - (the same about the truth) = a g^2 "
                   f"with **a = {a:.3f} ± {err:.3f}** (chi^2 = {chi2:.1f} for {dof} degrees "
                   "of freedom; the paper: about 1.9).  With a quartic term, "
                   f"a g^2 + b g^4: a = {a4:.3f} ± {ea4:.3f}, b = {b4:.2f} ± {eb4:.2f} "
                   f"(chi^2 = {chi2_4:.1f} for {dof - 1}).", ""]
+        if pix1:
+            pix1.sort(key=lambda s: s["shear_true"][0])
+            mean, emean, chi2m, dofm = weighted_mean([_m(s) for s in pix1])
+            mean_i, emean_i, chi2i, _ = weighted_mean([_m(s, "iterate") for s in pix1])
+            a, err, chi2, dof, _ = quadratic_coefficient(pix1)
+            lines += [f"With the box in the PSF, over the {len(pix1)} shears: mean m about "
+                      f"the truth **{_fmt(mean, emean)}** (chi^2 = {chi2m:.1f} for {dofm}), "
+                      f"iterated {_fmt(mean_i, emean_i)} (chi^2 = {chi2i:.1f}); "
+                      f"a = {a:.3f} ± {err:.3f} (chi^2 = {chi2:.1f} for {dof}).", ""]
     fig2 = [s for n, s in summaries.items() if n.startswith("fig2-")]
     if fig2:
         fig2.sort(key=lambda s: (s["model"], s["s2n"]))
         lines += ["**Figure 2** (shear 0.08, noise-cancelled ring pairs, the fast sampler "
                   "at its defaults; m in units of 1e-3):", "",
                   "| model | S/N | m, about the truth | m, iterated | objects | "
-                  "core-seconds per object | core-hours |",
-                  "|---|---|---|---|---|---|---|"]
+                  "core-seconds per object | core-hours | m, box in the PSF (`fig2pix-*`, "
+                  "2000 pairs) | core-seconds per object, box |",
+                  "|---|---|---|---|---|---|---|---|---|"]
         for s in fig2:
+            p = pix.get(f"fig2pix-{s['model']}-s{round(s['s2n']):04d}")
+            extra = (f"{_fmt(*_m(p))} | {p['seconds_per_object']:.4f}" if p else " | ")
             lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*_m(s))} | "
                          f"{_fmt(*_m(s, 'iterate'))} | {s['n_objects']} | "
-                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
+                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} | {extra} |")
         lines.append("")
     if fig2:
         lines += ["**Cost of the full-precision Figure 2** (sigma_m = 5e-4 at every point, "
@@ -143,7 +178,7 @@ def tables(summaries) -> str:
         lines += ["", f"In all about {total_need:,.0f} core-hours "
                   f"({total_need / 1000:.1f} hours on 1000 cores).", ""]
     other = {n: s for n, s in summaries.items()
-             if not n.startswith(("fig1-", "fig2-", "fig1ctl-"))}
+             if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-"))}
     if other:
         lines += ["**Other runs** (m about the truth, units of 1e-3):", "",
                   "| run | backend | sampler | S/N | m | objects | core-seconds per object | "

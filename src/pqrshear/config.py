@@ -47,6 +47,7 @@ from ._validate import config_field as _f
 from ._validate import fail as _fail
 from ._validate import merge as _merge
 from .errors import ConfigError
+from .gmix.pixel import PIXEL_POINTS
 
 __all__ = [
     "Config",
@@ -74,6 +75,11 @@ DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPT
 
 #: keys that cannot change a catalog row; left out of the science hash
 EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
+
+#: keys added after campaigns were committed, with the value that reproduces those
+#: campaigns: at that value a key is left out of :meth:`Config.hash`, so committed runs
+#: keep their hash and can still be resumed and extended
+HASH_NEUTRAL: dict[str, Any] = {"fit.pixel_integration": 0}
 
 #: overrides of the defaults that make the built-in default campaign (``pqrshear run``)
 DEFAULT_CAMPAIGN: dict[str, Any] = {
@@ -224,6 +230,10 @@ class FitConfig:
     a: float = _f(2.0, "emcee stretch-move scale a", lambda k, v: _float(k, v, minimum=1.0))
     psf_ngauss: int = _f(1, "Gaussians of the PSF fit (1 in the paper)",
                          lambda k, v: _int(k, v, 1))
+    pixel_integration: int = _f(0, "points per axis approximating the pixel's box response "
+                                "in the PSF (pqrshear.gmix.pixel): 0 = the paper's "
+                                "pixel-centre models, 2 (4x the likelihood cost) or 3 (9x)",
+                                lambda k, v: _choice(k, v, PIXEL_POINTS))
     isample: IsampleConfig = field(default_factory=IsampleConfig,
                                    metadata={"doc": "importance-sampler settings"})
 
@@ -322,6 +332,10 @@ class Config:
             hashes produce identical catalog rows for the tasks they share.
         """
         d = self.science_dict() if science else self.to_dict()
+        for key, neutral in HASH_NEUTRAL.items():
+            sec, name = key.split(".")
+            if d[sec].get(name) == neutral:
+                d[sec].pop(name)
         return hashlib.sha256(_canonical(d).encode()).hexdigest()[:16]
 
     def science_dict(self) -> dict:

@@ -58,6 +58,11 @@ def _m(result: dict, k: int):
     return (math.nan if m is None else m), (math.nan if e is None else e)
 
 
+def _pixel(s):
+    # summaries written before fit.pixel_integration existed were all 0
+    return int(s.get("pixel_integration") or 0)
+
+
 def _s2n(s):
     return math.inf if s["s2n"] in ("inf", None) else float(s["s2n"])
 
@@ -86,27 +91,36 @@ def figure1(summaries):
 
     fig, ax = plt.subplots(figsize=(6, 4.5))
     _bands(ax)
-    g = np.array([abs(s["shear_true"][_component(s)]) for s in summaries])
-    order = np.argsort(g)
-    series = (("zero", "o", "tab:blue", "expanded about zero"),
-              ("truth", "D", "tab:red", "expanded about the true shear"))
+    # runs with the pixel's box in the PSF (fit.pixel_integration > 0) add their own
+    # series about the truth; the expansion about zero is drawn from the first group
+    groups: dict[int, list] = {}
+    for s in summaries:
+        groups.setdefault(_pixel(s), []).append(s)
+    series = [("zero", "o", "tab:blue", "expanded about zero")]
+    series += [("truth", "D", "tab:red", "expanded about the true shear")]
+    series += [("truth", "s", "tab:green", "about the true shear, pixel box in the PSF")]
     fitted = None
-    for name, marker, colour, label in series:
-        pts = [(_m(s["by_expand"][name], _component(s)) if name in s["by_expand"]
-                else (math.nan, math.nan)) for s in summaries]
-        y = np.array([p[0] for p in pts])[order]
-        e = np.array([p[1] for p in pts])[order]
-        ax.errorbar(g[order], y, yerr=np.where(np.isfinite(e), e, 0.0), fmt=marker,
-                    color=colour, label=label, ms=5, capsize=2, zorder=3)
-        if name == "zero":
-            fitted = quadratic_coefficient(g[order], y, e if np.all(e > 0) else None)
+    gmax = max(abs(s["shear_true"][_component(s)]) for s in summaries)
+    for k, (key, group) in enumerate(sorted(groups.items())):
+        g = np.array([abs(s["shear_true"][_component(s)]) for s in group])
+        order = np.argsort(g)
+        todo = series[:2] if k == 0 and key == 0 else series[2:]
+        for name, marker, colour, label in todo:
+            pts = [(_m(s["by_expand"][name], _component(s)) if name in s["by_expand"]
+                    else (math.nan, math.nan)) for s in group]
+            y = np.array([p[0] for p in pts])[order]
+            e = np.array([p[1] for p in pts])[order]
+            ax.errorbar(g[order], y, yerr=np.where(np.isfinite(e), e, 0.0), fmt=marker,
+                        color=colour, label=label, ms=5, capsize=2, zorder=3)
+            if name == "zero":
+                fitted = quadratic_coefficient(g[order], y, e if np.all(e > 0) else None)
     if fitted is not None and math.isfinite(fitted[0]):
-        xx = np.linspace(0.0, g.max() * 1.05, 200)
+        xx = np.linspace(0.0, gmax * 1.05, 200)
         ax.plot(xx, fitted[0] * xx ** 2, "k-", lw=1,
                 label=rf"$\Delta g/g = {fitted[0]:.2f}\,g^2$", zorder=2)
     ax.set_xlabel(r"true shear $g$")
     ax.set_ylabel(r"$\Delta g / g$")
-    ax.set_xlim(0.0, g.max() * 1.05)
+    ax.set_xlim(0.0, gmax * 1.05)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
     return fig
@@ -125,20 +139,26 @@ def figure2(summaries, expand=None):
     for s in summaries:
         for name in (expand or [s["expand"]]):
             if name in s["by_expand"]:
-                groups.setdefault((s["model"], name), []).append((s, s["by_expand"][name]))
+                groups.setdefault((s["model"], name, _pixel(s)), []).append(
+                    (s, s["by_expand"][name]))
     markers = {"exp": ("o", "tab:blue"), "dev": ("s", "tab:red"), "gauss": ("^", "tab:green")}
     multi = len({k[1] for k in groups}) > 1
     names = sorted({k[1] for k in groups})
-    for (model, name), items in sorted(groups.items()):
+    for (model, name, pixel), items in sorted(groups.items()):
         x = np.array([_s2n(s) for s, _ in items])
         me = np.array([_m(r, _component(s)) for s, r in items])
         order = np.argsort(x)
         marker, colour = markers.get(model, ("v", "k"))
-        shift = 1.0 + 0.04 * names.index(name)  # dodge the series of one model
+        # dodge the series of one model
+        shift = 1.0 + 0.04 * names.index(name) + (0.08 if pixel else 0.0)
         err = np.where(np.isfinite(me[order, 1]), me[order, 1], 0.0)
-        ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker, color=colour,
+        label = model + (f" ({name})" if multi else "") + (", pixel box in the PSF"
+                                                          if pixel else "")
+        ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker,
+                    color="tab:green" if pixel and model == "exp" else
+                    ("tab:purple" if pixel else colour),
                     fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
-                    zorder=3, label=model + (f" ({name})" if multi else ""))
+                    zorder=3, label=label)
     ax.set_xscale("log")
     ax.set_xlabel(r"matched $S/N$")
     ax.set_ylabel(r"$\Delta g / g$")

@@ -162,6 +162,7 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         "fit_model": cfg.fit_model,
         "backend": cfg.sim.backend,
         "sampler": cfg.fit.sampler,
+        "pixel_integration": cfg.fit.pixel_integration,
         "seed": cfg.seed,
         "config_hash": cfg.hash(),
         "seconds_per_object": cpu / n_objects if n_objects else None,

@@ -176,9 +176,10 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     The only code that calls :func:`pqrshear.sim.simulate_pair` and
     :func:`pqrshear.fitting.fit_galaxy`: the pair of :func:`sim_spec`, each member fitted
     with ``fit.model`` (default ``sim.model``), the priors of :func:`fit_prior` (the true
-    distributions), ``fit.sampler`` with :func:`sampler_kw`, and ``fit.psf_ngauss``
-    Gaussians for the PSF image.  Failures of a fit are flags (``fit_galaxy`` never raises
-    for a bad galaxy); an exception fails the task.
+    distributions), ``fit.sampler`` with :func:`sampler_kw`, ``fit.psf_ngauss``
+    Gaussians for the PSF image and ``fit.pixel_integration`` for the pixel response.
+    Failures of a fit are flags (``fit_galaxy`` never raises for a bad galaxy); an
+    exception fails the task.
 
     Parameters
     ----------
@@ -203,7 +204,8 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     for obs, truth in zip(pair.obs, pair.truth, strict=True):
         result = fit_galaxy(obs, model=config.fit_model, prior=prior,
                             sampler=config.fit.sampler, rng=rng,
-                            psf_ngauss=config.fit.psf_ngauss, sampler_kw=kw)
+                            psf_ngauss=config.fit.psf_ngauss,
+                            pixel_integration=config.fit.pixel_integration, sampler_kw=kw)
         out.append(from_fit_result(truth_of(truth), result))
     return out
 

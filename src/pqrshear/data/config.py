@@ -54,6 +54,7 @@ from .._validate import fail as _fail
 from .._validate import merge as _merge
 from ..config import override_items
 from ..errors import ConfigError
+from ..gmix.pixel import PIXEL_POINTS
 
 __all__ = [
     "MeasureConfig",
@@ -138,6 +139,11 @@ class FitSection:
                       _choice(SAMPLERS))
     psf_ngauss: int = _f(1, "Gaussians fitted to each PSF image (1 in the paper)",
                          _int(1, 3))
+    pixel_integration: int = _f(2, "points per axis approximating the pixel's box response "
+                                "in the PSF (pqrshear.gmix.pixel): 2 (default; removes the "
+                                "paper's pixel approximation, -7e-4 in m, at about 2.3x the "
+                                "cost), 3, or 0 = the paper's pixel-centre models",
+                                _choice(PIXEL_POINTS))
     n_samples: int = _f(1000, "isample: importance samples per galaxy (with the jackknife "
                         "correction the ratio bias at 1000 is below 1e-4)", _int(2))
     df: float = _f(4.0, "isample: degrees of freedom of the Student-t proposal",

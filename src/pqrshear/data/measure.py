@@ -146,7 +146,9 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
         try:
             fit = fit_galaxy(rec.obs, model=cfg.fit.model, prior=prior,
                              sampler=cfg.fit.sampler, rng=object_rng(cfg.seed, rec.index),
-                             psf_ngauss=cfg.fit.psf_ngauss, sampler_kw=cfg.fit.sampler_kw())
+                             psf_ngauss=cfg.fit.psf_ngauss,
+                             pixel_integration=cfg.fit.pixel_integration,
+                             sampler_kw=cfg.fit.sampler_kw())
             _fill(row, fit, cfg, points, shape_prior)
         except Exception as exc:  # noqa: BLE001 - one object must not stop the others
             row["flags"] |= F.EXCEPTION

@@ -8,8 +8,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
-from ..errors import MissingPSFError, PqrshearError
+from ..errors import MissingPSFError, ModelError, PqrshearError
 from ..gmix.likelihood import Likelihood
+from ..gmix.pixel import PIXEL_POINTS, pixel_integrated
 from .lm import LMFit, fit_lm
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
@@ -75,7 +76,7 @@ class GalaxyFit:
 
 def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                rng: np.random.Generator | None = None, psf_ngauss: int = 1,
-               psf_gmix=None, lm_kw: dict | None = None,
+               psf_gmix=None, pixel_integration: int = 0, lm_kw: dict | None = None,
                sampler_kw: dict | None = None) -> GalaxyFit:
     """Measure one galaxy: fit the PSF image, find the maximum likelihood, sample.
 
@@ -97,7 +98,13 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     psf_ngauss : int
         Gaussians in the PSF fit (1 in the paper).
     psf_gmix : GMix, optional
-        A PSF mixture to use instead of fitting ``obs.psf``.
+        A PSF mixture to use instead of fitting ``obs.psf``; like a fitted one, it is
+        taken to include the pixel response.
+    pixel_integration : {0, 2, 3}
+        0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
+        for the pixel.  2 or 3: the pixel's box response is built into the PSF
+        (:func:`pqrshear.gmix.pixel.pixel_integrated`, points per axis), which removes
+        the pixel approximation's bias at 4 or 9 times the likelihood cost.
     lm_kw, sampler_kw : dict, optional
         Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
 
@@ -110,6 +117,9 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     """
     if sampler not in SAMPLERS:
         raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+    if pixel_integration not in PIXEL_POINTS:
+        raise ValueError(f"pixel_integration must be one of {PIXEL_POINTS}, "
+                         f"got {pixel_integration!r}")
     if sampler != "none" and rng is None:
         raise ValueError("fit_galaxy needs rng=numpy.random.Generator for sampling")
     lm_kw = dict(lm_kw or {})
@@ -127,6 +137,16 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                 result.seconds["psf"] = time.perf_counter() - t0
                 return result
             psf_gmix = result.psf.gmix
+        if pixel_integration:
+            psf_jac = obs.psf.jacobian if obs.has_psf else None
+            try:
+                psf_gmix = pixel_integrated(psf_gmix, obs.jacobian, pixel_integration,
+                                            psf_jacobian=psf_jac)
+            except ModelError as err:
+                result.flags |= F.PSF_FIT_FAILED
+                result.error = str(err)
+                result.seconds["psf"] = time.perf_counter() - t0
+                return result
         t1 = time.perf_counter()
         result.seconds["psf"] = t1 - t0
         # maximum likelihood
