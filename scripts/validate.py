@@ -22,8 +22,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   changing the truth.
 - ``fig2-{exp,dev}-sNNNN``: matched S/N 10 ... 1000, shear 0.08, noise-cancelled ring
   pairs, the fast sampler (isample) at its defaults (Figure 2).
-- ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 123 up, again with
-  ``fit.pixel_integration: 2``.
+- ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 23 up, again with
+  ``fit.pixel_integration: 2`` (same seeds: their first pairs are those of ``fig2-*``).
 - ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
   compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
 - ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
@@ -33,7 +33,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``size-{T,area}-exp-s0023``: the same galaxies with the drawn T as the sheared trace
   (the default) or kept area under the shear (paired: the T prior mismatch).
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
-  ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there.
+  ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
+  ``diag-n4000-dev-s0053``: the same pairs with 4000 importance samples per galaxy.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -58,8 +59,12 @@ OUT = os.path.join(ROOT, "results", "validation")
 S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
-# Figure 2 points repeated with the pixel's box response in the PSF
-PIXEL_S2N = (123, 187, 285, 433, 658, 1000)
+# Figure 2 points repeated with the pixel's box response in the PSF (below S/N 23 the
+# shift it makes, about +1e-3, is a fifth of sigma_m and the points are not repeated)
+PIXEL_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
+# more dev pairs between S/N 23 and 123, where the paper's fit left an offset
+PIXEL_PAIRS = {("dev", 23): 40000, ("dev", 35): 36000, ("dev", 53): 20000, ("dev", 81): 8000,
+               ("dev", 123): 6000}
 
 
 def _fig2_file(model, s2n):
@@ -95,7 +100,8 @@ def plan():
         for s2n in PIXEL_S2N:
             runs.append(dict(name=f"fig2pix-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
                              set={**FAST, "fit.pixel_integration": 2,
-                                  "sim.n_pairs": FIG2_PAIRS.get(s2n, 2000),
+                                  "sim.n_pairs": PIXEL_PAIRS.get(
+                                      (model, s2n), FIG2_PAIRS.get(s2n, 2000)),
                                   "run.pairs_per_task": 250}))
     runs.append(dict(name="noisecancel-exp-s0035-independent", path=_fig2_file("exp", 35),
                      set={**FAST, "sim.noise_cancel": False, "sim.n_pairs": 10000,
@@ -122,12 +128,7 @@ def plan():
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),
                      set={**FAST, "fit.sampler": "ensemble", "sim.n_pairs": 2000,
                           "run.pairs_per_task": 250}))
-    # the same: the pixel's box in the PSF, and 4 times the importance samples (paired
-    # with the first 2000 pairs of each fig2-dev point)
-    for s2n in (23, 35, 53, 81):
-        runs.append(dict(name=f"diag-pix-dev-s{s2n:04d}", path=_fig2_file("dev", s2n),
-                         set={**FAST, "fit.pixel_integration": 2, "sim.n_pairs": 2000,
-                              "run.pairs_per_task": 250}))
+    # the same with 4 times the importance samples
     runs.append(dict(name="diag-n4000-dev-s0053", path=_fig2_file("dev", 53),
                      set={**FAST, "fit.isample.n_samples": 4000, "sim.n_pairs": 2000,
                           "run.pairs_per_task": 250}))

@@ -78,8 +78,7 @@ PAIRS = (
        for n in ("0100", "0300") for c in ("plain", "jackknife")]
     + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
     + [(f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
-       for m in ("exp", "dev") for s in (123, 187, 285, 433, 658, 1000)]
-    + [(f"diag-pix-dev-s{s:04d}", f"fig2-dev-s{s:04d}") for s in (23, 35, 53, 81)]
+       for m in ("exp", "dev") for s in (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)]
     + [("diag-n4000-dev-s0053", "fig2-dev-s0053")]
 )
 

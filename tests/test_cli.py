@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from pqrshear.cli import main
@@ -148,3 +149,35 @@ def test_python_dash_m(tmp_path):
                        cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "\r" not in r.stderr  # no progress bar off a terminal
+
+
+def _fake_summary(g, m, pixel=None, model="exp", s2n="inf"):
+    e = {"m": [m, None], "m_err": [1e-4, None]}
+    s = {"shear_true": [g, 0.0], "s2n": s2n, "model": model, "expand": "truth",
+         "by_expand": {"zero": {"m": [1.9 * g * g, None], "m_err": [1e-4, None]},
+                       "truth": e, "iterate": e}}
+    if pixel is not None:
+        s["pixel_integration"] = pixel
+    return s
+
+
+def test_figures_separate_pixel_integration_series():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    from pqrshear.plots import figure1, figure2
+
+    # an old summary without the key counts as the paper's fit (0)
+    runs = [_fake_summary(g, -7e-4) for g in (0.02, 0.1)]
+    runs += [_fake_summary(g, 0.0, pixel=2) for g in (0.02, 0.1)]
+    fig = figure1(runs)
+    top, zoom = fig.axes
+    labels = top.get_legend_handles_labels()[1]
+    assert "about the true shear" in labels and "about zero" in labels
+    assert any("pixel box in the PSF (2 points)" in lab for lab in labels)
+    assert len(zoom.containers) == 2  # the two truth series, in units of 1e-3
+    assert np.allclose(zoom.containers[0].lines[0].get_ydata(), -0.7)
+    fig2 = figure2([_fake_summary(0.08, -7e-4, s2n=1000.0),
+                    _fake_summary(0.08, 0.0, pixel=2, s2n=1000.0)])
+    labels = fig2.axes[0].get_legend_handles_labels()[1]
+    assert labels.count("exp") == 1 and "exp, pixel box in the PSF" in labels

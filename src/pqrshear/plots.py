@@ -86,40 +86,50 @@ def _bands(ax):
 
 
 def figure1(summaries):
-    """Figure 1: Delta g / g against true shear, expansion about zero and about truth."""
+    """Figure 1: Delta g / g against true shear, expansion about zero and about truth.
+
+    The lower panel repeats the expansions about the truth in units of 1e-3.  Runs with
+    the pixel's box in the PSF (``fit.pixel_integration > 0``) are a series of their own.
+    """
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, (ax, zoom) = plt.subplots(2, 1, figsize=(6, 6.5), sharex=True,
+                                   gridspec_kw={"height_ratios": [2, 1]})
     _bands(ax)
-    # runs with the pixel's box in the PSF (fit.pixel_integration > 0) add their own
-    # series about the truth; the expansion about zero is drawn from the first group
+    zoom.axhline(0.0, color="k", lw=0.6, zorder=1)
     groups: dict[int, list] = {}
     for s in summaries:
         groups.setdefault(_pixel(s), []).append(s)
-    series = [("zero", "o", "tab:blue", "expanded about zero")]
-    series += [("truth", "D", "tab:red", "expanded about the true shear")]
-    series += [("truth", "s", "tab:green", "about the true shear, pixel box in the PSF")]
+    styles = [("D", "tab:red"), ("s", "tab:green"), ("^", "tab:purple")]
     fitted = None
     gmax = max(abs(s["shear_true"][_component(s)]) for s in summaries)
-    for k, (key, group) in enumerate(sorted(groups.items())):
+    for k, (pixel, group) in enumerate(sorted(groups.items())):
         g = np.array([abs(s["shear_true"][_component(s)]) for s in group])
         order = np.argsort(g)
-        todo = series[:2] if k == 0 and key == 0 else series[2:]
+        suffix = f", pixel box in the PSF ({pixel} points)" if pixel else ""
+        todo = [("truth", *styles[k % len(styles)], "about the true shear" + suffix)]
+        if k == 0:  # the expansion about zero from the first group only
+            todo.insert(0, ("zero", "o", "tab:blue", "about zero" + suffix))
         for name, marker, colour, label in todo:
             pts = [(_m(s["by_expand"][name], _component(s)) if name in s["by_expand"]
                     else (math.nan, math.nan)) for s in group]
             y = np.array([p[0] for p in pts])[order]
             e = np.array([p[1] for p in pts])[order]
-            ax.errorbar(g[order], y, yerr=np.where(np.isfinite(e), e, 0.0), fmt=marker,
-                        color=colour, label=label, ms=5, capsize=2, zorder=3)
+            e = np.where(np.isfinite(e), e, 0.0)
+            ax.errorbar(g[order], y, yerr=e, fmt=marker, color=colour, label=label, ms=5,
+                        capsize=2, zorder=3)
             if name == "zero":
                 fitted = quadratic_coefficient(g[order], y, e if np.all(e > 0) else None)
+            else:
+                zoom.errorbar(g[order], y * 1e3, yerr=e * 1e3, fmt=marker, color=colour,
+                              ms=4, capsize=2, zorder=3)
     if fitted is not None and math.isfinite(fitted[0]):
         xx = np.linspace(0.0, gmax * 1.05, 200)
         ax.plot(xx, fitted[0] * xx ** 2, "k-", lw=1,
                 label=rf"$\Delta g/g = {fitted[0]:.2f}\,g^2$", zorder=2)
-    ax.set_xlabel(r"true shear $g$")
+    zoom.set_xlabel(r"true shear $g$")
     ax.set_ylabel(r"$\Delta g / g$")
+    zoom.set_ylabel(r"$\Delta g / g$ about the truth ($10^{-3}$)")
     ax.set_xlim(0.0, gmax * 1.05)
     ax.legend(fontsize=8, loc="upper left")
     fig.tight_layout()
