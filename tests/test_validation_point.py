@@ -1,13 +1,15 @@
-"""Re-derive one committed validation point and check it against its committed summary.
+"""Re-derive committed validation points and check them against their committed summaries.
 
-The point is ``results/validation/fig2-exp-s1000`` (exp, S/N 1000, shear 0.08, the fast
-sampler, noise-cancelled pairs).  Its first task (250 ring pairs) is measured again from
+The points are ``results/validation/fig2-exp-s1000`` (exp, S/N 1000, shear 0.08, the fast
+sampler, noise-cancelled pairs) and ``fig1pix-exp-g010`` (zero noise, shear 0.1, the
+pixel's box in the PSF).  The first task of each (250 or 100 ring pairs) is measured again from
 its committed configuration: the partial sums must equal the committed ones up to
 floating-point differences between CPUs (same code, same seeds), and the m of that task
 must agree with the whole point's committed m within the error of a subset (nested
 samples: sigma^2 = sigma_task^2 - sigma_all^2).
 """
 
+import functools
 import json
 import os
 
@@ -17,16 +19,21 @@ import pytest
 from pqrshear.campaign import CampaignDir, run_task
 from pqrshear.campaign.expansion import CENTER_INDEX, estimate_at_point
 
-POINT = os.path.join(os.path.dirname(__file__), "..", "results", "validation",
-                     "fig2-exp-s1000")
+RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "validation")
+POINTS = ("fig2-exp-s1000", "fig1pix-exp-g010")
 
 
-@pytest.fixture(scope="module")
-def rederived():
-    store = CampaignDir(POINT)
+@functools.cache
+def _rederive(name):
+    store = CampaignDir(os.path.join(RESULTS, name))
     cfg = store.config()
     task = store.tasks(cfg)[0]
     return store, run_task(cfg, task)
+
+
+@pytest.fixture(scope="module", params=POINTS)
+def rederived(request):
+    return _rederive(request.param)
 
 
 def test_partial_sums_reproduced(rederived):
@@ -40,17 +47,32 @@ def test_partial_sums_reproduced(rederived):
     np.testing.assert_allclose(out.sums.sum_curv, committed.sum_curv, rtol=1e-6)
 
 
-def test_m_agrees_with_committed_summary(rederived):
-    _, out = rederived
-    with open(os.path.join(POINT, "summary.json")) as fh:
-        summary = json.load(fh)
-    truth = summary["by_expand"]["truth"]
+def _task_m(out, summary):
     g_true = summary["shear_true"][0]
     est = estimate_at_point(out.sums, CENTER_INDEX)
-    m_task = est["shear"][0] / g_true - 1
-    err_task = np.sqrt(est["cov"][0][0]) / g_true
+    return est["shear"][0] / g_true - 1, np.sqrt(est["cov"][0][0]) / g_true
+
+
+def test_m_agrees_with_committed_summary(rederived):
+    store, out = rederived
+    with open(os.path.join(store.path, "summary.json")) as fh:
+        summary = json.load(fh)
+    truth = summary["by_expand"]["truth"]
+    m_task, err_task = _task_m(out, summary)
     m_all, err_all = truth["m"][0], truth["m_err"][0]
     sigma = np.sqrt(max(err_task**2 - err_all**2, 0.25 * err_task**2))
     assert abs(m_task - m_all) < 4 * sigma
     # the check can fail: a 1 % error in m is tens of sigma here
     assert abs(m_task + 0.01 - m_all) > 4 * sigma
+
+
+def test_pixel_box_removes_the_zero_noise_bias():
+    store, out = _rederive("fig1pix-exp-g010")
+    with open(os.path.join(store.path, "summary.json")) as fh:
+        summary = json.load(fh)
+    m_task, err_task = _task_m(out, summary)
+    assert abs(m_task) < 4 * err_task
+    # the paper's fit on the same shear sits at about -8.5e-4, many task sigmas away
+    with open(os.path.join(RESULTS, "fig1-exp-g010", "summary.json")) as fh:
+        paper = json.load(fh)["by_expand"]["truth"]["m"][0]
+    assert abs(paper) > 8 * err_task
