@@ -66,7 +66,8 @@ fit:
   # Gaussians of the PSF fit (1 in the paper)
   psf_ngauss: 1
   # points per axis approximating the pixel's box response in the PSF (pqrshear.gmix.pixel):
-  # 0 = the paper's pixel-centre models, 2 (4x the likelihood cost) or 3 (9x)
+  # 0 = the paper's pixel-centre models, 2 or 3 (4 or 9 PSF copies, about 3 or 6.5 times the
+  # time per galaxy)
   pixel_integration: 0
   isample:
     # importance samples per galaxy (with the jackknife correction the ratio bias at 1000 is

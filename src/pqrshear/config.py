@@ -232,7 +232,8 @@ class FitConfig:
                          lambda k, v: _int(k, v, 1))
     pixel_integration: int = _f(0, "points per axis approximating the pixel's box response "
                                 "in the PSF (pqrshear.gmix.pixel): 0 = the paper's "
-                                "pixel-centre models, 2 (4x the likelihood cost) or 3 (9x)",
+                                "pixel-centre models, 2 or 3 (4 or 9 PSF copies, about 3 or "
+                                "6.5 times the time per galaxy)",
                                 lambda k, v: _choice(k, v, PIXEL_POINTS))
     isample: IsampleConfig = field(default_factory=IsampleConfig,
                                    metadata={"doc": "importance-sampler settings"})

@@ -141,8 +141,9 @@ class FitSection:
                          _int(1, 3))
     pixel_integration: int = _f(2, "points per axis approximating the pixel's box response "
                                 "in the PSF (pqrshear.gmix.pixel): 2 (default; removes the "
-                                "paper's pixel approximation, -7e-4 in m, at about 2.3x the "
-                                "cost), 3, or 0 = the paper's pixel-centre models",
+                                "paper's pixel approximation, -7e-4 in m, at about 3 times "
+                                "the time per galaxy), 3, or 0 = the paper's pixel-centre "
+                                "models",
                                 _choice(PIXEL_POINTS))
     n_samples: int = _f(1000, "isample: importance samples per galaxy (with the jackknife "
                         "correction the ratio bias at 1000 is below 1e-4)", _int(2))

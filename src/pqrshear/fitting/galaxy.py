@@ -104,7 +104,8 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
         for the pixel.  2 or 3: the pixel's box response is built into the PSF
         (:func:`pqrshear.gmix.pixel.pixel_integrated`, points per axis), which removes
-        the pixel approximation's bias at 4 or 9 times the likelihood cost.
+        the pixel approximation's bias with 4 or 9 PSF copies (about 3 or 6.5
+        times the time per galaxy, ``benchmarks/bench_pixel.py``).
     lm_kw, sampler_kw : dict, optional
         Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
 
