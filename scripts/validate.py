@@ -60,6 +60,8 @@ OUT = os.path.join(ROOT, "results", "validation")
 S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
+# sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
+FIG1PIX_PAIRS = {"001": 20000, "002": 8000}
 # Figure 2 points repeated with the pixel's box response in the PSF (below S/N 23 the
 # shift it makes, about +1e-3, is a fifth of sigma_m and the points are not repeated)
 PIXEL_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
@@ -91,7 +93,8 @@ def plan():
         if name.endswith(".yaml"):
             runs.append(dict(name=f"fig1pix-{name[:-5]}", path=os.path.join(PAPER, "fig1", name),
                              set={"fit.sampler": "isample", "fit.pixel_integration": 2,
-                                  "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
+                                  "sim.n_pairs": FIG1PIX_PAIRS.get(name[5:8], 2000),
+                                  "run.pairs_per_task": 100}))
     for model in ("exp", "dev"):
         for s2n in S2N:
             n = FIG2_PAIRS.get(s2n, 2000)

@@ -115,11 +115,13 @@ def tables(summaries) -> str:
                   "ring pairs).  The paper's fit (`fig1-*`, 500 ring pairs per shear); the "
                   "control with the truth drawn at pixel centres (`fig1ctl-nsub1-*`, 500 "
                   "pairs); and the pixel's box built into the PSF, "
-                  "`fit.pixel_integration: 2` (`fig1pix-*`, 2000 pairs):", "",
+                  "`fit.pixel_integration: 2` (`fig1pix-*`, ring pairs in the last column):",
+                  "",
                   "| true g1 | m, about zero | m, about the truth | m, iterated | "
                   "m about the truth, truth drawn at pixel centres | "
-                  "m about the truth, box in the PSF | m iterated, box in the PSF |",
-                  "|---|---|---|---|---|---|---|"]
+                  "m about the truth, box in the PSF | m iterated, box in the PSF | "
+                  "pairs, box |",
+                  "|---|---|---|---|---|---|---|---|"]
         pix1 = []
         for s in fig1:
             g = s["shear_true"][0]
@@ -128,10 +130,11 @@ def tables(summaries) -> str:
             p = pix.get(f"fig1pix-exp-g{round(g * 100):03d}")
             pt = _fmt(*_m(p)) if p else ""
             pi = _fmt(*_m(p, "iterate")) if p else ""
+            pn = f"{p['n_pairs']:,}" if p else ""
             if p:
                 pix1.append(p)
             lines.append(f"| {g:.2f} | {_fmt(*_m(s, 'zero'))} | {_fmt(*_m(s, 'truth'))} | "
-                         f"{_fmt(*_m(s, 'iterate'))} | {c} | {pt} | {pi} |")
+                         f"{_fmt(*_m(s, 'iterate'))} | {c} | {pt} | {pi} | {pn} |")
         lines += ["", f"Expansion about zero: Delta g/g - (the same about the truth) = a g^2 "
                   f"with **a = {a:.3f} ± {err:.3f}** (chi^2 = {chi2:.1f} for {dof} degrees "
                   "of freedom; the paper: about 1.9).  With a quartic term, "
@@ -152,15 +155,31 @@ def tables(summaries) -> str:
         lines += ["**Figure 2** (shear 0.08, noise-cancelled ring pairs, the fast sampler "
                   "at its defaults; m in units of 1e-3):", "",
                   "| model | S/N | m, about the truth | m, iterated | objects | "
-                  "core-seconds per object | core-hours | m, box in the PSF (`fig2pix-*`, "
-                  "2000 pairs) | core-seconds per object, box |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+                  "core-seconds per object | core-hours | m, box in the PSF (`fig2pix-*`) | "
+                  "objects, box | core-seconds per object, box |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
         for s in fig2:
             p = pix.get(f"fig2pix-{s['model']}-s{round(s['s2n']):04d}")
-            extra = (f"{_fmt(*_m(p))} | {p['seconds_per_object']:.4f}" if p else " | ")
+            extra = (f"{_fmt(*_m(p))} | {p['n_objects']} | {p['seconds_per_object']:.4f}"
+                     if p else " | | ")
             lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*_m(s))} | "
                          f"{_fmt(*_m(s, 'iterate'))} | {s['n_objects']} | "
                          f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} | {extra} |")
+        lines += ["", "Summaries of the table (m about the truth; chi^2 against m = 0):", "",
+                  "| model | fit | S/N | points | weighted mean m | chi^2 against 0 |",
+                  "|---|---|---|---|---|---|"]
+        for model in ("exp", "dev"):
+            for label, prefix in (("paper (pixel centres)", "fig2-"),
+                                  ("box in the PSF", "fig2pix-")):
+                for lo, hi in ((23, 123), (23, 1000)):
+                    pts = [_m(t) for n, t in summaries.items() if n.startswith(prefix)
+                           and t["model"] == model and lo <= float(t["s2n"]) <= hi]
+                    if not pts:
+                        continue
+                    mean, err, _, _ = weighted_mean(pts)
+                    chi2_0 = sum((m / e) ** 2 for m, e in pts)
+                    lines.append(f"| {model} | {label} | {lo} to {hi} | {len(pts)} | "
+                                 f"{_fmt(mean, err)} | {chi2_0:.1f} for {len(pts)} |")
         lines.append("")
     if fig2:
         lines += ["**Cost of the full-precision Figure 2** (sigma_m = 5e-4 at every point, "
@@ -175,7 +194,22 @@ def tables(summaries) -> str:
             total_need += hours
             lines.append(f"| {s['model']} | {s['s2n']:g} | {pairs:,.0f} | {hours:,.1f} |")
         lines += ["", f"In all about {total_need:,.0f} core-hours "
-                  f"({total_need / 1000:.1f} hours on 1000 cores).", ""]
+                  f"({total_need / 1000:.1f} hours on 1000 cores)."]
+        ratio = {}
+        for model in ("exp", "dev"):
+            r = [pix[f"fig2pix-{model}-s{round(t['s2n']):04d}"]["seconds_per_object"]
+                 / t["seconds_per_object"] for t in fig2 if t["model"] == model
+                 and f"fig2pix-{model}-s{round(t['s2n']):04d}" in pix]
+            if r:
+                ratio[model] = float(np.median(r))
+        if len(ratio) == 2:
+            total_pix = sum(t["n_pairs"] * (_m(t)[1] / 5e-4) ** 2 * 2 * t["seconds_per_object"]
+                            * ratio[t["model"]] / 3600 for t in fig2)
+            lines += [f"With the box in the PSF, at the median ratio of the measured cost "
+                      f"per object of `fig2pix-*` to `fig2-*` (exp {ratio['exp']:.2f}, dev "
+                      f"{ratio['dev']:.2f}; the runs were at different times on a shared "
+                      f"machine): about {total_pix:,.0f} core-hours."]
+        lines.append("")
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-"))}
     if other:
