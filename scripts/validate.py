@@ -34,8 +34,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   (the default) or kept area under the shear (paired: the T prior mismatch).
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
-  ``diag-n4000-dev-s{0023,0053}``: the first 8000 or 2000 pairs of ``fig2-dev-s0023``
-  and ``fig2-dev-s0053`` with 4000 importance samples per galaxy.
+  ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
+  ``fig2-dev-s0023``, ``-s0035`` and ``-s0053`` with 4000 importance samples per galaxy.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -133,7 +133,7 @@ def plan():
                      set={**FAST, "fit.sampler": "ensemble", "sim.n_pairs": 2000,
                           "run.pairs_per_task": 250}))
     # the same with 4 times the importance samples
-    for s2n, n in ((23, 8000), (53, 2000)):
+    for s2n, n in ((23, 8000), (35, 10000), (53, 9750)):
         runs.append(dict(name=f"diag-n4000-dev-s{s2n:04d}", path=_fig2_file("dev", s2n),
                          set={**FAST, "fit.isample.n_samples": 4000, "sim.n_pairs": n,
                               "run.pairs_per_task": 250}))

@@ -2,7 +2,7 @@ seed: 1104
 sim:
   model: dev
   backend: mixture
-  n_pairs: 2000
+  n_pairs: 9750
   s2n: 53.0
   shear:
   - 0.08
