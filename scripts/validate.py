@@ -27,7 +27,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
   compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
 - ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
-  mixtures.
+  mixtures; ``modelbiaspix-{exp,dev}-s1000``: the same S/N 1000 galaxies with the pixel's
+  box in the PSF.
 - ``sampler-{ensemble,isample}-{exp,dev}-sNNNN``: the paper's MCMC (compiled, same moves
   and settings as emcee) beside the fast sampler on the same galaxies.
 - ``size-{T,area}-exp-s0023``: the same galaxies with the drawn T as the sheared trace
@@ -115,6 +116,11 @@ def plan():
             runs.append(dict(name=f"modelbias-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
                              set={**FAST, "sim.backend": "galsim", "sim.n_pairs": n,
                                   "run.pairs_per_task": 250}))
+    for model in ("exp", "dev"):
+        # the same galaxies as modelbias-*-s1000, with the pixel's box in the PSF
+        runs.append(dict(name=f"modelbiaspix-{model}-s1000", path=_fig2_file(model, 1000),
+                         set={**FAST, "sim.backend": "galsim", "fit.pixel_integration": 2,
+                              "sim.n_pairs": 2000, "run.pairs_per_task": 250}))
     for model in ("exp", "dev"):
         for s2n in (10, 35, 1000):
             for sampler in ("isample", "ensemble"):

@@ -79,6 +79,7 @@ PAIRS = (
     + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
     + [(f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
        for m in ("exp", "dev") for s in (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)]
+    + [(f"modelbiaspix-{m}-s1000", f"modelbias-{m}-s1000") for m in ("exp", "dev")]
     + [(f"diag-n4000-dev-s{s}", f"fig2-dev-s{s}") for s in ("0023", "0035", "0053")]
 )
 
