@@ -84,6 +84,11 @@ PAIRS = (
 )
 
 
+def _pixel_partner(pix, s):
+    """The ``fig2pix-*`` summary of the Figure 2 point ``s``, or None."""
+    return pix.get(f"fig2pix-{s['model']}-s{round(s['s2n']):04d}")
+
+
 def weighted_mean(values):
     """Inverse-variance mean of ``(m, err)`` pairs: mean, error, chi^2, degrees of freedom."""
     m, e = np.array(values).T
@@ -160,7 +165,7 @@ def tables(summaries) -> str:
                   "objects, box | core-seconds per object, box |",
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for s in fig2:
-            p = pix.get(f"fig2pix-{s['model']}-s{round(s['s2n']):04d}")
+            p = _pixel_partner(pix, s)
             extra = (f"{_fmt(*_m(p))} | {p['n_objects']} | {p['seconds_per_object']:.4f}"
                      if p else " | | ")
             lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*_m(s))} | "
@@ -198,9 +203,8 @@ def tables(summaries) -> str:
                   f"({total_need / 1000:.1f} hours on 1000 cores)."]
         ratio = {}
         for model in ("exp", "dev"):
-            r = [pix[f"fig2pix-{model}-s{round(t['s2n']):04d}"]["seconds_per_object"]
-                 / t["seconds_per_object"] for t in fig2 if t["model"] == model
-                 and f"fig2pix-{model}-s{round(t['s2n']):04d}" in pix]
+            r = [_pixel_partner(pix, t)["seconds_per_object"] / t["seconds_per_object"]
+                 for t in fig2 if t["model"] == model and _pixel_partner(pix, t)]
             if r:
                 ratio[model] = float(np.median(r))
         if len(ratio) == 2:

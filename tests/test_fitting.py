@@ -19,13 +19,14 @@ from pqrshear.priors import CenterPrior, FlatPrior, GaussianPrior, JointPrior, L
 NSUB = 16
 
 
-def _stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None):
+def _stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None, nsub=NSUB):
+    """A stamp and its 25x25 PSF image rendered on ``nsub`` sub-pixels; noise-free
+    unless ``rng`` is given (the weight is 1 / noise^2 either way)."""
     psf = GMix.gaussian(psf_T)
-    pjac = Jacobian.centred((25, 25)).with_origin(12.0, 12.0)
     pjac = Jacobian(12.0, 12.0, jac.dvdrow, jac.dvdcol, jac.dudrow, jac.dudcol)
-    psf_im = psf.render((25, 25), pjac, nsub=NSUB)
+    psf_im = psf.render((25, 25), pjac, nsub=nsub)
     psf_obs = Observation(psf_im / psf_im.sum(), jacobian=pjac)
-    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=NSUB)
+    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=nsub)
     if rng is not None:
         im = im + rng.normal(0, noise, shape)
     return Observation(im, np.full(shape, 1 / noise**2), jac, psf=psf_obs)

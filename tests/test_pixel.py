@@ -3,12 +3,13 @@
 import numpy as np
 import pytest
 
-from pqrshear import GMix, Jacobian, Observation
+from pqrshear import GMix, Jacobian
 from pqrshear import flags as F
 from pqrshear.config import config_from_dict
 from pqrshear.errors import ConfigError, ModelError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
 from pqrshear.gmix.pixel import box_table, pixel_integrated
+from test_fitting import _stamp
 
 NSUB = 32  # the truth: a 32 x 32 midpoint sum over each pixel
 
@@ -56,12 +57,8 @@ def test_pixel_integrated_rejects_a_psf_without_a_pixel():
         pixel_integrated(GMix.gaussian(4.0), Jacobian(), 1)
 
 
-def _exact_stamp(model, pars, jac, shape=(33, 33), psf_T=4.0):
-    psf = GMix.gaussian(psf_T)
-    pjac = Jacobian(12.0, 12.0, jac.dvdrow, jac.dvdcol, jac.dudrow, jac.dudcol)
-    psf_obs = Observation(psf.render((25, 25), pjac, nsub=NSUB), jacobian=pjac)
-    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=NSUB)
-    return Observation(im, np.full(shape, 1e6), jac, psf=psf_obs)
+def _exact_stamp(model, pars, jac):
+    return _stamp(model, pars, jac, nsub=NSUB)  # noise-free, weight 1e6
 
 
 def test_integrated_model_matches_the_pixelised_image(skew_jacobian):
