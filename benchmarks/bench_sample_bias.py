@@ -38,7 +38,7 @@ import numpy as np
 
 from pqrshear.estimate import galaxy_pqr
 from pqrshear.priors import BAPrior
-from pqrshear.shear import shear_shape
+from pqrshear.shapes import shear_shape
 
 
 def ring_toy(prior, n_pairs, shear, noise, rng):

@@ -198,8 +198,8 @@ def main(argv=None) -> int:
         overrides["run.progress"] = False
         cfg = load_config(r["path"], overrides)
         t0 = time.time()
-        report = run_campaign(cfg, out, n_workers=args.workers, scheduler=args.scheduler,
-                              progress=False)
+        report = run_campaign(cfg, out, extend=True, n_workers=args.workers,
+                              scheduler=args.scheduler, progress=False)
         summary = summarize(out)
         print(f"== {r['name']}: {report.n_run} tasks run, {report.n_skipped} skipped, "
               f"{time.time() - t0:.0f} s", flush=True)

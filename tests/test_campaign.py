@@ -1,11 +1,11 @@
 """Campaigns: plan and seeds, partial sums and expansion points, storage, resume after
 SIGKILL, extension, refusal of changed configs, failures, executors (process pool, Dask).
 
-The measurement is injected: ``fake_measure`` stands in for simulate-and-fit with shape
-samples drawn around each member's (noisy) sheared shape, so the BA14 sums, the stencil
-iteration and the jackknife run on real prior terms in milliseconds.  It is importable as
-``test_campaign:fake_measure`` (tests/ is on sys.path), which is how spawned pool workers,
-Dask workers and ``python -m pqrshear.cli`` subprocesses get it (``run.measure``).
+The measurement is injected: ``helpers.fake_measure`` stands in for simulate-and-fit with
+shape samples drawn around each member's (noisy) sheared shape, so the BA14 sums, the
+stencil iteration and the jackknife run on real prior terms in milliseconds.  Spawned pool
+workers, Dask workers and ``python -m pqrshear.cli run --measure helpers:fake_measure``
+subprocesses import it from ``tests/helpers.py``.
 """
 
 import json
@@ -19,98 +19,58 @@ import time
 import numpy as np
 import pytest
 
+from helpers import failing_measure, fake_measure, flagging_measure
 from pqrshear.campaign import (
-    CENTER_INDEX,
-    ZERO_INDEX,
-    BlockSums,
     CampaignDir,
-    ObjectMeasurement,
-    ProcessExecutor,
-    ProgressBar,
-    SerialExecutor,
-    estimate_at_point,
-    estimate_iterate,
-    expansion_points,
     from_fit_result,
+    import_measure,
     pair_rng,
     plan_tasks,
     run_campaign,
     run_task,
     summarize,
-    task_seed_sequence,
 )
-from pqrshear.campaign.expansion import biquadratic_weights
 from pqrshear.campaign.summary import TIMING_KEYS
-from pqrshear.campaign.task import _object_terms, _sim_spec, resolve_measure
+from pqrshear.campaign.task import _sim_spec
 from pqrshear.config import load_config
-from pqrshear.errors import CampaignError, ConfigError
-from pqrshear.estimate import galaxy_pqr, iterate_shear, jackknife_shear, pqr_terms
-from pqrshear.flags import EXCEPTION, LM_NO_CONVERGE, LOW_ESS
+from pqrshear.errors import ConfigError, RunError
+from pqrshear.estimate import (
+    CENTER_INDEX,
+    ZERO_INDEX,
+    BlockSums,
+    estimate_at_point,
+    estimate_iterate,
+    expansion_points,
+    galaxy_pqr,
+    iterate_shear,
+    jackknife_shear,
+    pqr_terms,
+)
+from pqrshear.estimate.pergalaxy import terms_at_points
+from pqrshear.flags import LM_NO_CONVERGE
 from pqrshear.io import read_catalog, write_catalog
 from pqrshear.priors import BAPrior
-from pqrshear.shear import shear_shape
+from pqrshear.runtime import ProcessExecutor, SerialExecutor
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(TESTS)
-N_SAMPLES = 40
-
-
-# --------------------------------------------------------------------------- fakes
-def fake_measure(config, pair_id, rng):
-    """Ring pair from the BA prior; samples = noisy sheared shape + Gaussian scatter.
-
-    Noise ``3 / s2n`` per component (none for ``s2n = inf``: every sample is the true
-    sheared shape).  Optional, for the kill test: sleeps ``PQR_TEST_SLEEP`` seconds per
-    pair and appends ``PQR_TEST_TAG pair_id`` to ``PQR_TEST_LOG``.
-    """
-    log = os.environ.get("PQR_TEST_LOG")
-    if log:
-        with open(log, "a") as fh:
-            fh.write(f"{os.environ.get('PQR_TEST_TAG', '-')} {pair_id}\n")
-    delay = float(os.environ.get("PQR_TEST_SLEEP", "0"))
-    if delay:
-        time.sleep(delay)
-    g0 = BAPrior(config.sim.shape_sigma).sample(1, rng)
-    s1, s2 = config.sim.shear
-    sig = 0.0 if np.isinf(config.sim.s2n) else 3.0 / config.sim.s2n
-    out = []
-    for sign in (1.0, -1.0):
-        a1, a2 = sign * float(g0[0][0]), sign * float(g0[1][0])
-        g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
-        o1, o2 = g1 + sig * rng.standard_normal(), g2 + sig * rng.standard_normal()
-        x1 = o1 + sig * rng.standard_normal(N_SAMPLES)
-        x2 = o2 + sig * rng.standard_normal(N_SAMPLES)
-        out.append(ObjectMeasurement(
-            truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
-            flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
-            pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n, nlike=N_SAMPLES))
-    return out
-
-
-def failing_measure(config, pair_id, rng):
-    """Like fake_measure, but pairs 20..29 raise (task 2 with 10 pairs per task)."""
-    if 20 <= pair_id < 30:
-        raise RuntimeError(f"boom in pair {pair_id}")
-    return fake_measure(config, pair_id, rng)
-
-
-def flagging_measure(config, pair_id, rng):
-    """Like fake_measure; member 1 of every 7th pair has a dropping flag (EXCEPTION),
-    member 0 of every 5th a warning flag (LOW_ESS) that keeps it."""
-    out = fake_measure(config, pair_id, rng)
-    if pair_id % 7 == 0:
-        out[1].flags = EXCEPTION
-    if pair_id % 5 == 0:
-        out[0].flags |= LOW_ESS
-    return out
 
 
 def cfg_for(**over):
-    base = {"sim.n_pairs": 60, "sim.s2n": 20, "run.pairs_per_task": 10,
-            "run.measure": "test_campaign:fake_measure", "run.progress": False,
+    base = {"sim.n_pairs": 60, "sim.s2n": 20, "run.pairs_per_task": 10, "run.progress": False,
             "estimate.blocks_per_task": 5}
     base.update(over)
     return load_config(overrides=base)
+
+
+def run(cfg, out, measure=fake_measure, **kw):
+    kw.setdefault("executor", SerialExecutor())
+    return run_campaign(cfg, out, measure=measure, **kw)
+
+
+def terms(objs, points, correction=None):
+    return terms_at_points(BAPrior(0.3), [(o.g1, o.g2, o.weights) for o in objs], points,
+                           correction, 10)
 
 
 def read_json(path):
@@ -146,7 +106,7 @@ def strip_timing(s):
 def reference(tmp_path_factory):
     """An uninterrupted serial run of the standard small campaign."""
     path = str(tmp_path_factory.mktemp("ref") / "run")
-    report = run_campaign(cfg_for(), path, executor=SerialExecutor())
+    report = run(cfg_for(), path)
     assert report.complete
     return path
 
@@ -162,42 +122,30 @@ def test_plan_covers_pairs_and_is_prefix_stable():
         plan_tasks(0, 10)
 
 
-def test_task_seeds_do_not_depend_on_task_count():
+def test_plan_with_a_break_keeps_the_short_task():
+    tasks = plan_tasks(60, 10, breaks=[25])
+    assert [(t.first_pair, t.n_pairs) for t in tasks] == [
+        (0, 10), (10, 10), (20, 5), (25, 5), (30, 10), (40, 10), (50, 10)]
+    assert [t.index for t in tasks] == list(range(7))
+
+
+def test_pair_streams_depend_on_the_global_pair_only():
+    # pair j of standard task k draws from SeedSequence(seed, spawn_key=(k, j)): the k-th
+    # child of the root, then its j-th child, whatever the number of tasks
     for n_tasks in (3, 50):
-        children = np.random.SeedSequence(42).spawn(n_tasks)
-        for k in (0, 2):
-            assert np.array_equal(children[k].generate_state(4),
-                                  task_seed_sequence(42, k).generate_state(4))
-    # pair streams are the task stream's children and differ from each other
-    kids = task_seed_sequence(42, 1).spawn(3)
-    a = pair_rng(42, 1, 2).random(3)
-    assert np.array_equal(a, np.random.default_rng(kids[2]).random(3))
-    assert not np.array_equal(a, pair_rng(42, 1, 1).random(3))
-    assert not np.array_equal(a, pair_rng(42, 2, 2).random(3))
+        kids = np.random.SeedSequence(42).spawn(n_tasks)[1].spawn(3)
+        a = pair_rng(42, 100, 102).random(3)
+        assert np.array_equal(a, np.random.default_rng(kids[2]).random(3))
+    assert not np.array_equal(pair_rng(42, 100, 102).random(3), pair_rng(42, 100, 101).random(3))
+    assert not np.array_equal(pair_rng(42, 100, 102).random(3), pair_rng(42, 50, 102).random(3))
 
 
 # --------------------------------------------------------------------------- expansion
-def test_biquadratic_weights_exact_for_biquadratics():
-    rng = np.random.default_rng(1)
-    from pqrshear.campaign.expansion import STENCIL
-
-    grid = np.array(STENCIL, dtype=float)
-    for _ in range(5):
-        c = rng.normal(size=(3, 3))  # f = sum c_ab x^a y^b, a, b <= 2
-        def f(x, y, c=c):
-            return sum(c[a, b] * x ** a * y ** b for a in range(3) for b in range(3))
-        vals = f(grid[:, 0], grid[:, 1])
-        t = rng.uniform(-1.5, 1.5, size=(7, 2))
-        assert np.allclose(biquadratic_weights(t) @ vals, f(t[:, 0], t[:, 1]), atol=1e-12)
-    assert np.allclose(biquadratic_weights(rng.normal(size=(4, 2))).sum(axis=1), 1.0)
-    assert np.allclose(biquadratic_weights(grid), np.eye(9))
-
-
 def _toy_ensemble(s2n, shear, n_pairs=300, seed=3):
     cfg = load_config(overrides={"sim.s2n": s2n, "sim.shear": list(shear)})
     objs = []
     for j in range(n_pairs):
-        objs += fake_measure(cfg, j, pair_rng(seed, 0, j))
+        objs += fake_measure(cfg, j, pair_rng(seed, 10**6, j))
     return cfg, objs, np.repeat(np.arange(n_pairs), 2)
 
 
@@ -206,7 +154,7 @@ def test_stencil_iteration_matches_exact_reexpansion(s2n, shear):
     cfg, objs, pair = _toy_ensemble(s2n, shear)
     prior = BAPrior(0.3)
     pts = expansion_points(shear, 0.01)
-    _, _, _, qp, curv, usable = _object_terms(objs, pts, prior, None, 10)
+    _, _, _, qp, curv, usable = terms(objs, pts)
     blocks = BlockSums.from_terms(pts, qp, curv, usable, np.zeros(len(objs), int), pair, 10)
     it = estimate_iterate(blocks, 0.01)
     g1 = np.stack([o.g1 for o in objs])
@@ -215,16 +163,16 @@ def test_stencil_iteration_matches_exact_reexpansion(s2n, shear):
                           tol=1e-12, pair_ids=pair)
     d = np.hypot(*(exact.shear - np.asarray(shear)))
     assert it["converged"] and not it["extrapolated"]
-    # documented interpolation error: about 1e-4 d (allow 1e-3 d + round-off)
-    assert np.all(np.abs(it["shear"] - exact.shear) < 1e-3 * d + 1e-12)
+    # the degree-6 stencil fit: < 1e-7 in shear within four steps (pqrshear.estimate.stencil)
+    assert np.all(np.abs(it["shear"] - exact.shear) < 1e-7)
+    assert d > 1e-3  # the fixed point is not the centre handed back
     assert abs(it["n_iter"] - exact.n_iter) <= 1
 
 
 def test_point_estimate_and_jackknife_match_estimate_module():
     cfg, objs, pair = _toy_ensemble(15.0, (0.08, 0.0), n_pairs=80)
-    prior = BAPrior(0.3)
     pts = expansion_points((0.08, 0.0), 0.01)
-    P, Q, R, qp, curv, usable = _object_terms(objs, pts, prior, None, 10)
+    P, Q, R, qp, curv, usable = terms(objs, pts)
     # one block per pair: the block jackknife is the pair jackknife of pqrshear.estimate
     blocks = BlockSums.from_terms(pts, qp, curv, usable, np.zeros(len(objs), int), pair, 80)
     for idx in (ZERO_INDEX, CENTER_INDEX):
@@ -242,7 +190,7 @@ def test_flagged_objects_drop_their_pair():
     objs[10].g1[:] = 1.5  # pair 5: every sample outside the disk, P = 0
     objs[10].g2[:] = 0.0
     pts = expansion_points((0.08, 0.0), 0.01)
-    _, _, _, qp, curv, usable = _object_terms(objs, pts, BAPrior(0.3), None, 10)
+    _, _, _, qp, curv, usable = terms(objs, pts)
     b = BlockSums.from_terms(pts, qp, curv, usable, flags, pair, 4)
     assert b.n_used.sum(axis=0).tolist() == [36] * 10
     assert b.n_flagged.sum() == 1 and b.n_unusable[:, CENTER_INDEX].sum() == 1
@@ -259,7 +207,7 @@ def test_zero_noise_campaign_quadratic_bias_about_zero(tmp_path):
     g = 0.08
     cfg = cfg_for(**{"sim.s2n": "inf", "sim.shear": [g, 0.0], "sim.n_pairs": 400,
                      "run.pairs_per_task": 100})
-    run_campaign(cfg, tmp_path / "run", executor=SerialExecutor())
+    run(cfg, tmp_path / "run")
     s = summarize(tmp_path / "run")
     m_zero = s["by_expand"]["zero"]["m"][0]
     assert abs(m_zero / (1.85 * g * g) - 1.0) < 0.1  # FACTS: Delta g/g ~ 1.85 g^2
@@ -289,6 +237,7 @@ def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
     rows, hdr = read_catalog(store.catalog_path(3))
     cfg = store.config()
     assert hdr["SEED"] == cfg.seed and hdr["TASK"] == 3 and hdr["CFGHASH"] == cfg.hash()
+    assert hdr["PPT"] == 10
     assert hdr["EXPTRUTH"] == CENTER_INDEX and hdr["NPAIRS"] == 10
     assert rows.dtype.isnative and len(rows) == 20
     assert rows["pair_id"].tolist() == list(np.repeat(np.arange(30, 40), 2))
@@ -298,9 +247,9 @@ def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
     conf, _ = read_catalog(store.catalog_path(3), "CONFIG")
     stored_cfg = json.loads(conf["json"][0].decode())
     assert stored_cfg == cfg.science_dict() and "n_pairs" not in stored_cfg["sim"]
-    from pqrshear.config import config_from_dict
+    from pqrshear.config import stored_config
 
-    assert config_from_dict(stored_cfg).hash() == hdr["CFGHASH"]
+    assert stored_config(stored_cfg).hash() == hdr["CFGHASH"]
     expand, _ = read_catalog(store.catalog_path(3), "EXPAND")
     assert np.allclose(expand["s1"][CENTER_INDEX], 0.08)
     # the partial sums follow from the catalog alone: from its (bias-corrected) terms,
@@ -319,16 +268,15 @@ def test_catalog_contents_and_sums_rebuilt_from_catalog(reference):
 def test_task_outputs_are_independent_of_run_order():
     cfg = cfg_for()
     t = plan_tasks(60, 10)
-    a = run_task(cfg, t[4])
-    run_task(cfg, t[1])
-    b = run_task(cfg, t[4])
+    a = run_task(cfg, t[4], fake_measure)
+    run_task(cfg, t[1], fake_measure)
+    b = run_task(cfg, t[4], fake_measure)
     assert a.rows.tobytes() == b.rows.tobytes()
 
 
 def test_correction_columns_and_flags(tmp_path):
-    cfg = cfg_for(**{"estimate.correction": "jackknife", "sim.n_pairs": 28,
-                     "run.measure": "test_campaign:flagging_measure"})
-    run_campaign(cfg, tmp_path / "r", executor=SerialExecutor())
+    cfg = cfg_for(**{"estimate.correction": "jackknife", "sim.n_pairs": 28})
+    run(cfg, tmp_path / "r", flagging_measure)
     rows, _ = read_catalog(CampaignDir(tmp_path / "r").catalog_path(0))
     assert "qp" in rows.dtype.names and "curv" in rows.dtype.names
     s = summarize(tmp_path / "r")
@@ -336,14 +284,14 @@ def test_correction_columns_and_flags(tmp_path):
     assert s["n_flagged"] == 10 and s["n_rejected"] == 4
     assert s["n_used"] == 48 and s["n_dropped_partner"] == 4
     cfg2 = cfg.replace(**{"estimate.drop_flags": ["EXCEPTION", "LOW_ESS"]})
-    run_campaign(cfg2, tmp_path / "r2", executor=SerialExecutor())
+    run(cfg2, tmp_path / "r2", flagging_measure)
     s2 = summarize(tmp_path / "r2")
     assert s2["n_rejected"] == 10 and s2["n_used"] == 56 - 2 * 9  # 9 pairs dropped
 
 
 # --------------------------------------------------------------------------- executors
 def test_process_pool_bit_identical_to_serial(reference, tmp_path):
-    report = run_campaign(cfg_for(), tmp_path / "pool", executor=ProcessExecutor(2))
+    report = run(cfg_for(), tmp_path / "pool", executor=ProcessExecutor(2))
     assert report.complete and report.executor == "2 local processes"
     assert catalogs(tmp_path / "pool") == catalogs(reference)
     assert sums_without_timing(tmp_path / "pool") == sums_without_timing(reference)
@@ -383,7 +331,8 @@ def test_dask_cli_scheduler_and_workers_bit_identical(reference, tmp_path):
 
         with distributed.Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=60)
-        report = run_campaign(cfg_for(), tmp_path / "dask", scheduler=address)
+        report = run_campaign(cfg_for(), tmp_path / "dask", scheduler=address,
+                              measure=fake_measure)
         assert report.complete and "Dask" in report.executor
         assert catalogs(tmp_path / "dask") == catalogs(reference)
         assert sums_without_timing(tmp_path / "dask") == sums_without_timing(reference)
@@ -409,7 +358,7 @@ def test_dask_cluster_described_in_config(reference, tmp_path):
                "kwargs": {"n_workers": 1, "threads_per_worker": 2, "processes": False,
                           "dashboard_address": None}, "scale": 1}
     cfg = cfg_for(**{"run.cluster": cluster, "sim.n_pairs": 30})
-    report = run_campaign(cfg, tmp_path / "c")
+    report = run_campaign(cfg, tmp_path / "c", measure=fake_measure)
     assert report.complete and "distributed.LocalCluster" in report.executor
     ref = catalogs(reference)
     assert catalogs(tmp_path / "c") == {k: ref[k] for k in list(ref)[:3]}
@@ -418,9 +367,12 @@ def test_dask_cluster_described_in_config(reference, tmp_path):
 def test_science_core_never_imports_dask(tmp_path):
     out = str(tmp_path / "r")
     code = (f"import sys; sys.path.insert(0, {TESTS!r})\n"
-            "from pqrshear.campaign import run_campaign, summarize, SerialExecutor\n"
-            "from test_campaign import cfg_for\n"
-            f"run_campaign(cfg_for(**{{'sim.n_pairs': 10}}), {out!r}, executor=SerialExecutor())\n"
+            "from pqrshear.campaign import run_campaign, summarize\n"
+            "from pqrshear.config import load_config\n"
+            "from pqrshear.runtime import SerialExecutor\n"
+            "from helpers import fake_measure\n"
+            "cfg = load_config(overrides={'sim.n_pairs': 10, 'run.pairs_per_task': 10})\n"
+            f"run_campaign(cfg, {out!r}, executor=SerialExecutor(), measure=fake_measure)\n"
             f"summarize({out!r})\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed')]\n"
             "assert not bad, bad\n")
@@ -433,7 +385,7 @@ def test_resume_after_sigkill_no_task_twice(reference, tmp_path):
     log = tmp_path / "pairs.log"
     args = [sys.executable, "-m", "pqrshear.cli", "run", "--out", str(out), "--no-progress",
             "--workers", "2", "--set", "sim.n_pairs=60", "--set", "sim.s2n=20",
-            "--set", "run.pairs_per_task=10", "--set", "run.measure=test_campaign:fake_measure",
+            "--set", "run.pairs_per_task=10", "--measure", "helpers:fake_measure",
             "--set", "run.progress=false", "--set", "estimate.blocks_per_task=5"]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]),
                PQR_TEST_LOG=str(log), PQR_TEST_SLEEP="0.08", PQR_TEST_TAG="first")
@@ -461,19 +413,43 @@ def test_resume_after_sigkill_no_task_twice(reference, tmp_path):
     assert not [n for n in os.listdir(out / "catalogs") if n.startswith(".")]
 
 
-def test_extend_campaign_matches_direct_run(reference, tmp_path, monkeypatch):
+def _all_rows(path):
+    folder = os.path.join(path, "catalogs")
+    rows = np.concatenate([read_catalog(os.path.join(folder, n))[0]
+                           for n in sorted(os.listdir(folder))])
+    rows = rows[np.argsort(rows["id"])]
+    return {n: rows[n] for n in rows.dtype.names if n != "task"}
+
+
+def test_extend_keeps_finished_tasks_and_the_galaxies(reference, tmp_path, monkeypatch):
     log = tmp_path / "log"
     monkeypatch.setenv("PQR_TEST_LOG", str(log))
     out = tmp_path / "grow"
-    run_campaign(cfg_for(**{"sim.n_pairs": 25}), out, executor=SerialExecutor())
+    run(cfg_for(**{"sim.n_pairs": 25}), out)
     assert sorted(CampaignDir(out).done_indices()) == [0, 1, 2]
+    short = read_bytes(CampaignDir(out).sums_path(2))
     log.write_text("")
-    report = run_campaign(cfg_for(), out, executor=SerialExecutor())
-    assert report.n_skipped == 2 and report.n_run == 4  # short task 2 is redone in full
-    ran = {int(line.split()[1]) // 10 for line in log.read_text().splitlines()}
-    assert ran == {2, 3, 4, 5}
-    assert catalogs(out) == catalogs(reference)
-    assert strip_timing(summarize(out)) == strip_timing(summarize(reference))
+    report = run(cfg_for(), out, extend=True)
+    assert report.n_skipped == 3 and report.n_run == 4  # the short task 2 is kept
+    assert read_bytes(CampaignDir(out).sums_path(2)) == short
+    ran = sorted(int(line.split()[1]) for line in log.read_text().splitlines())
+    assert ran == list(range(25, 60))  # each new pair once, none of the old
+    # the same galaxies as a campaign of 60 pairs from the start, grouped differently
+    ours, ref = _all_rows(out), _all_rows(reference)
+    for name in ref:
+        np.testing.assert_array_equal(ours[name], ref[name], err_msg=name)
+    s, r = summarize(out), summarize(reference)
+    assert s["n_objects"] == r["n_objects"] and s["n_tasks"] == 7
+    np.testing.assert_allclose(s["shear"], r["shear"], rtol=0, atol=1e-14)
+
+
+def test_resume_without_the_size_does_not_grow(tmp_path, monkeypatch):
+    out = tmp_path / "g"
+    run(cfg_for(**{"sim.n_pairs": 20}), out)
+    report = run(cfg_for(), out)  # sim.n_pairs not given: resume at the campaign's size
+    assert report.n_run == 0 and report.n_pairs == 20 and report.n_tasks == 2
+    assert any("give sim.n_pairs=60" in n for n in report.notes)
+    assert CampaignDir(out).config().sim.n_pairs == 20
 
 
 def test_small_files_alone_resume_and_extend(reference, tmp_path, monkeypatch):
@@ -484,14 +460,14 @@ def test_small_files_alone_resume_and_extend(reference, tmp_path, monkeypatch):
     log = tmp_path / "log"
     monkeypatch.setenv("PQR_TEST_LOG", str(log))
     out = tmp_path / "small"
-    run_campaign(cfg_for(**{"sim.n_pairs": 40}), out, executor=SerialExecutor())
+    run(cfg_for(**{"sim.n_pairs": 40}), out)
     before = strip_timing(summarize(out, write=False))
     shutil.rmtree(out / "catalogs")
     assert strip_timing(summarize(out, write=False)) == before
     log.write_text("")
-    report = run_campaign(cfg_for(**{"sim.n_pairs": 40}), out, executor=SerialExecutor())
+    report = run(cfg_for(**{"sim.n_pairs": 40}), out)
     assert report.n_run == 0 and log.read_text() == ""
-    report = run_campaign(cfg_for(), out, executor=SerialExecutor())
+    report = run(cfg_for(), out, extend=True)
     assert report.n_run == 2  # tasks 4 and 5 of the full plan only
     assert sums_without_timing(out) == sums_without_timing(reference)
 
@@ -510,15 +486,15 @@ def test_changed_config_refused_and_directory_untouched(reference, tmp_path):
     out = tmp_path / "c"
     shutil.copytree(reference, out)
     before = _snapshot(out)
-    with pytest.raises(CampaignError) as err:
-        run_campaign(cfg_for(**{"sim.s2n": 30}), out)
+    with pytest.raises(RunError) as err:
+        run(cfg_for(**{"sim.s2n": 30}), out)
     assert "sim.s2n" in str(err.value)
     with pytest.raises(ConfigError) as err:
-        run_campaign(cfg_for(**{"sim.n_pairs": 50}), out)
+        run(cfg_for(**{"sim.n_pairs": 50}), out, extend=True)
     assert err.value.key == "sim.n_pairs"
     assert _snapshot(out) == before
     # executor settings may change: nothing to run, nothing rewritten but the manifest
-    report = run_campaign(cfg_for(**{"run.n_workers": 3}), out)
+    report = run_campaign(cfg_for(**{"run.n_workers": 3}), out, measure=fake_measure)
     assert report.n_run == 0 and report.n_skipped == 6
     assert catalogs(out) == catalogs(reference)
 
@@ -526,15 +502,15 @@ def test_changed_config_refused_and_directory_untouched(reference, tmp_path):
 def test_not_a_campaign_directory(tmp_path):
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "other.txt").write_text("mine")
-    with pytest.raises(CampaignError):
-        run_campaign(cfg_for(), tmp_path / "x")
+    with pytest.raises(RunError):
+        run(cfg_for(), tmp_path / "x")
     assert os.listdir(tmp_path / "x") == ["other.txt"]
 
 
 def test_failing_task_recorded_others_finish(tmp_path):
     out = tmp_path / "f"
-    cfg = cfg_for(**{"run.measure": "test_campaign:failing_measure"})
-    report = run_campaign(cfg, out, executor=SerialExecutor())
+    cfg = cfg_for()
+    report = run(cfg, out, failing_measure)
     assert report.n_failed == 1 and list(report.failures) == [2]
     assert "boom in pair 20" in report.failures[2]
     man = read_json(out / "manifest.json")
@@ -543,53 +519,30 @@ def test_failing_task_recorded_others_finish(tmp_path):
     s = summarize(out)
     assert s["n_tasks_failed"] == 1 and not s["complete"] and s["n_objects"] == 100
     # a fixed measurement retries only the failed task
-    report = run_campaign(cfg, out, measure=fake_measure, executor=SerialExecutor())
+    report = run(cfg, out)
     assert report.n_run == 1 and report.complete
     assert read_json(out / "manifest.json")["failed"] == {}
 
 
 def test_failing_task_in_process_pool(tmp_path):
-    cfg = cfg_for(**{"run.measure": "test_campaign:failing_measure", "sim.n_pairs": 40})
-    report = run_campaign(cfg, tmp_path / "f", executor=ProcessExecutor(2))
+    cfg = cfg_for(**{"sim.n_pairs": 40})
+    report = run(cfg, tmp_path / "f", failing_measure, executor=ProcessExecutor(2))
     assert list(report.failures) == [2] and report.n_run == 4
 
 
 def test_second_concurrent_run_refused(tmp_path):
     out = tmp_path / "l"
-    run_campaign(cfg_for(**{"sim.n_pairs": 10}), out, executor=SerialExecutor())
+    run(cfg_for(**{"sim.n_pairs": 10}), out)
     store = CampaignDir(out)
     store.lock()
     try:
-        with pytest.raises(CampaignError, match="another pqrshear run"):
-            run_campaign(cfg_for(**{"sim.n_pairs": 10}), out)
+        with pytest.raises(RunError, match="another pqrshear run"):
+            run(cfg_for(**{"sim.n_pairs": 10}), out)
     finally:
         store.unlock()
 
 
 # --------------------------------------------------------------------------- pieces
-def test_progress_bar_degrades_to_nothing():
-    import io
-
-    class TTY(io.StringIO):
-        def isatty(self):
-            return True
-
-    plain = io.StringIO()
-    with ProgressBar(3, stream=plain) as bar:
-        bar.update()
-    assert plain.getvalue() == ""
-    off = TTY()
-    with ProgressBar(3, enabled=False, stream=off) as bar:
-        bar.update()
-    assert off.getvalue() == ""
-    tty = TTY()
-    with ProgressBar(4, stream=tty, unit_per_task=20, min_interval=0) as bar:
-        bar.update()
-        bar.update(failed=True)
-    text = tty.getvalue()
-    assert "2/4 tasks" in text and "ETA" in text and "obj/s" in text and "1 failed" in text
-
-
 def test_atomic_catalog_write_keeps_old_file(tmp_path, monkeypatch):
     rows = np.zeros(3, dtype=[("a", "f8"), ("b", "i4", (2,))])
     path = tmp_path / "c.fits"
@@ -623,9 +576,10 @@ def test_measure_adapter_helpers():
     m = from_fit_result({"g1": 0.1}, res)
     assert np.array_equal(m.g1, samples[:, 2]) and np.array_equal(m.g2, samples[:, 3])
     assert m.nlike == 99 and m.ess == 3.5
-    assert resolve_measure(cfg_for()) is fake_measure
-    with pytest.raises(CampaignError):
-        resolve_measure(cfg_for(**{"run.measure": "no_such_module:f"}))
+    assert import_measure("helpers:fake_measure") is fake_measure
+    for bad in ("no_such_module:f", "helpers:nothing", "helpers", "helpers:N_SAMPLES"):
+        with pytest.raises(RunError):
+            import_measure(bad)
 
 
 # --------------------------------------------------------------------------- the real adapter
@@ -640,16 +594,18 @@ def test_real_measurement_wiring():
     cfg = load_config(overrides=REAL)
     out = run_task(cfg, plan_tasks(4, 2)[1])
     rows = out.rows
-    pair = simulate_pair(sim_spec(cfg), pair_rng(cfg.seed, 1, 0))  # the first pair of task 1
+    pair = simulate_pair(sim_spec(cfg), pair_rng(cfg.seed, 2, 2))  # the first pair of task 1
     for m in (0, 1):
         t = pair.truth[m]
         assert rows["true_g1"][m] == t.g[0] and rows["true_g02"][m] == t.g0[1]
         assert rows["true_T"][m] == t.T_sheared and rows["true_noise"][m] == t.noise_sigma
     assert rows["true_g01"][0] == -rows["true_g01"][1]
     assert np.all(rows["n_samples"] == 200) and np.all(rows["nlike"] > 200)
-    assert np.all(np.isfinite(rows["pars"])) and np.all(rows["ess"] > 0)
+    for p in ("v", "u", "g1", "g2", "T", "flux", "psf_T", "chi2per"):
+        assert np.all(np.isfinite(rows[p])), p
+    assert np.all(rows["ess"] > 0)
     assert np.all(rows["P"][:, CENTER_INDEX] > 0) and rows["usable"].all()
-    assert np.all(np.abs(rows["pars"][:, 2] - rows["true_g1"]) < 0.3)
+    assert np.all(np.abs(rows["g1"] - rows["true_g1"]) < 0.3)
 
 
 def test_real_campaign_serial_and_pool_identical(tmp_path):

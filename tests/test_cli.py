@@ -12,7 +12,7 @@ from pqrshear.cli import main
 
 TESTS = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(TESTS)
-FAKE = ["--set", "run.measure=test_campaign:fake_measure", "--workers", "1", "--no-progress"]
+FAKE = ["--measure", "helpers:fake_measure", "--workers", "1", "--no-progress"]
 
 
 def small(out, *extra):
@@ -34,7 +34,7 @@ def test_run_then_summarize(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(small(out)) == 0
     text = capsys.readouterr().out
-    assert "2 tasks, 0 already done, 2 run" in text and "expand truth" in text and "m1" in text
+    assert "2 tasks (20 ring pairs), 0 already done, 2 run" in text and "expand truth" in text and "m1" in text
     assert main(["summarize", str(out)]) == 0
     assert "expand iterate" in capsys.readouterr().out
     assert main(["summarize", str(out), "--json"]) == 0
@@ -81,7 +81,7 @@ def test_bad_config_file_and_existing_campaign_untouched(tmp_path, capsys):
 def test_failed_tasks_exit_one(tmp_path, capsys):
     out = tmp_path / "f"
     args = ["run", "--out", str(out), "--set", "sim.n_pairs=30", "--set", "run.pairs_per_task=10",
-            "--set", "run.measure=test_campaign:failing_measure", "--workers", "1",
+            "--measure", "helpers:failing_measure", "--workers", "1",
             "--no-progress"]
     assert main(args) == 1
     err = capsys.readouterr().err

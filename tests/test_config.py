@@ -1,12 +1,15 @@
-"""Configuration: paper defaults, the default campaign, validation naming the key,
-overrides, serialisation and hashes, and the shipped YAML files."""
+"""Configuration: one schema for campaigns and measurements, paper settings in the paper's
+files, validation naming the key, old key names, hashes of committed campaigns, overrides,
+serialisation, and configuration files that are data."""
 
 import glob
+import json
 import math
 import os
 import pickle
 import subprocess
 import sys
+import warnings
 
 import pytest
 import yaml
@@ -15,66 +18,110 @@ from pqrshear.config import (
     DEFAULT_CAMPAIGN,
     EXECUTOR_KEYS,
     Config,
-    apply_overrides,
+    MeasureConfig,
+    PqrshearFutureWarning,
     config_from_dict,
     describe_defaults,
+    describe_measure_keys,
     load_config,
+    load_measure_config,
     parse_override,
+    stored_config,
 )
+from pqrshear.config.schema import MAX_CONFIG_BYTES, MAX_DEPTH, read_yaml
+from pqrshear.config.sections import EstimateSection, FitSection, PriorSection, RunSection
 from pqrshear.errors import ConfigError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIGS = os.path.join(ROOT, "configs")
+RESULTS = os.path.join(ROOT, "results", "validation")
 FIG2_S2N = [10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000]
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
 
 
-def test_defaults_are_the_papers_choices():
+# --------------------------------------------------------------------------- one schema
+def test_shared_sections_are_one_definition():
+    c, m = load_config(), load_measure_config()
+    for name, cls in (("fit", FitSection), ("prior", PriorSection),
+                      ("estimate", EstimateSection)):
+        assert type(getattr(c, name)) is cls and type(getattr(m, name)) is cls
+    assert isinstance(c.run, RunSection) and isinstance(m.run, RunSection)
+    # the same names and the same defaults, but for the few a command sets itself
+    ck = {k: v for k, v, _ in describe_defaults()}
+    mk = {k: v for k, v, _ in describe_measure_keys()}
+    shared = [k for k in ck if k.split(".")[0] in ("fit", "prior", "estimate")]
+    assert set(shared) <= set(mk)
+    differ = {k for k in shared if ck[k] != mk[k]}
+    assert differ == {"prior.shape_sigma", "prior.cen_sigma", "prior.T_mean", "prior.T_sd",
+                      "prior.flux_mean", "prior.flux_sd", "estimate.center"}
+    assert "sim.s2n" in ck and "sim.s2n" not in mk
+    assert "input.cutout" in mk and "input.cutout" not in ck
+    assert "run.pairs_per_task" in ck and "run.chunk_size" in mk
+
+
+def test_keys_listing_shows_each_commands_defaults(capsys):
+    from pqrshear.cli import main
+
+    assert main(["config", "--keys", "measure"]) == 0
+    out = capsys.readouterr().out
+    assert "input.mask_neighbours" in out and "\nsim." not in out
+    row = [line for line in out.splitlines() if line.startswith("prior.T_mean ")][0]
+    assert " 4.0 " in row
+    assert main(["config", "--keys"]) == 0
+    out = capsys.readouterr().out
+    row = [line for line in out.splitlines() if line.startswith("sim.n_pairs ")][0]
+    assert str(DEFAULT_CAMPAIGN["sim"]["n_pairs"]) in row  # what `pqrshear run` really uses
+    row = [line for line in out.splitlines() if line.startswith("prior.T_mean ")][0]
+    assert '"sim"' in row
+
+
+def test_sim_defaults_are_the_papers_choices():
     c = config_from_dict({})
     assert (c.sim.model, c.sim.backend) == ("exp", "mixture")
     assert c.sim.T_mean == 4.0 and c.sim.T_scatter == 0.3
     assert (c.sim.flux_mean, c.sim.flux_sd) == (100.0, 30.0)
     assert c.sim.cen_sigma == 0.1 and c.sim.shape_sigma == 0.3
     assert c.sim.psf_T == 4.0 and c.sim.nsub == 16  # T = 2 sigma^2, sigma = sqrt(2) px
-    assert c.sim.shear == (0.08, 0.0)
-    assert c.fit.sampler == "emcee" and c.fit_model == "exp"
+    assert c.sim.shear == (0.08, 0.0) and c.fit_model == "exp"
     assert (c.fit.nwalkers, c.fit.burnin, c.fit.nstep, c.fit.a) == (80, 400, 200, 2.0)
-    assert c.estimate.expand == "truth"
-    # not a paper setting: the per-galaxy ratio-bias correction is on by default
-    assert c.estimate.correction == "jackknife"
-    assert c.fit.psf_ngauss == 1 and c.fit.isample.n_samples == 1000
+    # the package's choices for the fit; the paper's files set the paper's explicitly
+    assert c.fit.sampler == "isample" and c.fit.pixel_integration == 2
+    assert c.estimate.expand == "center" and c.estimate.center == "truth"
+    assert c.stencil_center == c.sim.shear and c.shape_sigma == 0.3
+    assert c.estimate.correction == "jackknife" and c.fit.isample.n_samples == 1000
 
 
-def test_required_keys_exist():
+def test_default_campaign_and_the_yaml_copies():
+    import default_config
+
+    assert default_config.main(["--check"]) == 0
     c = load_config()
-    for key in ("seed", "sim.model", "sim.backend", "sim.n_pairs", "sim.s2n", "sim.shear",
-                "fit.sampler", "fit.nwalkers", "fit.burnin", "fit.nstep", "estimate.expand",
-                "run.pairs_per_task", "fit.a", "fit.isample.n_samples", "fit.isample.df",
-                "run.n_workers", "run.scheduler", "run.cluster"):
-        c.get(key)
-    with pytest.raises(ConfigError) as err:
-        c.get("sim.nope")
-    assert err.value.key == "sim.nope"
-
-
-def test_default_campaign_and_its_yaml_copy():
-    c = load_config()
-    assert c.fit.sampler == "isample" and c.sim.s2n == 50.0 and c.sim.model == "exp"
-    assert 1000 <= c.sim.n_pairs <= 10000
+    assert c.sim.s2n == 50.0 and c.sim.noise_cancel
     assert c.get("sim.n_pairs") == DEFAULT_CAMPAIGN["sim"]["n_pairs"]
     assert load_config(os.path.join(CONFIGS, "default.yaml")) == c
+    assert load_measure_config(os.path.join(CONFIGS, "measure.yaml")) == load_measure_config()
+
+
+def test_default_yaml_check_detects_a_stale_file(tmp_path, monkeypatch):
+    import default_config
+
+    (tmp_path / "configs").mkdir()
+    for name in default_config.FILES:
+        text = open(os.path.join(CONFIGS, name)).read()
+        (tmp_path / "configs" / name).write_text(text.replace("seed: 314159", "seed: 1"))
+    monkeypatch.setattr(default_config, "ROOT", str(tmp_path))
+    assert default_config.main(["--check"]) == 1
 
 
 def test_every_key_documented():
-    rows = describe_defaults()
-    keys = [k for k, _, _ in rows]
-    assert len(keys) == len(set(keys)) and all(doc for _, _, doc in rows)
+    for rows in (describe_defaults(), describe_measure_keys()):
+        keys = [k for k, _, _ in rows]
+        assert len(keys) == len(set(keys)) and all(doc for _, _, doc in rows)
+    keys = [k for k, _, _ in describe_defaults()]
     assert "fit.isample.df" in keys and "run.cluster" in keys
-    with open(os.path.join(CONFIGS, "default.yaml")) as fh:
-        text = fh.read()
-    for key in keys:
-        assert f"{key.split('.')[-1]}:" in text
 
 
+# --------------------------------------------------------------------------- validation
 @pytest.mark.parametrize("override,key", [
     ("sim.s2n=-1", "sim.s2n"),
     ("sim.s2n=0", "sim.s2n"),
@@ -90,11 +137,14 @@ def test_every_key_documented():
     ("sim.backend=fft", "sim.backend"),
     ("sim.n_pairs=0", "sim.n_pairs"),
     ("sim.n_pairs=2.5", "sim.n_pairs"),
+    ("sim.n_pairs=100000000000000000000000", "sim.n_pairs"),
     ("sim.nsub=true", "sim.nsub"),
     ("sim.T_mean=-4", "sim.T_mean"),
     ("sim.noise_cancel=3", "sim.noise_cancel"),
     ("fit.sampler=metropolis", "fit.sampler"),
     ("fit.nwalkers=many", "fit.nwalkers"),
+    ("fit.nwalkers=81", "fit.nwalkers"),
+    ("fit.nwalkers=4", "fit.nwalkers"),
     ("fit.a=0.5", "fit.a"),
     ("fit.model=sersic", "fit.model"),
     ("fit.isample.n_samples=1", "fit.isample.n_samples"),
@@ -103,15 +153,22 @@ def test_every_key_documented():
     ("estimate.drop_flags=EXCEPTION", "estimate.drop_flags"),
     ("sim.stamp_size=2", "sim.stamp_size"),
     ("estimate.expand=somewhere", "estimate.expand"),
+    ("estimate.center=[0.9, 0.9]", "estimate.center"),
     ("estimate.correction=bootstrap", "estimate.correction"),
     ("estimate.stencil_step=0.7", "estimate.stencil_step"),
+    ("prior.T_mean=-1", "prior.T_mean"),
+    ("prior.shape_sigma=null", "prior.shape_sigma"),
     ("run.pairs_per_task=0", "run.pairs_per_task"),
     ("run.n_workers=0", "run.n_workers"),
     ("run.measure=nocolon", "run.measure"),
+    ("run.measure=os:system", "run.measure"),
     ("run.cluster={kwargs: {cores: 4}}", "run.cluster.class"),
-    ("run.cluster={class: a.B, adapt: {minimum: 3, maximum: 1}}", "run.cluster.adapt.maximum"),
-    ("run.cluster={class: a.B, adapt: {maximum: 2}, scale: 2}", "run.cluster.scale"),
-    ("run.cluster={class: a.B, typo: 1}", "run.cluster.typo"),
+    ("run.cluster={class: subprocess.Popen, kwargs: {args: ls}}", "run.cluster.class"),
+    ("run.cluster={class: distributed.LocalCluster, adapt: {minimum: 3, maximum: 1}}",
+     "run.cluster.adapt.maximum"),
+    ("run.cluster={class: distributed.LocalCluster, adapt: {maximum: 2}, scale: 2}",
+     "run.cluster.scale"),
+    ("run.cluster={class: distributed.LocalCluster, typo: 1}", "run.cluster.typo"),
     ("seed=-1", "seed"),
     ("sim.foo=1", "sim.foo"),
     ("fit.isample.bogus=1", "fit.isample.bogus"),
@@ -127,9 +184,25 @@ def test_bad_values_name_the_key(override, key):
     assert back.key == key
 
 
+def test_a_config_cannot_name_code(tmp_path):
+    marker = tmp_path / "ran"
+    for text in (f"run:\n  cluster:\n    class: subprocess.Popen\n    kwargs:\n      args: "
+                 f"touch {marker}\n      shell: true\n",
+                 "run:\n  measure: os:system\n"):
+        f = tmp_path / "c.yaml"
+        f.write_text(text)
+        with pytest.raises(ConfigError):
+            load_config(f)
+        with pytest.raises(ConfigError):
+            load_measure_config(f)
+    assert not marker.exists()
+    assert load_config(overrides={"run.measure": None}) == load_config()  # old files: null
+
+
 def test_scheduler_and_cluster_exclusive():
     with pytest.raises(ConfigError) as err:
-        load_config(overrides={"run.scheduler": "tcp://x:1", "run.cluster": {"class": "a.B"}})
+        load_config(overrides={"run.scheduler": "tcp://x:1",
+                               "run.cluster": {"class": "distributed.LocalCluster"}})
     assert err.value.key == "run.cluster"
 
 
@@ -139,18 +212,19 @@ def test_cluster_spec_normalised():
     assert c.run.cluster == {"class": "dask_jobqueue.SLURMCluster",
                              "kwargs": {"cores": 4, "memory": "8GB"},
                              "adapt": {"minimum": 0, "maximum": 10}, "scale": None}
-    c2 = apply_overrides(c, ["run.cluster.kwargs.cores=8"])
+    c2 = c.replace(["run.cluster.kwargs.cores=8"])
     assert c2.run.cluster["kwargs"] == {"cores": 8, "memory": "8GB"}
     assert c.hash() == c2.hash()  # executor settings are not science
 
 
+# --------------------------------------------------------------------------- files are data
 def test_yaml_file_errors(tmp_path):
     with pytest.raises(ConfigError) as err:
         load_config(tmp_path / "missing.yaml")
     assert "missing.yaml" in str(err.value) and err.value.key is None
     bad = tmp_path / "bad.yaml"
     bad.write_text("sim: [unclosed\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
+    with pytest.raises(ConfigError, match="bad.yaml.*not a valid configuration"):
         load_config(bad)
     listy = tmp_path / "list.yaml"
     listy.write_text("- 1\n- 2\n")
@@ -168,14 +242,47 @@ def test_yaml_file_errors(tmp_path):
     assert err.value.key == "sim"
 
 
+def _alias_bomb(depth, width=10):
+    lines = ["a0: &a0 [x]"]
+    for d in range(1, depth + 1):
+        lines.append(f"a{d}: &a{d} [" + ", ".join([f"*a{d - 1}"] * width) + "]")
+    return "run:\n  cluster:\n    class: distributed.LocalCluster\n    kwargs:\n" + "".join(
+        f"      {line}\n" for line in lines)
+
+
+def test_yaml_bombs_and_non_text_are_refused_fast(tmp_path):
+    import time
+
+    cases = {"bomb.yaml": _alias_bomb(7).encode(),
+             "deep.yaml": ("x: " + "[" * 500 + "]" * 500 + "\n").encode(),
+             "tag.yaml": b"seed: !!python/object/apply:os.system ['true']\n",
+             "latin1.yaml": "sim:\n  model: exp  # caf\xe9\n".encode("latin-1"),
+             "huge.yaml": b"#" * (MAX_CONFIG_BYTES + 1)}
+    messages = {"bomb.yaml": "aliases", "deep.yaml": f"deeper than {MAX_DEPTH}",
+                "tag.yaml": "python/object", "latin1.yaml": "not UTF-8",
+                "huge.yaml": "the limit"}
+    for name, data in cases.items():
+        path = tmp_path / name
+        path.write_bytes(data)
+        t0 = time.perf_counter()
+        with pytest.raises(ConfigError, match=messages[name]) as err:
+            read_yaml(path)
+        assert time.perf_counter() - t0 < 5.0 and name in str(err.value)
+    # the same through the command line: exit status 2 and the message
+    from pqrshear.cli import main
+
+    assert main(["run", str(tmp_path / "bomb.yaml"), "--out", str(tmp_path / "o")]) == 2
+    assert not (tmp_path / "o").exists()
+
+
 def test_file_then_overrides(tmp_path):
     f = tmp_path / "c.yaml"
-    f.write_text("seed: 7\nsim:\n  s2n: .inf\n  shear: [0.02, 0]\nfit: {sampler: isample}\n")
+    f.write_text("seed: 7\nsim:\n  s2n: .inf\n  shear: [0.02, 0]\nfit: {sampler: emcee}\n")
     c = load_config(f, ["sim.s2n=inf", "sim.n_pairs=300", "fit.model=dev"])
     assert c.seed == 7 and math.isinf(c.sim.s2n) and c.sim.shear == (0.02, 0.0)
     assert c.sim.n_pairs == 300 and c.fit_model == "dev" and c.sim.model == "exp"
-    assert c.fit.nwalkers == 80  # defaults kept
-    assert load_config(f).sim.n_pairs == 10000  # a file is laid over the paper defaults
+    assert c.fit.nwalkers == 80 and c.fit.sampler == "emcee"  # defaults kept
+    assert load_config(f).sim.n_pairs == 10000  # a file is laid over the schema defaults
 
 
 def test_parse_override():
@@ -183,14 +290,31 @@ def test_parse_override():
     assert parse_override("fit.model=null") == ("fit.model", None)
     assert parse_override("sim.s2n=1e3") == ("sim.s2n", "1e3")  # YAML 1.1: a string
     assert parse_override("run.scheduler=tcp://h:1") == ("run.scheduler", "tcp://h:1")
-    for bad in ("sim.s2n", "=3"):
+    for bad in ("sim.s2n", "=3", "sim.shear=[0.1,"):
         with pytest.raises(ConfigError):
             parse_override(bad)
-    with pytest.raises(ConfigError) as err:
-        parse_override("sim.shear=[0.1,")
-    assert err.value.key == "sim.shear"
 
 
+# --------------------------------------------------------------------------- old keys
+def test_old_measure_keys_still_work_with_a_warning():
+    new = load_measure_config(overrides={"fit.isample.n_samples": 300,
+                                         "estimate.center": [0.01, 0.0]})
+    with pytest.warns(PqrshearFutureWarning, match="fit.isample.n_samples"):
+        old = load_measure_config(overrides={"fit.n_samples": 300,
+                                             "estimate.center": [0.01, 0.0]})
+    assert old == new
+    with pytest.warns(PqrshearFutureWarning, match="estimate.center"):
+        old = load_measure_config(overrides={"fit.isample.n_samples": 300,
+                                             "estimate.expand": [0.01, 0.0]})
+    assert old == new
+    with pytest.raises(ConfigError, match="both given"):
+        load_measure_config(overrides={"fit.n_samples": 3, "fit.isample.n_samples": 4})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert load_config(overrides={"estimate.expand": "truth"}).estimate.expand == "center"
+
+
+# --------------------------------------------------------------------------- hashes
 def test_serialisation_round_trip_and_hashes():
     c = load_config(overrides={"sim.s2n": "inf", "sim.shear": [0.05, -0.01]})
     d = c.to_dict()
@@ -207,8 +331,41 @@ def test_serialisation_round_trip_and_hashes():
     assert c.replace(**{"sim.n_pairs": 77}).hash(science=False) != c.hash(science=False)
     for key, value in (("seed", 1), ("sim.s2n", 20), ("fit.nstep", 100),
                        ("estimate.expand", "zero"), ("run.pairs_per_task", 7),
-                       ("run.measure", "a:b")):
+                       ("prior.T_mean", 3.0), ("estimate.center", [0.0, 0.0]),
+                       ("fit.pixel_integration", 0)):
         assert c.replace(**{key: value}).hash() != h, key
+    m = load_measure_config()
+    assert m.replace(["run.n_workers=4", "run.chunk_size=7"]).hash() == m.hash()
+
+
+def test_every_committed_campaign_keeps_its_hash():
+    """The hash of every committed campaign's stored configuration, read by this version,
+    is the one in its manifest; and its files in configs/paper/ (with the overrides of
+    scripts/validate.py) resolve to it, so that it can be resumed and extended."""
+    import validate
+
+    dirs = sorted(glob.glob(os.path.join(RESULTS, "*", "manifest.json")))
+    assert len(dirs) > 90
+    for path in dirs:
+        with open(path) as fh:
+            man = json.load(fh)
+        assert stored_config(man["config"]).hash() == man["config_hash"], path
+    plan = {r["name"]: r for r in validate.plan()}
+    for path in dirs:
+        name = os.path.basename(os.path.dirname(path))
+        r = plan[name]
+        with open(path) as fh:
+            stored = json.load(fh)["config_hash"]
+        assert load_config(r["path"], {**r["set"], "run.progress": False}).hash() == stored
+
+
+def test_a_changed_neutral_key_changes_the_hash():
+    with open(os.path.join(RESULTS, "fig2-exp-s1000", "manifest.json")) as fh:
+        man = json.load(fh)
+    cfg = stored_config(man["config"])
+    assert cfg.fit.pixel_integration == 0  # absent from the old file: its value then
+    assert cfg.replace(**{"fit.pixel_integration": 2}).hash() != man["config_hash"]
+    assert cfg.replace(**{"prior.T_mean": 4.0}).hash() != man["config_hash"]
 
 
 def test_hash_stable_across_processes():
@@ -223,6 +380,8 @@ def test_config_is_frozen():
     c = Config()
     with pytest.raises(AttributeError):
         c.seed = 3
+    with pytest.raises(AttributeError):
+        MeasureConfig().seed = 3
 
 
 def test_paper_configs():
@@ -232,13 +391,15 @@ def test_paper_configs():
     assert all(math.isinf(c.sim.s2n) for c in c1)
     shears = sorted(c.sim.shear[0] for c in c1)
     assert shears[0] == 0.01 and shears[-1] == 0.2 and len(shears) >= 8
-    assert {c.estimate.expand for c in c1} <= {"zero", "truth"}
+    assert {c.estimate.expand for c in c1} <= {"zero", "center"}
     c2 = [load_config(f) for f in fig2]
     for model in ("exp", "dev"):
         pts = sorted(c.sim.s2n for c in c2 if c.sim.model == model)
         assert pts == FIG2_S2N
     assert all(c.sim.shear == (0.08, 0.0) and c.fit.sampler == "emcee" for c in c2)
-    assert all(c.estimate.expand in ("truth", "iterate") for c in c2)
+    # the paper's fit: one Gaussian for the PSF, models at pixel centres
+    assert all(c.fit.pixel_integration == 0 and c.fit.psf_ngauss == 1 for c in c1 + c2)
+    assert all(c.estimate.expand in ("center", "iterate") for c in c2)
     assert all(c.fit_model == c.sim.model for c in c1 + c2)
     seeds = [c.seed for c in c1 + c2]
     assert len(set(seeds)) == len(seeds)

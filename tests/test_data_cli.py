@@ -8,13 +8,16 @@ import argparse
 import numpy as np
 import pytest
 
+from helpers import meds_hdus, obj_pixels
 from pqrshear import flags as F
-from pqrshear.data import load_measure_config, measure_file
+from pqrshear.config import load_measure_config
+from pqrshear.data import measure_file
 from pqrshear.data.cli import add_data_commands, cmd_fit_prior, cmd_measure, cmd_shear, main_measure
-from pqrshear.data.measure import measure_chunk, read_rows
-from test_data_readers import meds_hdus, obj_pixels
+from pqrshear.data.measure import measure_chunk
+from pqrshear.io import read_catalog as read_rows
+from pqrshear.runtime import SerialExecutor
 
-FAST = ["--set", "fit.n_samples=200", "--set", "prior.T_mean=null",
+FAST = ["--set", "fit.isample.n_samples=200", "--set", "prior.T_mean=null",
         "--set", "prior.flux_mean=null", "--set", "run.chunk_size=2", "--no-progress"]
 
 
@@ -94,20 +97,15 @@ def test_resume_refuses_another_configuration(meds, tmp_path, capsys):
     assert len(rows) == 6
 
 
-class FailingOnce:
+class FailingOnce(SerialExecutor):
     """An executor that fails chunk 1 (as a lost worker would) and runs the rest here."""
 
     description = "test executor"
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def imap_unordered(self, fn, args_list):
-        for i, args in enumerate(args_list):
-            yield i, ("error", "RuntimeError: worker lost") if args[1] == 1 else fn(*args)
+    def submit(self, fn, *args):
+        if args[1] == 1:
+            return super().submit(lambda *a: ("error", "RuntimeError: worker lost"), *args)
+        return super().submit(fn, *args)
 
 
 def test_failed_chunk_is_recorded_and_retried(meds, tmp_path):
@@ -160,16 +158,16 @@ def test_progress_bar_on_a_terminal_only(meds, tmp_path):
     cfg = load_measure_config(overrides=FAST[1::2][:4] + ["run.chunk_size=2"])
     tty = TTY()
     measure_file(meds, tmp_path / "a.fits", cfg, workers=1, stream=tty)
-    assert "3/3 tasks" in tty.text and "obj/s" in tty.text
+    assert "3/3" in tty.text and "obj/s" in tty.text
     tty = TTY()
     measure_file(meds, tmp_path / "b.fits", cfg, workers=1, stream=tty, progress=False)
     assert tty.text == ""
 
 
 @pytest.mark.parametrize("extra", [
-    ["--set", "fit.sampler=ensemble", "--set", "fit.nwalkers=8", "--set", "fit.burnin=4",
+    ["--set", "fit.sampler=ensemble", "--set", "fit.nwalkers=12", "--set", "fit.burnin=4",
      "--set", "fit.nstep=10"],
-    ["--set", "estimate.correction=null", "--set", "estimate.expand=[0.02, -0.01]"],
+    ["--set", "estimate.correction=null", "--set", "estimate.center=[0.02, -0.01]"],
     ["--set", "input.mask_neighbours=false", "--set", "fit.model=gauss"],
 ])
 def test_other_settings_run(meds, tmp_path, extra):
@@ -181,4 +179,4 @@ def test_other_settings_run(meds, tmp_path, extra):
     assert good.sum() >= 3 and np.all(rows["usable"][good])
     cfg = load_measure_config(overrides=FAST[1::2] + extra[1::2])
     assert hdr["CFGHASH"] == cfg.hash() and hdr["SAMPLER"] == cfg.fit.sampler
-    assert np.all(rows["expand"] == cfg.estimate.expand)
+    assert np.all(rows["expand"] == cfg.stencil_center)

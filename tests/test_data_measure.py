@@ -15,7 +15,7 @@ galsim = pytest.importorskip("galsim")
 
 from pqrshear.data import StampFile, open_stamps, read_terms, shear_report, write_stamps  # noqa: E402
 from pqrshear.data.cli import main_measure, main_shear  # noqa: E402
-from pqrshear.data.measure import read_rows  # noqa: E402
+from pqrshear.io import read_catalog as read_rows  # noqa: E402
 
 SHEAR = (0.05, -0.03)
 N_PAIRS = 300
@@ -229,7 +229,7 @@ def test_catalogs_combine_exactly(measured, tmp_path):
     write_catalog(b, rows[half:], hdr, {"EXPAND": expand})
     whole = shear_report(read_terms([measured["catalog"]]))
     split = shear_report(read_terms([a, b]))
-    for m in ("iterate", "fixed", "zero"):
+    for m in ("iterate", "center", "zero"):
         np.testing.assert_allclose(split["estimates"][m]["shear"],
                                    whole["estimates"][m]["shear"], rtol=1e-12, atol=1e-15)
         np.testing.assert_allclose(split["estimates"][m]["cov_formal"],

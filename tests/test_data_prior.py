@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import yaml
 
-from pqrshear.data import fit_lognormal, fit_prior_catalogs, fit_shape_sigma, load_measure_config
+from pqrshear.config import describe_measure_keys, load_measure_config
+from pqrshear.data import fit_lognormal, fit_prior_catalogs, fit_shape_sigma
 from pqrshear.data.cli import main_fit_prior
-from pqrshear.data.config import describe_measure_keys
 from pqrshear.errors import ConfigError, InputFileError, PqrshearValueError
 from pqrshear.io import write_catalog
 from pqrshear.priors import BAPrior, JointPrior, LogNormalPrior
@@ -77,7 +77,7 @@ def test_fit_prior_cli_writes_a_usable_config(tmp_path, capsys):
     assert pri["T_mean"] == pytest.approx(0.3, rel=0.03)
     assert pri["flux_sd"] == pytest.approx(90.0, rel=0.06)
     cfg = load_measure_config(out)
-    jp = cfg.prior.joint_prior()
+    jp = cfg.joint_prior()
     assert isinstance(jp, JointPrior) and jp.shape == BAPrior(pri["shape_sigma"])
     assert jp.T.mean == pri["T_mean"] and jp.flux.sigma == pri["flux_sd"]
     n_used = int(((rows["flags"] == 0) & (rows["s2n"] >= 50)).sum())
@@ -96,13 +96,13 @@ def test_fit_prior_cli_writes_a_usable_config(tmp_path, capsys):
 # ----------------------------------------------------------------------------- config
 def test_defaults_are_the_papers_priors():
     cfg = load_measure_config()
-    jp = cfg.prior.joint_prior()
+    jp = cfg.joint_prior()
     ref = JointPrior.paper(shape=BAPrior(0.3))
     assert np.array_equal(jp.table, ref.table) and jp.shape == ref.shape
-    assert cfg.fit.model == "exp" and cfg.fit.sampler == "isample"
-    assert cfg.estimate.expand == (0.0, 0.0) and cfg.estimate.stencil_step == 0.02
+    assert cfg.fit_model == "exp" and cfg.fit.sampler == "isample"
+    assert cfg.estimate.center == (0.0, 0.0) and cfg.estimate.stencil_step == 0.02
     # not paper settings: the project's defaults (ratio-bias correction, 1000 samples)
-    assert cfg.estimate.correction == "jackknife" and cfg.fit.n_samples == 1000
+    assert cfg.estimate.correction == "jackknife" and cfg.fit.isample.n_samples == 1000
     keys = [k for k, _, _ in describe_measure_keys()]
     assert "prior.T_mean" in keys and "run.chunk_size" in keys
 
@@ -112,7 +112,10 @@ def test_config_errors_name_the_key(tmp_path):
         load_measure_config(overrides=["prior.T_men=3"])
     assert e.value.key == "prior.T_men"
     for override, key in (("fit.sampler=mcmc", "fit.sampler"), ("prior.T_sd=-1", "prior.T_sd"),
-                          ("estimate.expand=[0.9, 0.9]", "estimate.expand"),
+                          ("estimate.center=[0.9, 0.9]", "estimate.center"),
+                          ("estimate.center=[0.69, 0.69]", "estimate.stencil_step"),
+                          ("estimate.center=truth", "estimate.center"),
+                          ("prior.T_mean=sim", "prior.T_mean"),
                           ("run.chunk_size=0", "run.chunk_size"),
                           ("fit.psf_ngauss=4", "fit.psf_ngauss"),
                           ("input.mask_neighbours=3", "input.mask_neighbours"),
@@ -123,7 +126,7 @@ def test_config_errors_name_the_key(tmp_path):
         assert e.value.key == key, override
     bad = tmp_path / "bad.yaml"
     bad.write_text("prior: [1, 2\n")
-    with pytest.raises(ConfigError, match="not valid YAML"):
+    with pytest.raises(ConfigError, match="not a valid configuration"):
         load_measure_config(bad)
     with pytest.raises(ConfigError, match="cannot read config file"):
         load_measure_config(tmp_path / "missing.yaml")
@@ -137,7 +140,7 @@ def test_config_hash_and_null_priors():
     assert a.hash() == b.hash() and a.hash(science=False) != b.hash(science=False)
     assert a.hash() != a.replace({"prior.T_mean": 5.0}).hash()
     c = a.replace(["prior.T_mean=null", "prior.cen_sigma=null"])
-    jp = c.prior.joint_prior()
+    jp = c.joint_prior()
     assert jp.T is None and jp.center is None and jp.flux is not None
     assert load_measure_config(overrides=[]).to_dict() == a.to_dict()
     back = yaml.safe_load(a.to_yaml())

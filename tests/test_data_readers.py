@@ -8,90 +8,12 @@ import numpy as np
 import pytest
 from astropy.io import fits
 
+from helpers import BOX, JAC, NMAX, PBOX, blob, meds_hdus, obj_pixels, write
 from pqrshear import Jacobian, Observation
 from pqrshear import flags as F
 from pqrshear.data import MEDSFile, StampFile, open_stamps, write_stamps
 from pqrshear.data.sources import input_kind
-from pqrshear.errors import InputFileError, ObservationError
-
-BOX, PBOX, NMAX = 16, 11, 3
-JAC = dict(dudrow=0.01, dudcol=0.27, dvdrow=0.26, dvdcol=-0.02)
-
-
-def blob(shape, row, col, sigma, flux=100.0):
-    r, c = np.mgrid[0:shape[0], 0:shape[1]]
-    g = np.exp(-0.5 * ((r - row) ** 2 + (c - col) ** 2) / sigma**2)
-    return flux * g / g.sum()
-
-
-def meds_hdus(n=4, ncutout=None, scalar_columns=False, rect_psf=False):
-    """A small MEDS file (Gaussian blobs), written with astropy independently of pqrshear."""
-    ncutout = np.full(n, 2) if ncutout is None else np.asarray(ncutout)
-    total = int(ncutout.sum())
-    rng = np.random.default_rng(5)
-    img = np.zeros(total * BOX * BOX, "f4")
-    wt = np.zeros_like(img)
-    seg = np.zeros(img.size, "i4")
-    prow, pcol = (PBOX, PBOX + 2) if rect_psf else (PBOX, PBOX)
-    psf = np.zeros(total * prow * pcol, "f4")
-    nmax = 1 if scalar_columns else NMAX
-    cols = {k: np.zeros((n, nmax)) for k in ("cutout_row", "cutout_col", "dudrow", "dudcol",
-                                            "dvdrow", "dvdcol", "psf_cutout_row",
-                                            "psf_cutout_col")}
-    starts = {k: np.full((n, nmax), -9999, np.int64) for k in ("start_row", "psf_start_row")}
-    pos = ppos = 0
-    for i in range(n):
-        for k in range(min(ncutout[i], nmax)):
-            row, col = (BOX - 1) / 2 + 0.3 * k, (BOX - 1) / 2 - 0.2
-            stamp = blob((BOX, BOX), row, col, 2.0) + rng.normal(0, 0.1, (BOX, BOX))
-            img[pos:pos + BOX * BOX] = stamp.ravel()
-            wt[pos:pos + BOX * BOX] = 100.0
-            seg[pos:pos + BOX * BOX] = i + 1
-            psf[ppos:ppos + prow * pcol] = blob((prow, pcol), (prow - 1) / 2,
-                                                (pcol - 1) / 2, 1.4, 1.0).ravel()
-            starts["start_row"][i, k], starts["psf_start_row"][i, k] = pos, ppos
-            cols["cutout_row"][i, k], cols["cutout_col"][i, k] = row, col
-            for name, v in JAC.items():
-                cols[name][i, k] = v * (1 + 0.1 * k)
-            cols["psf_cutout_row"][i, k] = (prow - 1) / 2
-            cols["psf_cutout_col"][i, k] = (pcol - 1) / 2
-            pos += BOX * BOX
-            ppos += prow * pcol
-    fmt = "D" if scalar_columns else f"{NMAX}D"
-    ifmt = "K" if scalar_columns else f"{NMAX}K"
-    table = [fits.Column("id", "K", array=100 + np.arange(n)),
-             fits.Column("number", "J", array=np.arange(1, n + 1)),
-             fits.Column("ncutout", "J", array=ncutout),
-             fits.Column("box_size", "J", array=np.full(n, BOX)),
-             fits.Column("ra", "D", array=np.linspace(10, 11, n))]
-    if rect_psf:
-        table += [fits.Column("psf_row_size", "J", array=np.full(n, prow)),
-                  fits.Column("psf_col_size", "J", array=np.full(n, pcol))]
-    else:
-        table.append(fits.Column("psf_box_size", "J", array=np.full(n, PBOX)))
-    for k, v in cols.items():
-        table.append(fits.Column(k, fmt, array=v[:, 0] if scalar_columns else v))
-    for k, v in starts.items():
-        table.append(fits.Column(k, ifmt, array=v[:, 0] if scalar_columns else v))
-    return fits.HDUList([
-        fits.PrimaryHDU(), fits.BinTableHDU.from_columns(table, name="object_data"),
-        fits.ImageHDU(img, name="image_cutouts"), fits.ImageHDU(wt, name="weight_cutouts"),
-        fits.ImageHDU(seg, name="seg_cutouts"), fits.ImageHDU(psf, name="psf")])
-
-
-def write(hdus, path):
-    hdus.writeto(path)
-    return str(path)
-
-
-def cell(hdus, col, i, k=0):
-    """Set via a view: the object_data cell of object i, cutout k."""
-    return hdus["object_data"].data[col], i, k
-
-
-def obj_pixels(hdus, ext, i, k=0, size=BOX * BOX):
-    start = hdus["object_data"].data["start_row" if ext != "psf" else "psf_start_row"][i, k]
-    return hdus[ext].data[start:start + size]
+from pqrshear.errors import InputFileError, ObservationError, OutputFileError
 
 
 # ----------------------------------------------------------------------------- good files
@@ -277,7 +199,7 @@ def _observations(n=3, shared=False):
     out = []
     for i in range(n):
         psf_im = blob((PBOX, PBOX), 5, 5, 1.3 + (0 if shared else 0.1 * i), 1.0)
-        jac = Jacobian(7.3 + 0.1 * i, 7.6, 0.26, 0.01, -0.02, 0.27)
+        jac = Jacobian(7.3 + 0.1 * i, 7.6, dvdrow=0.26, dvdcol=0.01, dudrow=-0.02, dudcol=0.27)
         psf = Observation(psf_im, jacobian=jac.with_origin(5.0, 5.0))
         im = blob((BOX, BOX), 7.3, 7.6, 2.0) + 0.01 * i
         out.append(Observation(im, np.full(im.shape, 50.0 + i), jac, psf=psf,
@@ -304,7 +226,7 @@ def test_stamp_round_trip(tmp_path, shared):
             assert b.jacobian == o.jacobian and b.psf.jacobian == o.psf.jacobian
             assert np.array_equal(b.psf.image, o.psf.image)
         assert s.extra_columns()["z"].tolist() == [0.1, 0.2, 0.3]
-    with pytest.raises(FileExistsError):
+    with pytest.raises(OutputFileError):
         write_stamps(path, obs)
 
 
@@ -407,9 +329,9 @@ def test_single_2d_stamp_and_one_psf(tmp_path):
 
 
 def test_carried_columns_are_renamed_on_a_clash():
-    from pqrshear.data.measure import attach_columns, catalog_dtype
+    from pqrshear.data.measure import attach_columns, rows_dtype
 
-    rows = np.zeros(2, dtype=catalog_dtype())
+    rows = np.zeros(2, dtype=rows_dtype())
     rows["flags"] = [0, 8]
     extra = np.zeros(2, dtype=[("flags", "i2"), ("z", "f4"), ("in_flags", "f8")])
     extra["flags"], extra["z"] = [3, 4], [0.5, 0.7]

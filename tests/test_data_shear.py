@@ -8,38 +8,26 @@ import json
 import numpy as np
 import pytest
 
-from pqrshear.campaign.expansion import expansion_points
-from pqrshear.data import read_terms, shear_report, stencil_fixed_point
+from helpers import toy_samples
+from pqrshear.data import read_terms, shear_report
+from pqrshear.data.catalog_shear import parse_bin, parse_select
 from pqrshear.data.cli import main_shear
-from pqrshear.data.measure import catalog_dtype, expand_table
-from pqrshear.data.shear import parse_bin, parse_select
-from pqrshear.data.stencil import design_matrix, fit_coefficients, monomials
+from pqrshear.data.measure import expand_table, rows_dtype
 from pqrshear.errors import InputFileError, PqrshearValueError
-from pqrshear.estimate import PQRSums, galaxy_pqr, iterate_shear
+from pqrshear.estimate import (
+    expansion_points,
+    galaxy_pqr,
+)
+from pqrshear.flags import DEFAULT_DROP_MASK, DROP_FLAGS, LOW_ESS
 from pqrshear.io import write_catalog
 from pqrshear.priors import BAPrior
 
 PRIOR = BAPrior(0.3)
 
 
-def toy_samples(rng, n_pairs, shear, noise=0.1, n_samples=100):
-    """Shape-only toy: ring pairs from the BA prior, sheared, observed with Gaussian noise;
-    each galaxy's likelihood samples are Gaussian around its observed shape."""
-    g1, g2 = PRIOR.sample(n_pairs, rng)
-    g0 = np.concatenate([np.stack([g1 + 1j * g2, -(g1 + 1j * g2)], axis=1).ravel()])
-    s = complex(*shear)
-    g = (g0 + s) / (1 + np.conj(s) * g0)
-    obs = g + noise * (rng.normal(size=g.shape) + 1j * rng.normal(size=g.shape))
-    samp = obs[:, None] + noise * (rng.normal(size=(g.size, n_samples))
-                                   + 1j * rng.normal(size=(g.size, n_samples)))
-    w = (np.abs(samp) < 1).astype(float)
-    samp = np.where(w > 0, samp, 0.0)
-    return samp.real, samp.imag, w
-
-
 def toy_rows(g1, g2, w, center=(0.0, 0.0), step=0.02, correction=None):
     points = expansion_points(center, step)
-    rows = np.zeros(g1.shape[0], dtype=catalog_dtype())
+    rows = np.zeros(g1.shape[0], dtype=rows_dtype())
     rows["id"] = rows["index"] = np.arange(g1.shape[0])
     rows["expand"] = center
     for k, p in enumerate(points):
@@ -76,55 +64,6 @@ def toy(tmp_path_factory):
     return {"path": str(path), "g1": g1, "g2": g2, "w": w, "rows": rows, "s2n": s2n}
 
 
-# ------------------------------------------------------------------------------ stencil
-def test_polynomial_fit_is_exact_for_degree_six():
-    rng = np.random.default_rng(1)
-    monos = monomials(6)
-    assert len(monos) == 27 and np.linalg.matrix_rank(design_matrix(6)) == 27
-    c = rng.normal(size=(1, 27))
-    # gradient and Hessian of this polynomial at the stencil nodes, in shear units
-    from pqrshear.campaign.expansion import STENCIL
-    from pqrshear.data.stencil import grad_hess
-
-    step = 0.02
-    nodes = np.array(STENCIL, float)
-    g, h = grad_hess(np.repeat(c, 9, axis=0), nodes)
-    qp = (g / step)[None]
-    curv = (-h / step**2)[None]
-    np.testing.assert_allclose(fit_coefficients(qp, curv, step), c, rtol=1e-9, atol=1e-9)
-
-
-def test_quadratic_likelihood_maximum_is_found_far_out():
-    # L(s) = -(s - m)^T A (s - m) / 2: gradient A (m - s), curvature A
-    a = np.array([[900.0, 120.0], [120.0, 700.0]])
-    m = np.array([0.11, -0.07])
-    pts = expansion_points((0.0, 0.0), 0.02)[1:]
-    qp = ((m - pts) @ a)[None]
-    curv = np.repeat(a[None], 9, axis=0)[None]
-    res = stencil_fixed_point((0.0, 0.0), 0.02, qp, curv)
-    np.testing.assert_allclose(res["shear"][0], m, atol=1e-12)
-    np.testing.assert_allclose(res["cov_formal"][0], np.linalg.inv(a), rtol=1e-9)
-    assert res["converged"][0] and res["reach"][0] == pytest.approx(5.5)
-
-
-@pytest.mark.parametrize("shear,correction", [((0.03, -0.02), None), ((0.08, 0.0), None),
-                                              ((0.05, 0.03), "jackknife")])
-def test_stencil_iteration_equals_exact_reexpansion(shear, correction):
-    rng = np.random.default_rng(3)
-    g1, g2, w = toy_samples(rng, 1000, shear)
-    exact = iterate_shear(lambda s0: galaxy_pqr(PRIOR, g1, g2, weights=w, expand=s0,
-                                                correction=correction),
-                          (0.0, 0.0), tol=1e-13, max_iter=30)
-    rows, points = toy_rows(g1, g2, w, correction=correction)
-    sqp = rows["qp"][:, 1:].sum(axis=0)[None]
-    scurv = rows["curv"][:, 1:].sum(axis=0)[None]
-    res = stencil_fixed_point((0.0, 0.0), 0.02, sqp, scurv)
-    assert np.hypot(*(res["shear"][0] - exact.shear)) < 1e-7
-    # against the single expansion about zero, which is off by ~|s|^3
-    zero = PQRSums.from_galaxies(galaxy_pqr(PRIOR, g1, g2, weights=w)).shear()[0]
-    assert np.hypot(*(zero - exact.shear)) > 1e-5
-
-
 # ------------------------------------------------------------------------- shear report
 def test_report_methods_and_jackknife(toy):
     terms = read_terms([toy["path"]], pair_col="pair")
@@ -135,8 +74,9 @@ def test_report_methods_and_jackknife(toy):
     # the ring cancels shape noise: jackknife errors well below the formal ones
     assert np.all(np.array(it["err"]) < 0.5 * np.array(it["err_formal"]))
     assert np.all(np.abs(np.array(it["shear"]) - (0.03, -0.02)) < 4 * np.array(it["err"]))
-    fixed = rep["estimates"]["fixed"]
-    assert fixed["expand"] == [0.0, 0.0] and fixed["shear"] == rep["estimates"]["zero"]["shear"]
+    center = rep["estimates"]["center"]
+    assert center["expand"] == [0.0, 0.0]
+    assert center["shear"] == rep["estimates"]["zero"]["shear"]
     json.dumps(rep)  # JSON-ready
 
 
@@ -147,11 +87,14 @@ def test_selection_bins_and_flags(toy, tmp_path):
     path = write_toy(tmp_path / "f.fits", rows, expansion_points((0, 0), 0.02),
                      extra={"pair": pair, "s2n": toy["s2n"]})
     terms = read_terms([path], columns=["s2n"], pair_col="pair")
+    # the default drop rule keeps objects whose flags may depend on the shape (LOW_ESS)
     rep = shear_report(terms)
-    assert rep["n_flagged"] == 10 and rep["estimates"]["iterate"]["n_used"] == 1990
-    allowed = shear_report(terms, allow_flags=256)
-    assert allowed["estimates"]["iterate"]["n_used"] == 2000
-    nopairs = shear_report(read_terms([path]))
+    assert rep["n_flagged"] == 10 and rep["n_rejected"] == 0
+    assert rep["estimates"]["iterate"]["n_used"] == 2000
+    assert rep["drop_flags"] == list(DROP_FLAGS)
+    strict = shear_report(terms, drop_mask=DEFAULT_DROP_MASK | LOW_ESS)
+    assert strict["n_rejected"] == 10 and strict["estimates"]["iterate"]["n_used"] == 1990
+    nopairs = shear_report(read_terms([path]), drop_mask=LOW_ESS)
     assert nopairs["estimates"]["iterate"]["n_used"] == 1990
     sel = shear_report(terms, selections=[parse_select("s2n:50:")])
     assert sel["n_selected"] == int((toy["s2n"] >= 50).sum())
@@ -204,9 +147,18 @@ def test_shear_cli(toy, tmp_path, capsys):
     assert main_shear([toy["path"], "--select", "s2n:10:", "--bin", "s2n:10,50,100",
                        "--pair-col", "pair", "--method", "fixed", "--out", str(out)]) == 0
     rep = json.loads(out.read_text())
-    assert rep["method"] == "fixed" and len(rep["bins"]["results"]) == 2
-    assert main_shear([toy["path"], "--allow-flags", "LOW_ESS,LM_AT_BOUNDS"]) == 0
-    assert json.loads(capsys.readouterr().out)["allow_flags"] == 256 + 32
+    assert rep["method"] == "center" and len(rep["bins"]["results"]) == 2
+    assert main_shear([toy["path"], "--drop-flags", "LOW_ESS,LM_AT_BOUNDS"]) == 0
+    assert json.loads(capsys.readouterr().out)["drop_flags"] == ["LM_AT_BOUNDS", "LOW_ESS"]
+    assert main_shear([toy["path"], "--allow-flags", "PSF_FIT_FAILED"]) == 0
+    assert "PSF_FIT_FAILED" not in json.loads(capsys.readouterr().out)["drop_flags"]
+    # an existing --out is replaced only with --overwrite, never the input catalog
+    assert main_shear([toy["path"], "--out", str(out)]) == 2
+    assert "--overwrite" in capsys.readouterr().err
+    before = open(toy["path"], "rb").read()
+    assert main_shear([toy["path"], "--out", toy["path"], "--overwrite"]) == 2
+    assert "is an input" in capsys.readouterr().err
+    assert open(toy["path"], "rb").read() == before
     assert main_shear([toy["path"], "--select", "nosuch:0:1"]) == 2
     assert "no column(s) nosuch" in capsys.readouterr().err
     assert main_shear([toy["path"], "--allow-flags", "BOGUS"]) == 2

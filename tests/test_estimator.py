@@ -49,7 +49,7 @@ from pqrshear.estimate import (
     shear_from_pqr,
 )
 from pqrshear.priors import BAPrior
-from pqrshear.shear import shear_shape
+from pqrshear.shapes import shear_shape
 
 PRIOR = BAPrior(0.3)
 SHEAR = np.array([0.08, 0.0])

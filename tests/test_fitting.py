@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from helpers import NSUB, stamp  # noqa: E402
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear import flags as F
 from pqrshear.errors import ObservationError
@@ -15,21 +16,6 @@ from pqrshear.fitting import (
 )
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import CenterPrior, FlatPrior, GaussianPrior, JointPrior, LogNormalPrior
-
-NSUB = 16
-
-
-def _stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None, nsub=NSUB):
-    """A stamp and its 25x25 PSF image rendered on ``nsub`` sub-pixels; noise-free
-    unless ``rng`` is given (the weight is 1 / noise^2 either way)."""
-    psf = GMix.gaussian(psf_T)
-    pjac = Jacobian(12.0, 12.0, jac.dvdrow, jac.dvdcol, jac.dudrow, jac.dudcol)
-    psf_im = psf.render((25, 25), pjac, nsub=nsub)
-    psf_obs = Observation(psf_im / psf_im.sum(), jacobian=pjac)
-    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=nsub)
-    if rng is not None:
-        im = im + rng.normal(0, noise, shape)
-    return Observation(im, np.full(shape, 1 / noise**2), jac, psf=psf_obs)
 
 
 def test_psf_fit_recovers_T(skew_jacobian):
@@ -58,7 +44,7 @@ def test_psf_fit_multi_gaussian():
 def test_lm_recovers_truth_high_s2n(model, skew_jacobian, rng):
     truth = np.array([0.3, -0.2, 0.2, -0.1, 6.0, 100.0])
     jac = skew_jacobian.with_origin(16.0, 16.2)
-    obs = _stamp(model, truth, jac, rng=rng)
+    obs = stamp(model, truth, jac, rng=rng)
     psf = fit_psf(obs.psf).gmix
     res = fit_lm(obs, psf, model)
     assert res.flags == 0, F.flags_to_string(res.flags)
@@ -74,7 +60,7 @@ def test_lm_recovers_truth_high_s2n(model, skew_jacobian, rng):
 
 def test_lm_with_priors_and_perturbed_tries(rng):
     truth = np.array([0.05, 0.02, 0.1, 0.3, 4.0, 80.0])
-    obs = _stamp("exp", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.5, rng=rng)
+    obs = stamp("exp", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.5, rng=rng)
     psf = fit_psf(obs.psf).gmix
     prior = JointPrior.paper()
     res = fit_lm(obs, psf, "exp", prior)
@@ -190,7 +176,7 @@ def test_importance_at_the_boundary_matches_mcmc(rng):
     prior = JointPrior.paper()
     found = None
     for seed in range(200):
-        obs = _stamp("exp", np.array([0, 0, 0.1, 0.3, 3.5, 80]), Jacobian.centred((21, 21)),
+        obs = stamp("exp", np.array([0, 0, 0.1, 0.3, 3.5, 80]), Jacobian.centred((21, 21)),
                      shape=(21, 21), noise=2.2, rng=np.random.default_rng(seed))
         psf = fit_psf(obs.psf).gmix
         lm = fit_lm(obs, psf, "exp", prior)
@@ -212,7 +198,7 @@ def test_importance_at_the_boundary_matches_mcmc(rng):
 def _bright_gauss_posterior(rng):
     """LM fit and posterior of a high-S/N gauss galaxy (its posterior is the LM Gaussian)."""
     truth = np.array([0.1, -0.05, 0.1, 0.05, 6.0, 200.0])
-    obs = _stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
+    obs = stamp("gauss", truth, Jacobian.centred((25, 25)), shape=(25, 25), noise=0.02,
                  rng=rng)
     psf = fit_psf(obs.psf).gmix
     return fit_lm(obs, psf, "gauss"), LogPosterior(Likelihood("gauss", obs, psf))
@@ -245,7 +231,7 @@ def test_compiled_ensemble_matches_known_gaussian_posterior(rng):
 def test_compiled_ensemble_agrees_with_emcee_at_low_s2n(rng):
     """At S/N ~ 15 the posterior is far from Gaussian; emcee and the compiled sampler
     must give the same moments of g within their joint Monte-Carlo error."""
-    obs = _stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), Jacobian.centred((21, 21)),
+    obs = stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), Jacobian.centred((21, 21)),
                  shape=(21, 21), noise=1.0, rng=rng)
     psf = fit_psf(obs.psf).gmix
     prior = JointPrior.paper()
@@ -268,7 +254,7 @@ def test_compiled_ensemble_agrees_with_emcee_at_low_s2n(rng):
 
 @pytest.mark.parametrize("sampler", ["isample", "emcee", "ensemble"])
 def test_fit_galaxy_seeded(sampler, rng):
-    obs = _stamp("exp", np.array([0, 0, 0.1, 0.0, 4, 100]), Jacobian.centred((21, 21)),
+    obs = stamp("exp", np.array([0, 0, 0.1, 0.0, 4, 100]), Jacobian.centred((21, 21)),
                  shape=(21, 21), noise=0.3, rng=rng)
     kw = dict(sampler_kw=dict(burnin=20, nstep=20)) if sampler in ("emcee", "ensemble") \
         else {}
@@ -294,7 +280,7 @@ def test_fit_galaxy_bad_inputs_become_flags(rng):
     res = fit_galaxy(Observation(im, psf=psf_obs), "exp", sampler="isample", rng=rng)
     assert res.flags & F.PSF_FIT_FAILED and not res.usable
     # galaxy off the stamp: pure noise in the stamp
-    obs = _stamp("exp", np.array([40.0, 40.0, 0, 0, 4, 100]), Jacobian.centred(shape),
+    obs = stamp("exp", np.array([40.0, 40.0, 0, 0, 4, 100]), Jacobian.centred(shape),
                  shape=shape, noise=1.0, rng=rng)
     res = fit_galaxy(obs, "exp", JointPrior.paper(), "isample", rng)
     assert res.flags != 0 or res.s2n < 5  # flagged, or measured as noise

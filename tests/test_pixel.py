@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
+from helpers import stamp
 from pqrshear import GMix, Jacobian
 from pqrshear import flags as F
 from pqrshear.config import config_from_dict
 from pqrshear.errors import ConfigError, ModelError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
 from pqrshear.gmix.pixel import box_table, pixel_integrated
-from test_fitting import _stamp
 
 NSUB = 32  # the truth: a 32 x 32 midpoint sum over each pixel
 
@@ -57,14 +57,14 @@ def test_pixel_integrated_rejects_a_psf_without_a_pixel():
         pixel_integrated(GMix.gaussian(4.0), Jacobian(), 1)
 
 
-def _exact_stamp(model, pars, jac):
-    return _stamp(model, pars, jac, nsub=NSUB)  # noise-free, weight 1e6
+def _exactstamp(model, pars, jac):
+    return stamp(model, pars, jac, nsub=NSUB)  # noise-free, weight 1e6
 
 
 def test_integrated_model_matches_the_pixelised_image(skew_jacobian):
     jac = skew_jacobian.with_origin(16.0, 16.2)
     pars = [0.3, -0.2, 0.2, -0.1, 3.0, 100.0]
-    obs = _exact_stamp("exp", pars, jac)
+    obs = _exactstamp("exp", pars, jac)
     psf = fit_psf(obs.psf).gmix
     gal = GMix.from_model("exp", pars)
     image = obs.pixels.data
@@ -80,7 +80,7 @@ def test_integrated_model_matches_the_pixelised_image(skew_jacobian):
 def test_lm_on_noiseless_stamps_is_exact_with_the_box(model, skew_jacobian):
     jac = skew_jacobian.with_origin(16.0, 16.2)
     truth = np.array([0.3, -0.2, 0.2, -0.1, 3.0, 100.0])
-    obs = _exact_stamp(model, truth, jac)
+    obs = _exactstamp(model, truth, jac)
     psf = fit_psf(obs.psf).gmix
     err = {}
     for points in (0, 2):
@@ -95,7 +95,7 @@ def test_lm_on_noiseless_stamps_is_exact_with_the_box(model, skew_jacobian):
 
 def test_fit_galaxy_pixel_integration(skew_jacobian, rng):
     jac = skew_jacobian.with_origin(16.0, 16.2)
-    obs = _exact_stamp("exp", [0.0, 0.0, 0.1, 0.0, 3.0, 100.0], jac)
+    obs = _exactstamp("exp", [0.0, 0.0, 0.1, 0.0, 3.0, 100.0], jac)
     res = fit_galaxy(obs, "exp", sampler="none", pixel_integration=2)
     assert res.flags == 0 and abs(res.pars[2] - 0.1) < 1.5e-5
     with pytest.raises(ValueError, match="pixel_integration"):
@@ -108,16 +108,19 @@ def test_fit_galaxy_pixel_integration(skew_jacobian, rng):
 
 
 def test_config_key_and_hash():
-    cfg = config_from_dict({})
-    assert cfg.fit.pixel_integration == 0
+    cfg = config_from_dict({"fit": {"pixel_integration": 0}})
     two = cfg.replace(**{"fit.pixel_integration": 2})
-    assert two.hash() != cfg.hash()
-    # the new key at 0 leaves the hash of configurations written before it unchanged
+    assert two.hash() != cfg.hash() and config_from_dict({}).fit.pixel_integration == 2
+    # the key at 0 leaves the hash of configurations written before it unchanged
     d = cfg.science_dict()
     d["fit"].pop("pixel_integration")
+    d["estimate"]["expand"] = "truth"
+    d["estimate"].pop("center")
+    d.pop("prior")
+    d["run"]["measure"] = None
     import hashlib
 
-    from pqrshear._validate import canonical_json
+    from pqrshear.config.schema import canonical_json
 
     assert hashlib.sha256(canonical_json(d).encode()).hexdigest()[:16] == cfg.hash()
     with pytest.raises(ConfigError, match="fit.pixel_integration"):

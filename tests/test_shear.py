@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from pqrshear.errors import ShapeRangeError
-from pqrshear.shear import e_to_g, g_to_e, rotate_shape, shear_shape, unshear_shape
+from pqrshear.shapes import e_to_g, g_to_e, rotate_shape, shear_shape, unshear_shape
 
 
 def _shear_matrix(g1, g2):

@@ -10,7 +10,7 @@ import naive
 from pqrshear import GMix, Observation
 from pqrshear._numba import njit
 from pqrshear.errors import ConfigError, PqrshearValueError, ShapeRangeError
-from pqrshear.shear import e_to_g, shear_shape
+from pqrshear.shapes import e_to_g, shear_shape
 from pqrshear.sim import (
     PSF_NOISE_FRACTION,
     ZERO_NOISE_REFERENCE_S2N,

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pqrshear.campaign import CampaignDir, run_task
-from pqrshear.campaign.expansion import CENTER_INDEX, estimate_at_point
+from pqrshear.estimate import CENTER_INDEX, estimate_at_point
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "validation")
 POINTS = ("fig2-exp-s1000", "fig1pix-exp-g010")

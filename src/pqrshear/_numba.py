@@ -96,3 +96,23 @@ def njit(*args, **kwargs):
     kwargs.setdefault("cache", CACHE)
     kwargs.setdefault("nogil", True)
     return numba.njit(*args, **kwargs)
+
+
+def cache_is_warm() -> bool:
+    """True when the on-disk cache holds compiled kernels (a run will not compile)."""
+    if not CACHE:
+        return False
+    where = os.environ.get("NUMBA_CACHE_DIR")
+    pattern = (os.path.join(where, "**", "*_kernels*.nbi") if where else
+               os.path.join(_PACKAGE, "**", "__pycache__", "*_kernels*.nbi"))
+    return bool(glob.glob(pattern, recursive=True))
+
+
+def compile_notice() -> str | None:
+    """What to tell a user before the first likelihood evaluation, or None."""
+    if not CACHE:
+        return ("compiling kernels (PQRSHEAR_NUMBA_CACHE=0: no on-disk cache, every run "
+                "and every worker compiles, about a minute)")
+    if not cache_is_warm():
+        return ("compiling kernels (first run only; about a minute, then cached on disk)")
+    return None

@@ -3,17 +3,17 @@ data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`).
 
 ``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
 is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
-configuration or campaign directory (the message names the key; nothing is written),
-130 interrupted.
+configuration, campaign directory or output (the message names the key or path; nothing
+is written), 130 interrupted.
 
 Examples::
 
     pqrshear run                                   # the built-in default campaign
-    pqrshear run configs/paper/fig2/dev-s2n010.yaml --out runs/dev-010 --set sim.n_pairs=20000
+    pqrshear run configs/paper/fig2/dev-s2n0010.yaml --out runs/dev10 --set sim.n_pairs=20000
     pqrshear run cfg.yaml --out runs/x --scheduler tcp://10.0.0.5:8786
-    pqrshear summarize runs/dev-010
+    pqrshear summarize runs/dev10
     pqrshear plot runs/fig2/* --out fig2.png       # writes fig2.png and fig2.pdf
-    pqrshear config --keys                         # every key, its default and meaning
+    pqrshear config --keys run                     # every key, its default and meaning
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ import argparse
 import json
 import sys
 
+from . import __version__
 from .data.cli import add_data_commands
 from .errors import PqrshearError
 
@@ -32,7 +33,9 @@ DEFAULT_OUT = "pqrshear-run"
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (run, summarize, plot, config, measure, fit-prior, shear)."""
-    p = argparse.ArgumentParser(prog="pqrshear", description="BA14 shear ring-test campaigns")
+    p = argparse.ArgumentParser(prog="pqrshear", description="Bayesian weak-lensing shear "
+                                "(BA14): ring-test campaigns and real data")
+    p.add_argument("--version", action="version", version=f"pqrshear {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     r = sub.add_parser("run", help="run, resume or extend a campaign")
@@ -43,12 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a configuration key (YAML value), repeatable")
     r.add_argument("--scheduler", help="address of a running Dask scheduler")
     r.add_argument("--workers", type=int, help="local worker processes (1: this process)")
-    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--measure", metavar="MODULE:FUNCTION",
+                   help="a measure function of your own for every ring pair (see "
+                   "pqrshear.campaign.task)")
+    r.add_argument("--no-progress", action="store_true", help="no progress output")
     r.add_argument("--quiet", action="store_true", help="print only errors")
 
     s = sub.add_parser("summarize", help="summarise a campaign from its partial sums")
     s.add_argument("dir", help="campaign directory")
     s.add_argument("--json", action="store_true", help="print summary.json instead of text")
+    s.add_argument("--no-write", action="store_true", help="do not write DIR/summary.json "
+                   "(implied for a read-only directory)")
 
     pl = sub.add_parser("plot", help="draw Figure 1 or 2 from campaign directories")
     pl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
@@ -61,9 +69,14 @@ def build_parser() -> argparse.ArgumentParser:
     add_data_commands(sub)  # measure, fit-prior, shear: real data (pqrshear.data.cli)
 
     c = sub.add_parser("config", help="print the resolved configuration and its hash")
-    c.add_argument("config", nargs="?", help="YAML configuration (default campaign if none)")
+    c.add_argument("config", nargs="?", help="YAML configuration (default: the built-in "
+                   "default of the command)")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    c.add_argument("--keys", action="store_true", help="list every key with its default")
+    c.add_argument("--keys", nargs="?", const="run", choices=("run", "measure"),
+                   help="list every key of the run (default) or measure configuration with "
+                   "the default that command uses")
+    c.add_argument("--for", dest="command_for", choices=("run", "measure"), default="run",
+                   help="which command's configuration CONFIG is (default run)")
     return p
 
 
@@ -71,8 +84,20 @@ def _err(msg: str) -> None:
     print(f"pqrshear: error: {msg}", file=sys.stderr)
 
 
+def _explicit_n_pairs(path, overrides) -> bool:
+    """Whether ``sim.n_pairs`` is given in the file or on the command line."""
+    from .config.schema import get_dotted, override_items, read_yaml
+
+    if any(k == "sim.n_pairs" for k, _ in override_items(overrides)):
+        return True
+    if path is not None:
+        data = read_yaml(path) or {}
+        return isinstance(data, dict) and get_dotted(data, "sim.n_pairs", None) is not None
+    return False
+
+
 def _cmd_run(args) -> int:
-    from .campaign import format_summary, run_campaign, summarize
+    from .campaign import format_summary, import_measure, run_campaign, summarize
     from .config import load_config
 
     overrides = list(args.overrides)
@@ -83,10 +108,15 @@ def _cmd_run(args) -> int:
     if args.no_progress:
         overrides.append("run.progress=false")
     cfg = load_config(args.config, overrides)
+    measure = import_measure(args.measure) if args.measure else None
     say = (lambda *a: None) if args.quiet else print
-    report = run_campaign(cfg, args.out)
-    say(f"campaign {report.path}: {report.n_tasks} tasks, {report.n_skipped} already done, "
-        f"{report.n_run} run" + (f" on {report.executor}" if report.executor else "")
+    report = run_campaign(cfg, args.out, extend=_explicit_n_pairs(args.config, overrides),
+                          measure=measure)
+    for note in report.notes:
+        say(f"note: {note}")
+    say(f"campaign {report.path}: {report.n_tasks} tasks ({report.n_pairs} ring pairs), "
+        f"{report.n_skipped} already done, {report.n_run} run"
+        + (f" on {report.executor}" if report.executor else "")
         + f" in {report.wall_s:.1f} s")
     for k, text in sorted(report.failures.items()):
         first = text.strip().splitlines()[0] if text.strip() else "?"
@@ -105,9 +135,12 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_summarize(args) -> int:
+    import os
+
     from .campaign import format_summary, summarize
 
-    s = summarize(args.dir)
+    write = not args.no_write and os.access(args.dir, os.W_OK)
+    s = summarize(args.dir, write=write)
     print(json.dumps(s, indent=1) if args.json else format_summary(s))
     return 0
 
@@ -128,13 +161,18 @@ def _cmd_plot(args) -> int:
 
 
 def _cmd_config(args) -> int:
-    from .config import describe_defaults, load_config
+    from .config import Config, MeasureConfig, load_config, load_measure_config
 
     if args.keys:
-        for key, default, doc in describe_defaults():
+        cls = MeasureConfig if args.keys == "measure" else Config
+        print(f"# every key of `pqrshear {args.keys}` with the default it uses")
+        for key, default, doc in cls.describe():
             print(f"{key:32s} {json.dumps(default):>20s}  {doc}")
         return 0
-    cfg = load_config(args.config, args.overrides)
+    if args.command_for == "measure":
+        cfg = load_measure_config(args.config, args.overrides)
+    else:
+        cfg = load_config(args.config, args.overrides)
     print(f"# science hash {cfg.hash()}  (full {cfg.hash(science=False)})")
     print(cfg.to_yaml(), end="")
     return 0
@@ -151,7 +189,7 @@ def main(argv=None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-    except SystemExit as exc:  # argparse: --help (0) or a usage error (2)
+    except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
     handler = getattr(args, "handler", None) or {
         "run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,

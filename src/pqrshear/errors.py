@@ -19,8 +19,10 @@ __all__ = [
     "PriorError",
     "ConfigError",
     "FitError",
+    "RunError",
     "CampaignError",
     "InputFileError",
+    "OutputFileError",
 ]
 
 
@@ -88,9 +90,19 @@ class FitError(PqrshearError, RuntimeError):
     """A fit could not be carried out at all (failures of a fit that ran are flags)."""
 
 
-class CampaignError(PqrshearError, RuntimeError):
-    """A campaign directory or task is inconsistent with the request."""
+class RunError(PqrshearError, RuntimeError):
+    """A run (campaign or measurement) cannot go on: its work directory is inconsistent
+    with the request or in use, or the executor failed."""
+
+
+#: the name of :class:`RunError` before measurements shared the run layer
+CampaignError = RunError
 
 
 class InputFileError(PqrshearError, OSError):
     """An input file is missing or malformed; the message names file, HDU and object."""
+
+
+class OutputFileError(PqrshearError, OSError):
+    """An output cannot be written where asked (it would replace an input or an existing
+    file, or the place is not writable); the message names the path."""

@@ -6,7 +6,10 @@ A flag value of zero means success.  Flags combine with ``|``; use
 
 from __future__ import annotations
 
-__all__ = ["FLAGS", "flag_names", "flags_to_string", "NO_FLAGS"]
+__all__ = ["FLAGS", "flag_names", "flags_to_string", "flag_mask", "NO_FLAGS", "DROP_FLAGS",
+           "DEFAULT_DROP_MASK"]
+
+from .errors import PqrshearValueError
 
 NO_FLAGS = 0
 
@@ -50,12 +53,36 @@ FLAGS: dict[str, int] = {
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}
 
+#: the flags that keep an object out of every ensemble by default, in campaigns and in
+#: ``pqrshear shear`` alike: objects without likelihood samples or with unusable inputs.
+#: None depends on the galaxy's shape (the PSF fit never sees the galaxy), so dropping
+#: them cannot bias the shear; flags that do depend on it (``LM_AT_BOUNDS``, ``LOW_ESS``
+#: ...) are recorded and counted, and the object stays.
+DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION")
+
+
+def flag_mask(names) -> int:
+    """The bit mask of flag names (an iterable of names, or ``"A|B"`` / ``"A,B"``)."""
+    if isinstance(names, str):
+        names = [n for n in names.replace("|", ",").split(",") if n.strip()]
+    mask = 0
+    for name in names:
+        key = str(name).strip().upper()
+        if key not in FLAGS:
+            raise PqrshearValueError(f"unknown flag {name!r} (known: {', '.join(FLAGS)})",
+                                     value=name)
+        mask |= FLAGS[key]
+    return mask
+
+
+DEFAULT_DROP_MASK = flag_mask(DROP_FLAGS)
+
 
 def flag_names(flags: int) -> list[str]:
     """Names of the bits set in ``flags``; unknown bits appear as ``BIT_k``."""
     flags = int(flags)
     if flags < 0:
-        raise ValueError(f"flags must be non-negative, got {flags}")
+        raise PqrshearValueError(f"flags must be non-negative, got {flags}", value=flags)
     names = []
     bit = 0
     while flags >> bit:

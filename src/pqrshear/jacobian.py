@@ -25,13 +25,21 @@ class Jacobian:
     ----------
     row0, col0 : float
         Zero-based pixel position of the sky origin ``(v, u) = (0, 0)``.
-    dvdrow, dvdcol, dudrow, dudcol : float
-        The derivatives of the map.  The determinant must be non-zero and finite.
+    dvdrow, dvdcol, dudrow, dudcol : float, keyword-only
+        The derivatives of the map.  The determinant must be non-zero and finite.  They
+        are keyword-only (as in ngmix): MEDS files list them as ``dudrow, dudcol, dvdrow,
+        dvdcol``, and a positional call in another order would silently transpose the WCS.
+
+    Examples
+    --------
+    >>> Jacobian(15.0, 15.0, dudrow=0.0, dudcol=0.263, dvdrow=0.263, dvdcol=0.0).scale
+    0.263
     """
 
     __slots__ = ("row0", "col0", "dvdrow", "dvdcol", "dudrow", "dudcol")
 
-    def __init__(self, row0=0.0, col0=0.0, dvdrow=1.0, dvdcol=0.0, dudrow=0.0, dudcol=1.0):
+    def __init__(self, row0=0.0, col0=0.0, *, dvdrow=1.0, dvdcol=0.0, dudrow=0.0,
+                 dudcol=1.0):
         values = dict(row0=row0, col0=col0, dvdrow=dvdrow, dvdcol=dvdcol,
                       dudrow=dudrow, dudcol=dudcol)
         for name, val in values.items():
@@ -53,7 +61,17 @@ class Jacobian:
         raise AttributeError("Jacobian is immutable; build a new one")
 
     def __reduce__(self):
-        return (Jacobian, self.astuple())
+        return (Jacobian.from_tuple, (self.astuple(),))
+
+    @classmethod
+    def from_tuple(cls, values) -> Jacobian:
+        """From ``(row0, col0, dvdrow, dvdcol, dudrow, dudcol)`` (the :meth:`astuple` order)."""
+        try:
+            row0, col0, dvdrow, dvdcol, dudrow, dudcol = values
+        except (TypeError, ValueError):
+            raise JacobianError("a Jacobian tuple has 6 entries (row0, col0, dvdrow, dvdcol, "
+                                f"dudrow, dudcol); got {values!r}", values) from None
+        return cls(row0, col0, dvdrow=dvdrow, dvdcol=dvdcol, dudrow=dudrow, dudcol=dudcol)
 
     @classmethod
     def from_scale(cls, scale: float = 1.0, row0: float = 0.0, col0: float = 0.0) -> Jacobian:
@@ -108,7 +126,8 @@ class Jacobian:
 
     def with_origin(self, row0: float, col0: float) -> Jacobian:
         """A copy with a new reference pixel."""
-        return Jacobian(row0, col0, self.dvdrow, self.dvdcol, self.dudrow, self.dudcol)
+        return Jacobian(row0, col0, dvdrow=self.dvdrow, dvdcol=self.dvdcol,
+                        dudrow=self.dudrow, dudcol=self.dudcol)
 
     def pixel_to_sky(self, row, col):
         """Map pixel positions to ``(v, u)``."""

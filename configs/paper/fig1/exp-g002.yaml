@@ -15,7 +15,10 @@ fit:
   burnin: 400
   nstep: 200
   a: 2.0
+  psf_ngauss: 1            # one Gaussian fitted to the pixelised PSF (the paper)
+  pixel_integration: 0     # models evaluated at pixel centres (the paper)
 estimate:
   expand: zero
+  stencil_step: 0.01
 run:
   pairs_per_task: 100

@@ -1,12 +1,16 @@
-"""Splitting a campaign into tasks, and the random stream of every task and pair.
+"""Splitting a campaign into tasks, and the random stream of every ring pair.
 
-Task ``k`` covers ring pairs ``k * pairs_per_task ... (k+1) * pairs_per_task - 1`` (the
-last task may be shorter).  Its stream is ``SeedSequence(seed, spawn_key=(k,))``, the
-``k``-th child that ``SeedSequence(seed).spawn`` would give, so it depends on neither the
-number of tasks nor the order they run in: growing ``sim.n_pairs`` later adds tasks with
-new streams and leaves the existing ones untouched.  Pair ``j`` of the task (0-based,
-within the task) draws from the grandchild ``SeedSequence(seed, spawn_key=(k, j))``, so a
-task's first pairs do not change when a short last task is later completed.
+Pair ``p`` (global id, from 0) draws from ``SeedSequence(seed, spawn_key=(p // ppt,
+p % ppt))`` with ``ppt = run.pairs_per_task``: the grandchild ``(k, j)`` of the root seed
+for pair ``j`` of standard task ``k``.  A pair's stream therefore depends on neither the
+number of tasks, nor the order they run in, nor how the pairs are grouped into tasks.
+
+The standard plan cuts pairs ``0 .. n_pairs - 1`` into tasks of ``ppt`` pairs (the last
+may be shorter).  Growing a campaign whose last task was short keeps that task: the
+pairs after it up to the next multiple of ``ppt`` become a task of their own (a *break*
+of the plan at the old size), then standard tasks follow.  The same galaxies result as in
+a campaign planned at the larger size from the start; only their grouping into tasks
+(and jackknife blocks) differs.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import numpy as np
 
 from ..errors import PqrshearValueError
 
-__all__ = ["Task", "plan_tasks", "task_seed_sequence", "pair_rng"]
+__all__ = ["Task", "plan_tasks", "pair_rng", "pair_seed_sequence"]
 
 
 @dataclass(frozen=True)
@@ -27,7 +31,7 @@ class Task:
     Attributes
     ----------
     index : int
-        Task number ``k``.
+        Task number (the files ``task-<index>``).
     first_pair : int
         Global id of its first ring pair.
     n_pairs : int
@@ -49,36 +53,49 @@ class Task:
         return np.arange(self.first_pair, self.first_pair + self.n_pairs, dtype=np.int64)
 
 
-def plan_tasks(n_pairs: int, pairs_per_task: int) -> list[Task]:
+def _count(name, v, lo=1):
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+        raise PqrshearValueError(f"{name} must be an integer >= {lo}; got {v!r}", value=v)
+    return int(v)
+
+
+def plan_tasks(n_pairs: int, pairs_per_task: int, breaks=()) -> list[Task]:
     """Tasks covering ``n_pairs`` ring pairs, ``pairs_per_task`` at a time.
 
     Parameters
     ----------
     n_pairs, pairs_per_task : int
         Both >= 1.
+    breaks : iterable of int
+        Sizes at which the campaign was grown from a short last task (module notes).
 
     Returns
     -------
     list of Task
-        ``ceil(n_pairs / pairs_per_task)`` tasks; task ``k`` is the same for every
-        ``n_pairs`` that covers it fully.
+        Without breaks, ``ceil(n_pairs / pairs_per_task)`` tasks; task ``k`` is the same
+        for every ``n_pairs`` that covers it fully.
     """
-    for name, v in (("n_pairs", n_pairs), ("pairs_per_task", pairs_per_task)):
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-            raise PqrshearValueError(f"{name} must be an integer >= 1; got {v!r}", value=v)
-    n_tasks = -(-int(n_pairs) // int(pairs_per_task))
-    return [
-        Task(k, k * pairs_per_task, min(pairs_per_task, n_pairs - k * pairs_per_task))
-        for k in range(n_tasks)
-    ]
+    n = _count("n_pairs", n_pairs)
+    ppt = _count("pairs_per_task", pairs_per_task)
+    ends = sorted({int(b) for b in breaks if 0 < int(b) < n} | {n})
+    tasks = []
+    start = 0
+    for end in ends:
+        p = start
+        while p < end:
+            stop = min(end, (p // ppt + 1) * ppt)
+            tasks.append(Task(len(tasks), p, stop - p))
+            p = stop
+        start = end
+    return tasks
 
 
-def task_seed_sequence(seed: int, index: int) -> np.random.SeedSequence:
-    """The stream of task ``index``: ``SeedSequence(seed, spawn_key=(index,))``."""
-    return np.random.SeedSequence(int(seed), spawn_key=(int(index),))
+def pair_seed_sequence(seed: int, pairs_per_task: int, pair_id: int) -> np.random.SeedSequence:
+    """The stream of global pair ``pair_id`` (module notes)."""
+    k, j = divmod(int(pair_id), int(pairs_per_task))
+    return np.random.SeedSequence(int(seed), spawn_key=(k, j))
 
 
-def pair_rng(seed: int, task_index: int, local_pair: int) -> np.random.Generator:
-    """Generator of pair ``local_pair`` (0-based within its task) of task ``task_index``."""
-    ss = np.random.SeedSequence(int(seed), spawn_key=(int(task_index), int(local_pair)))
-    return np.random.default_rng(ss)
+def pair_rng(seed: int, pairs_per_task: int, pair_id: int) -> np.random.Generator:
+    """The generator of global pair ``pair_id``."""
+    return np.random.default_rng(pair_seed_sequence(seed, pairs_per_task, pair_id))

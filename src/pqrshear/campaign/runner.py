@@ -1,21 +1,21 @@
-"""Running a campaign: plan, skip what is done, execute the rest, store as tasks finish."""
+"""Running a campaign: plan, verify what is done, run the rest, store tasks as they finish."""
 
 from __future__ import annotations
 
+import errno
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from .._numba import compile_notice
 from ..config import Config
-from .executors import make_executor
+from ..errors import RunError
+from ..runtime import Progress, drive, make_executor
 from .plan import Task
-from .progress import ProgressBar
 from .store import CampaignDir
 from .task import execute_task, sim_spec
 
 __all__ = ["RunReport", "run_campaign"]
-
-MANIFEST_INTERVAL = 5.0  # seconds between manifest rewrites while running
 
 
 @dataclass
@@ -28,12 +28,17 @@ class RunReport:
         Campaign directory.
     n_tasks : int
         Tasks in the plan.
+    n_pairs : int
+        Ring pairs in the plan (the campaign's own size when it was resumed).
     n_skipped : int
         Already done before this run (resumed).
     n_run, n_failed : int
         Tasks run now, and how many of those failed.
     failures : dict of int to str
         Error text of every task failed so far (this run or earlier, not done since).
+    notes : list of str
+        What the user should hear about (tasks redone after a failed check, a campaign
+        resumed at its own size ...).
     executor : str
         Where the tasks ran.
     wall_s : float
@@ -41,10 +46,12 @@ class RunReport:
 
     path: str
     n_tasks: int
+    n_pairs: int
     n_skipped: int
     n_run: int = 0
     n_failed: int = 0
     failures: dict = field(default_factory=dict)
+    notes: list = field(default_factory=list)
     executor: str = ""
     wall_s: float = 0.0
 
@@ -54,9 +61,10 @@ class RunReport:
         return not self.failures and self.n_skipped + self.n_run - self.n_failed == self.n_tasks
 
 
-def run_campaign(config: Config, out, *, executor=None, measure: Callable | None = None,
-                 progress: bool | None = None, n_workers: int | None = None,
-                 scheduler: str | None = None, stream=None) -> RunReport:
+def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
+                 measure: Callable | None = None, progress: bool | None = None,
+                 n_workers: int | None = None, scheduler: str | None = None,
+                 stream=None) -> RunReport:
     """Run (or resume, or extend) a campaign in directory ``out``.
 
     Parameters
@@ -65,17 +73,20 @@ def run_campaign(config: Config, out, *, executor=None, measure: Callable | None
         Validated configuration; an existing ``out`` must hold the same science hash.
     out : path-like
         Campaign directory (created if needed).
+    extend : bool
+        Grow an existing campaign to ``config.sim.n_pairs`` (keeping its finished tasks);
+        otherwise it is resumed at its own size.
     executor : optional
-        An executor from :mod:`.executors`; default from :func:`~.executors.make_executor`.
+        An executor from :mod:`pqrshear.runtime.executors`; default from ``run.*``.
     measure : callable, optional
-        Measure function injected into every task (default: ``run.measure`` or the
-        built-in simulate-and-fit); must be importable by workers (pickled by reference).
+        Measure function injected into every task (default: the built-in
+        simulate-and-fit); must be importable by workers (pickled by reference).
     progress : bool, optional
-        Draw a progress bar on a terminal (default ``run.progress``).
+        Show progress (default ``run.progress``): a bar on a terminal, plain lines else.
     n_workers, scheduler : optional
         Override ``run.n_workers`` / ``run.scheduler`` for the default executor.
     stream : file-like, optional
-        Where the progress bar goes (default stderr).
+        Where progress goes (default stderr).
 
     Returns
     -------
@@ -83,49 +94,59 @@ def run_campaign(config: Config, out, *, executor=None, measure: Callable | None
 
     Raises
     ------
-    CampaignError, ConfigError
-        ``out`` holds another campaign, shrinks it, or is in use; nothing is written then.
+    RunError, ConfigError
+        ``out`` holds another campaign or is in use (nothing is written then), or a file
+        could not be written (finished tasks are kept).
+    KeyboardInterrupt
+        After Ctrl-C, with the finished tasks stored (run again to resume).
     """
     t0 = time.perf_counter()
-    if measure is None and config.run.measure is None:
+    if measure is None:
         sim_spec(config)  # the simulation's own checks, before anything is written
     store = CampaignDir(out)
-    store.prepare(config)
+    config = store.prepare(config, extend=extend)
     try:
         tasks = store.tasks(config)
-        done = store.done_indices()
+        done = set(store.done_tasks(config))
         todo: list[Task] = [t for t in tasks if t.index not in done]
-        report = RunReport(store.path, len(tasks), len(tasks) - len(todo))
+        report = RunReport(store.path, len(tasks), config.sim.n_pairs, len(tasks) - len(todo),
+                           notes=list(store.notes))
         if not todo:
             report.failures = dict(store.failed)
             report.wall_s = time.perf_counter() - t0
             return report
         chash = config.hash()
-        ex = executor or make_executor(config, n_workers=n_workers, scheduler=scheduler)
+        ex = executor or make_executor(config.run, n_workers=n_workers, scheduler=scheduler)
         report.executor = ex.description
         show = config.run.progress if progress is None else progress
-        bar = ProgressBar(len(todo), enabled=show, stream=stream,
-                          unit_per_task=2 * config.run.pairs_per_task)
-        last_manifest = time.monotonic()
-        args = [(config, t, measure, chash) for t in todo]
-        try:
-            with ex, bar:
-                for i, (status, payload) in ex.imap_unordered(execute_task, args):
-                    report.n_run += 1
-                    if status == "ok":
-                        store.write_task(payload)
-                    else:
-                        report.n_failed += 1
-                        store.record_failure(todo[i], payload)
-                    bar.update(failed=status != "ok")
-                    now = time.monotonic()
-                    if status != "ok" or now - last_manifest > MANIFEST_INTERVAL:
-                        store.write_manifest(config)
-                        last_manifest = now
-        finally:  # also on KeyboardInterrupt: the manifest reflects what is done
-            store.write_manifest(config)
+        bar = Progress(len(todo), "tasks", 2 * config.run.pairs_per_task, enabled=show,
+                       stream=stream)
+        notice = compile_notice()
+        if notice and show:
+            bar.write(notice)
+
+        def on_result(i, status, payload):
+            report.n_run += 1
+            if status == "ok":
+                try:
+                    store.write_task(payload)
+                except OSError as exc:
+                    raise RunError(_write_error(store.path, exc), value=store.path) from None
+            else:
+                report.n_failed += 1
+                store.record_failure(todo[i], payload)
+
+        with ex, bar:
+            drive(ex, execute_task, ((config, t, measure, chash) for t in todo),
+                  on_result=on_result, progress=bar, checkpoint=store.write_manifest)
         report.failures = dict(store.failed)
         report.wall_s = time.perf_counter() - t0
         return report
     finally:
         store.unlock()
+
+
+def _write_error(path, exc: OSError) -> str:
+    hint = " (the disk is full)" if exc.errno == errno.ENOSPC else ""
+    return (f"cannot write the results of a task in {path}: {exc.strerror or exc}{hint}; the "
+            "finished tasks are kept, run the same command again to resume")

@@ -1,22 +1,29 @@
-"""The campaign directory: layout, manifest, done markers, resume and extension rules.
+"""The campaign directory: layout, manifest, verified done markers, resume and extension.
 
 Layout::
 
     DIR/config.yaml            the resolved configuration (human-readable copy)
-    DIR/manifest.json          format, science hash, config, done tasks, failed tasks
+    DIR/manifest.json          format, science hash, config, plan breaks, done and failed
+                               tasks, checksums of every done task's files
     DIR/catalogs/task-K.fits   one FITS catalog per task (written atomically): CATALOG
                                (one row per object), EXPAND (expansion shears), CONFIG
                                (the science configuration as JSON)
     DIR/sums/task-K.json       its partial sums and timing: the task's *done marker*
     DIR/summary.json           written by :func:`~pqrshear.campaign.summarize`
 
-A task is done when its sums file exists: it is written (atomically) after the catalog,
-so after ``kill -9`` every task either has both files or is run again.  The manifest is
-a digest rewritten from time to time; the files are the truth.  Rules for an existing
-directory: the science hash (:meth:`~pqrshear.config.Config.hash`) must match, else the
-run is refused; ``sim.n_pairs`` may grow (the campaign is extended: new tasks get new
-streams, and a short last task is run again in full) but not shrink; executor settings
-may change freely.  A lock file keeps two runs out of one directory.
+A task is done when its sums file exists and verifies (:mod:`pqrshear.runtime.workdir`):
+it is written after the catalog, so after ``kill -9`` every task either has both files or
+is run again; on every start a sums file that does not read back, or a file that does not
+match its checksum, is removed, reported and run again.  Catalogs may be deleted: a
+campaign copied as its small files alone (manifest, config and ``sums/``) resumes,
+summarises and extends without re-running its finished tasks.
+
+Rules for an existing directory: the science hash (:meth:`~pqrshear.config.Config.hash`)
+must match, else the run is refused naming the keys that differ; a larger ``sim.n_pairs``
+extends the campaign only when asked (``extend``: the size was given explicitly),
+keeping every finished task (:mod:`.plan`); otherwise the campaign is resumed at its own
+size.  A lock keeps two runs out of one directory.  A manifest that cannot be read is
+rebuilt from ``config.yaml`` and the sums files when they agree with the request.
 """
 
 from __future__ import annotations
@@ -26,25 +33,14 @@ import os
 import re
 from dataclasses import dataclass
 
-from .. import __version__
-from ..config import EXECUTOR_KEYS, Config, config_from_dict
-from ..errors import CampaignError, ConfigError
-from ..io import (
-    atomic_write_json,
-    atomic_write_text,
-    remove_stale_temporaries,
-    write_catalog,
-)
-from ..io.workdir import (
-    has_visible_entries,
-    lock_directory,
-    progress_fields,
-    read_manifest,
-    unlock_directory,
-)
-from .expansion import BlockSums
+from ..config import EXECUTOR_KEYS, Config, load_config, stored_config
+from ..errors import ConfigError, PqrshearValueError, RunError
+from ..estimate import BlockSums
+from ..io import atomic_write_json, atomic_write_text, write_catalog
+from ..io.columns import describe_columns
+from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
 from .plan import Task, plan_tasks
-from .task import TaskOutput
+from .task import TaskOutput, task_columns
 
 __all__ = ["CampaignDir", "TaskRecord", "MANIFEST", "FORMAT"]
 
@@ -58,23 +54,13 @@ class TaskRecord:
     """A finished task's partial sums as read back from its sums file."""
 
     index: int
+    first_pair: int
     n_pairs: int
     sums: BlockSums
     timing: dict
 
 
-def _diff_keys(a: dict, b: dict, prefix=""):
-    keys = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k, "<missing>"), b.get(k, "<missing>")
-        if isinstance(va, dict) and isinstance(vb, dict) and k != "cluster":
-            keys += _diff_keys(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            keys.append(f"{prefix}{k}")
-    return keys
-
-
-class CampaignDir:
+class CampaignDir(WorkDir):
     """A campaign directory (see the module notes for the layout and the rules).
 
     Parameters
@@ -83,30 +69,25 @@ class CampaignDir:
     """
 
     def __init__(self, path):
-        self.path = os.path.abspath(os.fspath(path))
+        super().__init__(path, FORMAT, "campaign", unit="task")
         self.catalog_dir = os.path.join(self.path, "catalogs")
         self.sums_dir = os.path.join(self.path, "sums")
-        self.manifest_path = os.path.join(self.path, MANIFEST)
-        self._lock_fd = None
-        self.failed: dict[int, str] = {}
+        self.breaks: list[int] = []
+        self.config_: Config | None = None
 
     # ------------------------------------------------------------------ reading
-    def exists(self) -> bool:
-        """True when the directory holds a manifest."""
-        return os.path.isfile(self.manifest_path)
-
-    def read_manifest(self) -> dict:
-        """The manifest as a dict; CampaignError if missing or corrupt."""
-        man = read_manifest(self.manifest_path, FORMAT,
-                            lambda exc: f"{self.manifest_path} is unreadable: {exc}")
+    def manifest(self) -> dict:
+        """The manifest as a dict; RunError if missing or corrupt."""
+        man = self.read_manifest()
         if man is None:
-            raise CampaignError(f"{self.path} is not a pqrshear campaign (no {MANIFEST})",
-                                value=self.path)
+            raise RunError(f"{self.path} is not a pqrshear campaign (no {MANIFEST})",
+                           value=self.path)
+        self.breaks = [int(b) for b in man.get("breaks", [])]
         return man
 
     def config(self) -> Config:
         """The campaign's configuration as stored in the manifest."""
-        return config_from_dict(self.read_manifest()["config"])
+        return stored_config(self.manifest()["config"])
 
     def catalog_path(self, task: Task | int) -> str:
         k = task.index if isinstance(task, Task) else int(task)
@@ -129,110 +110,182 @@ class CampaignDir:
         return out
 
     def done_indices(self) -> set[int]:
-        """Tasks whose sums file exists.
-
-        The sums file is written (atomically) after the task's catalog, so it marks a
-        finished task.  Catalogs may be deleted or left behind: a campaign copied as its
-        small files alone (manifest, config and ``sums/``) resumes and extends without
-        re-running its finished tasks.
-        """
+        """Tasks whose sums file exists (verified by :meth:`prepare` when a run starts)."""
         return self._present(self.sums_dir, "json")
 
     def tasks(self, config: Config | None = None) -> list[Task]:
         """The plan of the campaign (from ``config`` or the stored configuration)."""
         cfg = config or self.config()
-        return plan_tasks(cfg.sim.n_pairs, cfg.run.pairs_per_task)
+        return plan_tasks(cfg.sim.n_pairs, cfg.run.pairs_per_task, self.breaks)
 
     def read_task(self, index: int) -> TaskRecord:
-        """The partial sums of one finished task."""
+        """The partial sums of one finished task (RunError naming the file if unreadable)."""
         path = self.sums_path(index)
         try:
             with open(path, encoding="utf-8") as fh:
                 d = json.load(fh)
-            return TaskRecord(int(d["task"]), int(d["n_pairs"]),
+            return TaskRecord(int(d["task"]), int(d.get("first_pair", -1)), int(d["n_pairs"]),
                               BlockSums.from_dict(d["sums"]), dict(d.get("timing", {})))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise CampaignError(f"{path}: unreadable partial sums ({exc})", value=path) from None
+        except (OSError, ValueError, KeyError, TypeError, PqrshearValueError) as exc:
+            raise RunError(f"{path}: unreadable partial sums ({exc}); run the campaign "
+                           "again to redo this task", value=path) from None
 
-    # ------------------------------------------------------------------ writing
-    def lock(self) -> None:
-        """Take the directory's lock (refuse a second concurrent run)."""
-        fd = lock_directory(self.path, f"another pqrshear run is using {self.path}")
-        if fd is not None:
-            self._lock_fd = fd
-
-    def unlock(self) -> None:
-        """Release the lock taken by :meth:`lock`."""
-        unlock_directory(self._lock_fd)
-        self._lock_fd = None
-
-    def prepare(self, config: Config) -> None:
+    # ------------------------------------------------------------------ preparing
+    def prepare(self, config: Config, extend: bool = False) -> Config:
         """Create the directory for ``config``, or check it against an existing campaign.
+
+        Parameters
+        ----------
+        config : Config
+        extend : bool
+            Grow the campaign to ``config.sim.n_pairs`` if that is larger (the size was
+            given explicitly).  Otherwise an existing campaign is resumed at its own size.
+
+        Returns
+        -------
+        Config
+            The configuration to run (``sim.n_pairs`` may be the campaign's own).
 
         Raises
         ------
-        CampaignError
-            The directory holds another campaign (different science hash, naming the keys
-            that differ), is not a campaign, or is locked by another run.
+        RunError
+            The directory holds another campaign (naming the keys that differ), is not a
+            campaign, is not writable, or is locked by another run.
         ConfigError
-            ``sim.n_pairs`` is smaller than the campaign's.
+            ``extend`` with a ``sim.n_pairs`` smaller than the campaign's.
         """
         if os.path.exists(self.path) and not os.path.isdir(self.path):
-            raise CampaignError(f"{self.path} exists and is not a directory", value=self.path)
-        if self.exists():
-            man = self.read_manifest()
+            raise RunError(f"{self.path} exists and is not a directory", value=self.path)
+        man = self._manifest_or_rebuild(config)
+        if man is not None:
             self._check_compatible(man, config)
-            self.lock()
-            self.failed = {int(k): v for k, v in man.get("failed", {}).items()}
             old = int(man["config"]["sim"]["n_pairs"])
-            if config.sim.n_pairs > old:
-                self._extend(old, config)
-        else:
-            if has_visible_entries(self.path):
-                raise CampaignError(f"{self.path} is not empty and holds no {MANIFEST}; "
-                                    "choose a new directory", value=self.path)
-            os.makedirs(self.path, exist_ok=True)
+            new = config.sim.n_pairs
+            if new < old and extend:
+                raise ConfigError(f"config key 'sim.n_pairs': the campaign in {self.path} "
+                                  f"has {old} pairs and cannot shrink; got {new}",
+                                  value=new, key="sim.n_pairs")
+            if new != old and not (extend and new > old):
+                if new > old:
+                    self.notes.append(f"the campaign holds {old} pairs; resuming at that size "
+                                      f"(give sim.n_pairs={new} explicitly to extend it)")
+                config = config.replace({"sim.n_pairs": old})
+            elif new > old and old % config.run.pairs_per_task:
+                self.breaks.append(old)  # keep the short last task (see .plan)
             self.lock()
-        os.makedirs(self.catalog_dir, exist_ok=True)
-        os.makedirs(self.sums_dir, exist_ok=True)
-        remove_stale_temporaries(self.catalog_dir)
-        remove_stale_temporaries(self.sums_dir)
-        remove_stale_temporaries(self.path)
-        self.config_ = config
-        atomic_write_text(os.path.join(self.path, "config.yaml"), config.to_yaml())
-        self.write_manifest(config)
+        else:
+            if not self.is_fresh():
+                raise RunError(f"{self.path} is not empty and holds no {MANIFEST}; choose a "
+                               "new directory", value=self.path)
+            try:
+                os.makedirs(self.path, exist_ok=True)
+            except OSError as exc:
+                raise RunError(f"cannot create {self.path}: {exc.strerror or exc}",
+                               value=self.path) from None
+            self.lock()
+        try:
+            os.makedirs(self.catalog_dir, exist_ok=True)
+            os.makedirs(self.sums_dir, exist_ok=True)
+            self.remove_temporaries(self.catalog_dir, self.sums_dir)
+            self.config_ = config
+            self.verify_done(self.done_indices(), self._files_of, self._check_task,
+                             self._remove_task)
+            atomic_write_text(os.path.join(self.path, "config.yaml"), config.to_yaml())
+            self.write_manifest(config)
+        except OSError as exc:
+            self.unlock()
+            raise RunError(f"cannot write in {self.path}: {exc.strerror or exc}",
+                           value=self.path) from None
+        except BaseException:
+            self.unlock()
+            raise
+        return config
+
+    def _manifest_or_rebuild(self, config: Config) -> dict | None:
+        try:
+            man = self.manifest() if self.exists() else None
+        except RunError as exc:
+            if exc.value != "corrupt":
+                raise
+            man = self._rebuilt_manifest(config, str(exc))
+            if man is None:
+                raise RunError(f"{exc}; it cannot be rebuilt from config.yaml and the sums "
+                               "files (they are missing or belong to another configuration)",
+                               value=self.path) from None
+            return man
+        if man is None and os.path.isfile(os.path.join(self.path, "config.yaml")) \
+                and self.done_indices():
+            man = self._rebuilt_manifest(config, f"{self.path} has no {MANIFEST}")
+        return man
+
+    def _rebuilt_manifest(self, config: Config, why: str) -> dict | None:
+        """A manifest rebuilt from config.yaml and the sums files, if they fit ``config``."""
+        try:
+            stored = load_config(os.path.join(self.path, "config.yaml"))
+        except ConfigError:
+            return None
+        if stored.hash() != config.hash():
+            return None
+        firsts = []
+        for k in sorted(self.done_indices()):
+            try:
+                rec = self.read_task(k)
+            except RunError:
+                continue
+            firsts.append((rec.first_pair, rec.n_pairs))
+        ppt = stored.run.pairs_per_task
+        self.breaks = sorted({fp + n for fp, n in firsts if (fp + n) % ppt
+                              and fp + n < stored.sim.n_pairs})
+        self.failed, self.checksums = {}, {}
+        self.notes.append(f"{why}; rebuilt it from config.yaml and the sums files")
+        return {"format": FORMAT, "config_hash": stored.hash(), "config": stored.to_dict(),
+                "breaks": self.breaks}
 
     def _check_compatible(self, man: dict, config: Config) -> None:
         if man.get("config_hash") != config.hash():
-            stored = man.get("config", {})
+            stored = stored_config(man.get("config", {})).to_dict()
             new = config.to_dict()
-            keys = [k for k in _diff_keys(stored, new) if k not in EXECUTOR_KEYS]
-            raise CampaignError(
+            keys = [k for k in diff_keys(stored, new) if k not in EXECUTOR_KEYS]
+            raise RunError(
                 f"{self.path} holds a campaign with a different configuration "
                 f"(differs in: {', '.join(keys) or 'pqrshear format'}); use a new directory "
-                "or the same configuration (only sim.n_pairs may grow)", value=keys)
-        old = int(man["config"]["sim"]["n_pairs"])
-        if config.sim.n_pairs < old:
-            raise ConfigError(f"config key 'sim.n_pairs': the campaign in {self.path} has "
-                              f"{old} pairs and cannot shrink; got {config.sim.n_pairs}",
-                              value=config.sim.n_pairs, key="sim.n_pairs")
+                "or the same configuration", value=keys)
 
-    def _extend(self, old_n_pairs: int, config: Config) -> None:
-        ppt = config.run.pairs_per_task
-        last = plan_tasks(old_n_pairs, ppt)[-1]
-        if last.n_pairs < ppt:  # the short last task grows: run it again in full
-            for path in (self.sums_path(last), self.catalog_path(last)):
-                try:
-                    os.unlink(path)
-                except FileNotFoundError:
-                    pass
+    # ------------------------------------------------------------------ task files
+    def _files_of(self, k: int) -> list[str]:
+        return [p for p in (self.catalog_path(k), self.sums_path(k)) if os.path.isfile(p)]
 
+    def _check_task(self, k: int) -> str | None:
+        try:
+            rec = self.read_task(k)
+        except RunError as exc:
+            return exc.message
+        plan = {t.index: t for t in self.tasks(self.config_)}
+        task = plan.get(k)
+        if task is None:
+            return None  # beyond the plan (a larger campaign once): kept, not counted
+        if rec.index != k or rec.n_pairs != task.n_pairs or (
+                rec.first_pair >= 0 and rec.first_pair != task.first_pair):
+            return (f"its sums file describes pairs {rec.first_pair}+{rec.n_pairs}, the plan "
+                    f"{task.first_pair}+{task.n_pairs}")
+        return None
+
+    def _remove_task(self, k: int) -> None:
+        for path in (self.sums_path(k), self.catalog_path(k)):
+            try:
+                os.unlink(path)
+            except FileNotFoundError:
+                pass
+
+    # ------------------------------------------------------------------ writing
     def write_task(self, out: TaskOutput) -> None:
         """Store a finished task: the catalog, then the sums file (the done marker)."""
         ext = {"EXPAND": out.expand_table}
         if out.config_table is not None:
             ext["CONFIG"] = out.config_table
-        write_catalog(self.catalog_path(out.task), out.rows, out.header, ext)
+        n_points = out.expand_table.shape[0]
+        write_catalog(self.catalog_path(out.task), out.rows, out.header, ext,
+                      columns=describe_columns(task_columns(n_points)))
         atomic_write_json(self.sums_path(out.task), {
             "format": FORMAT,
             "task": out.task.index,
@@ -240,11 +293,10 @@ class CampaignDir:
             "n_pairs": out.task.n_pairs,
             "config_hash": out.header["CFGHASH"][0],
             "seed": out.header["SEED"][0],
-            "spawn_key": [out.task.index],
             "sums": out.sums.to_dict(),
             "timing": out.timing,
         }, indent=None)
-        self.failed.pop(out.task.index, None)
+        self.record_done(out.task.index, self._files_of(out.task.index))
 
     def record_failure(self, task: Task, text: str) -> None:
         """Remember a task's error text (stored with the next manifest write)."""
@@ -254,13 +306,15 @@ class CampaignDir:
         """Rewrite the manifest from the files present (atomically)."""
         cfg = config or self.config_
         tasks = self.tasks(cfg)
-        man = {
-            "format": FORMAT,
-            "pqrshear_version": __version__,
-            "config_hash": cfg.hash(),
-            "config": cfg.to_dict(),
-            "n_tasks": len(tasks),
-            **progress_fields(self.done_indices(), self.failed, len(tasks)),
-        }
-        atomic_write_json(self.manifest_path, man)
-        return man
+        return super().write_manifest(
+            {"config_hash": cfg.hash(), "config": cfg.to_dict(), "breaks": self.breaks,
+             "n_tasks": len(tasks)}, len(tasks), self.done_indices())
+
+    def done_tasks(self, config: Config | None = None) -> list[int]:
+        """Indices of the plan's tasks that are done, in order."""
+        n = len(self.tasks(config or self.config_))
+        return sorted(k for k in self.done_indices() if k < n)
+
+    def manifest_done(self) -> set[int]:
+        """The done set the manifest records (without looking at the files)."""
+        return expand_ranges(self.manifest().get("done", []))

@@ -16,15 +16,11 @@ import os
 
 import numpy as np
 
-from ..errors import CampaignError, PqrshearValueError
+from ..errors import PqrshearValueError, RunError
+from ..estimate import BlockSums, estimate, m_and_c
+from ..estimate.points import CENTER_INDEX, ZERO_INDEX
 from ..io import atomic_write_json
-from .expansion import (
-    CENTER_INDEX,
-    ZERO_INDEX,
-    BlockSums,
-    estimate_at_point,
-    estimate_iterate,
-)
+from ..io.jsonutil import finite_list
 from .store import CampaignDir
 
 __all__ = ["summarize", "format_summary", "TIMING_KEYS", "SUMMARY_FILE"]
@@ -34,35 +30,27 @@ SUMMARY_FILE = "summary.json"
 TIMING_KEYS = ("seconds_per_object", "wall_seconds_per_object", "cpu_seconds")
 
 
-def _num(x):
-    x = float(x)
-    return x if math.isfinite(x) else None
+_vec = finite_list
 
 
-def _vec(a):
-    return [_num(v) for v in np.asarray(a, dtype=np.float64).ravel()]
-
-
-def _bias(shear, err, true):
-    nz = true != 0.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        m = np.where(nz, shear / np.where(nz, true, 1.0) - 1.0, np.nan)
-        m_err = np.where(nz, err / np.abs(np.where(nz, true, 1.0)), np.nan)
-    c = np.where(nz, np.nan, shear - true)
-    c_err = np.where(nz, np.nan, err)
-    return m, m_err, c, c_err
+def _names(cfg) -> dict:
+    """The summary's names of the estimates: ``truth`` is the expansion about the stencil
+    centre when that is the true shear (the default), ``center`` otherwise."""
+    center = "truth" if cfg.estimate.center == "truth" else "center"
+    return {"zero": "zero", center: "center", "iterate": "iterate"}
 
 
 def _result(est: dict, true) -> dict:
     shear = np.asarray(est["shear"], dtype=np.float64)
     err = np.sqrt(np.diag(est["cov"]))
-    m, m_err, c, c_err = _bias(shear, err, true)
+    m, m_err, c, c_err = m_and_c(shear, err, true)
     return {
         "shear": _vec(shear), "shear_err": _vec(err), "shear_cov": _vec(est["cov"]),
         "shear_err_formal": _vec(np.sqrt(np.abs(np.diag(est["cov_formal"])))),
         "m": _vec(m), "m_err": _vec(m_err), "c": _vec(c), "c_err": _vec(c_err),
         "expansion_point": _vec(est["expand"]), "iterations": int(est["n_iter"]),
         "converged": bool(est["converged"]), "extrapolated": bool(est["extrapolated"]),
+        "reach": float(est["reach"]),
         "n_used": int(est["n_used"]), "jackknife_groups": int(est["n_groups"]),
     }
 
@@ -93,39 +81,36 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
 
     Raises
     ------
-    CampaignError
+    RunError
         Not a campaign, or no finished task.
     """
     store = CampaignDir(path)
-    man = store.read_manifest()
+    man = store.manifest()
     cfg = store.config()
     tasks = store.tasks(cfg)
     done = sorted(k for k in store.done_indices() if k < len(tasks))
     if not done:
-        raise CampaignError(f"{store.path}: no finished task to summarise", value=store.path)
+        raise RunError(f"{store.path}: no finished task to summarise", value=store.path)
     records = [store.read_task(k) for k in done]
     blocks = BlockSums.concat([r.sums for r in records])
     est = cfg.estimate
     groups = int(max_groups or est.max_jackknife_groups)
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
 
+    names = _names(cfg)
     by_expand, errors = {}, {}
-    for name in ("zero", "truth", "iterate"):
+    for name, method in names.items():
         try:
-            if name == "iterate":
-                e = estimate_iterate(blocks, est.stencil_step, est.tol, est.max_iter, groups)
-            else:
-                idx = ZERO_INDEX if name == "zero" else CENTER_INDEX
-                e = estimate_at_point(blocks, idx, groups)
+            e = estimate(blocks, method, est.stencil_step, groups, est.tol, est.max_iter)
             by_expand[name] = _result(e, true)
         except PqrshearValueError as exc:
             errors[name] = str(exc)
-    main_name = est.expand
+    main_name = {m: n for n, m in names.items()}[est.expand]
     if main_name not in by_expand:
-        raise CampaignError(f"{store.path}: no estimate with expand={main_name}: "
+        raise RunError(f"{store.path}: no estimate with expand={main_name}: "
                             f"{errors.get(main_name)}", value=main_name)
     main = by_expand[main_name]
-    idx = {"zero": ZERO_INDEX, "truth": CENTER_INDEX, "iterate": CENTER_INDEX}[main_name]
+    idx = ZERO_INDEX if est.expand == "zero" else CENTER_INDEX
     n_objects = int(blocks.n_objects.sum())
     n_flagged = int(blocks.n_flagged.sum())
     n_rejected = int(blocks.n_rejected.sum())

@@ -4,12 +4,15 @@ The science of a task is a *measure function* ``measure(config, pair_id, rng)`` 
 simulates one ring pair and fits both members, returning two :class:`ObjectMeasurement`
 (member 0, then the member rotated by 90 degrees).  :func:`measure_pair` is the built-in
 one and the only place that touches :mod:`pqrshear.sim` and :mod:`pqrshear.fitting`;
-any other function with that signature can be injected (``run_task(..., measure=f)`` or
-the config key ``run.measure = "module:function"``), e.g. a fast fake in tests.
+any other function with that signature can be injected from Python
+(``run_campaign(..., measure=f)``) or the command line (``--measure module:function``),
+never from a configuration file, e.g. a fast fake in tests.
 
-Everything after the measurement is shared: per-object P, Q, R of the BA14 prior
-(:func:`~pqrshear.estimate.galaxy_pqr`) at the ten expansion shears of
-:mod:`.expansion`, one catalog row per object, and the task's :class:`BlockSums`.
+Everything after the measurement is shared: per-object P, Q, R of the BA14 prior at the
+ten expansion shears of :mod:`pqrshear.estimate.points`
+(:func:`~pqrshear.estimate.pergalaxy.terms_at_points`), one catalog row per object (the
+columns of :mod:`pqrshear.io.columns`), and the task's
+:class:`~pqrshear.estimate.BlockSums`.
 No row holds a time or a host name, so equal seeds give equal rows on any executor;
 timing travels separately (:attr:`TaskOutput.timing`).
 """
@@ -20,19 +23,22 @@ import importlib
 import math
 import socket
 import time
-import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .. import __version__
 from ..config import Config
-from ..errors import CampaignError, ConfigError
-from ..estimate import galaxy_pqr
-from ..flags import FLAGS
+from ..config.sections import FROM_SIM
+from ..errors import ConfigError, RunError
+from ..estimate import BlockSums
+from ..estimate.pergalaxy import terms_at_points
+from ..estimate.points import CENTER_INDEX, ZERO_INDEX, expand_table, expansion_points
+from ..flags import flag_mask
+from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
 from ..priors import BAPrior
-from .expansion import CENTER_INDEX, ZERO_INDEX, BlockSums, expand_table, expansion_points
+from ..runtime.executors import error_text
 from .plan import Task, pair_rng
 
 __all__ = [
@@ -42,10 +48,9 @@ __all__ = [
     "truth_of",
     "measure_pair",
     "sim_spec",
-    "fit_prior",
-    "sampler_kw",
-    "resolve_measure",
-    "catalog_dtype",
+    "population_prior",
+    "import_measure",
+    "task_columns",
     "TaskOutput",
     "run_task",
     "execute_task",
@@ -80,6 +85,8 @@ class ObjectMeasurement:
         Measured S/N and effective sample size.
     nlike : int
         Likelihood evaluations.
+    chi2per, psf_T : float
+        Pixel chi^2 per degree of freedom of the fit, T of the fitted PSF (NaN if unknown).
     """
 
     truth: dict
@@ -92,6 +99,8 @@ class ObjectMeasurement:
     s2n: float = math.nan
     ess: float = math.nan
     nlike: int = 0
+    chi2per: float = math.nan
+    psf_T: float = math.nan
 
 
 def from_fit_result(truth: dict, result) -> ObjectMeasurement:
@@ -118,6 +127,8 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
         samples = np.asarray(samples, dtype=np.float64)
         g1, g2 = samples[:, 2].copy(), samples[:, 3].copy()
         weights = getattr(holder, "weights", None)
+    lm = getattr(result, "lm", None)
+    psf = getattr(result, "psf", None)
     return ObjectMeasurement(
         truth=dict(truth), flags=int(result.flags), g1=g1, g2=g2,
         weights=None if weights is None else np.asarray(weights, dtype=np.float64),
@@ -126,6 +137,8 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
         s2n=float(getattr(result, "s2n", math.nan)),
         ess=float(getattr(holder, "ess", math.nan)) if samples is not None else math.nan,
         nlike=int(getattr(result, "nlike", 0)),
+        chi2per=(lm.chi2 / lm.dof if lm is not None and lm.dof > 0 else math.nan),
+        psf_T=(float(psf.T) if psf is not None else math.nan),
     )
 
 
@@ -151,23 +164,26 @@ def sim_spec(config: Config):
     return _sim_spec(SimSpec, config)
 
 
-def fit_prior(config: Config):
-    """The fit's non-shape priors: the true distributions of the simulation (the paper)."""
-    from ..priors import JointPrior
+def population_prior(config: Config):
+    """The fit's priors: ``prior.*``, where ``sim`` takes the simulated population's
+    distribution (the paper: the priors equal the true distributions)."""
+    from ..priors import CenterPrior, JointPrior, LogNormalPrior
 
-    s = config.sim
-    return JointPrior.paper(T_mean=s.T_mean, T_frac=s.T_scatter, flux_mean=s.flux_mean,
-                            flux_sd=s.flux_sd, center_sigma=s.cen_sigma,
-                            shape=BAPrior(s.shape_sigma))
+    s, p = config.sim, config.prior
 
+    def value(key, sim_value):
+        v = getattr(p, key)
+        return sim_value if v == FROM_SIM else v
 
-def sampler_kw(config: Config) -> dict:
-    """Keyword arguments of the configured sampler for ``fit_galaxy(sampler_kw=...)``."""
-    f = config.fit
-    if f.sampler == "isample":
-        return {"n_samples": f.isample.n_samples, "df": f.isample.df, "scale": f.isample.scale,
-                "defensive": f.isample.defensive}
-    return {"nwalkers": f.nwalkers, "burnin": f.burnin, "nstep": f.nstep, "a": f.a}
+    cen = value("cen_sigma", s.cen_sigma)
+    T_mean = value("T_mean", s.T_mean)
+    T_sd = value("T_sd", s.T_scatter * s.T_mean)
+    f_mean = value("flux_mean", s.flux_mean)
+    f_sd = value("flux_sd", s.flux_sd)
+    return JointPrior(center=None if cen is None else CenterPrior(cen),
+                      T=None if T_mean is None else LogNormalPrior(T_mean, T_sd),
+                      flux=None if f_mean is None else LogNormalPrior(f_mean, f_sd),
+                      shape=BAPrior(config.shape_sigma))
 
 
 def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
@@ -175,8 +191,8 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
 
     The only code that calls :func:`pqrshear.sim.simulate_pair` and
     :func:`pqrshear.fitting.fit_galaxy`: the pair of :func:`sim_spec`, each member fitted
-    with ``fit.model`` (default ``sim.model``), the priors of :func:`fit_prior` (the true
-    distributions), ``fit.sampler`` with :func:`sampler_kw`, ``fit.psf_ngauss``
+    with ``fit.model`` (default ``sim.model``), the priors of :func:`population_prior`,
+    ``fit.sampler`` with its settings, ``fit.psf_ngauss``
     Gaussians for the PSF image and ``fit.pixel_integration`` for the pixel response.
     Failures of a fit are flags (``fit_galaxy`` never raises for a bad galaxy); an
     exception fails the task.
@@ -197,8 +213,8 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     from ..sim import simulate_pair
 
     spec = sim_spec(config)
-    prior = fit_prior(config)
-    kw = sampler_kw(config)
+    prior = population_prior(config)
+    kw = config.fit.sampler_kw()
     pair = simulate_pair(spec, rng)
     out = []
     for obs, truth in zip(pair.obs, pair.truth, strict=True):
@@ -228,78 +244,49 @@ def _sim_spec(spec_cls, config: Config):
                           key=key) from None
 
 
-def resolve_measure(config: Config, measure: Callable | None = None) -> Callable:
-    """The measure function: ``measure`` if given, else ``run.measure``, else the built-in."""
-    if measure is not None:
-        if not callable(measure):
-            raise CampaignError("measure must be callable", value=measure)
-        return measure
-    path = config.run.measure
-    if path is None:
-        return measure_pair
-    module, _, name = path.partition(":")
+def import_measure(path: str) -> Callable:
+    """The measure function named ``"package.module:function"`` (the ``--measure`` flag).
+
+    Raises
+    ------
+    RunError
+        Not of that form, not importable, or not callable.
+    """
+    module, sep, name = str(path).partition(":")
+    if not sep or not module or not name:
+        raise RunError(f"--measure must look like package.module:function; got {path!r}",
+                       value=path)
     try:
         fn = getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError) as exc:
-        raise CampaignError(f"run.measure {path!r} cannot be imported: {exc}", path) from None
+        raise RunError(f"measure function {path!r} cannot be imported: {exc}", path) from None
     if not callable(fn):
-        raise CampaignError(f"run.measure {path!r} is not callable", value=path)
+        raise RunError(f"measure function {path!r} is not callable", value=path)
     return fn
 
 
 # --------------------------------------------------------------------------- rows
-def catalog_dtype(n_points: int, corrected: bool) -> np.dtype:
-    """Row layout of a campaign catalog (``E = n_points`` expansion shears).
-
-    ``P (E,)``, ``Q (E, 2)``, ``R (E, 2, 2)`` are the per-object sample means at each
-    expansion shear (table ``EXPAND``); ``usable (E,)`` marks terms that may enter; with a
-    per-galaxy correction the corrected ``qp = Q/P (E, 2)`` and ``curv (E, 2, 2)`` are
-    stored as well (they cannot be rebuilt from P, Q, R).
-    """
-    e = int(n_points)
-    fields = [("id", "i8"), ("pair_id", "i8"), ("member", "i2"), ("task", "i4")]
-    fields += [(f"true_{k}", "f8") for k in TRUTH_KEYS]
-    fields += [("flags", "i4"), ("pars", "f8", (N_PARS,)), ("pars_err", "f8", (N_PARS,)),
-               ("s2n", "f8"), ("ess", "f8"), ("nlike", "i8"), ("n_samples", "i8"),
-               ("P", "f8", (e,)), ("Q", "f8", (e, 2)), ("R", "f8", (e, 2, 2)),
-               ("usable", "?", (e,))]
-    if corrected:
-        fields += [("qp", "f8", (e, 2)), ("curv", "f8", (e, 2, 2))]
-    return np.dtype(fields)
+_TRUTH_DOCS = {"v": "true centre offset v", "u": "true centre offset u",
+               "g01": "true intrinsic shape g1 (before the shear)",
+               "g02": "true intrinsic shape g2 (before the shear)",
+               "g1": "true sheared shape g1", "g2": "true sheared shape g2",
+               "T": "true T of the sheared model (what the fit estimates)",
+               "T0": "the population's draw of T", "flux": "true total flux",
+               "s2n": "matched S/N of the noise-free image",
+               "noise": "standard deviation of the pixel noise"}
+_TRUTH_UNITS = {"v": "sky", "u": "sky", "T": "sky2", "T0": "sky2", "flux": "count",
+                "noise": "count"}
 
 
-def _object_terms(objs: Sequence[ObjectMeasurement], points, prior, correction, n_groups):
-    n, e = len(objs), points.shape[0]
-    P, Q, R = np.full((n, e), np.nan), np.full((n, e, 2), np.nan), np.full((n, e, 2, 2), np.nan)
-    qp, curv = np.full((n, e, 2), np.nan), np.full((n, e, 2, 2), np.nan)
-    usable = np.zeros((n, e), dtype=bool)
-    groups: dict[tuple, list[int]] = {}
-    for i, o in enumerate(objs):
-        g1 = np.asarray(o.g1, dtype=np.float64)
-        g2 = np.asarray(o.g2, dtype=np.float64)
-        ns = g1.size
-        if ns == 0 or g2.shape != g1.shape or not (np.all(np.isfinite(g1))
-                                                   and np.all(np.isfinite(g2))):
-            continue
-        w = o.weights
-        if w is not None:
-            w = np.asarray(w, dtype=np.float64)
-            if w.shape != g1.shape or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
-                continue
-        if correction is not None and ns < 2:
-            continue
-        groups.setdefault((ns, w is not None), []).append(i)
-    for (ns, weighted), idx in groups.items():
-        g1 = np.stack([np.asarray(objs[i].g1, dtype=np.float64) for i in idx])
-        g2 = np.stack([np.asarray(objs[i].g2, dtype=np.float64) for i in idx])
-        w = np.stack([np.asarray(objs[i].weights, dtype=np.float64) for i in idx]) \
-            if weighted else None
-        for k in range(e):
-            gal = galaxy_pqr(prior, g1, g2, weights=w, expand=points[k], correction=correction,
-                             n_groups=min(n_groups, ns))
-            P[idx, k], Q[idx, k], R[idx, k] = gal.P, gal.Q, gal.R
-            qp[idx, k], curv[idx, k], usable[idx, k] = gal.qp, gal.curv, gal.usable
-    return P, Q, R, qp, curv, usable
+def task_columns(n_points: int) -> list[Column]:
+    """The columns of a campaign catalog (``E = n_points`` expansion shears)."""
+    cols = [Column("id", "i8", doc="object id: 2 pair_id + member"),
+            Column("pair_id", "i8", doc="global ring-pair id"),
+            Column("member", "i2", doc="0: the drawn galaxy, 1: rotated by 90 degrees"),
+            Column("task", "i4", doc="task that measured the object")]
+    cols += [Column(f"true_{k}", "f8", unit=_TRUTH_UNITS.get(k, ""), doc=_TRUTH_DOCS[k])
+             for k in TRUTH_KEYS]
+    return cols + fit_columns() + ba14_columns(n_points)
 
 
 @dataclass
@@ -353,24 +340,27 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
 
     Raises
     ------
-    CampaignError
+    RunError
         The measure function failed or returned something else than two measurements.
     """
     t_cpu, t_wall = time.thread_time(), time.perf_counter()
-    fn = resolve_measure(config, measure)
+    fn = measure_pair if measure is None else measure
+    if not callable(fn):
+        raise RunError("measure must be callable", value=fn)
+    ppt = config.run.pairs_per_task
     objs: list[ObjectMeasurement] = []
-    for j, pid in enumerate(task.pair_ids):
-        got = fn(config, int(pid), pair_rng(config.seed, task.index, j))
+    for pid in task.pair_ids:
+        got = fn(config, int(pid), pair_rng(config.seed, ppt, int(pid)))
         if len(got) != 2 or not all(isinstance(o, ObjectMeasurement) for o in got):
-            raise CampaignError(f"measure function returned {type(got).__name__} for pair "
-                                f"{pid}; expected two ObjectMeasurement", value=int(pid))
+            raise RunError(f"measure function returned {type(got).__name__} for pair "
+                           f"{pid}; expected two ObjectMeasurement", value=int(pid))
         objs.extend(got)
     est = config.estimate
-    points = expansion_points(config.sim.shear, est.stencil_step)
-    P, Q, R, qp, curv, usable = _object_terms(objs, points, BAPrior(config.sim.shape_sigma),
-                                              est.correction, est.n_groups)
-    corrected = est.correction is not None
-    rows = np.zeros(len(objs), dtype=catalog_dtype(len(points), corrected))
+    points = expansion_points(config.stencil_center, est.stencil_step)
+    P, Q, R, qp, curv, usable = terms_at_points(
+        BAPrior(config.shape_sigma), [(o.g1, o.g2, o.weights) for o in objs], points,
+        est.correction, est.n_groups)
+    rows = np.zeros(len(objs), dtype=catalog_dtype(task_columns(len(points))))
     member = np.tile(np.array([0, 1], dtype=np.int16), task.n_pairs)
     pair_ids = np.repeat(task.pair_ids, 2)
     rows["id"], rows["pair_id"], rows["member"] = 2 * pair_ids + member, pair_ids, member
@@ -378,25 +368,23 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     for key in TRUTH_KEYS:
         rows[f"true_{key}"] = [float(o.truth.get(key, math.nan)) for o in objs]
     rows["flags"] = [int(o.flags) for o in objs]
-    for name in ("pars", "pars_err"):
-        rows[name] = np.stack([np.broadcast_to(np.asarray(getattr(o, name), np.float64),
-                                               (N_PARS,)) for o in objs])
-    rows["s2n"] = [o.s2n for o in objs]
-    rows["ess"] = [o.ess for o in objs]
-    rows["nlike"] = [o.nlike for o in objs]
+    for name, attr in (("", "pars"), ("_err", "pars_err")):
+        values = np.stack([np.broadcast_to(np.asarray(getattr(o, attr), np.float64),
+                                           (N_PARS,)) for o in objs])
+        for k, p in enumerate(PAR_NAMES):
+            rows[p + name] = values[:, k]
+    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T"):
+        rows[key] = [getattr(o, key) for o in objs]
     rows["n_samples"] = [np.size(o.g1) for o in objs]
     rows["P"], rows["Q"], rows["R"], rows["usable"] = P, Q, R, usable
-    if corrected:
-        rows["qp"], rows["curv"] = qp, curv
-    drop = 0
-    for name in est.drop_flags:
-        drop |= FLAGS[name]
-    rejected = ((rows["flags"] & drop) != 0) | (rows["n_samples"] == 0)
+    rows["qp"], rows["curv"] = qp, curv
+    rejected = ((rows["flags"] & flag_mask(est.drop_flags)) != 0) | (rows["n_samples"] == 0)
     sums = BlockSums.from_terms(points, qp, curv, usable, rows["flags"],
                                 pair_ids - task.first_pair, est.blocks_per_task, rejected)
     header = {
         "SEED": (config.seed, "root seed"),
-        "TASK": (task.index, "stream SeedSequence(SEED, spawn_key=(TASK,))"),
+        "TASK": (task.index, "task number"),
+        "PPT": (ppt, "pair p: spawn_key (p // PPT, p % PPT)"),
         "PAIR0": (task.first_pair, "first global pair id"),
         "NPAIRS": (task.n_pairs, "ring pairs in this task"),
         "CFGHASH": (config_hash or config.hash(), "science hash of the configuration"),
@@ -408,7 +396,9 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         "SHEAR1": (config.sim.shear[0], "true shear g1"),
         "SHEAR2": (config.sim.shear[1], "true shear g2"),
         "EXPZERO": (ZERO_INDEX, "P,Q,R index expanded about zero"),
-        "EXPTRUTH": (CENTER_INDEX, "P,Q,R index expanded about the truth"),
+        "EXPTRUTH": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
+        "EXPCEN": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
+        "SHSIGMA": (config.shape_sigma, "sigma of the BA14 shape prior"),
         "STEP": (est.stencil_step, "stencil spacing of the expansion points"),
         "CORRECT": (str(est.correction), "per-galaxy ratio-bias correction"),
         "PQRVERS": (__version__, "pqrshear version"),
@@ -432,6 +422,5 @@ def execute_task(config: Config, task: Task, measure: Callable | None = None,
     try:
         return "ok", run_task(config, task, measure, config_hash)
     except Exception as exc:  # noqa: BLE001 - a failing task is recorded, the rest go on
-        text = f"{type(exc).__name__}: {exc}\n" + "".join(traceback.format_exc(limit=20))
-        return "error", text
+        return "error", error_text(exc)
 

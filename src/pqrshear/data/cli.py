@@ -4,8 +4,10 @@
 subparser sets ``handler`` to a function ``handler(args) -> int``.  The same commands run
 stand-alone through :func:`main_measure`, :func:`main_fit_prior` and :func:`main_shear`
 (``argv`` without the program name, returning the exit status).  Exit status: 0 success (a
-run cut short by ``--max-chunks`` included), 1 some chunks failed, 2 a bad input file,
-catalog or configuration (the message names file, HDU, column or key), 130 interrupted.
+run cut short by ``--max-chunks`` included), 1 some chunks failed or no object could be
+used, 2 a bad input file, catalog, output path or configuration (the message names file,
+HDU, column or key), 130 interrupted.  No command writes over its input, and an existing
+output is replaced only with ``--overwrite``.
 
 Examples::
 
@@ -40,14 +42,10 @@ def parse_flags(text: str | None) -> int:
     text = text.strip()
     if text.isdigit():
         return int(text)
-    mask = 0
-    for name in text.replace("|", ",").split(","):
-        name = name.strip().upper()
-        if name not in F.FLAGS:
-            raise argparse.ArgumentTypeError(
-                f"unknown flag {name!r} (known: {', '.join(F.FLAGS)})")
-        mask |= F.FLAGS[name]
-    return mask
+    try:
+        return F.flag_mask(text)
+    except PqrshearError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 # --------------------------------------------------------------------------- arguments
@@ -75,13 +73,15 @@ def _selection_args(p):
     p.add_argument("--select", action="append", default=[], metavar="COL:MIN:MAX",
                    help="keep MIN <= COL <= MAX (either may be empty), repeatable")
     p.add_argument("--allow-flags", type=parse_flags, default=0, metavar="FLAGS",
-                   help="flag names (comma-separated) or a bit mask that do not exclude")
+                   help="flag names (comma-separated) or a bit mask that do not exclude an "
+                   "object")
 
 
 def _fit_prior_args(p):
     p.add_argument("catalogs", nargs="+", metavar="DEEP_CATALOG",
                    help="deep, high-S/N catalog(s) with maximum-likelihood fits")
     p.add_argument("--out", help="YAML file to write (default: print)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--min-s2n", type=float, help="keep objects with s2n >= this")
     _selection_args(p)
     p.add_argument("--ext", default="CATALOG", help="table HDU (default CATALOG, else the "
@@ -99,14 +99,20 @@ def _shear_args(p):
     _selection_args(p)
     p.add_argument("--bin", metavar="COL:EDGES", help="per-bin results, EDGES comma-separated"
                    " (bins [E_k, E_k+1))")
-    p.add_argument("--method", choices=("iterate", "fixed", "zero"), default="iterate",
+    p.add_argument("--drop-flags", type=parse_flags, default=F.DEFAULT_DROP_MASK,
+                   metavar="FLAGS", help="flags that keep an object (and its group) out; "
+                   f"default {','.join(F.DROP_FLAGS)}: objects without samples or with "
+                   "unusable inputs, never a flag that depends on the shape")
+    p.add_argument("--method", choices=("iterate", "center", "zero", "fixed"), default=None,
                    help="estimate reported as 'shear': iterate the expansion point on the "
-                   "stencil (default), fixed at the stencil centre, or about zero")
+                   "stencil, center (expanded about the stencil centre; 'fixed' is its old "
+                   "name) or zero; default the catalogs' estimate.expand, else iterate")
     p.add_argument("--jackknife", type=int, default=100,
                    help="jackknife groups of contiguous objects (default 100)")
     p.add_argument("--pair-col", help="column of group ids (ring pairs) kept or dropped "
                    "together")
     p.add_argument("--out", help="JSON file to write (default: print)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 
 
 def add_data_commands(subparsers) -> None:
@@ -149,7 +155,7 @@ def cmd_measure(args) -> int:
 
 
 def _measure(args) -> int:
-    from .config import load_measure_config
+    from ..config import load_measure_config
     from .runner import measure_file
 
     cfg = load_measure_config(args.config, args.overrides)
@@ -183,9 +189,9 @@ def _measure(args) -> int:
 
 
 def _flag_summary(path, say) -> None:
-    from .measure import read_rows
+    from ..io import read_catalog
 
-    rows, _ = read_rows(path)
+    rows, _ = read_catalog(path)
     flagged = rows[rows["flags"] != 0]
     say(f"catalog {path}: {len(rows)} rows, {len(flagged)} flagged")
     counts = Counter(name for f in flagged["flags"] for name in F.flag_names(int(f)))
@@ -198,11 +204,18 @@ def _flag_summary(path, say) -> None:
         print(f"  ... and {len(bad) - 5} more bad objects (column 'message')", file=sys.stderr)
 
 
-def _write_or_print(text, out) -> None:
+def _write_or_print(text, out, inputs, overwrite) -> None:
     if out:
+        from ..errors import OutputFileError
         from ..io import atomic_write_text
+        from .runner import check_output_path
 
-        atomic_write_text(out, text)
+        path = check_output_path(out, inputs, overwrite)
+        try:
+            atomic_write_text(path, text)
+        except OSError as exc:
+            raise OutputFileError(f"cannot write {path}: {exc.strerror or exc}",
+                                  value=path) from None
     else:
         sys.stdout.write(text)
 
@@ -213,8 +226,8 @@ def cmd_fit_prior(args) -> int:
 
 
 def _fit_prior(args) -> int:
+    from .catalog_shear import parse_select
     from .prior_fit import fit_prior_catalogs
-    from .shear import parse_select
 
     g_cols = tuple(c.strip() for c in args.g_cols.split(","))
     if len(g_cols) != 2:
@@ -223,7 +236,7 @@ def _fit_prior(args) -> int:
                              min_s2n=args.min_s2n, allow_flags=args.allow_flags, ext=args.ext,
                              g_cols=g_cols, T_col=args.T_col, flux_col=args.flux_col,
                              flags_col=args.flags_col, s2n_col=args.s2n_col)
-    _write_or_print(fit.to_yaml(), args.out)
+    _write_or_print(fit.to_yaml(), args.out, args.catalogs, args.overwrite)
     return 0
 
 
@@ -233,16 +246,27 @@ def cmd_shear(args) -> int:
 
 
 def _shear(args) -> int:
-    from .shear import parse_bin, parse_select, read_terms, shear_report
+    from .catalog_shear import parse_bin, parse_select, read_terms, shear_report
 
+    if args.out:  # refuse a bad --out before reading anything
+        from .runner import check_output_path
+
+        check_output_path(args.out, args.catalogs, args.overwrite)
     selections = [parse_select(s) for s in args.select]
     bins = parse_bin(args.bin) if args.bin else None
     columns = [c for c, _, _ in selections] + ([bins[0]] if bins else [])
     terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
-    report = shear_report(terms, selections, bins, allow_flags=args.allow_flags,
-                          jackknife=args.jackknife, method=args.method)
-    _write_or_print(json.dumps(report, indent=1) + "\n", args.out)
-    return 0 if "error" not in report else 1
+    method = args.method or terms.method or "iterate"
+    report = shear_report(terms, selections, bins,
+                          drop_mask=int(args.drop_flags) & ~int(args.allow_flags),
+                          jackknife=args.jackknife, method=method)
+    _write_or_print(json.dumps(report, indent=1) + "\n", args.out, args.catalogs,
+                    args.overwrite)
+    if "error" in report:
+        _err(f"no usable object: {report['error']} ({report['n_selected']} selected, "
+             f"{report['n_rejected']} rejected by their flags; see the JSON for details)")
+        return 1
+    return 0
 
 
 # --------------------------------------------------------------------------- stand-alone

@@ -1,4 +1,4 @@
-"""Running ``measure`` over a whole input file: chunks, executors, resume, the final catalog.
+"""Running ``measure`` over a whole input file: chunks, resume, the final catalog.
 
 The objects are cut into chunks of ``run.chunk_size`` (chunk ``k`` holds objects
 ``k * chunk_size .. (k+1) * chunk_size - 1``).  The calling process reads each chunk's
@@ -6,20 +6,25 @@ stamps (so workers need no access to the input file), a worker fits them
 (:func:`~pqrshear.data.measure.measure_chunk`), and the calling process writes the rows::
 
     OUT.parts/manifest.json          science hash, configuration, input identity, chunk
-                                     size, done chunks, failed chunks (error text)
+                                     size, done and failed chunks, checksums
     OUT.parts/chunk-000012.fits      one chunk's rows, written atomically: its done marker
     OUT                              the catalog, written (atomically) when every chunk is
                                      done; OUT.parts is then removed (unless keep_parts)
 
-Running the same command again resumes: done chunks are skipped, failed ones retried.  The
-manifest must agree with the request (science hash of the configuration; input kind, object
-count and ids), else the run is refused, naming what differs.  The chunk size of an existing
-``OUT.parts`` wins over a new one.  Executors and the progress bar are the campaigns' own
-(:mod:`pqrshear.campaign.executors`, :mod:`pqrshear.campaign.progress`).
+Running the same command again resumes: done chunks are verified (checksum, or read back)
+and skipped, broken ones redone with a note, failed ones retried.  The manifest must agree
+with the request (science hash; input kind, object count and ids), else the run is refused
+naming what differs.  The chunk size of an existing ``OUT.parts`` wins over a new one.
+
+Outputs never destroy inputs: ``OUT`` may not be the input file, and an existing ``OUT``
+(of another request, or any other file) is replaced only with ``overwrite``, and only by
+the finished catalog, atomically, at the end.  The executors, the driver loop and the
+work directory are the run layer's (:mod:`pqrshear.runtime`), as for campaigns.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import time
@@ -28,38 +33,27 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
-from .. import __version__
-from ..errors import CampaignError, InputFileError
-from ..io import (
-    atomic_write_json,
-    read_header,
-    remove_stale_temporaries,
-    write_catalog,
-)
-from ..io.workdir import (
-    has_visible_entries,
-    lock_directory,
-    progress_fields,
-    read_manifest,
-    unlock_directory,
-)
-from .config import MeasureConfig, load_measure_config
+from .._numba import compile_notice
+from ..config import MeasureConfig, load_measure_config
+from ..errors import InputFileError, OutputFileError, RunError
+from ..io import read_catalog, read_header, write_catalog
+from ..io.columns import describe_columns
+from ..runtime import Progress, WorkDir, drive, make_executor
+from ..runtime.workdir import diff_keys
 from .measure import (
     attach_columns,
-    catalog_dtype,
     catalog_header,
     expand_table,
     measure_chunk,
+    measure_columns,
     measure_points,
-    read_rows,
+    rows_dtype,
 )
 from .sources import input_kind, open_stamps
 
-__all__ = ["MeasureReport", "measure_file", "PartsDir", "make_measure_executor"]
+__all__ = ["MeasureReport", "measure_file", "PartsDir", "check_output_path"]
 
 FORMAT = 1
-MANIFEST = "manifest.json"
-MANIFEST_INTERVAL = 5.0
 _CHUNK_RE = re.compile(r"^chunk-(\d{6,})\.fits$")
 
 
@@ -84,7 +78,8 @@ class MeasureReport:
         Objects with non-zero flags in the catalog (when complete).
     executor : str
     notes : list of str
-        Things the caller should hear about (a chunk size kept from an earlier run ...).
+        Things the caller should hear about (a chunk size kept from an earlier run, a
+        chunk redone after a failed check ...).
     wall_s : float
     """
 
@@ -102,14 +97,16 @@ class MeasureReport:
     wall_s: float = 0.0
 
 
-class PartsDir:
+def _science_dict(cfg):
+    return cfg.science_dict()
+
+
+class PartsDir(WorkDir):
     """The ``OUT.parts`` directory of a measurement in progress (see the module notes)."""
 
     def __init__(self, path):
-        self.path = os.path.abspath(os.fspath(path))
-        self.manifest_path = os.path.join(self.path, MANIFEST)
-        self.failed: dict[int, str] = {}
-        self._lock_fd = None
+        super().__init__(path, FORMAT, "measurement", unit="chunk")
+        self.expected: dict[int, int] = {}
 
     def chunk_path(self, k: int) -> str:
         return os.path.join(self.path, f"chunk-{int(k):06d}.fits")
@@ -122,56 +119,91 @@ class PartsDir:
             return set()
         return {int(m.group(1)) for m in map(_CHUNK_RE.match, names) if m}
 
-    def read_manifest(self) -> dict | None:
-        return read_manifest(self.manifest_path, FORMAT,
-                             lambda exc: f"{self.manifest_path} is unreadable ({exc}); remove "
-                                         f"{self.path} to start again")
+    def prepare(self, cfg: MeasureConfig, identity: dict, chunk_size: int,
+                discard_other: bool = False) -> int:
+        """Create or check the directory; lock it; return the chunk size to use.
 
-    def prepare(self, cfg: MeasureConfig, identity: dict, chunk_size: int) -> int:
-        """Create or check the directory; lock it; return the chunk size to use."""
-        man = self.read_manifest()
+        ``discard_other``: an ``OUT.parts`` of another request is emptied and used anew
+        (``--overwrite``) instead of refused.
+        """
+        try:
+            man = self.read_manifest()
+        except RunError as exc:
+            if exc.value != "corrupt":
+                raise
+            self._discard(f"{exc}; its chunks are measured again")
+            man = None
         if man is None:
-            if has_visible_entries(self.path):
-                raise CampaignError(f"{self.path} exists, is not empty and holds no "
-                                    f"{MANIFEST}; remove it or choose another --out",
-                                    value=self.path)
-            os.makedirs(self.path, exist_ok=True)
-            self._lock()
+            if not self.is_fresh() and not self.done():
+                raise RunError(f"{self.path} exists, is not empty and holds no manifest; "
+                               "remove it or choose another --out", value=self.path)
+            if self.done():
+                self._discard(f"{self.path} has chunks but no manifest; they are measured "
+                              "again")
+            try:
+                os.makedirs(self.path, exist_ok=True)
+            except OSError as exc:
+                raise OutputFileError(f"cannot create {self.path}: {exc.strerror or exc}",
+                                      value=self.path) from None
+            self.lock()
         else:
             diffs = []
             if man.get("config_hash") != cfg.hash():
-                diffs += [f"config {k}" for k in _diff_keys(man.get("config", {}),
-                                                            _science_dict(cfg))] or ["config"]
+                diffs += [f"config {k}" for k in diff_keys(man.get("config", {}),
+                                                           _science_dict(cfg))] or ["config"]
             for key in ("kind", "n_objects", "ids_sha256"):
                 if man.get("input", {}).get(key) != identity[key]:
                     diffs.append(f"input {key}")
+            if diffs and discard_other:
+                self._discard(f"{self.path} held a measurement of another input or "
+                              f"configuration (differs in: {', '.join(diffs)}); discarded")
+                self.failed, self.checksums = {}, {}
+                self.lock()
+                self.remove_temporaries()
+                return chunk_size
             if diffs:
-                raise CampaignError(f"{self.path} holds a measurement of another input or "
-                                    f"configuration (differs in: {', '.join(diffs)}); use "
-                                    "the same input and configuration to resume, or "
-                                    "--overwrite", value=diffs)
-            self._lock()
-            self.failed = {int(k): v for k, v in man.get("failed", {}).items()}
+                raise RunError(f"{self.path} holds a measurement of another input or "
+                               f"configuration (differs in: {', '.join(diffs)}); use the "
+                               "same input and configuration to resume, or --overwrite",
+                               value=diffs)
+            self.lock()
             chunk_size = int(man["chunk_size"])
-        remove_stale_temporaries(self.path)
+        self.remove_temporaries()
         return chunk_size
 
-    def _lock(self):
-        fd = lock_directory(self.path, f"another pqrshear measure is using {self.path}")
-        if fd is not None:
-            self._lock_fd = fd
+    def _discard(self, note: str) -> None:
+        for k in self.done():
+            os.unlink(self.chunk_path(k))
+        self.notes.append(note)
 
-    def unlock(self) -> None:
-        unlock_directory(self._lock_fd)
-        self._lock_fd = None
+    def verify(self, chunks) -> set[int]:
+        """The done chunks that verify (checksum or read back); broken ones are removed."""
+        self.expected = {k: b - a for k, a, b in chunks}
+        return self.verify_done({k for k in self.done() if k in self.expected},
+                                lambda k: [p for p in (self.chunk_path(k),) if os.path.isfile(p)],
+                                self._check_chunk, self._remove_chunk)
+
+    def _check_chunk(self, k: int) -> str | None:
+        try:
+            rows, _ = read_catalog(self.chunk_path(k))
+        except InputFileError as exc:
+            return f"{os.path.basename(self.chunk_path(k))} is unreadable ({exc})"
+        if len(rows) != self.expected.get(k, len(rows)):
+            return f"{os.path.basename(self.chunk_path(k))} holds {len(rows)} rows, " \
+                   f"expected {self.expected[k]}"
+        return None
+
+    def _remove_chunk(self, k: int) -> None:
+        try:
+            os.unlink(self.chunk_path(k))
+        except FileNotFoundError:
+            pass
 
     def write_manifest(self, cfg, identity, input_path, chunk_size, n_chunks) -> None:
-        atomic_write_json(self.manifest_path, {
-            "format": FORMAT, "pqrshear_version": __version__,
+        super().write_manifest({
             "config_hash": cfg.hash(), "config": _science_dict(cfg),
             "input": dict(identity, path=input_path), "chunk_size": chunk_size,
-            "n_chunks": n_chunks, **progress_fields(self.done(), self.failed, n_chunks),
-        })
+            "n_chunks": n_chunks}, n_chunks, self.done())
 
     def remove(self) -> None:
         """Delete the chunk files, manifest and lock, then the directory (nothing else)."""
@@ -179,7 +211,7 @@ class PartsDir:
         if not os.path.isdir(self.path):
             return
         for name in os.listdir(self.path):
-            if _CHUNK_RE.match(name) or name in (MANIFEST, ".lock") or ".tmp-" in name:
+            if _CHUNK_RE.match(name) or name in ("manifest.json", ".lock") or ".tmp-" in name:
                 os.unlink(os.path.join(self.path, name))
         try:
             os.rmdir(self.path)
@@ -187,49 +219,43 @@ class PartsDir:
             pass
 
 
-def _science_dict(cfg):
-    d = cfg.to_dict()
-    d.pop("run")
-    return d
+def check_output_path(out, inputs, overwrite: bool, what: str = "--out") -> str:
+    """Refuse an output that would replace an input, a directory, or (without
+    ``overwrite``) any existing file; returns the absolute path.
+
+    Raises
+    ------
+    OutputFileError
+        Naming the path and what to do.
+    """
+    out = os.path.abspath(os.fspath(out))
+    for path in inputs:
+        path = os.path.abspath(os.fspath(path))
+        same = os.path.exists(out) and os.path.exists(path) and os.path.samefile(out, path)
+        if same or out == path:
+            raise OutputFileError(f"{what} {out} is an input of this command; choose another "
+                                  "output file", value=out)
+    if os.path.isdir(out):
+        raise OutputFileError(f"{what} {out} is a directory; give a file name", value=out)
+    if os.path.exists(out) and not overwrite:
+        raise OutputFileError(f"{what} {out} exists; give --overwrite to replace it (only "
+                              "once the new output is complete) or choose another name",
+                              value=out)
+    folder = os.path.dirname(out) or "."
+    if os.path.isdir(folder) and not os.access(folder, os.W_OK):
+        raise OutputFileError(f"{what} {out}: the folder {folder} is not writable", value=out)
+    return out
 
 
-def _diff_keys(a, b, prefix=""):
-    keys = []
-    for k in sorted(set(a) | set(b)):
-        va, vb = a.get(k), b.get(k)
-        if isinstance(va, dict) and isinstance(vb, dict):
-            keys += _diff_keys(va, vb, f"{prefix}{k}.")
-        elif va != vb:
-            keys.append(prefix + k)
-    return keys
-
-
-def make_measure_executor(cfg: MeasureConfig, workers=None, scheduler=None):
-    """The campaign executor for ``run.*`` (serial, local processes or Dask)."""
-    from ..campaign.executors import DaskExecutor, ProcessExecutor, SerialExecutor, default_workers
-
-    scheduler = scheduler or cfg.run.scheduler
-    if scheduler:
-        return DaskExecutor(scheduler=scheduler)
-    if cfg.run.cluster is not None:
-        return DaskExecutor(cluster=cfg.run.cluster)
-    n = workers or cfg.run.n_workers or default_workers()
-    return SerialExecutor() if n == 1 else ProcessExecutor(n)
-
-
-def _existing_catalog(out, cfg, identity):
-    """True if ``out`` is the finished catalog of this request, else CampaignError."""
+def _is_catalog_of(out, cfg, identity) -> bool:
+    """True if ``out`` is the finished catalog of this request."""
     try:
         hdr = read_header(out)
     except InputFileError:
-        hdr = {}
-    same = (hdr.get("PQRCAT") == "measure" and hdr.get("CFGHASH") == cfg.hash()
+        return False
+    return (hdr.get("PQRCAT") == "measure" and hdr.get("CFGHASH") == cfg.hash()
             and hdr.get("IDSHA") == identity["ids_sha256"]
             and hdr.get("NOBJ") == identity["n_objects"])
-    if not same:
-        raise CampaignError(f"{out} exists and is not the catalog of this input and "
-                            "configuration; use --overwrite or another --out", value=out)
-    return True
 
 
 def _chunks(n, size):
@@ -256,57 +282,67 @@ class _Job:
 
     def run(self, todo, report, executor, progress, stream) -> None:
         """Measure the chunks ``todo`` on ``executor``, writing each as it finishes."""
-        from ..campaign.progress import ProgressBar
-
         cfg, parts = self.cfg, self.parts
         report.executor = executor.description
         show = cfg.run.progress if progress is None else progress
-        bar = ProgressBar(len(todo), enabled=show, stream=stream, unit_per_task=self.size)
+        bar = Progress(len(todo), "chunks", self.size, enabled=show, stream=stream)
+        notice = compile_notice()
+        if notice and show:
+            bar.write(notice)
         bounds = {k: (a, b) for k, a, b in todo}
+        columns = describe_columns(measure_columns())
 
         def args():  # read lazily: only the chunks in flight are in memory
             for k, a, b in todo:
                 yield cfg, k, self.source.records(a, b, **self.opts)
 
-        last = time.monotonic()
+        def on_result(i, status, payload):
+            report.n_run += 1
+            if status == "ok":
+                k, rows = payload
+                a, b = bounds[k]
+                extra = None if self.extra is None else self.extra[a:b]
+                path = parts.chunk_path(k)
+                try:
+                    write_catalog(path, attach_columns(rows, extra), columns=columns)
+                except OSError as exc:
+                    hint = " (the disk is full)" if exc.errno == errno.ENOSPC else ""
+                    raise RunError(f"cannot write {path}: {exc.strerror or exc}{hint}; "
+                                   "finished chunks are kept, run the same command again to "
+                                   "resume", value=path) from None
+                parts.record_done(k, [path])
+            else:
+                report.n_failed += 1
+                parts.failed[todo[i][0]] = payload[-8000:]
+
         try:
             with executor, bar:
-                for i, (status, payload) in executor.imap_unordered(measure_chunk, args()):
-                    report.n_run += 1
-                    if status == "ok":
-                        k, rows = payload
-                        a, b = bounds[k]
-                        extra = None if self.extra is None else self.extra[a:b]
-                        write_catalog(parts.chunk_path(k), attach_columns(rows, extra))
-                        parts.failed.pop(k, None)
-                    else:
-                        report.n_failed += 1
-                        parts.failed[todo[i][0]] = payload[-8000:]
-                    bar.update(failed=status != "ok")
-                    now = time.monotonic()
-                    if status != "ok" or now - last > MANIFEST_INTERVAL:
-                        self.write_manifest()
-                        last = now
-        except (CampaignError, InputFileError):
+                drive(executor, measure_chunk, args(), on_result=on_result, progress=bar,
+                      checkpoint=self.write_manifest)
+        except (RunError, InputFileError, KeyboardInterrupt):
             raise
-        except Exception as exc:  # noqa: BLE001 - e.g. a broken process pool, a lost scheduler
-            raise CampaignError(f"the executor ({report.executor}) failed: "
-                                f"{type(exc).__name__}: {exc}; finished chunks are kept in "
-                                f"{parts.path}, run the same command again to resume",
-                                value=report.executor) from exc
-        finally:  # also on KeyboardInterrupt: the manifest reflects what is done
-            self.write_manifest()
+        except Exception as exc:  # noqa: BLE001 - e.g. a lost scheduler
+            raise RunError(f"the executor ({report.executor}) failed: "
+                           f"{type(exc).__name__}: {exc}; finished chunks are kept in "
+                           f"{parts.path}, run the same command again to resume",
+                           value=report.executor) from exc
 
     def finish(self, out, chunks) -> np.ndarray:
         """Assemble the chunks into the catalog ``out`` (atomically); return its rows."""
         cfg = self.cfg
         rows = _assemble(self.parts, chunks) if chunks else attach_columns(
-            np.zeros(0, dtype=catalog_dtype()), self.extra)
+            np.zeros(0, dtype=rows_dtype()), self.extra)
         header = catalog_header(cfg, self.identity, os.path.basename(self.input_path))
         text = yaml.safe_dump(_science_dict(cfg), sort_keys=False).encode()
         cfg_table = np.array([(text,)], dtype=[("yaml", f"S{max(1, len(text))}")])
-        write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
-                                          "CONFIG": cfg_table})
+        try:
+            write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
+                                              "CONFIG": cfg_table},
+                          columns=describe_columns(measure_columns()))
+        except OSError as exc:
+            raise OutputFileError(f"cannot write {out}: {exc.strerror or exc}; the measured "
+                                  f"chunks are kept in {self.parts.path}, run the same "
+                                  "command again to retry", value=out) from None
         return rows
 
 
@@ -323,21 +359,22 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     out : path-like
         The catalog to write; ``OUT.parts`` holds the work in progress.
     config : MeasureConfig, optional
-        Default: :func:`~pqrshear.data.config.load_measure_config` (the paper's priors).
+        Default: :func:`~pqrshear.config.load_measure_config`.
     workers, scheduler : optional
         Override ``run.n_workers`` / ``run.scheduler``.
     progress : bool, optional
-        Progress bar on a terminal (default ``run.progress``).
+        Show progress (default ``run.progress``).
     max_chunks : int, optional
         Run at most this many chunks now (the rest on a later call).
     overwrite : bool
-        Discard an existing catalog or ``OUT.parts`` of another request.
+        Replace an existing ``out`` (another request's catalog, or any file) with the new
+        catalog when it is complete, and discard an ``OUT.parts`` of another request.
     keep_parts : bool
         Keep ``OUT.parts`` after writing the catalog.
     stream : file-like, optional
-        Where the progress bar goes (default stderr).
+        Where progress goes (default stderr).
     executor : optional
-        An executor from :mod:`pqrshear.campaign.executors` (overrides the rest).
+        An executor from :mod:`pqrshear.runtime.executors` (overrides the rest).
 
     Returns
     -------
@@ -347,14 +384,17 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     ------
     InputFileError
         The input is missing or malformed (names file, HDU, column).
-    CampaignError
-        ``out`` or ``OUT.parts`` belongs to another request or is in use, or the executor
-        failed (finished chunks are kept).
+    OutputFileError
+        ``out`` is the input, a directory, an existing file (without ``overwrite``), or
+        not writable.
+    RunError
+        ``OUT.parts`` belongs to another request or is in use, or the executor failed
+        (finished chunks are kept).
     """
     t0 = time.perf_counter()
     cfg = config or load_measure_config()
-    out = os.path.abspath(os.fspath(out))
     input_path = os.path.abspath(os.fspath(input_path))
+    out = os.path.abspath(os.fspath(out))
     meds = input_kind(input_path) == "meds"
     source = open_stamps(input_path, "meds" if meds else "stamps",
                          **({"mask_neighbours": cfg.input.mask_neighbours} if meds else {}))
@@ -362,18 +402,21 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     try:
         identity = source.identity()
         n = source.n_objects
-        if overwrite:
-            if os.path.exists(out):
-                os.unlink(out)
-            parts.remove()
-        elif os.path.exists(out) and not os.path.isdir(parts.path):
-            _existing_catalog(out, cfg, identity)
-            report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)), complete=True)
-            report.notes.append(f"{out} is already complete; nothing to do")
-            report.wall_s = time.perf_counter() - t0
-            return report
+        check_output_path(out, [input_path], overwrite=True)
+        if os.path.exists(out) and not os.path.isdir(parts.path):
+            if _is_catalog_of(out, cfg, identity) and not overwrite:
+                report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
+                                       complete=True)
+                report.notes.append(f"{out} is already complete; nothing to do")
+                report.wall_s = time.perf_counter() - t0
+                return report
+            if not overwrite:
+                raise OutputFileError(f"{out} exists and is not the catalog of this input "
+                                      "and configuration; give --overwrite to replace it "
+                                      "(only once the new catalog is complete) or choose "
+                                      "another --out", value=out)
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
-        size = parts.prepare(cfg, identity, cfg.run.chunk_size)
+        size = parts.prepare(cfg, identity, cfg.run.chunk_size, discard_other=overwrite)
         chunks = _chunks(n, size)
         job = _Job(cfg, source, {"cutout": cfg.input.cutout} if meds else {}, parts, identity,
                    input_path, size, len(chunks), source.extra_columns())
@@ -381,14 +424,15 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         if size != cfg.run.chunk_size:
             report.notes.append(f"resuming with the chunk size {size} of {parts.path} "
                                 f"(run.chunk_size = {cfg.run.chunk_size} ignored)")
-        done = parts.done()
+        done = parts.verify(chunks)
+        report.notes.extend(parts.notes)
         todo = [c for c in chunks if c[0] not in done]
         report.n_skipped = len(chunks) - len(todo)
         if max_chunks is not None:
             todo = todo[: max(0, int(max_chunks))]
         job.write_manifest()
         if todo:
-            job.run(todo, report, executor or make_measure_executor(cfg, workers, scheduler),
+            job.run(todo, report, executor or make_executor(cfg.run, workers, scheduler),
                     progress, stream)
         done = parts.done()
         report.failures = {k: v for k, v in parts.failed.items() if k not in done}
@@ -408,9 +452,9 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
 def _assemble(parts, chunks) -> np.ndarray:
     pieces = []
     for k, a, b in chunks:
-        rows, _ = read_rows(parts.chunk_path(k))
+        rows, _ = read_catalog(parts.chunk_path(k))
         if len(rows) != b - a:
-            raise CampaignError(f"{parts.chunk_path(k)} holds {len(rows)} rows, expected "
-                                f"{b - a}; delete it and run again", value=k)
+            raise RunError(f"{parts.chunk_path(k)} holds {len(rows)} rows, expected "
+                           f"{b - a}; run the same command again to redo it", value=k)
         pieces.append(rows if not pieces else rows.astype(pieces[0].dtype))
     return np.concatenate(pieces)

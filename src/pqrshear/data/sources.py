@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import flags as F
-from ..errors import InputFileError, JacobianError, ObservationError
+from ..errors import InputFileError, JacobianError, ObservationError, PqrshearValueError
 from ..jacobian import Jacobian
 from ..observation import Observation
 
@@ -123,11 +123,11 @@ def checked_observation(image, weight, jacobian: tuple, psf_image, psf_jacobian:
     if not psf.sum() > 0:
         raise ObjectProblem("psf image has no positive flux")
     try:
-        jac = Jacobian(*jacobian)
+        jac = Jacobian.from_tuple(jacobian)
     except JacobianError as exc:
         raise ObjectProblem(f"jacobian: {exc}") from None
     try:
-        pjac = Jacobian(*psf_jacobian)
+        pjac = Jacobian.from_tuple(psf_jacobian)
     except JacobianError as exc:
         raise ObjectProblem(f"psf jacobian: {exc}") from None
     try:
@@ -162,7 +162,8 @@ class StampSource:
         """The record of object ``index``; never raises for a problem of that object."""
         index = int(index)
         if not 0 <= index < self.n_objects:
-            raise IndexError(f"object index {index} outside 0..{self.n_objects - 1}")
+            raise PqrshearValueError(f"object index {index} outside 0..{self.n_objects - 1}",
+                                     value=index)
         oid = int(self.ids[index])
         try:
             obs = self._read(index, **kw)
@@ -285,4 +286,4 @@ def open_stamps(path, kind: str | None = None, **options) -> StampSource:
         return MEDSFile(path, **options)
     if kind == "stamps":
         return StampFile(path)
-    raise ValueError(f"kind must be 'meds' or 'stamps', got {kind!r}")
+    raise PqrshearValueError(f"kind must be 'meds' or 'stamps', got {kind!r}", value=kind)

@@ -22,7 +22,7 @@ import os
 
 import numpy as np
 
-from ..errors import InputFileError, ObservationError
+from ..errors import InputFileError, ObservationError, OutputFileError
 from ..io import atomic_write_bytes
 from ..observation import Observation
 from .sources import StampSource, checked_observation, scalar_columns
@@ -196,7 +196,7 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
                                    f"{obs[0].psf.shape}); pad with zero weight", k)
     path = os.fspath(path)
     if os.path.exists(path) and not overwrite:
-        raise FileExistsError(f"{path} exists; pass overwrite=True to replace it")
+        raise OutputFileError(f"{path} exists; pass overwrite=True to replace it", value=path)
     n = len(obs)
     if ids is None:
         metas = [o.meta.get("id") for o in obs]

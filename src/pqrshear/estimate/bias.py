@@ -14,7 +14,7 @@ import numpy as np
 
 from ..errors import PqrshearValueError
 
-__all__ = ["BiasResult", "bias_single", "bias_linear"]
+__all__ = ["BiasResult", "m_and_c", "bias_single", "bias_linear", "quadratic_bias"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,34 @@ def _pair(x, name):
     return a
 
 
+def m_and_c(shear_est, err, shear_true):
+    """``m`` where the true component is non-zero, ``c`` where it is zero, with errors.
+
+    Parameters
+    ----------
+    shear_est, err, shear_true : array_like, shape (..., 2)
+        Estimates, their standard errors and the true shears.
+
+    Returns
+    -------
+    m, m_err, c, c_err : ndarray, shape (..., 2)
+        ``m_k = est_k / true_k - 1`` (error ``err_k / |true_k|``) and NaN ``c_k`` on
+        components with a non-zero true shear; ``c_k = est_k - true_k`` (error ``err_k``)
+        and NaN ``m_k`` on the others.
+    """
+    est = np.asarray(shear_est, dtype=np.float64)
+    err = np.asarray(err, dtype=np.float64)
+    true = np.asarray(shear_true, dtype=np.float64)
+    nz = true != 0.0
+    safe = np.where(nz, true, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        m = np.where(nz, est / safe - 1.0, np.nan)
+        m_err = np.where(nz, err / np.abs(safe), np.nan)
+    c = np.where(nz, np.nan, est - true)
+    c_err = np.where(nz, np.nan, err)
+    return m, m_err, c, c_err
+
+
 def bias_single(shear_est, shear_true, cov) -> BiasResult:
     """m and c from one estimated shear.
 
@@ -72,12 +100,7 @@ def bias_single(shear_est, shear_true, cov) -> BiasResult:
         raise PqrshearValueError(f"cov must have shape (2, 2) or (2,); got {cov.shape}", cov)
     if not np.all(np.isfinite(err)) or np.any(err < 0):
         raise PqrshearValueError("errors must be finite and >= 0", value=err.tolist())
-    nz = true != 0.0
-    m = np.where(nz, est / np.where(nz, true, 1.0) - 1.0, np.nan)
-    m_err = np.where(nz, err / np.abs(np.where(nz, true, 1.0)), np.nan)
-    c = np.where(nz, np.nan, est - true)
-    c_err = np.where(nz, np.nan, err)
-    return BiasResult(m, m_err, c, c_err, 1)
+    return BiasResult(*m_and_c(est, err, true), 1)
 
 
 def bias_linear(shears_est, shears_true, errors=None) -> BiasResult:
@@ -133,3 +156,50 @@ def bias_linear(shears_est, shears_true, errors=None) -> BiasResult:
         m[k], c[k] = slope - 1.0, icpt
         m_err[k], c_err[k] = np.sqrt(cov[0, 0]), np.sqrt(cov[1, 1])
     return BiasResult(m, m_err, c, c_err, n)
+
+
+def quadratic_bias(g, dm, err=None, quartic: bool = False) -> dict:
+    """Weighted least-squares fit of ``dm = a g^2`` (and, with ``quartic``, ``+ b g^4``).
+
+    The bias of the expansion about zero shear is quadratic in the shear (BA14; the paper's
+    "1.9 g^2"): fit it to ``dm`` (m about zero, or m about zero minus m about the truth).
+
+    Parameters
+    ----------
+    g : array_like, shape (n,)
+        True shears.
+    dm : array_like, shape (n,)
+    err : array_like, shape (n,), optional
+        Standard errors of ``dm`` (weights ``1/err^2``); unweighted without them.
+    quartic : bool
+        Fit ``a g^2 + b g^4`` instead.
+
+    Returns
+    -------
+    dict
+        ``a``, ``a_err`` (and ``b``, ``b_err``), ``chi2``, ``dof``; non-finite points are
+        left out, and NaN is returned when nothing can be fitted.
+    """
+    g = np.asarray(g, dtype=np.float64)
+    dm = np.asarray(dm, dtype=np.float64)
+    w = np.ones_like(g) if err is None else 1.0 / np.asarray(err, dtype=np.float64) ** 2
+    ok = np.isfinite(g) & np.isfinite(dm) & np.isfinite(w) & (w > 0)
+    x, y, w = g[ok] ** 2, dm[ok], w[ok]
+    cols = [x, x * x] if quartic else [x]
+    design = np.column_stack(cols) * np.sqrt(w)[:, None]
+    out = {"a": np.nan, "a_err": np.nan, "chi2": np.nan, "dof": int(x.size - len(cols))}
+    if quartic:
+        out.update(b=np.nan, b_err=np.nan)
+    if x.size < len(cols) or not np.any(design):
+        return out
+    fisher = design.T @ design
+    if abs(np.linalg.det(fisher)) == 0.0:
+        return out
+    cov = np.linalg.inv(fisher)
+    coef = cov @ design.T @ (y * np.sqrt(w))
+    resid = y - np.column_stack(cols) @ coef
+    out.update(a=float(coef[0]), a_err=float(np.sqrt(cov[0, 0])),
+               chi2=float(np.sum(w * resid**2)))
+    if quartic:
+        out.update(b=float(coef[1]), b_err=float(np.sqrt(cov[1, 1])))
+    return out

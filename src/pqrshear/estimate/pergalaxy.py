@@ -43,7 +43,7 @@ import numpy as np
 from ..errors import PqrshearValueError
 from ..priors.shape import ShapePrior
 
-__all__ = ["GalaxyPQR", "galaxy_pqr", "pqr_terms"]
+__all__ = ["GalaxyPQR", "galaxy_pqr", "pqr_terms", "terms_at_points"]
 
 CORRECTIONS = (None, "jackknife")
 
@@ -282,3 +282,61 @@ def _jackknife_terms(p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable,
     qp_c = np.where(ok[:, None], qp_c, np.nan)
     curv_c = np.where(ok[:, None, None], curv_c, np.nan)
     return qp_c, curv_c, ok
+
+
+def terms_at_points(prior: ShapePrior, samples, points, correction: str | None = None,
+                    n_groups: int = 10):
+    """Every object's BA14 terms at every expansion point.
+
+    Parameters
+    ----------
+    prior : ShapePrior
+    samples : sequence of (g1, g2, weights)
+        Each object's shape samples (arrays of one length; ``weights`` may be None for
+        equal weights).  Samples that are not finite get zero weight; an object with no
+        sample, no positive weight, or (with a correction) fewer than 2 samples has
+        unusable terms everywhere.
+    points : array_like, shape (E, 2)
+        Expansion shears.
+    correction, n_groups :
+        As for :func:`galaxy_pqr` (``n_groups`` is capped at each object's sample count).
+
+    Returns
+    -------
+    P (n, E), Q (n, E, 2), R (n, E, 2, 2), qp (n, E, 2), curv (n, E, 2, 2), usable (n, E)
+        NaN (and ``usable`` False) where an object has no usable terms.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    n, e = len(samples), points.shape[0]
+    P = np.full((n, e), np.nan)
+    Q = np.full((n, e, 2), np.nan)
+    R = np.full((n, e, 2, 2), np.nan)
+    qp = np.full((n, e, 2), np.nan)
+    curv = np.full((n, e, 2, 2), np.nan)
+    usable = np.zeros((n, e), dtype=bool)
+    groups: dict[tuple, list] = {}
+    for i, (g1, g2, w) in enumerate(samples):
+        g1 = np.asarray(g1, dtype=np.float64).ravel()
+        g2 = np.asarray(g2, dtype=np.float64).ravel()
+        ns = g1.size
+        if ns == 0 or g2.shape != g1.shape or (correction is not None and ns < 2):
+            continue
+        w = np.ones(ns) if w is None else np.asarray(w, dtype=np.float64).ravel()
+        if w.shape != g1.shape:
+            continue
+        ok = np.isfinite(g1) & np.isfinite(g2) & np.isfinite(w) & (w >= 0)
+        w = np.where(ok, w, 0.0)
+        if not w.sum() > 0:
+            continue
+        groups.setdefault(ns, []).append((i, np.where(ok, g1, 0.0), np.where(ok, g2, 0.0), w))
+    for ns, members in groups.items():
+        idx = [m[0] for m in members]
+        g1 = np.stack([m[1] for m in members])
+        g2 = np.stack([m[2] for m in members])
+        w = np.stack([m[3] for m in members])
+        for k in range(e):
+            gal = galaxy_pqr(prior, g1, g2, weights=w, expand=points[k], correction=correction,
+                             n_groups=min(n_groups, ns))
+            P[idx, k], Q[idx, k], R[idx, k] = gal.P, gal.Q, gal.R
+            qp[idx, k], curv[idx, k], usable[idx, k] = gal.qp, gal.curv, gal.usable
+    return P, Q, R, qp, curv, usable

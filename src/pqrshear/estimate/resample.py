@@ -15,10 +15,37 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import PqrshearValueError
-from .ensemble import PQRSums, keep_mask
+from .linalg import solve2
 from .pergalaxy import GalaxyPQR
+from .sums import PQRSums, group_starts, keep_mask
 
-__all__ = ["ResampleResult", "unit_sums", "jackknife_shear", "bootstrap_shear", "jackknife_sums"]
+__all__ = ["ResampleResult", "jackknife_cov", "unit_sums", "jackknife_shear", "bootstrap_shear",
+           "jackknife_sums"]
+
+
+def jackknife_cov(replicates):
+    """Delete-a-group jackknife covariance ``(K-1)/K sum_k (t_k - t)(t_k - t)^T``.
+
+    Parameters
+    ----------
+    replicates : array_like, shape (K, 2)
+        Estimates with one group left out each; non-finite rows (a replicate whose sums
+        were singular) are left out.
+
+    Returns
+    -------
+    cov : ndarray, shape (2, 2)
+        NaN when fewer than two replicates are finite.
+    k : int
+        Replicates used.
+    """
+    reps = np.asarray(replicates, dtype=np.float64)
+    reps = reps[np.all(np.isfinite(reps), axis=1)]
+    k = reps.shape[0]
+    if k < 2:
+        return np.full((2, 2), np.nan), k
+    dev = reps - reps.mean(axis=0)
+    return (k - 1.0) / k * (dev.T @ dev), k
 
 
 @dataclass(frozen=True)
@@ -103,15 +130,6 @@ def unit_sums(pqr, pair_ids=None, expand=None):
     return sqp, scurv, s0, n_used, n - n_used
 
 
-def _solve(s0, sqp, scurv):
-    # sqp (m, 2), scurv (m, 2, 2) -> s0 + scurv^-1 sqp, via the explicit 2x2 inverse
-    a, b, c, d = scurv[:, 0, 0], scurv[:, 0, 1], scurv[:, 1, 0], scurv[:, 1, 1]
-    det = a * d - b * c
-    x = (d * sqp[:, 0] - b * sqp[:, 1]) / det
-    y = (-c * sqp[:, 0] + a * sqp[:, 1]) / det
-    return s0 + np.stack([x, y], axis=1)
-
-
 def _group_blocks(n_units, n_groups):
     if n_groups is None:
         return None
@@ -121,7 +139,7 @@ def _group_blocks(n_units, n_groups):
         raise PqrshearValueError(
             f"n_groups must be in [2, n_units={n_units}]; got {n_groups}", value=n_groups
         )
-    return np.linspace(0, n_units, n_groups + 1).astype(np.int64)[:-1]
+    return group_starts(n_units, n_groups)
 
 
 def jackknife_shear(pqr, pair_ids=None, n_groups: int | None = None, expand=None):
@@ -153,10 +171,8 @@ def jackknife_shear(pqr, pair_ids=None, n_groups: int | None = None, expand=None
         scurv = np.add.reduceat(scurv, starts, axis=0)
     tqp, tcurv = sqp.sum(axis=0), scurv.sum(axis=0)
     full = PQRSums(tqp, tcurv, n_used, n_dropped, s0).shear()[0]
-    reps = _solve(s0, tqp[None] - sqp, tcurv[None] - scurv)
-    k = reps.shape[0]
-    dev = reps - reps.mean(axis=0)
-    cov = (k - 1.0) / k * (dev.T @ dev)
+    reps = s0 + solve2(tcurv[None] - scurv, tqp[None] - sqp)
+    cov, _ = jackknife_cov(reps)
     return ResampleResult(full, cov, reps, "jackknife", n_units, n_used, n_dropped)
 
 
@@ -198,7 +214,7 @@ def bootstrap_shear(
     for b in range(n_boot):
         counts = np.bincount(rng.integers(0, n_units, n_units), minlength=n_units)
         tot[b] = counts @ flat
-    reps = _solve(s0, tot[:, :2], tot[:, 2:].reshape(-1, 2, 2))
+    reps = s0 + solve2(tot[:, 2:].reshape(-1, 2, 2), tot[:, :2])
     cov = np.cov(reps, rowvar=False)
     return ResampleResult(full, cov, reps, "bootstrap", n_units, n_used, n_dropped)
 
@@ -222,10 +238,8 @@ def jackknife_sums(parts: Sequence[PQRSums]):
     total = sum(parts)
     sqp = np.stack([p.sum_qp for p in parts])
     scurv = np.stack([p.sum_curv for p in parts])
-    reps = _solve(total.expand, total.sum_qp[None] - sqp, total.sum_curv[None] - scurv)
-    k = reps.shape[0]
-    dev = reps - reps.mean(axis=0)
-    cov = (k - 1.0) / k * (dev.T @ dev)
+    reps = total.expand + solve2(total.sum_curv[None] - scurv, total.sum_qp[None] - sqp)
+    cov, _ = jackknife_cov(reps)
     return ResampleResult(
-        total.shear()[0], cov, reps, "jackknife", k, total.n_used, total.n_dropped
+        total.shear()[0], cov, reps, "jackknife", len(parts), total.n_used, total.n_dropped
     )

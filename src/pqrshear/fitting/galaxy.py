@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
-from ..errors import MissingPSFError, ModelError, PqrshearError
+from ..errors import MissingPSFError, ModelError, PqrshearError, PqrshearValueError
 from ..gmix.likelihood import Likelihood
 from ..gmix.pixel import PIXEL_POINTS, pixel_integrated
 from .lm import LMFit, fit_lm
@@ -117,12 +117,14 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         Programming errors (an unknown sampler name, a missing ``rng``) do raise.
     """
     if sampler not in SAMPLERS:
-        raise ValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}")
+        raise PqrshearValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}",
+                                 value=sampler)
     if pixel_integration not in PIXEL_POINTS:
-        raise ValueError(f"pixel_integration must be one of {PIXEL_POINTS}, "
+        raise PqrshearValueError(f"pixel_integration must be one of {PIXEL_POINTS}, "
                          f"got {pixel_integration!r}")
     if sampler != "none" and rng is None:
-        raise ValueError("fit_galaxy needs rng=numpy.random.Generator for sampling")
+        raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
+                                 value=rng)
     lm_kw = dict(lm_kw or {})
     sampler_kw = dict(sampler_kw or {})
     result = GalaxyFit(flags=0, model=model)

@@ -8,6 +8,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from .. import flags as F
+from ..errors import PqrshearValueError
 from ..gmix import GMix
 from ..gmix.likelihood import Likelihood
 from ..priors import _nonshape_kernels as _nsk
@@ -171,7 +172,8 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
         Never raises for a failed fit: failures are flags.
     """
     if method not in ("compiled", "scipy"):
-        raise ValueError(f"method must be 'compiled' or 'scipy', got {method!r}")
+        raise PqrshearValueError(f"method must be 'compiled' or 'scipy', got {method!r}",
+                                 value=method)
     like = Likelihood(model, obs, psf)
     ptable = prior_table(prior)
     problem = _Problem(like, ptable)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import ModelError
 from ..gmix.likelihood import Likelihood
 from ..gmix.models import NPARS
 from ..priors.nonshape import prior_table
@@ -35,7 +36,7 @@ class LogPosterior:
         if pars.ndim == 1:
             return self(pars[None, :])[0]
         if pars.shape[1] != NPARS:
-            raise ValueError(f"pars must have shape (n, 6), got {pars.shape}")
+            raise ModelError(f"pars must have shape (n, 6), got {pars.shape}", value=pars.shape)
         out = np.empty(pars.shape[0])
         like = self.like
         _kernels.logpost_batch(pars, like.table, like._psf, like._pix, like._row_start,

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import flags as F
+from ..errors import PqrshearValueError
 from ..gmix import GMix
 from . import _kernels
 
@@ -73,7 +74,7 @@ def fit_psf(psf_obs, ngauss: int = 1, maxiter: int = 2000, tol: float = 1e-8) ->
         With flags set (never raises for a bad image).
     """
     if ngauss not in (1, 2, 3):
-        raise ValueError(f"ngauss must be 1, 2 or 3, got {ngauss}")
+        raise PqrshearValueError(f"ngauss must be 1, 2 or 3, got {ngauss}", value=ngauss)
     pix = psf_obs.pixels
     vals = np.clip(pix.data, 0.0, None)
     total = vals.sum()

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
+from ..errors import FitError, PqrshearValueError
 
 __all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance",
            "start_walkers", "safe_start"]
@@ -133,7 +134,7 @@ def start_walkers(center, cov, nwalkers, rng: np.random.Generator, logpost=None,
         p0[idx] = draw[ok]
         need[idx] = False
     if need.any():
-        raise RuntimeError("could not place the walkers at valid starting points")
+        raise FitError("could not place the walkers at valid starting points", value=center)
     return p0
 
 
@@ -194,7 +195,8 @@ def sample_ensemble(logpost, center, cov, rng: np.random.Generator, nwalkers: in
     from . import _kernels
 
     if nwalkers % 2 or nwalkers < 4:
-        raise ValueError(f"nwalkers must be even and >= 4, got {nwalkers}")
+        raise PqrshearValueError(f"nwalkers must be even and >= 4, got {nwalkers}",
+                                 value=nwalkers)
     like = logpost.like
     p0 = start_walkers(np.asarray(center, float), cov, nwalkers, rng, logpost)
     lp0 = logpost(p0)

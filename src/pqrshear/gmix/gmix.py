@@ -6,7 +6,7 @@ import numpy as np
 
 from ..errors import ModelError, ObservationError, ShapeRangeError
 from ..jacobian import Jacobian
-from ..shear import e_to_g
+from ..shapes import e_to_g
 from . import _kernels
 from .models import NPARS, model_table
 

@@ -78,7 +78,7 @@ def box_table(points: int):
         off = np.array([-_C3, 0.0, _C3])
         w = np.array([(1.0 - _W0_3) / 2.0, _W0_3, (1.0 - _W0_3) / 2.0])
     else:
-        raise ValueError(f"box_table points must be 2 or 3, got {points!r}")
+        raise ModelError(f"box_table points must be 2 or 3, got {points!r}", value=points)
     var = _BOX_VAR - float(w @ off**2)
     return off, w, var
 
@@ -116,7 +116,7 @@ def pixel_integrated(psf: GMix, jacobian: Jacobian, points: int = 2,
         pixelised image, or it is narrower than about a quarter pixel).
     """
     if points not in PIXEL_POINTS:
-        raise ValueError(f"pixel integration points must be one of {PIXEL_POINTS}, "
+        raise ModelError(f"pixel integration points must be one of {PIXEL_POINTS}, "
                          f"got {points!r}")
     if points == 0:
         return psf

@@ -13,7 +13,7 @@ import os
 
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import InputFileError, PqrshearValueError
 from .atomic import atomic_write_bytes
 
 __all__ = ["write_catalog", "read_catalog", "read_header", "catalog_bytes"]
@@ -50,14 +50,20 @@ def _table_rows(data) -> np.ndarray:
 
 
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
-                  extensions: dict | None = None) -> bytes:
+                  extensions: dict | None = None, columns: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
     from astropy.io import fits
 
     if not isinstance(rows, np.ndarray) or rows.dtype.names is None:
-        raise TypeError("rows must be a numpy structured array")
+        raise PqrshearValueError("rows must be a numpy structured array", value=type(rows))
     hdus = [fits.PrimaryHDU()]
     table = fits.BinTableHDU(data=rows, name=CATALOG_EXT)
+    for k, name in enumerate(rows.dtype.names, start=1):
+        unit, doc = (columns or {}).get(name, ("", ""))
+        if unit:
+            table.header[f"TUNIT{k}"] = unit
+        if doc:
+            table.header[f"TCOMM{k}"] = doc[:68]
     for key, value in (header or {}).items():
         table.header[key] = value
     hdus.append(table)
@@ -69,7 +75,7 @@ def catalog_bytes(rows: np.ndarray, header: dict | None = None,
 
 
 def write_catalog(path, rows: np.ndarray, header: dict | None = None,
-                  extensions: dict | None = None) -> None:
+                  extensions: dict | None = None, columns: dict | None = None) -> None:
     """Write a catalog atomically (temporary file, then ``os.replace``).
 
     Parameters
@@ -82,8 +88,10 @@ def write_catalog(path, rows: np.ndarray, header: dict | None = None,
         ``(value, comment)`` tuple.
     extensions : dict of str to structured array, optional
         Further tables, by EXTNAME.
+    columns : dict of str to (unit, description), optional
+        Written as ``TUNITn`` and ``TCOMMn`` (:func:`pqrshear.io.columns.describe_columns`).
     """
-    atomic_write_bytes(path, catalog_bytes(rows, header, extensions))
+    atomic_write_bytes(path, catalog_bytes(rows, header, extensions, columns))
 
 
 def read_catalog(path, ext: str = CATALOG_EXT):
@@ -119,7 +127,7 @@ def read_catalog(path, ext: str = CATALOG_EXT):
             header = {k: v for k, v in hdu.header.items() if not _structural(k)}
     except InputFileError:
         raise
-    except (OSError, ValueError) as exc:
+    except (OSError, ValueError, TypeError, KeyError) as exc:
         raise InputFileError(f"{path}: cannot read FITS catalog ({exc})", value=path) from None
     return rows, header
 
@@ -140,4 +148,5 @@ _STRUCT = ("XTENSION", "BITPIX", "NAXIS", "PCOUNT", "GCOUNT", "TFIELDS", "EXTNAM
 
 
 def _structural(key: str) -> bool:
-    return key in _STRUCT or key.startswith(("NAXIS", "TTYPE", "TFORM", "TDIM", "TNULL"))
+    return key in _STRUCT or key.startswith(("NAXIS", "TTYPE", "TFORM", "TDIM", "TNULL",
+                                             "TUNIT", "TCOMM"))

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from ..errors import PqrshearValueError, PriorError, ShapeRangeError
-from ..shear import check_shape
+from ..shapes import check_shape
 from ._shape_kernels import ba_log_density, ba_pqr
 
 __all__ = ["ShapePrior", "BAPrior"]

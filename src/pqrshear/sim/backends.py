@@ -47,7 +47,7 @@ import numpy as np
 
 from ..gmix import GMix
 from ..gmix.models import T_OVER_R50_SQ
-from ..shear import g_to_e
+from ..shapes import g_to_e
 from ._kernels import render_subpixel
 
 __all__ = ["GALSIM_GSPARAMS", "MixtureBackend", "GalSimBackend", "get_backend",

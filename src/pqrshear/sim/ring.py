@@ -39,7 +39,7 @@ import numpy as np
 from ..errors import PqrshearValueError
 from ..observation import Observation
 from ..priors import BAPrior
-from ..shear import g_to_e, shear_shape
+from ..shapes import g_to_e, shear_shape
 from .backends import get_backend, trace_from_round
 from .noise import noise_sigma, psf_observation, weight_sigma
 from .spec import SimSpec, lognormal_params

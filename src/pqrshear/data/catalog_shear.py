@@ -6,11 +6,14 @@ layout) holding per-object BA14 terms at 10 expansion points (zero, then a 3x3 s
 catalogs combine exactly: measuring a survey in pieces and passing all the pieces gives the
 sums of the whole.
 
-Which objects enter.  An object enters when it passes every selection, its flags are zero
-(bits in ``allow_flags`` are ignored), and its terms are usable (``P > 0``, finite): at
-point 0 on its own, on the stencil at all nine points (so the nine sums describe one
-ensemble).  With groups (``pair_col``: ring pairs in simulations) a group with an object that
-fails these tests, among the selected objects, is dropped whole.
+Which objects enter (the keep rule of :mod:`pqrshear.estimate.sums`, the same as in
+campaigns).  An object enters when it passes every selection, carries none of the flags in
+``drop_mask`` (by default those of objects without samples or with unusable inputs,
+:data:`pqrshear.flags.DROP_FLAGS`: never a flag that depends on the galaxy's shape, whose
+removal would bias the ensemble) and its terms are usable (``P > 0``, finite): at point 0
+on its own, on the stencil at all nine points (so the nine sums describe one ensemble).
+With groups (``pair_col``: ring pairs in simulations) a group with an object that fails
+these tests, among the selected objects, is dropped whole.
 
 Three estimates, each with a delete-a-group jackknife covariance over contiguous blocks of
 objects (in input order, catalogs one after another; groups are never split) and the formal
@@ -18,11 +21,12 @@ covariance ``C``:
 
 ``zero``
     BA14 expanded about zero, ``C sum Q/P`` (biased by about ``1.85 |s|^2`` relative).
-``fixed``
-    Expanded about the stencil centre ``s0``: ``s0 + C sum Q/P``.
+``center``
+    Expanded about the stencil centre ``s0``: ``s0 + C sum Q/P`` (``fixed`` before 0.2).
 ``iterate``
     The fixed point of the BA14 iteration, found on the stencil sums
-    (:mod:`pqrshear.data.stencil`; equal to exact re-expansion to < 1e-7 within four steps).
+    (:mod:`pqrshear.estimate.stencil`; equal to exact re-expansion to < 1e-7 within four
+    steps).
 """
 
 from __future__ import annotations
@@ -33,16 +37,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..campaign.expansion import CENTER_INDEX, STENCIL, ZERO_INDEX, _jackknife, _solve
 from ..errors import InputFileError, PqrshearValueError
-from ..estimate import keep_mask, pqr_terms
-from .measure import finite
-from .stencil import TESTED_REACH, stencil_fixed_point
+from ..estimate import METHODS, BlockSums, estimate, pqr_terms
+from ..estimate.points import CENTER_INDEX, is_stencil
+from ..flags import DEFAULT_DROP_MASK, flag_names
+from ..io.jsonutil import finite
 
 __all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
            "shear_estimates", "shear_report", "METHODS"]
 
-METHODS = ("iterate", "fixed", "zero")
+#: the old name of the estimate about the stencil centre (``--method fixed``)
+METHOD_ALIASES = {"fixed": "center"}
 
 
 @dataclass
@@ -67,6 +72,8 @@ class CatalogTerms:
         Group key of every object (its global row number unless ``pair_col`` was given).
     columns : dict of str to ndarray
         Scalar columns read for selection and binning.
+    method : str or None
+        The estimate the (first) catalog's configuration reports (``estimate.expand``).
     """
 
     paths: list
@@ -81,6 +88,7 @@ class CatalogTerms:
     flags: np.ndarray
     groups: np.ndarray
     columns: dict = field(default_factory=dict)
+    method: str | None = None
 
     @property
     def n(self) -> int:
@@ -136,7 +144,7 @@ def _read_one(path, columns, pair_col):
             cols[c] = a.astype(np.float64) if a.dtype.kind in "biuf" else a
         meta = {"step": hdr.get("STEP"), "center": hdr.get("EXPCEN", hdr.get("EXPTRUTH",
                                                                              CENTER_INDEX)),
-                "sigma": hdr.get("SHSIGMA")}
+                "sigma": hdr.get("SHSIGMA"), "method": hdr.get("METHOD")}
         pairs = col(pair_col).astype(np.int64) if pair_col else None
         return points, qp, curv, usable, col("flags").astype(np.int64), cols, pairs, meta
 
@@ -193,7 +201,7 @@ def read_terms(paths, columns=(), pair_col: str | None = None) -> CatalogTerms:
         None if m0["sigma"] is None else float(m0["sigma"]),
         np.concatenate([part[1] for part in parts]), np.concatenate([part[2] for part in parts]),
         np.concatenate([part[3] for part in parts]), np.concatenate([part[4] for part in parts]),
-        groups.astype(np.int64), cols)
+        groups.astype(np.int64), cols, m0.get("method"))
 
 
 def _number(text, default, what):
@@ -239,58 +247,44 @@ def select_mask(terms: CatalogTerms, selections) -> np.ndarray:
     return mask
 
 
-def _entering(terms, mask, allow_flags):
-    ok_fit = (terms.flags & ~np.int64(allow_flags)) == 0
-    on_stencil = np.all(terms.usable[:, 1:], axis=1)
+def _blocks(terms, mask, drop_mask, n_blocks):
+    """The block sums of the selected objects (groups never split) and the rejected mask."""
     sel = np.flatnonzero(mask)
-    groups = np.unique(terms.groups[sel], return_inverse=True)[1].reshape(-1)
-    keep0 = np.zeros(terms.n, dtype=bool)
-    keeps = np.zeros(terms.n, dtype=bool)
-    keep0[sel] = keep_mask(ok_fit[sel] & terms.usable[sel, ZERO_INDEX], groups)
-    keeps[sel] = keep_mask(ok_fit[sel] & on_stencil[sel], groups)
-    rank = np.full(terms.n, -1, dtype=np.int64)
-    rank[sel] = groups
-    return keep0, keeps, rank, ok_fit
+    rejected = (terms.flags[sel] & np.int64(drop_mask)) != 0
+    rank = np.unique(terms.groups[sel], return_inverse=True)[1].reshape(-1)
+    blocks = BlockSums.from_terms(terms.points, terms.qp[sel], terms.curv[sel],
+                                  terms.usable[sel], terms.flags[sel], rank, n_blocks,
+                                  rejected=rejected)
+    return blocks, rejected
 
 
-def _block_sums(terms, keep0, keeps, rank, n_blocks):
-    n_groups = int(rank.max()) + 1 if rank.size and rank.max() >= 0 else 0
-    nb = max(1, min(int(n_blocks), n_groups))
-    e = terms.points.shape[0]
-    sqp = np.zeros((nb, e, 2))
-    scurv = np.zeros((nb, e, 2, 2))
-    for k in range(e):
-        keep = keep0 if k == ZERO_INDEX else keeps
-        block = rank[keep] * nb // max(n_groups, 1)
-        np.add.at(sqp[:, k], block, terms.qp[keep, k])
-        np.add.at(scurv[:, k], block, terms.curv[keep, k])
-    return sqp, scurv
-
-
-def _result(method, shear, reps, cov_formal, expand, n_used, **extra):
-    cov, k = _jackknife(reps)
-    out = {"method": method, "shear": [finite(x) for x in shear],
+def _result(method, est, **extra):
+    cov, cov_formal = est["cov"], est["cov_formal"]
+    out = {"method": method, "shear": [finite(x) for x in est["shear"]],
            "err": [finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(cov)],
            "cov": [[finite(x) for x in r] for r in cov],
            "err_formal": [finite(math.sqrt(v)) if v >= 0 else None
                           for v in np.diag(cov_formal)],
            "cov_formal": [[finite(x) for x in r] for r in cov_formal],
-           "expand": [finite(x) for x in expand], "n_used": int(n_used), "n_groups": k}
+           "expand": [finite(x) for x in est["expand"]], "n_used": int(est["n_used"]),
+           "n_groups": int(est["n_groups"])}
     out.update(extra)
     return out
 
 
-def shear_estimates(terms: CatalogTerms, mask=None, allow_flags: int = 0,
+def shear_estimates(terms: CatalogTerms, mask=None, drop_mask: int = DEFAULT_DROP_MASK,
                     jackknife: int = 100) -> dict:
-    """The ``zero``, ``fixed`` and ``iterate`` estimates for the selected objects.
+    """The ``zero``, ``center`` and ``iterate`` estimates for the selected objects.
 
     Parameters
     ----------
     terms : CatalogTerms
     mask : ndarray of bool, optional
         Objects to consider (default all).
-    allow_flags : int
-        Flag bits that do not exclude an object.
+    drop_mask : int
+        Flag bits that exclude an object (and its group); default the flags of objects
+        without samples or with unusable inputs (:data:`pqrshear.flags.DROP_FLAGS`),
+        never a flag that depends on the shape.
     jackknife : int
         Number of jackknife groups (contiguous blocks of objects; fewer if there are fewer
         objects or groups).
@@ -298,56 +292,49 @@ def shear_estimates(terms: CatalogTerms, mask=None, allow_flags: int = 0,
     Returns
     -------
     dict
-        ``n_selected``, ``n_flagged`` (selected and flagged), and per method a dict with
-        ``shear``, ``err``, ``cov`` (jackknife), ``err_formal``, ``cov_formal``, ``expand``,
-        ``n_used``, ``n_groups``; ``iterate`` adds ``n_iter``, ``converged``, ``reach``
-        (steps from the stencil centre) and ``within_tested``.  A method with no usable
-        object has ``error`` instead.
+        ``n_selected``, ``n_flagged`` (selected with any flag), ``n_rejected`` (selected
+        and excluded by ``drop_mask``), and per method a dict with ``shear``, ``err``,
+        ``cov`` (jackknife), ``err_formal``, ``cov_formal``, ``expand``, ``n_used``,
+        ``n_groups``; ``iterate`` adds ``n_iter``, ``converged``, ``reach`` (steps from
+        the stencil centre) and ``within_tested``.  A method with no usable object has
+        ``error`` instead.
     """
     mask = np.ones(terms.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    keep0, keeps, rank, ok_fit = _entering(terms, mask, allow_flags)
-    out = {"n_selected": int(mask.sum()), "n_flagged": int((mask & ~ok_fit).sum())}
-    sqp, scurv = _block_sums(terms, keep0, keeps, rank, jackknife)
-    tqp, tcurv = sqp.sum(axis=0), scurv.sum(axis=0)
-    rqp, rcurv = tqp[None] - sqp, tcurv[None] - scurv
-    pts = terms.points
-    for method, k, n_used in (("zero", ZERO_INDEX, keep0.sum()),
-                              ("fixed", terms.center_index, keeps.sum())):
-        if n_used == 0:
+    out = {"n_selected": int(mask.sum()),
+           "n_flagged": int(np.count_nonzero(terms.flags[mask])),
+           "n_rejected": 0}
+    if not mask.any():
+        for method in METHODS:
+            out[method] = {"method": method, "error": "no usable objects", "n_used": 0}
+        return out
+    _check_stencil(terms)
+    blocks, rejected = _blocks(terms, mask, drop_mask, jackknife)
+    out["n_rejected"] = int(rejected.sum())
+    for method in METHODS:
+        try:
+            est = estimate(blocks, method, terms.step, max_groups=jackknife,
+                           center_index=terms.center_index)
+        except PqrshearValueError:
             out[method] = {"method": method, "error": "no usable objects", "n_used": 0}
             continue
-        shear = pts[k] + _solve(tqp[k], tcurv[k])
-        reps = pts[k] + _solve(rqp[:, k], rcurv[:, k])
-        with np.errstate(invalid="ignore"):
-            formal = np.linalg.inv(tcurv[k]) if np.isfinite(tcurv[k]).all() and \
-                abs(np.linalg.det(tcurv[k])) > 0 else np.full((2, 2), np.nan)
-        out[method] = _result(method, shear, reps, formal, pts[k], n_used)
-    if keeps.sum() == 0:
-        out["iterate"] = {"method": "iterate", "error": "no usable objects", "n_used": 0}
-        return out
-    center = pts[terms.center_index]
-    _check_stencil(terms)
-    allqp = np.concatenate([tqp[None], rqp])[:, 1:]
-    allcurv = np.concatenate([tcurv[None], rcurv])[:, 1:]
-    res = stencil_fixed_point(center, terms.step, allqp, allcurv)
-    reach = float(res["reach"][0])
-    out["iterate"] = _result(
-        "iterate", res["shear"][0], res["shear"][1:], res["cov_formal"][0], res["shear"][0],
-        keeps.sum(), n_iter=int(res["n_iter"][0]), converged=bool(res["converged"][0]),
-        reach=finite(reach), within_tested=bool(reach <= TESTED_REACH))
+        extra = {}
+        if method == "iterate":
+            extra = {"n_iter": est["n_iter"], "converged": est["converged"],
+                     "reach": finite(est["reach"]), "within_tested": not est["extrapolated"]}
+        out[method] = _result(method, est, **extra)
     return out
 
 
 def _check_stencil(terms):
-    expect = terms.points[terms.center_index] + np.array(STENCIL, float) * terms.step
-    if not np.allclose(terms.points[1:], expect, rtol=0, atol=1e-12):
+    if not is_stencil(terms.points, terms.center_index, terms.step):
         raise PqrshearValueError("the catalogs' expansion points are not the 3x3 stencil of "
                                  f"step {terms.step} about point {terms.center_index}",
                                  terms.points.tolist())
 
 
-def shear_report(terms: CatalogTerms, selections=(), bins=None, allow_flags: int = 0,
-                 jackknife: int = 100, method: str = "iterate") -> dict:
+def shear_report(terms: CatalogTerms, selections=(), bins=None,
+                 drop_mask: int = DEFAULT_DROP_MASK, jackknife: int = 100,
+                 method: str = "iterate") -> dict:
     """Everything ``pqrshear shear`` prints: the estimates for the selection and per bin.
 
     Parameters
@@ -356,26 +343,28 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None, allow_flags: int
     selections : sequence of (col, lo, hi)
     bins : (col, edges), optional
         Per-bin estimates for ``edges[k] <= col < edges[k+1]`` (within the selection).
-    allow_flags, jackknife :
+    drop_mask, jackknife :
         See :func:`shear_estimates`.
-    method : {"iterate", "fixed", "zero"}
+    method : {"iterate", "center", "zero"}
         The estimate reported as ``shear`` and ``cov`` at the top of each result.
 
     Returns
     -------
     dict
-        JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``allow_flags``,
+        JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``drop_flags``,
         ``method``, ``shear``, ``err``, ``cov``, ``estimates`` (all three) and, with
         ``bins``, ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
     """
+    method = METHOD_ALIASES.get(method, method)
     if method not in METHODS:
         raise PqrshearValueError(f"method must be one of {METHODS}; got {method!r}", method)
     mask = select_mask(terms, selections)
 
     def one(m):
-        est = shear_estimates(terms, m, allow_flags, jackknife)
+        est = shear_estimates(terms, m, drop_mask, jackknife)
         chosen = est[method]
         res = {"n_selected": est["n_selected"], "n_flagged": est["n_flagged"],
+               "n_rejected": est["n_rejected"],
                "shear": chosen.get("shear"), "err": chosen.get("err"),
                "cov": chosen.get("cov"), "estimates": {k: est[k] for k in METHODS}}
         if "error" in chosen:
@@ -388,7 +377,7 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None, allow_flags: int
               "shape_sigma": terms.shape_sigma,
               "selection": [{"column": c, "min": finite(lo), "max": finite(hi)}
                             for c, lo, hi in selections],
-              "allow_flags": int(allow_flags), "method": method}
+              "drop_flags": flag_names(int(drop_mask)), "method": method}
     report.update(one(mask))
     if bins is not None:
         col, edges = bins

@@ -1,0 +1,105 @@
+# the defaults of `pqrshear measure`, every key listed (written by scripts/default_config.py).
+# Keys marked [measure] take that command's own default; the others the shared
+# schema's.  `pqrshear config --keys` prints the same table.
+
+# root seed; object k uses SeedSequence(seed, spawn_key=(k,))
+seed: 314159
+
+fit:
+  # galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) in
+  # campaigns (the paper fits the true family), exp in measurements
+  model: null
+  # likelihood sampler: isample (importance sampling around the LM fit, fast), ensemble
+  # (the paper's affine-invariant MCMC, compiled) or emcee (the same with the emcee
+  # package, the paper's)
+  sampler: isample
+  # ensemble/emcee: walkers (even, >= 12)
+  nwalkers: 80
+  # ensemble/emcee: burn-in steps per walker
+  burnin: 400
+  # ensemble/emcee: steps per walker kept as samples
+  nstep: 200
+  # ensemble/emcee: stretch-move scale a
+  a: 2.0
+  # Gaussians fitted to each PSF image (1 in the paper)
+  psf_ngauss: 1
+  # points per axis approximating the pixel's box response in the PSF
+  # (pqrshear.gmix.pixel): 2 (the default; removes the paper's pixel approximation) or 3,
+  # or 0 = the paper's pixel-centre models
+  pixel_integration: 2
+  isample:
+    # importance samples per galaxy (with the jackknife correction the ratio bias at 1000
+    # is below 1e-4; docs: estimate.correction)
+    n_samples: 1000
+    # degrees of freedom of the Student-t proposal
+    df: 4.0
+    # proposal scale matrix = scale^2 x the LM covariance
+    scale: 1.2
+    # weight of the proposal's defensive component, uniform in g on the disk (0.5 when the
+    # LM shape is at the boundary)
+    defensive: 0.1
+
+prior:
+  # sigma of the BA14 shape prior P0(g) used for P, Q, R; sim: sim.shape_sigma [measure]
+  shape_sigma: 0.3
+  # sigma of the Gaussian prior on each centre offset (v, u) from the stamp's reference
+  # pixel; null: none; sim: sim.cen_sigma [measure]
+  cen_sigma: 0.1
+  # mean of the log-normal prior on T = <v^2>+<u^2>; null: no T prior; sim: the simulated
+  # distribution of the fitted T [measure]
+  T_mean: 4.0
+  # standard deviation of the T prior; sim: sim.T_scatter x sim.T_mean [measure]
+  T_sd: 1.2
+  # mean of the log-normal flux prior; null: none; sim: sim.flux_mean [measure]
+  flux_mean: 100.0
+  # standard deviation of the flux prior; sim: sim.flux_sd [measure]
+  flux_sd: 30.0
+
+estimate:
+  # the estimate reported as the result: zero (expanded about zero), center (about the
+  # stencil centre: the truth in campaigns, the paper's) or iterate (the expansion point
+  # iterated on the stencil); 'truth' is read as center
+  expand: center
+  # centre of the 3x3 stencil of expansion points stored for every object: [s1, s2], or
+  # truth (campaigns: the true shear) [measure]
+  center: [0.0, 0.0]
+  # spacing h of the stencil; the iteration runs on the stencil's sums
+  # (pqrshear.estimate.stencil; < 1e-7 from exact re-expansion within 4 steps)
+  stencil_step: 0.02
+  # steps of the iteration at most
+  max_iter: 20
+  # the iteration stops when a step is shorter than tol (in shear)
+  tol: 1.0e-10
+  # per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife (default;
+  # removes the O(1/n_samples) bias) or null (the paper's plain means)
+  correction: jackknife
+  # sample groups of the per-galaxy jackknife correction
+  n_groups: 10
+  # fit flags that keep an object (and its ring pair) out of the ensemble; by default
+  # those of objects without samples or unusable inputs, never a flag that depends on the
+  # shape (an object without samples is always dropped)
+  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION]
+  # campaigns: jackknife blocks of pairs stored per task
+  blocks_per_task: 10
+  # blocks are merged into at most this many jackknife groups
+  max_jackknife_groups: 1000
+
+input:
+  # MEDS cutout index fitted (0: the coadd)
+  cutout: 0
+  # MEDS: zero weight where the seg map belongs to another object (seg not 0 and not the
+  # object's number)
+  mask_neighbours: true
+
+run:
+  # local worker processes; null: all usable cores; 1: this process
+  n_workers: null
+  # address of a running Dask scheduler, e.g. tcp://host:8786
+  scheduler: null
+  # a Dask cluster as data: {class: dask_jobqueue.SLURMCluster (or another Dask / dask-
+  # jobqueue cluster), kwargs: {...}, adapt: {minimum, maximum} or scale: N}
+  cluster: null
+  # show progress: a bar on a terminal, plain lines in logs
+  progress: true
+  # objects per chunk (one resumable unit of work)
+  chunk_size: 100

@@ -1,0 +1,252 @@
+"""Campaign configuration (``pqrshear run``): the shared sections plus the simulation.
+
+::
+
+    seed          root seed of every random stream
+    sim.*         galaxy population, PSF, noise, shear          (SimSection, campaigns only)
+    fit.*         galaxy model, PSF fit, pixel, sampler         (pqrshear.config.sections)
+    prior.*       the fit's priors ("sim": the population's)    (pqrshear.config.sections)
+    estimate.*    expansion points, correction, drop rule       (pqrshear.config.sections)
+    run.*         task size, workers, Dask scheduler or cluster (CampaignRun)
+
+The ``sim`` defaults are the paper's choices (Sheldon 2014, section 3; FACTS.md); the
+shared sections' defaults are the package's (the fast sampler, the pixel's box in the PSF)
+and the paper's configurations in ``configs/paper/`` set the paper's fit explicitly.
+:func:`load_config` reads YAML onto these defaults, applies ``key=value`` overrides and
+validates everything: an unknown key, a value of the wrong type or a bad value raises
+:class:`~pqrshear.errors.ConfigError` whose ``.key`` is the dotted key.  Without a file it
+gives the built-in *default campaign* (:data:`DEFAULT_CAMPAIGN`: a few thousand
+noise-cancelled pairs at S/N 50); ``configs/default.yaml`` lists it in full.
+
+Two hashes identify a configuration (:meth:`Config.hash`): the *science hash* leaves out
+the keys that cannot change any catalog row (``sim.n_pairs``, which a campaign may grow,
+and the executor settings ``run.n_workers``, ``run.scheduler``, ``run.cluster``,
+``run.progress``) and is taken in the format-1 layout (:mod:`.compat`), so committed
+campaigns keep theirs; a campaign directory accepts a configuration only with its science
+hash.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from .compat import hash_form
+from .schema import (
+    ConfigTree,
+    check_bool,
+    check_choice,
+    check_float,
+    check_int,
+    check_shear,
+    config_field,
+    fail,
+    read_yaml,
+)
+from .sections import (
+    FROM_SIM,
+    MAX_OBJECTS,
+    MODELS,
+    TRUTH,
+    EstimateSection,
+    FitSection,
+    PriorSection,
+    RunSection,
+    section,
+)
+
+__all__ = ["Config", "SimSection", "CampaignRun", "DEFAULT_CAMPAIGN", "EXECUTOR_KEYS",
+           "load_config", "config_from_dict", "stored_config", "apply_overrides",
+           "describe_defaults"]
+
+BACKENDS = ("mixture", "galsim")
+
+#: keys that cannot change a catalog row; left out of the science hash
+EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
+
+#: overrides of the defaults that make the built-in default campaign (``pqrshear run``)
+DEFAULT_CAMPAIGN: dict[str, Any] = {
+    "sim": {"n_pairs": 4000, "s2n": 50.0, "noise_cancel": True},
+    "run": {"pairs_per_task": 50},
+}
+
+
+@dataclass(frozen=True)
+class SimSection:
+    """``sim``: the simulated ring-pair population (paper section 3; campaigns only)."""
+
+    model: str = config_field("exp", "galaxy profile: exp (Sersic n=1), dev (n=4) or gauss",
+                              lambda k, v: check_choice(k, v, MODELS))
+    backend: str = config_field(
+        "mixture", "renderer: mixture (Gaussian mixtures, nsub x nsub sub-pixels; the "
+        "paper's) or galsim (true Sersic, exact pixel)",
+        lambda k, v: check_choice(k, v, BACKENDS))
+    n_pairs: int = config_field(
+        10000, "number of ring pairs (2 objects each); a larger value given again for an "
+        "existing campaign extends it", lambda k, v: check_int(k, v, 1, MAX_OBJECTS // 2))
+    s2n: float = config_field(
+        50.0, "matched S/N of the mean, round galaxy; 'inf' for no noise (the paper's grid "
+        "is 10 ... 1000)", lambda k, v: check_float(k, v, positive=True, allow_inf=True))
+    shear: tuple = config_field((0.08, 0.0), "constant reduced shear [g1, g2] applied to "
+                                "both members",
+                                lambda k, v: check_shear(k, v, "[g1, g2]", "|shear|"))
+    T_mean: float = config_field(
+        4.0, "mean of the log-normal T = <x^2>+<y^2> (pixels^2); 4 gives post-PSF FWHM "
+        "about 1.2 x PSF FWHM", lambda k, v: check_float(k, v, positive=True))
+    T_scatter: float = config_field(0.3, "fractional scatter (sd/mean) of T",
+                                    lambda k, v: check_float(k, v, minimum=0.0))
+    flux_mean: float = config_field(100.0, "mean of the log-normal flux",
+                                    lambda k, v: check_float(k, v, positive=True))
+    flux_sd: float = config_field(30.0, "standard deviation of the log-normal flux",
+                                  lambda k, v: check_float(k, v, minimum=0.0))
+    cen_sigma: float = config_field(0.1, "sigma of the Gaussian centre offsets (pixels), "
+                                    "each axis", lambda k, v: check_float(k, v, minimum=0.0))
+    shape_sigma: float = config_field(0.3, "sigma of the BA14 shape prior P0 the intrinsic "
+                                      "shapes are drawn from",
+                                      lambda k, v: check_float(k, v, positive=True))
+    psf_T: float = config_field(4.0, "T = 2 sigma^2 of the round Gaussian PSF (pixels^2); "
+                                "4 is sigma = sqrt(2) px",
+                                lambda k, v: check_float(k, v, positive=True))
+    nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
+                             lambda k, v: check_int(k, v, 1, 256))
+    stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "
+                                       "galaxy", lambda k, v: check_float(k, v, positive=True))
+    stamp_size: int | None = config_field(
+        None, "stamp side in pixels; null = from stamp_nsigma",
+        lambda k, v: None if v is None else check_int(k, v, 3, 4096))
+    noise_cancel: bool = config_field(
+        False, "second member's noise = first member's rotated by 90 degrees (cancels the "
+        "pair's noise-driven scatter)", check_bool)
+    size_under_shear: str = config_field(
+        "T", "T: the drawn T is the sheared galaxy's trace, the fitted parameter (the "
+        "paper's); area: the shear keeps the area, as lensing does",
+        lambda k, v: check_choice(k, v, ("T", "area")))
+
+
+@dataclass(frozen=True)
+class CampaignRun(RunSection):
+    """``run``: how a campaign is split into tasks and where they run."""
+
+    pairs_per_task: int = config_field(100, "ring pairs per task (one FITS catalog and one "
+                                       "partial-sum file each)",
+                                       lambda k, v: check_int(k, v, 1, 10**6))
+
+
+@dataclass(frozen=True)
+class Config(ConfigTree):
+    """A complete, validated campaign configuration.
+
+    Build with :func:`load_config` or :func:`config_from_dict`; never mutate (use
+    :meth:`replace`).
+    """
+
+    COMMAND = "campaign"
+    PROFILE = DEFAULT_CAMPAIGN
+    EXECUTOR_KEYS = EXECUTOR_KEYS
+
+    seed: int = config_field(314159, "root seed; task k uses SeedSequence(seed, "
+                             "spawn_key=(k,))", lambda k, v: check_int(k, v, 0, 2**63 - 1))
+    sim: SimSection = section(SimSection, "simulation")
+    fit: FitSection = section(FitSection, "fitting")
+    prior: PriorSection = section(PriorSection, "priors")
+    estimate: EstimateSection = section(EstimateSection, "shear estimate")
+    run: CampaignRun = section(CampaignRun, "execution")
+
+    @property
+    def fit_model(self) -> str:
+        """The model fitted (``fit.model``, or ``sim.model`` when that is null)."""
+        return self.fit.model or self.sim.model
+
+    @property
+    def stencil_center(self) -> tuple:
+        """The stencil centre (``estimate.center``; ``truth``: ``sim.shear``)."""
+        c = self.estimate.center
+        return tuple(self.sim.shear) if c == TRUTH else tuple(c)
+
+    @property
+    def shape_sigma(self) -> float:
+        """The estimator's BA14 width (``prior.shape_sigma``, ``sim``: ``sim.shape_sigma``)."""
+        s = self.prior.shape_sigma
+        return self.sim.shape_sigma if s == FROM_SIM else float(s)
+
+    def _hash_dict(self, science: bool) -> dict:
+        d = self.science_dict() if science else self.to_dict()
+        return hash_form(d, neutral_prior=len(self.prior.uses_sim()) == 6)
+
+    def _cross_check(self) -> Config:
+        c = self.stencil_center
+        reach = math.hypot(*c) + math.sqrt(2.0) * self.estimate.stencil_step
+        if reach >= 1.0:
+            fail("estimate.stencil_step", "the stencil around the centre leaves |s| < 1",
+                 self.estimate.stencil_step)
+        if self.run.scheduler is not None and self.run.cluster is not None:
+            fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+        return self
+
+
+def stored_config(data: dict) -> Config:
+    """The configuration stored in a campaign's manifest or catalogs, by any version.
+
+    Keys that did not exist when it was written take the value that reproduces the
+    results of that time (:data:`~pqrshear.config.compat.HASH_NEUTRAL`), not today's
+    default.
+    """
+    from .compat import HASH_NEUTRAL
+    from .schema import get_dotted, set_dotted
+
+    data = copy.deepcopy(data)
+    missing = object()
+    for key, neutral in HASH_NEUTRAL.items():
+        if get_dotted(data, key, missing) is missing:
+            set_dotted(data, key, neutral)
+    return Config.from_dict(data, profile=False)
+
+
+def config_from_dict(data: dict | None, base: dict | None = None) -> Config:
+    """Validate a nested dict (e.g. parsed YAML) laid over ``base`` (default: the schema's
+    defaults; :func:`load_config` lays the default campaign under a missing file only).
+
+    Raises
+    ------
+    ConfigError
+        Unknown key, wrong type or bad value; ``.key`` is the dotted key.
+    """
+    from .schema import merge
+
+    merged = merge(dict(base or {}), dict(data or {}), "") if base else data
+    return Config.from_dict(merged, profile=False)
+
+
+def apply_overrides(cfg: Config, overrides) -> Config:
+    """A new config with overrides (``{"sim.s2n": 10}`` or ``["sim.s2n=10", ...]``) applied."""
+    return cfg.replace(overrides)
+
+
+def load_config(path: str | os.PathLike | None = None, overrides=()) -> Config:
+    """Read a YAML configuration (or the default campaign) and apply overrides.
+
+    Parameters
+    ----------
+    path : path-like or None
+        YAML file laid over the defaults; None gives the built-in default campaign
+        (defaults plus :data:`DEFAULT_CAMPAIGN`).
+    overrides : iterable of str or mapping
+        ``key=value`` strings (``--set``) or a ``{dotted key: value}`` mapping.
+
+    Raises
+    ------
+    ConfigError
+        The file is unusable (``.key`` is None) or a key or value is bad.
+    """
+    if path is None:
+        return Config.from_dict({}, profile=True, overrides=overrides)
+    return Config.from_dict(read_yaml(path), profile=False, overrides=overrides)
+
+
+def describe_defaults() -> list[tuple[str, Any, str]]:
+    """``(dotted key, default of pqrshear run without a file, documentation)`` per key."""
+    return Config.describe()
+

@@ -1,0 +1,160 @@
+"""Measurement configuration (``pqrshear measure``): the shared sections plus the input.
+
+::
+
+    seed          root seed; object k draws from SeedSequence(seed, spawn_key=(k,))
+    fit.*         galaxy model, PSF fit, pixel, sampler         (pqrshear.config.sections)
+    prior.*       centre, size and flux priors, BA14 width      (pqrshear.config.sections)
+    estimate.*    stencil centre and step, correction           (pqrshear.config.sections)
+    input.*       which MEDS cutout, neighbour masking          (InputSection, measure only)
+    run.*         chunk size, workers, Dask scheduler or cluster (MeasureRun)
+
+Defaults a measurement needs of its own (:data:`MEASURE_PROFILE`, shown by
+``pqrshear config --keys measure``): the stencil is centred on zero shear, and the priors
+are the paper's numbers for unit pixel scale (``T_mean = 4``, ``flux_mean = 100``,
+``cen_sigma = 0.1``), since there is no simulated population to take them from.  Real
+data need their own, set by hand or with ``pqrshear fit-prior`` (whose output is a
+``prior:`` section of this file).  Every prior is in the units of the stamps' Jacobians
+(sky units, e.g. arcsec).  ``T_mean: null`` (or ``flux_mean: null``, ``cen_sigma: null``)
+removes that prior.
+
+:func:`load_measure_config` reads YAML over the defaults, applies ``key=value`` overrides
+and validates everything.  :meth:`MeasureConfig.hash` leaves out ``run.*``, which cannot
+change a catalog row (every object has its own random stream).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from .schema import ConfigTree, check_bool, check_int, config_field, fail, read_yaml
+from .sections import (
+    FROM_SIM,
+    TRUTH,
+    EstimateSection,
+    FitSection,
+    PriorSection,
+    RunSection,
+    section,
+)
+
+__all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE",
+           "load_measure_config", "measure_config_from_dict", "describe_measure_keys"]
+
+#: a measurement's own defaults, laid over the shared schema's
+MEASURE_PROFILE: dict[str, Any] = {
+    "prior": {"shape_sigma": 0.3, "cen_sigma": 0.1, "T_mean": 4.0, "T_sd": 1.2,
+              "flux_mean": 100.0, "flux_sd": 30.0},
+    "estimate": {"center": [0.0, 0.0]},
+}
+
+
+@dataclass(frozen=True)
+class InputSection:
+    """``input``: how stamps are read (measure only)."""
+
+    cutout: int = config_field(0, "MEDS cutout index fitted (0: the coadd)",
+                               lambda k, v: check_int(k, v, 0, 10**6))
+    mask_neighbours: bool = config_field(
+        True, "MEDS: zero weight where the seg map belongs to another object (seg not 0 and "
+        "not the object's number)", check_bool)
+
+
+@dataclass(frozen=True)
+class MeasureRun(RunSection):
+    """``run``: how a measurement is split into chunks and where they run."""
+
+    chunk_size: int = config_field(100, "objects per chunk (one resumable unit of work)",
+                                   lambda k, v: check_int(k, v, 1, 10**7))
+
+
+@dataclass(frozen=True)
+class MeasureConfig(ConfigTree):
+    """A complete, validated measurement configuration (:func:`load_measure_config`)."""
+
+    COMMAND = "measure"
+    PROFILE = MEASURE_PROFILE
+    EXECUTOR_KEYS = ("run",)
+
+    seed: int = config_field(314159, "root seed; object k uses SeedSequence(seed, "
+                             "spawn_key=(k,))", lambda k, v: check_int(k, v, 0, 2**63 - 1))
+    fit: FitSection = section(FitSection, "fitting")
+    prior: PriorSection = section(PriorSection, "priors")
+    estimate: EstimateSection = section(EstimateSection, "P, Q, R expansion")
+    input: InputSection = section(InputSection, "reading stamps")
+    run: MeasureRun = section(MeasureRun, "execution")
+
+    @property
+    def fit_model(self) -> str:
+        """The model fitted (``fit.model``; null: exp)."""
+        return self.fit.model or "exp"
+
+    @property
+    def stencil_center(self) -> tuple:
+        return tuple(self.estimate.center)
+
+    @property
+    def shape_sigma(self) -> float:
+        return float(self.prior.shape_sigma)
+
+    def joint_prior(self):
+        """The :class:`~pqrshear.priors.JointPrior` of the fits (shape slot: the BA prior)."""
+        from ..priors import BAPrior, CenterPrior, JointPrior, LogNormalPrior
+
+        p = self.prior
+        return JointPrior(
+            center=None if p.cen_sigma is None else CenterPrior(p.cen_sigma),
+            T=None if p.T_mean is None else LogNormalPrior(p.T_mean, p.T_sd),
+            flux=None if p.flux_mean is None else LogNormalPrior(p.flux_mean, p.flux_sd),
+            shape=BAPrior(p.shape_sigma))
+
+    def _cross_check(self) -> MeasureConfig:
+        for key in self.prior.uses_sim():
+            fail(f"prior.{key}", "'sim' (the simulated population's) exists in campaigns "
+                 "only; give a number", FROM_SIM)
+        if self.estimate.center == TRUTH:
+            fail("estimate.center", "'truth' exists in campaigns only; give [s1, s2]", TRUTH)
+        est = self.estimate
+        if math.hypot(*est.center) + math.sqrt(2.0) * est.stencil_step >= 1.0:
+            fail("estimate.stencil_step", "the stencil around estimate.center leaves |s| < 1",
+                 est.stencil_step)
+        if self.run.scheduler is not None and self.run.cluster is not None:
+            fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+        return self
+
+
+def measure_config_from_dict(data: dict | None) -> MeasureConfig:
+    """Validate a nested dict (e.g. parsed YAML) laid over the defaults.
+
+    Raises
+    ------
+    ConfigError
+        Unknown key, wrong type or bad value; ``.key`` is the dotted key.
+    """
+    return MeasureConfig.from_dict(data)
+
+
+def load_measure_config(path=None, overrides=()) -> MeasureConfig:
+    """Read a YAML measurement configuration (or the defaults) and apply overrides.
+
+    Parameters
+    ----------
+    path : path-like, optional
+        YAML file laid over the defaults (a ``prior:`` snippet from ``fit-prior`` is one).
+    overrides : iterable of str or mapping
+        ``key=value`` strings (``--set``) or ``{dotted key: value}``.
+
+    Raises
+    ------
+    ConfigError
+        Unusable file (``.key`` None), or a bad key or value.
+    """
+    data = read_yaml(path) if path is not None else {}
+    return MeasureConfig.from_dict(data or {}, overrides=overrides)
+
+
+def describe_measure_keys() -> list[tuple[str, Any, str]]:
+    """``(dotted key, default of pqrshear measure, documentation)`` for every key."""
+    return MeasureConfig.describe()

@@ -1,0 +1,277 @@
+"""The configuration sections that campaigns and measurements share: ``fit``, ``prior``,
+``estimate`` and ``run``.
+
+One definition, one set of names, one set of defaults.  A few values only make sense for
+one command and say so in their documentation: the word ``sim`` in ``prior`` (a
+campaign's priors are the simulated population's distributions), ``truth`` for
+``estimate.center`` (a campaign's stencil is centred on the true shear).  Each command's
+configuration (:mod:`.campaign`, :mod:`.measure`) adds its own section (``sim``,
+``input``) and its own unit of work to ``run``, and checks such values.
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+
+from ..flags import DROP_FLAGS, FLAGS
+from ..gmix.pixel import PIXEL_POINTS
+from .schema import (
+    check_bool,
+    check_choice,
+    check_float,
+    check_fraction,
+    check_int,
+    check_opt_str,
+    check_shear,
+    config_field,
+    fail,
+)
+
+__all__ = ["FitSection", "IsampleSection", "PriorSection", "EstimateSection", "RunSection",
+           "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section"]
+
+MODELS = ("exp", "dev", "gauss")
+SAMPLERS = ("isample", "emcee", "ensemble")
+#: the estimate reported as the result: about zero, about the stencil centre, iterated
+EXPANSIONS = ("zero", "center", "iterate")
+CORRECTIONS = (None, "jackknife")
+#: the value of a ``prior`` key that takes the simulated population's (campaigns)
+FROM_SIM = "sim"
+#: the value of ``estimate.center`` that takes the true shear (campaigns)
+TRUTH = "truth"
+#: the largest number of objects a run may hold (the planning and the catalogs must fit)
+MAX_OBJECTS = 10**10
+
+
+def section(cls, doc):
+    """A dataclass field holding a nested section."""
+    return field(default_factory=cls, metadata={"doc": doc})
+
+
+def _int(minimum=None, maximum=None):
+    return lambda k, v: check_int(k, v, minimum, maximum)
+
+
+def _float(**kw):
+    return lambda k, v: check_float(k, v, **kw)
+
+
+def _choice(choices):
+    return lambda k, v: check_choice(k, v, choices)
+
+
+def _flag_list(key, v):
+    if not isinstance(v, (list, tuple)):
+        fail(key, "must be a list of flag names", v)
+    for i, name in enumerate(v):
+        if name not in FLAGS:
+            fail(f"{key}[{i}]", f"unknown flag (known: {', '.join(FLAGS)})", name)
+    return tuple(v)
+
+
+def _mapping(key, v):
+    if not isinstance(v, dict):
+        fail(key, "must be a mapping", v)
+    for k in v:
+        if not isinstance(k, str):
+            fail(f"{key}.{k}", "keys must be strings", k)
+    return v
+
+
+def _cluster(key, v):
+    """``run.cluster``: null or {class, kwargs, adapt, scale}, the class from an allowed list."""
+    from ..runtime.executors import check_cluster_class
+
+    if v is None:
+        return None
+    v = _mapping(key, v)
+    known = {"class", "kwargs", "adapt", "scale"}
+    for k in v:
+        if k not in known:
+            fail(f"{key}.{k}", f"unknown key (known: {', '.join(sorted(known))})", v[k])
+    if "class" not in v:
+        fail(f"{key}.class", "is required (e.g. dask_jobqueue.SLURMCluster)", None)
+    cls = v["class"]
+    if not isinstance(cls, str):
+        fail(f"{key}.class", "must be a class name like dask_jobqueue.SLURMCluster", cls)
+    check_cluster_class(cls, f"{key}.class")
+    out = {"class": cls, "kwargs": copy.deepcopy(_mapping(f"{key}.kwargs", v.get("kwargs") or {}))}
+    adapt = v.get("adapt")
+    if adapt is not None:
+        adapt = _mapping(f"{key}.adapt", adapt)
+        for k in adapt:
+            if k not in ("minimum", "maximum"):
+                fail(f"{key}.adapt.{k}", "unknown key (known: minimum, maximum)", adapt[k])
+        lo = check_int(f"{key}.adapt.minimum", adapt.get("minimum", 0), 0)
+        hi = check_int(f"{key}.adapt.maximum", adapt.get("maximum", max(lo, 1)), 1, 100000)
+        if hi < lo:
+            fail(f"{key}.adapt.maximum", "must be >= adapt.minimum", hi)
+        adapt = {"minimum": lo, "maximum": hi}
+    scale = v.get("scale")
+    if scale is not None:
+        scale = check_int(f"{key}.scale", scale, 1, 100000)
+    if adapt is not None and scale is not None:
+        fail(f"{key}.scale", "give adapt or scale, not both", scale)
+    out["adapt"] = adapt
+    out["scale"] = scale
+    return out
+
+
+def _prior_value(positive=True, optional=True):
+    """A number, null (no prior) or ``sim`` (campaigns: the population's)."""
+    def check(key, v):
+        if v == FROM_SIM:
+            return v
+        return check_float(key, v, positive=positive, optional=optional)
+    return check
+
+
+def _center(key, v):
+    if v == TRUTH:
+        return v
+    return check_shear(key, v, "[s1, s2] or 'truth'", "|s|")
+
+
+def _walkers(key, v):
+    n = check_int(key, v, 12, 100000)
+    if n % 2:
+        fail(key, "must be even (the stretch move updates two halves)", v)
+    return n
+
+
+@dataclass(frozen=True)
+class IsampleSection:
+    """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
+
+    n_samples: int = config_field(
+        1000, "importance samples per galaxy (with the jackknife correction the ratio bias "
+        "at 1000 is below 1e-4; docs: estimate.correction)", _int(2, 10**7))
+    df: float = config_field(4.0, "degrees of freedom of the Student-t proposal",
+                             _float(positive=True))
+    scale: float = config_field(1.2, "proposal scale matrix = scale^2 x the LM covariance",
+                                _float(positive=True))
+    defensive: float = config_field(
+        0.1, "weight of the proposal's defensive component, uniform in g on the disk (0.5 "
+        "when the LM shape is at the boundary)", check_fraction)
+
+
+@dataclass(frozen=True)
+class FitSection:
+    """``fit``: the galaxy model, the PSF fit, the pixel and the likelihood sampler."""
+
+    model: str | None = config_field(
+        None, "galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) "
+        "in campaigns (the paper fits the true family), exp in measurements",
+        lambda k, v: None if v is None else check_choice(k, v, MODELS))
+    sampler: str = config_field(
+        "isample", "likelihood sampler: isample (importance sampling around the LM fit, "
+        "fast), ensemble (the paper's affine-invariant MCMC, compiled) or emcee (the same "
+        "with the emcee package, the paper's)", _choice(SAMPLERS))
+    nwalkers: int = config_field(80, "ensemble/emcee: walkers (even, >= 12)", _walkers)
+    burnin: int = config_field(400, "ensemble/emcee: burn-in steps per walker", _int(0, 10**6))
+    nstep: int = config_field(200, "ensemble/emcee: steps per walker kept as samples",
+                              _int(1, 10**6))
+    a: float = config_field(2.0, "ensemble/emcee: stretch-move scale a", _float(minimum=1.0))
+    psf_ngauss: int = config_field(1, "Gaussians fitted to each PSF image (1 in the paper)",
+                                   _int(1, 3))
+    pixel_integration: int = config_field(
+        2, "points per axis approximating the pixel's box response in the PSF "
+        "(pqrshear.gmix.pixel): 2 (the default; removes the paper's pixel approximation) or "
+        "3, or 0 = the paper's pixel-centre models", _choice(PIXEL_POINTS))
+    isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
+
+    def sampler_kw(self) -> dict:
+        """Keyword arguments of the sampler for :func:`~pqrshear.fitting.fit_galaxy`."""
+        if self.sampler == "isample":
+            s = self.isample
+            return {"n_samples": s.n_samples, "df": s.df, "scale": s.scale,
+                    "defensive": s.defensive}
+        return {"nwalkers": self.nwalkers, "burnin": self.burnin, "nstep": self.nstep,
+                "a": self.a}
+
+
+@dataclass(frozen=True)
+class PriorSection:
+    """``prior``: the non-shape priors of the fit and the BA14 shape prior.
+
+    In the sky units of the stamps' Jacobians (pixels in simulations).  ``null`` removes a
+    prior; ``sim`` (campaigns only) takes the simulated population's distribution, the
+    paper's choice.
+    """
+
+    shape_sigma: float | str = config_field(
+        "sim", "sigma of the BA14 shape prior P0(g) used for P, Q, R; sim: sim.shape_sigma",
+        _prior_value(optional=False))
+    cen_sigma: float | str | None = config_field(
+        "sim", "sigma of the Gaussian prior on each centre offset (v, u) from the stamp's "
+        "reference pixel; null: none; sim: sim.cen_sigma", _prior_value())
+    T_mean: float | str | None = config_field(
+        "sim", "mean of the log-normal prior on T = <v^2>+<u^2>; null: no T prior; sim: the "
+        "simulated distribution of the fitted T", _prior_value())
+    T_sd: float | str = config_field(
+        "sim", "standard deviation of the T prior; sim: sim.T_scatter x sim.T_mean",
+        _prior_value(optional=False))
+    flux_mean: float | str | None = config_field(
+        "sim", "mean of the log-normal flux prior; null: none; sim: sim.flux_mean",
+        _prior_value())
+    flux_sd: float | str = config_field("sim", "standard deviation of the flux prior; sim: "
+                                        "sim.flux_sd", _prior_value(optional=False))
+
+    def uses_sim(self) -> list[str]:
+        """The keys set to ``sim``."""
+        return [k for k, v in self.__dict__.items() if v == FROM_SIM]
+
+
+@dataclass(frozen=True)
+class EstimateSection:
+    """``estimate``: where P, Q, R are expanded, the per-galaxy correction, which objects
+    enter, and the resampling."""
+
+    expand: str = config_field(
+        "center", "the estimate reported as the result: zero (expanded about zero), center "
+        "(about the stencil centre: the truth in campaigns, the paper's) or iterate (the "
+        "expansion point iterated on the stencil); 'truth' is read as center",
+        lambda k, v: check_choice(k, "center" if v == "truth" else v, EXPANSIONS))
+    center: tuple | str = config_field(
+        "truth", "centre of the 3x3 stencil of expansion points stored for every object: "
+        "[s1, s2], or truth (campaigns: the true shear)", _center)
+    stencil_step: float = config_field(
+        0.02, "spacing h of the stencil; the iteration runs on the stencil's sums "
+        "(pqrshear.estimate.stencil; < 1e-7 from exact re-expansion within 4 steps)",
+        _float(positive=True))
+    max_iter: int = config_field(20, "steps of the iteration at most", _int(1, 1000))
+    tol: float = config_field(1e-10, "the iteration stops when a step is shorter than tol "
+                              "(in shear)", _float(positive=True))
+    correction: str | None = config_field(
+        "jackknife", "per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife "
+        "(default; removes the O(1/n_samples) bias) or null (the paper's plain means)",
+        _choice(CORRECTIONS))
+    n_groups: int = config_field(10, "sample groups of the per-galaxy jackknife correction",
+                                 _int(2, 10**6))
+    drop_flags: tuple = config_field(
+        list(DROP_FLAGS), "fit flags that keep an object (and its ring pair) out of the "
+        "ensemble; by default those of objects without samples or unusable inputs, never a "
+        "flag that depends on the shape (an object without samples is always dropped)",
+        _flag_list)
+    blocks_per_task: int = config_field(10, "campaigns: jackknife blocks of pairs stored "
+                                        "per task", _int(1, 10**6))
+    max_jackknife_groups: int = config_field(1000, "blocks are merged into at most this many "
+                                             "jackknife groups", _int(2, 10**7))
+
+
+@dataclass(frozen=True)
+class RunSection:
+    """``run``: where the work runs (never changes a catalog row)."""
+
+    n_workers: int | None = config_field(
+        None, "local worker processes; null: all usable cores; 1: this process",
+        lambda k, v: None if v is None else check_int(k, v, 1, 100000))
+    scheduler: str | None = config_field(None, "address of a running Dask scheduler, e.g. "
+                                         "tcp://host:8786", check_opt_str)
+    cluster: dict | None = config_field(
+        None, "a Dask cluster as data: {class: dask_jobqueue.SLURMCluster (or another "
+        "Dask / dask-jobqueue cluster), kwargs: {...}, adapt: {minimum, maximum} or scale: N}",
+        _cluster)
+    progress: bool = config_field(True, "show progress: a bar on a terminal, plain lines in "
+                                  "logs", check_bool)

@@ -1,0 +1,184 @@
+"""Helpers the tests share: fake measure functions, stamps, an independent MEDS writer.
+
+``tests/`` is on ``sys.path`` (``conftest.py``), so spawned pool workers, Dask workers and
+``pqrshear run --measure helpers:fake_measure`` subprocesses import the fakes from here.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+from astropy.io import fits
+
+from pqrshear import GMix, Jacobian, Observation
+from pqrshear.campaign import ObjectMeasurement
+from pqrshear.flags import EXCEPTION, LOW_ESS
+from pqrshear.priors import BAPrior
+from pqrshear.shapes import shear_shape
+
+NSUB = 16
+N_SAMPLES = 40
+
+
+# --------------------------------------------------------------------------- stamps
+def stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None, nsub=NSUB):
+    """A stamp and its 25x25 PSF image rendered on ``nsub`` sub-pixels; noise-free
+    unless ``rng`` is given (the weight is 1 / noise^2 either way)."""
+    psf = GMix.gaussian(psf_T)
+    pjac = Jacobian(12.0, 12.0, dvdrow=jac.dvdrow, dvdcol=jac.dvdcol, dudrow=jac.dudrow,
+                    dudcol=jac.dudcol)
+    psf_im = psf.render((25, 25), pjac, nsub=nsub)
+    psf_obs = Observation(psf_im / psf_im.sum(), jacobian=pjac)
+    im = GMix.from_model(model, pars).convolve(psf).render(shape, jac, nsub=nsub)
+    if rng is not None:
+        im = im + rng.normal(0, noise, shape)
+    return Observation(im, np.full(shape, 1 / noise**2), jac, psf=psf_obs)
+
+
+# --------------------------------------------------------------------------- shape toys
+def toy_samples(rng, n_pairs, shear, noise=0.1, n_samples=100):
+    """Shape-only toy: ring pairs from the BA prior, sheared, observed with Gaussian noise;
+    each galaxy's likelihood samples are Gaussian around its observed shape."""
+    g1, g2 = BAPrior(0.3).sample(n_pairs, rng)
+    g0 = np.concatenate([np.stack([g1 + 1j * g2, -(g1 + 1j * g2)], axis=1).ravel()])
+    s = complex(*shear)
+    g = (g0 + s) / (1 + np.conj(s) * g0)
+    obs = g + noise * (rng.normal(size=g.shape) + 1j * rng.normal(size=g.shape))
+    samp = obs[:, None] + noise * (rng.normal(size=(g.size, n_samples))
+                                   + 1j * rng.normal(size=(g.size, n_samples)))
+    w = (np.abs(samp) < 1).astype(float)
+    samp = np.where(w > 0, samp, 0.0)
+    return samp.real, samp.imag, w
+
+
+# --------------------------------------------------------------------------- fake measures
+def fake_measure(config, pair_id, rng):
+    """Ring pair from the BA prior; samples = noisy sheared shape + Gaussian scatter.
+
+    Noise ``3 / s2n`` per component (none for ``s2n = inf``: every sample is the true
+    sheared shape).  Optional, for the kill tests: sleeps ``PQR_TEST_SLEEP`` seconds per
+    pair and appends ``PQR_TEST_TAG pair_id`` to ``PQR_TEST_LOG``.
+    """
+    log = os.environ.get("PQR_TEST_LOG")
+    if log:
+        with open(log, "a") as fh:
+            fh.write(f"{os.environ.get('PQR_TEST_TAG', '-')} {pair_id}\n")
+    delay = float(os.environ.get("PQR_TEST_SLEEP", "0"))
+    if delay:
+        time.sleep(delay)
+    g0 = BAPrior(config.shape_sigma).sample(1, rng)
+    s1, s2 = config.sim.shear
+    sig = 0.0 if np.isinf(config.sim.s2n) else 3.0 / config.sim.s2n
+    out = []
+    for sign in (1.0, -1.0):
+        a1, a2 = sign * float(g0[0][0]), sign * float(g0[1][0])
+        g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
+        o1, o2 = g1 + sig * rng.standard_normal(), g2 + sig * rng.standard_normal()
+        x1 = o1 + sig * rng.standard_normal(N_SAMPLES)
+        x2 = o2 + sig * rng.standard_normal(N_SAMPLES)
+        out.append(ObjectMeasurement(
+            truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
+            flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
+            pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n, nlike=N_SAMPLES))
+    return out
+
+
+def failing_measure(config, pair_id, rng):
+    """Like fake_measure, but pairs 20..29 raise (task 2 with 10 pairs per task)."""
+    if 20 <= pair_id < 30:
+        raise RuntimeError(f"boom in pair {pair_id}")
+    return fake_measure(config, pair_id, rng)
+
+
+def flagging_measure(config, pair_id, rng):
+    """Like fake_measure; member 1 of every 7th pair has a dropping flag (EXCEPTION),
+    member 0 of every 5th a warning flag (LOW_ESS) that keeps it."""
+    out = fake_measure(config, pair_id, rng)
+    if pair_id % 7 == 0:
+        out[1].flags = EXCEPTION
+    if pair_id % 5 == 0:
+        out[0].flags |= LOW_ESS
+    return out
+
+
+# --------------------------------------------------------------------------- MEDS files
+BOX, PBOX, NMAX = 16, 11, 3
+JAC = dict(dudrow=0.01, dudcol=0.27, dvdrow=0.26, dvdcol=-0.02)
+
+
+def blob(shape, row, col, sigma, flux=100.0):
+    r, c = np.mgrid[0:shape[0], 0:shape[1]]
+    g = np.exp(-0.5 * ((r - row) ** 2 + (c - col) ** 2) / sigma**2)
+    return flux * g / g.sum()
+
+
+def meds_hdus(n=4, ncutout=None, scalar_columns=False, rect_psf=False):
+    """A small MEDS file (Gaussian blobs), written with astropy independently of pqrshear."""
+    ncutout = np.full(n, 2) if ncutout is None else np.asarray(ncutout)
+    total = int(ncutout.sum())
+    rng = np.random.default_rng(5)
+    img = np.zeros(total * BOX * BOX, "f4")
+    wt = np.zeros_like(img)
+    seg = np.zeros(img.size, "i4")
+    prow, pcol = (PBOX, PBOX + 2) if rect_psf else (PBOX, PBOX)
+    psf = np.zeros(total * prow * pcol, "f4")
+    nmax = 1 if scalar_columns else NMAX
+    cols = {k: np.zeros((n, nmax)) for k in ("cutout_row", "cutout_col", "dudrow", "dudcol",
+                                            "dvdrow", "dvdcol", "psf_cutout_row",
+                                            "psf_cutout_col")}
+    starts = {k: np.full((n, nmax), -9999, np.int64) for k in ("start_row", "psf_start_row")}
+    pos = ppos = 0
+    for i in range(n):
+        for k in range(min(ncutout[i], nmax)):
+            row, col = (BOX - 1) / 2 + 0.3 * k, (BOX - 1) / 2 - 0.2
+            stamp = blob((BOX, BOX), row, col, 2.0) + rng.normal(0, 0.1, (BOX, BOX))
+            img[pos:pos + BOX * BOX] = stamp.ravel()
+            wt[pos:pos + BOX * BOX] = 100.0
+            seg[pos:pos + BOX * BOX] = i + 1
+            psf[ppos:ppos + prow * pcol] = blob((prow, pcol), (prow - 1) / 2,
+                                                (pcol - 1) / 2, 1.4, 1.0).ravel()
+            starts["start_row"][i, k], starts["psf_start_row"][i, k] = pos, ppos
+            cols["cutout_row"][i, k], cols["cutout_col"][i, k] = row, col
+            for name, v in JAC.items():
+                cols[name][i, k] = v * (1 + 0.1 * k)
+            cols["psf_cutout_row"][i, k] = (prow - 1) / 2
+            cols["psf_cutout_col"][i, k] = (pcol - 1) / 2
+            pos += BOX * BOX
+            ppos += prow * pcol
+    fmt = "D" if scalar_columns else f"{NMAX}D"
+    ifmt = "K" if scalar_columns else f"{NMAX}K"
+    table = [fits.Column("id", "K", array=100 + np.arange(n)),
+             fits.Column("number", "J", array=np.arange(1, n + 1)),
+             fits.Column("ncutout", "J", array=ncutout),
+             fits.Column("box_size", "J", array=np.full(n, BOX)),
+             fits.Column("ra", "D", array=np.linspace(10, 11, n))]
+    if rect_psf:
+        table += [fits.Column("psf_row_size", "J", array=np.full(n, prow)),
+                  fits.Column("psf_col_size", "J", array=np.full(n, pcol))]
+    else:
+        table.append(fits.Column("psf_box_size", "J", array=np.full(n, PBOX)))
+    for k, v in cols.items():
+        table.append(fits.Column(k, fmt, array=v[:, 0] if scalar_columns else v))
+    for k, v in starts.items():
+        table.append(fits.Column(k, ifmt, array=v[:, 0] if scalar_columns else v))
+    return fits.HDUList([
+        fits.PrimaryHDU(), fits.BinTableHDU.from_columns(table, name="object_data"),
+        fits.ImageHDU(img, name="image_cutouts"), fits.ImageHDU(wt, name="weight_cutouts"),
+        fits.ImageHDU(seg, name="seg_cutouts"), fits.ImageHDU(psf, name="psf")])
+
+
+def write(hdus, path):
+    hdus.writeto(path)
+    return str(path)
+
+
+def cell(hdus, col, i, k=0):
+    """Set via a view: the object_data cell of object i, cutout k."""
+    return hdus["object_data"].data[col], i, k
+
+
+def obj_pixels(hdus, ext, i, k=0, size=BOX * BOX):
+    start = hdus["object_data"].data["start_row" if ext != "psf" else "psf_start_row"][i, k]
+    return hdus[ext].data[start:start + size]
