@@ -1,9 +1,10 @@
-"""Cost of building the pixel's box response into the PSF (``fit.pixel_integration``).
+"""Cost of the pixel's box response (``fit.pixel_integration``).
 
 Times the whole per-galaxy measurement (``fit_galaxy``: PSF fit, LM, 1000 importance
 samples) on the paper's galaxies (bench_fit's stamps) with ``pixel_integration`` 0 (the
-paper's pixel-centre models), 2 and 3, interleaved galaxy by galaxy so that a shared,
-noisy machine loads all three alike, and prints the medians and their ratios to 0.
+paper's pixel-centre models), ``box`` (the box's cumulants on every Gaussian, the
+default), 2 and 3 (the box as PSF copies), interleaved galaxy by galaxy so that a shared,
+noisy machine loads all alike, and prints the medians and their ratios to 0.
 
     python benchmarks/bench_pixel.py [--ngal 40]
 """
@@ -19,7 +20,7 @@ from bench_fit import make_obs
 from pqrshear.fitting import fit_galaxy
 from pqrshear.priors import JointPrior
 
-POINTS = (0, 2, 3)
+POINTS = (0, "box", 2, 3)
 
 
 def main(argv=None):
@@ -32,7 +33,7 @@ def main(argv=None):
     for model in ("exp", "dev"):  # compile
         for p in POINTS:
             fit_galaxy(obs, model, prior, rng=rng, pixel_integration=p)
-    print("| model | S/N | " + " | ".join(f"ms, points {p}" for p in POINTS) + " | "
+    print("| model | S/N | " + " | ".join(f"ms, {p}" for p in POINTS) + " | "
           + " | ".join(f"ratio {p}/0" for p in POINTS[1:]) + " |")
     print("|---" * (2 + 2 * len(POINTS) - 1) + "|")
     for model in ("exp", "dev"):

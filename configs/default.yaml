@@ -46,6 +46,9 @@ sim:
   # T: the drawn T is the sheared galaxy's trace, the fitted parameter (the paper's);
   # area: the shear keeps the area, as lensing does
   size_under_shear: T
+  # render every pair twice, sheared by +shear and by -shear (the same galaxies and noise)
+  # and estimate m from (s(+) - s(-)) / 2: the scatter common to both cancels
+  paired_shear: false
 
 fit:
   # galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) in
@@ -65,10 +68,11 @@ fit:
   a: 2.0
   # Gaussians fitted to each PSF image (1 in the paper)
   psf_ngauss: 1
-  # points per axis approximating the pixel's box response in the PSF
-  # (pqrshear.gmix.pixel): 2 (the default; removes the paper's pixel approximation) or 3,
-  # or 0 = the paper's pixel-centre models
-  pixel_integration: 2
+  # the pixel's box response (pqrshear.gmix.pixel): box (the default: the box's cumulants
+  # applied to every convolved Gaussian, which removes the paper's pixel approximation at
+  # little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, slower), or 0 (the
+  # paper's models at pixel centres)
+  pixel_integration: box
   isample:
     # importance samples per galaxy (with the jackknife correction the ratio bias at 1000
     # is below 1e-4; docs: estimate.correction)
@@ -96,6 +100,12 @@ prior:
   flux_mean: sim
   # standard deviation of the flux prior; sim: sim.flux_sd
   flux_sd: sim
+  # what the T prior describes, which decides how the size enters P, Q, R
+  # (pqrshear.priors.full): T (the observed trace, independent of shape and shear: the
+  # paper's shape-only P, Q, R), area (the intrinsic trace, independent of the intrinsic
+  # shape, under the area-preserving shear of lensing: the full prior) or det (the
+  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear
+  size: sim
 
 estimate:
   # the estimate reported as the result: zero (expanded about zero), center (about the

@@ -23,10 +23,11 @@ fit:
   a: 2.0
   # Gaussians fitted to each PSF image (1 in the paper)
   psf_ngauss: 1
-  # points per axis approximating the pixel's box response in the PSF
-  # (pqrshear.gmix.pixel): 2 (the default; removes the paper's pixel approximation) or 3,
-  # or 0 = the paper's pixel-centre models
-  pixel_integration: 2
+  # the pixel's box response (pqrshear.gmix.pixel): box (the default: the box's cumulants
+  # applied to every convolved Gaussian, which removes the paper's pixel approximation at
+  # little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, slower), or 0 (the
+  # paper's models at pixel centres)
+  pixel_integration: box
   isample:
     # importance samples per galaxy (with the jackknife correction the ratio bias at 1000
     # is below 1e-4; docs: estimate.correction)
@@ -54,6 +55,13 @@ prior:
   flux_mean: 100.0
   # standard deviation of the flux prior; sim: sim.flux_sd [measure]
   flux_sd: 30.0
+  # what the T prior describes, which decides how the size enters P, Q, R
+  # (pqrshear.priors.full): T (the observed trace, independent of shape and shear: the
+  # paper's shape-only P, Q, R), area (the intrinsic trace, independent of the intrinsic
+  # shape, under the area-preserving shear of lensing: the full prior) or det (the
+  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear
+  # [measure]
+  size: area
 
 estimate:
   # the estimate reported as the result: zero (expanded about zero), center (about the

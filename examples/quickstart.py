@@ -11,10 +11,8 @@ import sys
 
 import numpy as np
 
-from pqrshear import flags
-from pqrshear.estimate import PQRSums, galaxy_pqr
-from pqrshear.fitting import fit_galaxy
-from pqrshear.priors import BAPrior, JointPrior
+from pqrshear import BAPrior, JointPrior, PQRSums, fit_galaxy, flags, galaxy_pqr
+from pqrshear.estimate import jackknife_sums
 from pqrshear.sim import SimSpec, simulate_pairs
 
 
@@ -39,12 +37,14 @@ def main(n_pairs: int = 200, seed: int = 1) -> dict:
         sums.append(PQRSums.from_galaxies(terms, pair_ids=[0, 0]))
     total = sum(sums)  # partial sums add exactly
     shear, cov = total.shear()
+    jk = jackknife_sums(sums)  # errors from the ring pairs: leave one pair out at a time
     print(f"{n_pairs} pairs, {n_flagged} objects with flags "
           f"({flags.flags_to_string(flags.LM_AT_BOUNDS)} and the like are kept)")
-    print(f"shear = ({shear[0]:+.5f}, {shear[1]:+.5f}), true {spec.shear}; "
-          f"formal errors ({np.sqrt(cov[0, 0]):.5f}, {np.sqrt(cov[1, 1]):.5f}), which "
-          "ignore the ring cancellation (campaigns use a jackknife over pairs)")
-    return {"shear": shear, "cov": cov, "n_used": total.n_used}
+    print(f"shear = ({shear[0]:+.5f}, {shear[1]:+.5f}) +- ({jk.err[0]:.5f}, {jk.err[1]:.5f}) "
+          f"(jackknife over pairs), true {spec.shear}; the formal errors "
+          f"({np.sqrt(cov[0, 0]):.5f}, {np.sqrt(cov[1, 1]):.5f}) ignore the ring "
+          "cancellation")
+    return {"shear": shear, "cov": cov, "jackknife_cov": jk.cov, "n_used": total.n_used}
 
 
 if __name__ == "__main__":

@@ -12,6 +12,13 @@ It checks, symbolically, the identities used by ``pqrshear.priors._shape_kernels
 
 and then compares the compiled kernel with sympy's derivatives of the *definition*
 ``P0(g0) (1-|s|^2)^2 / |1 - conj(s) g|^4`` at random points (50-digit arithmetic).
+
+4. The full prior (``pqrshear.priors.full``, size variable ``area``): the size factor
+   ``W = p_T(T0) (dT0/dT) / p_T(T)`` with ``T0 = T f(|g0|^2) / f(|g|^2)``,
+   ``f(x) = (1 + x)/(1 - x)`` and a log-normal ``p_T``, written from the definition
+   (``2 sqrt(det M)`` kept by the shear), times the BA density: the compiled P, Q, R of
+   :class:`~pqrshear.priors.FullPrior` against sympy's derivatives at random points.
+
 Exits non-zero on any failure.
 """
 
@@ -22,7 +29,7 @@ import sys
 import numpy as np
 import sympy as sp
 
-from pqrshear.priors import BAPrior
+from pqrshear.priors import BAPrior, FullPrior, LogNormalPrior
 
 
 def main() -> int:
@@ -99,6 +106,43 @@ def main() -> int:
     ok &= good
     print(f"{'ok ' if good else 'FAIL'} kernel vs sympy at 200 random points: "
           f"worst scaled error {worst:.2e}")
+
+    # 4. the full prior with an area-preserving size: T0 from the determinant size
+    T, mu, ls = sp.symbols("T mu ls", positive=True)
+    f_of = lambda x: (1 + x) / (1 - x)  # noqa: E731 - trace / determinant size
+    T_det = T / f_of(G)
+    T0 = T_det * f_of(u)
+
+    def lognormal(x):
+        return sp.exp(-(sp.log(x) - mu) ** 2 / (2 * ls**2)) / x
+
+    w_def = lognormal(T0) * sp.diff(T0, T) / lognormal(T)
+    full = p_def * w_def
+    names = (g1, g2, s1, s2, sigma, T, mu, ls)
+    derivs = [full, sp.diff(full, s1), sp.diff(full, s2), sp.diff(full, s1, 2),
+              sp.diff(full, s1, s2), sp.diff(full, s2, 2)]
+    funcs = [sp.lambdify(names, d, modules="mpmath") for d in derivs]
+    worst = 0.0
+    for _ in range(100):
+        r = 0.9 * np.sqrt(rng.random())
+        phi = rng.uniform(0, 2 * np.pi)
+        x, y = r * np.cos(phi), r * np.sin(phi)
+        a, b = rng.uniform(-0.2, 0.2, 2)
+        sig = rng.uniform(0.15, 0.5)
+        t_mean, t_sd, t = rng.uniform(2.0, 8.0), rng.uniform(0.3, 3.0), rng.uniform(0.5, 12)
+        size = LogNormalPrior(t_mean, t_sd)
+        P, Q, R = FullPrior(BAPrior(sig), size, "area").pqr([x], [y], [t], a, b)
+        ref = [float(fn(x, y, a, b, sig, t, size.logmean, size.logsigma)) for fn in funcs]
+        got = [P[0], Q[0, 0], Q[0, 1], R[0, 0, 0], R[0, 0, 1], R[0, 1, 1]]
+        qs = np.hypot(ref[1], ref[2])
+        scales = [abs(ref[0]), qs, qs] + [max(map(abs, ref[3:]))] * 3
+        for gv, rv, sc in zip(got, ref, scales, strict=True):
+            if sc > 0:
+                worst = max(worst, abs(gv - rv) / sc)
+    good = worst < 1e-11
+    ok &= good
+    print(f"{'ok ' if good else 'FAIL'} full prior (area size) kernel vs sympy at 100 "
+          f"random points: worst scaled error {worst:.2e}")
     return 0 if ok else 1
 
 

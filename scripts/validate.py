@@ -24,6 +24,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   pairs, the fast sampler (isample) at its defaults (Figure 2).
 - ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 23 up, again with
   ``fit.pixel_integration: 2`` (same seeds: their first pairs are those of ``fig2-*``).
+- ``fig2box-{exp,dev}-sNNNN``: all 24 points with ``fit.pixel_integration: box`` (the box
+  from its cumulants, 1.4 times the paper's cost), sized for sigma_m <= 1e-3.
 - ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
   compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
 - ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
@@ -32,7 +34,12 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``sampler-{ensemble,isample}-{exp,dev}-sNNNN``: the paper's MCMC (compiled, same moves
   and settings as emcee) beside the fast sampler on the same galaxies.
 - ``size-{T,area}-exp-s0023``: the same galaxies with the drawn T as the sheared trace
-  (the default) or kept area under the shear (paired: the T prior mismatch).
+  (the default) or kept area under the shear, both with the paper's shape-only P, Q, R
+  (paired: the T prior mismatch).
+- ``area-{exp,dev}-sNNNN``: area-preserving shear (``sim.size_under_shear: area``) with
+  the full prior (``prior.size: area``, :mod:`pqrshear.priors.full`) and the box,
+  S/N 15, 23, 53 and 1000; ``areactl-shapeonly-{exp,dev}-s0023``: the same galaxies and
+  samples with the shape-only P, Q, R (the negative control, paired).
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
   ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
@@ -61,6 +68,9 @@ OUT = os.path.join(ROOT, "results", "validation")
 S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
+AREA = {"sim.size_under_shear": "area", "fit.pixel_integration": "box"}
+AREA_PAIRS = {("exp", 15): 17000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
+              ("dev", 15): 52500, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
 # sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
 FIG1PIX_PAIRS = {"001": 20000, "002": 8000}
 # Figure 2 points repeated with the pixel's box response in the PSF (below S/N 23 the
@@ -69,6 +79,19 @@ PIXEL_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 # more dev pairs between S/N 23 and 123, where the paper's fit left an offset
 PIXEL_PAIRS = {("dev", 23): 40000, ("dev", 35): 36000, ("dev", 53): 20000, ("dev", 81): 8000,
                ("dev", 123): 6000}
+# Figure 2 with pixel_integration "box": pairs for sigma_m = 1e-3 (at least 2000), from
+# sigma_m sqrt(pairs) of the committed fig2pix-* points (fig2-* below S/N 23), rounded up
+# to a multiple of 250; run in this order, the cheap points first
+BOX_PAIRS = {
+    ("exp", 10): 646250, ("exp", 15): 150750, ("exp", 23): 61750, ("exp", 35): 30250,
+    ("exp", 53): 13500, ("exp", 81): 6250, ("exp", 123): 3500, ("exp", 187): 2000,
+    ("exp", 285): 2000, ("exp", 433): 2000, ("exp", 658): 2000, ("exp", 1000): 2000,
+    ("dev", 10): 3563250, ("dev", 15): 472000, ("dev", 23): 136250, ("dev", 35): 64750,
+    ("dev", 53): 31250, ("dev", 81): 15000, ("dev", 123): 6250, ("dev", 187): 2500,
+    ("dev", 285): 2000, ("dev", 433): 2000, ("dev", 658): 2000, ("dev", 1000): 2000,
+}
+BOX_ORDER = sorted(BOX_PAIRS, key=lambda k: (BOX_PAIRS[k] * (1.4 if k[0] == "dev" else 1.0),
+                                             k))
 
 
 def _fig2_file(model, s2n):
@@ -101,6 +124,13 @@ def plan():
             n = FIG2_PAIRS.get(s2n, 2000)
             runs.append(dict(name=f"fig2-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
                              set={**FAST, "sim.n_pairs": n, "run.pairs_per_task": 250}))
+    for model, s2n in BOX_ORDER:
+        # Figure 2 with the box from its cumulants, sized for sigma_m <= 1e-3 from the
+        # sigma_m sqrt(pairs) of fig2pix-* (or fig2-* below S/N 23)
+        runs.append(dict(name=f"fig2box-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                         set={**FAST, "fit.pixel_integration": "box",
+                              "sim.n_pairs": BOX_PAIRS[(model, s2n)],
+                              "run.pairs_per_task": 250}))
     for model in ("exp", "dev"):
         for s2n in PIXEL_S2N:
             runs.append(dict(name=f"fig2pix-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
@@ -128,10 +158,24 @@ def plan():
                                  path=_fig2_file(model, s2n),
                                  set={**FAST, "fit.sampler": sampler, "sim.n_pairs": 300,
                                       "run.pairs_per_task": 50}))
-    # the size prior under an area-preserving shear: the same galaxies, sized two ways
+    # the size prior under an area-preserving shear: the same galaxies, sized two ways,
+    # both with the paper's shape-only P, Q, R (prior.size: T)
     for size in ("T", "area"):
         runs.append(dict(name=f"size-{size}-exp-s0023", path=_fig2_file("exp", 23),
                          set={**FAST, "sim.size_under_shear": size, "sim.n_pairs": 4000,
+                              "prior.size": "T",
+                              "run.pairs_per_task": 250}))
+    # area-preserving shear with the full prior (prior.size: sim = area), sized for
+    # sigma_m <= 3e-3 (1.5e-3 at S/N 1000) from the sigma_m sqrt(pairs) of fig2-*
+    for (model, s2n), n in AREA_PAIRS.items():
+        runs.append(dict(name=f"area-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                         set={**FAST, **AREA, "sim.n_pairs": n, "run.pairs_per_task": 250}))
+    for model in ("exp", "dev"):
+        # the negative control: the same galaxies, noise and samples as area-*-s0023 with
+        # the shape-only P, Q, R
+        runs.append(dict(name=f"areactl-shapeonly-{model}-s0023", path=_fig2_file(model, 23),
+                         set={**FAST, **AREA, "prior.size": "T",
+                              "sim.n_pairs": AREA_PAIRS[(model, 23)],
                               "run.pairs_per_task": 250}))
     # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
@@ -198,8 +242,13 @@ def main(argv=None) -> int:
         overrides["run.progress"] = False
         cfg = load_config(r["path"], overrides)
         t0 = time.time()
-        report = run_campaign(cfg, out, extend=True, n_workers=args.workers,
-                              scheduler=args.scheduler, progress=False)
+        try:
+            report = run_campaign(cfg, out, extend=True, n_workers=args.workers,
+                                  scheduler=args.scheduler, progress=False)
+        except KeyboardInterrupt:
+            print(f"== {r['name']}: interrupted; finished tasks are kept, rerun to resume",
+                  flush=True)
+            return 130
         summary = summarize(out)
         print(f"== {r['name']}: {report.n_run} tasks run, {report.n_skipped} skipped, "
               f"{time.time() - t0:.0f} s", flush=True)

@@ -53,13 +53,59 @@ def toy_samples(rng, n_pairs, shear, noise=0.1, n_samples=100):
     return samp.real, samp.imag, w
 
 
+def toy_size_samples(rng, n_pairs, shear, population="area", noise_g=0.15, noise_t=0.2,
+                     n_samples=200):
+    """Shape-and-size toy: noise-cancelled ring pairs, sheared with the area kept.
+
+    Intrinsic shapes from the BA prior (sigma 0.3) and sizes from a log-normal (mean 4,
+    sd 1.2) that describes the intrinsic trace (``population="area"``), the determinant
+    size (``"det"``) or the observed trace (``"T"``).  Each galaxy's likelihood is
+    Gaussian in ``(g1, g2, ln T_det)`` around its noisy observation (widths ``noise_g``,
+    ``noise_t``; member 2 of a pair gets the rotated noise).  The samples are drawn from
+    that likelihood and weighted by the fit's sampling prior, the log-normal applied to
+    the observed trace ``T = T_det f(|g|^2)`` (weight ``p_T(T) T`` for the measure
+    ``dT = T d ln T_det`` at fixed g).
+
+    Returns ``g1, g2, T, weights`` (each (2 n_pairs, n_samples)) and the pair ids.
+    """
+    from pqrshear.priors import LogNormalPrior
+    from pqrshear.priors.full import size_ratio
+
+    size = LogNormalPrior(4.0, 1.2)
+    a1, a2 = BAPrior(0.3).sample(n_pairs, rng)
+    T_drawn = size.sample(n_pairs, rng)
+    g01, g02 = np.concatenate([a1, -a1]), np.concatenate([a2, -a2])
+    T_drawn = np.concatenate([T_drawn, T_drawn])
+    g1, g2 = shear_shape(g01, g02, *shear)
+    if population == "area":
+        T_det = T_drawn / size_ratio(g01 * g01 + g02 * g02)
+    elif population == "det":
+        T_det = T_drawn
+    else:
+        T_det = T_drawn / size_ratio(g1 * g1 + g2 * g2)
+    zg = rng.normal(0.0, noise_g, (n_pairs, 2))
+    zt = rng.normal(0.0, noise_t, n_pairs)
+    zg, zt = np.concatenate([zg, -zg]), np.concatenate([zt, zt])
+    n = 2 * n_pairs
+    s1 = (g1 + zg[:, 0])[:, None] + noise_g * rng.standard_normal((n, n_samples))
+    s2 = (g2 + zg[:, 1])[:, None] + noise_g * rng.standard_normal((n, n_samples))
+    lt = (np.log(T_det) + zt)[:, None] + noise_t * rng.standard_normal((n, n_samples))
+    inside = s1 * s1 + s2 * s2 < 1.0
+    T = np.exp(lt) * size_ratio(np.where(inside, s1 * s1 + s2 * s2, 0.0))
+    w = np.where(inside, np.exp(size.log_density(T)) * T, 0.0)
+    pair_ids = np.concatenate([np.arange(n_pairs), np.arange(n_pairs)])
+    return np.where(inside, s1, 0.0), np.where(inside, s2, 0.0), T, w, pair_ids
+
+
 # --------------------------------------------------------------------------- fake measures
 def fake_measure(config, pair_id, rng):
     """Ring pair from the BA prior; samples = noisy sheared shape + Gaussian scatter.
 
     Noise ``3 / s2n`` per component (none for ``s2n = inf``: every sample is the true
-    sheared shape).  Optional, for the kill tests: sleeps ``PQR_TEST_SLEEP`` seconds per
-    pair and appends ``PQR_TEST_TAG pair_id`` to ``PQR_TEST_LOG``.
+    sheared shape).  With ``sim.paired_shear`` the pair is measured again under the
+    opposite shear with the same noise draws.  Optional, for the kill tests: sleeps
+    ``PQR_TEST_SLEEP`` seconds per pair and appends ``PQR_TEST_TAG pair_id`` to
+    ``PQR_TEST_LOG``.
     """
     log = os.environ.get("PQR_TEST_LOG")
     if log:
@@ -69,19 +115,23 @@ def fake_measure(config, pair_id, rng):
     if delay:
         time.sleep(delay)
     g0 = BAPrior(config.shape_sigma).sample(1, rng)
-    s1, s2 = config.sim.shear
     sig = 0.0 if np.isinf(config.sim.s2n) else 3.0 / config.sim.s2n
+    draws = [(rng.standard_normal(2), rng.standard_normal((2, N_SAMPLES))) for _ in range(2)]
+    shears = [tuple(config.sim.shear)]
+    if config.sim.paired_shear:
+        shears.append((-shears[0][0], -shears[0][1]))
     out = []
-    for sign in (1.0, -1.0):
-        a1, a2 = sign * float(g0[0][0]), sign * float(g0[1][0])
-        g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
-        o1, o2 = g1 + sig * rng.standard_normal(), g2 + sig * rng.standard_normal()
-        x1 = o1 + sig * rng.standard_normal(N_SAMPLES)
-        x2 = o2 + sig * rng.standard_normal(N_SAMPLES)
-        out.append(ObjectMeasurement(
-            truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
-            flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
-            pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n, nlike=N_SAMPLES))
+    for s1, s2 in shears:
+        for sign, (obs_noise, samp_noise) in zip((1.0, -1.0), draws, strict=True):
+            a1, a2 = sign * float(g0[0][0]), sign * float(g0[1][0])
+            g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
+            o1, o2 = g1 + sig * obs_noise[0], g2 + sig * obs_noise[1]
+            x1, x2 = o1 + sig * samp_noise[0], o2 + sig * samp_noise[1]
+            out.append(ObjectMeasurement(
+                truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
+                flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
+                pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n,
+                nlike=N_SAMPLES))
     return out
 
 

@@ -34,7 +34,8 @@ def test_run_then_summarize(tmp_path, capsys):
     out = tmp_path / "r"
     assert main(small(out)) == 0
     text = capsys.readouterr().out
-    assert "2 tasks (20 ring pairs), 0 already done, 2 run" in text and "expand truth" in text and "m1" in text
+    assert "2 tasks (20 ring pairs), 0 already done, 2 run" in text
+    assert "expand truth" in text and "m1" in text
     assert main(["summarize", str(out)]) == 0
     assert "expand iterate" in capsys.readouterr().out
     assert main(["summarize", str(out), "--json"]) == 0
@@ -174,10 +175,10 @@ def test_figures_separate_pixel_integration_series():
     top, zoom = fig.axes
     labels = top.get_legend_handles_labels()[1]
     assert "about the true shear" in labels and "about zero" in labels
-    assert any("pixel box in the PSF (2 points)" in lab for lab in labels)
+    assert any("pixel box as 2 x 2 PSF copies" in lab for lab in labels)
     assert len(zoom.containers) == 2  # the two truth series, in units of 1e-3
     assert np.allclose(zoom.containers[0].lines[0].get_ydata(), -0.7)
     fig2 = figure2([_fake_summary(0.08, -7e-4, s2n=1000.0),
                     _fake_summary(0.08, 0.0, pixel=2, s2n=1000.0)])
     labels = fig2.axes[0].get_legend_handles_labels()[1]
-    assert labels.count("exp") == 1 and "exp, pixel box in the PSF" in labels
+    assert labels.count("exp") == 1 and "exp, pixel box as 2 x 2 PSF copies" in labels

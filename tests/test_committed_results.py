@@ -17,7 +17,8 @@ from pqrshear.campaign import summarize
 from pqrshear.campaign.summary import TIMING_KEYS
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "validation")
-DIRS = sorted(glob.glob(os.path.join(RESULTS, "*")))
+# a campaign still running here has no summary yet; every committed one has
+DIRS = sorted(os.path.dirname(p) for p in glob.glob(os.path.join(RESULTS, "*", "summary.json")))
 KEYS = ("shear", "shear_err", "m", "m_err", "c", "c_err")
 
 

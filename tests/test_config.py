@@ -53,7 +53,7 @@ def test_shared_sections_are_one_definition():
     assert set(shared) <= set(mk)
     differ = {k for k in shared if ck[k] != mk[k]}
     assert differ == {"prior.shape_sigma", "prior.cen_sigma", "prior.T_mean", "prior.T_sd",
-                      "prior.flux_mean", "prior.flux_sd", "estimate.center"}
+                      "prior.flux_mean", "prior.flux_sd", "prior.size", "estimate.center"}
     assert "sim.s2n" in ck and "sim.s2n" not in mk
     assert "input.cutout" in mk and "input.cutout" not in ck
     assert "run.pairs_per_task" in ck and "run.chunk_size" in mk
@@ -85,7 +85,7 @@ def test_sim_defaults_are_the_papers_choices():
     assert c.sim.shear == (0.08, 0.0) and c.fit_model == "exp"
     assert (c.fit.nwalkers, c.fit.burnin, c.fit.nstep, c.fit.a) == (80, 400, 200, 2.0)
     # the package's choices for the fit; the paper's files set the paper's explicitly
-    assert c.fit.sampler == "isample" and c.fit.pixel_integration == 2
+    assert c.fit.sampler == "isample" and c.fit.pixel_integration == "box"
     assert c.estimate.expand == "center" and c.estimate.center == "truth"
     assert c.stencil_center == c.sim.shear and c.shape_sigma == 0.3
     assert c.estimate.correction == "jackknife" and c.fit.isample.n_samples == 1000

@@ -228,28 +228,41 @@ def test_compiled_ensemble_matches_known_gaussian_posterior(rng):
     np.testing.assert_array_equal(res.samples, again.samples)
 
 
+def _moments_agree(a, b):
+    """Mean g of two sets of independent chains agree within 4 sigma of their scatter."""
+    ma = np.array([r.mean()[2:4] for r in a])
+    mb = np.array([r.mean()[2:4] for r in b])
+    err = np.sqrt(ma.var(axis=0, ddof=1) / len(a) + mb.var(axis=0, ddof=1) / len(b))
+    return bool(np.all(np.abs(ma.mean(axis=0) - mb.mean(axis=0)) < 4 * err))
+
+
 def test_compiled_ensemble_agrees_with_emcee_at_low_s2n(rng):
     """At S/N ~ 15 the posterior is far from Gaussian; emcee and the compiled sampler
-    must give the same moments of g within their joint Monte-Carlo error."""
-    obs = stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), Jacobian.centred((21, 21)),
-                 shape=(21, 21), noise=1.0, rng=rng)
+    must give the same moments of g within their joint Monte-Carlo error (the scatter of
+    8 independent chains each), and the comparison must see a galaxy 0.05 away in g."""
+    jac = Jacobian.centred((21, 21))
+    obs = stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), jac, shape=(21, 21),
+                noise=1.0, rng=rng)
+    other = obs.with_image(obs.image + stamp("exp", np.array([0, 0, 0.25, -0.1, 4, 100]),
+                                             jac, shape=(21, 21), noise=1.0).image
+                           - stamp("exp", np.array([0, 0, 0.2, -0.1, 4, 100]), jac,
+                                   shape=(21, 21), noise=1.0).image)
     psf = fit_psf(obs.psf).gmix
     prior = JointPrior.paper()
-    lm = fit_lm(obs, psf, "exp", prior)
-    logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
-    ens = [sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(k))
-           for k in range(4)]
-    emc = [sample_emcee(logpost, lm.pars, lm.cov, np.random.default_rng(100 + k))
-           for k in range(4)]
-    # repeat-to-repeat scatter is the honest Monte-Carlo error of 200-step chains
-    m_ens = np.array([r.mean()[2:4] for r in ens])
-    m_emc = np.array([r.mean()[2:4] for r in emc])
-    err = np.sqrt(m_ens.var(axis=0, ddof=1) / 4 + m_emc.var(axis=0, ddof=1) / 4)
-    diff = m_ens.mean(axis=0) - m_emc.mean(axis=0)
-    assert np.all(np.abs(diff) < 4 * err + 1e-3), (diff, err)
+
+    def chains(o, sampler, seed0, n=8):
+        lm = fit_lm(o, psf, "exp", prior)
+        logpost = LogPosterior(Likelihood("exp", o, psf), prior)
+        return [sampler(logpost, lm.pars, lm.cov, np.random.default_rng(seed0 + k))
+                for k in range(n)]
+
+    ens, emc = chains(obs, sample_ensemble, 0), chains(obs, sample_emcee, 100)
+    assert _moments_agree(ens, emc)
     sd_ens = np.mean([np.sqrt(np.diag(r.cov())[2:4]) for r in ens], axis=0)
     sd_emc = np.mean([np.sqrt(np.diag(r.cov())[2:4]) for r in emc], axis=0)
     np.testing.assert_allclose(sd_ens, sd_emc, rtol=0.1)
+    # the negative control: the same noise, the galaxy's g1 0.05 larger
+    assert not _moments_agree(chains(other, sample_ensemble, 200), emc)
 
 
 @pytest.mark.parametrize("sampler", ["isample", "emcee", "ensemble"])
@@ -279,11 +292,16 @@ def test_fit_galaxy_bad_inputs_become_flags(rng):
     psf_obs = Observation(np.zeros(shape), np.ones(shape))
     res = fit_galaxy(Observation(im, psf=psf_obs), "exp", sampler="isample", rng=rng)
     assert res.flags & F.PSF_FIT_FAILED and not res.usable
-    # galaxy off the stamp: pure noise in the stamp
-    obs = stamp("exp", np.array([40.0, 40.0, 0, 0, 4, 100]), Jacobian.centred(shape),
-                 shape=shape, noise=1.0, rng=rng)
-    res = fit_galaxy(obs, "exp", JointPrior.paper(), "isample", rng)
-    assert res.flags != 0 or res.s2n < 5  # flagged, or measured as noise
+    # galaxy off the stamp: pure noise; what is measured is noise, and the shape is
+    # not constrained (its posterior spreads over the disk); the same galaxy on the
+    # stamp is measured as a galaxy
+    prior = JointPrior.paper()
+    for cen, is_noise in ((40.0, True), (0.0, False)):
+        obs = stamp("exp", np.array([cen, cen, 0, 0, 4, 100]), Jacobian.centred(shape),
+                    shape=shape, noise=1.0, rng=np.random.default_rng(8))
+        res = fit_galaxy(obs, "exp", prior, "isample", np.random.default_rng(9))
+        g_sd = np.sqrt(np.diag(res.samples.cov())[2:4]).min() if res.usable else np.inf
+        assert (res.s2n < 5 and g_sd > 0.2) == is_noise, (cen, res.s2n, g_sd)
     # NaN pixels and zero weights are refused when the observation is built
     bad = np.ones(shape)
     bad[3, 3] = np.nan

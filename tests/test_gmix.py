@@ -174,6 +174,19 @@ def test_fast_exp_accuracy():
         assert np.abs(left - right).max() < 5e-9
 
 
+def _taper_is_smooth(c, k):
+    """The taper k / exp(-c/2) is 1 below the start, 0 from CHI2_MAX, and C^1 in between:
+    no step anywhere (steps of the ratio between grid neighbours stay at the level the
+    slope of a smoothstep allows) and a slope that vanishes at both ends."""
+    ratio = k / np.exp(-0.5 * c)
+    h = c[1] - c[0]
+    width = CHI2_MAX - CHI2_TAPER_START
+    steps_ok = np.abs(np.diff(ratio)).max() <= 1.5 * 1.5 * h / width + 1e-12
+    slope = np.gradient(ratio, h)
+    ends = (np.abs(c - CHI2_TAPER_START) < 2 * h) | (np.abs(c - CHI2_MAX) < 2 * h)
+    return bool(steps_ok and np.abs(slope[ends]).max() < 1e-2 / width)
+
+
 def test_tail_cutoff_smooth():
     c = np.linspace(0, 50, 50001)
     k = tapered_gauss(c)
@@ -181,9 +194,13 @@ def test_tail_cutoff_smooth():
     inside = c <= CHI2_TAPER_START
     np.testing.assert_allclose(k[inside], ref[inside], rtol=3e-9)
     assert np.all(k[c >= CHI2_MAX] == 0.0)
-    assert np.all(np.diff(k) <= 0)  # monotone, no step
-    jumps = np.abs(np.diff(k))
-    assert jumps.max() < 1e-3 * 1.0  # continuous at the scale of the grid
+    assert np.all(np.diff(k) <= 0)  # monotone
+    assert _taper_is_smooth(c, k)
+    # the check fails for a hard cut-off at CHI2_MAX, and for a linear (C^0) taper
+    hard = np.where(c < CHI2_MAX, ref, 0.0)
+    x = np.clip((CHI2_MAX - c) / (CHI2_MAX - CHI2_TAPER_START), 0, 1)
+    assert not _taper_is_smooth(c, hard)
+    assert not _taper_is_smooth(c, ref * x)
 
 
 def test_bad_model_inputs():

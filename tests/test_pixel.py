@@ -1,4 +1,6 @@
-"""The pixel's box response built into the PSF (pqrshear.gmix.pixel)."""
+"""The pixel's box response (pqrshear.gmix.pixel): its cumulants on every convolved
+Gaussian, and the copies of the PSF components, against the truth summed over 32 x 32
+points per pixel."""
 
 import numpy as np
 import pytest
@@ -9,7 +11,10 @@ from pqrshear import flags as F
 from pqrshear.config import config_from_dict
 from pqrshear.errors import ConfigError, ModelError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
-from pqrshear.gmix.pixel import box_table, pixel_integrated
+from pqrshear.fitting.lm import _Problem
+from pqrshear.gmix import Likelihood
+from pqrshear.gmix.pixel import BOX_SERIES, box_table, pixel_integrated, prepare_psf
+from pqrshear.priors.nonshape import prior_table
 
 NSUB = 32  # the truth: a 32 x 32 midpoint sum over each pixel
 
@@ -32,6 +37,13 @@ def test_box_table_matches_the_box_cumulants(points):
         assert k6 == pytest.approx(1 / 252, rel=1e-9)
     else:
         assert abs(k6 - 1 / 252) > 3e-4  # two points do not reach the sixth cumulant
+
+
+def test_box_series_constants_are_the_box_cumulants():
+    c4, c6, amax, b2 = BOX_SERIES
+    assert c4 == pytest.approx(-1 / 120 / 24, rel=1e-15)   # kappa4 / 4!
+    assert c6 == pytest.approx(1 / 252 / 720, rel=1e-15)   # kappa6 / 6!
+    assert b2 == pytest.approx((1 / 240) ** 0.5, rel=1e-15) and amax == 1.0
 
 
 def test_pixel_integrated_keeps_flux_centroid_and_moments(skew_jacobian):
@@ -70,10 +82,78 @@ def test_integrated_model_matches_the_pixelised_image(skew_jacobian):
     image = obs.pixels.data
     resid = {p: np.abs(gal.convolve(pixel_integrated(psf, jac, p, obs.psf.jacobian))
                        .model_at(obs) - image).max() / image.max() for p in (0, 2, 3)}
-    # the paper's pixel-centre model is off by ~2e-4 of the peak; with the box built in
-    # what is left is the truth's own 32-point sum (~1e-6)
+    psf_b, box = prepare_psf(psf, jac, "box", obs.psf.jacobian)
+    like = Likelihood("exp", obs, psf_b, box=box)
+    resid["box"] = np.abs(like.model_pixels(pars) - image).max() / image.max()
+    # the paper's pixel-centre model is off by ~2e-4 of the peak; with the box, as copies
+    # or from its cumulants, what is left is below 1e-6 (the 32-point truth's own error
+    # is ~2e-7)
     assert resid[0] > 1e-4
-    assert resid[2] < 3e-6 and resid[3] < 3e-6
+    assert resid[2] < 1e-6 and resid[3] < 1e-6 and resid["box"] < 1e-6
+
+
+@pytest.mark.parametrize("model", ["exp", "dev"])
+def test_box_as_accurate_as_the_copies(model, skew_jacobian):
+    """Against the truth the cumulant series is within the 2 x 2 copies' error (they
+    differ in the sixth cumulant and beyond), on a noiseless and on a noisy stamp."""
+    jac = skew_jacobian.with_origin(16.0, 16.2)
+    pars = np.array([0.3, -0.2, 0.2, -0.1, 3.0, 100.0])
+    obs = stamp(model, pars, jac, nsub=NSUB)
+    psf = fit_psf(obs.psf).gmix
+    image = obs.pixels.data
+    two = Likelihood(model, obs, pixel_integrated(psf, jac, 2, obs.psf.jacobian))
+    three = Likelihood(model, obs, pixel_integrated(psf, jac, 3, obs.psf.jacobian))
+    psf_b, _ = prepare_psf(psf, jac, "box", obs.psf.jacobian)
+    box = Likelihood(model, obs, psf_b, box=True)
+    err = {name: np.abs(like.model_pixels(pars) - image).max() / image.max()
+           for name, like in (("two", two), ("three", three), ("box", box))}
+    assert err["box"] < 1.2 * err["two"] and err["box"] < 1e-6
+    assert np.abs(box.model_pixels(pars) - three.model_pixels(pars)).max() < 4e-7 * image.max()
+    # log-likelihoods on a noisy stamp: the box and the copies differ by far less than
+    # the paper's model does from either
+    noisy = stamp(model, pars, jac, noise=0.05, rng=np.random.default_rng(2))
+    zero = Likelihood(model, noisy, psf)
+    two = Likelihood(model, noisy, pixel_integrated(psf, jac, 2, obs.psf.jacobian))
+    box = Likelihood(model, noisy, psf_b, box=True)
+    for p in (pars, pars + [0.1, 0, 0.05, 0.02, -0.4, 3.0]):
+        assert abs(box(p) - two(p)) < 1e-2 * abs(zero(p) - two(p))
+
+
+@pytest.mark.parametrize("mode", [0, "box"])
+def test_lm_derivatives_with_the_box(mode, skew_jacobian):
+    jac = skew_jacobian.with_origin(16.0, 16.2)
+    pars = np.array([0.3, -0.2, 0.2, -0.1, 3.0, 100.0])
+    obs = stamp("dev", pars, jac, nsub=8)
+    psf, box = prepare_psf(fit_psf(obs.psf).gmix, jac, mode, obs.psf.jacobian)
+    like = Likelihood("dev", obs, psf, box=box)
+    problem = _Problem(like, prior_table(None))
+    x = pars + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0])
+    jac_an = problem.jacobian(x)
+    for k in range(6):
+        h = 1e-6 * max(1.0, abs(x[k]))
+        xp, xm = x.copy(), x.copy()
+        xp[k] += h
+        xm[k] -= h
+        num = (like.residuals(xp) - like.residuals(xm)) / (2 * h)
+        np.testing.assert_allclose(jac_an[:, k], num, rtol=0, atol=1e-6 * np.abs(num).max())
+
+
+def test_narrow_components_take_the_copies():
+    """A convolved Gaussian narrower than a pixel (a narrow PSF core) is beyond the
+    series; the kernel evaluates it as the 2 x 2 copies, equal to pixel_integrated's."""
+    jac = Jacobian.centred((25, 25))
+    psf = GMix([[0.6, 0, 0, 0.35, 0.02, 0.33], [0.4, 0, 0, 3.0, 0.1, 2.8]])
+    obs = stamp("gauss", np.array([0.2, 0.1, 0.1, 0.0, 0.3, 100.0]), jac, shape=(25, 25))
+    pars = np.array([0.2, 0.1, 0.1, 0.0, 0.3, 100.0])
+    two = Likelihood("gauss", obs, pixel_integrated(psf, jac, 2)).model_pixels(pars)
+    psf_b, _ = prepare_psf(psf, jac, "box")
+    box = Likelihood("gauss", obs, psf_b, box=True).model_pixels(pars)
+    # the narrow component (A ~ 1.5) is the copies exactly; the wide one the series
+    wide = Likelihood("gauss", obs, GMix(psf.data[1:]), box=True).model_pixels(pars) * 0.4
+    narrow = Likelihood("gauss", obs, pixel_integrated(GMix(psf.data[:1]), jac, 2)) \
+        .model_pixels(pars) * 0.6
+    np.testing.assert_allclose(box, wide + narrow, rtol=0, atol=1e-12 * pars[5])
+    assert np.abs(box - two).max() < 1e-5 * two.max()
 
 
 @pytest.mark.parametrize("model", ["exp", "dev"])
@@ -83,14 +163,15 @@ def test_lm_on_noiseless_stamps_is_exact_with_the_box(model, skew_jacobian):
     obs = _exactstamp(model, truth, jac)
     psf = fit_psf(obs.psf).gmix
     err = {}
-    for points in (0, 2):
-        res = fit_lm(obs, pixel_integrated(psf, jac, points, obs.psf.jacobian), model)
+    for points in (0, 2, "box"):
+        psf_p, box = prepare_psf(psf, jac, points, obs.psf.jacobian)
+        res = fit_lm(obs, psf_p, model, box=box)
         assert res.flags == 0
         err[points] = np.abs(res.pars[2:5] - truth[2:5]).max()
     # shapes and T: a few 1e-4 off at pixel centres, exact (to the truth's own 32-point
-    # sum) with the box in the PSF
+    # sum) with the box
     assert err[0] > 1e-4
-    assert err[2] < 1e-5
+    assert err[2] < 1e-5 and err["box"] < 1e-5
 
 
 def test_fit_galaxy_pixel_integration(skew_jacobian, rng):
@@ -110,11 +191,12 @@ def test_fit_galaxy_pixel_integration(skew_jacobian, rng):
 def test_config_key_and_hash():
     cfg = config_from_dict({"fit": {"pixel_integration": 0}})
     two = cfg.replace(**{"fit.pixel_integration": 2})
-    assert two.hash() != cfg.hash() and config_from_dict({}).fit.pixel_integration == 2
+    assert two.hash() != cfg.hash() and config_from_dict({}).fit.pixel_integration == "box"
     # the key at 0 leaves the hash of configurations written before it unchanged
     d = cfg.science_dict()
     d["fit"].pop("pixel_integration")
     d["estimate"]["expand"] = "truth"
+    d["sim"].pop("paired_shear")
     d["estimate"].pop("center")
     d.pop("prior")
     d["run"]["measure"] = None

@@ -16,7 +16,8 @@ import os
 
 import numpy as np
 
-from .errors import CampaignError
+from .errors import RunError
+from .estimate import quadratic_bias
 
 __all__ = ["load_summaries", "plot_campaigns", "figure1", "figure2", "quadratic_coefficient",
            "BANDS"]
@@ -41,7 +42,7 @@ def load_summaries(dirs) -> list[dict]:
                 with open(path, encoding="utf-8") as fh:
                     s = json.load(fh)
             except (OSError, ValueError) as exc:
-                raise CampaignError(f"{d}: neither a campaign nor a summary.json ({exc})",
+                raise RunError(f"{d}: neither a campaign nor a summary.json ({exc})",
                                     value=d) from None
         s["_dir"] = os.fspath(d)
         out.append(s)
@@ -58,9 +59,18 @@ def _m(result: dict, k: int):
     return (math.nan if m is None else m), (math.nan if e is None else e)
 
 
+#: the order and the legend of the pixel integrations (summaries before the key: 0)
+PIXEL_SERIES = {0: "", 2: ", pixel box as 2 x 2 PSF copies", 3: ", pixel box as 3 x 3 PSF copies",
+                "box": ", pixel box"}
+
+
 def _pixel(s):
-    # summaries written before fit.pixel_integration existed were all 0
-    return int(s.get("pixel_integration") or 0)
+    value = s.get("pixel_integration") or 0
+    return value if value in PIXEL_SERIES else int(value)
+
+
+def _pixel_rank(value) -> int:
+    return list(PIXEL_SERIES).index(value)
 
 
 def _s2n(s):
@@ -68,15 +78,11 @@ def _s2n(s):
 
 
 def quadratic_coefficient(g, dg, err=None) -> tuple[float, float]:
-    """Weighted least-squares ``a`` (and its error) of ``dg = a g^2``."""
-    g, dg = np.asarray(g, float), np.asarray(dg, float)
-    w = np.ones_like(g) if err is None else 1.0 / np.maximum(np.asarray(err, float), 1e-12) ** 2
-    ok = np.isfinite(g) & np.isfinite(dg) & np.isfinite(w)
-    x = g[ok] ** 2
-    denom = float(np.sum(w[ok] * x * x))
-    if denom == 0.0:
-        return math.nan, math.nan
-    return float(np.sum(w[ok] * x * dg[ok]) / denom), float(1.0 / math.sqrt(denom))
+    """Weighted least-squares ``a`` (and its error) of ``dg = a g^2``
+    (:func:`pqrshear.estimate.quadratic_bias`)."""
+    err = None if err is None else np.maximum(np.asarray(err, float), 1e-12)
+    fit = quadratic_bias(g, dg, err)
+    return fit["a"], fit["a_err"]
 
 
 def _bands(ax):
@@ -103,10 +109,11 @@ def figure1(summaries):
     styles = [("D", "tab:red"), ("s", "tab:green"), ("^", "tab:purple")]
     fitted = None
     gmax = max(abs(s["shear_true"][_component(s)]) for s in summaries)
-    for k, (pixel, group) in enumerate(sorted(groups.items())):
+    for k, (pixel, group) in enumerate(sorted(groups.items(),
+                                               key=lambda kv: _pixel_rank(kv[0]))):
         g = np.array([abs(s["shear_true"][_component(s)]) for s in group])
         order = np.argsort(g)
-        suffix = f", pixel box in the PSF ({pixel} points)" if pixel else ""
+        suffix = PIXEL_SERIES[pixel]
         todo = [("truth", *styles[k % len(styles)], "about the true shear" + suffix)]
         if k == 0:  # the expansion about zero from the first group only
             todo.insert(0, ("zero", "o", "tab:blue", "about zero" + suffix))
@@ -154,19 +161,22 @@ def figure2(summaries, expand=None):
     markers = {"exp": ("o", "tab:blue"), "dev": ("s", "tab:red"), "gauss": ("^", "tab:green")}
     multi = len({k[1] for k in groups}) > 1
     names = sorted({k[1] for k in groups})
-    for (model, name, pixel), items in sorted(groups.items()):
+    for (model, name, pixel), items in sorted(groups.items(),
+                                              key=lambda kv: (kv[0][0], kv[0][1],
+                                                              _pixel_rank(kv[0][2]))):
         x = np.array([_s2n(s) for s, _ in items])
         me = np.array([_m(r, _component(s)) for s, r in items])
         order = np.argsort(x)
         marker, colour = markers.get(model, ("v", "k"))
         # dodge the series of one model
-        shift = 1.0 + 0.04 * names.index(name) + (0.08 if pixel else 0.0)
+        rank = _pixel_rank(pixel)
+        shift = 1.0 + 0.04 * names.index(name) + 0.06 * rank
         err = np.where(np.isfinite(me[order, 1]), me[order, 1], 0.0)
-        label = model + (f" ({name})" if multi else "") + (", pixel box in the PSF"
-                                                          if pixel else "")
+        label = model + (f" ({name})" if multi else "") + PIXEL_SERIES[pixel]
+        shades = {"exp": ("tab:blue", "tab:cyan", "tab:green", "tab:olive", "tab:green"),
+                  "dev": ("tab:red", "tab:orange", "tab:purple", "tab:pink", "tab:purple")}
         ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker,
-                    color="tab:green" if pixel and model == "exp" else
-                    ("tab:purple" if pixel else colour),
+                    color=shades.get(model, (colour,) * 5)[rank] if rank else colour,
                     fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
                     zorder=3, label=label)
     ax.set_xscale("log")
@@ -203,7 +213,7 @@ def plot_campaigns(dirs, out, figure: str = "auto", expand=None) -> list[str]:
 
     summaries = load_summaries(dirs)
     if not summaries:
-        raise CampaignError("no campaign directories given", value=dirs)
+        raise RunError("no campaign directories given", value=dirs)
     if figure == "auto":
         shears = {abs(s["shear_true"][_component(s)]) for s in summaries}
         noiseless = all(math.isinf(_s2n(s)) for s in summaries)

@@ -58,6 +58,7 @@ class TaskRecord:
     n_pairs: int
     sums: BlockSums
     timing: dict
+    sums_minus: BlockSums | None = None
 
 
 class CampaignDir(WorkDir):
@@ -124,8 +125,10 @@ class CampaignDir(WorkDir):
         try:
             with open(path, encoding="utf-8") as fh:
                 d = json.load(fh)
+            minus = d.get("sums_minus")
             return TaskRecord(int(d["task"]), int(d.get("first_pair", -1)), int(d["n_pairs"]),
-                              BlockSums.from_dict(d["sums"]), dict(d.get("timing", {})))
+                              BlockSums.from_dict(d["sums"]), dict(d.get("timing", {})),
+                              None if minus is None else BlockSums.from_dict(minus))
         except (OSError, ValueError, KeyError, TypeError, PqrshearValueError) as exc:
             raise RunError(f"{path}: unreadable partial sums ({exc}); run the campaign "
                            "again to redo this task", value=path) from None
@@ -281,12 +284,14 @@ class CampaignDir(WorkDir):
     def write_task(self, out: TaskOutput) -> None:
         """Store a finished task: the catalog, then the sums file (the done marker)."""
         ext = {"EXPAND": out.expand_table}
+        if out.expand_table_minus is not None:
+            ext["EXPANDM"] = out.expand_table_minus
         if out.config_table is not None:
             ext["CONFIG"] = out.config_table
         n_points = out.expand_table.shape[0]
         write_catalog(self.catalog_path(out.task), out.rows, out.header, ext,
                       columns=describe_columns(task_columns(n_points)))
-        atomic_write_json(self.sums_path(out.task), {
+        record = {
             "format": FORMAT,
             "task": out.task.index,
             "first_pair": out.task.first_pair,
@@ -295,7 +300,10 @@ class CampaignDir(WorkDir):
             "seed": out.header["SEED"][0],
             "sums": out.sums.to_dict(),
             "timing": out.timing,
-        }, indent=None)
+        }
+        if out.sums_minus is not None:
+            record["sums_minus"] = out.sums_minus.to_dict()
+        atomic_write_json(self.sums_path(out.task), record, indent=None)
         self.record_done(out.task.index, self._files_of(out.task.index))
 
     def record_failure(self, task: Task, text: str) -> None:

@@ -17,7 +17,7 @@ import os
 import numpy as np
 
 from ..errors import PqrshearValueError, RunError
-from ..estimate import BlockSums, estimate, m_and_c
+from ..estimate import BlockSums, combine_estimates, estimate, m_and_c
 from ..estimate.points import CENTER_INDEX, ZERO_INDEX
 from ..io import atomic_write_json
 from ..io.jsonutil import finite_list
@@ -53,6 +53,32 @@ def _result(est: dict, true) -> dict:
         "reach": float(est["reach"]),
         "n_used": int(est["n_used"]), "jackknife_groups": int(est["n_groups"]),
     }
+
+
+def _paired_result(plus: dict, minus: dict, true) -> dict:
+    """The paired-shear estimate from the two halves' estimates on the same blocks.
+
+    ``s(+g) = (1 + m) g + c`` and ``s(-g) = -(1 + m) g + c``: the response ``(s(+) -
+    s(-)) / 2`` gives m on components with a true shear, the mean ``(s(+) + s(-)) / 2``
+    gives c on every component; the jackknife leaves the same block out of both halves.
+    """
+    resp = combine_estimates([plus, minus], lambda a, b: 0.5 * (a - b))
+    mean = combine_estimates([plus, minus], lambda a, b: 0.5 * (a + b))
+    err = np.sqrt(np.diag(resp["cov"]))
+    m, m_err, _, _ = m_and_c(resp["value"], err, true)
+    c_err = np.sqrt(np.diag(mean["cov"]))
+    out = _result(plus, true)
+    out.update({
+        "shear": _vec(resp["value"]), "shear_err": _vec(err), "shear_cov": _vec(resp["cov"]),
+        "m": _vec(m), "m_err": _vec(m_err), "c": _vec(mean["value"]), "c_err": _vec(c_err),
+        "shear_plus": _vec(plus["shear"]), "shear_minus": _vec(minus["shear"]),
+        "expansion_point_minus": _vec(minus["expand"]),
+        "converged": bool(plus["converged"] and minus["converged"]),
+        "extrapolated": bool(plus["extrapolated"] or minus["extrapolated"]),
+        "n_used": int(plus["n_used"] + minus["n_used"]), "jackknife_groups": resp["n_groups"],
+        "paired": True,
+    })
+    return out
 
 
 def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
@@ -93,16 +119,24 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         raise RunError(f"{store.path}: no finished task to summarise", value=store.path)
     records = [store.read_task(k) for k in done]
     blocks = BlockSums.concat([r.sums for r in records])
+    paired = cfg.sim.paired_shear
+    minus = BlockSums.concat([r.sums_minus for r in records]) if paired else None
     est = cfg.estimate
     groups = int(max_groups or est.max_jackknife_groups)
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
 
     names = _names(cfg)
-    by_expand, errors = {}, {}
+    by_expand, single, errors = {}, {}, {}
     for name, method in names.items():
         try:
             e = estimate(blocks, method, est.stencil_step, groups, est.tol, est.max_iter)
-            by_expand[name] = _result(e, true)
+            if paired:
+                e_minus = estimate(minus, method, est.stencil_step, groups, est.tol,
+                                   est.max_iter)
+                by_expand[name] = _paired_result(e, e_minus, true)
+                single[name] = _result(e, true)
+            else:
+                by_expand[name] = _result(e, true)
         except PqrshearValueError as exc:
             errors[name] = str(exc)
     main_name = {m: n for n, m in names.items()}[est.expand]
@@ -111,10 +145,11 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
                             f"{errors.get(main_name)}", value=main_name)
     main = by_expand[main_name]
     idx = ZERO_INDEX if est.expand == "zero" else CENTER_INDEX
-    n_objects = int(blocks.n_objects.sum())
-    n_flagged = int(blocks.n_flagged.sum())
-    n_rejected = int(blocks.n_rejected.sum())
-    n_unusable = int(blocks.n_unusable[:, idx].sum())
+    both = [blocks] + ([minus] if paired else [])
+    n_objects = int(sum(b.n_objects.sum() for b in both))
+    n_flagged = int(sum(b.n_flagged.sum() for b in both))
+    n_rejected = int(sum(b.n_rejected.sum() for b in both))
+    n_unusable = int(sum(b.n_unusable[:, idx].sum() for b in both))
     n_used = main["n_used"]
     cpu = float(sum(r.timing.get("cpu_s", 0.0) for r in records))
     wall = float(sum(r.timing.get("wall_s", 0.0) for r in records))
@@ -156,6 +191,10 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         "by_expand": by_expand,
         "expand_errors": errors,
     }
+    if paired:
+        # the +shear half alone: the single-shear estimate on the same galaxies
+        out["paired_shear"] = True
+        out["single_shear"] = single
     if write:
         atomic_write_json(os.path.join(store.path, SUMMARY_FILE), out)
     return out
@@ -193,6 +232,13 @@ def format_summary(s: dict) -> str:
                          f"{'' if r['converged'] else ', NOT converged'}"
                          f"{', extrapolated' if r['extrapolated'] else ''})")
         lines.append("  ".join(parts))
+    if s.get("paired_shear"):
+        lines.append("paired shear: m from (s(+g) - s(-g)) / 2, c from their mean; the +g half "
+                     "alone (single shear, the same galaxies):")
+        for name, r in s["single_shear"].items():
+            m = r["m"][0] if r["m"][0] is not None else r["m"][1]
+            e = r["m_err"][0] if r["m"][0] is not None else r["m_err"][1]
+            lines.append(f"    expand {name:8s} m {_fmt(m, e)}")
     spo = s.get("seconds_per_object")
     if spo is not None:
         lines.append(f"{spo:.4g} core-seconds per object ({1.0 / spo if spo else 0:.4g} "

@@ -34,7 +34,7 @@ from ..config.sections import FROM_SIM
 from ..errors import ConfigError, RunError
 from ..estimate import BlockSums
 from ..estimate.pergalaxy import terms_at_points
-from ..estimate.points import CENTER_INDEX, ZERO_INDEX, expand_table, expansion_points
+from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
 from ..flags import flag_mask
 from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
 from ..priors import BAPrior
@@ -79,6 +79,9 @@ class ObjectMeasurement:
         Shape samples of the likelihood (times the non-shape priors).
     weights : ndarray, shape (n,) or None
         Non-negative sample weights (importance sampling); None for equal weights.
+    T : ndarray, shape (n,) or None
+        Samples of the fitted size; needed when the size enters P, Q, R
+        (``prior.size`` area or det).
     pars, pars_err : ndarray, shape (6,)
         Best-fit ``v, u, g1, g2, T, flux`` and errors (NaN if unknown).
     s2n, ess : float
@@ -94,6 +97,7 @@ class ObjectMeasurement:
     g1: np.ndarray
     g2: np.ndarray
     weights: np.ndarray | None = None
+    T: np.ndarray | None = None
     pars: np.ndarray = field(default_factory=lambda: np.full(N_PARS, np.nan))
     pars_err: np.ndarray = field(default_factory=lambda: np.full(N_PARS, np.nan))
     s2n: float = math.nan
@@ -121,16 +125,16 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
     if samples is not None and hasattr(samples, "samples"):  # a SampleResult
         holder, samples = samples, samples.samples
     if samples is None:
-        g1 = g2 = np.zeros(0)
+        g1 = g2 = T = np.zeros(0)
         weights = None
     else:
         samples = np.asarray(samples, dtype=np.float64)
-        g1, g2 = samples[:, 2].copy(), samples[:, 3].copy()
+        g1, g2, T = samples[:, 2].copy(), samples[:, 3].copy(), samples[:, 4].copy()
         weights = getattr(holder, "weights", None)
     lm = getattr(result, "lm", None)
     psf = getattr(result, "psf", None)
     return ObjectMeasurement(
-        truth=dict(truth), flags=int(result.flags), g1=g1, g2=g2,
+        truth=dict(truth), flags=int(result.flags), g1=g1, g2=g2, T=T,
         weights=None if weights is None else np.asarray(weights, dtype=np.float64),
         pars=np.asarray(getattr(result, "pars", np.full(N_PARS, np.nan)), dtype=np.float64),
         pars_err=np.asarray(getattr(result, "pars_err", np.full(N_PARS, np.nan)), np.float64),
@@ -183,7 +187,7 @@ def population_prior(config: Config):
     return JointPrior(center=None if cen is None else CenterPrior(cen),
                       T=None if T_mean is None else LogNormalPrior(T_mean, T_sd),
                       flux=None if f_mean is None else LogNormalPrior(f_mean, f_sd),
-                      shape=BAPrior(config.shape_sigma))
+                      shape=BAPrior(config.shape_sigma), size_variable=config.size_variable)
 
 
 def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
@@ -197,6 +201,12 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     Failures of a fit are flags (``fit_galaxy`` never raises for a bad galaxy); an
     exception fails the task.
 
+    With ``sim.paired_shear`` the pair is rendered under ``+shear`` and ``-shear``
+    (:func:`pqrshear.sim.simulate_sheared_pairs`: the same galaxies and noise) and the
+    second half is fitted with the same random numbers as the first, so that the
+    sampling noise is common to both halves too; the first half is exactly what a
+    campaign without ``paired_shear`` measures.
+
     Parameters
     ----------
     config : Config
@@ -207,22 +217,31 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
 
     Returns
     -------
-    list of two ObjectMeasurement
+    list of ObjectMeasurement
+        Two (member 0, member 1), or four with ``paired_shear`` (``+shear``, then
+        ``-shear``).
     """
     from ..fitting import fit_galaxy
-    from ..sim import simulate_pair
+    from ..sim import simulate_sheared_pairs
 
     spec = sim_spec(config)
     prior = population_prior(config)
     kw = config.fit.sampler_kw()
-    pair = simulate_pair(spec, rng)
+    shears = [tuple(config.sim.shear)]
+    if config.sim.paired_shear:
+        shears.append((-config.sim.shear[0], -config.sim.shear[1]))
+    pairs = simulate_sheared_pairs(spec, rng, shears)
+    state = rng.bit_generator.state
     out = []
-    for obs, truth in zip(pair.obs, pair.truth, strict=True):
-        result = fit_galaxy(obs, model=config.fit_model, prior=prior,
-                            sampler=config.fit.sampler, rng=rng,
-                            psf_ngauss=config.fit.psf_ngauss,
-                            pixel_integration=config.fit.pixel_integration, sampler_kw=kw)
-        out.append(from_fit_result(truth_of(truth), result))
+    for pair in pairs:
+        rng.bit_generator.state = state  # the same fit draws for both halves
+        for obs, truth in zip(pair.obs, pair.truth, strict=True):
+            result = fit_galaxy(obs, model=config.fit_model, prior=prior,
+                                sampler=config.fit.sampler, rng=rng,
+                                psf_ngauss=config.fit.psf_ngauss,
+                                pixel_integration=config.fit.pixel_integration,
+                                sampler_kw=kw)
+            out.append(from_fit_result(truth_of(truth), result))
     return out
 
 
@@ -283,6 +302,8 @@ def task_columns(n_points: int) -> list[Column]:
     cols = [Column("id", "i8", doc="object id: 2 pair_id + member"),
             Column("pair_id", "i8", doc="global ring-pair id"),
             Column("member", "i2", doc="0: the drawn galaxy, 1: rotated by 90 degrees"),
+            Column("shear_sign", "i2", doc="+1: sheared by sim.shear; -1: by -sim.shear "
+                                           "(paired_shear)"),
             Column("task", "i4", doc="task that measured the object")]
     cols += [Column(f"true_{k}", "f8", unit=_TRUTH_UNITS.get(k, ""), doc=_TRUTH_DOCS[k])
              for k in TRUTH_KEYS]
@@ -299,7 +320,10 @@ class TaskOutput:
     rows : numpy structured array
         One row per object (:func:`catalog_dtype`), pairs in order, member 0 first.
     sums : BlockSums
-        The task's partial sums.
+        The task's partial sums (of the ``+shear`` half with ``sim.paired_shear``).
+    sums_minus : BlockSums or None
+        With ``sim.paired_shear``, the partial sums of the ``-shear`` half, in the same
+        blocks, at its own expansion points (the stencil about ``-shear``).
     header : dict
         Catalog header keywords (provenance; no times).
     expand_table : numpy structured array
@@ -318,6 +342,8 @@ class TaskOutput:
     expand_table: np.ndarray
     timing: dict
     config_table: np.ndarray | None = None
+    sums_minus: BlockSums | None = None
+    expand_table_minus: np.ndarray | None = None
 
 
 def run_task(config: Config, task: Task, measure: Callable | None = None,
@@ -348,23 +374,25 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     if not callable(fn):
         raise RunError("measure must be callable", value=fn)
     ppt = config.run.pairs_per_task
+    halves = 2 if config.sim.paired_shear else 1
+    per_pair = 2 * halves
     objs: list[ObjectMeasurement] = []
     for pid in task.pair_ids:
         got = fn(config, int(pid), pair_rng(config.seed, ppt, int(pid)))
-        if len(got) != 2 or not all(isinstance(o, ObjectMeasurement) for o in got):
+        if len(got) != per_pair or not all(isinstance(o, ObjectMeasurement) for o in got):
             raise RunError(f"measure function returned {type(got).__name__} for pair "
-                           f"{pid}; expected two ObjectMeasurement", value=int(pid))
+                           f"{pid}; expected {per_pair} ObjectMeasurement", value=int(pid))
         objs.extend(got)
     est = config.estimate
-    points = expansion_points(config.stencil_center, est.stencil_step)
-    P, Q, R, qp, curv, usable = terms_at_points(
-        BAPrior(config.shape_sigma), [(o.g1, o.g2, o.weights) for o in objs], points,
-        est.correction, est.n_groups)
-    rows = np.zeros(len(objs), dtype=catalog_dtype(task_columns(len(points))))
-    member = np.tile(np.array([0, 1], dtype=np.int16), task.n_pairs)
-    pair_ids = np.repeat(task.pair_ids, 2)
+    center = np.asarray(config.stencil_center, dtype=np.float64)
+    prior = population_prior(config).full
+    n = len(objs)
+    rows = np.zeros(n, dtype=catalog_dtype(task_columns(N_POINTS)))
+    pair_ids = np.repeat(task.pair_ids, per_pair)
+    member = np.tile(np.array([0, 1], dtype=np.int16), task.n_pairs * halves)
+    sign = np.tile(np.repeat(np.array([1, -1][:halves], dtype=np.int16), 2), task.n_pairs)
     rows["id"], rows["pair_id"], rows["member"] = 2 * pair_ids + member, pair_ids, member
-    rows["task"] = task.index
+    rows["shear_sign"], rows["task"] = sign, task.index
     for key in TRUTH_KEYS:
         rows[f"true_{key}"] = [float(o.truth.get(key, math.nan)) for o in objs]
     rows["flags"] = [int(o.flags) for o in objs]
@@ -376,11 +404,20 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     for key in ("s2n", "ess", "nlike", "chi2per", "psf_T"):
         rows[key] = [getattr(o, key) for o in objs]
     rows["n_samples"] = [np.size(o.g1) for o in objs]
-    rows["P"], rows["Q"], rows["R"], rows["usable"] = P, Q, R, usable
-    rows["qp"], rows["curv"] = qp, curv
     rejected = ((rows["flags"] & flag_mask(est.drop_flags)) != 0) | (rows["n_samples"] == 0)
-    sums = BlockSums.from_terms(points, qp, curv, usable, rows["flags"],
-                                pair_ids - task.first_pair, est.blocks_per_task, rejected)
+    sums, tables = [], []
+    for h_sign in (1.0, -1.0)[:halves]:
+        sel = np.flatnonzero(sign == h_sign)
+        points = expansion_points(h_sign * center, est.stencil_step)
+        P, Q, R, qp, curv, usable = terms_at_points(
+            prior, [(objs[i].g1, objs[i].g2, objs[i].weights, objs[i].T) for i in sel], points,
+            est.correction, est.n_groups)
+        rows["P"][sel], rows["Q"][sel], rows["R"][sel] = P, Q, R
+        rows["qp"][sel], rows["curv"][sel], rows["usable"][sel] = qp, curv, usable
+        sums.append(BlockSums.from_terms(points, qp, curv, usable, rows["flags"][sel],
+                                         pair_ids[sel] - task.first_pair, est.blocks_per_task,
+                                         rejected[sel]))
+        tables.append(expand_table(points))
     header = {
         "SEED": (config.seed, "root seed"),
         "TASK": (task.index, "task number"),
@@ -399,6 +436,8 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         "EXPTRUTH": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
         "EXPCEN": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
         "SHSIGMA": (config.shape_sigma, "sigma of the BA14 shape prior"),
+        "SIZEVAR": (config.size_variable, "what the T prior describes in P, Q, R"),
+        "PAIRED": (bool(config.sim.paired_shear), "pairs rendered under +shear and -shear"),
         "STEP": (est.stencil_step, "stencil spacing of the expansion points"),
         "CORRECT": (str(est.correction), "per-galaxy ratio-bias correction"),
         "PQRVERS": (__version__, "pqrshear version"),
@@ -407,7 +446,8 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
               "host": socket.gethostname()}
     text = config.science_json().encode()
     cfg_table = np.array([(text,)], dtype=[("json", f"S{len(text)}")])
-    return TaskOutput(task, rows, sums, header, expand_table(points), timing, cfg_table)
+    return TaskOutput(task, rows, sums[0], header, tables[0], timing, cfg_table,
+                      sums[1] if halves == 2 else None, tables[1] if halves == 2 else None)
 
 
 def execute_task(config: Config, task: Task, measure: Callable | None = None,

@@ -124,6 +124,10 @@ class SimSection:
         "T", "T: the drawn T is the sheared galaxy's trace, the fitted parameter (the "
         "paper's); area: the shear keeps the area, as lensing does",
         lambda k, v: check_choice(k, v, ("T", "area")))
+    paired_shear: bool = config_field(
+        False, "render every pair twice, sheared by +shear and by -shear (the same galaxies "
+        "and noise) and estimate m from (s(+) - s(-)) / 2: the scatter common to both "
+        "cancels", check_bool)
 
 
 @dataclass(frozen=True)
@@ -172,9 +176,17 @@ class Config(ConfigTree):
         s = self.prior.shape_sigma
         return self.sim.shape_sigma if s == FROM_SIM else float(s)
 
+    @property
+    def size_variable(self) -> str:
+        """What the T prior describes (``prior.size``, ``sim``: ``sim.size_under_shear``)."""
+        v = self.prior.size
+        return self.sim.size_under_shear if v == FROM_SIM else v
+
     def _hash_dict(self, science: bool) -> dict:
         d = self.science_dict() if science else self.to_dict()
-        return hash_form(d, neutral_prior=len(self.prior.uses_sim()) == 6)
+        # the same science whether written as sim or as the value it takes
+        d["prior"]["size"] = self.size_variable
+        return hash_form(d)
 
     def _cross_check(self) -> Config:
         c = self.stencil_center

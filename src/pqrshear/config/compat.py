@@ -33,6 +33,8 @@ class PqrshearFutureWarning(FutureWarning):
 HASH_NEUTRAL: dict[str, object] = {
     "fit.pixel_integration": 0,
     "estimate.center": "truth",
+    "sim.paired_shear": False,
+    "prior.size": "T",
 }
 
 #: old key -> new key (moved unchanged), per command
@@ -100,16 +102,15 @@ def upgrade(data: dict | None, command: str) -> dict:
     return data
 
 
-def hash_form(science: dict, neutral_prior: bool) -> dict:
+def hash_form(science: dict) -> dict:
     """A campaign's science configuration in the format-1 layout, for its hash.
 
     Parameters
     ----------
     science : dict
-        :meth:`~pqrshear.config.Config.science_dict`.
-    neutral_prior : bool
-        Every ``prior`` key takes the simulated population's value (format 1 had no
-        ``prior`` section and always did so).
+        :meth:`~pqrshear.config.Config.science_dict`.  A ``prior`` section whose every
+        key takes the simulated population's value (``sim``) is left out: format 1 had no
+        ``prior`` section and always did so.
     """
     d = copy.deepcopy(science)
     if get_dotted(d, "estimate.expand") == "center":
@@ -117,8 +118,9 @@ def hash_form(science: dict, neutral_prior: bool) -> dict:
     for key, value in HASH_NEUTRAL.items():
         if get_dotted(d, key, object()) == value:
             pop_dotted(d, key)
-    if neutral_prior:
-        d.pop("prior", None)
+    prior = d.get("prior")
+    if isinstance(prior, dict) and all(v == "sim" for v in prior.values()):
+        d.pop("prior")
     if isinstance(d.get("run"), dict):
         d["run"]["measure"] = None
     return d

@@ -46,7 +46,7 @@ __all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE",
 #: a measurement's own defaults, laid over the shared schema's
 MEASURE_PROFILE: dict[str, Any] = {
     "prior": {"shape_sigma": 0.3, "cen_sigma": 0.1, "T_mean": 4.0, "T_sd": 1.2,
-              "flux_mean": 100.0, "flux_sd": 30.0},
+              "flux_mean": 100.0, "flux_sd": 30.0, "size": "area"},
     "estimate": {"center": [0.0, 0.0]},
 }
 
@@ -108,7 +108,7 @@ class MeasureConfig(ConfigTree):
             center=None if p.cen_sigma is None else CenterPrior(p.cen_sigma),
             T=None if p.T_mean is None else LogNormalPrior(p.T_mean, p.T_sd),
             flux=None if p.flux_mean is None else LogNormalPrior(p.flux_mean, p.flux_sd),
-            shape=BAPrior(p.shape_sigma))
+            shape=BAPrior(p.shape_sigma), size_variable=p.size)
 
     def _cross_check(self) -> MeasureConfig:
         for key in self.prior.uses_sim():

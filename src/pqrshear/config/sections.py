@@ -15,7 +15,8 @@ import copy
 from dataclasses import dataclass, field
 
 from ..flags import DROP_FLAGS, FLAGS
-from ..gmix.pixel import PIXEL_POINTS
+from ..gmix.pixel import PIXEL_INTEGRATIONS
+from ..priors.full import SIZE_VARIABLES
 from .schema import (
     check_bool,
     check_choice,
@@ -175,10 +176,11 @@ class FitSection:
     a: float = config_field(2.0, "ensemble/emcee: stretch-move scale a", _float(minimum=1.0))
     psf_ngauss: int = config_field(1, "Gaussians fitted to each PSF image (1 in the paper)",
                                    _int(1, 3))
-    pixel_integration: int = config_field(
-        2, "points per axis approximating the pixel's box response in the PSF "
-        "(pqrshear.gmix.pixel): 2 (the default; removes the paper's pixel approximation) or "
-        "3, or 0 = the paper's pixel-centre models", _choice(PIXEL_POINTS))
+    pixel_integration: int | str = config_field(
+        "box", "the pixel's box response (pqrshear.gmix.pixel): box (the default: the box's "
+        "cumulants applied to every convolved Gaussian, which removes the paper's pixel "
+        "approximation at little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, "
+        "slower), or 0 (the paper's models at pixel centres)", _choice(PIXEL_INTEGRATIONS))
     isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
 
     def sampler_kw(self) -> dict:
@@ -217,6 +219,13 @@ class PriorSection:
         _prior_value())
     flux_sd: float | str = config_field("sim", "standard deviation of the flux prior; sim: "
                                         "sim.flux_sd", _prior_value(optional=False))
+    size: str = config_field(
+        "sim", "what the T prior describes, which decides how the size enters P, Q, R "
+        "(pqrshear.priors.full): T (the observed trace, independent of shape and shear: the "
+        "paper's shape-only P, Q, R), area (the intrinsic trace, independent of the "
+        "intrinsic shape, under the area-preserving shear of lensing: the full prior) or "
+        "det (the determinant size 2 sqrt(det M), which the shear keeps); sim: "
+        "sim.size_under_shear", _choice((FROM_SIM,) + SIZE_VARIABLES))
 
     def uses_sim(self) -> list[str]:
         """The keys set to ``sim``."""

@@ -40,10 +40,12 @@ import numpy as np
 from ..errors import InputFileError, PqrshearValueError
 from ..estimate import METHODS, BlockSums, estimate, pqr_terms
 from ..estimate.points import CENTER_INDEX, is_stencil
+from ..estimate.selection import selection_shift
 from ..flags import DEFAULT_DROP_MASK, flag_names
 from ..io.jsonutil import finite
 
 __all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
+           "selection_report",
            "shear_estimates", "shear_report", "METHODS"]
 
 #: the old name of the estimate about the stencil centre (``--method fixed``)
@@ -332,6 +334,37 @@ def _check_stencil(terms):
                                  terms.points.tolist())
 
 
+def selection_report(terms: CatalogTerms, mask, drop_mask: int = DEFAULT_DROP_MASK,
+                     jackknife: int = 100) -> dict:
+    """The shift of the shear that a selection makes (:mod:`pqrshear.estimate.selection`).
+
+    Both estimates use the objects not excluded by ``drop_mask`` (groups dropped whole, as
+    in :func:`shear_estimates`), expanded about the stencil centre, with a jackknife over
+    the same groups.  The selection acts on single objects.
+    """
+    rejected = (terms.flags & np.int64(drop_mask)) != 0
+    bad_group = np.zeros(terms.n, dtype=bool)
+    if rejected.any():
+        bad_group = np.isin(terms.groups, np.unique(terms.groups[rejected]))
+    k = terms.center_index
+    usable = terms.usable[:, k] & ~bad_group
+    try:
+        res = selection_shift(terms.qp[:, k], terms.curv[:, k], usable, mask, terms.groups,
+                              jackknife)
+    except PqrshearValueError as exc:
+        return {"error": str(exc)}
+    err = [finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(res["cov"])]
+    return {"shift": [finite(x) for x in res["shift"]], "err": err,
+            "n_all": res["n_all"], "n_kept": res["n_kept"], "n_groups": res["n_groups"],
+            "note": SELECTION_NOTE}
+
+
+SELECTION_NOTE = ("the BA14 estimate does not model a selection on measured quantities: "
+                  "'shift' is the shear of the selected objects minus that of all objects "
+                  "(same expansion point, jackknife over shared groups); where the full "
+                  "sample is unbiased it is the bias the selection makes")
+
+
 def shear_report(terms: CatalogTerms, selections=(), bins=None,
                  drop_mask: int = DEFAULT_DROP_MASK, jackknife: int = 100,
                  method: str = "iterate") -> dict:
@@ -352,8 +385,9 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
     -------
     dict
         JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``drop_flags``,
-        ``method``, ``shear``, ``err``, ``cov``, ``estimates`` (all three) and, with
-        ``bins``, ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
+        ``method``, ``shear``, ``err``, ``cov``, ``estimates`` (all three); with
+        ``selections``, ``selection_shift`` (:func:`selection_report`); with ``bins``,
+        ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
     """
     method = METHOD_ALIASES.get(method, method)
     if method not in METHODS:
@@ -379,6 +413,8 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
                             for c, lo, hi in selections],
               "drop_flags": flag_names(int(drop_mask)), "method": method}
     report.update(one(mask))
+    if selections and mask.any():
+        report["selection_shift"] = selection_report(terms, mask, drop_mask, jackknife)
     if bins is not None:
         col, edges = bins
         x = terms.columns[col]

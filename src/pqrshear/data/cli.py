@@ -262,6 +262,13 @@ def _shear(args) -> int:
                           jackknife=args.jackknife, method=method)
     _write_or_print(json.dumps(report, indent=1) + "\n", args.out, args.catalogs,
                     args.overwrite)
+    shift = report.get("selection_shift", {})
+    if "shift" in shift:
+        d, e = shift["shift"], shift["err"]
+        print(f"pqrshear shear: --select is not part of the BA14 model; it moves the shear by "
+              f"({d[0]:+.5f} +- {e[0]:.5f}, {d[1]:+.5f} +- {e[1]:.5f}) relative to all "
+              f"{shift['n_all']} objects (selection_shift in the JSON): treat it as a bias",
+              file=sys.stderr)
     if "error" in report:
         _err(f"no usable object: {report['error']} ({report['n_selected']} selected, "
              f"{report['n_rejected']} rejected by their flags; see the JSON for details)")

@@ -104,7 +104,7 @@ def _fill(row, fit):
     if not fit.usable or sr is None:
         return None
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
-    return sr.samples[:, 2], sr.samples[:, 3], sr.weights
+    return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
 
 def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarray:
@@ -119,7 +119,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
     points = measure_points(cfg)
     rows = _empty_rows(records)
     rows["expand"] = cfg.stencil_center
-    samples = [(np.zeros(0), np.zeros(0), None)] * len(records)
+    samples = [(np.zeros(0), np.zeros(0), None, None)] * len(records)
     for i, (row, rec) in enumerate(zip(rows, records, strict=True)):
         row["id"], row["index"] = rec.id, rec.index
         row["flags"] = rec.flags
@@ -143,7 +143,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
             row["message"] = _message(F.flags_to_string(int(row["flags"])))
     est = cfg.estimate
     rows["P"], rows["Q"], rows["R"], rows["qp"], rows["curv"], rows["usable"] = \
-        terms_at_points(prior.shape, samples, points, est.correction, est.n_groups)
+        terms_at_points(prior.full, samples, points, est.correction, est.n_groups)
     return rows
 
 
@@ -193,6 +193,7 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str) -
         "MODEL": (cfg.fit_model, "fitted model"),
         "SAMPLER": (cfg.fit.sampler, "likelihood sampler"),
         "SHSIGMA": (cfg.shape_sigma, "sigma of the BA14 shape prior"),
+        "SIZEVAR": (cfg.prior.size, "what the T prior describes in P, Q, R"),
         "EXPAND1": (cfg.stencil_center[0], "stencil centre s0, component 1"),
         "EXPAND2": (cfg.stencil_center[1], "stencil centre s0, component 2"),
         "METHOD": (est.expand, "estimate pqrshear shear reports by default"),

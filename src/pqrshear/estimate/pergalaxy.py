@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import PqrshearValueError
+from ..priors.full import FullPrior
 from ..priors.shape import ShapePrior
 
 __all__ = ["GalaxyPQR", "galaxy_pqr", "pqr_terms", "terms_at_points"]
@@ -148,20 +149,22 @@ def _terms(P, Q, R):
 
 
 def galaxy_pqr(
-    prior: ShapePrior,
+    prior: ShapePrior | FullPrior,
     g1,
     g2,
     weights=None,
     expand=(0.0, 0.0),
     correction: str | None = None,
     n_groups: int = 10,
+    T=None,
 ) -> GalaxyPQR:
     """Average the prior's P, Q, R over each galaxy's likelihood samples.
 
     Parameters
     ----------
-    prior : ShapePrior
-        The shape prior (e.g. :class:`~pqrshear.priors.BAPrior`).
+    prior : ShapePrior or FullPrior
+        The shape prior (e.g. :class:`~pqrshear.priors.BAPrior`), or the full prior of
+        shape and size (:class:`~pqrshear.priors.FullPrior`, which needs ``T``).
     g1, g2 : array_like, shape (n_gal, n_samples)
         Shape samples of each galaxy (a 1-D array is one galaxy).  Samples with
         ``|g| >= 1`` have zero prior density and contribute zeros.
@@ -174,6 +177,9 @@ def galaxy_pqr(
     n_groups : int
         Number of contiguous sample blocks of the jackknife (2 <= n_groups <= n_samples).
         Blocks differ in size by at most one sample when ``n_samples`` is not a multiple.
+    T : array_like, shape (n_gal, n_samples), optional
+        Samples of the observed size ``T``; needed by a :class:`FullPrior` whose size
+        enters P, Q, R.
 
     Returns
     -------
@@ -192,9 +198,11 @@ def galaxy_pqr(
         raise PqrshearValueError(
             f"correction must be one of {CORRECTIONS}; got {correction!r}", correction
         )
-    if not isinstance(prior, ShapePrior):
+    if isinstance(prior, FullPrior) and prior.shape_only:
+        prior = prior.shape
+    if not isinstance(prior, (ShapePrior, FullPrior)):
         raise PqrshearValueError(
-            f"prior must be a ShapePrior; got {type(prior).__name__}", prior
+            f"prior must be a ShapePrior or FullPrior; got {type(prior).__name__}", prior
         )
     g1 = np.asarray(g1, dtype=np.float64)
     g2 = np.asarray(g2, dtype=np.float64)
@@ -211,7 +219,14 @@ def galaxy_pqr(
     s0 = _as_expand(expand)
     w = _check_weights(weights, g1.shape)
 
-    p, q, r = prior.pqr(g1, g2, s0[0], s0[1])  # (n_gal, n_samp), (..., 2), (..., 2, 2)
+    if isinstance(prior, FullPrior):
+        if T is None:
+            raise PqrshearValueError(f"the prior's size ({prior.variable!r}) enters P, Q, R: "
+                                     "give the T samples", value=None)
+        T = np.asarray(T, dtype=np.float64).reshape(g1.shape)
+        p, q, r = prior.pqr(g1, g2, T, s0[0], s0[1])
+    else:
+        p, q, r = prior.pqr(g1, g2, s0[0], s0[1])  # (n_gal, n_samp), (..., 2), (..., 2, 2)
     if w is None:
         sums_p = p.sum(axis=1)
         sums_q = q.sum(axis=1)
@@ -284,18 +299,19 @@ def _jackknife_terms(p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable,
     return qp_c, curv_c, ok
 
 
-def terms_at_points(prior: ShapePrior, samples, points, correction: str | None = None,
-                    n_groups: int = 10):
+def terms_at_points(prior: ShapePrior | FullPrior, samples, points,
+                    correction: str | None = None, n_groups: int = 10):
     """Every object's BA14 terms at every expansion point.
 
     Parameters
     ----------
-    prior : ShapePrior
-    samples : sequence of (g1, g2, weights)
+    prior : ShapePrior or FullPrior
+    samples : sequence of (g1, g2, weights) or (g1, g2, weights, T)
         Each object's shape samples (arrays of one length; ``weights`` may be None for
-        equal weights).  Samples that are not finite get zero weight; an object with no
-        sample, no positive weight, or (with a correction) fewer than 2 samples has
-        unusable terms everywhere.
+        equal weights), and its size samples where the prior's size enters P, Q, R.
+        Samples that are not finite get zero weight; an object with no sample, no
+        positive weight, or (with a correction) fewer than 2 samples has unusable terms
+        everywhere.
     points : array_like, shape (E, 2)
         Expansion shears.
     correction, n_groups :
@@ -314,29 +330,34 @@ def terms_at_points(prior: ShapePrior, samples, points, correction: str | None =
     qp = np.full((n, e, 2), np.nan)
     curv = np.full((n, e, 2, 2), np.nan)
     usable = np.zeros((n, e), dtype=bool)
-    groups: dict[tuple, list] = {}
-    for i, (g1, g2, w) in enumerate(samples):
+    need_T = isinstance(prior, FullPrior) and not prior.shape_only
+    groups: dict[int, list] = {}
+    for i, entry in enumerate(samples):
+        g1, g2, w = entry[:3]
         g1 = np.asarray(g1, dtype=np.float64).ravel()
         g2 = np.asarray(g2, dtype=np.float64).ravel()
         ns = g1.size
         if ns == 0 or g2.shape != g1.shape or (correction is not None and ns < 2):
             continue
+        if need_T and (len(entry) < 4 or entry[3] is None):
+            raise PqrshearValueError(f"object {i} has no T samples, which the prior's size "
+                                     f"({prior.variable!r}) needs", value=i)
+        T = np.asarray(entry[3], dtype=np.float64).ravel() if need_T else np.ones(ns)
         w = np.ones(ns) if w is None else np.asarray(w, dtype=np.float64).ravel()
-        if w.shape != g1.shape:
+        if w.shape != g1.shape or T.shape != g1.shape:
             continue
-        ok = np.isfinite(g1) & np.isfinite(g2) & np.isfinite(w) & (w >= 0)
+        ok = np.isfinite(g1) & np.isfinite(g2) & np.isfinite(w) & (w >= 0) & np.isfinite(T)
         w = np.where(ok, w, 0.0)
         if not w.sum() > 0:
             continue
-        groups.setdefault(ns, []).append((i, np.where(ok, g1, 0.0), np.where(ok, g2, 0.0), w))
+        groups.setdefault(ns, []).append((i, np.where(ok, g1, 0.0), np.where(ok, g2, 0.0), w,
+                                          np.where(ok, T, 1.0)))
     for ns, members in groups.items():
         idx = [m[0] for m in members]
-        g1 = np.stack([m[1] for m in members])
-        g2 = np.stack([m[2] for m in members])
-        w = np.stack([m[3] for m in members])
+        g1, g2, w, T = (np.stack([m[k] for m in members]) for k in (1, 2, 3, 4))
         for k in range(e):
             gal = galaxy_pqr(prior, g1, g2, weights=w, expand=points[k], correction=correction,
-                             n_groups=min(n_groups, ns))
+                             n_groups=min(n_groups, ns), T=T if need_T else None)
             P[idx, k], Q[idx, k], R[idx, k] = gal.P, gal.Q, gal.R
             qp[idx, k], curv[idx, k], usable[idx, k] = gal.qp, gal.curv, gal.usable
     return P, Q, R, qp, curv, usable

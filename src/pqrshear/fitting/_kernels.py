@@ -8,17 +8,25 @@ import numpy as np
 
 from .._numba import njit
 from ..gmix._fastexp import gauss_kernel
-from ..gmix._kernels import TWO_PI, convolve_fill, fill_from_pars, loglike_pars, row_band
+from ..gmix._kernels import (
+    TWO_PI,
+    box_terms,
+    convolve_fill,
+    fill_from_pars,
+    loglike_pars,
+    row_band,
+)
 from ..priors._nonshape_kernels import logprior_one, n_residuals, prior_residuals
 
 
-@njit(fastmath={"contract"})
-def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, dmodel):
+@njit
+def model_and_derivs(pars, table, psf, layout, gm_obj, gm_conv, model, dmodel):
     """Model flux per pixel and its derivatives with respect to ``(v, u, g1, g2, T, flux)``.
 
     ``model`` (npix,) and ``dmodel`` (6, npix) are overwritten.  Returns False for
-    invalid parameters.  The derivative of a normalised Gaussian with respect to its
-    covariance ``C`` is ``G (w w^T - C^-1) / 2`` with ``w = C^-1 x``.
+    invalid parameters.  With the pixel's box in the layout every Gaussian carries the
+    box's cumulant correction (:func:`pqrshear.gmix._kernels.add_gaussians_box`), and
+    the derivatives are those of the corrected model.
     """
     model[:] = 0.0
     dmodel[:, :] = 0.0
@@ -26,6 +34,22 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
         return False
     if not convolve_fill(gm_obj, psf, gm_conv):
         return False
+    pix, row_start, jac, box = layout
+    _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, model, dmodel)
+    return True
+
+
+@njit(fastmath={"contract"})
+def _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, model, dmodel):
+    """Add the convolved mixture ``gm_conv`` of ``pars`` and its derivatives at the pixels.
+
+    The derivative of a normalised Gaussian with respect to its covariance ``C`` is
+    ``G (n n^T - C^-1) / 2`` with ``n = C^-1 y``.  With the box (``box`` not empty) the
+    exponent gains ``corr = sum_a P_a(z_a^2; A_a)`` with ``z_a = w_a . y``,
+    ``w_a = C^-1 e_a``, ``A_a = e_a . w_a``; then ``d corr = s_a w_a^T dC n + t_a w_a^T dC
+    w_a`` (``s_a = -2 z_a P_a'``, ``t_a = -dP_a/dA_a``) and ``d corr / d centre = s_a
+    w_a``; Gaussians too narrow for the series are the 2 x 2 copies.
+    """
     g1, g2, T, flux = pars[2], pars[3], pars[4], pars[5]
     gsq = g1 * g1 + g2 * g2
     den = 1.0 + gsq
@@ -35,9 +59,15 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
     de1dg2 = -4.0 * g1 * g2 / (den * den)
     de2dg1 = de1dg2
     de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
+    with_box = box.size > 0
+    b2 = box[3] if with_box else 0.0
+    bb = math.sqrt(b2)
+    c4 = box[0] if with_box else 0.0
+    c6 = box[1] if with_box else 0.0
 
     jdet = jac[2] * jac[5] - jac[3] * jac[4]
     area = abs(jdet)
+    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
     npsf = psf.shape[0]
     psum = 0.0
     for j in range(npsf):
@@ -48,52 +78,169 @@ def model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, mod
         f = table[1, i]
         pfrac = table[0, i] * psf[j, 0] / psum  # flux fraction of this component
         irr, irc, icc = gm_conv[k, 3], gm_conv[k, 4], gm_conv[k, 5]
-        det = irr * icc - irc * irc
-        idet = 1.0 / det
-        drr = icc * idet
-        drc = irc * idet
-        dcc = irr * idet
-        norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
         v0, u0 = gm_conv[k, 1], gm_conv[k, 2]
-        r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
         cT_vv = 0.5 * f * (1.0 - e1)
         cT_vu = 0.5 * f * e2
         cT_uu = 0.5 * f * (1.0 + e1)
         ce = 0.5 * T * f
-        if r_hi < r_lo:
+        series = False
+        if with_box:
+            (series, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
+             k0b) = box_terms(irr, irc, icc, jac, box)
+        if not with_box or series:
+            det = irr * icc - irc * irc
+            norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
+            r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
+            if r_hi < r_lo:
+                continue
+            i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+            if not with_box:
+                _gauss_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
+                                  flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                                  de2dg2)
+            else:
+                _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
+                                flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                                de2dg2, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
+                                k0b, c4, c6, e1v, e1u, e2v, e2u)
             continue
-        # zero-based slices: no wrap-around checks, so the loop vectorises
-        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
-        vs = pix[0, i0:i1]
-        us = pix[1, i0:i1]
-        ms = model[i0:i1]
-        d0 = dmodel[0, i0:i1]
-        d1 = dmodel[1, i0:i1]
-        d2 = dmodel[2, i0:i1]
-        d3 = dmodel[3, i0:i1]
-        d4 = dmodel[4, i0:i1]
-        d5 = dmodel[5, i0:i1]
-        for n in range(vs.size):
-            dv = vs[n] - v0
-            du = us[n] - u0
-            chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
-            g_unit = norm1 * gauss_kernel(chi2)
-            gval = g_unit * flux
-            a = drr * dv - drc * du
-            b = dcc * du - drc * dv
-            mvv = a * a - drr
-            muu = b * b - dcc
-            mvu = a * b + drc
-            ms[n] += gval
-            d0[n] += gval * a
-            d1[n] += gval * b
-            dgde1 = 0.5 * gval * ce * (muu - mvv)
-            dgde2 = gval * ce * mvu
-            d2[n] += dgde1 * de1dg1 + dgde2 * de2dg1
-            d3[n] += dgde1 * de1dg2 + dgde2 * de2dg2
-            d4[n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
-            d5[n] += g_unit
-    return True
+        # too narrow for the series: the 2 x 2 copies (covariance less b^2 per axis)
+        crr = irr - b2 * (e1v * e1v + e2v * e2v)
+        crc = irc - b2 * (e1v * e1u + e2v * e2u)
+        ccc = icc - b2 * (e1u * e1u + e2u * e2u)
+        det = crr * ccc - crc * crc
+        if not det > 0.0:
+            continue
+        norm1 = 0.25 * pfrac * area / (TWO_PI * math.sqrt(det))
+        for s1 in (-1.0, 1.0):
+            for s2 in (-1.0, 1.0):
+                cv = v0 + bb * (s1 * e1v + s2 * e2v)
+                cu = u0 + bb * (s1 * e1u + s2 * e2u)
+                r_lo, r_hi = row_band(crr, crc, ccc, cv, cu, jac)
+                if r_hi < r_lo:
+                    continue
+                i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+                _gauss_and_derivs(pix, i0, i1, model, dmodel, cv, cu, crr, crc, ccc, norm1,
+                                  flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                                  de2dg2)
+
+
+@njit(fastmath={"contract"})
+def _gauss_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1, flux, ce,
+                      cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1, de2dg2):
+    """One Gaussian and its derivatives added over the pixels ``i0:i1``."""
+    det = irr * icc - irc * irc
+    idet = 1.0 / det
+    drr = icc * idet
+    drc = irc * idet
+    dcc = irr * idet
+    # zero-based slices: no wrap-around checks, so the loop vectorises
+    vs = pix[0, i0:i1]
+    us = pix[1, i0:i1]
+    ms = model[i0:i1]
+    d0 = dmodel[0, i0:i1]
+    d1 = dmodel[1, i0:i1]
+    d2 = dmodel[2, i0:i1]
+    d3 = dmodel[3, i0:i1]
+    d4 = dmodel[4, i0:i1]
+    d5 = dmodel[5, i0:i1]
+    for n in range(vs.size):
+        dv = vs[n] - v0
+        du = us[n] - u0
+        chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+        g_unit = norm1 * gauss_kernel(chi2)
+        gval = g_unit * flux
+        a = drr * dv - drc * du
+        b = dcc * du - drc * dv
+        mvv = a * a - drr
+        muu = b * b - dcc
+        mvu = a * b + drc
+        ms[n] += gval
+        d0[n] += gval * a
+        d1[n] += gval * b
+        dgde1 = 0.5 * gval * ce * (muu - mvv)
+        dgde2 = gval * ce * mvu
+        d2[n] += dgde1 * de1dg1 + dgde2 * de2dg1
+        d3[n] += dgde1 * de1dg2 + dgde2 * de2dg2
+        d4[n] += 0.5 * gval * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu)
+        d5[n] += g_unit
+
+
+@njit(fastmath={"contract"})
+def _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1, flux, ce,
+                    cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1, de2dg2, w1v, w1u, w2v, w2u,
+                    k3, k2a, k1a, k0a, k2b, k1b, k0b, c4, c6, e1v, e1u, e2v, e2u):
+    """One Gaussian with the box's cumulant correction, and its derivatives."""
+    det = irr * icc - irc * irc
+    idet = 1.0 / det
+    drr = icc * idet
+    drc = irc * idet
+    dcc = irr * idet
+    a1 = e1v * w1v + e1u * w1u
+    a2 = e2v * w2v + e2u * w2u
+    # t_a = -dP_a/dA_a = -(q2 p^2 + q1 p + q0)
+    q2 = -15.0 * c6
+    q1a = 90.0 * a1 * c6 - 6.0 * c4
+    q0a = 6.0 * a1 * c4 - 45.0 * a1 * a1 * c6
+    q1b = 90.0 * a2 * c6 - 6.0 * c4
+    q0b = 6.0 * a2 * c4 - 45.0 * a2 * a2 * c6
+    # w_a^T dC w_a for dC/de1, dC/de2, dC/dT (constants of the Gaussian)
+    ka_e1 = ce * (w1u * w1u - w1v * w1v)
+    ka_e2 = 2.0 * ce * w1v * w1u
+    ka_T = cT_vv * w1v * w1v + 2.0 * cT_vu * w1v * w1u + cT_uu * w1u * w1u
+    kb_e1 = ce * (w2u * w2u - w2v * w2v)
+    kb_e2 = 2.0 * ce * w2v * w2u
+    kb_T = cT_vv * w2v * w2v + 2.0 * cT_vu * w2v * w2u + cT_uu * w2u * w2u
+    vs = pix[0, i0:i1]
+    us = pix[1, i0:i1]
+    ms = model[i0:i1]
+    d0 = dmodel[0, i0:i1]
+    d1 = dmodel[1, i0:i1]
+    d2 = dmodel[2, i0:i1]
+    d3 = dmodel[3, i0:i1]
+    d4 = dmodel[4, i0:i1]
+    d5 = dmodel[5, i0:i1]
+    for n in range(vs.size):
+        dv = vs[n] - v0
+        du = us[n] - u0
+        chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+        z1 = w1v * dv + w1u * du
+        z2 = w2v * dv + w2u * du
+        p1 = z1 * z1
+        p2 = z2 * z2
+        corr = ((k3 * p1 + k2a) * p1 + k1a) * p1 + k0a \
+            + ((k3 * p2 + k2b) * p2 + k1b) * p2 + k0b
+        g_unit = norm1 * gauss_kernel(chi2 - 2.0 * corr)
+        gval = g_unit * flux
+        s1 = -2.0 * z1 * ((3.0 * k3 * p1 + 2.0 * k2a) * p1 + k1a)
+        s2 = -2.0 * z2 * ((3.0 * k3 * p2 + 2.0 * k2b) * p2 + k1b)
+        t1 = -((q2 * p1 + q1a) * p1 + q0a)
+        t2 = -((q2 * p2 + q1b) * p2 + q0b)
+        a = drr * dv - drc * du
+        b = dcc * du - drc * dv
+        mvv = a * a - drr
+        muu = b * b - dcc
+        mvu = a * b + drc
+        # w_a^T dC n for dC/de1, dC/de2, dC/dT
+        x1 = w1v * a
+        y1 = w1u * b
+        m1 = w1v * b + w1u * a
+        x2 = w2v * a
+        y2 = w2u * b
+        m2 = w2v * b + w2u * a
+        c_e1 = ce * (s1 * (y1 - x1) + s2 * (y2 - x2)) + t1 * ka_e1 + t2 * kb_e1
+        c_e2 = ce * (s1 * m1 + s2 * m2) + t1 * ka_e2 + t2 * kb_e2
+        c_T = (s1 * (cT_vv * x1 + cT_vu * m1 + cT_uu * y1)
+               + s2 * (cT_vv * x2 + cT_vu * m2 + cT_uu * y2) + t1 * ka_T + t2 * kb_T)
+        ms[n] += gval
+        d0[n] += gval * (a + s1 * w1v + s2 * w2v)
+        d1[n] += gval * (b + s1 * w1u + s2 * w2u)
+        dgde1 = gval * (0.5 * ce * (muu - mvv) + c_e1)
+        dgde2 = gval * (ce * mvu + c_e2)
+        d2[n] += dgde1 * de1dg1 + dgde2 * de2dg1
+        d3[n] += dgde1 * de1dg2 + dgde2 * de2dg2
+        d4[n] += gval * (0.5 * (mvv * cT_vv + 2.0 * mvu * cT_vu + muu * cT_uu) + c_T)
+        d5[n] += g_unit
 
 
 @njit
@@ -175,12 +322,12 @@ def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
 
 
 @njit
-def _residuals_and_jacobian(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model,
-                            dmodel, ptable, pres, pdres, r, J):
+def _residuals_and_jacobian(pars, table, psf, layout, gm_obj, gm_conv, model, dmodel, ptable,
+                            pres, pdres, r, J):
     """Fill the stacked residuals ``r`` (npix + nres) and Jacobian ``J`` (npix + nres, 6)."""
-    if not model_and_derivs(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv,
-                            model, dmodel):
+    if not model_and_derivs(pars, table, psf, layout, gm_obj, gm_conv, model, dmodel):
         return False
+    pix = layout[0]
     npix = model.size
     data = pix[2]
     sqrtw = pix[3]
@@ -202,7 +349,7 @@ def _residuals_and_jacobian(pars, table, psf, pix, row_start, jac, gm_obj, gm_co
 
 
 @njit
-def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out_x, out_info):
+def lm_fit(x0, table, psf, layout, ptable, maxiter, xtol, ftol, out_x, out_info):
     """Compiled Levenberg-Marquardt (Marquardt's diagonal scaling) with analytic Jacobian.
 
     ``out_info`` receives (status, iterations, function evaluations, cost, lambda):
@@ -212,7 +359,7 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
     ncomp = table.shape[1] * psf.shape[0]
     gm_obj = np.empty((table.shape[1], 6))
     gm_conv = np.empty((ncomp, 6))
-    npix = pix.shape[1]
+    npix = layout[0].shape[1]
     model = np.empty(npix)
     dmodel = np.empty((6, npix))
     nres = n_residuals(ptable)
@@ -225,8 +372,8 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
     J_try = np.empty((m, 6))
     x = x0.copy()
     nfev = 1
-    if not _residuals_and_jacobian(x, table, psf, pix, row_start, jac, gm_obj, gm_conv,
-                                   model, dmodel, ptable, pres, pdres, r, J):
+    if not _residuals_and_jacobian(x, table, psf, layout, gm_obj, gm_conv, model, dmodel,
+                                   ptable, pres, pdres, r, J):
         out_x[:] = x
         out_info[0] = -1.0
         out_info[1] = 0.0
@@ -253,9 +400,8 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
             for a in range(6):
                 x_try[a] = x[a] + delta[a]
             nfev += 1
-            ok = _residuals_and_jacobian(x_try, table, psf, pix, row_start, jac, gm_obj,
-                                         gm_conv, model, dmodel, ptable, pres, pdres,
-                                         r_try, J_try)
+            ok = _residuals_and_jacobian(x_try, table, psf, layout, gm_obj, gm_conv, model,
+                                         dmodel, ptable, pres, pdres, r_try, J_try)
             cost_try = 0.5 * np.dot(r_try, r_try) if ok else np.inf
             if cost_try < cost:
                 improved = True
@@ -291,25 +437,24 @@ def lm_fit(x0, table, psf, pix, row_start, jac, ptable, maxiter, xtol, ftol, out
 
 
 @njit
-def logpost_one(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model):
+def logpost_one(pars, table, psf, layout, ptable, gm_obj, gm_conv, model):
     """Log-likelihood plus the non-shape log-priors of one vector; ``-inf`` outside a
     prior's support (the likelihood is then not evaluated)."""
     lp = logprior_one(pars, ptable)
     if lp == -np.inf:
         return -np.inf
-    return lp + loglike_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+    return lp + loglike_pars(pars, table, psf, layout, gm_obj, gm_conv, model)
 
 
 @njit
-def logpost_batch(pars, table, psf, pix, row_start, jac, ptable, gm_obj, gm_conv, model, out):
+def logpost_batch(pars, table, psf, layout, ptable, gm_obj, gm_conv, model, out):
     """:func:`logpost_one` for every row of ``pars`` (n, 6)."""
     for n in range(pars.shape[0]):
-        out[n] = logpost_one(pars[n], table, psf, pix, row_start, jac, ptable, gm_obj,
-                             gm_conv, model)
+        out[n] = logpost_one(pars[n], table, psf, layout, ptable, gm_obj, gm_conv, model)
 
 
 @njit
-def stretch_ensemble(walkers, lp, table, psf, pix, row_start, jac, ptable, a, nburn,
+def stretch_ensemble(walkers, lp, table, psf, layout, ptable, a, nburn,
                      perm, partner, uz, uacc, chain, chain_lp):
     """Goodman & Weare's affine-invariant ensemble sampler with the stretch move.
 
@@ -329,7 +474,7 @@ def stretch_ensemble(walkers, lp, table, psf, pix, row_start, jac, ptable, a, nb
     half = nwalkers // 2
     gm_obj = np.empty((table.shape[1], 6))
     gm_conv = np.empty((table.shape[1] * psf.shape[0], 6))
-    model = np.empty(pix.shape[1])
+    model = np.empty(layout[0].shape[1])
     proposal = np.empty(ndim)
     accepted = 0
     for step in range(nsteps):
@@ -349,8 +494,8 @@ def stretch_ensemble(walkers, lp, table, psf, pix, row_start, jac, ptable, a, nb
                 z = ((a - 1.0) * uz[step, s] + 1.0) ** 2 / a
                 for d in range(ndim):
                     proposal[d] = frozen[j, d] + z * (walkers[k, d] - frozen[j, d])
-                lp_new = logpost_one(proposal, table, psf, pix, row_start, jac, ptable,
-                                     gm_obj, gm_conv, model)
+                lp_new = logpost_one(proposal, table, psf, layout, ptable, gm_obj, gm_conv,
+                                     model)
                 log_ratio = (ndim - 1.0) * math.log(z) + lp_new - lp[k]
                 if math.log(uacc[step, s]) < log_ratio:
                     walkers[k] = proposal

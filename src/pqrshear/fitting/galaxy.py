@@ -10,7 +10,7 @@ import numpy as np
 from .. import flags as F
 from ..errors import MissingPSFError, ModelError, PqrshearError, PqrshearValueError
 from ..gmix.likelihood import Likelihood
-from ..gmix.pixel import PIXEL_POINTS, pixel_integrated
+from ..gmix.pixel import PIXEL_INTEGRATIONS, prepare_psf
 from .lm import LMFit, fit_lm
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
@@ -100,12 +100,13 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     psf_gmix : GMix, optional
         A PSF mixture to use instead of fitting ``obs.psf``; like a fitted one, it is
         taken to include the pixel response.
-    pixel_integration : {0, 2, 3}
+    pixel_integration : {0, 2, 3, "box"}
         0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
-        for the pixel.  2 or 3: the pixel's box response is built into the PSF
-        (:func:`pqrshear.gmix.pixel.pixel_integrated`, points per axis), which removes
-        the pixel approximation's bias with 4 or 9 PSF copies (about 3 or 6.5
-        times the time per galaxy, ``benchmarks/bench_pixel.py``).
+        for the pixel.  ``"box"``: every convolved Gaussian gets the rest of the pixel's
+        box from its cumulants (:mod:`pqrshear.gmix.pixel`), which removes the pixel
+        approximation's bias at little extra cost.  2 or 3: the box is built into the PSF
+        as 4 or 9 copies of each component (the same correction, several times slower;
+        ``benchmarks/bench_pixel.py``).
     lm_kw, sampler_kw : dict, optional
         Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
 
@@ -119,8 +120,8 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     if sampler not in SAMPLERS:
         raise PqrshearValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}",
                                  value=sampler)
-    if pixel_integration not in PIXEL_POINTS:
-        raise PqrshearValueError(f"pixel_integration must be one of {PIXEL_POINTS}, "
+    if pixel_integration not in PIXEL_INTEGRATIONS:
+        raise PqrshearValueError(f"pixel_integration must be one of {PIXEL_INTEGRATIONS}, "
                          f"got {pixel_integration!r}")
     if sampler != "none" and rng is None:
         raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
@@ -140,27 +141,25 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                 result.seconds["psf"] = time.perf_counter() - t0
                 return result
             psf_gmix = result.psf.gmix
-        if pixel_integration:
-            psf_jac = obs.psf.jacobian if obs.has_psf else None
-            try:
-                psf_gmix = pixel_integrated(psf_gmix, obs.jacobian, pixel_integration,
-                                            psf_jacobian=psf_jac)
-            except ModelError as err:
-                result.flags |= F.PSF_FIT_FAILED
-                result.error = str(err)
-                result.seconds["psf"] = time.perf_counter() - t0
-                return result
+        try:
+            psf_gmix, box = prepare_psf(psf_gmix, obs.jacobian, pixel_integration,
+                                        psf_jacobian=obs.psf.jacobian if obs.has_psf else None)
+        except ModelError as err:
+            result.flags |= F.PSF_FIT_FAILED
+            result.error = str(err)
+            result.seconds["psf"] = time.perf_counter() - t0
+            return result
         t1 = time.perf_counter()
         result.seconds["psf"] = t1 - t0
         # maximum likelihood
-        result.lm = fit_lm(obs, psf_gmix, model=model, prior=prior, rng=rng, **lm_kw)
+        result.lm = fit_lm(obs, psf_gmix, model=model, prior=prior, rng=rng, box=box, **lm_kw)
         result.flags |= result.lm.flags
         t2 = time.perf_counter()
         result.seconds["lm"] = t2 - t1
         if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
             return result
         # sampling
-        logpost = LogPosterior(Likelihood(model, obs, psf_gmix), prior)
+        logpost = LogPosterior(Likelihood(model, obs, psf_gmix, box=box), prior)
         if sampler == "emcee":
             result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
                                           **sampler_kw)

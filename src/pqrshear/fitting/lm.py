@@ -11,8 +11,7 @@ from .. import flags as F
 from ..errors import PqrshearValueError
 from ..gmix import GMix
 from ..gmix.likelihood import Likelihood
-from ..priors import _nonshape_kernels as _nsk
-from ..priors.nonshape import prior_table
+from ..priors.nonshape import n_prior_residuals, prior_table
 from . import _kernels
 
 __all__ = ["LMFit", "fit_lm", "guess_pars"]
@@ -64,7 +63,7 @@ class _Problem:
         self.like = like
         self.ptable = ptable
         npix = like.npix
-        nres = _nsk.n_residuals(ptable)
+        nres = n_prior_residuals(ptable)
         self._bufs = (np.empty(npix), np.empty((6, npix)), np.empty(nres), np.empty((nres, 6)))
         self._r = np.empty(npix + nres)
         self._J = np.empty((npix + nres, 6))
@@ -78,9 +77,8 @@ class _Problem:
         like = self.like
         self.nfev += 1
         self._ok = _kernels._residuals_and_jacobian(
-            pars, like.table, like._psf, like._pix, like._row_start, like._jac,
-            like._gm_obj, like._gm_conv, *self._bufs[:2], self.ptable, *self._bufs[2:],
-            self._r, self._J)
+            pars, like.table, like._psf, like.layout, like._gm_obj, like._gm_conv,
+            *self._bufs[:2], self.ptable, *self._bufs[2:], self._r, self._J)
         self._x = pars
         return self._ok
 
@@ -137,7 +135,8 @@ def _covariance(jac):
 
 def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
            rng: np.random.Generator | None = None, ntry: int = 3, xtol: float = 1e-6,
-           ftol: float = 1e-8, maxiter: int = 200, method: str = "compiled") -> LMFit:
+           ftol: float = 1e-8, maxiter: int = 200, method: str = "compiled",
+           box: bool = False) -> LMFit:
     """Levenberg-Marquardt maximum-likelihood fit of a galaxy model convolved with ``psf``.
 
     The residual vector is the normalised pixel residuals followed by the residuals of the
@@ -165,6 +164,8 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
         ``"compiled"``: the whole LM loop in numba (fast, the default); ``"scipy"``:
         :func:`scipy.optimize.least_squares` with ``method="lm"`` (MINPACK) on the same
         residuals and Jacobian, kept as a reference.
+    box : bool
+        Apply the pixel's box to the model as a filter (:mod:`pqrshear.gmix.pixel`).
 
     Returns
     -------
@@ -174,7 +175,7 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
     if method not in ("compiled", "scipy"):
         raise PqrshearValueError(f"method must be 'compiled' or 'scipy', got {method!r}",
                                  value=method)
-    like = Likelihood(model, obs, psf)
+    like = Likelihood(model, obs, psf, box=box)
     ptable = prior_table(prior)
     problem = _Problem(like, ptable)
     psf_T = psf.moments()[0]
@@ -231,8 +232,8 @@ def _check_bounds(pars, flags):
 def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter):
     out = np.empty(6)
     info = np.empty(5)
-    _kernels.lm_fit(x0, like.table, like._psf, like._pix, like._row_start, like._jac,
-                    ptable, maxiter, xtol, ftol, out, info)
+    _kernels.lm_fit(x0, like.table, like._psf, like.layout, ptable, maxiter, xtol, ftol, out,
+                    info)
     status = int(info[0])
     nfev = int(info[2])
     if status == -1:

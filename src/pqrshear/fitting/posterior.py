@@ -39,8 +39,7 @@ class LogPosterior:
             raise ModelError(f"pars must have shape (n, 6), got {pars.shape}", value=pars.shape)
         out = np.empty(pars.shape[0])
         like = self.like
-        _kernels.logpost_batch(pars, like.table, like._psf, like._pix, like._row_start,
-                               like._jac, self._ptable, like._gm_obj, like._gm_conv,
-                               like._model, out)
+        _kernels.logpost_batch(pars, like.table, like._psf, like.layout, self._ptable,
+                               like._gm_obj, like._gm_conv, like._model, out)
         self.ncalls += pars.shape[0]
         return out

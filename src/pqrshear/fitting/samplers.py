@@ -208,10 +208,9 @@ def sample_ensemble(logpost, center, cov, rng: np.random.Generator, nwalkers: in
     chain = np.empty((nstep, nwalkers, 6))
     chain_lp = np.empty((nstep, nwalkers))
     walkers = np.ascontiguousarray(p0)
-    accepted = _kernels.stretch_ensemble(walkers, lp0, like.table, like._psf, like._pix,
-                                         like._row_start, like._jac, logpost._ptable,
-                                         float(a), burnin, perm, partner, uz, uacc,
-                                         chain, chain_lp)
+    accepted = _kernels.stretch_ensemble(walkers, lp0, like.table, like._psf, like.layout,
+                                         logpost._ptable, float(a), burnin, perm, partner,
+                                         uz, uacc, chain, chain_lp)
     nlike = nwalkers * nsteps + nwalkers
     logpost.ncalls += nwalkers * nsteps
     acceptance = accepted / (nwalkers * nstep) if nstep else np.nan

@@ -172,32 +172,156 @@ def loglike_gmix(gm, pix, row_start, jac, model):
     return -0.5 * chi2_sum(pix, model)
 
 
+@njit(inline="always")
+def box_terms(irr, irc, icc, jac, box):
+    """Per-Gaussian constants of the pixel's box as a cumulant correction (:mod:`.pixel`).
+
+    Returns ``(ok, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b, k0b)``: the vectors
+    ``w_a = C^-1 e_a`` for the pixel axes ``e_1 = (dvdrow, dudrow)``, ``e_2 = (dvdcol,
+    dudcol)`` and the coefficients of ``P_a(p) = c4 He4 + c6 He6`` as a cubic in
+    ``p = z_a^2``, ``z_a = w_a . y``; ``ok`` is False where the Gaussian is too narrow
+    along an axis (``A_a = e_a . w_a > box[2]``) for the series, which then takes the
+    explicit copies.
+    """
+    c4, c6, amax = box[0], box[1], box[2]
+    det = irr * icc - irc * irc
+    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
+    # C^-1 = [[icc, -irc], [-irc, irr]] / det in (v, u)
+    w1v = (icc * e1v - irc * e1u) / det
+    w1u = (irr * e1u - irc * e1v) / det
+    w2v = (icc * e2v - irc * e2u) / det
+    w2u = (irr * e2u - irc * e2v) / det
+    a1 = e1v * w1v + e1u * w1u
+    a2 = e2v * w2v + e2u * w2u
+    ok = a1 <= amax and a2 <= amax
+    k3 = c6
+    k2a = c4 - 15.0 * a1 * c6
+    k1a = 45.0 * a1 * a1 * c6 - 6.0 * a1 * c4
+    k0a = 3.0 * a1 * a1 * c4 - 15.0 * a1 * a1 * a1 * c6
+    k2b = c4 - 15.0 * a2 * c6
+    k1b = 45.0 * a2 * a2 * c6 - 6.0 * a2 * c4
+    k0b = 3.0 * a2 * a2 * c4 - 15.0 * a2 * a2 * a2 * c6
+    return ok, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b, k0b
+
+
+@njit(fastmath={"contract"})
+def add_gaussians_box(gm, pix, row_start, jac, box, model):
+    """:func:`add_gaussians` for mixtures that carry the pixel's box variance, with the
+    rest of the box applied to each Gaussian (:mod:`.pixel`).
+
+    Where the series holds (a Gaussian at least about a pixel wide along both pixel
+    axes), the box's fourth and sixth cumulants enter the exponent as polynomials:
+    ``exp(-chi2/2 + P_1(z_1^2) + P_2(z_2^2))``, ~13 operations per pixel more than a
+    Gaussian.  Narrower Gaussians are split into the 2 x 2 copies of ``points=2``
+    (``box[3]`` is their ``b^2``).
+    """
+    jdet = jac[2] * jac[5] - jac[3] * jac[4]
+    area = abs(jdet)
+    vv = pix[0]
+    uu = pix[1]
+    b2 = box[3]
+    b = math.sqrt(b2)
+    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
+    for k in range(gm.shape[0]):
+        irr, irc, icc = gm[k, IRR], gm[k, IRC], gm[k, ICC]
+        ok, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b, k0b = box_terms(
+            irr, irc, icc, jac, box)
+        v0, u0 = gm[k, V], gm[k, U]
+        if ok:
+            det = irr * icc - irc * irc
+            idet = 1.0 / det
+            drr, drc, dcc = icc * idet, irc * idet, irr * idet
+            norm = gm[k, P] * area / (TWO_PI * math.sqrt(det))
+            r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
+            if r_hi < r_lo:
+                continue
+            j0, j1 = row_start[r_lo], row_start[r_hi + 1]
+            vs = vv[j0:j1]
+            us = uu[j0:j1]
+            ms = model[j0:j1]
+            for i in range(vs.size):
+                dv = vs[i] - v0
+                du = us[i] - u0
+                chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+                z1 = w1v * dv + w1u * du
+                z2 = w2v * dv + w2u * du
+                p1 = z1 * z1
+                p2 = z2 * z2
+                corr = ((k3 * p1 + k2a) * p1 + k1a) * p1 + k0a \
+                    + ((k3 * p2 + k2b) * p2 + k1b) * p2 + k0b
+                ms[i] += norm * gauss_kernel(chi2 - 2.0 * corr)
+            continue
+        # the explicit copies: covariance less b^2 along each pixel axis, centres +-b
+        crr = irr - b2 * (e1v * e1v + e2v * e2v)
+        crc = irc - b2 * (e1v * e1u + e2v * e2u)
+        ccc = icc - b2 * (e1u * e1u + e2u * e2u)
+        det = crr * ccc - crc * crc
+        if not det > 0.0:
+            continue  # excluded by prepare_psf: the PSF carries at least the box variance
+        idet = 1.0 / det
+        drr, drc, dcc = ccc * idet, crc * idet, crr * idet
+        norm = 0.25 * gm[k, P] * area / (TWO_PI * math.sqrt(det))
+        for s1 in (-1.0, 1.0):
+            for s2 in (-1.0, 1.0):
+                cv = v0 + b * (s1 * e1v + s2 * e2v)
+                cu = u0 + b * (s1 * e1u + s2 * e2u)
+                r_lo, r_hi = row_band(crr, crc, ccc, cv, cu, jac)
+                if r_hi < r_lo:
+                    continue
+                j0, j1 = row_start[r_lo], row_start[r_hi + 1]
+                vs = vv[j0:j1]
+                us = uu[j0:j1]
+                ms = model[j0:j1]
+                for i in range(vs.size):
+                    dv = vs[i] - cv
+                    du = us[i] - cu
+                    chi2 = drr * dv * dv + dcc * du * du - 2.0 * drc * dv * du
+                    ms[i] += norm * gauss_kernel(chi2)
+
+
 @njit
-def loglike_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model):
+def model_into(gm, layout, model):
+    """The model flux of the convolved mixture ``gm`` at the kept pixels into ``model``.
+
+    ``layout = (pix, row_start, geom, box)``: with an empty ``box`` the mixture is
+    evaluated at the pixel centres (the paper); else with the rest of the pixel's box
+    (:func:`add_gaussians_box`).
+    """
+    pix, row_start, geom, box = layout
+    model[:] = 0.0
+    if box.size == 0:
+        add_gaussians(gm, pix, row_start, geom, model)
+    else:
+        add_gaussians_box(gm, pix, row_start, geom, box, model)
+
+
+@njit
+def loglike_pars(pars, table, psf, layout, gm_obj, gm_conv, model):
     """Log-likelihood of one parameter vector: fill, convolve, evaluate; -inf if invalid."""
     if not fill_from_pars(pars, table, gm_obj):
         return -np.inf
     if not convolve_fill(gm_obj, psf, gm_conv):
         return -np.inf
-    return loglike_gmix(gm_conv, pix, row_start, jac, model)
+    model_into(gm_conv, layout, model)
+    return -0.5 * chi2_sum(layout[0], model)
 
 
 @njit
-def loglike_pars_batch(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, out):
+def loglike_pars_batch(pars, table, psf, layout, gm_obj, gm_conv, model, out):
     """:func:`loglike_pars` for every row of ``pars`` (n, 6) into ``out`` (n,)."""
     for n in range(pars.shape[0]):
-        out[n] = loglike_pars(pars[n], table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+        out[n] = loglike_pars(pars[n], table, psf, layout, gm_obj, gm_conv, model)
 
 
 @njit
-def model_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model):
+def model_pars(pars, table, psf, layout, gm_obj, gm_conv, model):
     """Fill ``model`` with the convolved model of ``pars`` at the pixels; False if invalid."""
     model[:] = 0.0
     if not fill_from_pars(pars, table, gm_obj):
         return False
     if not convolve_fill(gm_obj, psf, gm_conv):
         return False
-    add_gaussians(gm_conv, pix, row_start, jac, model)
+    model_into(gm_conv, layout, model)
     return True
 
 
@@ -244,9 +368,10 @@ def render(gm, jac, nsub, image):
 
 
 @njit
-def residuals_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model, out):
+def residuals_pars(pars, table, psf, layout, gm_obj, gm_conv, model, out):
     """``out[:npix] = (model - data) sqrt(w)`` for ``pars``; False (and NaN) if invalid."""
-    ok = model_pars(pars, table, psf, pix, row_start, jac, gm_obj, gm_conv, model)
+    ok = model_pars(pars, table, psf, layout, gm_obj, gm_conv, model)
+    pix = layout[0]
     data = pix[2]
     sqrtw = pix[3]
     if not ok:

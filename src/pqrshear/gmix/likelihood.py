@@ -8,8 +8,9 @@ from ..errors import ModelError
 from . import _kernels
 from .gmix import GMix
 from .models import NPARS, model_table
+from .pixel import BOX_SERIES
 
-__all__ = ["Likelihood", "loglike_batch"]
+__all__ = ["Likelihood", "loglike_batch", "pixel_layout"]
 
 # a zero-size PSF: convolution with it is the identity
 _DELTA_PSF = GMix([[1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
@@ -34,13 +35,17 @@ class Likelihood:
         PSF mixture in sky coordinates (for example from a PSF fit).  Its total flux is
         normalised away and its centroid removed.  ``None`` evaluates the unconvolved
         model (then ``T`` must be positive).
+    box : bool
+        Convolve every Gaussian with the rest of the pixel's box (:mod:`.pixel`, the
+        ``box`` pixel integration); ``psf`` must then carry the box's variance (a PSF
+        fitted to a pixelised image does).  Default: the model at the pixel centres.
 
     Notes
     -----
     Not thread-safe: each thread needs its own instance (the buffers are shared).
     """
 
-    def __init__(self, model: str, obs, psf: GMix | None):
+    def __init__(self, model: str, obs, psf: GMix | None, box: bool = False):
         if psf is None:
             psf = _DELTA_PSF
         if not isinstance(psf, GMix):
@@ -55,6 +60,8 @@ class Likelihood:
         self._pix = pixels.array
         self._row_start = pixels.row_start
         self._jac = pixels.geometry
+        self.box = bool(box)
+        self.layout = pixel_layout(pixels, box)
         ncomp = self.table.shape[1]
         self._psf = np.ascontiguousarray(psf.data)
         self._gm_obj = np.empty((ncomp, 6))
@@ -76,8 +83,8 @@ class Likelihood:
         pars = np.asarray(pars, dtype=np.float64)
         if pars.shape != (NPARS,):
             raise ModelError(f"pars must have shape (6,), got {pars.shape}", pars.shape)
-        return _kernels.loglike_pars(pars, self.table, self._psf, self._pix, self._row_start,
-                                     self._jac, self._gm_obj, self._gm_conv, self._model)
+        return _kernels.loglike_pars(pars, self.table, self._psf, self.layout, self._gm_obj,
+                                     self._gm_conv, self._model)
 
     loglike = __call__
 
@@ -88,8 +95,8 @@ class Likelihood:
             raise ModelError(f"pars must have shape (n, 6), got {pars.shape}", pars.shape)
         if out is None:
             out = np.empty(pars.shape[0])
-        _kernels.loglike_pars_batch(pars, self.table, self._psf, self._pix, self._row_start,
-                                    self._jac, self._gm_obj, self._gm_conv, self._model, out)
+        _kernels.loglike_pars_batch(pars, self.table, self._psf, self.layout, self._gm_obj,
+                                    self._gm_conv, self._model, out)
         return out
 
     def residuals(self, pars, out=None) -> np.ndarray:
@@ -100,16 +107,16 @@ class Likelihood:
         pars = np.asarray(pars, dtype=np.float64)
         if out is None:
             out = np.empty(self.npix)
-        _kernels.residuals_pars(pars, self.table, self._psf, self._pix, self._row_start,
-                                self._jac, self._gm_obj, self._gm_conv, self._model, out)
+        _kernels.residuals_pars(pars, self.table, self._psf, self.layout, self._gm_obj,
+                                self._gm_conv, self._model, out)
         return out
 
     def model_pixels(self, pars) -> np.ndarray:
         """Model flux per pixel at the weighted pixels (a new array)."""
         pars = np.asarray(pars, dtype=np.float64)
         model = np.empty(self.npix)
-        ok = _kernels.model_pars(pars, self.table, self._psf, self._pix, self._row_start,
-                                 self._jac, self._gm_obj, self._gm_conv, model)
+        ok = _kernels.model_pars(pars, self.table, self._psf, self.layout, self._gm_obj,
+                                 self._gm_conv, model)
         if not ok:
             model[:] = np.nan
         return model
@@ -118,6 +125,17 @@ class Likelihood:
         """Matched S/N ``sqrt(sum(model^2 w))`` of the model ``pars``."""
         model = self.model_pixels(pars)
         return float(np.sqrt(np.sum((model * self._pix[3]) ** 2)))
+
+
+_NO_BOX = np.zeros(0)
+_NO_BOX.setflags(write=False)
+
+
+def pixel_layout(pixels, box: bool = False) -> tuple:
+    """The kernels' pixel layout of an observation (``pixels``: :class:`PixelData`):
+    ``(pix, row_start, geometry, box)``, ``box`` the constants of the pixel's box
+    (:data:`~pqrshear.gmix.pixel.BOX_SERIES`) or empty for models at pixel centres."""
+    return (pixels.array, pixels.row_start, pixels.geometry, BOX_SERIES if box else _NO_BOX)
 
 
 def loglike_batch(model: str, pars, psf: GMix | None, obs) -> np.ndarray:

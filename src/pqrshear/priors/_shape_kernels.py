@@ -36,6 +36,31 @@ from .._numba import njit
 
 
 @njit
+def moebius_modulus(x, y, s1, s2):
+    """``u = |g0|^2`` of ``g0 = (g - s) / (1 - conj(s) g)`` and its shear derivatives.
+
+    Returns ``u, u_1, u_2, u_11, u_12, u_22`` (indices: s1, s2) and the pieces of
+    ``D = |1 - conj(s) g|^2`` the BA prior's derivatives reuse: ``D_1, D_2, D_kk, 1/D``
+    (module notes).  Needs ``D > 0`` (true for ``|g| < 1``, ``|s| < 1``).
+    """
+    G = x * x + y * y
+    D = 1.0 - 2.0 * (s1 * x + s2 * y) + (s1 * s1 + s2 * s2) * G
+    invD = 1.0 / D
+    dx = x - s1
+    dy = y - s2
+    u = (dx * dx + dy * dy) * invD
+    D1 = -2.0 * x + 2.0 * G * s1
+    D2 = -2.0 * y + 2.0 * G * s2
+    Dkk = 2.0 * G
+    u1 = (-2.0 * dx - u * D1) * invD
+    u2 = (-2.0 * dy - u * D2) * invD
+    u11 = (2.0 - 2.0 * u1 * D1 - u * Dkk) * invD
+    u22 = (2.0 - 2.0 * u2 * D2 - u * Dkk) * invD
+    u12 = (-u1 * D2 - u2 * D1) * invD
+    return u, u1, u2, u11, u12, u22, D1, D2, Dkk, invD
+
+
+@njit
 def ba_pqr(g1, g2, s1, s2, sigma, P, Q, R):
     """Fill ``P`` (n,), ``Q`` (n, 2), ``R`` (n, 2, 2) for shapes ``g1, g2`` (n,) at shear s.
 
@@ -65,24 +90,10 @@ def ba_pqr(g1, g2, s1, s2, sigma, P, Q, R):
             R[i, 1, 0] = 0.0
             R[i, 1, 1] = 0.0
             continue
-        D = 1.0 - 2.0 * (s1 * x + s2 * y) + S * G
-        invD = 1.0 / D
-        dx = x - s1
-        dy = y - s2
-        u = (dx * dx + dy * dy) * invD
-
+        u, u1, u2, u11, u12, u22, D1, D2, Dkk, invD = moebius_modulus(x, y, s1, s2)
         omg = 1.0 - G
         d2 = invD * invD
         p = omg * omg * om4 * d2 * d2 * math.exp(-u * inv2s2)
-
-        D1 = -2.0 * x + 2.0 * G * s1
-        D2 = -2.0 * y + 2.0 * G * s2
-        Dkk = 2.0 * G
-        u1 = (-2.0 * dx - u * D1) * invD
-        u2 = (-2.0 * dy - u * D2) * invD
-        u11 = (2.0 - 2.0 * u1 * D1 - u * Dkk) * invD
-        u22 = (2.0 - 2.0 * u2 * D2 - u * Dkk) * invD
-        u12 = (-u1 * D2 - u2 * D1) * invD
 
         L1 = a1 - 4.0 * D1 * invD - u1 * inv2s2
         L2 = a2 - 4.0 * D2 * invD - u2 * inv2s2

@@ -20,7 +20,7 @@ from ..errors import PriorError
 from . import _nonshape_kernels as _k
 
 __all__ = ["GaussianPrior", "CenterPrior", "LogNormalPrior", "FlatPrior", "JointPrior",
-           "prior_table"]
+           "prior_table", "n_prior_residuals"]
 
 
 def _kernel_residual(table_row, x):
@@ -182,6 +182,11 @@ class JointPrior:
     shape : ShapePrior, optional
         A shape prior carried along (for the estimator); never applied by the
         samplers or by the LM fit.
+    size_variable : {"T", "area", "det"}
+        What the T prior describes for the estimator (:mod:`pqrshear.priors.full`):
+        ``"T"`` (default) the observed trace, the paper's; ``"area"`` the intrinsic trace
+        under area-preserving shear; ``"det"`` the determinant size.  The samplers always
+        apply the T prior to the fitted (observed) T.
 
     Notes
     -----
@@ -189,7 +194,7 @@ class JointPrior:
     constant.  :meth:`table` is its compiled form.
     """
 
-    def __init__(self, center=None, T=None, flux=None, shape=None):
+    def __init__(self, center=None, T=None, flux=None, shape=None, size_variable="T"):
         for name, p in (("T", T), ("flux", flux)):
             if p is not None and not hasattr(p, "table_row"):
                 raise PriorError(f"{name} prior must be a one-parameter prior, got {p!r}", p)
@@ -199,6 +204,9 @@ class JointPrior:
         self.T = T
         self.flux = flux
         self.shape = shape
+        self.size_variable = size_variable
+        if shape is not None:
+            self.full  # noqa: B018 - validates size_variable and the shape prior now
         rows = np.zeros((6, 3))
         if center is not None:
             rows[0] = center.v.table_row
@@ -216,6 +224,15 @@ class JointPrior:
         """The priors of the paper's simulations (equal to their true distributions)."""
         return cls(center=CenterPrior(center_sigma), T=LogNormalPrior(T_mean, T_frac * T_mean),
                    flux=LogNormalPrior(flux_mean, flux_sd), shape=shape)
+
+    @property
+    def full(self):
+        """The estimator's :class:`~pqrshear.priors.FullPrior`: shape, T prior, variable."""
+        from .full import FullPrior
+
+        if self.shape is None:
+            raise PriorError("JointPrior has no shape prior for the estimator", None)
+        return FullPrior(self.shape, self.T, self.size_variable)
 
     @property
     def table(self) -> np.ndarray:
@@ -252,8 +269,7 @@ class JointPrior:
         for i, p in self._one_param_priors():
             out[:, i] = p.sample(n, rng)
         if self.shape is not None:
-            g = self.shape.sample(n, rng)
-            out[:, 2], out[:, 3] = g[:, 0], g[:, 1]
+            out[:, 2], out[:, 3] = self.shape.sample(n, rng)
         return out
 
     @property
@@ -270,7 +286,7 @@ class JointPrior:
 
     def __repr__(self):
         return (f"JointPrior(center={self.center!r}, T={self.T!r}, flux={self.flux!r}, "
-                f"shape={self.shape!r})")
+                f"shape={self.shape!r}, size_variable={self.size_variable!r})")
 
 
 _NO_PRIOR_TABLE = np.zeros((6, 3))
@@ -280,3 +296,8 @@ _NO_PRIOR_TABLE.setflags(write=False)
 def prior_table(prior) -> np.ndarray:
     """The compiled (6, 3) table of a :class:`JointPrior`, or the empty one for None."""
     return _NO_PRIOR_TABLE if prior is None else prior.table
+
+
+def n_prior_residuals(table) -> int:
+    """Residuals the LM fit gets from a prior table (one per parameter with a prior)."""
+    return int(_k.n_residuals(table))

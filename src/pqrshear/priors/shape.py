@@ -66,6 +66,26 @@ def _as_shear(s1, s2, margin=0.0):
     return s1, s2
 
 
+def check_fd_step(h) -> float:
+    """A finite-difference step in shear, in (0, 0.1)."""
+    h = float(h)
+    if not (0.0 < h < 0.1):
+        raise PqrshearValueError(f"finite-difference step must be in (0, 0.1); got {h}", h)
+    return h
+
+
+def central_pqr(density, s1, s2, h):
+    """P, Q, R of ``density(s1, s2)`` by central differences on ``s0 + h {-1, 0, 1}^2``."""
+    f = {(i, j): density(s1 + i * h, s2 + j * h) for i in (-1, 0, 1) for j in (-1, 0, 1)}
+    P = f[0, 0]
+    Q = np.stack([(f[1, 0] - f[-1, 0]) / (2 * h), (f[0, 1] - f[0, -1]) / (2 * h)], axis=-1)
+    r11 = (f[1, 0] - 2.0 * P + f[-1, 0]) / (h * h)
+    r22 = (f[0, 1] - 2.0 * P + f[0, -1]) / (h * h)
+    r12 = (f[1, 1] - f[1, -1] - f[-1, 1] + f[-1, -1]) / (4.0 * h * h)
+    R = np.stack([np.stack([r11, r12], -1), np.stack([r12, r22], -1)], axis=-2)
+    return P, Q, R
+
+
 class ShapePrior:
     """Base class of shape priors ``P0(g)`` on the unit disk of reduced-shear shapes.
 
@@ -169,23 +189,10 @@ class ShapePrior:
         error O(h^2), round-off O(eps / h^2), balanced near ``h = 1e-4``.  Needs
         ``|s0| < 1 - 2h``.  Same returns as :meth:`pqr`.
         """
-        h = self.fd_step if h is None else float(h)
-        if not (0.0 < h < 0.1):
-            raise PqrshearValueError(f"finite-difference step must be in (0, 0.1); got {h}", h)
+        h = check_fd_step(self.fd_step if h is None else h)
         g1, g2 = _as_shapes(g1, g2)
         s1, s2 = _as_shear(s1, s2, margin=2.0 * h)
-        f = {
-            (i, j): self._sheared_density(g1, g2, s1 + i * h, s2 + j * h)
-            for i in (-1, 0, 1)
-            for j in (-1, 0, 1)
-        }
-        P = f[0, 0]
-        Q = np.stack([(f[1, 0] - f[-1, 0]) / (2 * h), (f[0, 1] - f[0, -1]) / (2 * h)], axis=-1)
-        r11 = (f[1, 0] - 2.0 * P + f[-1, 0]) / (h * h)
-        r22 = (f[0, 1] - 2.0 * P + f[0, -1]) / (h * h)
-        r12 = (f[1, 1] - f[1, -1] - f[-1, 1] + f[-1, -1]) / (4.0 * h * h)
-        R = np.stack([np.stack([r11, r12], -1), np.stack([r12, r22], -1)], axis=-2)
-        return P, Q, R
+        return central_pqr(lambda a, b: self._sheared_density(g1, g2, a, b), s1, s2, h)
 
 
 class BAPrior(ShapePrior):

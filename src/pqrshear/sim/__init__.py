@@ -16,7 +16,14 @@ from .noise import (
     psf_observation,
     weight_sigma,
 )
-from .ring import GalaxyTruth, Pair, sample_population, simulate_pair, simulate_pairs
+from .ring import (
+    GalaxyTruth,
+    Pair,
+    sample_population,
+    simulate_pair,
+    simulate_pairs,
+    simulate_sheared_pairs,
+)
 from .spec import BACKENDS, SimSpec, lognormal_params
 
 __all__ = [
@@ -25,6 +32,7 @@ __all__ = [
     "lognormal_params",
     "simulate_pair",
     "simulate_pairs",
+    "simulate_sheared_pairs",
     "sample_population",
     "Pair",
     "GalaxyTruth",

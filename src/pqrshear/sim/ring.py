@@ -44,7 +44,8 @@ from .backends import get_backend, trace_from_round
 from .noise import noise_sigma, psf_observation, weight_sigma
 from .spec import SimSpec, lognormal_params
 
-__all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs"]
+__all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs",
+           "simulate_sheared_pairs"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,17 +179,24 @@ def _readonly(a):
     return a
 
 
-def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
-    be = get_backend(spec)
-    g0, T, flux, (v, u) = _draw_intrinsic(spec, prior, rng)
+def _draw_pair(spec, rng, prior):
+    """The random part of a pair: the galaxy and the two noise fields (in stream order)."""
+    g0, T, flux, cen = _draw_intrinsic(spec, prior, rng)
     z1 = rng.standard_normal(spec.shape)
     z2 = rng.standard_normal(spec.shape)
     if spec.noise_cancel:
         z2 = np.ascontiguousarray(np.rot90(z1))
+    return g0, T, flux, cen, z1, z2
+
+
+def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
+    """The pair of ``draws`` under ``shear``: two observations and their truth."""
+    be = get_backend(spec)
+    g0, T, flux, (v, u), z1, z2 = draws
     e1, e2 = g_to_e(*g0)
     T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
     weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
-    s1, s2 = spec.shear
+    s1, s2 = shear
     obs, truth = [], []
     for member, (z, sign) in enumerate(((z1, 1.0), (z2, -1.0))):
         g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
@@ -210,8 +218,43 @@ def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
             image=_readonly(image), noise=_readonly(noise)))
         meta = {"member": member} if index is None else {"member": member, "pair": index}
         obs.append(Observation(image + noise, weight, spec.jacobian, psf=psf_obs, meta=meta))
-    return Pair(obs=tuple(obs), truth=tuple(truth), shear=spec.shear, psf_T=spec.psf_T,
+    return Pair(obs=tuple(obs), truth=tuple(truth), shear=tuple(shear), psf_T=spec.psf_T,
                 index=index)
+
+
+def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
+    return _render_pair(spec, _draw_pair(spec, rng, prior), spec.shear, psf_obs, sigma,
+                        wsigma, index)
+
+
+def simulate_sheared_pairs(spec: SimSpec, rng=None, shears=None) -> tuple[Pair, ...]:
+    """One ring pair rendered under several shears: the same galaxies and noise fields.
+
+    The paired-shear simulations (``sim.paired_shear``) render each pair under ``+g`` and
+    ``-g``: the shape- and noise-driven scatter of the two ensembles is common and
+    cancels in ``(s(+g) - s(-g)) / 2``.  The random numbers are those of
+    :func:`simulate_pair`, so the first shear's pair is :func:`simulate_pair`'s.
+
+    Parameters
+    ----------
+    spec : SimSpec
+    rng : numpy.random.Generator or seed, optional
+    shears : sequence of (float, float), optional
+        Default ``(spec.shear, -spec.shear)``.
+
+    Returns
+    -------
+    tuple of Pair
+        One per shear, in order.
+    """
+    _check_spec(spec)
+    rng = np.random.default_rng(rng)
+    if shears is None:
+        shears = (spec.shear, (-spec.shear[0], -spec.shear[1]))
+    draws = _draw_pair(spec, rng, BAPrior(spec.shape_sigma))
+    psf_obs, sigma, wsigma = psf_observation(spec), noise_sigma(spec), weight_sigma(spec)
+    return tuple(_render_pair(spec, draws, tuple(float(x) for x in s), psf_obs, sigma, wsigma,
+                              None) for s in shears)
 
 
 def simulate_pair(spec: SimSpec, rng=None) -> Pair:

@@ -1,0 +1,97 @@
+"""Selections: the default drop rule keeps every object with samples, and a cut on a
+measured quantity is measured and reported (selection_shift), never silently applied."""
+
+import glob
+import json
+import os
+
+import numpy as np
+import pytest
+
+from helpers import toy_samples
+from pqrshear.campaign import run_campaign
+from pqrshear.config import load_config
+from pqrshear.data import read_terms, shear_report
+from pqrshear.data.cli import main_shear
+from pqrshear.estimate import galaxy_pqr
+from pqrshear.estimate.selection import selection_shift
+from pqrshear.errors import PqrshearValueError
+from pqrshear.flags import DEFAULT_DROP_MASK, FLAGS
+from pqrshear.priors import BAPrior
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+SHEAR = (0.08, 0.0)
+
+
+def _toy_terms(n_pairs=20000, seed=5):
+    rng = np.random.default_rng(seed)
+    g1, g2, w = toy_samples(rng, n_pairs, SHEAR, noise=0.15, n_samples=50)
+    w[w.sum(axis=1) == 0, 0] = 1e-300  # (a rare galaxy with every sample off the disk)
+    gal = galaxy_pqr(BAPrior(0.3), g1, g2, weights=w, expand=SHEAR)
+    # the "measured" shape: each galaxy's mean sample
+    obs = np.hypot(g1.mean(axis=1), g2.mean(axis=1))
+    return gal, obs, np.repeat(np.arange(n_pairs), 2), rng
+
+
+def test_selection_shift_finds_a_shape_cut_and_not_a_random_one():
+    gal, obs, pairs, rng = _toy_terms()
+    # a cut on the measured shape removes ~15 % of objects, the round ones kept
+    res = selection_shift(gal.qp, gal.curv, gal.usable, obs < 0.55, pairs)
+    err = np.sqrt(np.diag(res["cov"]))
+    assert res["n_kept"] < 0.95 * res["n_all"]
+    assert abs(res["shift"][0]) > 8 * err[0], (res["shift"], err)
+    # the same fraction dropped at random, pairs split alike: consistent with zero
+    rand = rng.random(obs.size) < np.mean(obs < 0.55)
+    res = selection_shift(gal.qp, gal.curv, gal.usable, rand, pairs)
+    err = np.sqrt(np.diag(res["cov"]))
+    assert np.all(np.abs(res["shift"]) < 4 * err), (res["shift"], err)
+    # keeping everything is exactly no shift
+    res = selection_shift(gal.qp, gal.curv, gal.usable, np.ones(obs.size, bool), pairs)
+    assert np.allclose(res["shift"], 0.0, atol=1e-15)
+    with pytest.raises(PqrshearValueError, match="keeps no usable"):
+        selection_shift(gal.qp, gal.curv, gal.usable, np.zeros(obs.size, bool), pairs)
+
+
+@pytest.fixture(scope="module")
+def low_s2n_campaign(tmp_path_factory):
+    """120 noise-cancelled exp pairs at S/N 12, fitted (about 4 s)."""
+    out = tmp_path_factory.mktemp("s2n12") / "run"
+    cfg = load_config(os.path.join(ROOT, "configs", "paper", "fig2", "exp-s2n0015.yaml"),
+                      {"sim.s2n": 12.0, "sim.n_pairs": 120, "run.pairs_per_task": 60,
+                       "fit.sampler": "isample", "sim.noise_cancel": True,
+                       "run.progress": False})
+    run_campaign(cfg, str(out), n_workers=1, progress=False)
+    return sorted(glob.glob(str(out / "catalogs" / "*.fits")))
+
+
+def test_default_drop_rule_keeps_every_object_with_samples(low_s2n_campaign):
+    terms = read_terms(low_s2n_campaign, columns=["s2n", "n_samples"], pair_col="pair_id")
+    with_samples = terms.columns["n_samples"] > 0
+    shape_flags = FLAGS["LM_AT_BOUNDS"] | FLAGS["LOW_ESS"] | FLAGS["LM_NO_CONVERGE"]
+    assert np.any(terms.flags & shape_flags), "S/N 12 should flag some shape-dependent fits"
+    rep = shear_report(terms, drop_mask=DEFAULT_DROP_MASK, method="center")
+    allkept = shear_report(terms, drop_mask=0, method="center")
+    # every object with samples enters by default: the same estimate as keeping all
+    assert rep["n_rejected"] == int(np.count_nonzero(~with_samples))
+    assert rep["estimates"]["center"]["n_used"] == int(with_samples.sum())
+    assert rep["shear"] == allkept["shear"]
+    # dropping the shape-dependent flags is a selection, and it is measured as such
+    keep = (terms.flags & shape_flags) == 0
+    res = selection_shift(terms.qp[:, terms.center_index], terms.curv[:, terms.center_index],
+                          terms.usable[:, terms.center_index], keep, terms.groups)
+    assert res["n_kept"] < res["n_all"] and np.all(np.isfinite(res["cov"]))
+
+
+def test_shear_reports_what_an_s2n_cut_does(low_s2n_campaign, capsys, tmp_path):
+    out = tmp_path / "report.json"
+    assert main_shear(low_s2n_campaign + ["--select", "s2n:12:", "--pair-col", "pair_id",
+                                          "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "--select is not part of the BA14 model" in err and "treat it as a bias" in err
+    rep = json.loads(out.read_text())
+    shift = rep["selection_shift"]
+    assert shift["n_kept"] == rep["estimates"]["center"]["n_used"] < shift["n_all"]
+    assert all(e is not None and e > 0 for e in shift["err"])
+    # no selection, no report
+    assert main_shear(low_s2n_campaign + ["--pair-col", "pair_id"]) == 0
+    assert "selection_shift" not in json.loads(capsys.readouterr().out)
