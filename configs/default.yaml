@@ -32,8 +32,19 @@ sim:
   cen_sigma: 0.1
   # sigma of the BA14 shape prior P0 the intrinsic shapes are drawn from
   shape_sigma: 0.3
-  # T = 2 sigma^2 of the round Gaussian PSF (pixels^2); 4 is sigma = sqrt(2) px
+  # T = 2 sigma^2 of the round Gaussian PSF (pixels^2); 4 is sigma = sqrt(2) px; the other
+  # profiles have its FWHM
   psf_T: 4.0
+  # PSF profile: gauss (the paper's), moffat or kolmogorov (GalSim, with sim.backend
+  # galsim); drawn with its pixel and given to the fit only as an image
+  psf: gauss
+  # Moffat index beta of sim.psf moffat
+  psf_beta: 3.5
+  # reduced-shear ellipticity [g1, g2] of the PSF
+  psf_shape: [0.0, 0.0]
+  # Gaussian noise per pixel of each pair's PSF image, in units of its total flux (0:
+  # noiseless)
+  psf_noise: 0.0
   # sub-pixels per axis of the mixture renderer
   nsub: 16
   # stamp half-size in sigma of the mean convolved galaxy
@@ -66,8 +77,18 @@ fit:
   nstep: 200
   # ensemble/emcee: stretch-move scale a
   a: 2.0
-  # Gaussians fitted to each PSF image (1 in the paper)
+  # Gaussians fitted to each PSF image, 1 to 5 (1 in the paper)
   psf_ngauss: 1
+  # how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by expectation-
+  # maximisation, the moments of the pixelised image; the paper's) or lm (co-elliptical
+  # Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF is fitted without
+  # its pixel, exact for any number of components)
+  psf_fit: em
+  # iterations of the PSF fit at most; null: 2000 (em), 200 (lm)
+  psf_maxiter: null
+  # convergence tolerance of the PSF fit; null: 1e-8 of the flux per iteration in the EM
+  # objective (em), 1e-8 relative step (lm)
+  psf_tol: null
   # the pixel's box response (pqrshear.gmix.pixel): box (the default: the box's cumulants
   # applied to every convolved Gaussian, which removes the paper's pixel approximation at
   # little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, slower), or 0 (the
@@ -130,7 +151,7 @@ estimate:
   # fit flags that keep an object (and its ring pair) out of the ensemble; by default
   # those of objects without samples or unusable inputs, never a flag that depends on the
   # shape (an object without samples is always dropped)
-  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION]
+  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION, PSF_BAD_IMAGE]
   # campaigns: jackknife blocks of pairs stored per task
   blocks_per_task: 10
   # blocks are merged into at most this many jackknife groups

@@ -40,6 +40,14 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   the full prior (``prior.size: area``, :mod:`pqrshear.priors.full`) and the box,
   S/N 15, 23, 53 and 1000; ``areactl-shapeonly-{exp,dev}-s0023``: the same galaxies and
   samples with the shape-only P, Q, R (the negative control, paired).
+- ``psf-{moffat25,moffat35,moffat45,kolmogorov}-exp-{g002,g008,s0050}``: GalSim exp
+  galaxies and PSFs with wings (elliptical, drawn with the pixel, seen by the fit only as
+  an image), zero noise at shear 0.02 and 0.08 and S/N 50, with the PSF fit of
+  ``measure`` (3 co-elliptical Gaussians by LM, without the pixel, and the box);
+  ``psfmodel-*-moffat35-exp-g002``: the same galaxies with each PSF model (the table
+  ``measure``'s default comes from).
+- ``paired-{exp-s0023,dev-s0053}``: paired-shear simulations (``sim.paired_shear``),
+  with the single-shear estimate of the same galaxies in the summary.
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
   ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
@@ -69,7 +77,18 @@ S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
 AREA = {"sim.size_under_shear": "area", "fit.pixel_integration": "box"}
-AREA_PAIRS = {("exp", 15): 17000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
+_GALSIM_PSF = {"sim.backend": "galsim", "sim.psf_shape": [0.03, -0.02]}
+PSFS = {"moffat25": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 2.5},
+        "moffat35": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 3.5},
+        "moffat45": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 4.5},
+        "kolmogorov": {**_GALSIM_PSF, "sim.psf": "kolmogorov"},
+        # the control: the same galaxies through an elliptical Gaussian PSF (GalSim), to
+        # separate the galaxy model's bias from the PSF model's
+        "gauss": {**_GALSIM_PSF, "sim.psf": "gauss"}}
+PSF_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 3, "fit.pixel_integration": "box"}
+PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
+              ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0)]
+AREA_PAIRS = {("exp", 15): 21000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
               ("dev", 15): 52500, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
 # sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
 FIG1PIX_PAIRS = {"001": 20000, "002": 8000}
@@ -92,6 +111,10 @@ BOX_PAIRS = {
 }
 BOX_ORDER = sorted(BOX_PAIRS, key=lambda k: (BOX_PAIRS[k] * (1.4 if k[0] == "dev" else 1.0),
                                              k))
+
+
+def _fig1_file(g):
+    return os.path.join(PAPER, "fig1", f"exp-g{g}.yaml")
 
 
 def _fig2_file(model, s2n):
@@ -177,6 +200,38 @@ def plan():
                          set={**FAST, **AREA, "prior.size": "T",
                               "sim.n_pairs": AREA_PAIRS[(model, 23)],
                               "run.pairs_per_task": 250}))
+    # real PSFs (GalSim, drawn with the pixel, elliptical): zero-noise ring tests and one
+    # S/N 50 row per PSF, with the default PSF fit of measure (3 co-elliptical Gaussians
+    # by LM, fitted without the pixel, and the box)
+    for tag, psf in PSFS.items():
+        for g, n in ((0.02, 450), (0.08, 100)):
+            runs.append(dict(name=f"psf-{tag}-exp-g{round(g * 100):03d}",
+                             path=_fig1_file("002"),
+                             set={**FAST, **psf, **PSF_FIT, "sim.shear": [g, 0.0],
+                                  "sim.n_pairs": n, "run.pairs_per_task": 50}))
+        runs.append(dict(name=f"psf-{tag}-exp-s0050", path=_fig2_file("exp", 53),
+                         set={**FAST, **psf, **PSF_FIT, "sim.s2n": 50.0, "sim.n_pairs": 1500,
+                              "run.pairs_per_task": 250}))
+    # the PSF models measure chooses from: Moffat 3.5 at zero noise, shear 0.02, the same
+    # galaxies for each
+    for method, ngauss, pix in PSF_MODELS:
+        runs.append(dict(name=f"psfmodel-{method}{ngauss}-pix{pix}-moffat35-exp-g002",
+                         path=_fig1_file("002"),
+                         set={**FAST, **PSFS["moffat35"], "fit.psf_fit": method,
+                              "fit.psf_ngauss": ngauss, "fit.pixel_integration": pix,
+                              "sim.shear": [0.02, 0.0], "sim.n_pairs": 300,
+                              "run.pairs_per_task": 50}))
+    # paired-shear simulations: each pair rendered under +shear and -shear (same galaxies
+    # and noise); the summary also gives the +shear half alone (single_shear)
+    for model, s2n in (("exp", 23), ("dev", 53)):
+        runs.append(dict(name=f"paired-{model}-s{s2n:04d}", path=_fig2_file(model, s2n),
+                         set={**FAST, "sim.paired_shear": True, "fit.pixel_integration": "box",
+                              "sim.n_pairs": 2000, "run.pairs_per_task": 250}))
+    # the same with independent noise in the two members of a ring pair
+    runs.append(dict(name="paired-indep-exp-s0023", path=_fig2_file("exp", 23),
+                     set={**FAST, "sim.paired_shear": True, "fit.pixel_integration": "box",
+                          "sim.noise_cancel": False, "sim.n_pairs": 2000,
+                          "run.pairs_per_task": 250}))
     # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),

@@ -2,7 +2,8 @@
 
 Reads ``results/validation/*/summary.json`` (written by ``pqrshear summarize``, from the
 partial sums alone) and rewrites the part of README.md between the markers
-``<!-- validation:start -->`` and ``<!-- validation:end -->``.
+``<!-- validation:start -->`` and ``<!-- validation:end -->``, and every number quoted in
+the prose as ``<!--v:NAME-->value<!--/v-->`` (:data:`VALUES` names them).
 
     python scripts/validation_table.py           # rewrite README.md
     python scripts/validation_table.py --check   # exit 1 if README.md is out of date
@@ -14,6 +15,7 @@ import argparse
 import glob
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -81,7 +83,12 @@ PAIRS = (
        for m in ("exp", "dev") for s in (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)]
     + [(f"modelbiaspix-{m}-s1000", f"modelbias-{m}-s1000") for m in ("exp", "dev")]
     + [(f"diag-n4000-dev-s{s}", f"fig2-dev-s{s}") for s in ("0023", "0035", "0053")]
+    + [(f"areactl-shapeonly-{m}-s0023", f"area-{m}-s0023") for m in ("exp", "dev")]
+    + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
+       for p in ("moffat25", "moffat35", "moffat45", "kolmogorov") for g in ("g002", "g008")]
 )
+NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
+SELECTION = os.path.join(ROOT, "results", "selection")
 
 
 def _pixel_partner(pix, s):
@@ -215,8 +222,11 @@ def tables(summaries) -> str:
                       f"{ratio['dev']:.2f}; the runs were at different times on a shared "
                       f"machine): about {total_pix:,.0f} core-hours."]
         lines.append("")
+    lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
+    lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
-             if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-"))}
+             if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
+                                 + NEW_SECTIONS)}
     if other:
         lines += ["**Other runs** (m about the truth, units of 1e-3):", "",
                   "| run | backend | sampler | S/N | m | objects | core-seconds per object | "
@@ -240,14 +250,213 @@ def tables(summaries) -> str:
     return "\n".join(lines)
 
 
+def _c2(s, expand="truth"):
+    e = s["by_expand"][expand]
+    return e["c"][1], e["c_err"][1]
+
+
+def box_table(summaries) -> list:
+    """``fig2box-*``: Figure 2 with the box from its cumulants, and what is left to run."""
+    import validate
+
+    rows = {(s["model"], round(float(s["s2n"]))): s for n, s in summaries.items()
+            if n.startswith("fig2box-")}
+    if not rows:
+        return []
+    lines = ["**Figure 2 with the pixel's box from its cumulants** (`fig2box-*`, "
+             "`fit.pixel_integration: box`, the default; planned for sigma_m <= 1e-3, "
+             "`python scripts/validate.py --only fig2box`; m in units of 1e-3):", "",
+             "| model | S/N | m, about the truth | pairs run | pairs planned | "
+             "core-seconds per object |", "|---|---|---|---|---|---|"]
+    left = 0.0
+    per_obj = {m: float(np.median([s["seconds_per_object"] for (mm, _), s in rows.items()
+                                   if mm == m] or [np.nan])) for m in ("exp", "dev")}
+    for model, s2n in validate.BOX_ORDER:
+        planned = validate.BOX_PAIRS[(model, s2n)]
+        s = rows.get((model, s2n))
+        done = s["n_pairs"] if s else 0
+        cost = s["seconds_per_object"] if s else per_obj[model]
+        left += max(planned - done, 0) * 2 * cost / 3600
+        m = _fmt(*_m(s)) if s else "not run"
+        lines.append(f"| {model} | {s2n} | {m} | {done:,} | {planned:,} | "
+                     f"{cost:.4f} |")
+    pts = [_m(s) for s in rows.values()]
+    mean, err, chi2, dof = weighted_mean(pts)
+    chi2_0 = sum((m / e) ** 2 for m, e in pts)
+    lines += ["", f"Over the {len(pts)} points run: weighted mean m = {_fmt(mean, err)} "
+              f"(chi^2 against 0: {chi2_0:.1f} for {len(pts)}).  The rest of the plan needs "
+              f"about {left:,.0f} core-hours at the measured cost per object (mostly dev at "
+              "S/N 10 and 15), for a cluster (`--scheduler`).", ""]
+    return lines
+
+
+def area_table(summaries) -> list:
+    """``area-*``: area-preserving shear with the full prior."""
+    rows = sorted((s for n, s in summaries.items() if n.startswith("area-")),
+                  key=lambda s: (s["model"], float(s["s2n"])))
+    if not rows:
+        return []
+    lines = ["**Area-preserving shear with the full prior** (`area-*`: "
+             "`sim.size_under_shear: area`, the size in P, Q, R with `prior.size: area`, "
+             "the box; m and c in units of 1e-3):", "",
+             "| model | S/N | m, about the truth | m / sigma_m | c2 | objects | "
+             "core-seconds per object |", "|---|---|---|---|---|---|---|"]
+    for s in rows:
+        m, e = _m(s)
+        c, ce = _c2(s)
+        lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(m, e)} | {m / e:+.1f} | "
+                     f"{_fmt(c, ce)} | {s['n_objects']} | {s['seconds_per_object']:.4f} |")
+    lines += ["", "The shape-only prior on the same galaxies and samples is in the paired "
+              "comparisons below (`areactl-shapeonly-*`).", ""]
+    return lines
+
+
+def psf_tables(summaries) -> list:
+    """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
+    rows = {n: s for n, s in summaries.items() if n.startswith("psf-")}
+    lines = []
+    if rows:
+        lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
+                  "(g = 0.03, -0.02), drawn with the pixel and seen by the fit only as an "
+                  "image; the PSF fitted by LM with 3 co-elliptical Gaussians without its "
+                  "pixel, and the box; `gauss` is the same with an elliptical Gaussian PSF; "
+                  "m, c in units of 1e-3):", "",
+                  "| PSF | zero noise, g = 0.02: m | c2 | g = 0.08: m | c2 | S/N 50: m | "
+                  "objects (S/N 50) |", "|---|---|---|---|---|---|---|"]
+        for tag in ("gauss", "moffat25", "moffat35", "moffat45", "kolmogorov"):
+            cells = []
+            for suffix in ("g002", "g008"):
+                s = rows.get(f"psf-{tag}-exp-{suffix}")
+                cells += [_fmt(*_m(s)), _fmt(*_c2(s))] if s else ["", ""]
+            s = rows.get(f"psf-{tag}-exp-s0050")
+            cells += [_fmt(*_m(s)), str(s["n_objects"])] if s else ["", ""]
+            lines.append(f"| {tag} | " + " | ".join(cells) + " |")
+        lines.append("")
+    models = {n: s for n, s in summaries.items() if n.startswith("psfmodel-")}
+    if models:
+        lines += ["**PSF models** (`psfmodel-*`: Moffat beta = 3.5, zero noise, shear 0.02, "
+                  "the same galaxies; the choice of `measure`'s default; m in units of "
+                  "1e-3):", "",
+                  "| PSF fit | Gaussians | pixel | m, about the truth | c2 | "
+                  "core-seconds per object |", "|---|---|---|---|---|---|"]
+        for n, s in sorted(models.items()):
+            fit = n.split("-")[1]
+            method, ngauss = fit[:2], fit[2:]
+            pixel = n.split("-")[2][3:]
+            lines.append(f"| {method} | {ngauss} | {pixel} | {_fmt(*_m(s))} | "
+                         f"{_fmt(*_c2(s))} | {s['seconds_per_object']:.4f} |")
+        lines.append("")
+    return lines
+
+
+def paired_shear_table(summaries) -> list:
+    """``paired-*``: paired-shear simulations against the single shear, same galaxies."""
+    rows = {n: s for n, s in summaries.items() if n.startswith("paired-")}
+    if not rows:
+        return []
+    lines = ["**Paired-shear simulations** (`paired-*`, `sim.paired_shear`: every ring pair "
+             "rendered under +shear and -shear with the same noise, m from (s(+) - s(-))/2; "
+             "the single-shear column is the +shear half alone, the same galaxies; "
+             "sigma_m^2 x objects compares the cost of a given error, objects counting "
+             "both halves for the paired estimate; m in units of 1e-3):", "",
+             "| run | noise | m, paired | m, single shear | sigma_m^2 x objects, paired | "
+             "single |", "|---|---|---|---|---|---|"]
+    for n, s in sorted(rows.items()):
+        mp, ep = _m(s)
+        single = s["single_shear"]["truth"]
+        ms, es = single["m"][0], single["m_err"][0]
+        noise = "independent" if "indep" in n else "noise-cancelled"
+        lines.append(f"| {n} | {noise} | {_fmt(mp, ep)} | {_fmt(ms, es)} | "
+                     f"{ep**2 * s['n_objects']:.3f} | {es**2 * s['n_objects'] / 2:.3f} |")
+    lines.append("")
+    return lines
+
+
+def selection_table() -> list:
+    """``results/selection/*.json``: the shift an S/N cut makes (``pqrshear shear``)."""
+    paths = sorted(glob.glob(os.path.join(SELECTION, "*.json")))
+    if not paths:
+        return []
+    lines = ["**Selections** (`results/selection/`, written by `python "
+             "scripts/selection_bias.py`: `pqrshear shear --select` on a campaign's "
+             "catalogs, the shift of the shear relative to all objects, which is the "
+             "selection's bias there; m in units of 1e-3):", "",
+             "| campaign | selection | objects kept | of | shift of m |",
+             "|---|---|---|---|---|"]
+    for path in paths:
+        with open(path) as fh:
+            rep = json.load(fh)
+        for row in rep["cuts"]:
+            lines.append(f"| {rep['campaign']} | {row['selection']} | {row['n_kept']} | "
+                         f"{row['n_all']} | {_fmt(row['dm'], row['dm_err'])} |")
+    lines.append("")
+    return lines
+
+
+def _paired(summaries, a, b):
+    from pqrshear.campaign import compare_campaigns
+
+    d = compare_campaigns(os.path.join(RESULTS, a), os.path.join(RESULTS, b))
+    return _fmt(d["dm"], d["dm_err"])
+
+
+def _mean_of(summaries, prefix, expand="truth"):
+    pts = [_m(s, expand) for n, s in summaries.items() if n.startswith(prefix)]
+    mean, err, _, _ = weighted_mean(pts)
+    return _fmt(mean, err)
+
+
+def _max_abs_sigma(summaries, prefix):
+    worst = max(abs(_m(s)[0] / _m(s)[1]) for n, s in summaries.items() if n.startswith(prefix))
+    return f"{worst:.1f}"
+
+
+def _selection(name, cut):
+    with open(os.path.join(SELECTION, f"{name}-s2n.json")) as fh:
+        rows = {r["selection"]: r for r in json.load(fh)["cuts"]}
+    r = rows[f"s2n >= {cut}"]
+    return _fmt(r["dm"], r["dm_err"])
+
+
+#: the numbers quoted in the README's prose, by name: f(summaries) -> text (units of 1e-3)
+VALUES = {
+    "fig1_floor": lambda S: _mean_of(S, "fig1-"),
+    "area_exp23_dm": lambda S: _paired(S, "areactl-shapeonly-exp-s0023", "area-exp-s0023"),
+    "area_dev23_dm": lambda S: _paired(S, "areactl-shapeonly-dev-s0023", "area-dev-s0023"),
+    "area_max_sigma": lambda S: _max_abs_sigma(S, "area-"),
+    "size_area_dm": lambda S: _paired(S, "size-area-exp-s0023", "size-T-exp-s0023"),
+    "box_mean": lambda S: _mean_of(S, "fig2box-"),
+    "sel_exp15_10": lambda S: _selection("area-exp-s0015", "10"),
+    "sel_exp15_15": lambda S: _selection("area-exp-s0015", "15"),
+    "psf_moffat35_g008": lambda S: _fmt(*_m(S["psf-moffat35-exp-g008"])),
+    "psf_gauss_g008": lambda S: _fmt(*_m(S["psf-gauss-exp-g008"])),
+    "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
+    "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
+    "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
+}
+_VALUE = re.compile(r"<!--v:([a-z0-9_]+)-->(.*?)<!--/v-->")
+
+
+def fill_values(text, summaries) -> str:
+    """``text`` with every ``<!--v:NAME-->...<!--/v-->`` set to ``VALUES[NAME]``."""
+    def one(match):
+        name = match.group(1)
+        if name not in VALUES:
+            raise KeyError(f"README quotes an unknown value {name!r}")
+        return f"<!--v:{name}-->{VALUES[name](summaries)}<!--/v-->"
+    return _VALUE.sub(one, text)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
     with open(README) as fh:
         text = fh.read()
+    summaries = load()
     i, j = text.index(START) + len(START), text.index(END)
-    new = text[:i] + "\n" + tables(load()) + "\n" + text[j:]
+    new = text[:i] + "\n" + tables(summaries) + "\n" + text[j:]
+    new = fill_values(new, summaries)
     if args.check:
         if new != text:
             print("README.md validation tables are out of date: run "

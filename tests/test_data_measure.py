@@ -121,8 +121,12 @@ def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR):
     return noise
 
 
+# GalSim shears a round profile into its intrinsic shape, keeping the area: the sizes drawn
+# are determinant sizes, independent of the shape (prior.size: det; fit-prior finds it,
+# test_fit_prior_finds_the_populations_size_variable)
 PRIOR_YAML = f"""
 prior:
+  size: det
   cen_sigma: {0.1 * SCALE}
   T_mean: {T_MEAN}
   T_sd: {0.3 * T_MEAN}
@@ -176,6 +180,29 @@ def test_meds_end_to_end_recovers_shear(measured, capsys):
     # the estimate expanded about zero agrees with the iterated one to its expected bias
     zero = np.array(res["estimates"]["zero"]["shear"])
     assert np.all(np.abs(zero - g) < 3e-3)
+
+
+def test_fit_prior_finds_the_populations_size_variable(tmp_path):
+    """A deep field of write_meds's population (zero shear, no noise): fit-prior finds the
+    determinant size independent of the shape, and the prior the test measures with."""
+    from pqrshear.data import fit_prior_catalogs
+    from pqrshear.io import write_catalog
+
+    rng = np.random.default_rng(9)
+    n = 4000
+    g0 = ba_shapes(rng, n // 2)
+    g0 = np.concatenate([g0, -g0])
+    T = lognormal(rng, T_MEAN, 0.3 * T_MEAN, n)
+    G = np.sum(g0 * g0, axis=1)
+    rows = np.zeros(n, dtype=[("flags", "i4"), ("g1", "f8"), ("g2", "f8"), ("T", "f8"),
+                              ("flux", "f8")])
+    rows["g1"], rows["g2"] = g0[:, 0], g0[:, 1]
+    rows["T"] = T * (1 + G) / (1 - G)  # the trace of the sheared round profile
+    rows["flux"] = lognormal(rng, 100.0, 30.0, n)
+    write_catalog(tmp_path / "deep.fits", rows)
+    fit = fit_prior_catalogs([tmp_path / "deep.fits"])
+    assert fit.size == "det"
+    assert fit.T_mean == pytest.approx(T_MEAN, abs=4 * fit.T_err[0])
 
 
 def test_stamp_format_round_trip_gives_identical_rows(measured, tmp_path):

@@ -11,6 +11,7 @@ import yaml
 from pqrshear.config import describe_measure_keys, load_measure_config
 from pqrshear.data import fit_lognormal, fit_prior_catalogs, fit_shape_sigma
 from pqrshear.data.cli import main_fit_prior
+from pqrshear.data.prior_fit import fit_lognormal_errors
 from pqrshear.errors import ConfigError, InputFileError, PqrshearValueError
 from pqrshear.io import write_catalog
 from pqrshear.priors import BAPrior, JointPrior, LogNormalPrior
@@ -88,9 +89,62 @@ def test_fit_prior_cli_writes_a_usable_config(tmp_path, capsys):
     assert main_fit_prior([str(tmp_path / "deep.fits"), "--T-col", "size"]) == 2
     assert "deep.fits: HDU 'CATALOG' has no column(s) size" in capsys.readouterr().err
     assert main_fit_prior([str(tmp_path / "deep.fits"), "--min-s2n", "1e6"]) == 2
-    assert "only 0 objects pass" in capsys.readouterr().err
+    assert "0 objects pass the cuts" in capsys.readouterr().err
     with pytest.raises(InputFileError, match="cannot read catalog"):
         fit_prior_catalogs([tmp_path / "missing.fits"])
+
+
+def test_fit_prior_refuses_two_objects_and_names_the_minimum(tmp_path, capsys):
+    rows = _deep_catalog(tmp_path / "deep.fits", np.random.default_rng(5), n=52)
+    assert int((rows["flags"] == 0).sum()) == 2
+    assert main_fit_prior([str(tmp_path / "deep.fits")]) == 2
+    err = capsys.readouterr().err
+    assert "2 objects pass the cuts" in err and "needs at least 200" in err
+    assert "1/sqrt(2n)" in err
+    # the minimum can be lowered on purpose
+    _deep_catalog(tmp_path / "small.fits", np.random.default_rng(5), n=150)
+    assert main_fit_prior([str(tmp_path / "small.fits"), "--min-objects", "50"]) == 0
+
+
+def _det_population(rng, n):
+    """Determinant sizes independent of the shape (GalSim's round-then-sheared galaxies)."""
+    g1, g2 = BAPrior(0.3).sample(n, rng)
+    G = g1 * g1 + g2 * g2
+    T_det = LogNormalPrior(4.0, 1.2).sample(n, rng)
+    return g1, g2, T_det * (1 + G) / (1 - G), T_det
+
+
+def test_fit_prior_finds_the_size_variable_and_its_errors(tmp_path):
+    rng = np.random.default_rng(8)
+    n = 20000
+    g1, g2, T, T_det = _det_population(rng, n)
+    rows = np.zeros(n, dtype=[("flags", "i4"), ("g1", "f8"), ("g2", "f8"), ("T", "f8"),
+                              ("flux", "f8")])
+    rows["g1"], rows["g2"], rows["T"] = g1, g2, T
+    rows["flux"] = LogNormalPrior(100.0, 30.0).sample(n, rng)
+    write_catalog(tmp_path / "det.fits", rows)
+    fit = fit_prior_catalogs([tmp_path / "det.fits"])
+    c = fit.size_corr
+    # ln T correlates with |g|^2 (through (1 + G)/(1 - G)), ln T_det does not
+    assert fit.size == "det" and abs(c["r_det"]) < 4 * c["r_err"] < abs(c["r_T"])
+    assert fit.T_mean == pytest.approx(4.0, abs=4 * fit.T_err[0])
+    assert fit.T_sd == pytest.approx(1.2, abs=4 * fit.T_err[1])
+    # the errors are those of the estimates: 30 repeats of 2000 objects
+    reps = []
+    for _ in range(30):
+        x = LogNormalPrior(4.0, 1.2).sample(2000, rng)
+        reps.append((fit_lognormal(x)[:2], fit_lognormal_errors(x)))
+    est = np.array([r[0] for r in reps])
+    errs = np.array([r[1] for r in reps]).mean(axis=0)
+    assert np.all(0.6 < est.std(axis=0, ddof=1) / errs) and np.all(est.std(axis=0) / errs
+                                                                   < 1.5)
+    # forcing the other variable fits the trace; the YAML says which and why
+    forced = fit_prior_catalogs([tmp_path / "det.fits"], size="area")
+    assert forced.size == "area" and forced.T_mean > fit.T_mean
+    text = fit.to_yaml()
+    assert "size: det" in text and "corr(ln T_det, |g|^2)" in text
+    assert yaml.safe_load(text)["prior"]["size"] == "det"
+    assert load_measure_config().prior.size == "area"
 
 
 # ----------------------------------------------------------------------------- config
@@ -117,7 +171,7 @@ def test_config_errors_name_the_key(tmp_path):
                           ("estimate.center=truth", "estimate.center"),
                           ("prior.T_mean=sim", "prior.T_mean"),
                           ("run.chunk_size=0", "run.chunk_size"),
-                          ("fit.psf_ngauss=4", "fit.psf_ngauss"),
+                          ("fit.psf_ngauss=6", "fit.psf_ngauss"),
                           ("input.mask_neighbours=3", "input.mask_neighbours"),
                           ("estimate.stencil_step=0.9", "estimate.stencil_step"),
                           ("run.cluster={kwargs: {}}", "run.cluster.class")):

@@ -32,7 +32,7 @@ def test_psf_fit_recovers_T(skew_jacobian):
 def test_psf_fit_multi_gaussian():
     psf = GMix([[0.7, 0, 0, 1.5, 0, 1.5], [0.3, 0, 0, 6, 0.3, 6]])
     obs = Observation(psf.render((31, 31), nsub=NSUB))
-    one, two = fit_psf(obs, 1), fit_psf(obs, 2, tol=1e-6)
+    one, two = fit_psf(obs, 1), fit_psf(obs, 2)
     assert two.flags == 0 and two.resid < 1e-3 < one.resid
     assert fit_psf(Observation(np.zeros((5, 5)) - 1.0)).flags & F.PSF_FIT_FAILED
 

@@ -194,10 +194,13 @@ def test_config_key_and_hash():
     assert two.hash() != cfg.hash() and config_from_dict({}).fit.pixel_integration == "box"
     # the key at 0 leaves the hash of configurations written before it unchanged
     d = cfg.science_dict()
-    d["fit"].pop("pixel_integration")
     d["estimate"]["expand"] = "truth"
-    d["sim"].pop("paired_shear")
-    d["estimate"].pop("center")
+    d["estimate"]["drop_flags"].remove("PSF_BAD_IMAGE")
+    for key in ("fit.pixel_integration", "fit.psf_fit", "fit.psf_maxiter", "fit.psf_tol",
+                "sim.paired_shear", "sim.psf", "sim.psf_beta", "sim.psf_shape",
+                "sim.psf_noise", "estimate.center"):
+        section, name = key.split(".")
+        d[section].pop(name)
     d.pop("prior")
     d["run"]["measure"] = None
     import hashlib

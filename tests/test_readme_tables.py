@@ -20,3 +20,20 @@ def test_check_detects_a_stale_table(tmp_path, monkeypatch):
     readme.write_text(text.replace("Total:", "Total (edited by hand):"))
     monkeypatch.setattr(validation_table, "README", str(readme))
     assert validation_table.main(["--check"]) == 1
+
+
+def test_check_detects_a_stale_inline_value(tmp_path, monkeypatch):
+    readme = tmp_path / "README.md"
+    with open(validation_table.README) as fh:
+        text = fh.read()
+    assert "<!--v:fig1_floor-->" in text
+    stale = validation_table._VALUE.sub(
+        lambda m: f"<!--v:{m.group(1)}-->typed by hand<!--/v-->", text, count=1)
+    readme.write_text(stale)
+    monkeypatch.setattr(validation_table, "README", str(readme))
+    assert validation_table.main(["--check"]) == 1
+    readme.write_text(text + "\n<!--v:no_such_value-->1<!--/v-->\n")
+    import pytest
+
+    with pytest.raises(KeyError, match="no_such_value"):
+        validation_table.main(["--check"])

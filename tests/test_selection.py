@@ -13,9 +13,9 @@ from pqrshear.campaign import run_campaign
 from pqrshear.config import load_config
 from pqrshear.data import read_terms, shear_report
 from pqrshear.data.cli import main_shear
+from pqrshear.errors import PqrshearValueError
 from pqrshear.estimate import galaxy_pqr
 from pqrshear.estimate.selection import selection_shift
-from pqrshear.errors import PqrshearValueError
 from pqrshear.flags import DEFAULT_DROP_MASK, FLAGS
 from pqrshear.priors import BAPrior
 

@@ -33,6 +33,8 @@ PAIR_DROPPED = 2**11
 # generic
 EXCEPTION = 2**12
 LM_AT_START = 2**13
+# the PSF image: no positive flux, or no signal above its noise
+PSF_BAD_IMAGE = 2**14
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -49,6 +51,7 @@ FLAGS: dict[str, int] = {
     "PAIR_DROPPED": PAIR_DROPPED,
     "EXCEPTION": EXCEPTION,
     "LM_AT_START": LM_AT_START,
+    "PSF_BAD_IMAGE": PSF_BAD_IMAGE,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}
@@ -58,7 +61,8 @@ _NAME_OF = {v: k for k, v in FLAGS.items()}
 #: None depends on the galaxy's shape (the PSF fit never sees the galaxy), so dropping
 #: them cannot bias the shear; flags that do depend on it (``LM_AT_BOUNDS``, ``LOW_ESS``
 #: ...) are recorded and counted, and the object stays.
-DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION")
+DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION",
+              "PSF_BAD_IMAGE")
 
 
 def flag_mask(names) -> int:

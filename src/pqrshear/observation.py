@@ -110,6 +110,7 @@ class Observation:
 
     def __init__(self, image, weight=None, jacobian=None, psf=None, meta=None):
         image = _as_image(image, "image")
+        self._has_weight = weight is not None
         if weight is None:
             weight = np.ones_like(image)
         weight = _as_image(weight, "weight")
@@ -177,6 +178,11 @@ class Observation:
         return self._psf
 
     @property
+    def has_weight(self) -> bool:
+        """True when a weight map was given (not the default ones)."""
+        return self._has_weight
+
+    @property
     def has_psf(self) -> bool:
         return self._psf is not None
 
@@ -218,7 +224,8 @@ class Observation:
 
     def with_image(self, image) -> Observation:
         """A copy with a new image (same weight, Jacobian and PSF)."""
-        return Observation(image, self._weight, self._jacobian, self._psf, self.meta)
+        return Observation(image, self._weight if self._has_weight else None, self._jacobian,
+                           self._psf, self.meta)
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -226,6 +233,7 @@ class Observation:
         return state
 
     def __setstate__(self, state):
+        state.setdefault("_has_weight", True)
         self.__dict__.update(state)
         for a in (self._image, self._weight):
             a.setflags(write=False)

@@ -238,9 +238,8 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
         for obs, truth in zip(pair.obs, pair.truth, strict=True):
             result = fit_galaxy(obs, model=config.fit_model, prior=prior,
                                 sampler=config.fit.sampler, rng=rng,
-                                psf_ngauss=config.fit.psf_ngauss,
                                 pixel_integration=config.fit.pixel_integration,
-                                sampler_kw=kw)
+                                sampler_kw=kw, **config.fit.psf_kw())
             out.append(from_fit_result(truth_of(truth), result))
     return out
 

@@ -108,8 +108,20 @@ class SimSection:
                                       "shapes are drawn from",
                                       lambda k, v: check_float(k, v, positive=True))
     psf_T: float = config_field(4.0, "T = 2 sigma^2 of the round Gaussian PSF (pixels^2); "
-                                "4 is sigma = sqrt(2) px",
+                                "4 is sigma = sqrt(2) px; the other profiles have its FWHM",
                                 lambda k, v: check_float(k, v, positive=True))
+    psf: str = config_field(
+        "gauss", "PSF profile: gauss (the paper's), moffat or kolmogorov (GalSim, with "
+        "sim.backend galsim); drawn with its pixel and given to the fit only as an image",
+        lambda k, v: check_choice(k, v, ("gauss", "moffat", "kolmogorov")))
+    psf_beta: float = config_field(3.5, "Moffat index beta of sim.psf moffat",
+                                   lambda k, v: check_float(k, v, minimum=1.1))
+    psf_shape: tuple = config_field((0.0, 0.0), "reduced-shear ellipticity [g1, g2] of the "
+                                    "PSF", lambda k, v: check_shear(k, v, "[g1, g2]",
+                                                                    "|psf_shape|"))
+    psf_noise: float = config_field(
+        0.0, "Gaussian noise per pixel of each pair's PSF image, in units of its total flux "
+        "(0: noiseless)", lambda k, v: check_float(k, v, minimum=0.0))
     nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
                              lambda k, v: check_int(k, v, 1, 256))
     stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "

@@ -35,7 +35,18 @@ HASH_NEUTRAL: dict[str, object] = {
     "estimate.center": "truth",
     "sim.paired_shear": False,
     "prior.size": "T",
+    "sim.psf": "gauss",
+    "sim.psf_beta": 3.5,
+    "sim.psf_shape": [0.0, 0.0],
+    "sim.psf_noise": 0.0,
+    "fit.psf_fit": "em",
+    "fit.psf_maxiter": None,
+    "fit.psf_tol": None,
 }
+
+#: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the
+#: hash: no campaign written before them could set them)
+NEW_FLAGS = ("PSF_BAD_IMAGE",)
 
 #: old key -> new key (moved unchanged), per command
 RENAMED: dict[str, dict[str, str]] = {
@@ -118,6 +129,10 @@ def hash_form(science: dict) -> dict:
     for key, value in HASH_NEUTRAL.items():
         if get_dotted(d, key, object()) == value:
             pop_dotted(d, key)
+    drop = get_dotted(d, "estimate.drop_flags", None)
+    if isinstance(drop, list):
+        # flags added later were never set in a campaign written before them
+        set_dotted(d, "estimate.drop_flags", [f for f in drop if f not in NEW_FLAGS])
     prior = d.get("prior")
     if isinstance(prior, dict) and all(v == "sim" for v in prior.values()):
         d.pop("prior")

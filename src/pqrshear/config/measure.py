@@ -48,6 +48,9 @@ MEASURE_PROFILE: dict[str, Any] = {
     "prior": {"shape_sigma": 0.3, "cen_sigma": 0.1, "T_mean": 4.0, "T_sd": 1.2,
               "flux_mean": 100.0, "flux_sd": 30.0, "size": "area"},
     "estimate": {"center": [0.0, 0.0]},
+    # from the measured table of PSF models (README, Validation: psfmodel-*): unbiased on
+    # PSFs with wings, 0.4 ms per PSF fit (benchmarks/bench_psf.py)
+    "fit": {"psf_fit": "lm", "psf_ngauss": 3},
 }
 
 

@@ -174,14 +174,32 @@ class FitSection:
     nstep: int = config_field(200, "ensemble/emcee: steps per walker kept as samples",
                               _int(1, 10**6))
     a: float = config_field(2.0, "ensemble/emcee: stretch-move scale a", _float(minimum=1.0))
-    psf_ngauss: int = config_field(1, "Gaussians fitted to each PSF image (1 in the paper)",
-                                   _int(1, 3))
+    psf_ngauss: int = config_field(1, "Gaussians fitted to each PSF image, 1 to 5 (1 in "
+                                   "the paper)", _int(1, 5))
+    psf_fit: str = config_field(
+        "em", "how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by "
+        "expectation-maximisation, the moments of the pixelised image; the paper's) or lm "
+        "(co-elliptical Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF "
+        "is fitted without its pixel, exact for any number of components)",
+        _choice(("em", "lm")))
+    psf_maxiter: int | None = config_field(
+        None, "iterations of the PSF fit at most; null: 2000 (em), 200 (lm)",
+        lambda k, v: None if v is None else check_int(k, v, 1, 10**6))
+    psf_tol: float | None = config_field(
+        None, "convergence tolerance of the PSF fit; null: 1e-8 of the flux per iteration "
+        "in the EM objective (em), 1e-8 relative step (lm)",
+        lambda k, v: None if v is None else check_float(k, v, positive=True, maximum=0.1))
     pixel_integration: int | str = config_field(
         "box", "the pixel's box response (pqrshear.gmix.pixel): box (the default: the box's "
         "cumulants applied to every convolved Gaussian, which removes the paper's pixel "
         "approximation at little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, "
         "slower), or 0 (the paper's models at pixel centres)", _choice(PIXEL_INTEGRATIONS))
     isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
+
+    def psf_kw(self) -> dict:
+        """Keyword arguments of the PSF fit for :func:`~pqrshear.fitting.fit_galaxy`."""
+        return {"psf_ngauss": self.psf_ngauss, "psf_method": self.psf_fit,
+                "psf_maxiter": self.psf_maxiter, "psf_tol": self.psf_tol}
 
     def sampler_kw(self) -> dict:
         """Keyword arguments of the sampler for :func:`~pqrshear.fitting.fit_galaxy`."""

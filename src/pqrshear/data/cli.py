@@ -91,6 +91,12 @@ def _fit_prior_args(p):
     p.add_argument("--flux-col", default="flux", help="flux column (default flux)")
     p.add_argument("--flags-col", default="flags", help="flags column (default flags)")
     p.add_argument("--s2n-col", default="s2n", help="S/N column (default s2n)")
+    p.add_argument("--size", choices=("area", "det"), default=None,
+                   help="size variable of the T prior: area (the trace is independent of "
+                   "the shape) or det (the determinant size is); default: the one less "
+                   "correlated with |g|^2 in the data")
+    p.add_argument("--min-objects", type=int, default=None,
+                   help="objects needed after the cuts (default 200)")
 
 
 def _shear_args(p):
@@ -235,7 +241,9 @@ def _fit_prior(args) -> int:
     fit = fit_prior_catalogs(args.catalogs, [parse_select(s) for s in args.select],
                              min_s2n=args.min_s2n, allow_flags=args.allow_flags, ext=args.ext,
                              g_cols=g_cols, T_col=args.T_col, flux_col=args.flux_col,
-                             flags_col=args.flags_col, s2n_col=args.s2n_col)
+                             flags_col=args.flags_col, s2n_col=args.s2n_col, size=args.size,
+                             **({} if args.min_objects is None
+                                else {"min_objects": args.min_objects}))
     _write_or_print(fit.to_yaml(), args.out, args.catalogs, args.overwrite)
     return 0
 

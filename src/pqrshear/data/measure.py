@@ -129,9 +129,8 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
         try:
             fit = fit_galaxy(rec.obs, model=cfg.fit_model, prior=prior,
                              sampler=cfg.fit.sampler, rng=object_rng(cfg.seed, rec.index),
-                             psf_ngauss=cfg.fit.psf_ngauss,
                              pixel_integration=cfg.fit.pixel_integration,
-                             sampler_kw=cfg.fit.sampler_kw())
+                             sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.psf_kw())
             got = _fill(row, fit)
             if got is not None:
                 samples[i] = got

@@ -17,6 +17,20 @@ standard deviation of ``ln x``; the prior's linear mean and standard deviation (
 parameters of :class:`~pqrshear.priors.LogNormalPrior`) are ``exp(mu + s^2/2)`` and
 ``mean sqrt(exp(s^2) - 1)``.  Only positive, finite values enter.
 
+Which size.  The size prior enters BA14's P, Q, R through the variable that is independent
+of the shape (:mod:`pqrshear.priors.full`): the trace ``T`` (``prior.size: area``; at the
+deep field's zero mean shear the intrinsic trace is the observed one) or the determinant
+size ``T_det = T (1 - |g|^2) / (1 + |g|^2)`` (``prior.size: det``).  The fit measures the
+correlation coefficient of ``ln T`` and of ``ln T_det`` with ``|g|^2`` (error
+``1 / sqrt(n - 3)`` from Fisher's z), chooses the variable whose correlation is smaller in
+magnitude, and fits the log-normal to it.  Neither model describes a population that
+correlates with the shape in both: the fit reports both coefficients for that reason.
+
+Errors.  The log-normal's ``mu`` and ``s`` have errors ``s / sqrt(n)`` and
+``s / sqrt(2 n)``, propagated to the linear mean and standard deviation.  A fit needs
+:data:`MIN_OBJECTS` objects at least: fewer leave the prior widths uncertain by more than
+5 % (``1 / sqrt(2 n)``), and the BA14 shear is only as good as its prior.
+
 The result is a ``prior:`` section that ``pqrshear measure --config`` reads.
 """
 
@@ -32,10 +46,12 @@ import yaml
 from ..errors import InputFileError, PqrshearValueError
 from ..priors import BAPrior
 
-__all__ = ["PriorFit", "fit_shape_sigma", "fit_lognormal", "fit_prior_catalogs",
-           "SIGMA_BOUNDS"]
+__all__ = ["PriorFit", "fit_shape_sigma", "fit_lognormal", "fit_lognormal_errors",
+           "size_correlations", "fit_prior_catalogs", "SIGMA_BOUNDS", "MIN_OBJECTS"]
 
 SIGMA_BOUNDS = (0.02, 5.0)
+#: objects a prior fit needs at least: the widths' relative error 1/sqrt(2n) <= 5 %
+MIN_OBJECTS = 200
 
 
 def _loglike(sigma, sum_G, n):
@@ -100,6 +116,48 @@ def fit_lognormal(x) -> tuple[float, float, int]:
     return mean, mean * math.sqrt(math.expm1(s * s)), int(x.size)
 
 
+def fit_lognormal_errors(x) -> tuple[float, float]:
+    """Errors of :func:`fit_lognormal`'s linear ``mean`` and ``sd`` (delta method)."""
+    x = np.asarray(x, dtype=np.float64).ravel()
+    x = x[np.isfinite(x) & (x > 0)]
+    n = x.size
+    lx = np.log(x)
+    mu, s = float(lx.mean()), float(lx.std())
+    e_mu, e_s = s / math.sqrt(n), s / math.sqrt(2.0 * n)
+    mean = math.exp(mu + 0.5 * s * s)
+    q = math.expm1(s * s)
+    # d mean = mean (d mu + s d s); sd = mean sqrt(q): d sd / d s = mean (s sqrt(q)
+    # + s (q + 1) / sqrt(q)); mu and s of a normal sample are independent
+    e_mean = mean * math.hypot(e_mu, s * e_s)
+    dsd_dmu = mean * math.sqrt(q)
+    dsd_ds = mean * (s * math.sqrt(q) + s * (q + 1.0) / math.sqrt(q))
+    return e_mean, math.hypot(dsd_dmu * e_mu, dsd_ds * e_s)
+
+
+def size_correlations(g1, g2, T) -> dict:
+    """Correlation of ``ln T`` and of ``ln T_det`` with ``|g|^2``, with errors.
+
+    Returns
+    -------
+    dict
+        ``r_T``, ``r_det``, ``r_err`` (``1 / sqrt(n - 3)``), ``n`` and ``size``: ``"area"``
+        when the trace is the less correlated, else ``"det"``.
+    """
+    G = np.asarray(g1, np.float64) ** 2 + np.asarray(g2, np.float64) ** 2
+    T = np.asarray(T, dtype=np.float64)
+    ok = np.isfinite(G) & (G < 1.0) & np.isfinite(T) & (T > 0)
+    n = int(ok.sum())
+    if n < 4:
+        raise PqrshearValueError(f"need at least 4 objects with |g| < 1 and T > 0, got {n}",
+                                 value=n)
+    G, lT = G[ok], np.log(T[ok])
+    lT_det = lT - np.log1p(G) + np.log1p(-G)
+    r_T = float(np.corrcoef(lT, G)[0, 1])
+    r_det = float(np.corrcoef(lT_det, G)[0, 1])
+    return {"r_T": r_T, "r_det": r_det, "r_err": 1.0 / math.sqrt(n - 3), "n": n,
+            "size": "area" if abs(r_T) <= abs(r_det) else "det"}
+
+
 @dataclass
 class PriorFit:
     """Priors fitted to a deep catalog (see the module notes).
@@ -113,6 +171,12 @@ class PriorFit:
         Values entering each fit.
     sources : list of str
     cuts : list of str
+    size : {"area", "det"}
+        The size variable the T prior describes (module notes).
+    T_err, flux_err : (float, float)
+        Errors of ``(T_mean, T_sd)`` and ``(flux_mean, flux_sd)``.
+    size_corr : dict
+        :func:`size_correlations`.
     """
 
     T_mean: float
@@ -128,12 +192,21 @@ class PriorFit:
     n_flux: int
     sources: list = field(default_factory=list)
     cuts: list = field(default_factory=list)
+    size: str = "area"
+    T_err: tuple = (math.nan, math.nan)
+    flux_err: tuple = (math.nan, math.nan)
+    size_corr: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        """The ``prior`` section: ``{T_mean, T_sd, flux_mean, flux_sd, shape_sigma}``."""
+        """The ``prior`` section: ``{T_mean, T_sd, flux_mean, flux_sd, shape_sigma, size}``."""
         return {"T_mean": float(self.T_mean), "T_sd": float(self.T_sd),
                 "flux_mean": float(self.flux_mean), "flux_sd": float(self.flux_sd),
-                "shape_sigma": float(self.shape_sigma)}
+                "shape_sigma": float(self.shape_sigma), "size": self.size}
+
+    def uncertainties(self) -> dict:
+        """The errors of the fitted numbers, by key of :meth:`to_dict`."""
+        return {"T_mean": self.T_err[0], "T_sd": self.T_err[1], "flux_mean": self.flux_err[0],
+                "flux_sd": self.flux_err[1], "shape_sigma": self.shape_sigma_err}
 
     def to_yaml(self) -> str:
         """A YAML snippet for ``pqrshear measure --config`` (provenance as comments)."""
@@ -144,8 +217,17 @@ class PriorFit:
             f"({'; '.join(self.cuts) or 'none'})",
             f"# shape_sigma = {self.shape_sigma:.5f} +- {self.shape_sigma_err:.5f} from "
             f"{self.n_shape} shapes (noisy shapes widen it)",
-            f"# T from {self.n_T} values, flux from {self.n_flux}; cen_sigma is not fitted",
+            f"# T_mean = {self.T_mean:.5g} +- {self.T_err[0]:.2g}, T_sd = {self.T_sd:.5g} +- "
+            f"{self.T_err[1]:.2g} from {self.n_T} values (of the size variable below)",
+            f"# flux_mean = {self.flux_mean:.5g} +- {self.flux_err[0]:.2g}, flux_sd = "
+            f"{self.flux_sd:.5g} +- {self.flux_err[1]:.2g} from {self.n_flux} values",
         ]
+        c = self.size_corr
+        if c:
+            head.append(f"# size: {self.size}: corr(ln T, |g|^2) = {c['r_T']:+.3f}, "
+                        f"corr(ln T_det, |g|^2) = {c['r_det']:+.3f} (+- {c['r_err']:.3f}); "
+                        "the less correlated one is independent of the shape")
+        head.append("# cen_sigma is not fitted")
         body = yaml.safe_dump({"prior": self.to_dict()}, sort_keys=False)
         return "\n".join(head) + "\n" + body
 
@@ -153,7 +235,8 @@ class PriorFit:
 def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
                        allow_flags: int = 0, ext: str = "CATALOG", g_cols=("g1", "g2"),
                        T_col: str = "T", flux_col: str = "flux", flags_col: str = "flags",
-                       s2n_col: str = "s2n") -> PriorFit:
+                       s2n_col: str = "s2n", size: str | None = None,
+                       min_objects: int = MIN_OBJECTS) -> PriorFit:
     """Fit the priors to the objects of one or more FITS catalogs.
 
     Parameters
@@ -171,6 +254,11 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
         Table HDU (falls back to the first table when absent).
     g_cols, T_col, flux_col, flags_col, s2n_col : str
         Column names.
+    size : {"area", "det"}, optional
+        The size variable of the T prior; default: the one less correlated with the
+        shape in the data (module notes).
+    min_objects : int
+        Objects needed after the cuts (default :data:`MIN_OBJECTS`).
 
     Raises
     ------
@@ -222,11 +310,26 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     for c, lo, hi in selections:
         keep &= (cols[c] >= lo) & (cols[c] <= hi)
         cuts.append(f"{lo:g} <= {c} <= {hi:g}")
-    if keep.sum() < 2:
-        raise PqrshearValueError(f"only {int(keep.sum())} objects pass the cuts "
-                                 f"({'; '.join(cuts)})", value=int(keep.sum()))
-    sigma, sigma_err, n_shape = fit_shape_sigma(cols[g_cols[0]][keep], cols[g_cols[1]][keep])
-    T_mean, T_sd, n_T = fit_lognormal(cols[T_col][keep])
+    n_keep = int(keep.sum())
+    if n_keep < min_objects:
+        raise PqrshearValueError(
+            f"{n_keep} objects pass the cuts ({'; '.join(cuts)}); a prior fit needs at least "
+            f"{min_objects}: fewer leave the fitted widths uncertain by more than "
+            f"{100 / math.sqrt(2 * max(min_objects, 1)):.0f} % (1/sqrt(2n)), and the BA14 "
+            "shear is only as good as its prior", value=n_keep)
+    if size not in (None, "area", "det"):
+        raise PqrshearValueError(f"size must be area or det; got {size!r}", value=size)
+    g1, g2, T = cols[g_cols[0]][keep], cols[g_cols[1]][keep], cols[T_col][keep]
+    corr = size_correlations(g1, g2, T)
+    size = size or corr["size"]
+    if size == "det":
+        G = np.minimum(g1 * g1 + g2 * g2, 1.0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            T = T * (1.0 - G) / (1.0 + G)
+    sigma, sigma_err, n_shape = fit_shape_sigma(g1, g2)
+    T_mean, T_sd, n_T = fit_lognormal(T)
     f_mean, f_sd, n_f = fit_lognormal(cols[flux_col][keep])
     return PriorFit(T_mean, T_sd, f_mean, f_sd, sigma, sigma_err, int(flags.size),
-                    int(keep.sum()), n_shape, n_T, n_f, sources, cuts)
+                    n_keep, n_shape, n_T, n_f, sources, cuts, size=size,
+                    T_err=fit_lognormal_errors(T),
+                    flux_err=fit_lognormal_errors(cols[flux_col][keep]), size_corr=corr)

@@ -18,6 +18,9 @@ from ..gmix._kernels import (
 )
 from ..priors._nonshape_kernels import logprior_one, n_residuals, prior_residuals
 
+#: the problems of :func:`lm_minimize`
+LM_GALAXY, LM_COELLIP = 0, 1
+
 
 @njit
 def model_and_derivs(pars, table, psf, layout, gm_obj, gm_conv, model, dmodel):
@@ -59,15 +62,6 @@ def _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, m
     de1dg2 = -4.0 * g1 * g2 / (den * den)
     de2dg1 = de1dg2
     de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
-    with_box = box.size > 0
-    b2 = box[3] if with_box else 0.0
-    bb = math.sqrt(b2)
-    c4 = box[0] if with_box else 0.0
-    c6 = box[1] if with_box else 0.0
-
-    jdet = jac[2] * jac[5] - jac[3] * jac[4]
-    area = abs(jdet)
-    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
     npsf = psf.shape[0]
     psum = 0.0
     for j in range(npsf):
@@ -83,46 +77,69 @@ def _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, m
         cT_vu = 0.5 * f * e2
         cT_uu = 0.5 * f * (1.0 + e1)
         ce = 0.5 * T * f
-        series = False
-        if with_box:
-            (series, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
-             k0b) = box_terms(irr, irc, icc, jac, box)
-        if not with_box or series:
-            det = irr * icc - irc * irc
-            norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
-            r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
+        _component_and_derivs(pix, row_start, jac, box, model, dmodel, v0, u0, irr, irc, icc,
+                              pfrac, flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                              de2dg2)
+
+
+@njit(fastmath={"contract"})
+def _component_and_derivs(pix, row_start, jac, box, model, dmodel, v0, u0, irr, irc, icc,
+                          pfrac, flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                          de2dg2):
+    """One convolved Gaussian of flux ``pfrac * flux`` and its derivatives, at the pixel
+    centres or with the box (the series, or the 2 x 2 copies where it is too narrow).
+
+    ``dmodel`` rows: centre v, u, g1, g2, then T and flux of the shape ``(ce, cT_*)``
+    belongs to; ``ce = T f / 2`` and ``cT_* = dC/dT``.
+    """
+    with_box = box.size > 0
+    b2 = box[3] if with_box else 0.0
+    bb = math.sqrt(b2)
+    c4 = box[0] if with_box else 0.0
+    c6 = box[1] if with_box else 0.0
+    jdet = jac[2] * jac[5] - jac[3] * jac[4]
+    area = abs(jdet)
+    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
+    series = False
+    if with_box:
+        (series, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
+         k0b) = box_terms(irr, irc, icc, jac, box)
+    if not with_box or series:
+        det = irr * icc - irc * irc
+        norm1 = pfrac * area / (TWO_PI * math.sqrt(det))  # per unit flux
+        r_lo, r_hi = row_band(irr, irc, icc, v0, u0, jac)
+        if r_hi < r_lo:
+            return
+        i0, i1 = row_start[r_lo], row_start[r_hi + 1]
+        if not with_box:
+            _gauss_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
+                              flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                              de2dg2)
+        else:
+            _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
+                            flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                            de2dg2, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
+                            k0b, c4, c6, e1v, e1u, e2v, e2u)
+        return
+    # too narrow for the series: the 2 x 2 copies (covariance less b^2 per axis)
+    crr = irr - b2 * (e1v * e1v + e2v * e2v)
+    crc = irc - b2 * (e1v * e1u + e2v * e2u)
+    ccc = icc - b2 * (e1u * e1u + e2u * e2u)
+    det = crr * ccc - crc * crc
+    if not det > 0.0:
+        return
+    norm1 = 0.25 * pfrac * area / (TWO_PI * math.sqrt(det))
+    for s1 in (-1.0, 1.0):
+        for s2 in (-1.0, 1.0):
+            cv = v0 + bb * (s1 * e1v + s2 * e2v)
+            cu = u0 + bb * (s1 * e1u + s2 * e2u)
+            r_lo, r_hi = row_band(crr, crc, ccc, cv, cu, jac)
             if r_hi < r_lo:
                 continue
             i0, i1 = row_start[r_lo], row_start[r_hi + 1]
-            if not with_box:
-                _gauss_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
-                                  flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
-                                  de2dg2)
-            else:
-                _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1,
-                                flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
-                                de2dg2, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b,
-                                k0b, c4, c6, e1v, e1u, e2v, e2u)
-            continue
-        # too narrow for the series: the 2 x 2 copies (covariance less b^2 per axis)
-        crr = irr - b2 * (e1v * e1v + e2v * e2v)
-        crc = irc - b2 * (e1v * e1u + e2v * e2u)
-        ccc = icc - b2 * (e1u * e1u + e2u * e2u)
-        det = crr * ccc - crc * crc
-        if not det > 0.0:
-            continue
-        norm1 = 0.25 * pfrac * area / (TWO_PI * math.sqrt(det))
-        for s1 in (-1.0, 1.0):
-            for s2 in (-1.0, 1.0):
-                cv = v0 + bb * (s1 * e1v + s2 * e2v)
-                cu = u0 + bb * (s1 * e1u + s2 * e2u)
-                r_lo, r_hi = row_band(crr, crc, ccc, cv, cu, jac)
-                if r_hi < r_lo:
-                    continue
-                i0, i1 = row_start[r_lo], row_start[r_hi + 1]
-                _gauss_and_derivs(pix, i0, i1, model, dmodel, cv, cu, crr, crc, ccc, norm1,
-                                  flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
-                                  de2dg2)
+            _gauss_and_derivs(pix, i0, i1, model, dmodel, cv, cu, crr, crc, ccc, norm1,
+                              flux, ce, cT_vv, cT_vu, cT_uu, de1dg1, de1dg2, de2dg1,
+                              de2dg2)
 
 
 @njit(fastmath={"contract"})
@@ -244,13 +261,81 @@ def _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1, fl
 
 
 @njit
-def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
+def coellip_residuals(x, args, r, J):
+    """:func:`lm_minimize` residuals of a co-elliptical PSF mixture.
+
+    ``x = (v, u, g1, g2, T_1..T_n, F_1..F_n)``: ``n`` Gaussians with one centre and one
+    shape, their own sizes and fluxes (ngmix's ``coellip``).  ``args = (n, layout,
+    add_cov, model, dmodel, scratch)``: each component's covariance gains ``add_cov``
+    (``(irr, irc, icc)``, the pixel's box variance when the layout carries the box, so that
+    the mixture fitted is the PSF without its pixel), and is evaluated like a galaxy
+    model's Gaussians (:func:`_component_and_derivs`).
+    """
+    n, layout, add_cov, model, dmodel, scratch = args
+    pix, row_start, jac, box = layout
+    g1, g2 = x[2], x[3]
+    gsq = g1 * g1 + g2 * g2
+    if not (gsq < 1.0 and math.isfinite(x[0]) and math.isfinite(x[1])):
+        return False
+    for k in range(n):
+        if not (x[4 + k] > 0.0 and math.isfinite(x[4 + k]) and math.isfinite(x[4 + n + k])):
+            return False
+    den = 1.0 + gsq
+    e1 = 2.0 * g1 / den
+    e2 = 2.0 * g2 / den
+    de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
+    de1dg2 = -4.0 * g1 * g2 / (den * den)
+    de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
+    cT_vv = 0.5 * (1.0 - e1)
+    cT_vu = 0.5 * e2
+    cT_uu = 0.5 * (1.0 + e1)
+    model[:] = 0.0
+    dmodel[:, :] = 0.0
+    npix = model.size
+    for k in range(n):
+        Tk = x[4 + k]
+        scratch[:, :] = 0.0
+        _component_and_derivs(pix, row_start, jac, box, model, scratch, x[0], x[1],
+                              Tk * cT_vv + add_cov[0], Tk * cT_vu + add_cov[1],
+                              Tk * cT_uu + add_cov[2], 1.0, x[4 + n + k], 0.5 * Tk, cT_vv,
+                              cT_vu, cT_uu, de1dg1, de1dg2, de1dg2, de2dg2)
+        for i in range(npix):
+            for a in range(4):
+                dmodel[a, i] += scratch[a, i]
+            dmodel[4 + k, i] = scratch[4, i]
+            dmodel[4 + n + k, i] = scratch[5, i]
+    data = pix[2]
+    sqrtw = pix[3]
+    npar = x.size
+    for i in range(npix):
+        r[i] = (model[i] - data[i]) * sqrtw[i]
+        for a in range(npar):
+            J[i, a] = dmodel[a, i] * sqrtw[i]
+    for i in range(npix):
+        if not math.isfinite(r[i]):
+            return False
+    return True
+
+
+@njit
+def em_fit(image_vals, vv, uu, gm, maxiter, tol, sky, area, out_info):
     """Expectation-maximisation fit of the mixture ``gm`` (ngauss, 6) to pixel values.
 
-    ``image_vals`` must be non-negative (flux per pixel at sky positions ``vv, uu``).
-    Updates ``gm`` in place; ``out_info`` receives (iterations, the last largest
-    fractional change of a component's flux or T, converged flag).  The fit reproduces
-    the pixelised moments, so a PSF fitted this way absorbs the pixel response.
+    ``image_vals`` is flux per pixel at sky positions ``vv, uu`` (pixel area ``area``),
+    negative values (noise) included: clipping them biases the size.  ``sky`` is a
+    uniform level added to the data and to the model as a fixed component (ngmix's
+    habit); with ``sky = 0`` the updates are linear in the data for given parameters, so
+    noise does not move the fixed point at first order (a sky down-weights the wings).
+    Updates ``gm`` in place; ``out_info`` receives (iterations, the last change of the
+    objective over the total flux, converged flag, the objective
+    ``sum (d+sky) ln(m+sky) - sum_k F_k``, which EM increases).
+
+    Convergence: the objective changes by less than ``tol`` times the total flux in one
+    iteration (EM converges linearly, so components that trade flux slowly keep the
+    size and centre of the mixture fixed; the mixture's total moments equal the data's
+    after every iteration without sky), or no component's size and flux change by more
+    than ``tol`` relative (one Gaussian: the first iteration).  The fit reproduces the
+    pixelised moments, so a PSF fitted this way absorbs the pixel response.
     """
     ngauss = gm.shape[0]
     npix = image_vals.size
@@ -259,21 +344,26 @@ def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
         total += image_vals[n]
     sums = np.zeros((ngauss, 6))
     tau = np.zeros(ngauss)
+    dets = np.empty(ngauss)
     converged = 0.0
     frac = np.inf
+    objective = -np.inf
+    last = -np.inf
+    sky_tau = sky * TWO_PI / area  # the sky level in the units of tau below
     it = 0
     for it in range(1, maxiter + 1):
         sums[:, :] = 0.0
-        dets = np.empty(ngauss)
         for k in range(ngauss):
             dets[k] = gm[k, 3] * gm[k, 5] - gm[k, 4] * gm[k, 4]
             if not dets[k] > 0.0:
                 out_info[0] = it
                 out_info[1] = np.inf
                 out_info[2] = 0.0
+                out_info[3] = -np.inf
                 return
+        objective = 0.0
         for n in range(npix):
-            s = 0.0
+            s = sky_tau
             for k in range(ngauss):
                 dv = vv[n] - gm[k, 1]
                 du = uu[n] - gm[k, 2]
@@ -283,7 +373,10 @@ def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
                 s += tau[k]
             if s <= 0.0:
                 continue
-            w = image_vals[n] / s
+            d = image_vals[n] + sky
+            if d > 0.0:
+                objective += d * math.log(s * area / TWO_PI)
+            w = d / s
             for k in range(ngauss):
                 t = tau[k] * w
                 sums[k, 0] += t
@@ -292,33 +385,37 @@ def em_fit(image_vals, vv, uu, gm, maxiter, tol, out_info):
                 sums[k, 3] += t * vv[n] * vv[n]
                 sums[k, 4] += t * vv[n] * uu[n]
                 sums[k, 5] += t * uu[n] * uu[n]
-        frac = 0.0
+        for k in range(ngauss):
+            objective -= gm[k, 0]
+        frac = abs(objective - last) / max(abs(total), 1e-300)
+        last = objective
+        step = 0.0
         for k in range(ngauss):
             sk = sums[k, 0]
             if not sk > 0.0:
                 out_info[0] = it
                 out_info[1] = np.inf
                 out_info[2] = 0.0
+                out_info[3] = objective
                 return
             v0 = sums[k, 1] / sk
             u0 = sums[k, 2] / sk
-            T_k_old = gm[k, 3] + gm[k, 5]
-            p_k_old = gm[k, 0]
+            T_new = sums[k, 3] / sk - v0 * v0 + sums[k, 5] / sk - u0 * u0
+            step = max(step, abs(T_new - gm[k, 3] - gm[k, 5]) / max(abs(T_new), 1e-300),
+                       abs(sk - gm[k, 0]) / max(abs(total), 1e-300))
             gm[k, 0] = sk  # image values are flux per pixel
             gm[k, 1] = v0
             gm[k, 2] = u0
             gm[k, 3] = sums[k, 3] / sk - v0 * v0
             gm[k, 4] = sums[k, 4] / sk - v0 * u0
             gm[k, 5] = sums[k, 5] / sk - u0 * u0
-            T_k = gm[k, 3] + gm[k, 5]
-            frac = max(frac, abs(T_k - T_k_old) / max(abs(T_k), 1e-300),
-                       abs(sk - p_k_old) / total)
-        if frac < tol:
+        if frac < tol or step < tol:
             converged = 1.0
             break
     out_info[0] = it
     out_info[1] = frac
     out_info[2] = converged
+    out_info[3] = objective
 
 
 @njit
@@ -349,31 +446,55 @@ def _residuals_and_jacobian(pars, table, psf, layout, gm_obj, gm_conv, model, dm
 
 
 @njit
-def lm_fit(x0, table, psf, layout, ptable, maxiter, xtol, ftol, out_x, out_info):
+def galaxy_residuals(x, args, r, J):
+    """:func:`lm_minimize` residuals of a galaxy fit; ``args`` from :func:`galaxy_lm_args`."""
+    table, psf, layout, gm_obj, gm_conv, model, dmodel, ptable, pres, pdres = args
+    return _residuals_and_jacobian(x, table, psf, layout, gm_obj, gm_conv, model, dmodel,
+                                   ptable, pres, pdres, r, J)
+
+
+@njit
+def galaxy_lm_args(table, psf, layout, ptable):
+    """The work arrays of :func:`galaxy_residuals` and the number of residuals.
+
+    """
+    ncomp = table.shape[1] * psf.shape[0]
+    npix = layout[0].shape[1]
+    nres = n_residuals(ptable)
+    args = (table, psf, layout, np.empty((table.shape[1], 6)), np.empty((ncomp, 6)),
+            np.empty(npix), np.empty((6, npix)), ptable, np.empty(nres), np.empty((nres, 6)))
+    return args, npix + nres
+
+
+@njit
+def _problem_residuals(kind, x, galaxy_args, psf_args, r, J):
+    if kind == LM_GALAXY:
+        return galaxy_residuals(x, galaxy_args, r, J)
+    return coellip_residuals(x, psf_args, r, J)
+
+
+@njit
+def lm_minimize(kind, galaxy_args, psf_args, x0, m, maxiter, xtol, ftol, out_x, out_info):
     """Compiled Levenberg-Marquardt (Marquardt's diagonal scaling) with analytic Jacobian.
 
+    ``kind`` picks the problem: :data:`LM_GALAXY` (:func:`galaxy_residuals` with
+    ``galaxy_args``) or :data:`LM_COELLIP` (:func:`coellip_residuals` with ``psf_args``);
+    the other argument is a placeholder of the right types (numba cannot cache a
+    function that takes another as an argument across processes, so the problems are
+    switched inside).  They fill the ``m`` residuals ``r`` and their Jacobian ``J``
+    (m, len(x)) and return False for invalid parameters (the step is then refused).
     ``out_info`` receives (status, iterations, function evaluations, cost, lambda):
     status 1 converged on the step size, 2 on the cost change, 0 hit ``maxiter``,
     -1 invalid start, -2 damping grew without an improving step.
     """
-    ncomp = table.shape[1] * psf.shape[0]
-    gm_obj = np.empty((table.shape[1], 6))
-    gm_conv = np.empty((ncomp, 6))
-    npix = layout[0].shape[1]
-    model = np.empty(npix)
-    dmodel = np.empty((6, npix))
-    nres = n_residuals(ptable)
-    pres = np.empty(nres)
-    pdres = np.empty((nres, 6))
-    m = npix + nres
+    npar = x0.size
     r = np.empty(m)
-    J = np.empty((m, 6))
+    J = np.empty((m, npar))
     r_try = np.empty(m)
-    J_try = np.empty((m, 6))
+    J_try = np.empty((m, npar))
     x = x0.copy()
     nfev = 1
-    if not _residuals_and_jacobian(x, table, psf, layout, gm_obj, gm_conv, model, dmodel,
-                                   ptable, pres, pdres, r, J):
+    if not _problem_residuals(kind, x, galaxy_args, psf_args, r, J):
         out_x[:] = x
         out_info[0] = -1.0
         out_info[1] = 0.0
@@ -387,21 +508,22 @@ def lm_fit(x0, table, psf, layout, ptable, maxiter, xtol, ftol, out_x, out_info)
     lam = 1e-3
     status = 0
     it = 0
-    A = np.empty((6, 6))
-    x_try = np.empty(6)
+    A = np.empty((npar, npar))
+    x_try = np.empty(npar)
+    delta = np.zeros(npar)
+    cost_try = cost
     for it in range(1, maxiter + 1):  # noqa: B007 (reported after the loop)
         improved = False
         while lam < 1e12:
-            for a in range(6):
-                for b in range(6):
+            for a in range(npar):
+                for b in range(npar):
                     A[a, b] = JTJ[a, b]
                 A[a, a] = JTJ[a, a] * (1.0 + lam) + 1e-300
             delta = np.linalg.solve(A, -g)
-            for a in range(6):
+            for a in range(npar):
                 x_try[a] = x[a] + delta[a]
             nfev += 1
-            ok = _residuals_and_jacobian(x_try, table, psf, layout, gm_obj, gm_conv, model,
-                                         dmodel, ptable, pres, pdres, r_try, J_try)
+            ok = _problem_residuals(kind, x_try, galaxy_args, psf_args, r_try, J_try)
             cost_try = 0.5 * np.dot(r_try, r_try) if ok else np.inf
             if cost_try < cost:
                 improved = True
@@ -411,7 +533,7 @@ def lm_fit(x0, table, psf, layout, ptable, maxiter, xtol, ftol, out_x, out_info)
             status = -2
             break
         small_step = True
-        for a in range(6):
+        for a in range(npar):
             if abs(delta[a]) > xtol * (abs(x[a]) + xtol):
                 small_step = False
         dcost = cost - cost_try

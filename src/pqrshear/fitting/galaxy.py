@@ -77,7 +77,8 @@ class GalaxyFit:
 def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                rng: np.random.Generator | None = None, psf_ngauss: int = 1,
                psf_gmix=None, pixel_integration: int = 0, lm_kw: dict | None = None,
-               sampler_kw: dict | None = None) -> GalaxyFit:
+               sampler_kw: dict | None = None, psf_method: str = "em",
+               psf_maxiter: int | None = None, psf_tol: float | None = None) -> GalaxyFit:
     """Measure one galaxy: fit the PSF image, find the maximum likelihood, sample.
 
     Parameters
@@ -96,7 +97,13 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     rng : numpy.random.Generator
         Required for the samplers (the only source of randomness).
     psf_ngauss : int
-        Gaussians in the PSF fit (1 in the paper).
+        Gaussians in the PSF fit, 1 to 5 (1 in the paper).
+    psf_method : {"em", "lm"}
+        The PSF fit (:func:`~pqrshear.fitting.psf.fit_psf`); with ``"lm"`` and
+        ``pixel_integration="box"`` the PSF is fitted without its pixel and the box is
+        applied to the galaxy model, exactly for any number of components.
+    psf_maxiter, psf_tol : optional
+        Limits of the PSF fit (None: its defaults).
     psf_gmix : GMix, optional
         A PSF mixture to use instead of fitting ``obs.psf``; like a fitted one, it is
         taken to include the pixel response.
@@ -135,15 +142,19 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         if psf_gmix is None:
             if not obs.has_psf:
                 raise MissingPSFError("the observation has no PSF image to fit")
-            result.psf = fit_psf(obs.psf, ngauss=psf_ngauss)
+            result.psf = fit_psf(obs.psf, ngauss=psf_ngauss, method=psf_method,
+                                 maxiter=psf_maxiter, tol=psf_tol,
+                                 box=psf_method == "lm" and pixel_integration == "box")
             result.flags |= result.psf.flags
             if result.psf.gmix is None:
                 result.seconds["psf"] = time.perf_counter() - t0
                 return result
             psf_gmix = result.psf.gmix
         try:
+            has_pixel = result.psf.pixel if result.psf is not None else True
             psf_gmix, box = prepare_psf(psf_gmix, obs.jacobian, pixel_integration,
-                                        psf_jacobian=obs.psf.jacobian if obs.has_psf else None)
+                                        psf_jacobian=obs.psf.jacobian if obs.has_psf else None,
+                                        has_pixel=has_pixel)
         except ModelError as err:
             result.flags |= F.PSF_FIT_FAILED
             result.error = str(err)

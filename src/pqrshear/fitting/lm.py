@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -229,11 +230,27 @@ def _check_bounds(pars, flags):
     return flags
 
 
+@functools.cache
+def placeholder_args():
+    """Placeholder ``(galaxy_args, psf_args)`` of :func:`~._kernels.lm_minimize`, typed like
+    the real ones (one-pixel observation), for the problem not being solved."""
+    from ..gmix.likelihood import pixel_layout
+    from ..observation import Observation
+
+    layout = pixel_layout(Observation(np.ones((1, 1))).pixels, box=False)
+    gal = Likelihood("gauss", Observation(np.ones((1, 1))), GMix.gaussian(1.0))
+    galaxy_args, _ = _kernels.galaxy_lm_args(gal.table, gal._psf, gal.layout,
+                                             prior_table(None))
+    psf_args = (1, layout, np.zeros(3), np.zeros(1), np.zeros((6, 1)), np.zeros((6, 1)))
+    return galaxy_args, psf_args
+
+
 def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter):
     out = np.empty(6)
     info = np.empty(5)
-    _kernels.lm_fit(x0, like.table, like._psf, like.layout, ptable, maxiter, xtol, ftol, out,
-                    info)
+    args, m = _kernels.galaxy_lm_args(like.table, like._psf, like.layout, ptable)
+    _kernels.lm_minimize(_kernels.LM_GALAXY, args, placeholder_args()[1], x0, m, maxiter, xtol,
+                         ftol, out, info)
     status = int(info[0])
     nfev = int(info[2])
     if status == -1:

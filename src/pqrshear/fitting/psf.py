@@ -1,7 +1,36 @@
-"""Fitting a Gaussian mixture to a PSF image."""
+"""Fitting a Gaussian mixture to a PSF image: expectation-maximisation or Levenberg-Marquardt.
+
+Two fitters, both for PSF images that include the pixel (as PSFEx models and GalSim's
+``drawImage`` give them), both without any galaxy prior:
+
+``"em"``
+    Expectation-maximisation of 1 to 5 free Gaussians (ngmix's ``GMixEM`` habit).  The
+    data keep their negative (noise) pixels and no sky level is added
+    (:func:`~pqrshear.fitting._kernels.em_fit`): the updates are then linear in the data,
+    so pixel noise does not move the fit at first order.  Clipping negative pixels biases
+    the size (+0.5 % at PSF pixel noise 1e-6 of the flux, +6.5 % at 1e-5, FACTS.md), and so
+    does a sky of the order of the noise (ngmix's habit: -1 to -3 % at 1e-5, measured on
+    Moffat and Kolmogorov images).  The mixture reproduces the moments of the pixelised
+    image exactly, so it carries the pixel.  EM converges linearly: several hundred
+    iterations for 3 Gaussians on a Moffat image.
+``"lm"``
+    Levenberg-Marquardt of 1 to 5 co-elliptical Gaussians (one centre and shape, their own
+    sizes and fluxes: ngmix's ``coellip``) against the weighted pixels, with analytic
+    derivatives.  With ``box=True`` the model is the mixture convolved with the pixel's box
+    (the same box the galaxy likelihood applies, :mod:`pqrshear.gmix.pixel`), so the
+    mixture returned is the PSF *without* its pixel (``PSFFit.pixel`` False) and a
+    galaxy fit with ``pixel_integration: box`` is exact whichever number of components.
+
+Goodness of fit: ``resid = sqrt(sum (model - image)^2 / sum image^2)`` over the weighted
+pixels, and ``chi2per`` with the image's weights.  A fit is flagged ``PSF_FIT_FAILED`` only
+when it did not converge to a valid mixture or ``resid > RESID_LIMIT``; an image without
+positive flux, or (when it carries a weight map) whose flux is below 5 times its noise, is
+``PSF_BAD_IMAGE`` too.
+"""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,9 +38,27 @@ import numpy as np
 from .. import flags as F
 from ..errors import PqrshearValueError
 from ..gmix import GMix
+from ..gmix.likelihood import pixel_layout
+from ..gmix.pixel import box_covariance
 from . import _kernels
+from .lm import placeholder_args
 
-__all__ = ["PSFFit", "fit_psf"]
+__all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT"]
+
+PSF_METHODS = ("em", "lm")
+MAX_PSF_NGAUSS = 5
+#: a fit whose relative rms residual exceeds this is flagged PSF_FIT_FAILED
+RESID_LIMIT = 0.1
+#: flux over noise below which a PSF image counts as noise
+MIN_PSF_S2N = 5.0
+
+# concentric starts of decreasing size share the flux (the fit separates them)
+_SCALES = {1: [1.0], 2: [0.5, 2.0], 3: [0.3, 1.0, 3.0], 4: [0.2, 0.6, 1.6, 4.0],
+           5: [0.15, 0.4, 1.0, 2.5, 6.0]}
+_FRACS = {1: [1.0], 2: [0.6, 0.4], 3: [0.3, 0.5, 0.2], 4: [0.2, 0.4, 0.3, 0.1],
+          5: [0.15, 0.3, 0.3, 0.17, 0.08]}
+# later LM tries start from smaller / larger sizes
+_TRY_SCALES = (1.0, 0.7, 1.4)
 
 
 @dataclass(frozen=True)
@@ -23,14 +70,22 @@ class PSFFit:
     gmix : GMix or None
         The fitted mixture in sky coordinates (None if the fit failed).
     flags : int
-        0, or ``PSF_FIT_FAILED`` / ``BAD_INPUT`` bits.
+        0, or ``PSF_FIT_FAILED`` / ``PSF_BAD_IMAGE`` / ``BAD_INPUT`` bits.
     niter : int
-        EM iterations used.
+        Iterations used (EM iterations, or LM iterations of the try kept).
     resid : float
-        Goodness of fit: ``sqrt(sum((model - image)^2) / sum(image^2))`` over the
-        weighted pixels (0 is a perfect fit).
+        ``sqrt(sum((model - image)^2) / sum(image^2))`` over the weighted pixels.
     T : float
         Second-moment size of the fitted mixture (NaN on failure).
+    method : str
+        ``"em"`` or ``"lm"``.
+    pixel : bool
+        True when the mixture includes the pixel's response (EM, or LM without the box);
+        False for the PSF without its pixel (LM with ``box=True``).
+    chi2per : float
+        ``chi^2 / dof`` with the PSF image's weights.
+    message : str
+        Why the fit is flagged, or "".
     """
 
     gmix: GMix | None
@@ -38,65 +93,200 @@ class PSFFit:
     niter: int
     resid: float
     T: float
+    method: str = "em"
+    pixel: bool = True
+    chi2per: float = math.nan
+    message: str = ""
 
 
-def _initial_mixture(ngauss, T0, flux, v0, u0):
-    # concentric components of decreasing size share the flux (EM separates them)
-    scales = {1: [1.0], 2: [0.5, 2.0], 3: [0.3, 1.0, 3.0]}[ngauss]
-    fracs = {1: [1.0], 2: [0.6, 0.4], 3: [0.3, 0.5, 0.2]}[ngauss]
-    gm = np.empty((ngauss, 6))
-    for k in range(ngauss):
-        Tk = T0 * scales[k]
-        gm[k] = (flux * fracs[k], v0, u0, Tk / 2, 0.0, Tk / 2)
-    return gm
+def _failed(flags, message, method, pixel, niter=0):
+    return PSFFit(None, flags | F.PSF_FIT_FAILED, niter, math.nan, math.nan, method, pixel,
+                  math.nan, message)
 
 
-def fit_psf(psf_obs, ngauss: int = 1, maxiter: int = 2000, tol: float = 1e-8) -> PSFFit:
-    """Fit ``ngauss`` (1 to 3) Gaussians to a PSF observation by expectation-maximisation.
+def _start_moments(pix, area):
+    """Flux, centre and size of the image from its positive pixels (a start only)."""
+    vals = np.clip(pix.data, 0.0, None)
+    total = vals.sum()
+    v0 = float(vals @ pix.v / total)
+    u0 = float(vals @ pix.u / total)
+    T0 = float(vals @ ((pix.v - v0) ** 2 + (pix.u - u0) ** 2) / total)
+    if not T0 > 0:
+        T0 = 2.0 * area
+    return float(pix.data.sum()), v0, u0, T0
 
-    EM reproduces the moments of the pixelised image, so the fitted PSF includes the
-    pixel response; the galaxy models are then evaluated at pixel centres.  Negative
-    pixels (noise) are clipped to zero for EM; masked pixels (zero weight) are ignored.
-    No galaxy prior is involved.
+
+def _check_image(psf_obs, method, pixel):
+    pix = psf_obs.pixels
+    if pix.data.size == 0 or not np.all(np.isfinite(pix.data)):
+        return _failed(F.PSF_BAD_IMAGE | F.BAD_INPUT, "PSF image has no finite weighted "
+                       "pixels", method, pixel)
+    total = float(pix.data.sum())
+    if not total > 0:
+        return _failed(F.PSF_BAD_IMAGE, f"PSF image has no positive flux (sum {total:.3g})",
+                       method, pixel)
+    if psf_obs.has_weight:
+        noise = math.sqrt(float(np.sum(1.0 / pix.sqrtw ** 2)))
+        if total < MIN_PSF_S2N * noise:
+            return _failed(F.PSF_BAD_IMAGE, f"PSF image is noise: flux {total:.3g} is "
+                           f"{total / noise:.2g} times its noise (< {MIN_PSF_S2N:g})",
+                           method, pixel)
+    return None
+
+
+def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = None,
+            tol: float | None = None, box: bool = False) -> PSFFit:
+    """Fit ``ngauss`` (1 to 5) Gaussians to a PSF observation (module notes).
 
     Parameters
     ----------
     psf_obs : Observation
-        The PSF image (any normalisation).
+        The PSF image (any normalisation), with the pixel; masked pixels (zero weight) are
+        ignored.
     ngauss : int
-        Number of Gaussians, 1 to 3.
-    maxiter, tol : int, float
-        EM stops when the fractional change of T is below ``tol`` or after ``maxiter``.
+        Number of Gaussians, 1 to :data:`MAX_PSF_NGAUSS`.
+    method : {"em", "lm"}
+        Expectation-maximisation of free Gaussians or Levenberg-Marquardt of
+        co-elliptical ones.
+    maxiter, tol : int, float, optional
+        EM: at most ``maxiter`` iterations (default 2000) until the objective changes by
+        less than ``tol`` (default 1e-8) of the total flux in one iteration.
+        LM: iterations per try (default 200) and the relative step / cost tolerance
+        (default 1e-8).
+    box : bool
+        LM only: fit the mixture convolved with the pixel's box, returning the PSF
+        without its pixel.
 
     Returns
     -------
     PSFFit
         With flags set (never raises for a bad image).
+
+    Raises
+    ------
+    PqrshearValueError
+        ``ngauss``, ``method``, ``maxiter`` or ``tol`` out of range, or ``box`` with EM.
     """
-    if ngauss not in (1, 2, 3):
-        raise PqrshearValueError(f"ngauss must be 1, 2 or 3, got {ngauss}", value=ngauss)
-    pix = psf_obs.pixels
-    vals = np.clip(pix.data, 0.0, None)
-    total = vals.sum()
-    if not total > 0:
-        return PSFFit(None, F.PSF_FIT_FAILED | F.BAD_INPUT, 0, np.nan, np.nan)
-    v0 = float(vals @ pix.v / total)
-    u0 = float(vals @ pix.u / total)
-    T0 = float(vals @ ((pix.v - v0) ** 2 + (pix.u - u0) ** 2) / total)
-    if not T0 > 0:
-        T0 = 2.0 * psf_obs.jacobian.area
-    gm = _initial_mixture(ngauss, T0, total, v0, u0)
-    info = np.zeros(3)
-    _kernels.em_fit(np.ascontiguousarray(vals), np.ascontiguousarray(pix.v),
-                    np.ascontiguousarray(pix.u), gm, maxiter, tol, info)
-    niter = int(info[0])
-    flags = 0
-    if info[2] != 1.0 or not np.all(np.isfinite(gm)):
-        flags |= F.PSF_FIT_FAILED
+    if isinstance(ngauss, bool) or ngauss not in range(1, MAX_PSF_NGAUSS + 1):
+        raise PqrshearValueError(f"ngauss must be 1 to {MAX_PSF_NGAUSS}, got {ngauss}",
+                                 value=ngauss)
+    if method not in PSF_METHODS:
+        raise PqrshearValueError(f"PSF fit method must be one of {PSF_METHODS}, got "
+                                 f"{method!r}", value=method)
+    if box and method != "lm":
+        raise PqrshearValueError("box=True needs the LM PSF fit (EM fits the pixelised "
+                                 "moments)", value=method)
+    maxiter = (2000 if method == "em" else 200) if maxiter is None else int(maxiter)
+    tol = 1e-8 if tol is None else float(tol)
+    if maxiter < 1 or not (0.0 < tol < 1.0):
+        raise PqrshearValueError(f"need maxiter >= 1 and 0 < tol < 1; got {maxiter}, {tol}",
+                                 value=(maxiter, tol))
+    bad = _check_image(psf_obs, method, not box)
+    if bad is not None:
+        return bad
+    if method == "em":
+        return _fit_em(psf_obs, ngauss, maxiter, tol)
+    return _fit_lm(psf_obs, ngauss, maxiter, tol, box)
+
+
+def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
     det = gm[:, 3] * gm[:, 5] - gm[:, 4] ** 2
-    if np.any(det <= 0) or np.any(gm[:, 0] <= 0):
-        return PSFFit(None, flags | F.PSF_FIT_FAILED, niter, np.nan, np.nan)
+    if not np.all(np.isfinite(gm)) or np.any(det <= 0) or np.any(gm[:, 0] <= 0):
+        return _failed(flags, message or "the fit gave a component without positive flux "
+                       "or size", method, pixel, niter)
     gmix = GMix(gm)
-    model = gmix.model_at(psf_obs)
-    resid = float(np.sqrt(np.sum((model - pix.data) ** 2) / np.sum(pix.data**2)))
-    return PSFFit(gmix, flags, niter, resid, gmix.moments()[0])
+    model = gmix.model_at(psf_obs, box=not pixel)
+    pix = psf_obs.pixels
+    resid = float(np.sqrt(np.sum((model - pix.data) ** 2) / np.sum(pix.data ** 2)))
+    chi2 = float(np.sum(((model - pix.data) * pix.sqrtw) ** 2))
+    npar = 6 * gm.shape[0] if method == "em" else 4 + 2 * gm.shape[0]
+    chi2per = chi2 / max(pix.data.size - npar, 1)
+    if not resid <= RESID_LIMIT:
+        flags |= F.PSF_FIT_FAILED
+        message = message or f"poor PSF fit: relative rms residual {resid:.3g} > {RESID_LIMIT}"
+    return PSFFit(gmix, flags, niter, resid, gmix.moments()[0], method, pixel, chi2per,
+                  message)
+
+
+def _fit_em(psf_obs, ngauss, maxiter, tol):
+    pix = psf_obs.pixels
+    area = psf_obs.jacobian.area
+    total, v0, u0, T0 = _start_moments(pix, area)
+    gm = np.empty((ngauss, 6))
+    for k in range(ngauss):
+        Tk = T0 * _SCALES[ngauss][k]
+        gm[k] = (total * _FRACS[ngauss][k], v0, u0, Tk / 2, 0.0, Tk / 2)
+    # no sky level: the EM updates are then linear in the data, negative pixels included,
+    # so noise does not move the fixed point at first order (a sky of the order of the
+    # noise, ngmix's habit, down-weights the wings: -1 to -3 % in T at PSF noise 1e-5)
+    sky = 0.0
+    info = np.zeros(4)
+    _kernels.em_fit(np.ascontiguousarray(pix.data), np.ascontiguousarray(pix.v),
+                    np.ascontiguousarray(pix.u), gm, maxiter, tol, sky, area, info)
+    niter = int(info[0])
+    flags, message = 0, ""
+    if info[2] != 1.0:
+        flags |= F.PSF_FIT_FAILED
+        message = (f"EM did not converge in {niter} iterations (last change {info[1]:.2g}, "
+                   f"tol {tol:g})")
+    return _finish(psf_obs, gm, flags, niter, "em", True, message)
+
+
+def _fit_lm(psf_obs, ngauss, maxiter, tol, box):
+    """LM of ``ngauss`` co-elliptical Gaussians; where the components are degenerate (a
+    PSF that fewer Gaussians describe, e.g. a Gaussian, gives components of one size
+    whose fluxes trade off, some negative), the fit with one Gaussian fewer is used."""
+    pix = psf_obs.pixels
+    area = psf_obs.jacobian.area
+    total, v0, u0, T0 = _start_moments(pix, area)
+    add = np.zeros(3)
+    if box:
+        add = box_covariance(psf_obs.jacobian)
+        T0 = max(T0 - (add[0] + add[2]), 0.25 * T0)
+    layout = pixel_layout(pix, box=box)
+    npix = pix.data.size
+    note = ""
+    for n in range(ngauss, 0, -1):
+        out, info = _lm_tries(layout, add, npix, n, v0, u0, T0, total, maxiter, tol)
+        gm = _coellip_gmix(out, n)
+        det = gm[:, 3] * gm[:, 5] - gm[:, 4] ** 2
+        if np.all(np.isfinite(gm)) and np.all(gm[:, 0] > 0) and np.all(det > 0):
+            break
+        note = f"{ngauss} Gaussians were degenerate; {n - 1} used. "
+    status = int(info[0])
+    message = note + ({0: f"LM stopped at {maxiter} iterations", -1: "invalid LM start",
+                       -2: "LM found no improving step"}.get(status, "") if status <= 0
+                      else "")
+    # a fit is flagged only when it is bad (_finish: invalid mixture or large residual)
+    return _finish(psf_obs, gm, 0, int(info[1]), "lm", not box, message.strip())
+
+
+def _lm_tries(layout, add, npix, n, v0, u0, T0, total, maxiter, tol):
+    npar = 4 + 2 * n
+    args = (n, layout, add, np.empty(npix), np.empty((npar, npix)), np.empty((6, npix)))
+    best = None
+    for scale in _TRY_SCALES:
+        x0 = np.zeros(npar)
+        x0[0], x0[1] = v0, u0
+        x0[4:4 + n] = T0 * scale * np.array(_SCALES[n])
+        x0[4 + n:] = total * np.array(_FRACS[n])
+        out = np.empty(npar)
+        info = np.empty(5)
+        _kernels.lm_minimize(_kernels.LM_COELLIP, placeholder_args()[0], args, x0, npix,
+                             maxiter, tol, tol, out, info)
+        if info[0] > 0 and np.all(np.isfinite(out)):
+            return out, info
+        if best is None or (np.all(np.isfinite(out)) and info[3] < best[1][3]):
+            best = (out, info)
+    return best
+
+
+def _coellip_gmix(x, n):
+    g1, g2 = x[2], x[3]
+    fac = 2.0 / (1.0 + g1 * g1 + g2 * g2)
+    e1, e2 = g1 * fac, g2 * fac
+    gm = np.empty((n, 6))
+    for k in range(n):
+        T = x[4 + k]
+        gm[k] = (x[4 + n + k], x[0], x[1], 0.5 * T * (1 - e1), 0.5 * T * e2, 0.5 * T * (1 + e1))
+    return gm

@@ -191,13 +191,25 @@ class GMix:
         _kernels.render(self._data, jacobian.asarray(), nsub, image)
         return image
 
-    def model_at(self, obs) -> np.ndarray:
-        """Flux per pixel at the centres of the weighted pixels of ``obs`` (kernel layout)."""
+    def model_at(self, obs, box: bool = False) -> np.ndarray:
+        """Flux per pixel at the weighted pixels of ``obs`` (kernel layout).
+
+        At the pixel centres, or with ``box`` integrated over the pixel's box: the mixture
+        is then the profile without the pixel (:mod:`.pixel`).
+        """
         self._require_positive_definite()
         pixels = obs.pixels
         model = np.zeros(pixels.npix)
-        _kernels.add_gaussians(self._data, pixels.array, pixels.row_start,
-                               pixels.geometry, model)
+        if box:
+            from .pixel import BOX_SERIES, box_covariance
+
+            data = np.array(self._data)
+            data[:, 3:] += box_covariance(obs.jacobian)
+            _kernels.add_gaussians_box(data, pixels.array, pixels.row_start, pixels.geometry,
+                                       BOX_SERIES, model)
+        else:
+            _kernels.add_gaussians(self._data, pixels.array, pixels.row_start,
+                                   pixels.geometry, model)
         return model
 
     def loglike(self, obs) -> float:

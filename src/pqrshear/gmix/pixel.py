@@ -61,7 +61,7 @@ from ..jacobian import Jacobian
 from .gmix import GMix
 
 __all__ = ["PIXEL_POINTS", "PIXEL_INTEGRATIONS", "BOX_SERIES", "box_table", "pixel_integrated",
-           "prepare_psf"]
+           "prepare_psf", "box_covariance"]
 
 PIXEL_POINTS = (0, 2, 3)
 #: the values of ``fit.pixel_integration``: pixel centres, 2 x 2 or 3 x 3 PSF copies, the
@@ -112,6 +112,13 @@ def box_table(points: int):
 
 def _matrix(jac: Jacobian) -> np.ndarray:
     return np.array([[jac.dvdrow, jac.dvdcol], [jac.dudrow, jac.dudcol]])
+
+
+def box_covariance(jacobian: Jacobian) -> np.ndarray:
+    """``(irr, irc, icc)`` of the pixel's box in sky units: ``M M^T / 12``."""
+    m = _matrix(jacobian)
+    c = _BOX_VAR * (m @ m.T)
+    return np.array([c[0, 0], c[0, 1], c[1, 1]])
 
 
 def pixel_integrated(psf: GMix, jacobian: Jacobian, points: int = 2,
@@ -191,7 +198,8 @@ def _pixel_variance(psf: GMix, jacobian: Jacobian, psf_jacobian: Jacobian | None
 
 
 def prepare_psf(psf: GMix, jacobian: Jacobian, mode=0,
-                psf_jacobian: Jacobian | None = None) -> tuple[GMix, bool]:
+                psf_jacobian: Jacobian | None = None,
+                has_pixel: bool = True) -> tuple[GMix, bool]:
     """The PSF mixture to convolve galaxy models with, and whether to filter the model.
 
     Parameters
@@ -204,6 +212,9 @@ def prepare_psf(psf: GMix, jacobian: Jacobian, mode=0,
         ``fit.pixel_integration`` (module notes).
     psf_jacobian : Jacobian, optional
         The PSF image's map, if it differs from ``jacobian``.
+    has_pixel : bool
+        False for a PSF without its pixel (the LM PSF fit with the box): it gains the
+        galaxy pixel's box variance first, exactly, whatever its number of components.
 
     Returns
     -------
@@ -219,6 +230,10 @@ def prepare_psf(psf: GMix, jacobian: Jacobian, mode=0,
     if mode not in PIXEL_INTEGRATIONS:
         raise ModelError(f"pixel integration must be one of {PIXEL_INTEGRATIONS}, "
                          f"got {mode!r}", mode)
+    if not has_pixel:
+        data = np.array(psf.data)
+        data[:, 3:] += box_covariance(jacobian)
+        psf, psf_jacobian = GMix(data), None
     if mode == "box":
         psf = _pixel_variance(psf, jacobian, psf_jacobian)
         m = _matrix(jacobian)

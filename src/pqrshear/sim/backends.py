@@ -90,12 +90,16 @@ class MixtureBackend:
 
     name = "mixture"
 
-    def __init__(self, model, psf_T, shape, jacobian, nsub):
+    def __init__(self, model, psf_T, shape, jacobian, nsub, psf=("gauss", 3.5, (0.0, 0.0))):
         self.model = model
         self.shape = tuple(shape)
         self.jacobian = jacobian
         self.nsub = int(nsub)
-        self.psf_gmix = GMix.gaussian(psf_T)
+        kind, _, psf_shape = psf
+        if kind != "gauss":
+            raise ValueError(f"the mixture backend renders Gaussian PSFs only, not {kind!r}")
+        self.psf_gmix = (GMix.gaussian(psf_T) if tuple(psf_shape) == (0.0, 0.0) else
+                         GMix.from_model("gauss", (0.0, 0.0, *psf_shape, psf_T, 1.0)))
         self._jac = jacobian.asarray()
 
     def _render(self, gm: GMix) -> np.ndarray:
@@ -141,7 +145,8 @@ class GalSimBackend:
 
     name = "galsim"
 
-    def __init__(self, model, psf_T, shape, jacobian, nsub=None):
+    def __init__(self, model, psf_T, shape, jacobian, nsub=None,
+                 psf=("gauss", 3.5, (0.0, 0.0))):
         import galsim
 
         self._galsim = galsim
@@ -149,7 +154,17 @@ class GalSimBackend:
         self.shape = tuple(shape)
         self.jacobian = jacobian
         self.gsparams = galsim.GSParams(**GALSIM_GSPARAMS)
-        self.psf_profile = galsim.Gaussian(sigma=math.sqrt(0.5 * psf_T), gsparams=self.gsparams)
+        kind, beta, psf_shape = psf
+        fwhm = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(0.5 * psf_T)
+        if kind == "gauss":
+            prof = galsim.Gaussian(sigma=math.sqrt(0.5 * psf_T), gsparams=self.gsparams)
+        elif kind == "moffat":
+            prof = galsim.Moffat(beta=float(beta), fwhm=fwhm, gsparams=self.gsparams)
+        else:
+            prof = galsim.Kolmogorov(fwhm=fwhm, gsparams=self.gsparams)
+        if tuple(psf_shape) != (0.0, 0.0):
+            prof = prof.shear(g1=float(psf_shape[0]), g2=float(psf_shape[1]))
+        self.psf_profile = prof
         self._wcs = jacobian.to_galsim()
 
     def galaxy_profile(self, g1, g2, T_round, flux):
@@ -191,14 +206,15 @@ class GalSimBackend:
 
 
 @functools.lru_cache(maxsize=32)
-def _backend(backend, model, psf_T, shape, jacobian, nsub):
+def _backend(backend, model, psf_T, shape, jacobian, nsub, psf=("gauss", 3.5, (0.0, 0.0))):
     cls = MixtureBackend if backend == "mixture" else GalSimBackend
-    return cls(model, psf_T, shape, jacobian, nsub)
+    return cls(model, psf_T, shape, jacobian, nsub, psf)
 
 
 def backend_key(spec) -> tuple:
     """The fields of ``spec`` that fix its backend (hashable; keys the caches)."""
-    return (spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub)
+    return (spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub,
+            (spec.psf, spec.psf_beta, tuple(spec.psf_shape)))
 
 
 def backend_from_key(key: tuple) -> MixtureBackend | GalSimBackend:

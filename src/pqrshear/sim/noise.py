@@ -83,6 +83,13 @@ def _psf_image(key):
     return image
 
 
+def noisy_psf_observation(psf_obs: Observation, level: float, rng) -> Observation:
+    """``psf_obs`` (unit sum) with Gaussian pixel noise of ``level`` and the matching weight."""
+    image = psf_obs.image + level * rng.standard_normal(psf_obs.shape)
+    return Observation(image, np.full(psf_obs.shape, 1.0 / (level * level)), psf_obs.jacobian,
+                       meta=dict(psf_obs.meta))
+
+
 def psf_observation(spec) -> Observation:
     """The PSF image of the run as an :class:`~pqrshear.Observation` (no PSF of its own).
 

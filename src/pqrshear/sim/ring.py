@@ -41,7 +41,7 @@ from ..observation import Observation
 from ..priors import BAPrior
 from ..shapes import g_to_e, shear_shape
 from .backends import get_backend, trace_from_round
-from .noise import noise_sigma, psf_observation, weight_sigma
+from .noise import noise_sigma, noisy_psf_observation, psf_observation, weight_sigma
 from .spec import SimSpec, lognormal_params
 
 __all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs",
@@ -222,8 +222,17 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
                 index=index)
 
 
+def _pair_psf(spec, psf_obs, rng):
+    """The pair's PSF observation: the run's, with its own noise if ``psf_noise`` (drawn
+    after the pair's other numbers, so that the galaxies do not change)."""
+    if spec.psf_noise > 0:
+        return noisy_psf_observation(psf_obs, spec.psf_noise, rng)
+    return psf_obs
+
+
 def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
-    return _render_pair(spec, _draw_pair(spec, rng, prior), spec.shear, psf_obs, sigma,
+    draws = _draw_pair(spec, rng, prior)
+    return _render_pair(spec, draws, spec.shear, _pair_psf(spec, psf_obs, rng), sigma,
                         wsigma, index)
 
 
@@ -253,6 +262,7 @@ def simulate_sheared_pairs(spec: SimSpec, rng=None, shears=None) -> tuple[Pair, 
         shears = (spec.shear, (-spec.shear[0], -spec.shear[1]))
     draws = _draw_pair(spec, rng, BAPrior(spec.shape_sigma))
     psf_obs, sigma, wsigma = psf_observation(spec), noise_sigma(spec), weight_sigma(spec)
+    psf_obs = _pair_psf(spec, psf_obs, rng)
     return tuple(_render_pair(spec, draws, tuple(float(x) for x in s), psf_obs, sigma, wsigma,
                               None) for s in shears)
 

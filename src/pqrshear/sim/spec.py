@@ -36,6 +36,7 @@ __all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
 
 #: rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles
 BACKENDS = ("mixture", "galsim")
+PSF_PROFILES = ("gauss", "moffat", "kolmogorov")
 SIZE_UNDER_SHEAR = ("T", "area")
 
 
@@ -110,7 +111,20 @@ class SimSpec:
     shape_sigma : float
         ``sigma`` of the BA14 prior ``P0(g)`` the intrinsic shapes are drawn from.
     psf_T : float
-        ``T`` of the round Gaussian PSF (4: ``sigma = sqrt(2)`` pixels).
+        ``T`` of the round Gaussian PSF (4: ``sigma = sqrt(2)`` pixels); for the other PSF
+        profiles, the FWHM is that of this Gaussian (``2.3548 sqrt(psf_T / 2)``).
+    psf : {"gauss", "moffat", "kolmogorov"}
+        The PSF profile.  ``moffat`` and ``kolmogorov`` need ``backend="galsim"``, which
+        draws galaxies and the PSF image with the pixel; the fit sees the PSF only as that
+        image.
+    psf_beta : float
+        Moffat index (> 1.1).
+    psf_shape : (float, float)
+        Reduced-shear ellipticity of the PSF (area kept), ``|psf_shape| < 1``.
+    psf_noise : float
+        Gaussian noise per pixel of the PSF image given to the fit, in units of the PSF
+        image's total flux (0: noiseless); the PSF observation then has the matching
+        weight.
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -156,6 +170,10 @@ class SimSpec:
     cen_sigma: float = 0.1
     shape_sigma: float = 0.3
     psf_T: float = 4.0
+    psf: str = "gauss"
+    psf_beta: float = 3.5
+    psf_shape: tuple[float, float] = (0.0, 0.0)
+    psf_noise: float = 0.0
     shear: tuple[float, float] = (0.08, 0.0)
     s2n: float = 100.0
     noise_cancel: bool = False
@@ -183,6 +201,26 @@ class SimSpec:
         put(self, "cen_sigma", _number(self.cen_sigma, "cen_sigma", nonneg=True))
         put(self, "shape_sigma", _number(self.shape_sigma, "shape_sigma", positive=True))
         put(self, "psf_T", _number(self.psf_T, "psf_T", positive=True))
+        if self.psf not in PSF_PROFILES:
+            raise ConfigError(f"psf must be one of {PSF_PROFILES}, got {self.psf!r}",
+                              self.psf, key="psf")
+        if self.psf != "gauss" and self.backend != "galsim":
+            raise ConfigError(f"psf={self.psf!r} needs backend='galsim' (the mixtures render "
+                              "Gaussian PSFs only)", self.psf, key="psf")
+        put(self, "psf_beta", _number(self.psf_beta, "psf_beta", positive=True))
+        if self.psf_beta <= 1.1:
+            raise ConfigError(f"psf_beta must be > 1.1, got {self.psf_beta}", self.psf_beta,
+                              key="psf_beta")
+        put(self, "psf_noise", _number(self.psf_noise, "psf_noise", nonneg=True))
+        try:
+            p1, p2 = (float(x) for x in self.psf_shape)
+        except (TypeError, ValueError):
+            raise ConfigError(f"psf_shape must be a pair (g1, g2), got {self.psf_shape!r}",
+                              self.psf_shape, key="psf_shape") from None
+        if not (math.isfinite(p1) and math.isfinite(p2)) or math.hypot(p1, p2) >= 1.0:
+            raise ConfigError(f"psf_shape must be finite with |psf_shape| < 1, got "
+                              f"({p1}, {p2})", self.psf_shape, key="psf_shape")
+        put(self, "psf_shape", (p1, p2))
         put(self, "s2n", _number(self.s2n, "s2n", positive=True, allow_inf=True))
         put(self, "scale", _number(self.scale, "scale", positive=True))
         put(self, "stamp_nsigma", _number(self.stamp_nsigma, "stamp_nsigma", positive=True))
@@ -208,6 +246,11 @@ class SimSpec:
         put(self, "shear", (s1, s2))
 
     # derived geometry --------------------------------------------------------
+    @property
+    def psf_fwhm(self) -> float:
+        """FWHM of the PSF (sky units): that of the Gaussian of ``psf_T``."""
+        return 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(0.5 * self.psf_T)
+
     @property
     def mean_sigma_pixels(self) -> float:
         """Per-axis r.m.s. size, in pixels, of the mean round galaxy after the PSF."""

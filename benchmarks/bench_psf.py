@@ -1,0 +1,100 @@
+"""Cost of the PSF fits on a PSF with wings, and of a whole measurement with one.
+
+1. PSF fit time on a 25 x 25 GalSim Moffat image (beta 3.5, elliptical, drawn with its
+   pixel) for 1, 2, 3 and 5 Gaussians, EM and LM (without the pixel, for the box), as
+   ratios to the paper's fit (EM, 1 Gaussian) of a Gaussian PSF image of the same FWHM.
+2. The whole per-object measurement (``fit_galaxy``: PSF fit, LM, 1000 importance samples)
+   of a GalSim exp galaxy at S/N 50 through that Moffat with ``measure``'s PSF fit (LM, 3
+   Gaussians, box) against the same galaxy through the Gaussian PSF with the paper's PSF
+   fit (EM, 1 Gaussian) and the box, interleaved object by object.
+
+    python benchmarks/bench_psf.py [--n 40]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import galsim
+import numpy as np
+
+from pqrshear import Jacobian, Observation
+from pqrshear.fitting import fit_galaxy
+from pqrshear.fitting.psf import fit_psf
+from pqrshear.priors import JointPrior
+
+FWHM = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(2.0)
+JAC = Jacobian(12.0, 12.0, dvdrow=1.0, dvdcol=0.0, dudrow=0.0, dudcol=1.0)
+GJAC = Jacobian(16.0, 16.0, dvdrow=1.0, dvdcol=0.0, dudrow=0.0, dudcol=1.0)
+
+
+def _psf(kind):
+    prof = (galsim.Moffat(beta=3.5, fwhm=FWHM) if kind == "moffat"
+            else galsim.Gaussian(fwhm=FWHM))
+    return prof.shear(g1=0.03, g2=-0.02)
+
+
+def _psf_obs(kind):
+    im = _psf(kind).drawImage(nx=25, ny=25, scale=1.0, method="auto").array
+    return Observation(im / im.sum(), jacobian=JAC)
+
+
+def _galaxy(kind, rng, s2n=50.0):
+    g = rng.normal(0, 0.2, 2).clip(-0.6, 0.6)
+    gal = galsim.Exponential(half_light_radius=1.15).shear(g1=g[0], g2=g[1])
+    im = galsim.Convolve(gal, _psf(kind)).drawImage(nx=33, ny=33, scale=1.0,
+                                                    method="auto").array
+    im *= 100.0 / im.sum()
+    sigma = math.sqrt(float(np.sum(im * im))) / s2n
+    noisy = im + sigma * rng.standard_normal(im.shape)
+    return Observation(noisy, np.full(im.shape, 1 / sigma**2), GJAC, psf=_psf_obs(kind))
+
+
+def _time(fn, n):
+    fn()
+    ts = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--n", type=int, default=40, help="repeats per row (median)")
+    args = parser.parse_args(argv)
+    moffat, gauss = _psf_obs("moffat"), _psf_obs("gauss")
+    ref = _time(lambda: fit_psf(gauss, 1, "em"), args.n)
+    print(f"PSF fit, 25 x 25 image; reference: EM of 1 Gaussian on the Gaussian PSF "
+          f"{ref * 1e3:.3f} ms")
+    print("| Gaussians | EM ms | EM / ref | EM iterations | LM ms | LM / ref | LM resid |")
+    print("|---|---|---|---|---|---|---|")
+    for n in (1, 2, 3, 5):
+        em = _time(lambda n=n: fit_psf(moffat, n, "em"), args.n)
+        lm = _time(lambda n=n: fit_psf(moffat, n, "lm", box=True), args.n)
+        fe, fl = fit_psf(moffat, n, "em"), fit_psf(moffat, n, "lm", box=True)
+        print(f"| {n} | {em * 1e3:.3f} | {em / ref:.2f} | {fe.niter} | {lm * 1e3:.3f} | "
+              f"{lm / ref:.2f} | {fl.resid:.1e} |")
+    rng = np.random.default_rng(5)
+    prior = JointPrior.paper()
+    times = {"gauss": [], "moffat": []}
+    for k in range(args.n + 1):
+        for kind in ("gauss", "moffat"):
+            obs = _galaxy(kind, rng)
+            kw = (dict(psf_method="em", psf_ngauss=1) if kind == "gauss"
+                  else dict(psf_method="lm", psf_ngauss=3))
+            t0 = time.perf_counter()
+            fit_galaxy(obs, "exp", prior, rng=rng, pixel_integration="box", **kw)
+            if k:  # the first is compilation
+                times[kind].append(time.perf_counter() - t0)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    print(f"\nwhole measurement per object (S/N 50 exp, box): Gaussian PSF with EM 1 "
+          f"{med['gauss'] * 1e3:.2f} ms, Moffat PSF with LM 3 {med['moffat'] * 1e3:.2f} ms, "
+          f"ratio {med['moffat'] / med['gauss']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
