@@ -151,7 +151,8 @@ estimate:
   # fit flags that keep an object (and its ring pair) out of the ensemble; by default
   # those of objects without samples or unusable inputs, never a flag that depends on the
   # shape (an object without samples is always dropped)
-  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION, PSF_BAD_IMAGE]
+  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION, PSF_BAD_IMAGE, BAD_WEIGHT,
+  EMPTY_IMAGE]
   # campaigns: jackknife blocks of pairs stored per task
   blocks_per_task: 10
   # blocks are merged into at most this many jackknife groups

@@ -96,7 +96,8 @@ estimate:
   # fit flags that keep an object (and its ring pair) out of the ensemble; by default
   # those of objects without samples or unusable inputs, never a flag that depends on the
   # shape (an object without samples is always dropped)
-  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION, PSF_BAD_IMAGE]
+  drop_flags: [BAD_INPUT, NO_PSF, PSF_FIT_FAILED, SAMPLER_FAILED, EXCEPTION, PSF_BAD_IMAGE, BAD_WEIGHT,
+  EMPTY_IMAGE]
   # campaigns: jackknife blocks of pairs stored per task
   blocks_per_task: 10
   # blocks are merged into at most this many jackknife groups
@@ -108,6 +109,9 @@ input:
   # MEDS: zero weight where the seg map belongs to another object (seg not 0 and not the
   # object's number)
   mask_neighbours: true
+  # MEDS: a FITS image used as the PSF of every object and cutout (replaces the file's
+  # 'psf' HDU; needed when it has none); null: the file's own PSFs
+  psf_file: null
 
 run:
   # local worker processes; null: all usable cores; 1: this process

@@ -63,6 +63,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import sys
 import time
 
@@ -89,7 +90,7 @@ PSF_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 3, "fit.pixel_integration": "b
 PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
               ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0)]
 AREA_PAIRS = {("exp", 15): 21000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
-              ("dev", 15): 52500, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
+              ("dev", 15): 105000, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
 # sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
 FIG1PIX_PAIRS = {"001": 20000, "002": 8000}
 # Figure 2 points repeated with the pixel's box response in the PSF (below S/N 23 the
@@ -277,6 +278,9 @@ def main(argv=None) -> int:
                         "committed summary (sigma_m scales as 1/sqrt(n_pairs))")
     parser.add_argument("--list", action="store_true", help="list the plan and exit")
     args = parser.parse_args(argv)
+    # a shell starts background jobs with SIGINT ignored; take it back, so that
+    # `kill -INT` stops a background run cleanly (finished tasks kept)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     runs = [r for r in plan() if not args.only or any(r["name"].startswith(p)
                                                         for p in args.only)]
     if args.list:

@@ -195,7 +195,9 @@ def test_config_key_and_hash():
     # the key at 0 leaves the hash of configurations written before it unchanged
     d = cfg.science_dict()
     d["estimate"]["expand"] = "truth"
-    d["estimate"]["drop_flags"].remove("PSF_BAD_IMAGE")
+    from pqrshear.config.compat import NEW_FLAGS
+
+    d["estimate"]["drop_flags"] = [f for f in d["estimate"]["drop_flags"] if f not in NEW_FLAGS]
     for key in ("fit.pixel_integration", "fit.psf_fit", "fit.psf_maxiter", "fit.psf_tol",
                 "sim.paired_shear", "sim.psf", "sim.psf_beta", "sim.psf_shape",
                 "sim.psf_noise", "estimate.center"):

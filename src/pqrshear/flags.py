@@ -33,8 +33,12 @@ PAIR_DROPPED = 2**11
 # generic
 EXCEPTION = 2**12
 LM_AT_START = 2**13
-# the PSF image: no positive flux, or no signal above its noise
+# the PSF image: no positive flux, no signal above its noise, or mostly negative
 PSF_BAD_IMAGE = 2**14
+# the galaxy stamp: a weight map that is no inverse variance (absurd chi^2 per pixel)
+BAD_WEIGHT = 2**15
+# the galaxy stamp: zero on every weighted pixel
+EMPTY_IMAGE = 2**16
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -52,17 +56,20 @@ FLAGS: dict[str, int] = {
     "EXCEPTION": EXCEPTION,
     "LM_AT_START": LM_AT_START,
     "PSF_BAD_IMAGE": PSF_BAD_IMAGE,
+    "BAD_WEIGHT": BAD_WEIGHT,
+    "EMPTY_IMAGE": EMPTY_IMAGE,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}
 
 #: the flags that keep an object out of every ensemble by default, in campaigns and in
 #: ``pqrshear shear`` alike: objects without likelihood samples or with unusable inputs.
-#: None depends on the galaxy's shape (the PSF fit never sees the galaxy), so dropping
-#: them cannot bias the shear; flags that do depend on it (``LM_AT_BOUNDS``, ``LOW_ESS``
-#: ...) are recorded and counted, and the object stays.
+#: None depends on the galaxy's shape (the PSF fit never sees the galaxy; ``BAD_WEIGHT``
+#: and ``EMPTY_IMAGE`` test the stamp against a blank model, at levels no honest stamp
+#: reaches), so dropping them cannot bias the shear; flags that do depend on it
+#: (``LM_AT_BOUNDS``, ``LOW_ESS`` ...) are recorded and counted, and the object stays.
 DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION",
-              "PSF_BAD_IMAGE")
+              "PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE")
 
 
 def flag_mask(names) -> int:

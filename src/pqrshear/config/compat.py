@@ -46,7 +46,7 @@ HASH_NEUTRAL: dict[str, object] = {
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the
 #: hash: no campaign written before them could set them)
-NEW_FLAGS = ("PSF_BAD_IMAGE",)
+NEW_FLAGS = ("PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE")
 
 #: old key -> new key (moved unchanged), per command
 RENAMED: dict[str, dict[str, str]] = {

@@ -6,7 +6,7 @@
     fit.*         galaxy model, PSF fit, pixel, sampler         (pqrshear.config.sections)
     prior.*       centre, size and flux priors, BA14 width      (pqrshear.config.sections)
     estimate.*    stencil centre and step, correction           (pqrshear.config.sections)
-    input.*       which MEDS cutout, neighbour masking          (InputSection, measure only)
+    input.*       which MEDS cutout, neighbour masking, PSF file (InputSection, measure only)
     run.*         chunk size, workers, Dask scheduler or cluster (MeasureRun)
 
 Defaults a measurement needs of its own (:data:`MEASURE_PROFILE`, shown by
@@ -29,7 +29,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from .schema import ConfigTree, check_bool, check_int, config_field, fail, read_yaml
+from .schema import (
+    ConfigTree,
+    check_bool,
+    check_int,
+    check_opt_str,
+    config_field,
+    fail,
+    read_yaml,
+)
 from .sections import (
     FROM_SIM,
     TRUTH,
@@ -63,6 +71,10 @@ class InputSection:
     mask_neighbours: bool = config_field(
         True, "MEDS: zero weight where the seg map belongs to another object (seg not 0 and "
         "not the object's number)", check_bool)
+    psf_file: str | None = config_field(
+        None, "MEDS: a FITS image used as the PSF of every object and cutout (replaces the "
+        "file's 'psf' HDU; needed when it has none); null: the file's own PSFs",
+        check_opt_str)
 
 
 @dataclass(frozen=True)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections import Counter
 
@@ -57,6 +58,8 @@ def _measure_args(p):
                    "default: the paper's priors, exp model, importance sampling")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE", help="override a configuration key, repeatable")
+    p.add_argument("--psf", metavar="FILE", help="MEDS: a FITS image used as the PSF of "
+                   "every object (input.psf_file); needed when the file has no 'psf' HDU")
     p.add_argument("--workers", type=int, help="local worker processes (1: this process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler")
     p.add_argument("--max-chunks", type=int, help="run at most this many chunks now")
@@ -165,6 +168,8 @@ def _measure(args) -> int:
     from .runner import measure_file
 
     cfg = load_measure_config(args.config, args.overrides)
+    if getattr(args, "psf", None):
+        cfg = cfg.replace({"input.psf_file": os.path.abspath(args.psf)})
     if args.print_config:
         print(f"# science hash {cfg.hash()}")
         print(cfg.to_yaml(), end="")

@@ -5,18 +5,40 @@ What is required (HDU and column names as in the standard layout; case-insensiti
 ``object_data`` (binary table, one row per object)
     ``id``, ``ncutout``, ``box_size``; per cutout (vector columns of length NMAX, or scalars
     when NMAX = 1): ``start_row``, ``cutout_row``, ``cutout_col``, ``dudrow``, ``dudcol``,
-    ``dvdrow``, ``dvdcol``; for the PSF: ``psf_start_row`` and either ``psf_box_size`` (per
-    object or per cutout) or ``psf_row_size`` and ``psf_col_size``.  Optional:
-    ``psf_cutout_row``, ``psf_cutout_col`` (the PSF centre; default the PSF stamp centre),
-    ``number`` (the value of the object in the seg maps).
+    ``dvdrow``, ``dvdcol``; for the PSF (unless a PSF file is given): ``psf_start_row`` and
+    either ``psf_box_size`` (per object or per cutout) or ``psf_row_size`` and
+    ``psf_col_size``.  Optional: ``psf_cutout_row``, ``psf_cutout_col`` (the PSF centre;
+    default the PSF stamp centre), ``number`` (the value of the object in the seg maps;
+    default the meds convention, row index + 1).  ``id`` must hold integers: a string
+    column is refused (:func:`~pqrshear.data.sources.object_ids`), not carried.
 ``image_cutouts``, ``weight_cutouts`` (images, flattened)
     Cutout ``k`` of an object is ``box_size^2`` values from ``start_row[k]``, row-major; the
     two HDUs have the same length.
-``psf`` (image, flattened)
+``psf`` (image, flattened; not needed when a PSF file is given)
     PSF ``k`` of an object: ``psf_row_size x psf_col_size`` values from ``psf_start_row[k]``.
+    The PSFs are stored back to back, as the meds maker writes them, so the declared size of
+    a PSF must fill the pixels up to the next PSF (or the end of the HDU): one that does not
+    is flagged ``BAD_INPUT``, naming both sizes, rather than fitted.  When the PSFs start
+    where their cutouts do (the layout of the images) gaps are allowed, and only a PSF
+    running into the next one is flagged.  A ``psf`` HDU of two or more dimensions stores
+    PSFs of the shape of its last two axes, which the declared size must equal.
 ``seg_cutouts`` (optional, same layout as the images)
     With ``mask_neighbours`` the weight is zeroed where the seg map is neither 0 nor the
     object's ``number``.
+
+A MEDS file without a ``psf`` HDU is valid MEDS (the PSFs may come from elsewhere): give
+``psf_file``, a FITS image used as the PSF of every object and cutout
+(:func:`~pqrshear.data.sources.read_psf_file`: centred on its centre, with each cutout's
+Jacobian derivatives).  It replaces the ``psf`` HDU when there is one too, and the PSF
+columns are then not needed.  With no PSF anywhere, opening the file fails at once
+(:class:`~pqrshear.errors.InputFileError` saying to give a PSF file) rather than flagging
+every object ``NO_PSF``.
+
+Before any pixel is read, the size each image HDU declares in its header (``NAXISn``, or
+``ZNAXISn`` when tile-compressed) is compared with the pixels the object table addresses:
+an HDU declaring more than twice as many plus :data:`UNUSED_PIXELS` is refused
+(InputFileError naming file and HDU) instead of being read or decompressed.  A file cut
+short is refused naming the HDU that runs past its end.
 
 ``image_info`` and ``metadata`` are not needed.  Cutout 0 is the coadd by convention; the
 others are single epochs (:meth:`MEDSFile.get_cutouts`).  Positions are zero-based, and the
@@ -33,13 +55,27 @@ import numpy as np
 from .. import flags as F
 from ..errors import InputFileError
 from ..observation import Observation
-from .sources import ObjectProblem, StampSource, checked_observation, scalar_columns
+from .sources import (
+    ObjectProblem,
+    StampSource,
+    checked_observation,
+    declared_shape,
+    hdu_data,
+    object_ids,
+    read_psf_file,
+    scalar_columns,
+)
 
-__all__ = ["MEDSFile", "REQUIRED_HDUS", "REQUIRED_COLUMNS"]
+__all__ = ["MEDSFile", "REQUIRED_HDUS", "REQUIRED_COLUMNS", "PSF_COLUMNS", "UNUSED_PIXELS"]
 
+#: the HDUs a MEDS file needs ('psf' unless a PSF file is given)
 REQUIRED_HDUS = ("object_data", "image_cutouts", "weight_cutouts", "psf")
 REQUIRED_COLUMNS = ("id", "ncutout", "box_size", "start_row", "cutout_row", "cutout_col",
                     "dudrow", "dudcol", "dvdrow", "dvdcol", "psf_start_row")
+#: the required columns that describe the 'psf' HDU (not needed with a PSF file)
+PSF_COLUMNS = ("psf_start_row",)
+#: pixels an image HDU may declare beyond twice what the object table addresses
+UNUSED_PIXELS = 2**24
 PER_CUTOUT = ("start_row", "cutout_row", "cutout_col", "dudrow", "dudcol", "dvdrow",
               "dvdcol", "psf_start_row", "psf_cutout_row", "psf_cutout_col")
 #: object_data columns that are not carried into output catalogs
@@ -48,14 +84,32 @@ _STRUCTURAL = set(REQUIRED_COLUMNS) | set(PER_CUTOUT) | {
     "orig_start_row", "orig_start_col"}
 
 
-def _flat(hdu, path):
+def _declared_pixels(hdu, name, path, need) -> int:
+    """The pixels an image HDU declares, refused when far more than the table addresses."""
     if not hdu.is_image:
-        raise InputFileError(f"{path}: HDU '{hdu.name.lower()}' must be an image, "
-                             "found a table", value=path)
-    data = hdu.data
+        raise InputFileError(f"{path}: HDU '{name}' must be an image, found a table",
+                             value=path)
+    shape = declared_shape(hdu)
+    total = int(np.prod(shape, dtype=np.int64)) if shape else 0
+    if total > 2 * need + UNUSED_PIXELS:
+        raise InputFileError(f"{path}: HDU '{name}' declares {' x '.join(map(str, shape))} = "
+                             f"{total} pixels in its header, but the object table addresses "
+                             f"only {need}; refusing to read it (a damaged header, or an "
+                             "object table of other cutouts)", value=(name, shape))
+    return total
+
+
+def _flat(hdu, name, path):
+    data = hdu_data(hdu, path, name)
     if data is None:
         return np.zeros(0, dtype=np.float32)
     return data.reshape(-1)
+
+
+def _extent(starts, npix, used) -> int:
+    """The end of the pixels that the used cells ``starts[k] : starts[k] + npix[k]`` reach."""
+    ok = used & (starts >= 0) & (npix > 0)
+    return int((starts[ok] + npix[ok]).max()) if ok.any() else 0
 
 
 class MEDSFile(StampSource):
@@ -66,12 +120,17 @@ class MEDSFile(StampSource):
     path : path-like
     mask_neighbours : bool
         Zero the weight of pixels that the seg map gives to other objects.
+    psf_file : path-like, optional
+        A FITS image used as the PSF of every object and cutout, instead of the ``psf``
+        HDU (which the file then need not have; module notes).
 
     Raises
     ------
     InputFileError
-        Missing or unreadable file, a required HDU or column missing, cutout HDUs of
-        different lengths; the message names the file, HDU and column.
+        Missing, unreadable or truncated file, a required HDU or column missing (the
+        ``psf`` HDU without ``psf_file``), cutout HDUs of different lengths or declaring
+        far more pixels than the table addresses, ids that are not integers, an unusable
+        PSF file; the message names the file, HDU and column.
 
     Examples
     --------
@@ -82,49 +141,83 @@ class MEDSFile(StampSource):
 
     kind = "meds"
 
-    def __init__(self, path, mask_neighbours: bool = True):
+    def __init__(self, path, mask_neighbours: bool = True, psf_file=None):
         self.path = os.path.abspath(os.fspath(path))
         self.mask_neighbours = bool(mask_neighbours)
+        self.psf_file = None if psf_file is None else os.path.abspath(os.fspath(psf_file))
         self._open_fits(str.lower)
 
     def _open(self, names):
         p = self.path
         for hdu in REQUIRED_HDUS:
-            if hdu not in names:
+            if hdu not in names and not (hdu == "psf" and self.psf_file is not None):
+                hint = ("; a MEDS file may leave the PSFs out: then give a PSF image for "
+                        "every object (pqrshear measure --psf FILE, "
+                        "input.psf_file, or psf_file=FILE)") if hdu == "psf" else ""
                 raise InputFileError(f"{p}: MEDS file has no '{hdu}' HDU (found: "
-                                     f"{', '.join(sorted(names))})", value=hdu)
+                                     f"{', '.join(sorted(names))}){hint}{self._tail_note}",
+                                     value=hdu)
+        self._read_table()
+        used, starts = self._used_cells(), self._vec_int("start_row")
+        box = self._box_sizes()
+        need = _extent(starts, np.broadcast_to(box[:, None] ** 2, starts.shape), used)
+        sizes = {name: _declared_pixels(self._hdul[name], name, p, need)
+                 for name in ("image_cutouts", "weight_cutouts", "seg_cutouts")
+                 if name in names}
+        for name in ("weight_cutouts", "seg_cutouts"):
+            if name in sizes and sizes[name] != sizes["image_cutouts"]:
+                raise InputFileError(f"{p}: '{name}' has {sizes[name]} pixels but "
+                                     f"'image_cutouts' has {sizes['image_cutouts']}; they "
+                                     "must match", value=(sizes[name], sizes["image_cutouts"]))
+        self._psf = self._psf_image = None
+        if self.psf_file is not None:
+            self._psf_image, _ = read_psf_file(self.psf_file)
+        else:
+            self._open_psf_hdu(used, starts)
+        self._image = _flat(self._hdul["image_cutouts"], "image_cutouts", p)
+        self._weight = _flat(self._hdul["weight_cutouts"], "weight_cutouts", p)
+        self._seg = (_flat(self._hdul["seg_cutouts"], "seg_cutouts", p)
+                     if "seg_cutouts" in names else None)
+
+    def _read_table(self):
+        p = self.path
         od = self._hdul["object_data"]
         if od.is_image:
             raise InputFileError(f"{p}: HDU 'object_data' must be a binary table", value=p)
-        cat = np.asarray(od.data) if od.data is not None else None
+        data = hdu_data(od, p, "object_data")
+        cat = np.asarray(data) if data is not None else None
         if cat is None or cat.dtype.names is None:
             raise InputFileError(f"{p}: HDU 'object_data' is empty", value=p)
         cols = {n.lower(): n for n in cat.dtype.names}
-        missing = [c for c in REQUIRED_COLUMNS if c not in cols]
-        if "psf_box_size" not in cols and not {"psf_row_size", "psf_col_size"} <= set(cols):
+        with_hdu = self.psf_file is None
+        missing = [c for c in REQUIRED_COLUMNS
+                   if c not in cols and (with_hdu or c not in PSF_COLUMNS)]
+        if with_hdu and "psf_box_size" not in cols and not {
+                "psf_row_size", "psf_col_size"} <= set(cols):
             missing.append("psf_box_size (or psf_row_size and psf_col_size)")
         if missing:
             raise InputFileError(f"{p}: HDU 'object_data' lacks column(s) "
                                  f"{', '.join(missing)}", value=missing)
-        n = len(cat)
         self._cat = cat
         self._col = cols
-        self.ids = np.asarray(cat[cols["id"]]).astype(np.int64).reshape(n)
-        self._image = _flat(self._hdul["image_cutouts"], p)
-        self._weight = _flat(self._hdul["weight_cutouts"], p)
-        self._psf = _flat(self._hdul["psf"], p)
-        if self._weight.size != self._image.size:
-            raise InputFileError(f"{p}: 'weight_cutouts' has {self._weight.size} pixels but "
-                                 f"'image_cutouts' has {self._image.size}; they must match",
-                                 value=(self._weight.size, self._image.size))
-        self._seg = None
-        if "seg_cutouts" in names:
-            self._seg = _flat(self._hdul["seg_cutouts"], p)
-            if self._seg.size != self._image.size:
-                raise InputFileError(f"{p}: 'seg_cutouts' has {self._seg.size} pixels but "
-                                     f"'image_cutouts' has {self._image.size}; they must "
-                                     "match", value=(self._seg.size, self._image.size))
-        self.nmax = max(1, self._vec("start_row").shape[1]) if n else 1
+        self.ids = object_ids(cat, cols["id"], p, "object_data")
+        self.nmax = max(1, self._vec("start_row").shape[1]) if len(cat) else 1
+
+    def _open_psf_hdu(self, used, starts):
+        """Check the 'psf' HDU's declared size, read it, and note where each PSF starts."""
+        p = self.path
+        hdu = self._hdul["psf"]
+        pstarts = self._vec_int("psf_start_row")
+        rows, cols = self._psf_sizes()
+        need = _extent(pstarts, rows * cols, used)
+        _declared_pixels(hdu, "psf", p, need)
+        shape = declared_shape(hdu)
+        self._psf_stored_shape = tuple(shape[-2:]) if len(shape) >= 2 else None
+        ok = used & (pstarts >= 0)
+        self._psf_starts = np.unique(pstarts[ok])
+        # PSFs laid out like the cutouts (starting where they do) may leave gaps
+        self._psf_packed = not np.array_equal(pstarts[ok], starts[ok])
+        self._psf = _flat(hdu, "psf", p)
 
     # ------------------------------------------------------------------ columns
     def _has(self, name):
@@ -133,12 +226,48 @@ class MEDSFile(StampSource):
     def _vec(self, name):
         """A per-cutout column as (n, NMAX)."""
         a = np.asarray(self._cat[self._col[name]])
-        return a.reshape(len(self._cat), -1)
+        return a.reshape(len(a), int(np.prod(a.shape[1:], dtype=np.int64)))
 
     def _cell(self, name, iobj, icut):
         a = self._cat[self._col[name]][iobj]
         a = np.asarray(a).reshape(-1)
         return a[icut] if a.size > 1 else a[0]
+
+    def _vec_int(self, name):
+        """A per-cutout column as int64 (n, NMAX); values that are no integer become -1."""
+        a = self._vec(name)
+        with np.errstate(invalid="ignore"):
+            out = np.where(np.isfinite(a), a, -1).astype(np.int64) if a.dtype.kind == "f" \
+                else a.astype(np.int64)
+        return out
+
+    def _per_object_int(self, name):
+        a = self._vec(name)[:, 0]
+        with np.errstate(invalid="ignore"):
+            return np.where(np.isfinite(a), a, 0).astype(np.int64) if a.dtype.kind == "f" \
+                else a.astype(np.int64)
+
+    def _box_sizes(self):
+        return np.clip(self._per_object_int("box_size"), 0, None)
+
+    def _used_cells(self):
+        """(n, NMAX) bool: the cutouts the objects have (``k < ncutout``)."""
+        ncut = self._per_object_int("ncutout")
+        return np.arange(self.nmax)[None, :] < ncut[:, None]
+
+    def _psf_sizes(self):
+        """Declared PSF rows and columns per cell, as (n, NMAX) int64 (negative: 0)."""
+        if self._has("psf_row_size") and self._has("psf_col_size"):
+            names = ("psf_row_size", "psf_col_size")
+        else:
+            names = ("psf_box_size", "psf_box_size")
+        out = []
+        for name in names:
+            a = self._vec_int(name)
+            if a.shape[1] != self.nmax:
+                a = np.broadcast_to(a[:, :1], (len(self._cat), self.nmax))
+            out.append(np.clip(a, 0, None))
+        return out[0], out[1]
 
     def ncutout(self, iobj: int) -> int:
         """Number of cutouts of object ``iobj`` (coadd included)."""
@@ -173,25 +302,64 @@ class MEDSFile(StampSource):
         image = self._slice(self._image, start, shape, f"cutout {icut} in 'image_cutouts'")
         weight = self._slice(self._weight, start, shape, f"cutout {icut} in 'weight_cutouts'")
         seg_mask = None
-        if self.mask_neighbours and self._seg is not None and self._has("number"):
+        if self.mask_neighbours and self._seg is not None:
             seg = self._slice(self._seg, start, shape, f"cutout {icut} in 'seg_cutouts'")
-            number = int(self._cat[self._col["number"]][iobj])
+            number = self._number(iobj)
             seg_mask = (seg != 0) & (seg != number)
+        jac = tuple(float(self._cell(c, iobj, icut)) for c in (
+            "cutout_row", "cutout_col", "dvdrow", "dvdcol", "dudrow", "dudcol"))
+        psf, pcen = self._psf_of(iobj, icut)
+        meta = {"id": int(self.ids[iobj]), "index": int(iobj), "cutout": int(icut)}
+        return checked_observation(image, weight, jac, psf, pcen + jac[2:],
+                                   seg_mask=seg_mask, meta=meta)
+
+    def _number(self, iobj) -> int:
+        """The object's value in the seg maps: ``number``, else the row index + 1 (meds)."""
+        if self._has("number"):
+            return int(self._cat[self._col["number"]][iobj])
+        return int(iobj) + 1
+
+    def _psf_of(self, iobj, icut):
+        """The PSF image of a cutout and its centre ``(row, col)``."""
+        if self._psf_image is not None:
+            pshape = self._psf_image.shape
+            return self._psf_image, ((pshape[0] - 1) / 2.0, (pshape[1] - 1) / 2.0)
         pstart = int(self._cell("psf_start_row", iobj, icut))
         if pstart < 0:
             raise ObjectProblem(f"cutout {icut} has no PSF (psf_start_row = {pstart})",
                                 flag=F.NO_PSF)
         pshape = self._psf_shape(iobj, icut)
         psf = self._slice(self._psf, pstart, pshape, f"cutout {icut} PSF in 'psf'")
-        jac = tuple(float(self._cell(c, iobj, icut)) for c in (
-            "cutout_row", "cutout_col", "dvdrow", "dvdcol", "dudrow", "dudcol"))
+        self._check_psf_size(icut, pstart, pshape)
         prow = (float(self._cell("psf_cutout_row", iobj, icut))
                 if self._has("psf_cutout_row") else (pshape[0] - 1) / 2.0)
         pcol = (float(self._cell("psf_cutout_col", iobj, icut))
                 if self._has("psf_cutout_col") else (pshape[1] - 1) / 2.0)
-        meta = {"id": int(self.ids[iobj]), "index": int(iobj), "cutout": int(icut)}
-        return checked_observation(image, weight, jac, psf, (prow, pcol) + jac[2:],
-                                   seg_mask=seg_mask, meta=meta)
+        return psf, (prow, pcol)
+
+    def _declared(self, pshape) -> str:
+        how = ("psf_row_size x psf_col_size" if self._has("psf_row_size")
+               and self._has("psf_col_size") else "psf_box_size")
+        return f"declared PSF size {pshape[0]} x {pshape[1]} ({how})"
+
+    def _check_psf_size(self, icut, pstart, pshape) -> None:
+        """Flag a PSF whose declared size is not that of the pixels stored for it."""
+        stored = self._psf_stored_shape
+        if stored is not None:
+            if tuple(pshape) != stored:
+                raise ObjectProblem(f"cutout {icut}: {self._declared(pshape)}, but the 'psf' "
+                                    f"HDU stores PSFs of {stored[0]} x {stored[1]}")
+            return
+        i = int(np.searchsorted(self._psf_starts, pstart, side="right"))
+        nxt = int(self._psf_starts[i]) if i < self._psf_starts.size else None
+        span = (nxt if nxt is not None else self._psf.size) - pstart
+        npix = pshape[0] * pshape[1]
+        if npix > span or (npix < span and self._psf_packed):
+            where = (f"the next PSF at row {nxt}" if nxt is not None
+                     else "the end of the 'psf' HDU")
+            raise ObjectProblem(f"cutout {icut}: {self._declared(pshape)} = {npix} pixels, "
+                                f"but {span} pixels are stored from psf_start_row {pstart} "
+                                f"to {where}")
 
     def _read(self, index, cutout: int = 0) -> Observation:
         try:
@@ -233,9 +401,10 @@ class MEDSFile(StampSource):
         """Close the file."""
         hdul = getattr(self, "_hdul", None)
         if hdul is not None:
-            self._image = self._weight = self._psf = self._seg = None
+            self._image = self._weight = self._psf = self._seg = self._psf_image = None
             hdul.close()
             self._hdul = None
 
     def __repr__(self):
-        return f"MEDSFile({self.path!r}, n_objects={self.n_objects}, nmax={self.nmax})"
+        psf = f", psf_file={self.psf_file!r}" if self.psf_file else ""
+        return f"MEDSFile({self.path!r}, n_objects={self.n_objects}, nmax={self.nmax}{psf})"

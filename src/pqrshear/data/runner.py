@@ -223,12 +223,17 @@ def check_output_path(out, inputs, overwrite: bool, what: str = "--out") -> str:
     """Refuse an output that would replace an input, a directory, or (without
     ``overwrite``) any existing file; returns the absolute path.
 
+    A directory is never replaced, with or without ``overwrite``: an existing one (or a
+    link to one), a name ending in a path separator, and a name below a file are refused
+    before anything is read or written.
+
     Raises
     ------
     OutputFileError
         Naming the path and what to do.
     """
-    out = os.path.abspath(os.fspath(out))
+    raw = os.fspath(out)
+    out = os.path.abspath(raw)
     for path in inputs:
         path = os.path.abspath(os.fspath(path))
         same = os.path.exists(out) and os.path.exists(path) and os.path.samefile(out, path)
@@ -236,12 +241,22 @@ def check_output_path(out, inputs, overwrite: bool, what: str = "--out") -> str:
             raise OutputFileError(f"{what} {out} is an input of this command; choose another "
                                   "output file", value=out)
     if os.path.isdir(out):
-        raise OutputFileError(f"{what} {out} is a directory; give a file name", value=out)
+        raise OutputFileError(f"{what} {out} is a directory; give a file name (a directory "
+                              "is never replaced, not even with --overwrite)", value=out)
+    if raw.endswith(tuple(sep for sep in (os.sep, os.altsep) if sep)):
+        raise OutputFileError(f"{what} {raw} names a directory (it ends with a path "
+                              "separator); give a file name", value=out)
     if os.path.exists(out) and not overwrite:
         raise OutputFileError(f"{what} {out} exists; give --overwrite to replace it (only "
                               "once the new output is complete) or choose another name",
                               value=out)
     folder = os.path.dirname(out) or "."
+    parent = folder
+    while not os.path.exists(parent) and os.path.dirname(parent) != parent:
+        parent = os.path.dirname(parent)
+    if os.path.exists(parent) and not os.path.isdir(parent):
+        raise OutputFileError(f"{what} {out}: {parent} is a file, not a folder; choose "
+                              "another output path", value=out)
     if os.path.isdir(folder) and not os.access(folder, os.W_OK):
         raise OutputFileError(f"{what} {out}: the folder {folder} is not writable", value=out)
     return out
@@ -396,8 +411,10 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     input_path = os.path.abspath(os.fspath(input_path))
     out = os.path.abspath(os.fspath(out))
     meds = input_kind(input_path) == "meds"
-    source = open_stamps(input_path, "meds" if meds else "stamps",
-                         **({"mask_neighbours": cfg.input.mask_neighbours} if meds else {}))
+    opts = {"psf_file": cfg.input.psf_file}
+    if meds:
+        opts["mask_neighbours"] = cfg.input.mask_neighbours
+    source = open_stamps(input_path, "meds" if meds else "stamps", **opts)
     parts = PartsDir(out + ".parts")
     try:
         identity = source.identity()

@@ -12,12 +12,20 @@ Pixel rules (:func:`checked_observation`): image pixels that are not finite but 
 weight are set to zero (they are masked anyway); a non-finite pixel with positive weight, a
 non-finite or negative weight, an all-zero weight map, a singular or non-finite Jacobian, a
 PSF image with non-finite pixels or without positive flux make the object ``BAD_INPUT``.
+
+File rules, checked from the headers before any data are read (:func:`scan_fits`,
+:func:`declared_shape`): an HDU whose declared data run past the end of the file (a file cut
+short) is an :class:`~pqrshear.errors.InputFileError` naming file and HDU, as is data that
+cannot be read (:func:`hdu_data`), and object ids that are not integers
+(:func:`object_ids`: a string ``id`` column is refused, not carried).  The readers compare
+the image sizes a header declares with what their table needs before reading them.
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +36,14 @@ from ..jacobian import Jacobian
 from ..observation import Observation
 
 __all__ = ["StampRecord", "StampSource", "ObjectProblem", "checked_observation",
-           "open_stamps", "input_kind", "scalar_columns"]
+           "open_stamps", "input_kind", "scalar_columns", "scan_fits", "declared_shape",
+           "hdu_data", "object_ids", "read_psf_file", "MAX_IMAGE_SIDE"]
+
+#: the largest side (pixels) of a stamp or PSF image whose size no table declares (stamp
+#: files, PSF files): a header declaring more is refused before its data are read
+MAX_IMAGE_SIDE = 4096
+#: what astropy raises for a damaged FITS file or HDU
+_FITS_ERRORS = (OSError, ValueError, TypeError, IndexError, KeyError, MemoryError)
 
 
 class ObjectProblem(Exception):
@@ -189,15 +204,16 @@ class StampSource:
         ``hdu_name`` maps an HDU's name to the spelling the reader's :meth:`_open` expects
         (``str.lower`` or ``str.upper``); ``_open(names)`` gets the set of names and raises
         :class:`~pqrshear.errors.InputFileError`, in which case the file is closed again.
+        A file cut short is refused first (:func:`scan_fits`); ``self._tail_note`` is the
+        note to append to a missing-HDU message when the file ends in an incomplete HDU.
         """
         from astropy.io import fits
 
-        if not os.path.exists(self.path):
-            raise InputFileError(f"{self.path}: no such file", value=self.path)
+        _, self._tail_note = scan_fits(self.path)
         try:
             self._hdul = fits.open(self.path, memmap=True)
             names = {hdu_name(h.name) for h in self._hdul}
-        except (OSError, ValueError) as exc:
+        except _FITS_ERRORS as exc:
             raise InputFileError(f"{self.path}: not a readable FITS file ({exc})",
                                  value=self.path) from None
         try:
@@ -242,25 +258,232 @@ def scalar_columns(table, skip) -> np.ndarray | None:
     return out
 
 
-def input_kind(path) -> str:
-    """``"meds"`` (an ``object_data`` table) or ``"stamps"`` (``OBJECTS`` and ``IMAGE``)."""
+# --------------------------------------------------------------------------- file checks
+def scan_fits(path) -> tuple[list[str], str]:
+    """The HDU names of a FITS file, after checking from its headers that it is complete.
+
+    Reads the headers only (compressed HDUs as the tables they are on disk), never data.
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    names : list of str
+        The HDU names, as in the file.
+    tail_note : str
+        Empty, or a note (starting ``"; "``) that the file ends in bytes that are no complete
+        HDU, e.g. a file cut inside a header: for messages about a missing HDU.
+
+    Raises
+    ------
+    InputFileError
+        No such file, not FITS, or an HDU whose declared data run past the end of the file
+        (a truncated file); the message names the file and the HDU.
+    """
     from astropy.io import fits
+    from astropy.utils.exceptions import AstropyWarning
 
     path = os.fspath(path)
     if not os.path.exists(path):
         raise InputFileError(f"{path}: no such file", value=path)
+    file_size = os.path.getsize(path)
+    try:
+        with warnings.catch_warnings():
+            # astropy's own truncation warnings: what they say is said below, by name
+            warnings.simplefilter("ignore", AstropyWarning)
+            names, end = _check_extents(fits.open(path, memmap=True,
+                                                  disable_image_compression=True),
+                                        path, file_size)
+    except InputFileError:
+        raise
+    except _FITS_ERRORS as exc:
+        raise InputFileError(f"{path}: not a readable FITS file ({exc})", value=path) from None
+    return names, _tail_note(path, end, file_size)
+
+
+def _check_extents(hdul, path, file_size):
+    """HDU names and the end of the last HDU; refuses an HDU whose data run past the end."""
+    names, end = [], 0
+    with hdul:
+        for k, hdu in enumerate(hdul):
+            info = hdu.fileinfo()
+            start, size = int(info["datLoc"]), int(hdu.size)
+            names.append(hdu.name)
+            if start + size > file_size:
+                raise InputFileError(
+                    f"{path}: the file is truncated: HDU {k} ('{hdu.name.lower()}') declares "
+                    f"{size} bytes of data from byte {start}, but the file ends at byte "
+                    f"{file_size}", value=hdu.name.lower())
+            end = max(end, start + int(info["datSpan"]))
+    return names, end
+
+
+def _tail_note(path, end, file_size) -> str:
+    """A note when the bytes after the last complete HDU are not padding."""
+    if file_size <= end:
+        return ""
+    with open(path, "rb") as fh:
+        fh.seek(end)
+        tail = fh.read(min(file_size - end, 4 * 2880))
+    if not tail.strip(b"\0 "):
+        return ""
+    return (f"; the file ends with {file_size - end} bytes after its last complete HDU: it "
+            "looks truncated inside a header")
+
+
+def declared_shape(hdu) -> tuple[int, ...]:
+    """The data shape an image HDU's header declares (NAXISn; ZNAXISn when compressed).
+
+    Reads no data: the size of an HDU can be checked before anything is allocated.
+    """
+    return tuple(int(n) for n in hdu.shape)
+
+
+def hdu_data(hdu, path, name: str):
+    """``hdu.data``, or :class:`~pqrshear.errors.InputFileError` naming file and HDU.
+
+    Parameters
+    ----------
+    hdu : astropy HDU
+    path : str
+        The file (for the message).
+    name : str
+        The HDU's name as the reader spells it (for the message).
+    """
+    try:
+        return hdu.data
+    except _FITS_ERRORS as exc:
+        raise InputFileError(f"{path}: cannot read the data of HDU '{name}' "
+                             f"({type(exc).__name__}: {exc})", value=name) from None
+
+
+def object_ids(table, column: str, path, hdu: str) -> np.ndarray:
+    """The object ids of a table column as int64, refusing anything that is no integer id.
+
+    Integers, and floats with integral values, are accepted; a string column (e.g. object
+    names) is refused rather than carried, since the ids key resumes and fill the
+    catalog's int64 ``id`` column.
+
+    Raises
+    ------
+    InputFileError
+        A string, boolean or other non-numeric column, a vector column, non-integral or
+        non-finite values, or values outside the int64 range; names file, HDU and column.
+    """
+    values = np.asarray(table[column])
+    where = f"{path}: HDU '{hdu}' column '{column}'"
+    n = len(table)
+    if values.shape != (n,):
+        raise InputFileError(f"{where} must hold one value per row, has shape "
+                             f"{values.shape}", value=values.shape)
+    kind = values.dtype.kind
+    if kind in "SUO":
+        first = values[0] if n else ""
+        if isinstance(first, bytes):
+            first = first.decode("utf-8", "replace")
+        raise InputFileError(f"{where} holds strings (first: {str(first).strip()!r}); "
+                             "object ids must be integers (they key resumes and the int64 "
+                             "'id' column of the catalogs): write integer ids, e.g. the row "
+                             "number, and keep the names in a table of your own",
+                             value=column)
+    if kind not in "iuf":
+        raise InputFileError(f"{where} has type {values.dtype}; object ids must be "
+                             "integers", value=column)
+    if kind == "f":
+        bad = ~np.isfinite(values) | (values != np.round(values))
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputFileError(f"{where} holds non-integer ids (row {i}: {values[i].item()!r}); "
+                                 "object ids must be integers", value=column)
+    lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
+    if n and (values.max() > hi or values.min() < lo):
+        raise InputFileError(f"{where} holds ids outside the int64 range", value=column)
+    return values.astype(np.int64)
+
+
+def read_psf_file(path) -> tuple[np.ndarray, str]:
+    """The PSF image of a PSF file: one image for every object of an input.
+
+    The image is the HDU named ``PSF`` if there is one, else the first image HDU with
+    data; it is 2-D ``(prow, pcol)`` (or ``(1, prow, pcol)``), at most
+    :data:`MAX_IMAGE_SIDE` pixels a side, finite, with positive flux.  Its centre is the
+    image centre, its pixels those of the stamps it is used for (their Jacobian's
+    derivatives).
+
+    Parameters
+    ----------
+    path : path-like
+
+    Returns
+    -------
+    image : ndarray of float64, 2-D
+    hdu : str
+        The name of the HDU read.
+
+    Raises
+    ------
+    InputFileError
+        Missing, unreadable or truncated file, no image, a declared shape that is not one
+        2-D image or too large (checked from the header), bad pixels; names file and HDU.
+    """
+    from astropy.io import fits
+
+    path = os.path.abspath(os.fspath(path))
+    _, tail = scan_fits(path)
     try:
         with fits.open(path, memmap=True) as hdul:
-            names = {h.name.upper() for h in hdul}
-    except (OSError, ValueError) as exc:
+            hdu = _psf_hdu(hdul, path, tail)
+            name = hdu.name.lower() or "primary"
+            shape = declared_shape(hdu)
+            if len(shape) == 3 and shape[0] == 1:
+                shape = shape[1:]
+            if len(shape) != 2 or max(shape) > MAX_IMAGE_SIDE:
+                raise InputFileError(f"{path}: HDU '{name}' of the PSF file declares shape "
+                                     f"{declared_shape(hdu)}; a PSF file holds one 2-D image "
+                                     f"of at most {MAX_IMAGE_SIDE} pixels a side",
+                                     value=declared_shape(hdu))
+            image = np.array(hdu_data(hdu, path, name), dtype=np.float64).reshape(shape)
+    except InputFileError:
+        raise
+    except _FITS_ERRORS as exc:
         raise InputFileError(f"{path}: not a readable FITS file ({exc})", value=path) from None
+    problem = _pixel_problem("the PSF image", image)
+    if not problem and not image.sum() > 0:
+        problem = "the PSF image has no positive flux"
+    if problem:
+        raise InputFileError(f"{path}: HDU '{name}': {problem}", value=name)
+    return image, name
+
+
+def _psf_hdu(hdul, path, tail):
+    """The HDU named PSF, else the first image HDU with data."""
+    for hdu in hdul:
+        if hdu.name.upper() == "PSF":
+            if not hdu.is_image:
+                raise InputFileError(f"{path}: HDU 'psf' of the PSF file must be an image, "
+                                     "found a table", value="psf")
+            return hdu
+    for hdu in hdul:
+        if hdu.is_image and declared_shape(hdu):
+            return hdu
+    raise InputFileError(f"{path}: the PSF file holds no image (HDUs: "
+                         f"{', '.join(h.name.lower() for h in hdul)}){tail}", value=path)
+
+
+def input_kind(path) -> str:
+    """``"meds"`` (an ``object_data`` table) or ``"stamps"`` (``OBJECTS`` and ``IMAGE``)."""
+    path = os.fspath(path)
+    names, tail = scan_fits(path)
+    names = {n.upper() for n in names}
     if "OBJECT_DATA" in names:
         return "meds"
     if "OBJECTS" in names or "IMAGE" in names:
         return "stamps"
     raise InputFileError(f"{path}: neither a MEDS file (no 'object_data' HDU) nor a pqrshear "
                          f"stamp file (no 'OBJECTS' and 'IMAGE' HDUs); HDUs: "
-                         f"{', '.join(sorted(names))}", value=path)
+                         f"{', '.join(sorted(names))}{tail}", value=path)
 
 
 def open_stamps(path, kind: str | None = None, **options) -> StampSource:
@@ -271,12 +494,15 @@ def open_stamps(path, kind: str | None = None, **options) -> StampSource:
     path : path-like
     kind : {"meds", "stamps"}, optional
     **options
-        Passed to the reader (MEDS: ``mask_neighbours``).
+        Passed to the reader (MEDS: ``mask_neighbours``, ``psf_file``).  ``psf_file``
+        (a PSF image for every object) is for MEDS input only; None is accepted for both.
 
     Raises
     ------
     InputFileError
         Missing, unreadable or malformed file (names file, HDU, column).
+    PqrshearValueError
+        An unknown ``kind``, or a ``psf_file`` for a stamp file (it carries its PSFs).
     """
     from .meds import MEDSFile
     from .stamps import StampFile
@@ -285,5 +511,10 @@ def open_stamps(path, kind: str | None = None, **options) -> StampSource:
     if kind == "meds":
         return MEDSFile(path, **options)
     if kind == "stamps":
+        psf_file = options.pop("psf_file", None)
+        if psf_file is not None:
+            raise PqrshearValueError(f"{os.fspath(path)}: a stamp file carries its PSFs in "
+                                     f"its 'PSF' HDU; a separate PSF file ({psf_file}) is for "
+                                     "MEDS input only", value=psf_file)
         return StampFile(path)
     raise PqrshearValueError(f"kind must be 'meds' or 'stamps', got {kind!r}", value=kind)

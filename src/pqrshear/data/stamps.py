@@ -13,6 +13,12 @@ Any pipeline can write it (``docs/stamp_format.md`` is the reference)::
                      further scalar numeric columns are carried into the catalogs
 
 :func:`write_stamps` writes it (float64, atomically), :class:`StampFile` reads it.
+
+The reader checks the shapes the headers declare before it reads any pixel: the cubes must
+agree with each other and with the number of ``OBJECTS`` rows, and no stamp or PSF may be
+larger than :data:`~pqrshear.data.sources.MAX_IMAGE_SIDE` pixels a side (a header declaring
+more is refused, not read or decompressed).  A file cut short is refused naming the HDU
+that runs past its end; ``id`` must hold integers (a string column is refused).
 """
 
 from __future__ import annotations
@@ -25,7 +31,15 @@ import numpy as np
 from ..errors import InputFileError, ObservationError, OutputFileError
 from ..io import atomic_write_bytes
 from ..observation import Observation
-from .sources import StampSource, checked_observation, scalar_columns
+from .sources import (
+    MAX_IMAGE_SIDE,
+    StampSource,
+    checked_observation,
+    declared_shape,
+    hdu_data,
+    object_ids,
+    scalar_columns,
+)
 
 __all__ = ["StampFile", "write_stamps", "FORMAT_VERSION", "JACOBIAN_COLUMNS"]
 
@@ -46,8 +60,9 @@ class StampFile(StampSource):
     Raises
     ------
     InputFileError
-        Missing or unreadable file, a missing HDU or column, cubes of different shapes, a
-        table whose length is not the number of stamps, or an unknown format version.
+        Missing, unreadable or truncated file, a missing HDU or column, cubes of different
+        shapes or of stamps larger than ``MAX_IMAGE_SIDE``, a table whose length is not the
+        number of stamps, ids that are not integers, or an unknown format version.
     """
 
     kind = "stamps"
@@ -56,21 +71,31 @@ class StampFile(StampSource):
         self.path = os.path.abspath(os.fspath(path))
         self._open_fits(str.upper)
 
-    def _cube(self, name, names):
+    def _cube_shape(self, name, names):
+        """The (n, nrow, ncol) shape HDU ``name`` declares in its header (no data read)."""
         p = self.path
         if name not in names:
             raise InputFileError(f"{p}: stamp file has no '{name}' HDU (found: "
-                                 f"{', '.join(sorted(names))})", value=name)
+                                 f"{', '.join(sorted(names))}){self._tail_note}", value=name)
         hdu = self._hdul[name]
-        if not hdu.is_image or hdu.data is None:
+        shape = declared_shape(hdu) if hdu.is_image else ()
+        if not shape or 0 in shape:
             raise InputFileError(f"{p}: HDU '{name}' must be a non-empty image", value=name)
-        data = hdu.data
-        if data.ndim == 2:
-            data = data[None]
-        if data.ndim != 3:
+        if len(shape) == 2:
+            shape = (1,) + shape
+        if len(shape) != 3:
             raise InputFileError(f"{p}: HDU '{name}' must be 2-D or 3-D (n, nrow, ncol), "
-                                 f"got shape {data.shape}", value=data.shape)
-        return data
+                                 f"got shape {shape}", value=shape)
+        if max(shape[1:]) > MAX_IMAGE_SIDE:
+            raise InputFileError(f"{p}: HDU '{name}' declares images of {shape[1]} x "
+                                 f"{shape[2]} pixels in its header; stamps and PSFs may have "
+                                 f"at most {MAX_IMAGE_SIDE} pixels a side (a damaged "
+                                 "header?)", value=shape)
+        return shape
+
+    def _cube(self, name, shape):
+        data = hdu_data(self._hdul[name], self.path, name)
+        return data.reshape(shape)
 
     def _open(self, names):
         p = self.path
@@ -78,26 +103,34 @@ class StampFile(StampSource):
         if version != FORMAT_VERSION:
             raise InputFileError(f"{p}: stamp format version PQRSTAMP = {version!r}; this "
                                  f"pqrshear reads version {FORMAT_VERSION}", value=version)
-        self._image = self._cube("IMAGE", names)
-        self._weight = self._cube("WEIGHT", names)
-        self._psf = self._cube("PSF", names)
-        n = self._image.shape[0]
-        if self._weight.shape != self._image.shape:
-            raise InputFileError(f"{p}: HDU 'WEIGHT' has shape {self._weight.shape} but "
-                                 f"'IMAGE' has {self._image.shape}; they must match",
-                                 value=(self._weight.shape, self._image.shape))
-        if self._psf.shape[0] not in (1, n):
-            raise InputFileError(f"{p}: HDU 'PSF' holds {self._psf.shape[0]} PSF images for "
+        shapes = {name: self._cube_shape(name, names) for name in ("IMAGE", "WEIGHT", "PSF")}
+        n = shapes["IMAGE"][0]
+        if shapes["WEIGHT"] != shapes["IMAGE"]:
+            raise InputFileError(f"{p}: HDU 'WEIGHT' has shape {shapes['WEIGHT']} but "
+                                 f"'IMAGE' has {shapes['IMAGE']}; they must match",
+                                 value=(shapes["WEIGHT"], shapes["IMAGE"]))
+        if shapes["PSF"][0] not in (1, n):
+            raise InputFileError(f"{p}: HDU 'PSF' holds {shapes['PSF'][0]} PSF images for "
                                  f"{n} stamps; give one per stamp or one for all",
-                                 value=self._psf.shape)
+                                 value=shapes["PSF"])
+        self._read_table(names, n)
+        self._image = self._cube("IMAGE", shapes["IMAGE"])
+        self._weight = self._cube("WEIGHT", shapes["WEIGHT"])
+        self._psf = self._cube("PSF", shapes["PSF"])
+        self.shared_psf = self._psf.shape[0] == 1 and n != 1
+
+    def _read_table(self, names, n):
+        p = self.path
         if "OBJECTS" not in names:
             raise InputFileError(f"{p}: stamp file has no 'OBJECTS' HDU (found: "
-                                 f"{', '.join(sorted(names))})", value="OBJECTS")
+                                 f"{', '.join(sorted(names))}){self._tail_note}",
+                                 value="OBJECTS")
         hdu = self._hdul["OBJECTS"]
-        if hdu.is_image or hdu.data is None:
+        data = None if hdu.is_image else hdu_data(hdu, p, "OBJECTS")
+        if data is None or np.asarray(data).dtype.names is None:
             raise InputFileError(f"{p}: HDU 'OBJECTS' must be a non-empty binary table",
                                  value="OBJECTS")
-        table = np.asarray(hdu.data)
+        table = np.asarray(data)
         cols = {c.lower(): c for c in table.dtype.names}
         missing = [c for c in ("id",) + JACOBIAN_COLUMNS if c not in cols]
         if missing:
@@ -108,8 +141,7 @@ class StampFile(StampSource):
                                  "in 'IMAGE'", value=(len(table), n))
         self._table = table
         self._col = cols
-        self.ids = np.asarray(table[cols["id"]]).astype(np.int64)
-        self.shared_psf = self._psf.shape[0] == 1 and n != 1
+        self.ids = object_ids(table, cols["id"], p, "OBJECTS")
 
     @property
     def stamp_shape(self) -> tuple[int, int]:

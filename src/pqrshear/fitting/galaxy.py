@@ -16,11 +16,37 @@ from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
 from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
 
-__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS"]
+__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS", "MAX_CHI2_PER_PIXEL"]
 
 SAMPLERS = ("isample", "emcee", "ensemble", "none")
 
+#: chi^2 per weighted pixel of a blank model above which the weight map is taken to be no
+#: inverse variance (``BAD_WEIGHT``).  An honest weight map gives ``1 + (S/N)^2 / npix``,
+#: under 1e8 even for a saturating star; 1e20 would need some 1e22 photons in one stamp.
+#: A fit that improves on the blank model has a lower chi^2, so this bounds it too.
+MAX_CHI2_PER_PIXEL = 1e20
+
 _NAN6 = np.full(6, np.nan)
+
+
+def _check_stamp(obs):
+    """``(flag, message)`` for a galaxy stamp no fit can use, or None.
+
+    ``EMPTY_IMAGE``: every weighted pixel is zero.  ``BAD_WEIGHT``: the weighted pixels'
+    chi^2 per pixel against a blank model exceeds :data:`MAX_CHI2_PER_PIXEL` (or is not
+    finite).  Both are decided from the pixels alone, before any fit.
+    """
+    pix = obs.pixels
+    if not np.any(pix.data):
+        return F.EMPTY_IMAGE, (f"image is zero on all {pix.npix} weighted pixels: nothing "
+                               "to fit")
+    with np.errstate(over="ignore", invalid="ignore"):
+        chi2 = float(np.mean((pix.data * pix.sqrtw) ** 2))
+    if not chi2 <= MAX_CHI2_PER_PIXEL:
+        return F.BAD_WEIGHT, (f"weight map is not an inverse variance: chi^2 per pixel "
+                              f"{chi2:.3g} against a blank model (> {MAX_CHI2_PER_PIXEL:g}, "
+                              f"weights up to {float(np.max(pix.sqrtw)) ** 2:.3g})")
+    return None
 
 
 @dataclass
@@ -120,9 +146,13 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     Returns
     -------
     GalaxyFit
-        Never raises for a bad galaxy: problems become flags (``NO_PSF``,
-        ``PSF_FIT_FAILED``, ``LM_*``, ``LOW_*``, ``SAMPLER_FAILED``, ``EXCEPTION``).
-        Programming errors (an unknown sampler name, a missing ``rng``) do raise.
+        Never raises for a bad galaxy: problems become flags (``EMPTY_IMAGE``,
+        ``BAD_WEIGHT``, ``NO_PSF``, ``PSF_FIT_FAILED``, ``LM_*``, ``LOW_*``,
+        ``SAMPLER_FAILED``, ``EXCEPTION``).  A stamp that is zero on every weighted pixel
+        (``EMPTY_IMAGE``) or whose weights give a chi^2 per pixel above
+        :data:`MAX_CHI2_PER_PIXEL` against a blank model (``BAD_WEIGHT``) is not fitted
+        at all: ``error`` says why, and the galaxy has no samples.  Programming errors (an
+        unknown sampler name, a missing ``rng``) do raise.
     """
     if sampler not in SAMPLERS:
         raise PqrshearValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}",
@@ -138,6 +168,12 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     result = GalaxyFit(flags=0, model=model)
     t0 = time.perf_counter()
     try:
+        # the stamp itself
+        bad = _check_stamp(obs)
+        if bad is not None:
+            result.flags |= bad[0]
+            result.error = bad[1]
+            return result
         # the PSF
         if psf_gmix is None:
             if not obs.has_psf:
