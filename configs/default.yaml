@@ -36,7 +36,9 @@ sim:
   # profiles have its FWHM
   psf_T: 4.0
   # PSF profile: gauss (the paper's), moffat or kolmogorov (GalSim, with sim.backend
-  # galsim); drawn with its pixel and given to the fit only as an image
+  # galsim); drawn with its pixel and given to the fit only as an image; PSFs with wings
+  # need fit.psf_fit lm and fit.psf_ngauss 3 (one EM Gaussian is flagged as a poor PSF
+  # fit)
   psf: gauss
   # Moffat index beta of sim.psf moffat
   psf_beta: 3.5

@@ -76,8 +76,8 @@ prior:
 estimate:
   # the estimate reported as the result: zero (expanded about zero), center (about the
   # stencil centre: the truth in campaigns, the paper's) or iterate (the expansion point
-  # iterated on the stencil); 'truth' is read as center
-  expand: center
+  # iterated on the stencil); 'truth' is read as center [measure]
+  expand: iterate
   # centre of the 3x3 stencil of expansion points stored for every object: [s1, s2], or
   # truth (campaigns: the true shear) [measure]
   center: [0.0, 0.0]

@@ -25,7 +25,7 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 23 up, again with
   ``fit.pixel_integration: 2`` (same seeds: their first pairs are those of ``fig2-*``).
 - ``fig2box-{exp,dev}-sNNNN``: all 24 points with ``fit.pixel_integration: box`` (the box
-  from its cumulants, 1.4 times the paper's cost), sized for sigma_m <= 1e-3.
+  from its cumulants, 1.2 to 1.3 times the paper's cost), sized for sigma_m <= 1e-3.
 - ``noisecancel-exp-s0035-independent``: the S/N 35 exp point with independent noise, to
   compare with ``fig2-exp-s0035`` (same m within errors; pairs needed).
 - ``modelbias-{exp,dev}-sNNNN``: true Sersic profiles drawn by GalSim, fitted with the
@@ -90,7 +90,7 @@ PSF_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 3, "fit.pixel_integration": "b
 PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
               ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0)]
 AREA_PAIRS = {("exp", 15): 21000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
-              ("dev", 15): 105000, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
+              ("dev", 15): 210000, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
 # sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
 FIG1PIX_PAIRS = {"001": 20000, "002": 8000}
 # Figure 2 points repeated with the pixel's box response in the PSF (below S/N 23 the
@@ -211,8 +211,15 @@ def plan():
                              set={**FAST, **psf, **PSF_FIT, "sim.shear": [g, 0.0],
                                   "sim.n_pairs": n, "run.pairs_per_task": 50}))
         runs.append(dict(name=f"psf-{tag}-exp-s0050", path=_fig2_file("exp", 53),
-                         set={**FAST, **psf, **PSF_FIT, "sim.s2n": 50.0, "sim.n_pairs": 1500,
+                         set={**FAST, **psf, **PSF_FIT, "sim.s2n": 50.0, "sim.n_pairs": 2200,
                               "run.pairs_per_task": 250}))
+    # the heaviest wings with 5 Gaussians: is what Moffat 2.5 leaves the PSF model's?
+    for g, n in ((0.02, 450), (0.08, 100)):
+        runs.append(dict(name=f"psf-moffat25ng5-exp-g{round(g * 100):03d}",
+                         path=_fig1_file("002"),
+                         set={**FAST, **PSFS["moffat25"], **PSF_FIT, "fit.psf_ngauss": 5,
+                              "sim.shear": [g, 0.0], "sim.n_pairs": n,
+                              "run.pairs_per_task": 50}))
     # the PSF models measure chooses from: Moffat 3.5 at zero noise, shear 0.02, the same
     # galaxies for each
     for method, ngauss, pix in PSF_MODELS:

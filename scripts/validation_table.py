@@ -85,7 +85,8 @@ PAIRS = (
     + [(f"diag-n4000-dev-s{s}", f"fig2-dev-s{s}") for s in ("0023", "0035", "0053")]
     + [(f"areactl-shapeonly-{m}-s0023", f"area-{m}-s0023") for m in ("exp", "dev")]
     + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
-       for p in ("moffat25", "moffat35", "moffat45", "kolmogorov") for g in ("g002", "g008")]
+       for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
+       for g in ("g002", "g008")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
 SELECTION = os.path.join(ROOT, "results", "selection")
@@ -323,7 +324,7 @@ def psf_tables(summaries) -> list:
                   "m, c in units of 1e-3):", "",
                   "| PSF | zero noise, g = 0.02: m | c2 | g = 0.08: m | c2 | S/N 50: m | "
                   "objects (S/N 50) |", "|---|---|---|---|---|---|---|"]
-        for tag in ("gauss", "moffat25", "moffat35", "moffat45", "kolmogorov"):
+        for tag in ("gauss", "moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov"):
             cells = []
             for suffix in ("g002", "g008"):
                 s = rows.get(f"psf-{tag}-exp-{suffix}")

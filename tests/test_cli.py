@@ -182,3 +182,9 @@ def test_figures_separate_pixel_integration_series():
                     _fake_summary(0.08, 0.0, pixel=2, s2n=1000.0)])
     labels = fig2.axes[0].get_legend_handles_labels()[1]
     assert labels.count("exp") == 1 and "exp, pixel box as 2 x 2 PSF copies" in labels
+
+
+def test_output_piped_into_head_ends_quietly():
+    r = subprocess.run("pqrshear config --keys | head -1", shell=True, cwd=ROOT,
+                       capture_output=True, text=True, timeout=120)
+    assert r.stdout.startswith("# every key") and "Traceback" not in r.stderr, r.stderr

@@ -54,7 +54,7 @@ def test_shared_sections_are_one_definition():
     differ = {k for k in shared if ck[k] != mk[k]}
     assert differ == {"prior.shape_sigma", "prior.cen_sigma", "prior.T_mean", "prior.T_sd",
                       "prior.flux_mean", "prior.flux_sd", "prior.size", "estimate.center",
-                      "fit.psf_fit", "fit.psf_ngauss"}
+                      "fit.psf_fit", "fit.psf_ngauss", "estimate.expand"}
     assert "sim.s2n" in ck and "sim.s2n" not in mk
     assert "input.cutout" in mk and "input.cutout" not in ck
     assert "run.pairs_per_task" in ck and "run.chunk_size" in mk

@@ -262,3 +262,17 @@ def test_catalogs_combine_exactly(measured, tmp_path):
         np.testing.assert_allclose(split["estimates"][m]["cov_formal"],
                                    whole["estimates"][m]["cov_formal"], rtol=1e-12)
     assert split["n_rows"] == [half, len(rows) - half]
+
+
+def test_a_prior_far_from_the_fitted_sizes_is_reported():
+    from pqrshear.config import load_measure_config
+    from pqrshear.data.runner import prior_warnings
+
+    rows = np.zeros(50, dtype=[("n_samples", "i8"), ("T", "f8"), ("flux", "f8")])
+    rows["n_samples"] = 1000
+    rows["T"] = np.linspace(0.2, 0.4, 50)       # arcsec^2, while the default prior is 4
+    rows["flux"] = 100.0
+    warn = prior_warnings(load_measure_config(), rows)
+    assert len(warn) == 1 and "prior.T_mean = 4" in warn[0] and "fit-prior" in warn[0]
+    rows["T"] = np.linspace(3.0, 5.0, 50)
+    assert prior_warnings(load_measure_config(), rows) == []

@@ -199,3 +199,23 @@ def test_config_hash_and_null_priors():
     assert load_measure_config(overrides=[]).to_dict() == a.to_dict()
     back = yaml.safe_load(a.to_yaml())
     assert load_measure_config(overrides={"seed": back["seed"]}).hash() == a.hash()
+
+
+def test_fit_prior_warns_when_neither_size_is_independent(tmp_path, capsys):
+    rng = np.random.default_rng(21)
+    n = 3000
+    g1, g2 = BAPrior(0.3).sample(n, rng)
+    G = g1 * g1 + g2 * g2
+    # sizes that grow with the shape faster than either model allows
+    T = LogNormalPrior(4.0, 1.2).sample(n, rng) * np.exp(3.0 * G)
+    rows = np.zeros(n, dtype=[("flags", "i4"), ("g1", "f8"), ("g2", "f8"), ("T", "f8"),
+                              ("flux", "f8")])
+    rows["g1"], rows["g2"], rows["T"] = g1, g2, T
+    rows["flux"] = LogNormalPrior(100.0, 30.0).sample(n, rng)
+    write_catalog(tmp_path / "c.fits", rows)
+    assert main_fit_prior([str(tmp_path / "c.fits"), "--out", str(tmp_path / "p.yaml")]) == 0
+    assert "neither size is independent of the shape" in capsys.readouterr().err
+    assert "WARNING: neither size" in (tmp_path / "p.yaml").read_text()
+    # an independent population gives no warning (test above: the det population)
+    fit = fit_prior_catalogs([tmp_path / "c.fits"], size="area")
+    assert fit.warnings == []

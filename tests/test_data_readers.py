@@ -706,3 +706,14 @@ def test_measure_takes_a_psf_file(tmp_path, capsys):
     from pqrshear.errors import PqrshearValueError
     with pytest.raises(PqrshearValueError, match="a stamp file carries its PSFs"):
         measure_file(stamps, tmp_path / "s.cat.fits", cfg)
+
+
+def test_meds_object_without_psf_does_not_flag_its_neighbour(tmp_path):
+    """An object whose PSF is left out (psf_start_row < 0) leaves a gap of one whole PSF in
+    the 'psf' HDU: the object before it is read, not flagged for a PSF size mismatch."""
+    hdus = meds_hdus()
+    hdus["object_data"].data["psf_start_row"][2, 0] = -1
+    with MEDSFile(write(hdus, tmp_path / "gap.fits")) as m:
+        recs = m.records(0, m.n_objects)
+    assert recs[2].flags == F.NO_PSF
+    assert recs[1].ok and recs[1].flags == 0, recs[1].message

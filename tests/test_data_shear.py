@@ -163,3 +163,16 @@ def test_shear_cli(toy, tmp_path, capsys):
     assert "no column(s) nosuch" in capsys.readouterr().err
     assert main_shear([toy["path"], "--allow-flags", "BOGUS"]) == 2
     assert "unknown flag 'BOGUS'" in capsys.readouterr().err
+
+
+def test_shear_warns_when_the_summed_curvature_is_not_positive_definite(toy, tmp_path, capsys):
+    """A prior that does not describe the galaxies can make sum(QQ^T/P^2 - R/P) indefinite;
+    the estimate then means nothing, and shear says so (its jackknife error would not)."""
+    rows = toy["rows"].copy()
+    rows["curv"] = -rows["curv"]
+    path = write_toy(tmp_path / "bad.fits", rows, expansion_points((0, 0), 0.02))
+    assert main_shear([path]) == 0
+    err = capsys.readouterr().err
+    assert "not positive definite" in err and "fit-prior" in err
+    rep = shear_report(read_terms([toy["path"]]))
+    assert rep["warnings"] == []

@@ -71,9 +71,11 @@ def test_fits_converge_and_recover_size_and_shape(name):
     ee = np.array([(c[2] - c[0]) / t, 2 * c[1] / t])
     g = ee / (1 + math.sqrt(1 - ee @ ee))
     np.testing.assert_allclose(g, PSF_SHAPE, atol=1e-5)
-    # one Gaussian cannot fit wings: flagged as a poor fit, with the number in the message
-    one = fit_psf(obs, 1, "em")
-    assert one.flags & F.PSF_FIT_FAILED and "relative rms residual" in one.message
+    # one Gaussian cannot fit wings: flagged as a poor fit, with the number in the message,
+    # by EM and by LM alike
+    for method, box in (("em", False), ("lm", True)):
+        one = fit_psf(obs, 1, method, box=box)
+        assert one.flags & F.PSF_FIT_FAILED and "relative rms residual" in one.message
 
 
 @pytest.mark.parametrize("name", ["moffat35", "moffat45"])

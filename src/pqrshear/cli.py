@@ -202,6 +202,21 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         _err("interrupted; run the same command again to resume")
         return 130
+    except BrokenPipeError:
+        # the reader went away (e.g. `pqrshear config --keys | head`): stop quietly
+        _quiet_stdout()
+        return 0
+
+
+def _quiet_stdout() -> None:
+    """Point stdout at /dev/null so that Python's exit flush does not fail again."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@ seed: 1004
 sim:
   model: exp
   backend: galsim
-  n_pairs: 1500
+  n_pairs: 2200
   s2n: 50.0
   shear:
   - 0.08
@@ -63,9 +63,11 @@ estimate:
   - BAD_INPUT
   - NO_PSF
   - PSF_FIT_FAILED
-  - PSF_BAD_IMAGE
   - SAMPLER_FAILED
   - EXCEPTION
+  - PSF_BAD_IMAGE
+  - BAD_WEIGHT
+  - EMPTY_IMAGE
   blocks_per_task: 10
   max_jackknife_groups: 1000
 run:

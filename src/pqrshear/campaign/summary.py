@@ -40,13 +40,19 @@ def _names(cfg) -> dict:
     return {"zero": "zero", center: "center", "iterate": "iterate"}
 
 
+def _sqrt_or_nan(v):
+    v = np.asarray(v, dtype=np.float64)
+    return np.where(v >= 0, np.sqrt(np.abs(v)), np.nan)
+
+
 def _result(est: dict, true) -> dict:
     shear = np.asarray(est["shear"], dtype=np.float64)
     err = np.sqrt(np.diag(est["cov"]))
     m, m_err, c, c_err = m_and_c(shear, err, true)
     return {
         "shear": _vec(shear), "shear_err": _vec(err), "shear_cov": _vec(est["cov"]),
-        "shear_err_formal": _vec(np.sqrt(np.abs(np.diag(est["cov_formal"])))),
+        # a negative formal variance (a summed curvature not positive definite) is no error
+        "shear_err_formal": _vec(_sqrt_or_nan(np.diag(est["cov_formal"]))),
         "m": _vec(m), "m_err": _vec(m_err), "c": _vec(c), "c_err": _vec(c_err),
         "expansion_point": _vec(est["expand"]), "iterations": int(est["n_iter"]),
         "converged": bool(est["converged"]), "extrapolated": bool(est["extrapolated"]),
@@ -141,8 +147,16 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
             errors[name] = str(exc)
     main_name = {m: n for n, m in names.items()}[est.expand]
     if main_name not in by_expand:
-        raise RunError(f"{store.path}: no estimate with expand={main_name}: "
-                            f"{errors.get(main_name)}", value=main_name)
+        both = [blocks] + ([minus] if paired else [])
+        n_obj = int(sum(b.n_objects.sum() for b in both))
+        n_rej = int(sum(b.n_rejected.sum() for b in both))
+        n_flag = int(sum(b.n_flagged.sum() for b in both))
+        raise RunError(
+            f"{store.path}: no estimate with expand={main_name}: {errors.get(main_name)}; "
+            f"of {n_obj} objects {n_flag} have fit flags and {n_rej} were rejected (a flag "
+            f"of estimate.drop_flags, or no samples): the flag counts are in the task "
+            f"catalogs (catalogs/*.fits, column 'flags'); for PSFs with wings (sim.psf) "
+            f"fit the PSF with fit.psf_fit=lm and fit.psf_ngauss=3", value=main_name)
     main = by_expand[main_name]
     idx = ZERO_INDEX if est.expand == "zero" else CENTER_INDEX
     both = [blocks] + ([minus] if paired else [])

@@ -112,7 +112,9 @@ class SimSection:
                                 lambda k, v: check_float(k, v, positive=True))
     psf: str = config_field(
         "gauss", "PSF profile: gauss (the paper's), moffat or kolmogorov (GalSim, with "
-        "sim.backend galsim); drawn with its pixel and given to the fit only as an image",
+        "sim.backend galsim); drawn with its pixel and given to the fit only as an image; "
+        "PSFs with wings need fit.psf_fit lm and fit.psf_ngauss 3 (one EM Gaussian is "
+        "flagged as a poor PSF fit)",
         lambda k, v: check_choice(k, v, ("gauss", "moffat", "kolmogorov")))
     psf_beta: float = config_field(3.5, "Moffat index beta of sim.psf moffat",
                                    lambda k, v: check_float(k, v, minimum=1.1))

@@ -55,7 +55,9 @@ __all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE",
 MEASURE_PROFILE: dict[str, Any] = {
     "prior": {"shape_sigma": 0.3, "cen_sigma": 0.1, "T_mean": 4.0, "T_sd": 1.2,
               "flux_mean": 100.0, "flux_sd": 30.0, "size": "area"},
-    "estimate": {"center": [0.0, 0.0]},
+    # real data: the estimate reported is the one iterated from the stencil centre [0, 0]
+    # (the expansion about zero is biased by about 1.9 |s|^2)
+    "estimate": {"center": [0.0, 0.0], "expand": "iterate"},
     # from the measured table of PSF models (README, Validation: psfmodel-*): unbiased on
     # PSFs with wings, 0.4 ms per PSF fit (benchmarks/bench_psf.py)
     "fit": {"psf_fit": "lm", "psf_ngauss": 3},

@@ -334,6 +334,24 @@ def _check_stencil(terms):
                                  terms.points.tolist())
 
 
+def _curvature_warnings(report) -> list:
+    """A summed curvature that is not positive definite: the prior does not describe the
+    galaxies (the estimate then has no meaning, though its jackknife error may look fine)."""
+    out = []
+    for method, est in report.get("estimates", {}).items():
+        cov = est.get("cov_formal")
+        if not cov or any(c is None for row in cov for c in row):
+            continue
+        eig = np.linalg.eigvalsh(np.array(cov, dtype=np.float64))
+        if np.any(eig <= 0):
+            out.append(f"the summed curvature of the {method} estimate is not positive "
+                       f"definite (formal covariance eigenvalues {eig[0]:.3g}, {eig[1]:.3g}): "
+                       "the prior does not describe these galaxies, and the shear is not "
+                       "valid; fit the priors to a deep catalog of them (pqrshear "
+                       "fit-prior) and check their units (the Jacobian's)")
+    return out
+
+
 def selection_report(terms: CatalogTerms, mask, drop_mask: int = DEFAULT_DROP_MASK,
                      jackknife: int = 100) -> dict:
     """The shift of the shear that a selection makes (:mod:`pqrshear.estimate.selection`).
@@ -413,6 +431,7 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
                             for c, lo, hi in selections],
               "drop_flags": flag_names(int(drop_mask)), "method": method}
     report.update(one(mask))
+    report["warnings"] = _curvature_warnings(report)
     if selections and mask.any():
         report["selection_shift"] = selection_report(terms, mask, drop_mask, jackknife)
     if bins is not None:

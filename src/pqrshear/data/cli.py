@@ -118,8 +118,9 @@ def _shear_args(p):
                    "name) or zero; default the catalogs' estimate.expand, else iterate")
     p.add_argument("--jackknife", type=int, default=100,
                    help="jackknife groups of contiguous objects (default 100)")
-    p.add_argument("--pair-col", help="column of group ids (ring pairs) kept or dropped "
-                   "together")
+    p.add_argument("--pair-col", help="column of group ids (ring pairs): a flag of "
+                   "--drop-flags drops the whole group, and the jackknife never splits one; "
+                   "--select acts on single objects")
     p.add_argument("--out", help="JSON file to write (default: print)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
 
@@ -249,6 +250,8 @@ def _fit_prior(args) -> int:
                              flags_col=args.flags_col, s2n_col=args.s2n_col, size=args.size,
                              **({} if args.min_objects is None
                                 else {"min_objects": args.min_objects}))
+    for text in fit.warnings:
+        print(f"pqrshear fit-prior: {text}", file=sys.stderr)
     _write_or_print(fit.to_yaml(), args.out, args.catalogs, args.overwrite)
     return 0
 
@@ -275,6 +278,8 @@ def _shear(args) -> int:
                           jackknife=args.jackknife, method=method)
     _write_or_print(json.dumps(report, indent=1) + "\n", args.out, args.catalogs,
                     args.overwrite)
+    for text in report.get("warnings", []):
+        print(f"pqrshear shear: warning: {text}", file=sys.stderr)
     shift = report.get("selection_shift", {})
     if "shift" in shift:
         d, e = shift["shift"], shift["err"]

@@ -354,7 +354,9 @@ class MEDSFile(StampSource):
         nxt = int(self._psf_starts[i]) if i < self._psf_starts.size else None
         span = (nxt if nxt is not None else self._psf.size) - pstart
         npix = pshape[0] * pshape[1]
-        if npix > span or (npix < span and self._psf_packed):
+        # a span of whole PSFs is the space of PSFs left out (psf_start_row < 0): allowed
+        gap_of_whole_psfs = span % npix == 0
+        if npix > span or (npix < span and self._psf_packed and not gap_of_whole_psfs):
             where = (f"the next PSF at row {nxt}" if nxt is not None
                      else "the end of the 'psf' HDU")
             raise ObjectProblem(f"cutout {icut}: {self._declared(pshape)} = {npix} pixels, "

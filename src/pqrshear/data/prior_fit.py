@@ -140,8 +140,11 @@ def size_correlations(g1, g2, T) -> dict:
     Returns
     -------
     dict
-        ``r_T``, ``r_det``, ``r_err`` (``1 / sqrt(n - 3)``), ``n`` and ``size``: ``"area"``
-        when the trace is the less correlated, else ``"det"``.
+        ``r_T``, ``r_det``, ``r_err`` (``1 / sqrt(n - 3)``), ``n``, ``size``: ``"area"``
+        when the trace is the less correlated, else ``"det"``, and ``independent``: the
+        less correlated one is within 4 ``r_err`` of zero (else neither size is
+        independent of the shape in these data: measurement noise or a population that
+        neither model describes).
     """
     G = np.asarray(g1, np.float64) ** 2 + np.asarray(g2, np.float64) ** 2
     T = np.asarray(T, dtype=np.float64)
@@ -154,8 +157,10 @@ def size_correlations(g1, g2, T) -> dict:
     lT_det = lT - np.log1p(G) + np.log1p(-G)
     r_T = float(np.corrcoef(lT, G)[0, 1])
     r_det = float(np.corrcoef(lT_det, G)[0, 1])
-    return {"r_T": r_T, "r_det": r_det, "r_err": 1.0 / math.sqrt(n - 3), "n": n,
-            "size": "area" if abs(r_T) <= abs(r_det) else "det"}
+    r_err = 1.0 / math.sqrt(n - 3)
+    return {"r_T": r_T, "r_det": r_det, "r_err": r_err, "n": n,
+            "size": "area" if abs(r_T) <= abs(r_det) else "det",
+            "independent": min(abs(r_T), abs(r_det)) < 4.0 * r_err}
 
 
 @dataclass
@@ -177,6 +182,8 @@ class PriorFit:
         Errors of ``(T_mean, T_sd)`` and ``(flux_mean, flux_sd)``.
     size_corr : dict
         :func:`size_correlations`.
+    warnings : list of str
+        What the user should know about the fit (also written into the YAML).
     """
 
     T_mean: float
@@ -196,6 +203,7 @@ class PriorFit:
     T_err: tuple = (math.nan, math.nan)
     flux_err: tuple = (math.nan, math.nan)
     size_corr: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
 
     def to_dict(self) -> dict:
         """The ``prior`` section: ``{T_mean, T_sd, flux_mean, flux_sd, shape_sigma, size}``."""
@@ -227,6 +235,7 @@ class PriorFit:
             head.append(f"# size: {self.size}: corr(ln T, |g|^2) = {c['r_T']:+.3f}, "
                         f"corr(ln T_det, |g|^2) = {c['r_det']:+.3f} (+- {c['r_err']:.3f}); "
                         "the less correlated one is independent of the shape")
+        head += [f"# {w}" for w in self.warnings]
         head.append("# cen_sigma is not fitted")
         body = yaml.safe_dump({"prior": self.to_dict()}, sort_keys=False)
         return "\n".join(head) + "\n" + body
@@ -321,6 +330,14 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
         raise PqrshearValueError(f"size must be area or det; got {size!r}", value=size)
     g1, g2, T = cols[g_cols[0]][keep], cols[g_cols[1]][keep], cols[T_col][keep]
     corr = size_correlations(g1, g2, T)
+    warnings = []
+    if size is None and not corr["independent"]:
+        warnings.append(
+            f"WARNING: neither size is independent of the shape here (corr(ln T, |g|^2) = "
+            f"{corr['r_T']:+.3f}, corr(ln T_det, |g|^2) = {corr['r_det']:+.3f}, error "
+            f"{corr['r_err']:.3f}): measurement noise correlates the fitted sizes and shapes "
+            "(use higher S/N, --min-s2n) or the population follows neither model; the size "
+            "chosen is the less correlated, not an independent one")
     size = size or corr["size"]
     if size == "det":
         G = np.minimum(g1 * g1 + g2 * g2, 1.0)
@@ -332,4 +349,5 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     return PriorFit(T_mean, T_sd, f_mean, f_sd, sigma, sigma_err, int(flags.size),
                     n_keep, n_shape, n_T, n_f, sources, cuts, size=size,
                     T_err=fit_lognormal_errors(T),
-                    flux_err=fit_lognormal_errors(cols[flux_col][keep]), size_corr=corr)
+                    flux_err=fit_lognormal_errors(cols[flux_col][keep]), size_corr=corr,
+                    warnings=warnings)

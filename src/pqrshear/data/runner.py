@@ -457,6 +457,7 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
             rows = job.finish(out, chunks)
             report.complete = True
             report.n_flagged = int(np.count_nonzero(rows["flags"]))
+            report.notes.extend(prior_warnings(cfg, rows))
             if not keep_parts:
                 parts.remove()
         report.wall_s = time.perf_counter() - t0
@@ -464,6 +465,36 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     finally:
         parts.unlock()
         source.close()
+
+
+#: a prior's mean this far from the median fitted value (either way) is reported
+PRIOR_MISMATCH = 3.0
+
+
+def prior_warnings(cfg: MeasureConfig, rows) -> list[str]:
+    """Warnings when the T or flux prior is far from what the fits found.
+
+    The priors are in the Jacobian's units (arcsec for a sky WCS); a prior written for
+    pixels, or for another population, weighs the samples wrongly, and with the size in
+    P, Q, R (``prior.size``) it can leave a summed curvature that is not positive definite.
+    """
+    out = []
+    ok = (rows["n_samples"] > 0) if "n_samples" in rows.dtype.names else np.ones(len(rows), bool)
+    for name, mean in (("T", cfg.prior.T_mean), ("flux", cfg.prior.flux_mean)):
+        if mean is None or name not in rows.dtype.names:
+            continue
+        x = np.asarray(rows[name][ok], dtype=np.float64)
+        x = x[np.isfinite(x) & (x > 0)]
+        if x.size < 10:
+            continue
+        med = float(np.median(x))
+        ratio = float(mean) / med
+        if not (1.0 / PRIOR_MISMATCH <= ratio <= PRIOR_MISMATCH):
+            out.append(f"warning: prior.{name}_mean = {float(mean):.4g} is {ratio:.3g} times "
+                       f"the median fitted {name} ({med:.4g}, in the Jacobian's units): the "
+                       "prior does not describe these galaxies; fit it to a deep catalog "
+                       "(pqrshear fit-prior) or set it (--set prior.{0}_mean=...)".format(name))
+    return out
 
 
 def _assemble(parts, chunks) -> np.ndarray:

@@ -48,8 +48,12 @@ __all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT"]
 
 PSF_METHODS = ("em", "lm")
 MAX_PSF_NGAUSS = 5
-#: a fit whose relative rms residual exceeds this is flagged PSF_FIT_FAILED
-RESID_LIMIT = 0.1
+#: a fit whose relative rms residual exceeds this is flagged PSF_FIT_FAILED: 2 % flags one
+#: Gaussian on a Moffat or Kolmogorov PSF (5-10 %, m = -0.135 for LM on a beta = 3.5
+#: Moffat) and two by EM (3-5 %, m = -0.024, README psfmodel-em2); a Gaussian PSF image
+#: gives 3e-4, 3 LM Gaussians on the Moffats 0.1-0.4 %, and PSF pixel noise of 1e-4 of
+#: the flux about 1.4 %
+RESID_LIMIT = 0.02
 #: flux over noise below which a PSF image counts as noise
 MIN_PSF_S2N = 5.0
 

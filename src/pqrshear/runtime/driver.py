@@ -98,9 +98,10 @@ def drive(executor, fn: Callable, args: Iterable[tuple], *, on_result: Callable,
                     for h in cancelled:
                         pending.pop(h, None)
                     if pending:
-                        say(f"interrupted: {len(cancelled)} queued unit(s) cancelled; waiting "
-                            f"for the {len(pending)} running to finish and keeping their "
-                            "results (Ctrl-C again to stop them now)")
+                        say(f"interrupted: no new unit will start ({len(cancelled)} submitted "
+                            f"unit(s) cancelled); waiting for the {len(pending)} running to "
+                            "finish and keeping their results (Ctrl-C again to stop them "
+                            "now); run the same command again to resume")
                 else:
                     say("stopping the running units now")
                     executor.terminate()
