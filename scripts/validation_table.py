@@ -434,6 +434,10 @@ VALUES = {
     "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
     "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
+    "psf_moffat25_dm002": lambda S: _paired(S, "psf-moffat25-exp-g002", "psf-gauss-exp-g002"),
+    "psf_moffat25_dm008": lambda S: _paired(S, "psf-moffat25-exp-g008", "psf-gauss-exp-g008"),
+    "psf_ng5_dm002": lambda S: _paired(S, "psf-moffat25ng5-exp-g002", "psf-gauss-exp-g002"),
+    "psf_ng5_dm008": lambda S: _paired(S, "psf-moffat25ng5-exp-g008", "psf-gauss-exp-g008"),
 }
 _VALUE = re.compile(r"<!--v:([a-z0-9_]+)-->(.*?)<!--/v-->")
 

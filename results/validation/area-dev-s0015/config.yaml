@@ -2,7 +2,7 @@ seed: 1101
 sim:
   model: dev
   backend: mixture
-  n_pairs: 52500
+  n_pairs: 210000
   s2n: 15.0
   shear:
   - 0.08
@@ -14,6 +14,12 @@ sim:
   cen_sigma: 0.1
   shape_sigma: 0.3
   psf_T: 4.0
+  psf: gauss
+  psf_beta: 3.5
+  psf_shape:
+  - 0.0
+  - 0.0
+  psf_noise: 0.0
   nsub: 16
   stamp_nsigma: 5.0
   stamp_size: null
@@ -28,6 +34,9 @@ fit:
   nstep: 200
   a: 2.0
   psf_ngauss: 1
+  psf_fit: em
+  psf_maxiter: null
+  psf_tol: null
   pixel_integration: box
   isample:
     n_samples: 1000
@@ -56,6 +65,9 @@ estimate:
   - PSF_FIT_FAILED
   - SAMPLER_FAILED
   - EXCEPTION
+  - PSF_BAD_IMAGE
+  - BAD_WEIGHT
+  - EMPTY_IMAGE
   blocks_per_task: 10
   max_jackknife_groups: 1000
 run:
