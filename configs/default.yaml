@@ -47,6 +47,14 @@ sim:
   # Gaussian noise per pixel of each pair's PSF image, in units of its total flux (0:
   # noiseless)
   psf_noise: 0.0
+  # exposures per galaxy, fitted jointly: each with its own rotated pixel grid, PSF and
+  # noise at S/N sim.s2n
+  n_epochs: 1
+  # fractional log-normal scatter of the exposures' PSF T (n_epochs > 1)
+  epoch_psf_T_scatter: 0.1
+  # sigma of each component of the exposures' PSF ellipticity about sim.psf_shape
+  # (n_epochs > 1)
+  epoch_psf_shape_sd: 0.02
   # sub-pixels per axis of the mixture renderer
   nsub: 16
   # stamp half-size in sigma of the mean convolved galaxy
@@ -82,11 +90,12 @@ fit:
   # Gaussians fitted to each PSF image, 1 to 5 (1 in the paper)
   psf_ngauss: 1
   # how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by expectation-
-  # maximisation, the moments of the pixelised image; the paper's) or lm (co-elliptical
+  # maximisation, the moments of the pixelised image; the paper's), lm (co-elliptical
   # Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF is fitted without
-  # its pixel, exact for any number of components)
+  # its pixel, exact for any number of components) or lm_free (free Gaussians by
+  # Levenberg-Marquardt, the same way)
   psf_fit: em
-  # iterations of the PSF fit at most; null: 2000 (em), 200 (lm)
+  # iterations of the PSF fit at most; null: 2000 (em), 200 (lm, lm_free)
   psf_maxiter: null
   # convergence tolerance of the PSF fit; null: 1e-8 of the flux per iteration in the EM
   # objective (em), 1e-8 relative step (lm)

@@ -24,11 +24,12 @@ fit:
   # Gaussians fitted to each PSF image, 1 to 5 (1 in the paper) [measure]
   psf_ngauss: 3
   # how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by expectation-
-  # maximisation, the moments of the pixelised image; the paper's) or lm (co-elliptical
+  # maximisation, the moments of the pixelised image; the paper's), lm (co-elliptical
   # Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF is fitted without
-  # its pixel, exact for any number of components) [measure]
+  # its pixel, exact for any number of components) or lm_free (free Gaussians by
+  # Levenberg-Marquardt, the same way) [measure]
   psf_fit: lm
-  # iterations of the PSF fit at most; null: 2000 (em), 200 (lm)
+  # iterations of the PSF fit at most; null: 2000 (em), 200 (lm, lm_free)
   psf_maxiter: null
   # convergence tolerance of the PSF fit; null: 1e-8 of the flux per iteration in the EM
   # objective (em), 1e-8 relative step (lm)
@@ -104,7 +105,12 @@ estimate:
   max_jackknife_groups: 1000
 
 input:
-  # MEDS cutout index fitted (0: the coadd)
+  # MEDS: which cutouts of an object are fitted: coadd (the one cutout input.cutout, 0:
+  # the coadd), single (the single epochs, cutouts 1..ncutout-1, jointly), all (every
+  # cutout jointly); auto: single when some object of the file has epochs (ncutout > 1)
+  # and input.cutout is 0, else coadd
+  epochs: auto
+  # MEDS cutout index fitted with input.epochs coadd (0: the coadd)
   cutout: 0
   # MEDS: zero weight where the seg map belongs to another object (seg not 0 and not the
   # object's number)

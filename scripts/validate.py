@@ -48,6 +48,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``measure``'s default comes from).
 - ``paired-{exp-s0023,dev-s0053}``: paired-shear simulations (``sim.paired_shear``),
   with the single-shear estimate of the same galaxies in the summary.
+- ``epochs-n4-exp-s0015``: 4 exposures per galaxy (``sim.n_epochs``) at S/N 15 each,
+  fitted jointly; ``epochs-n1-exp-s0030``: the same galaxies in one stamp at S/N 30.
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
   ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
@@ -87,8 +89,10 @@ PSFS = {"moffat25": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 2.5},
         # separate the galaxy model's bias from the PSF model's
         "gauss": {**_GALSIM_PSF, "sim.psf": "gauss"}}
 PSF_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 3, "fit.pixel_integration": "box"}
+EPOCH_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 1, "fit.pixel_integration": "box"}
+EPOCH_PAIRS = 8000
 PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
-              ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0)]
+              ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0), ("lm_free", 3, "box")]
 AREA_PAIRS = {("exp", 15): 21000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
               ("dev", 15): 210000, ("dev", 23): 15750, ("dev", 53): 3750, ("dev", 1000): 2000}
 # sigma_m of Figure 1 is a shear error over g: more pairs at the smallest shears
@@ -220,6 +224,13 @@ def plan():
                          set={**FAST, **PSFS["moffat25"], **PSF_FIT, "fit.psf_ngauss": 5,
                               "sim.shear": [g, 0.0], "sim.n_pairs": n,
                               "run.pairs_per_task": 50}))
+    # the round Gaussian PSF: is the c2 of every elliptical PSF the PSF's ellipticity?
+    for g, n in ((0.02, 450), (0.08, 100)):
+        runs.append(dict(name=f"psf-gaussround-exp-g{round(g * 100):03d}",
+                         path=_fig1_file("002"),
+                         set={**FAST, **PSFS["gauss"], **PSF_FIT, "sim.psf_shape": [0.0, 0.0],
+                              "sim.shear": [g, 0.0], "sim.n_pairs": n,
+                              "run.pairs_per_task": 50}))
     # the PSF models measure chooses from: Moffat 3.5 at zero noise, shear 0.02, the same
     # galaxies for each
     for method, ngauss, pix in PSF_MODELS:
@@ -240,6 +251,14 @@ def plan():
                      set={**FAST, "sim.paired_shear": True, "fit.pixel_integration": "box",
                           "sim.noise_cancel": False, "sim.n_pairs": 2000,
                           "run.pairs_per_task": 250}))
+    # multi-epoch: 4 exposures per galaxy at S/N 15 each (rotated pixel grids, their own
+    # PSFs and noise), against one stamp of the same galaxies at S/N 30 = 15 sqrt(4)
+    runs.append(dict(name="epochs-n4-exp-s0015", path=_fig2_file("exp", 15),
+                     set={**FAST, **EPOCH_FIT, "sim.n_epochs": 4,
+                          "sim.n_pairs": EPOCH_PAIRS, "run.pairs_per_task": 100}))
+    runs.append(dict(name="epochs-n1-exp-s0030", path=_fig2_file("exp", 15),
+                     set={**FAST, **EPOCH_FIT, "sim.s2n": 30.0,
+                          "sim.n_pairs": EPOCH_PAIRS, "run.pairs_per_task": 100}))
     # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),

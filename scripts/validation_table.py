@@ -87,6 +87,7 @@ PAIRS = (
     + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
+    + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
 SELECTION = os.path.join(ROOT, "results", "selection")
@@ -320,11 +321,13 @@ def psf_tables(summaries) -> list:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
                   "(g = 0.03, -0.02), drawn with the pixel and seen by the fit only as an "
                   "image; the PSF fitted by LM with 3 co-elliptical Gaussians without its "
-                  "pixel, and the box; `gauss` is the same with an elliptical Gaussian PSF; "
+                  "pixel, and the box; `gauss` is the same with an elliptical Gaussian PSF, "
+                  "`gaussround` with a round one; "
                   "m, c in units of 1e-3):", "",
                   "| PSF | zero noise, g = 0.02: m | c2 | g = 0.08: m | c2 | S/N 50: m | "
                   "objects (S/N 50) |", "|---|---|---|---|---|---|---|"]
-        for tag in ("gauss", "moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov"):
+        for tag in ("gauss", "gaussround", "moffat25", "moffat25ng5", "moffat35", "moffat45",
+                    "kolmogorov"):
             cells = []
             for suffix in ("g002", "g008"):
                 s = rows.get(f"psf-{tag}-exp-{suffix}")
@@ -342,7 +345,7 @@ def psf_tables(summaries) -> list:
                   "core-seconds per object |", "|---|---|---|---|---|---|"]
         for n, s in sorted(models.items()):
             fit = n.split("-")[1]
-            method, ngauss = fit[:2], fit[2:]
+            method, ngauss = fit.rstrip("0123456789"), fit.lstrip("abcdefghijklmnopqrstuvwxyz_")
             pixel = n.split("-")[2][3:]
             lines.append(f"| {method} | {ngauss} | {pixel} | {_fmt(*_m(s))} | "
                          f"{_fmt(*_c2(s))} | {s['seconds_per_object']:.4f} |")
@@ -431,9 +434,15 @@ VALUES = {
     "sel_exp15_15": lambda S: _selection("area-exp-s0015", "15"),
     "psf_moffat35_g008": lambda S: _fmt(*_m(S["psf-moffat35-exp-g008"])),
     "psf_gauss_g008": lambda S: _fmt(*_m(S["psf-gauss-exp-g008"])),
+    "psf_gauss_c2": lambda S: _fmt(*_c2(S["psf-gauss-exp-g002"]), scale=1e5),
+    "psf_round_c2": lambda S: _fmt(*_c2(S["psf-gaussround-exp-g002"]), scale=1e5),
+    "psf_round_g002": lambda S: _fmt(*_m(S["psf-gaussround-exp-g002"])),
     "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
     "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
+    "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
+    "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
+    "epochs_dm": lambda S: _paired(S, "epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
     "psf_moffat25_dm002": lambda S: _paired(S, "psf-moffat25-exp-g002", "psf-gauss-exp-g002"),
     "psf_moffat25_dm008": lambda S: _paired(S, "psf-moffat25-exp-g008", "psf-gauss-exp-g008"),
     "psf_ng5_dm002": lambda S: _paired(S, "psf-moffat25ng5-exp-g002", "psf-gauss-exp-g002"),

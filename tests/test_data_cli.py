@@ -17,8 +17,10 @@ from pqrshear.data.measure import measure_chunk
 from pqrshear.io import read_catalog as read_rows
 from pqrshear.runtime import SerialExecutor
 
+# input.epochs=coadd: these files have epochs (ncutout 2), and the tests are of the coadd
 FAST = ["--set", "fit.isample.n_samples=200", "--set", "prior.T_mean=null",
-        "--set", "prior.flux_mean=null", "--set", "run.chunk_size=2", "--no-progress"]
+        "--set", "prior.flux_mean=null", "--set", "run.chunk_size=2",
+        "--set", "input.epochs=coadd", "--no-progress"]
 
 
 @pytest.fixture
@@ -109,7 +111,8 @@ class FailingOnce(SerialExecutor):
 
 
 def test_failed_chunk_is_recorded_and_retried(meds, tmp_path):
-    cfg = load_measure_config(overrides=FAST[1::2][:4] + ["run.chunk_size=2"])
+    cfg = load_measure_config(overrides=FAST[1::2][:4] + ["run.chunk_size=2",
+                                                          "input.epochs=coadd"])
     out = tmp_path / "c.fits"
     rep = measure_file(meds, out, cfg, executor=FailingOnce(), progress=False)
     assert not rep.complete and rep.n_failed == 1 and "worker lost" in rep.failures[1]
@@ -155,7 +158,8 @@ class TTY:
 
 
 def test_progress_bar_on_a_terminal_only(meds, tmp_path):
-    cfg = load_measure_config(overrides=FAST[1::2][:4] + ["run.chunk_size=2"])
+    cfg = load_measure_config(overrides=FAST[1::2][:4] + ["run.chunk_size=2",
+                                                          "input.epochs=coadd"])
     tty = TTY()
     measure_file(meds, tmp_path / "a.fits", cfg, workers=1, stream=tty)
     assert "3/3" in tty.text and "obj/s" in tty.text

@@ -108,7 +108,7 @@ def test_noisy_real_psf_images_are_not_flagged(beta, fwhm):
 # --------------------------------------------------------------------------- 2. stamps
 def test_new_flags_are_named_dropped_and_hash_neutral():
     assert F.BAD_WEIGHT == 2**15 and F.EMPTY_IMAGE == 2**16
-    assert list(F.FLAGS)[-2:] == ["BAD_WEIGHT", "EMPTY_IMAGE"]
+    assert list(F.FLAGS)[-3:-1] == ["BAD_WEIGHT", "EMPTY_IMAGE"]
     assert F.flags_to_string(F.BAD_WEIGHT | F.EMPTY_IMAGE) == "BAD_WEIGHT|EMPTY_IMAGE"
     for name in ("BAD_WEIGHT", "EMPTY_IMAGE"):
         assert name in F.DROP_FLAGS and name in NEW_FLAGS
@@ -171,7 +171,8 @@ def test_measure_keeps_bad_stamps_out_of_the_shear(tmp_path, capsys):
     path = tmp_path / "m.fits"
     hdus.writeto(path)
     out = tmp_path / "c.fits"
-    assert main_measure([str(path), "--out", str(out)] + FAST) == 0
+    # the coadd (cutout 0) is the stamp broken here; meds_hdus files also have an epoch
+    assert main_measure([str(path), "--out", str(out), "--epochs", "coadd"] + FAST) == 0
     rows, _ = read_catalog(out)
     assert rows["flags"][1] == F.EMPTY_IMAGE and rows["flags"][2] == F.BAD_WEIGHT
     assert b"image is zero on all" in rows["message"][1]

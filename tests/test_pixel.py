@@ -200,7 +200,8 @@ def test_config_key_and_hash():
     d["estimate"]["drop_flags"] = [f for f in d["estimate"]["drop_flags"] if f not in NEW_FLAGS]
     for key in ("fit.pixel_integration", "fit.psf_fit", "fit.psf_maxiter", "fit.psf_tol",
                 "sim.paired_shear", "sim.psf", "sim.psf_beta", "sim.psf_shape",
-                "sim.psf_noise", "estimate.center"):
+                "sim.psf_noise", "estimate.center", "sim.n_epochs", "sim.epoch_psf_T_scatter",
+                "sim.epoch_psf_shape_sd"):
         section, name = key.split(".")
         d[section].pop(name)
     d.pop("prior")

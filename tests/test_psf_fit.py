@@ -133,3 +133,31 @@ def test_galaxy_fit_with_a_moffat_psf_has_its_size():
     np.testing.assert_allclose(good.pars[2:4], g_true, atol=2e-3)
     bad = fit_galaxy(obs, "exp", sampler="none", psf_ngauss=1)
     assert bad.flags & F.PSF_FIT_FAILED
+
+
+def test_free_gaussians_follow_a_shape_that_changes_with_radius():
+    """A PSF whose core and wings have different ellipticities (a sheared Moffat core plus
+    a wider, oppositely sheared one): free Gaussians by LM fit it better than co-elliptical
+    ones (which share one shape: rms residual 0.0046 against 0.0149), each Gaussian with
+    the shape of its radius; on a co-elliptical PSF both agree."""
+    core = galsim.Moffat(beta=3.5, fwhm=FWHM).shear(g1=0.06, g2=0.0)
+    wing = galsim.Moffat(beta=3.5, fwhm=2.2 * FWHM, flux=0.5).shear(g1=-0.05, g2=0.04)
+    im = (core + wing).drawImage(nx=31, ny=31, scale=1.0, method="auto").array
+    im /= im.sum()
+    obs = Observation(im, jacobian=Jacobian(15.0, 15.0))
+    co = fit_psf(obs, 3, "lm")
+    free = fit_psf(obs, 3, "lm_free")
+    assert free.flags == 0 and free.method == "lm_free" and free.pixel, free.message
+    assert free.resid < 0.5 * co.resid, (free.resid, co.resid)
+    # the innermost Gaussian takes the core's shape (e1 = 0.12), the outermost turns
+    # towards the wing's (e = (-0.10, 0.08)); measured: 0.12, then (-0.071, 0.069)
+    d = free.gmix.data[np.argsort(free.gmix.data[:, 3] + free.gmix.data[:, 5])]
+    T = d[:, 3] + d[:, 5]
+    e1, e2 = (d[:, 5] - d[:, 3]) / T, 2 * d[:, 4] / T
+    assert e1[0] > 0.1 and e1[-1] < -0.04 and e2[-1] > 0.04, (e1, e2)
+    # on a co-elliptical PSF, with the box: the same mixture as the co-elliptical fit
+    simple = Observation(_image("moffat35"), jacobian=JAC)
+    a = fit_psf(simple, 3, "lm", box=True)
+    b = fit_psf(simple, 3, "lm_free", box=True)
+    assert not b.pixel and b.flags == 0 and b.resid <= a.resid * (1 + 1e-6)
+    np.testing.assert_allclose(_T_e(b.gmix), _T_e(a.gmix), atol=1e-4)

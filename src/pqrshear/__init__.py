@@ -33,11 +33,11 @@ from .estimate import (  # noqa: E402
 from .fitting import GalaxyFit, fit_galaxy, fit_psf  # noqa: E402
 from .gmix import GMix  # noqa: E402
 from .jacobian import Jacobian  # noqa: E402
-from .observation import Observation  # noqa: E402
+from .observation import Observation, ObservationList  # noqa: E402
 from .priors import BAPrior, CenterPrior, FlatPrior, JointPrior, LogNormalPrior  # noqa: E402
 
 __all__ = [
-    "Observation", "Jacobian", "GMix",
+    "Observation", "ObservationList", "Jacobian", "GMix",
     "fit_galaxy", "fit_psf", "GalaxyFit",
     "JointPrior", "BAPrior", "CenterPrior", "LogNormalPrior", "FlatPrior",
     "galaxy_pqr", "GalaxyPQR", "PQRSums", "shear_from_pqr", "iterate_shear",

@@ -39,6 +39,8 @@ PSF_BAD_IMAGE = 2**14
 BAD_WEIGHT = 2**15
 # the galaxy stamp: zero on every weighted pixel
 EMPTY_IMAGE = 2**16
+# multi-epoch fits: some of the object's exposures were not used (their own flags say why)
+EPOCHS_DROPPED = 2**17
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -58,6 +60,7 @@ FLAGS: dict[str, int] = {
     "PSF_BAD_IMAGE": PSF_BAD_IMAGE,
     "BAD_WEIGHT": BAD_WEIGHT,
     "EMPTY_IMAGE": EMPTY_IMAGE,
+    "EPOCHS_DROPPED": EPOCHS_DROPPED,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -9,7 +10,7 @@ import numpy as np
 from .errors import JacobianError, MissingPSFError, ObservationError
 from .jacobian import Jacobian
 
-__all__ = ["Observation", "PixelData"]
+__all__ = ["Observation", "ObservationList", "PixelData"]
 
 
 @dataclass(frozen=True)
@@ -241,3 +242,89 @@ class Observation:
     def __repr__(self):
         psf = "yes" if self._psf is not None else "no"
         return f"Observation(shape={self.shape}, jacobian={self._jacobian!r}, psf={psf})"
+
+
+class ObservationList(Sequence):
+    """The exposures of one object, fitted jointly (ngmix's ``ObsList``).
+
+    Each exposure is an :class:`Observation` with its own image, weight map, Jacobian
+    and PSF.  The galaxy model is shared: its centre ``(v, u)``, shape, size and flux are
+    in sky coordinates about the object's position, which each exposure's Jacobian puts
+    at ``(v, u) = (0, 0)``; images must share one flux calibration.
+
+    With several bands (``bands``), the shape, size and centre are shared and each band
+    has its own flux: the parameters are ``(v, u, g1, g2, T, flux_0 .. flux_{B-1})``, in
+    the order of :attr:`band_names` (the bands' first appearance).
+
+    Parameters
+    ----------
+    observations : iterable of Observation
+        At least one.
+    bands : sequence of hashable, optional
+        The band of each observation (for example ``["r", "i", "r", "z"]``); default: one
+        band for all.
+    meta : dict, optional
+
+    Raises
+    ------
+    ObservationError
+        An empty list, an element that is not an :class:`Observation`, or ``bands`` of
+        the wrong length.
+    """
+
+    def __init__(self, observations, bands=None, meta=None):
+        obs = tuple(observations)
+        if not obs:
+            raise ObservationError("an ObservationList needs at least one observation", 0)
+        for i, o in enumerate(obs):
+            if not isinstance(o, Observation):
+                raise ObservationError(
+                    f"element {i} of the ObservationList is a {type(o).__name__}, not an "
+                    "Observation", type(o).__name__)
+        labels = [0] * len(obs) if bands is None else list(bands)
+        if len(labels) != len(obs):
+            raise ObservationError(f"{len(labels)} bands for {len(obs)} observations",
+                                   len(labels))
+        names = list(dict.fromkeys(labels))
+        self._obs = obs
+        self._labels = tuple(labels)
+        self._band_names = tuple(names)
+        self._band = np.array([names.index(b) for b in labels], dtype=np.int64)
+        self._band.setflags(write=False)
+        self.meta = dict(meta) if meta else {}
+
+    @property
+    def bands(self) -> tuple:
+        """The band of each observation, as given."""
+        return self._labels
+
+    @property
+    def band_names(self) -> tuple:
+        """The distinct bands, in the order of their fluxes in the parameters."""
+        return self._band_names
+
+    @property
+    def band_index(self) -> np.ndarray:
+        """Each observation's index into :attr:`band_names` (int64, read-only)."""
+        return self._band
+
+    @property
+    def n_bands(self) -> int:
+        return len(self._band_names)
+
+    def __len__(self) -> int:
+        return len(self._obs)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return ObservationList(self._obs[index], self._labels[index], self.meta)
+        return self._obs[index]
+
+    def subset(self, indices) -> ObservationList:
+        """The observations at ``indices``, with their bands."""
+        indices = list(indices)
+        return ObservationList([self._obs[i] for i in indices],
+                               [self._labels[i] for i in indices], self.meta)
+
+    def __repr__(self):
+        return f"ObservationList({len(self)} observations)"

@@ -37,7 +37,6 @@ from ..estimate.pergalaxy import terms_at_points
 from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
 from ..flags import flag_mask
 from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
-from ..priors import BAPrior
 from ..runtime.executors import error_text
 from .plan import Task, pair_rng
 
@@ -171,7 +170,7 @@ def sim_spec(config: Config):
 def population_prior(config: Config):
     """The fit's priors: ``prior.*``, where ``sim`` takes the simulated population's
     distribution (the paper: the priors equal the true distributions)."""
-    from ..priors import CenterPrior, JointPrior, LogNormalPrior
+    from ..priors import JointPrior
 
     s, p = config.sim, config.prior
 
@@ -179,15 +178,10 @@ def population_prior(config: Config):
         v = getattr(p, key)
         return sim_value if v == FROM_SIM else v
 
-    cen = value("cen_sigma", s.cen_sigma)
-    T_mean = value("T_mean", s.T_mean)
-    T_sd = value("T_sd", s.T_scatter * s.T_mean)
-    f_mean = value("flux_mean", s.flux_mean)
-    f_sd = value("flux_sd", s.flux_sd)
-    return JointPrior(center=None if cen is None else CenterPrior(cen),
-                      T=None if T_mean is None else LogNormalPrior(T_mean, T_sd),
-                      flux=None if f_mean is None else LogNormalPrior(f_mean, f_sd),
-                      shape=BAPrior(config.shape_sigma), size_variable=config.size_variable)
+    return JointPrior.from_numbers(
+        value("cen_sigma", s.cen_sigma), value("T_mean", s.T_mean),
+        value("T_sd", s.T_scatter * s.T_mean), value("flux_mean", s.flux_mean),
+        value("flux_sd", s.flux_sd), config.shape_sigma, config.size_variable)
 
 
 def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):

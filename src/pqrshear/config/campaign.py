@@ -124,6 +124,15 @@ class SimSection:
     psf_noise: float = config_field(
         0.0, "Gaussian noise per pixel of each pair's PSF image, in units of its total flux "
         "(0: noiseless)", lambda k, v: check_float(k, v, minimum=0.0))
+    n_epochs: int = config_field(
+        1, "exposures per galaxy, fitted jointly: each with its own rotated pixel grid, "
+        "PSF and noise at S/N sim.s2n", lambda k, v: check_int(k, v, 1, 64))
+    epoch_psf_T_scatter: float = config_field(
+        0.1, "fractional log-normal scatter of the exposures' PSF T (n_epochs > 1)",
+        lambda k, v: check_float(k, v, minimum=0.0))
+    epoch_psf_shape_sd: float = config_field(
+        0.02, "sigma of each component of the exposures' PSF ellipticity about "
+        "sim.psf_shape (n_epochs > 1)", lambda k, v: check_float(k, v, minimum=0.0))
     nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
                              lambda k, v: check_int(k, v, 1, 256))
     stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "

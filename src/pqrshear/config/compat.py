@@ -42,6 +42,9 @@ HASH_NEUTRAL: dict[str, object] = {
     "fit.psf_fit": "em",
     "fit.psf_maxiter": None,
     "fit.psf_tol": None,
+    "sim.n_epochs": 1,
+    "sim.epoch_psf_T_scatter": 0.1,
+    "sim.epoch_psf_shape_sd": 0.02,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

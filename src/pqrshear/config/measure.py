@@ -6,7 +6,8 @@
     fit.*         galaxy model, PSF fit, pixel, sampler         (pqrshear.config.sections)
     prior.*       centre, size and flux priors, BA14 width      (pqrshear.config.sections)
     estimate.*    stencil centre and step, correction           (pqrshear.config.sections)
-    input.*       which MEDS cutout, neighbour masking, PSF file (InputSection, measure only)
+    input.*       which MEDS cutouts (coadd, epochs), neighbour masking, PSF file
+                  (InputSection, measure only)
     run.*         chunk size, workers, Dask scheduler or cluster (MeasureRun)
 
 Defaults a measurement needs of its own (:data:`MEASURE_PROFILE`, shown by
@@ -32,6 +33,7 @@ from typing import Any
 from .schema import (
     ConfigTree,
     check_bool,
+    check_choice,
     check_int,
     check_opt_str,
     config_field,
@@ -48,8 +50,12 @@ from .sections import (
     section,
 )
 
-__all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE",
+__all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE", "EPOCHS",
            "load_measure_config", "measure_config_from_dict", "describe_measure_keys"]
+
+#: the values of ``input.epochs`` (``auto`` is resolved per file:
+#: :func:`pqrshear.data.runner.resolve_epochs`)
+EPOCHS = ("auto", "coadd", "single", "all")
 
 #: a measurement's own defaults, laid over the shared schema's
 MEASURE_PROFILE: dict[str, Any] = {
@@ -68,8 +74,14 @@ MEASURE_PROFILE: dict[str, Any] = {
 class InputSection:
     """``input``: how stamps are read (measure only)."""
 
-    cutout: int = config_field(0, "MEDS cutout index fitted (0: the coadd)",
-                               lambda k, v: check_int(k, v, 0, 10**6))
+    epochs: str = config_field(
+        "auto", "MEDS: which cutouts of an object are fitted: coadd (the one cutout "
+        "input.cutout, 0: the coadd), single (the single epochs, cutouts 1..ncutout-1, "
+        "jointly), all (every cutout jointly); auto: single when some object of the file "
+        "has epochs (ncutout > 1) and input.cutout is 0, else coadd",
+        lambda k, v: check_choice(k, v, EPOCHS))
+    cutout: int = config_field(0, "MEDS cutout index fitted with input.epochs coadd (0: the "
+                               "coadd)", lambda k, v: check_int(k, v, 0, 10**6))
     mask_neighbours: bool = config_field(
         True, "MEDS: zero weight where the seg map belongs to another object (seg not 0 and "
         "not the object's number)", check_bool)
@@ -118,14 +130,11 @@ class MeasureConfig(ConfigTree):
 
     def joint_prior(self):
         """The :class:`~pqrshear.priors.JointPrior` of the fits (shape slot: the BA prior)."""
-        from ..priors import BAPrior, CenterPrior, JointPrior, LogNormalPrior
+        from ..priors import JointPrior
 
         p = self.prior
-        return JointPrior(
-            center=None if p.cen_sigma is None else CenterPrior(p.cen_sigma),
-            T=None if p.T_mean is None else LogNormalPrior(p.T_mean, p.T_sd),
-            flux=None if p.flux_mean is None else LogNormalPrior(p.flux_mean, p.flux_sd),
-            shape=BAPrior(p.shape_sigma), size_variable=p.size)
+        return JointPrior.from_numbers(p.cen_sigma, p.T_mean, p.T_sd, p.flux_mean, p.flux_sd,
+                                       p.shape_sigma, p.size)
 
     def _cross_check(self) -> MeasureConfig:
         for key in self.prior.uses_sim():
@@ -137,6 +146,10 @@ class MeasureConfig(ConfigTree):
         if math.hypot(*est.center) + math.sqrt(2.0) * est.stencil_step >= 1.0:
             fail("estimate.stencil_step", "the stencil around estimate.center leaves |s| < 1",
                  est.stencil_step)
+        if self.input.epochs in ("single", "all") and self.input.cutout != 0:
+            fail("input.cutout", f"selects one cutout, which input.epochs: coadd fits; "
+                 f"input.epochs is {self.input.epochs!r} (set input.cutout: 0, or "
+                 "input.epochs: coadd)", self.input.cutout)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
         return self

@@ -178,12 +178,13 @@ class FitSection:
                                    "the paper)", _int(1, 5))
     psf_fit: str = config_field(
         "em", "how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by "
-        "expectation-maximisation, the moments of the pixelised image; the paper's) or lm "
+        "expectation-maximisation, the moments of the pixelised image; the paper's), lm "
         "(co-elliptical Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF "
-        "is fitted without its pixel, exact for any number of components)",
-        _choice(("em", "lm")))
+        "is fitted without its pixel, exact for any number of components) or lm_free (free "
+        "Gaussians by Levenberg-Marquardt, the same way)",
+        _choice(("em", "lm", "lm_free")))
     psf_maxiter: int | None = config_field(
-        None, "iterations of the PSF fit at most; null: 2000 (em), 200 (lm)",
+        None, "iterations of the PSF fit at most; null: 2000 (em), 200 (lm, lm_free)",
         lambda k, v: None if v is None else check_int(k, v, 1, 10**6))
     psf_tol: float | None = config_field(
         None, "convergence tolerance of the PSF fit; null: 1e-8 of the flux per iteration "

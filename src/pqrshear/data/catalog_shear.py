@@ -41,7 +41,7 @@ from ..errors import InputFileError, PqrshearValueError
 from ..estimate import METHODS, BlockSums, estimate, pqr_terms
 from ..estimate.points import CENTER_INDEX, is_stencil
 from ..estimate.selection import selection_shift
-from ..flags import DEFAULT_DROP_MASK, flag_names
+from ..flags import DEFAULT_DROP_MASK, EPOCHS_DROPPED, flag_names
 from ..io.jsonutil import finite
 
 __all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
@@ -403,7 +403,10 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
     -------
     dict
         JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``drop_flags``,
-        ``method``, ``shear``, ``err``, ``cov``, ``estimates`` (all three); with
+        ``method``, ``n_selected``, ``n_flagged``, ``n_rejected``, ``n_epochs_dropped``
+        (selected objects measured with some of their epochs left out, flag
+        ``EPOCHS_DROPPED``: they enter), ``shear``, ``err``, ``cov``, ``estimates`` (all
+        three); with
         ``selections``, ``selection_shift`` (:func:`selection_report`); with ``bins``,
         ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
     """
@@ -417,6 +420,7 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         chosen = est[method]
         res = {"n_selected": est["n_selected"], "n_flagged": est["n_flagged"],
                "n_rejected": est["n_rejected"],
+               "n_epochs_dropped": int(np.count_nonzero(terms.flags[m] & EPOCHS_DROPPED)),
                "shear": chosen.get("shear"), "err": chosen.get("err"),
                "cov": chosen.get("cov"), "estimates": {k: est[k] for k in METHODS}}
         if "error" in chosen:

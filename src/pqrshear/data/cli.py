@@ -60,6 +60,10 @@ def _measure_args(p):
                    metavar="KEY=VALUE", help="override a configuration key, repeatable")
     p.add_argument("--psf", metavar="FILE", help="MEDS: a FITS image used as the PSF of "
                    "every object (input.psf_file); needed when the file has no 'psf' HDU")
+    p.add_argument("--epochs", choices=("auto", "coadd", "single", "all"),
+                   help="MEDS cutouts fitted (input.epochs): coadd (cutout input.cutout, 0: "
+                   "the coadd), single (cutouts 1..ncutout-1 jointly), all (every cutout "
+                   "jointly); default auto: single when the file has epochs, else coadd")
     p.add_argument("--workers", type=int, help="local worker processes (1: this process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler")
     p.add_argument("--max-chunks", type=int, help="run at most this many chunks now")
@@ -171,6 +175,8 @@ def _measure(args) -> int:
     cfg = load_measure_config(args.config, args.overrides)
     if getattr(args, "psf", None):
         cfg = cfg.replace({"input.psf_file": os.path.abspath(args.psf)})
+    if getattr(args, "epochs", None):
+        cfg = cfg.replace({"input.epochs": args.epochs})
     if args.print_config:
         print(f"# science hash {cfg.hash()}")
         print(cfg.to_yaml(), end="")
@@ -186,6 +192,8 @@ def _measure(args) -> int:
     say(f"{report.n_objects} objects in {report.n_chunks} chunks: {report.n_skipped} already "
         f"done, {report.n_run} run" + (f" on {report.executor}" if report.executor else "")
         + f" in {report.wall_s:.1f} s")
+    if report.epochs != "coadd" or report.n_without_epochs:
+        say(_epochs_line(report))
     if report.complete and report.n_run + report.n_skipped:
         _flag_summary(report.out, say)
     for k, text in sorted(report.failures.items()):
@@ -198,6 +206,23 @@ def _measure(args) -> int:
     if not report.complete:
         say(f"incomplete: run the same command again to measure the rest into {report.out}")
     return 0
+
+
+_EPOCHS_WHAT = {"coadd": "one cutout per object", "single": "the single epochs "
+                 "(cutouts 1..ncutout-1) fitted jointly", "all": "every cutout fitted jointly"}
+
+
+def _epochs_line(report) -> str:
+    text = f"epochs: {report.epochs} ({_EPOCHS_WHAT[report.epochs]})"
+    if report.n_without_epochs:
+        kind = {"single": "no single-epoch cutout", "all": "no cutouts",
+                "coadd": "no such cutout"}[report.epochs]
+        text += (f"; {report.n_without_epochs} object(s) have {kind}: flagged BAD_INPUT "
+                 "(column 'message')")
+    if report.n_epochs_dropped:
+        text += (f"; {report.n_epochs_dropped} object(s) measured with epochs dropped "
+                 "(EPOCHS_DROPPED; column 'epoch_flags_or' says why)")
+    return text
 
 
 def _flag_summary(path, say) -> None:

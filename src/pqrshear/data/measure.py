@@ -14,10 +14,21 @@ shear ``s0`` itself (``estimate.center``, spacing ``h = estimate.stencil_step``)
 ``curv = QQ^T/P^2 - R/P`` (bias-corrected when ``estimate.correction`` is set, and then not
 recomputable from P, Q, R) and ``usable (E,)``.  :mod:`pqrshear.data.catalog_shear` needs
 only these.
+
+Multi-epoch objects (MEDS with ``input.epochs`` ``single`` or ``all``): the cutouts read
+are fitted jointly (:func:`~pqrshear.fitting.fit_galaxy` of an
+:class:`~pqrshear.observation.ObservationList`; a list of one is fitted as its one
+Observation).  ``n_epochs`` is the number of cutouts the fit used and ``epoch_flags_or``
+the OR of the flags of those it did not (not read, or dropped by the fit: an empty or
+badly weighted stamp, a PSF that cannot be fitted).  An object with a dropped epoch is
+flagged ``EPOCHS_DROPPED`` (informational, no reason to drop it) and its ``message`` names
+the cutouts and why; an object none of whose epochs can be used carries the OR of their
+flags.
 """
 
 from __future__ import annotations
 
+import re
 import traceback
 
 import numpy as np
@@ -29,6 +40,7 @@ from ..errors import PqrshearValueError
 from ..estimate.pergalaxy import terms_at_points
 from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
 from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
+from ..observation import ObservationList
 from .sources import StampRecord
 
 __all__ = ["MESSAGE_LEN", "measure_columns", "rows_dtype", "measure_points", "object_rng",
@@ -51,6 +63,9 @@ def measure_columns() -> list[Column]:
     fit = fit_columns()
     cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
                               doc="why the object is flagged (object and problem)")] + fit[1:]
+    cols += [Column("n_epochs", "i4", doc="exposures (cutouts) used by the fit (0: none)"),
+             Column("epoch_flags_or", "i4", doc="OR of the flags of the exposures not used "
+                                                "(0: every exposure asked for was used)")]
     cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
                                                  "points"))
     return cols + ba14_columns(N_POINTS)
@@ -107,11 +122,78 @@ def _fill(row, fit):
     return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
 
+#: flags of one exposure that keep it out of a fit: the stamp or its PSF is unusable
+EPOCH_FLAGS = (F.BAD_INPUT | F.NO_PSF | F.PSF_FIT_FAILED | F.PSF_BAD_IMAGE | F.BAD_WEIGHT
+               | F.EMPTY_IMAGE)
+
+
+def _fit_epochs(fit, n_obs: int) -> np.ndarray:
+    """Per fitted observation: 0 used, else its flags (``fit.epoch_flags`` when given)."""
+    got = getattr(fit, "epoch_flags", None)
+    if got is not None:
+        got = np.asarray(got, dtype=np.int64).reshape(-1)
+        if got.size == n_obs:
+            return got
+    # a fit of one observation that says nothing per epoch: its stamp and PSF flags
+    bad = int(fit.flags) & EPOCH_FLAGS
+    return np.full(n_obs, bad, dtype=np.int64)
+
+
+def _fit_input(obs):
+    """What ``fit_galaxy`` is given: a list of one epoch is fitted as that Observation."""
+    if isinstance(obs, ObservationList) and len(obs) == 1:
+        return obs[0]
+    return obs
+
+
+_EXPOSURE = re.compile(r"\bexposure (\d+)\b")
+
+
+def _name_cutouts(error: str, cutouts, name: str = "cutout") -> str:
+    """The fit's ``exposure i`` (position in the list fitted) as ``cutout k`` of the file."""
+    def cutout(m):
+        i = int(m.group(1))
+        return f"{name} {cutouts[i]}" if i < len(cutouts) else m.group(0)
+
+    return _EXPOSURE.sub(cutout, error)
+
+
+def _fit_note(rec, fitted_cutouts, fitted, error) -> tuple[str, str]:
+    """The message of a joint fit that dropped epochs, and what is left of ``error``.
+
+    Each epoch the fit dropped is named with its flags; the fit's error, when it is about
+    one of them, becomes that epoch's detail instead of a message of its own.
+    """
+    notes, rest = [], error
+    for k, f in zip(fitted_cutouts, fitted, strict=True):
+        if not f:
+            continue
+        text = F.flags_to_string(int(f))
+        label = f"{rec.epoch_name} {k}: "
+        if rest.startswith(label):
+            text = f"{rest[len(label):]} ({text})"
+            rest = ""
+        notes.append(f"{label}{text}")
+    note = "dropped by the fit: " + "; ".join(notes)
+    note = f"{rec.message}; {note}" if rec.message else \
+        f"object {rec.index} (id {rec.id}): {note}"
+    return note, rest
+
+
+def _or(flags) -> int:
+    out = 0
+    for f in np.asarray(flags, dtype=np.int64).reshape(-1):
+        out |= int(f)
+    return out
+
+
 def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarray:
     """Fit every record and return its catalog rows (never raises for a bad object).
 
     Records without an observation keep their reader flags and message.  An object whose
-    fit raises an unexpected exception is flagged ``EXCEPTION`` with the message.
+    fit raises an unexpected exception is flagged ``EXCEPTION`` with the message.  A record
+    of several epochs (an ObservationList) is fitted jointly; ``n_epochs`` and
+    ``epoch_flags_or`` say which epochs were used (module notes).
     """
     from ..fitting import fit_galaxy
 
@@ -124,16 +206,41 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
         row["id"], row["index"] = rec.id, rec.index
         row["flags"] = rec.flags
         row["message"] = _message(rec.message)
+        epoch_flags = np.array(rec.epoch_flags, dtype=np.int64)
+        row["n_epochs"] = 0
+        row["epoch_flags_or"] = _or(epoch_flags)
         if rec.obs is None:
             continue
+        multi = isinstance(rec.obs, ObservationList)
         try:
-            fit = fit_galaxy(rec.obs, model=cfg.fit_model, prior=prior,
+            obs = _fit_input(rec.obs)
+            fit = fit_galaxy(obs, model=cfg.fit_model, prior=prior,
                              sampler=cfg.fit.sampler, rng=object_rng(cfg.seed, rec.index),
                              pixel_integration=cfg.fit.pixel_integration,
                              sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.psf_kw())
+            read = epoch_flags == 0
+            fitted = _fit_epochs(fit, int(read.sum()))
+            epoch_flags[read] = fitted
+            n_used = getattr(fit, "n_epochs", None)
+            row["n_epochs"] = int(np.count_nonzero(fitted == 0) if n_used is None
+                                  else n_used)
+            row["epoch_flags_or"] = _or(epoch_flags)
             got = _fill(row, fit)
             if got is not None:
                 samples[i] = got
+            if multi:
+                used = [int(k) for k in np.asarray(rec.cutouts)[read]]
+                error = _name_cutouts(fit.error or "", used, rec.epoch_name)
+                note = rec.message
+                if fitted.any():
+                    note, error = _fit_note(rec, used, fitted, error)
+                if note or error:
+                    row["message"] = _message("; ".join(t for t in (error, note) if t))
+                if epoch_flags.any():
+                    if row["n_epochs"] > 0:
+                        row["flags"] |= F.EPOCHS_DROPPED
+                    else:  # no epoch usable: the object carries what was wrong with each
+                        row["flags"] |= row["epoch_flags_or"]
         except Exception as exc:  # noqa: BLE001 - one object must not stop the others
             row["flags"] |= F.EXCEPTION
             row["message"] = _message(f"object {rec.index} (id {rec.id}): "
@@ -176,8 +283,12 @@ def attach_columns(rows: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
     return out
 
 
-def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str) -> dict:
-    """Header keywords of a measurement catalog (provenance; nothing time-dependent)."""
+def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
+                   epochs: str = "coadd") -> dict:
+    """Header keywords of a measurement catalog (provenance; nothing time-dependent).
+
+    ``epochs`` is the resolved ``input.epochs`` (:func:`~pqrshear.data.runner.resolve_epochs`).
+    """
     est = cfg.estimate
     return {
         "PQRCAT": ("measure", "pqrshear measurement catalog"),
@@ -186,7 +297,8 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str) -
         "INKIND": (source_identity["kind"], "input format"),
         "NOBJ": (source_identity["n_objects"], "objects in the input"),
         "IDSHA": (source_identity["ids_sha256"], "sha256 of the input ids (16 hex)"),
-        "CUTOUT": (cfg.input.cutout, "MEDS cutout index fitted"),
+        "EPOCHS": (epochs, "MEDS cutouts fitted: coadd, single (1..), all"),
+        "CUTOUT": (cfg.input.cutout, "MEDS cutout index fitted with EPOCHS coadd"),
         "SEED": (cfg.seed, "object k: SeedSequence(SEED, spawn_key=(k,))"),
         "CFGHASH": (cfg.hash(), "science hash of the configuration"),
         "MODEL": (cfg.fit_model, "fitted model"),

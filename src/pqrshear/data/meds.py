@@ -44,6 +44,18 @@ short is refused naming the HDU that runs past its end.
 others are single epochs (:meth:`MEDSFile.get_cutouts`).  Positions are zero-based, and the
 Jacobian of a cutout is ``Jacobian(row0=cutout_row, col0=cutout_col, dvdrow, dvdcol, dudrow,
 dudcol)``; the PSF image uses the same derivatives about its own centre.
+
+Epochs (:data:`EPOCH_MODES`, ``read(i, epochs=...)``, :meth:`MEDSFile.get_epochs`):
+``"coadd"`` reads the one cutout ``cutout`` (0, the coadd, by default) as an
+:class:`~pqrshear.observation.Observation`; ``"single"`` reads cutouts ``1 .. ncutout - 1``
+and ``"all"`` every cutout, as an :class:`~pqrshear.observation.ObservationList` to be
+fitted jointly.  Each cutout is checked on its own, with its own Jacobian, PSF and
+neighbour mask: one that cannot be read (all-zero weight, no PSF, a bad PSF size ...) is
+left out, its flag in the record's ``epoch_flags`` and its problem in the message, and the
+others are read.  An object with no cutout of the kind asked for (``"single"`` with
+``ncutout <= 1``: only the coadd), or none readable, is flagged ``BAD_INPUT`` (or the OR of
+its cutouts' flags) with a message saying so: it is never left out silently.  A cutout
+beyond the NMAX the table stores (``ncutout > NMAX``) is such an unreadable cutout.
 """
 
 from __future__ import annotations
@@ -53,20 +65,26 @@ import os
 import numpy as np
 
 from .. import flags as F
-from ..errors import InputFileError
-from ..observation import Observation
+from ..errors import InputFileError, PqrshearValueError
+from ..observation import Observation, ObservationList
 from .sources import (
+    EpochRead,
     ObjectProblem,
     StampSource,
     checked_observation,
     declared_shape,
     hdu_data,
     object_ids,
+    read_epochs,
     read_psf_file,
     scalar_columns,
 )
 
-__all__ = ["MEDSFile", "REQUIRED_HDUS", "REQUIRED_COLUMNS", "PSF_COLUMNS", "UNUSED_PIXELS"]
+__all__ = ["MEDSFile", "REQUIRED_HDUS", "REQUIRED_COLUMNS", "PSF_COLUMNS", "UNUSED_PIXELS",
+           "EPOCH_MODES"]
+
+#: which cutouts of an object are read: the one cutout (coadd), cutouts 1.. (single), all
+EPOCH_MODES = ("coadd", "single", "all")
 
 #: the HDUs a MEDS file needs ('psf' unless a PSF file is given)
 REQUIRED_HDUS = ("object_data", "image_cutouts", "weight_cutouts", "psf")
@@ -137,6 +155,8 @@ class MEDSFile(StampSource):
     >>> with MEDSFile("tile.fits") as m:                           # doctest: +SKIP
     ...     obs = m.get_observation(17)          # the coadd cutout, with its PSF
     ...     epochs = m.get_cutouts(17)           # every cutout, coadd first
+    ...     obs_list = m.get_epochs(17)          # the single epochs, to fit jointly
+    ...     rec = m.read(17, epochs="single")    # the same, as a record: flags, message
     """
 
     kind = "meds"
@@ -273,6 +293,22 @@ class MEDSFile(StampSource):
         """Number of cutouts of object ``iobj`` (coadd included)."""
         return int(self._cat[self._col["ncutout"]][iobj])
 
+    def ncutouts(self) -> np.ndarray:
+        """``ncutout`` of every object, as int64 (a non-finite value: 0)."""
+        return self._per_object_int("ncutout")
+
+    def epoch_cutouts(self, iobj: int, epochs: str = "single") -> tuple[int, ...]:
+        """The cutouts of object ``iobj`` that ``epochs`` reads (:data:`EPOCH_MODES`).
+
+        ``"single"``: ``1 .. ncutout - 1``; ``"all"``: ``0 .. ncutout - 1``; ``"coadd"``:
+        ``(0,)``.  Empty when the object has none of that kind.
+        """
+        _check_epochs(epochs)
+        if epochs == "coadd":
+            return (0,)
+        ncut = int(self.ncutouts()[iobj])
+        return tuple(range(1 if epochs == "single" else 0, max(ncut, 0)))
+
     def _psf_shape(self, iobj, icut):
         if self._has("psf_row_size") and self._has("psf_col_size"):
             return (int(self._cell("psf_row_size", iobj, icut)),
@@ -363,13 +399,67 @@ class MEDSFile(StampSource):
                                 f"but {span} pixels are stored from psf_start_row {pstart} "
                                 f"to {where}")
 
-    def _read(self, index, cutout: int = 0) -> Observation:
+    def read(self, index: int, cutout: int = 0, epochs: str = "coadd"):
+        """The record of object ``index``; never raises for a problem of that object.
+
+        Parameters
+        ----------
+        index : int
+        cutout : int
+            The cutout read with ``epochs="coadd"`` (0: the coadd).
+        epochs : {"coadd", "single", "all"}
+            One cutout (an Observation), or the single epochs / every cutout (an
+            ObservationList; module notes).
+
+        Returns
+        -------
+        StampRecord
+
+        Raises
+        ------
+        PqrshearValueError
+            An unknown ``epochs``, a ``cutout`` other than 0 with epochs, or an index
+            outside the file.
+        """
+        _check_epochs(epochs)
+        if epochs != "coadd" and int(cutout) != 0:
+            raise PqrshearValueError(f"cutout {cutout} selects one cutout (epochs='coadd'); "
+                                     f"epochs={epochs!r} reads "
+                                     f"{'cutouts 1..' if epochs == 'single' else 'every '}"
+                                     "cutout", value=cutout)
+        return super().read(index, cutout=int(cutout), epochs=epochs)
+
+    def _read(self, index, cutout: int = 0, epochs: str = "coadd"):
+        if epochs != "coadd":
+            return self._read_epochs(index, epochs)
         try:
             return self._observation(index, int(cutout))
         except ObjectProblem as exc:
             if cutout:
                 exc.message = f"cutout {cutout}: {exc.message}"
             raise
+
+    def _read_epochs(self, iobj, epochs) -> EpochRead:
+        """The cutouts ``epochs`` asks for, each checked on its own (module notes)."""
+        cutouts = self.epoch_cutouts(iobj, epochs)
+        ncut = self.ncutout(iobj)
+        if not cutouts:
+            if epochs == "single":
+                what = "only the coadd" if ncut == 1 else "no cutouts"
+                raise ObjectProblem(f"has no single-epoch cutout (ncutout = {ncut}: {what}); "
+                                    "epochs 'single' fits cutouts 1..ncutout-1 (measure it "
+                                    "with --epochs coadd or all)", cutouts=())
+            raise ObjectProblem(f"has no cutouts (ncutout = {ncut})", cutouts=())
+
+        def one(k):
+            if k >= self.nmax:
+                raise ObjectProblem(f"ncutout = {ncut}, but the table stores at most "
+                                    f"{self.nmax} cutouts per object (NMAX)")
+            return self._observation(iobj, k)
+
+        meta = {"id": int(self.ids[iobj]), "index": int(iobj)}
+        return read_epochs(one, cutouts, meta,
+                           "single-epoch cutouts" if epochs == "single" else "cutouts")
 
     def get_observation(self, iobj: int, icutout: int = 0) -> Observation:
         """The observation (with PSF) of one cutout of one object.
@@ -382,6 +472,28 @@ class MEDSFile(StampSource):
         rec = self.read(iobj, cutout=icutout)
         if rec.obs is None:
             raise InputFileError(rec.message, value=(iobj, icutout))
+        return rec.obs
+
+    def get_epochs(self, iobj: int, epochs: str = "single") -> ObservationList:
+        """The cutouts of object ``iobj`` that ``epochs`` reads, as an ObservationList.
+
+        Cutouts that cannot be read are left out (as in ``read(iobj, epochs=epochs)``).
+
+        Parameters
+        ----------
+        iobj : int
+        epochs : {"single", "all", "coadd"}
+
+        Raises
+        ------
+        InputFileError
+            No cutout can be read (names file, object, cutouts and problems).
+        """
+        rec = self.read(iobj, epochs=epochs)
+        if rec.obs is None:
+            raise InputFileError(rec.message, value=(iobj, epochs))
+        if isinstance(rec.obs, Observation):
+            return ObservationList([rec.obs], meta=rec.obs.meta)
         return rec.obs
 
     def get_cutouts(self, iobj: int) -> list[Observation]:
@@ -410,3 +522,9 @@ class MEDSFile(StampSource):
     def __repr__(self):
         psf = f", psf_file={self.psf_file!r}" if self.psf_file else ""
         return f"MEDSFile({self.path!r}, n_objects={self.n_objects}, nmax={self.nmax}{psf})"
+
+
+def _check_epochs(epochs) -> None:
+    if epochs not in EPOCH_MODES:
+        raise PqrshearValueError(f"epochs must be one of {', '.join(EPOCH_MODES)}; got "
+                                 f"{epochs!r}", value=epochs)

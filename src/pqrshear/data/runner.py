@@ -16,6 +16,11 @@ and skipped, broken ones redone with a note, failed ones retried.  The manifest 
 with the request (science hash; input kind, object count and ids), else the run is refused
 naming what differs.  The chunk size of an existing ``OUT.parts`` wins over a new one.
 
+Which cutouts of a MEDS object are fitted (``input.epochs``: the coadd, the single epochs
+jointly, or all) is resolved once per input (:func:`resolve_epochs`, recorded as the
+catalog's ``EPOCHS`` keyword); objects without such a cutout become flagged rows, counted
+in the report (``n_without_epochs``), as are those measured with epochs dropped.
+
 Outputs never destroy inputs: ``OUT`` may not be the input file, and an existing ``OUT``
 (of another request, or any other file) is replaced only with ``overwrite``, and only by
 the finished catalog, atomically, at the end.  The executors, the driver loop and the
@@ -33,9 +38,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import yaml
 
+from .. import flags as F
 from .._numba import compile_notice
 from ..config import MeasureConfig, load_measure_config
-from ..errors import InputFileError, OutputFileError, RunError
+from ..errors import InputFileError, OutputFileError, PqrshearValueError, RunError
 from ..io import read_catalog, read_header, write_catalog
 from ..io.columns import describe_columns
 from ..runtime import Progress, WorkDir, drive, make_executor
@@ -51,7 +57,8 @@ from .measure import (
 )
 from .sources import input_kind, open_stamps
 
-__all__ = ["MeasureReport", "measure_file", "PartsDir", "check_output_path"]
+__all__ = ["MeasureReport", "measure_file", "PartsDir", "check_output_path",
+           "resolve_epochs"]
 
 FORMAT = 1
 _CHUNK_RE = re.compile(r"^chunk-(\d{6,})\.fits$")
@@ -81,6 +88,14 @@ class MeasureReport:
         Things the caller should hear about (a chunk size kept from an earlier run, a
         chunk redone after a failed check ...).
     wall_s : float
+    epochs : str
+        The cutouts fitted (``input.epochs`` resolved for this input: coadd, single, all).
+    n_without_epochs : int
+        Objects with no cutout of that kind (``single``: ``ncutout <= 1``), each flagged
+        ``BAD_INPUT`` with a message saying so.
+    n_epochs_dropped : int or None
+        Objects measured with some of their epochs left out (flag ``EPOCHS_DROPPED``;
+        when complete).
     """
 
     out: str
@@ -95,6 +110,9 @@ class MeasureReport:
     executor: str = ""
     notes: list = field(default_factory=list)
     wall_s: float = 0.0
+    epochs: str = "coadd"
+    n_without_epochs: int = 0
+    n_epochs_dropped: int | None = None
 
 
 def _science_dict(cfg):
@@ -290,6 +308,7 @@ class _Job:
     size: int
     n_chunks: int
     extra: np.ndarray | None = None
+    epochs: str = "coadd"
 
     def write_manifest(self) -> None:
         self.parts.write_manifest(self.cfg, self.identity, self.input_path, self.size,
@@ -347,7 +366,8 @@ class _Job:
         cfg = self.cfg
         rows = _assemble(self.parts, chunks) if chunks else attach_columns(
             np.zeros(0, dtype=rows_dtype()), self.extra)
-        header = catalog_header(cfg, self.identity, os.path.basename(self.input_path))
+        header = catalog_header(cfg, self.identity, os.path.basename(self.input_path),
+                                epochs=self.epochs)
         text = yaml.safe_dump(_science_dict(cfg), sort_keys=False).encode()
         cfg_table = np.array([(text,)], dtype=[("yaml", f"S{max(1, len(text))}")])
         try:
@@ -417,13 +437,15 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     source = open_stamps(input_path, "meds" if meds else "stamps", **opts)
     parts = PartsDir(out + ".parts")
     try:
+        epochs = resolve_epochs(cfg, source)
         identity = source.identity()
         n = source.n_objects
         check_output_path(out, [input_path], overwrite=True)
         if os.path.exists(out) and not os.path.isdir(parts.path):
             if _is_catalog_of(out, cfg, identity) and not overwrite:
                 report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
-                                       complete=True)
+                                       complete=True, epochs=epochs,
+                                       n_without_epochs=_without_epochs(source, cfg, epochs))
                 report.notes.append(f"{out} is already complete; nothing to do")
                 report.wall_s = time.perf_counter() - t0
                 return report
@@ -435,9 +457,11 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
         size = parts.prepare(cfg, identity, cfg.run.chunk_size, discard_other=overwrite)
         chunks = _chunks(n, size)
-        job = _Job(cfg, source, {"cutout": cfg.input.cutout} if meds else {}, parts, identity,
-                   input_path, size, len(chunks), source.extra_columns())
-        report = MeasureReport(out, n, len(chunks))
+        read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
+        job = _Job(cfg, source, read_opts, parts, identity, input_path, size, len(chunks),
+                   source.extra_columns(), epochs)
+        report = MeasureReport(out, n, len(chunks), epochs=epochs,
+                               n_without_epochs=_without_epochs(source, cfg, epochs))
         if size != cfg.run.chunk_size:
             report.notes.append(f"resuming with the chunk size {size} of {parts.path} "
                                 f"(run.chunk_size = {cfg.run.chunk_size} ignored)")
@@ -457,6 +481,8 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
             rows = job.finish(out, chunks)
             report.complete = True
             report.n_flagged = int(np.count_nonzero(rows["flags"]))
+            report.n_epochs_dropped = int(np.count_nonzero(
+                np.asarray(rows["flags"]) & F.EPOCHS_DROPPED))
             report.notes.extend(prior_warnings(cfg, rows))
             if not keep_parts:
                 parts.remove()
@@ -465,6 +491,53 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     finally:
         parts.unlock()
         source.close()
+
+
+def resolve_epochs(cfg: MeasureConfig, source) -> str:
+    """The cutouts a measurement of ``source`` fits: ``"coadd"``, ``"single"`` or ``"all"``.
+
+    ``input.epochs: auto`` becomes ``single`` for a MEDS file in which some object has
+    epochs (``ncutout > 1``), unless ``input.cutout`` names one cutout; else ``coadd``.
+    A stamp file of version 1 holds one stamp per object: ``coadd``; one with an
+    ``EPOCHS`` table (version 2) has every stamp of an object fitted jointly: ``all``.
+
+    Raises
+    ------
+    PqrshearValueError
+        ``single`` or ``all`` for a stamp file of one stamp per object, ``coadd`` or
+        ``single`` for one with an ``EPOCHS`` table (which does not say what a coadd is).
+    """
+    mode = cfg.input.epochs
+    if getattr(source, "kind", None) != "meds":
+        if getattr(source, "has_epochs", False):
+            if mode in ("coadd", "single"):
+                raise PqrshearValueError(
+                    f"{source.path}: the stamps of an object in a stamp file's 'EPOCHS' "
+                    "table are all fitted jointly (input.epochs auto or all); the format "
+                    f"does not say which is a coadd, so input.epochs {mode!r} needs a MEDS "
+                    "file", value=mode)
+            return "all"
+        if mode in ("single", "all"):
+            raise PqrshearValueError(f"{source.path}: a pqrshear stamp file of version 1 "
+                                     f"holds one stamp per object; input.epochs {mode!r} "
+                                     "needs a MEDS file with epochs or a stamp file with an "
+                                     "'EPOCHS' table (use input.epochs: coadd or auto)",
+                                     value=mode)
+        return "coadd"
+    if mode != "auto":
+        return mode
+    if cfg.input.cutout != 0:
+        return "coadd"
+    return "single" if np.any(source.ncutouts() > 1) else "coadd"
+
+
+def _without_epochs(source, cfg, epochs) -> int:
+    """Objects with no cutout that ``epochs`` reads (each becomes a flagged row)."""
+    if not hasattr(source, "ncutouts"):
+        return 0
+    meds = getattr(source, "kind", None) == "meds"
+    need = {"coadd": cfg.input.cutout + 1 if meds else 1, "single": 2, "all": 1}[epochs]
+    return int(np.count_nonzero(source.ncutouts() < need))
 
 
 #: a prior's mean this far from the median fitted value (either way) is reported

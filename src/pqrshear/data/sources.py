@@ -33,11 +33,11 @@ import numpy as np
 from .. import flags as F
 from ..errors import InputFileError, JacobianError, ObservationError, PqrshearValueError
 from ..jacobian import Jacobian
-from ..observation import Observation
+from ..observation import Observation, ObservationList
 
-__all__ = ["StampRecord", "StampSource", "ObjectProblem", "checked_observation",
-           "open_stamps", "input_kind", "scalar_columns", "scan_fits", "declared_shape",
-           "hdu_data", "object_ids", "read_psf_file", "MAX_IMAGE_SIDE"]
+__all__ = ["StampRecord", "StampSource", "ObjectProblem", "EpochRead", "checked_observation",
+           "open_stamps", "input_kind", "read_epochs", "scalar_columns", "scan_fits",
+           "declared_shape", "hdu_data", "object_ids", "read_psf_file", "MAX_IMAGE_SIDE"]
 
 #: the largest side (pixels) of a stamp or PSF image whose size no table declares (stamp
 #: files, PSF files): a header declaring more is refused before its data are read
@@ -47,12 +47,45 @@ _FITS_ERRORS = (OSError, ValueError, TypeError, IndexError, KeyError, MemoryErro
 
 
 class ObjectProblem(Exception):
-    """Raised inside readers for a problem of one object; becomes a flagged record."""
+    """Raised inside readers for a problem of one object; becomes a flagged record.
 
-    def __init__(self, message: str, flag: int = F.BAD_INPUT):
+    ``cutouts`` and ``epoch_flags`` (multi-epoch reads) say which cutouts were tried and
+    why each failed (an empty ``cutouts``: the object has none to try); they go into the
+    record.  None: the one cutout asked for.
+    """
+
+    def __init__(self, message: str, flag: int = F.BAD_INPUT, cutouts=None, epoch_flags=()):
         super().__init__(message)
         self.message = message
         self.flag = flag
+        self.cutouts = None if cutouts is None else tuple(int(k) for k in cutouts)
+        self.epoch_flags = np.asarray(epoch_flags, dtype=np.int64).reshape(-1)
+
+
+@dataclass
+class EpochRead:
+    """What a reader returns for the cutouts of one object read as epochs.
+
+    Attributes
+    ----------
+    obs : ObservationList
+        The cutouts that could be read, in the order of ``cutouts``.
+    cutouts : tuple of int
+        Every cutout asked for.
+    epoch_flags : ndarray of int64
+        Per entry of ``cutouts``: 0 read (it is in ``obs``), else why it could not be
+        (``BAD_INPUT``, ``NO_PSF``).
+    message : str
+        What went wrong with the cutouts not read (empty when all were read).
+    name : str
+        What one exposure is called in messages (``"cutout"``, ``"epoch"``).
+    """
+
+    obs: object
+    cutouts: tuple
+    epoch_flags: np.ndarray
+    message: str = ""
+    name: str = "cutout"
 
 
 @dataclass
@@ -65,23 +98,106 @@ class StampRecord:
         Position in the input file (0-based); it keys the object's random stream.
     id : int
         The object's id from the file.
-    obs : Observation or None
-        The stamp with its PSF; None when the object could not be read.
+    obs : Observation, ObservationList or None
+        The stamp with its PSF (an :class:`~pqrshear.observation.ObservationList` of the
+        cutouts read, for MEDS ``epochs="single"`` or ``"all"``); None when the object
+        could not be read.
     flags : int
-        0, or ``BAD_INPUT`` / ``NO_PSF``.
+        0, or ``BAD_INPUT`` / ``NO_PSF`` (when nothing could be read: the OR of the
+        cutouts' flags).
     message : str
-        Why the object is flagged (names the object and the problem); empty when fine.
+        Why the object is flagged, or which of its epochs could not be read (names the
+        object and the problem); empty when fine.
+    cutouts : tuple of int
+        The cutouts asked for (MEDS; ``(0,)`` for a stamp file's one stamp; empty for an
+        object without any cutout of the kind asked for).
+    epoch_flags : ndarray of int64
+        Per entry of ``cutouts``: 0 when read (it is in ``obs``), else its reader flag.
+    epoch_name : str
+        What one entry of ``cutouts`` is called in messages (``"cutout"``; ``"epoch"`` in
+        stamp files).
     """
 
     index: int
     id: int
-    obs: Observation | None
+    obs: Observation | ObservationList | None
     flags: int = 0
     message: str = ""
+    cutouts: tuple = (0,)
+    epoch_flags: np.ndarray | None = None
+    epoch_name: str = "cutout"
+
+    def __post_init__(self):
+        if self.epoch_flags is None:
+            self.epoch_flags = np.array([0 if self.obs is not None else int(self.flags)]
+                                        * len(self.cutouts), dtype=np.int64)
+        else:
+            self.epoch_flags = np.asarray(self.epoch_flags, dtype=np.int64).reshape(-1)
+        if self.epoch_flags.size != len(self.cutouts):
+            raise PqrshearValueError(f"{self.epoch_flags.size} epoch flags for "
+                                     f"{len(self.cutouts)} cutouts", value=self.cutouts)
 
     @property
     def ok(self) -> bool:
         return self.obs is not None
+
+
+#: what reading one stamp may raise besides ObjectProblem (a damaged HDU ...)
+_READ_ERRORS = (OSError, ValueError, TypeError, IndexError, KeyError)
+
+
+def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
+                label=lambda k: f"cutout {k}", name: str = "cutout") -> EpochRead:
+    """Read the exposures ``cutouts`` of one object, each on its own.
+
+    Parameters
+    ----------
+    read_one : callable
+        ``read_one(k)`` returns the Observation of exposure ``k`` or raises
+        :class:`ObjectProblem` (or an error of a damaged file) for that exposure only.
+    cutouts : sequence of int
+        The exposures to read (not empty).
+    meta : dict
+        The ObservationList's metadata; ``"cutouts"`` (those read) is added.
+    what : str
+        What the exposures are called in messages (``"single-epoch cutouts"``).
+    label : callable
+        ``label(k)``: how exposure ``k`` is named in messages.
+    name : str
+        What one exposure is called (:attr:`EpochRead.name`).
+
+    Returns
+    -------
+    EpochRead
+        The exposures read, and the flag and problem of each one that was not.
+
+    Raises
+    ------
+    ObjectProblem
+        No exposure can be read; its flag is the OR of theirs, and it carries each one's.
+    """
+    obs, flags, notes = [], [], []
+    for k in cutouts:
+        try:
+            obs.append(read_one(k))
+            flags.append(0)
+        except ObjectProblem as exc:
+            flags.append(int(exc.flag))
+            notes.append(f"{label(k)}: {exc.message}")
+        except _READ_ERRORS as exc:  # a damaged HDU: this exposure is lost, not the rest
+            flags.append(F.BAD_INPUT)
+            notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")
+    if not obs:
+        flag = 0
+        for f in flags:
+            flag |= f
+        raise ObjectProblem(f"none of its {len(cutouts)} {what} can be read: "
+                            + "; ".join(notes), flag=flag, cutouts=cutouts, epoch_flags=flags)
+    meta = dict(meta, cutouts=[k for k, f in zip(cutouts, flags, strict=True) if f == 0])
+    message = (f"{len(notes)} of {len(cutouts)} {what} not read: " + "; ".join(notes)
+               if notes else "")
+    return EpochRead(ObservationList(obs, meta=meta), tuple(cutouts),
+                     np.asarray(flags, dtype=np.int64), message, name)
 
 
 def _pixel_problem(name, arr):
@@ -180,16 +296,24 @@ class StampSource:
             raise PqrshearValueError(f"object index {index} outside 0..{self.n_objects - 1}",
                                      value=index)
         oid = int(self.ids[index])
+        cutouts = (int(kw.get("cutout", 0)),)
         try:
             obs = self._read(index, **kw)
         except ObjectProblem as exc:
+            if exc.cutouts is not None:
+                return StampRecord(index, oid, None, exc.flag, f"{self._where(index)}: "
+                                   f"{exc.message}", exc.cutouts, exc.epoch_flags)
             return StampRecord(index, oid, None, exc.flag, f"{self._where(index)}: "
-                               f"{exc.message}")
+                               f"{exc.message}", cutouts)
         except (OSError, ValueError, TypeError, IndexError, KeyError) as exc:
             # e.g. a damaged compressed HDU: this object is lost, the others are not
             return StampRecord(index, oid, None, F.BAD_INPUT, f"{self._where(index)}: cannot "
-                               f"be read ({type(exc).__name__}: {exc})")
-        return StampRecord(index, oid, obs)
+                               f"be read ({type(exc).__name__}: {exc})", cutouts)
+        if isinstance(obs, EpochRead):
+            note = f"{self._where(index)}: {obs.message}" if obs.message else ""
+            return StampRecord(index, oid, obs.obs, 0, note, obs.cutouts, obs.epoch_flags,
+                               obs.name)
+        return StampRecord(index, oid, obs, cutouts=cutouts)
 
     def records(self, start: int, stop: int, **kw) -> list[StampRecord]:
         """Records of objects ``start .. stop - 1``."""

@@ -12,10 +12,20 @@ Any pipeline can write it (``docs/stamp_format.md`` is the reference)::
                      psf_dvdrow, psf_dvdcol, psf_dudrow, psf_dudcol (default the stamp's);
                      further scalar numeric columns are carried into the catalogs
 
-:func:`write_stamps` writes it (float64, atomically), :class:`StampFile` reads it.
+Several exposures per object (version 2, ``PQRSTAMP = 2``): an ``EPOCHS`` table, one row
+per stamp of the cubes, says which object each stamp shows (``object``, the 0-based row of
+``OBJECTS``) and holds the stamp's Jacobian and PSF columns (the names above); ``OBJECTS``
+then needs only ``id`` (and carries the rest).  An object's stamps are fitted jointly, in
+the order of their ``EPOCHS`` rows; each is checked on its own, and one that cannot be read
+is left out with its flag (:func:`~pqrshear.data.sources.read_epochs`), as for MEDS
+epochs.  Version 1 files (no ``EPOCHS``) read as before.
+
+:func:`write_stamps` writes it (float64, atomically; version 2 when an object is an
+:class:`~pqrshear.observation.ObservationList`), :class:`StampFile` reads both versions.
 
 The reader checks the shapes the headers declare before it reads any pixel: the cubes must
-agree with each other and with the number of ``OBJECTS`` rows, and no stamp or PSF may be
+agree with each other and with the number of ``OBJECTS`` (version 2: ``EPOCHS``) rows, an
+``EPOCHS`` row must name an existing object, and no stamp or PSF may be
 larger than :data:`~pqrshear.data.sources.MAX_IMAGE_SIDE` pixels a side (a header declaring
 more is refused, not read or decompressed).  A file cut short is refused naming the HDU
 that runs past its end; ``id`` must hold integers (a string column is refused).
@@ -30,20 +40,27 @@ import numpy as np
 
 from ..errors import InputFileError, ObservationError, OutputFileError
 from ..io import atomic_write_bytes
-from ..observation import Observation
+from ..observation import Observation, ObservationList
 from .sources import (
     MAX_IMAGE_SIDE,
+    ObjectProblem,
     StampSource,
     checked_observation,
     declared_shape,
     hdu_data,
     object_ids,
+    read_epochs,
     scalar_columns,
 )
 
-__all__ = ["StampFile", "write_stamps", "FORMAT_VERSION", "JACOBIAN_COLUMNS"]
+__all__ = ["StampFile", "write_stamps", "FORMAT_VERSION", "EPOCHS_VERSION", "VERSIONS",
+           "JACOBIAN_COLUMNS"]
 
+#: the version of files with one stamp per object (written whenever that is all there is)
 FORMAT_VERSION = 1
+#: the version of files with an ``EPOCHS`` table (several stamps per object)
+EPOCHS_VERSION = 2
+VERSIONS = (FORMAT_VERSION, EPOCHS_VERSION)
 JACOBIAN_COLUMNS = ("row0", "col0", "dvdrow", "dvdcol", "dudrow", "dudcol")
 PSF_COLUMNS = ("psf_row0", "psf_col0", "psf_dvdrow", "psf_dvdcol", "psf_dudrow",
                "psf_dudcol")
@@ -62,7 +79,15 @@ class StampFile(StampSource):
     InputFileError
         Missing, unreadable or truncated file, a missing HDU or column, cubes of different
         shapes or of stamps larger than ``MAX_IMAGE_SIDE``, a table whose length is not the
-        number of stamps, ids that are not integers, or an unknown format version.
+        number of stamps, ids that are not integers, an ``EPOCHS`` row naming no object,
+        or an unknown format version (or one that does not match the HDUs).
+
+    Attributes
+    ----------
+    version : int
+        1, or 2 (an ``EPOCHS`` table: several stamps per object).
+    has_epochs : bool
+        Version 2: :meth:`read` gives an ObservationList of the object's stamps.
     """
 
     kind = "stamps"
@@ -99,10 +124,20 @@ class StampFile(StampSource):
 
     def _open(self, names):
         p = self.path
-        version = self._hdul[0].header.get("PQRSTAMP", FORMAT_VERSION)
-        if version != FORMAT_VERSION:
+        has_epochs = "EPOCHS" in names
+        version = self._hdul[0].header.get(
+            "PQRSTAMP", EPOCHS_VERSION if has_epochs else FORMAT_VERSION)
+        if version not in VERSIONS:
             raise InputFileError(f"{p}: stamp format version PQRSTAMP = {version!r}; this "
-                                 f"pqrshear reads version {FORMAT_VERSION}", value=version)
+                                 f"pqrshear reads versions {FORMAT_VERSION} and "
+                                 f"{EPOCHS_VERSION}", value=version)
+        if has_epochs != (version == EPOCHS_VERSION):
+            raise InputFileError(
+                f"{p}: stamp format version PQRSTAMP = {version}, but the file "
+                + ("has an 'EPOCHS' HDU, which is version 2: set PQRSTAMP = 2"
+                   if has_epochs else "has no 'EPOCHS' HDU, which version 2 needs"),
+                value=version)
+        self.version, self.has_epochs = int(version), has_epochs
         shapes = {name: self._cube_shape(name, names) for name in ("IMAGE", "WEIGHT", "PSF")}
         n = shapes["IMAGE"][0]
         if shapes["WEIGHT"] != shapes["IMAGE"]:
@@ -113,60 +148,135 @@ class StampFile(StampSource):
             raise InputFileError(f"{p}: HDU 'PSF' holds {shapes['PSF'][0]} PSF images for "
                                  f"{n} stamps; give one per stamp or one for all",
                                  value=shapes["PSF"])
-        self._read_table(names, n)
+        if has_epochs:
+            self._table, self._col = self._table_of("OBJECTS", names, ("id",))
+            self._stamps, self._scol = self._table_of("EPOCHS", names,
+                                                      ("object",) + JACOBIAN_COLUMNS, n)
+            self._epochs_of = self._object_stamps(len(self._table))
+        else:
+            self._table, self._col = self._table_of("OBJECTS", names,
+                                                    ("id",) + JACOBIAN_COLUMNS, n)
+            self._stamps, self._scol = self._table, self._col
+        self.ids = object_ids(self._table, self._col["id"], p, "OBJECTS")
         self._image = self._cube("IMAGE", shapes["IMAGE"])
         self._weight = self._cube("WEIGHT", shapes["WEIGHT"])
         self._psf = self._cube("PSF", shapes["PSF"])
         self.shared_psf = self._psf.shape[0] == 1 and n != 1
 
-    def _read_table(self, names, n):
+    def _table_of(self, name, names, required, n_stamps=None):
+        """A binary table HDU and its columns (lower case), checked; ``n_stamps``: its length."""
         p = self.path
-        if "OBJECTS" not in names:
-            raise InputFileError(f"{p}: stamp file has no 'OBJECTS' HDU (found: "
-                                 f"{', '.join(sorted(names))}){self._tail_note}",
-                                 value="OBJECTS")
-        hdu = self._hdul["OBJECTS"]
-        data = None if hdu.is_image else hdu_data(hdu, p, "OBJECTS")
+        if name not in names:
+            raise InputFileError(f"{p}: stamp file has no '{name}' HDU (found: "
+                                 f"{', '.join(sorted(names))}){self._tail_note}", value=name)
+        hdu = self._hdul[name]
+        data = None if hdu.is_image else hdu_data(hdu, p, name)
         if data is None or np.asarray(data).dtype.names is None:
-            raise InputFileError(f"{p}: HDU 'OBJECTS' must be a non-empty binary table",
-                                 value="OBJECTS")
+            raise InputFileError(f"{p}: HDU '{name}' must be a non-empty binary table",
+                                 value=name)
         table = np.asarray(data)
         cols = {c.lower(): c for c in table.dtype.names}
-        missing = [c for c in ("id",) + JACOBIAN_COLUMNS if c not in cols]
+        missing = [c for c in required if c not in cols]
         if missing:
-            raise InputFileError(f"{p}: HDU 'OBJECTS' lacks column(s) {', '.join(missing)}",
+            raise InputFileError(f"{p}: HDU '{name}' lacks column(s) {', '.join(missing)}",
                                  value=missing)
-        if len(table) != n:
-            raise InputFileError(f"{p}: HDU 'OBJECTS' has {len(table)} rows for {n} stamps "
-                                 "in 'IMAGE'", value=(len(table), n))
-        self._table = table
-        self._col = cols
-        self.ids = object_ids(table, cols["id"], p, "OBJECTS")
+        if n_stamps is not None and len(table) != n_stamps:
+            raise InputFileError(f"{p}: HDU '{name}' has {len(table)} rows for {n_stamps} "
+                                 "stamps in 'IMAGE'", value=(len(table), n_stamps))
+        return table, cols
+
+    def _object_stamps(self, n_objects) -> list[np.ndarray]:
+        """Per object, its rows of ``EPOCHS`` (= stamps of the cubes), in file order."""
+        p = self.path
+        values = np.asarray(self._stamps[self._scol["object"]])
+        where = f"{p}: HDU 'EPOCHS' column 'object'"
+        if values.dtype.kind not in "iuf":
+            raise InputFileError(f"{where} has type {values.dtype}; it holds the 0-based row "
+                                 "of 'OBJECTS' that each stamp shows", value="object")
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(values) | (values != np.round(values)) | (values < 0) \
+                | (values >= n_objects)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise InputFileError(f"{where}: row {i} names object {values[i].item()!r}; "
+                                 f"'OBJECTS' has rows 0..{n_objects - 1}", value="object")
+        obj = values.astype(np.int64)
+        order = np.argsort(obj, kind="stable")
+        bounds = np.searchsorted(obj[order], np.arange(n_objects + 1))
+        return [order[bounds[i]:bounds[i + 1]] for i in range(n_objects)]
+
+    def ncutouts(self) -> np.ndarray:
+        """The number of stamps of every object (1 each in a version 1 file)."""
+        if not self.has_epochs:
+            return np.ones(self.n_objects, dtype=np.int64)
+        return np.array([rows.size for rows in self._epochs_of], dtype=np.int64)
 
     @property
     def stamp_shape(self) -> tuple[int, int]:
         return tuple(self._image.shape[1:])
 
-    def _value(self, name, index, default):
-        col = self._col.get(name)
-        return float(self._table[col][index]) if col is not None else float(default)
+    def _value(self, name, stamp, default):
+        col = self._scol.get(name)
+        return float(self._stamps[col][stamp]) if col is not None else float(default)
 
-    def _read(self, index) -> Observation:
-        jac = tuple(self._value(c, index, np.nan) for c in JACOBIAN_COLUMNS)
-        psf = self._psf[0 if self._psf.shape[0] == 1 else index]
+    def _stamp(self, stamp, meta) -> Observation:
+        """Stamp ``stamp`` of the cubes with its Jacobian and PSF (row of its table)."""
+        jac = tuple(self._value(c, stamp, np.nan) for c in JACOBIAN_COLUMNS)
+        psf = self._psf[0 if self._psf.shape[0] == 1 else stamp]
         prow, pcol = (psf.shape[0] - 1) / 2.0, (psf.shape[1] - 1) / 2.0
-        pjac = (self._value("psf_row0", index, prow), self._value("psf_col0", index, pcol)) \
-            + tuple(self._value("psf_" + c, index, jac[2 + k])
+        pjac = (self._value("psf_row0", stamp, prow), self._value("psf_col0", stamp, pcol)) \
+            + tuple(self._value("psf_" + c, stamp, jac[2 + k])
                     for k, c in enumerate(JACOBIAN_COLUMNS[2:]))
-        meta = {"id": int(self.ids[index]), "index": int(index)}
-        return checked_observation(self._image[index], self._weight[index], jac, psf, pjac,
+        return checked_observation(self._image[stamp], self._weight[stamp], jac, psf, pjac,
                                    meta=meta)
 
-    def get_observation(self, index: int) -> Observation:
-        """The observation of stamp ``index``; InputFileError naming the object if it is bad."""
+    def _read(self, index):
+        meta = {"id": int(self.ids[index]), "index": int(index)}
+        if not self.has_epochs:
+            return self._stamp(index, meta)
+        rows = self._epochs_of[index]
+        if rows.size == 0:
+            raise ObjectProblem("has no stamps (no row of 'EPOCHS' names it)", cutouts=())
+
+        def one(k):
+            return self._stamp(int(rows[k]), dict(meta, cutout=k, stamp=int(rows[k])))
+
+        return read_epochs(one, range(rows.size), meta, "epochs",
+                           label=lambda k: f"epoch {k} (EPOCHS row {int(rows[k])})",
+                           name="epoch")
+
+    def get_epochs(self, index: int) -> ObservationList:
+        """The stamps of object ``index`` as an ObservationList (one, in a version 1 file).
+
+        Raises
+        ------
+        InputFileError
+            No stamp of the object can be read (names file, object and problem).
+        """
         rec = self.read(index)
         if rec.obs is None:
             raise InputFileError(rec.message, value=index)
+        if isinstance(rec.obs, Observation):
+            return ObservationList([rec.obs], meta=rec.obs.meta)
+        return rec.obs
+
+    def get_observation(self, index: int) -> Observation:
+        """The observation of stamp ``index``; InputFileError naming the object if it is bad.
+
+        Raises
+        ------
+        InputFileError
+            The object cannot be read, or (version 2) has several stamps: use
+            :meth:`get_epochs`.
+        """
+        rec = self.read(index)
+        if rec.obs is None:
+            raise InputFileError(rec.message, value=index)
+        if isinstance(rec.obs, ObservationList):
+            if len(rec.obs) != 1:
+                raise InputFileError(f"{self._where(index)} has {len(rec.obs)} stamps "
+                                     "(EPOCHS); get_epochs gives them all", value=index)
+            return rec.obs[0]
         return rec.obs
 
     def extra_columns(self):
@@ -177,12 +287,13 @@ class StampFile(StampSource):
         """Close the file."""
         hdul = getattr(self, "_hdul", None)
         if hdul is not None:
-            self._image = self._weight = self._psf = None
+            self._image = self._weight = self._psf = self._stamps = self._table = None
             hdul.close()
             self._hdul = None
 
     def __repr__(self):
-        return f"StampFile({self.path!r}, n_objects={self.n_objects})"
+        ver = f", version={self.version}" if getattr(self, "version", 1) != 1 else ""
+        return f"StampFile({self.path!r}, n_objects={self.n_objects}{ver})"
 
 
 def _jac_row(jac):
@@ -196,10 +307,14 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     Parameters
     ----------
     path : path-like
-    observations : sequence of Observation
-        Stamps of one shape, each with a PSF observation; PSFs of one shape.
+    observations : sequence of Observation or ObservationList
+        One entry per object: its stamp, or its exposures (an
+        :class:`~pqrshear.observation.ObservationList`, written as version 2 with an
+        ``EPOCHS`` table; a bare Observation is then an object of one exposure).  Every
+        stamp has a PSF observation; stamps of one shape, PSFs of one shape.
     ids : array_like of int, optional
-        Object ids (default ``0 .. n-1``, or ``obs.meta["id"]`` when every stamp has one).
+        Object ids (default ``0 .. n-1``, or the entries' ``meta["id"]`` when every one
+        has one).
     columns : dict of str to array_like, optional
         Further per-object scalar columns for the ``OBJECTS`` table.
     shared_psf : bool, optional
@@ -211,27 +326,35 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     ------
     ObservationError
         No observations, a stamp without PSF, or stamps (PSFs) of different shapes.
-    FileExistsError
+    OutputFileError
         ``path`` exists and ``overwrite`` is False.
     """
     from astropy.io import fits
 
-    obs = list(observations)
-    if not obs:
+    entries = list(observations)
+    if not entries:
         raise ObservationError("write_stamps needs at least one observation", value=0)
+    epochs = any(isinstance(e, ObservationList) for e in entries)
+    obs, owner = [], []
+    for i, e in enumerate(entries):
+        group = list(e) if isinstance(e, ObservationList) else [e]
+        obs += group
+        owner += [i] * len(group)
     for k, o in enumerate(obs):
+        what = f"observation {k}" if not epochs else \
+            f"object {owner[k]}, exposure {k - owner.index(owner[k])}"
         if not isinstance(o, Observation) or not o.has_psf:
-            raise ObservationError(f"observation {k} is not an Observation with a PSF", k)
+            raise ObservationError(f"{what} is not an Observation with a PSF", k)
         if o.shape != obs[0].shape or o.psf.shape != obs[0].psf.shape:
-            raise ObservationError(f"observation {k}: stamp {o.shape} / PSF {o.psf.shape} "
+            raise ObservationError(f"{what}: stamp {o.shape} / PSF {o.psf.shape} "
                                    f"differ from the first ({obs[0].shape} / "
                                    f"{obs[0].psf.shape}); pad with zero weight", k)
     path = os.fspath(path)
     if os.path.exists(path) and not overwrite:
         raise OutputFileError(f"{path} exists; pass overwrite=True to replace it", value=path)
-    n = len(obs)
+    n = len(entries)
     if ids is None:
-        metas = [o.meta.get("id") for o in obs]
+        metas = [e.meta.get("id") for e in entries]
         ids = metas if all(m is not None for m in metas) else np.arange(n)
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
     if ids.size != n:
@@ -241,29 +364,38 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
         shared_psf = all(np.array_equal(o.psf.image, p0.image)
                          and o.psf.jacobian == p0.jacobian for o in obs)
     psf_list = [obs[0].psf] if shared_psf else [o.psf for o in obs]
-    table = {"id": ids}
     jac = np.array([_jac_row(o.jacobian) for o in obs])
     pjac = np.array([_jac_row((psf_list[0] if shared_psf else o.psf).jacobian) for o in obs])
+    stamps = {"object": np.asarray(owner, dtype=np.int64)} if epochs else {"id": ids}
     for k, name in enumerate(JACOBIAN_COLUMNS):
-        table[name] = jac[:, k]
+        stamps[name] = jac[:, k]
     for k, name in enumerate(PSF_COLUMNS):
-        table[name] = pjac[:, k]
+        stamps[name] = pjac[:, k]
+    table = {"id": ids} if epochs else stamps
     for name, values in (columns or {}).items():
         if name.lower() in _STRUCTURAL:
             raise ObservationError(f"column {name!r} is reserved by the stamp format", name)
         table[name] = np.asarray(values).reshape(n)
-    rec = np.zeros(n, dtype=[(k, v.dtype) for k, v in table.items()])
-    for k, v in table.items():
-        rec[k] = v
     primary = fits.PrimaryHDU()
-    primary.header["PQRSTAMP"] = (FORMAT_VERSION, "pqrshear stamp format version")
+    primary.header["PQRSTAMP"] = (EPOCHS_VERSION if epochs else FORMAT_VERSION,
+                                  "pqrshear stamp format version")
     hdus = fits.HDUList([
         primary,
         fits.ImageHDU(np.stack([o.image for o in obs]), name="IMAGE"),
         fits.ImageHDU(np.stack([o.weight for o in obs]), name="WEIGHT"),
         fits.ImageHDU(np.stack([p.image for p in psf_list]), name="PSF"),
-        fits.BinTableHDU(rec, name="OBJECTS"),
+        fits.BinTableHDU(_records(table), name="OBJECTS"),
     ])
+    if epochs:
+        hdus.append(fits.BinTableHDU(_records(stamps), name="EPOCHS"))
     buf = io.BytesIO()
     hdus.writeto(buf, output_verify="exception")
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _records(table: dict) -> np.ndarray:
+    rec = np.zeros(len(next(iter(table.values()))),
+                   dtype=[(k, np.asarray(v).dtype) for k, v in table.items()])
+    for k, v in table.items():
+        rec[k] = v
+    return rec

@@ -11,15 +11,15 @@ from ..gmix._fastexp import gauss_kernel
 from ..gmix._kernels import (
     TWO_PI,
     box_terms,
-    convolve_fill,
-    fill_from_pars,
+    convolve_epochs,
+    fill_bands,
     loglike_pars,
     row_band,
 )
 from ..priors._nonshape_kernels import logprior_one, n_residuals, prior_residuals
 
 #: the problems of :func:`lm_minimize`
-LM_GALAXY, LM_COELLIP = 0, 1
+LM_GALAXY, LM_COELLIP, LM_FREE = 0, 1, 2
 
 
 @njit
@@ -33,18 +33,32 @@ def model_and_derivs(pars, table, psf, layout, gm_obj, gm_conv, model, dmodel):
     """
     model[:] = 0.0
     dmodel[:, :] = 0.0
-    if not fill_from_pars(pars, table, gm_obj):
+    if not fill_bands(pars, table, gm_obj, pars.size - 5):
         return False
-    if not convolve_fill(gm_obj, psf, gm_conv):
+    pix, row_start, geom, box, row_ptr, psf_ptr, band = layout
+    if not convolve_epochs(gm_obj, psf, layout, gm_conv):
         return False
-    pix, row_start, jac, box = layout
-    _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, model, dmodel)
+    nobj = table.shape[1]
+    for e in range(geom.shape[0]):
+        p0, p1 = psf_ptr[e], psf_ptr[e + 1]
+        b = band[e]
+        rows = row_start[row_ptr[e]:row_ptr[e + 1]]
+        _add_model_and_derivs(pars[2], pars[3], pars[4], pars[5 + b], table, psf[p0:p1],
+                              pix, rows, geom[e], box, gm_conv[nobj * p0:nobj * p1], model,
+                              dmodel)
+        if b > 0:  # the flux derivative is that of the exposure's band
+            i0, i1 = rows[0], rows[rows.size - 1]
+            for i in range(i0, i1):
+                dmodel[5 + b, i] = dmodel[5, i]
+                dmodel[5, i] = 0.0
     return True
 
 
 @njit(fastmath={"contract"})
-def _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, model, dmodel):
-    """Add the convolved mixture ``gm_conv`` of ``pars`` and its derivatives at the pixels.
+def _add_model_and_derivs(g1, g2, T, flux, table, psf, pix, row_start, jac, box, gm_conv,
+                          model, dmodel):
+    """Add the convolved mixture ``gm_conv`` of shape ``g``, size ``T`` and flux ``flux``,
+    and its derivatives, at the pixels of one exposure.
 
     The derivative of a normalised Gaussian with respect to its covariance ``C`` is
     ``G (n n^T - C^-1) / 2`` with ``n = C^-1 y``.  With the box (``box`` not empty) the
@@ -53,7 +67,6 @@ def _add_model_and_derivs(pars, table, psf, pix, row_start, jac, box, gm_conv, m
     w_a`` (``s_a = -2 z_a P_a'``, ``t_a = -dP_a/dA_a``) and ``d corr / d centre = s_a
     w_a``; Gaussians too narrow for the series are the 2 x 2 copies.
     """
-    g1, g2, T, flux = pars[2], pars[3], pars[4], pars[5]
     gsq = g1 * g1 + g2 * g2
     den = 1.0 + gsq
     e1 = 2.0 * g1 / den
@@ -304,9 +317,58 @@ def coellip_residuals(x, args, r, J):
                 dmodel[a, i] += scratch[a, i]
             dmodel[4 + k, i] = scratch[4, i]
             dmodel[4 + n + k, i] = scratch[5, i]
+    return _pixel_residuals(pix, model, dmodel, x.size, r, J)
+
+
+@njit
+def free_residuals(x, args, r, J):
+    """:func:`lm_minimize` residuals of a mixture of free Gaussians.
+
+    ``x`` holds ``(v, u, g1, g2, T, F)`` of each of the ``n`` Gaussians in turn (each its
+    own centre, shape, size and flux: ngmix's ``full`` mixture); ``args`` as for
+    :func:`coellip_residuals`.
+    """
+    n, layout, add_cov, model, dmodel, scratch = args
+    pix, row_start, jac, box = layout
+    for k in range(n):
+        o = 6 * k
+        if not (x[o + 2] * x[o + 2] + x[o + 3] * x[o + 3] < 1.0 and x[o + 4] > 0.0):
+            return False
+        for a in range(6):
+            if not math.isfinite(x[o + a]):
+                return False
+    model[:] = 0.0
+    dmodel[:, :] = 0.0
+    npix = model.size
+    for k in range(n):
+        o = 6 * k
+        g1, g2, Tk = x[o + 2], x[o + 3], x[o + 4]
+        den = 1.0 + g1 * g1 + g2 * g2
+        e1 = 2.0 * g1 / den
+        e2 = 2.0 * g2 / den
+        de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
+        de1dg2 = -4.0 * g1 * g2 / (den * den)
+        de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
+        cT_vv = 0.5 * (1.0 - e1)
+        cT_vu = 0.5 * e2
+        cT_uu = 0.5 * (1.0 + e1)
+        scratch[:, :] = 0.0
+        _component_and_derivs(pix, row_start, jac, box, model, scratch, x[o], x[o + 1],
+                              Tk * cT_vv + add_cov[0], Tk * cT_vu + add_cov[1],
+                              Tk * cT_uu + add_cov[2], 1.0, x[o + 5], 0.5 * Tk, cT_vv,
+                              cT_vu, cT_uu, de1dg1, de1dg2, de1dg2, de2dg2)
+        for a in range(6):
+            for i in range(npix):
+                dmodel[o + a, i] = scratch[a, i]
+    return _pixel_residuals(pix, model, dmodel, x.size, r, J)
+
+
+@njit
+def _pixel_residuals(pix, model, dmodel, npar, r, J):
+    """``r = (model - data) sqrt(w)`` and ``J = dmodel^T sqrt(w)``; False if not finite."""
     data = pix[2]
     sqrtw = pix[3]
-    npar = x.size
+    npix = model.size
     for i in range(npix):
         r[i] = (model[i] - data[i]) * sqrtw[i]
         for a in range(npar):
@@ -426,18 +488,19 @@ def _residuals_and_jacobian(pars, table, psf, layout, gm_obj, gm_conv, model, dm
         return False
     pix = layout[0]
     npix = model.size
+    npar = pars.size
     data = pix[2]
     sqrtw = pix[3]
     for n in range(npix):
         r[n] = (model[n] - data[n]) * sqrtw[n]
-        for p in range(6):
+        for p in range(npar):
             J[n, p] = dmodel[p, n] * sqrtw[n]
     nres = pres.size
     if nres:
         prior_residuals(pars, ptable, pres, pdres)
         for k in range(nres):
             r[npix + k] = pres[k]
-            for p in range(6):
+            for p in range(npar):
                 J[npix + k, p] = pdres[k, p]
     for n in range(r.size):
         if not math.isfinite(r[n]):
@@ -461,8 +524,11 @@ def galaxy_lm_args(table, psf, layout, ptable):
     ncomp = table.shape[1] * psf.shape[0]
     npix = layout[0].shape[1]
     nres = n_residuals(ptable)
-    args = (table, psf, layout, np.empty((table.shape[1], 6)), np.empty((ncomp, 6)),
-            np.empty(npix), np.empty((6, npix)), ptable, np.empty(nres), np.empty((nres, 6)))
+    nband = layout[6].max() + 1
+    npar = 5 + nband
+    args = (table, psf, layout, np.empty((table.shape[1] * nband, 6)), np.empty((ncomp, 6)),
+            np.empty(npix), np.empty((npar, npix)), ptable, np.empty(nres),
+            np.empty((nres, npar)))
     return args, npix + nres
 
 
@@ -470,6 +536,8 @@ def galaxy_lm_args(table, psf, layout, ptable):
 def _problem_residuals(kind, x, galaxy_args, psf_args, r, J):
     if kind == LM_GALAXY:
         return galaxy_residuals(x, galaxy_args, r, J)
+    if kind == LM_FREE:
+        return free_residuals(x, psf_args, r, J)
     return coellip_residuals(x, psf_args, r, J)
 
 
@@ -478,7 +546,8 @@ def lm_minimize(kind, galaxy_args, psf_args, x0, m, maxiter, xtol, ftol, out_x, 
     """Compiled Levenberg-Marquardt (Marquardt's diagonal scaling) with analytic Jacobian.
 
     ``kind`` picks the problem: :data:`LM_GALAXY` (:func:`galaxy_residuals` with
-    ``galaxy_args``) or :data:`LM_COELLIP` (:func:`coellip_residuals` with ``psf_args``);
+    ``galaxy_args``), :data:`LM_COELLIP` or :data:`LM_FREE` (:func:`coellip_residuals`,
+    :func:`free_residuals` with ``psf_args``);
     the other argument is a placeholder of the right types (numba cannot cache a
     function that takes another as an argument across processes, so the problems are
     switched inside).  They fill the ``m`` residuals ``r`` and their Jacobian ``J``
@@ -594,7 +663,7 @@ def stretch_ensemble(walkers, lp, table, psf, layout, ptable, a, nburn,
     nsteps, nwalkers = perm.shape
     ndim = walkers.shape[1]
     half = nwalkers // 2
-    gm_obj = np.empty((table.shape[1], 6))
+    gm_obj = np.empty((table.shape[1] * (layout[6].max() + 1), 6))
     gm_conv = np.empty((table.shape[1] * psf.shape[0], 6))
     model = np.empty(layout[0].shape[1])
     proposal = np.empty(ndim)

@@ -8,9 +8,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
-from ..errors import MissingPSFError, ModelError, PqrshearError, PqrshearValueError
+from ..errors import ModelError, PqrshearError, PqrshearValueError
+from ..flags import flags_to_string
 from ..gmix.likelihood import Likelihood
 from ..gmix.pixel import PIXEL_INTEGRATIONS, prepare_psf
+from ..observation import ObservationList
 from .lm import LMFit, fit_lm
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
@@ -65,7 +67,20 @@ class GalaxyFit:
     seconds : dict
         Wall time of each stage (``psf``, ``lm``, ``sample``).
     error : str
-        The message of an exception turned into the ``EXCEPTION`` flag, if any.
+        Why the galaxy (or, for several exposures, the first dropped exposure) was not
+        fitted, or the message of an exception turned into the ``EXCEPTION`` flag.
+    epoch_flags : ndarray of int
+        Flags of each exposure's stamp and PSF fit (one entry for a single stamp); for an
+        :class:`~pqrshear.observation.ObservationList`, exposures with non-zero flags
+        are left out of the fit.
+    n_epochs : int
+        Exposures in the galaxy fit.
+    psfs : list of PSFFit or None
+        Each exposure's PSF fit (None where it was given or not reached).
+    bands : tuple
+        The bands whose fluxes follow ``T`` in ``pars`` (several for a multi-band
+        :class:`~pqrshear.observation.ObservationList`; bands whose exposures were all
+        left out are not fitted).
     """
 
     flags: int
@@ -75,6 +90,10 @@ class GalaxyFit:
     samples: SampleResult | None = None
     seconds: dict = field(default_factory=dict)
     error: str = ""
+    epoch_flags: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
+    n_epochs: int = 0
+    psfs: list = field(default_factory=list)
+    bands: tuple = (0,)
 
     @property
     def pars(self) -> np.ndarray:
@@ -109,9 +128,12 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
 
     Parameters
     ----------
-    obs : Observation
+    obs : Observation or ObservationList
         The galaxy stamp with its PSF observation (``obs.psf``) unless ``psf_gmix`` is
-        given.
+        given; or the object's exposures, each with its own PSF, fitted jointly (one
+        centre, shape, size and flux in sky coordinates).  Exposures whose stamp or PSF
+        fit is flagged are left out (``epoch_flags``; the object is flagged
+        ``EPOCHS_DROPPED``); with none left, the object carries their flags.
     model : {"exp", "dev", "gauss"}
     prior : JointPrior, optional
         Non-shape priors used in LM and in sampling (the shape prior is never applied).
@@ -124,15 +146,15 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         Required for the samplers (the only source of randomness).
     psf_ngauss : int
         Gaussians in the PSF fit, 1 to 5 (1 in the paper).
-    psf_method : {"em", "lm"}
-        The PSF fit (:func:`~pqrshear.fitting.psf.fit_psf`); with ``"lm"`` and
+    psf_method : {"em", "lm", "lm_free"}
+        The PSF fit (:func:`~pqrshear.fitting.psf.fit_psf`); with an LM fit and
         ``pixel_integration="box"`` the PSF is fitted without its pixel and the box is
         applied to the galaxy model, exactly for any number of components.
     psf_maxiter, psf_tol : optional
         Limits of the PSF fit (None: its defaults).
-    psf_gmix : GMix, optional
-        A PSF mixture to use instead of fitting ``obs.psf``; like a fitted one, it is
-        taken to include the pixel response.
+    psf_gmix : GMix or sequence of GMix, optional
+        A PSF mixture (one per exposure) to use instead of fitting the PSF images; like
+        a fitted one, it is taken to include the pixel response.
     pixel_integration : {0, 2, 3, "box"}
         0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
         for the pixel.  ``"box"``: every convolved Gaussian gets the rest of the pixel's
@@ -163,50 +185,66 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     if sampler != "none" and rng is None:
         raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
                                  value=rng)
+    multi = isinstance(obs, ObservationList)
+    exposures = list(obs) if multi else [obs]
+    if isinstance(psf_gmix, (list, tuple)):
+        if len(psf_gmix) != len(exposures):
+            raise PqrshearValueError(f"{len(psf_gmix)} PSF mixtures for {len(exposures)} "
+                                     "exposures", value=len(psf_gmix))
+        given = list(psf_gmix)
+    else:
+        given = [psf_gmix] * len(exposures)
     lm_kw = dict(lm_kw or {})
     sampler_kw = dict(sampler_kw or {})
-    result = GalaxyFit(flags=0, model=model)
+    result = GalaxyFit(flags=0, model=model,
+                       epoch_flags=np.zeros(len(exposures), dtype=np.int64))
     t0 = time.perf_counter()
+    psf_kw = dict(ngauss=psf_ngauss, method=psf_method, maxiter=psf_maxiter, tol=psf_tol,
+                  box=psf_method != "em" and pixel_integration == "box")
     try:
-        # the stamp itself
-        bad = _check_stamp(obs)
-        if bad is not None:
-            result.flags |= bad[0]
-            result.error = bad[1]
-            return result
-        # the PSF
-        if psf_gmix is None:
-            if not obs.has_psf:
-                raise MissingPSFError("the observation has no PSF image to fit")
-            result.psf = fit_psf(obs.psf, ngauss=psf_ngauss, method=psf_method,
-                                 maxiter=psf_maxiter, tol=psf_tol,
-                                 box=psf_method == "lm" and pixel_integration == "box")
-            result.flags |= result.psf.flags
-            if result.psf.gmix is None:
-                result.seconds["psf"] = time.perf_counter() - t0
-                return result
-            psf_gmix = result.psf.gmix
-        try:
-            has_pixel = result.psf.pixel if result.psf is not None else True
-            psf_gmix, box = prepare_psf(psf_gmix, obs.jacobian, pixel_integration,
-                                        psf_jacobian=obs.psf.jacobian if obs.has_psf else None,
-                                        has_pixel=has_pixel)
-        except ModelError as err:
-            result.flags |= F.PSF_FIT_FAILED
-            result.error = str(err)
-            result.seconds["psf"] = time.perf_counter() - t0
-            return result
+        used, psfs, box = [], [], False
+        for i, (exposure, gm) in enumerate(zip(exposures, given, strict=True)):
+            epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
+            result.epoch_flags[i] = epoch.flags
+            result.psfs.append(epoch.psf)
+            if multi:
+                if epoch.flags == 0:
+                    used.append(i)
+                    psfs.append(epoch.gmix)
+                    box = epoch.box
+                elif not result.error:
+                    result.error = f"exposure {i}: {epoch.error or flags_to_string(epoch.flags)}"
+            else:  # one stamp: fit what a flagged PSF fit still gives, as always
+                result.flags |= epoch.flags
+                result.error = epoch.error
+                if epoch.gmix is not None:
+                    used, psfs, box = [exposure], [epoch.gmix], epoch.box
+        result.psf = next((p for p, f in zip(result.psfs, result.epoch_flags, strict=False)
+                           if p is not None and (f == 0 or not multi)), None)
+        if multi:
+            if not used:
+                result.flags |= int(np.bitwise_or.reduce(result.epoch_flags))
+            elif len(used) < len(exposures):
+                result.flags |= F.EPOCHS_DROPPED
+        result.n_epochs = len(used)
         t1 = time.perf_counter()
         result.seconds["psf"] = t1 - t0
+        if not used:
+            return result
+        fit_obs = used[0] if not multi else obs.subset(used)
+        if multi:
+            result.bands = fit_obs.band_names
+        fit_psf_gmix = psfs[0] if not multi else psfs
         # maximum likelihood
-        result.lm = fit_lm(obs, psf_gmix, model=model, prior=prior, rng=rng, box=box, **lm_kw)
+        result.lm = fit_lm(fit_obs, fit_psf_gmix, model=model, prior=prior, rng=rng, box=box,
+                           **lm_kw)
         result.flags |= result.lm.flags
         t2 = time.perf_counter()
         result.seconds["lm"] = t2 - t1
         if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
             return result
         # sampling
-        logpost = LogPosterior(Likelihood(model, obs, psf_gmix, box=box), prior)
+        logpost = LogPosterior(Likelihood(model, fit_obs, fit_psf_gmix, box=box), prior)
         if sampler == "emcee":
             result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
                                           **sampler_kw)
@@ -218,11 +256,47 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                                                **sampler_kw)
         result.flags |= result.samples.flags
         result.seconds["sample"] = time.perf_counter() - t2
-    except MissingPSFError as err:
-        result.flags |= F.NO_PSF
-        result.error = str(err)
     except (PqrshearError, ValueError, RuntimeError, np.linalg.LinAlgError,
             FloatingPointError) as err:
         result.flags |= F.EXCEPTION
         result.error = f"{type(err).__name__}: {err}"
     return result
+
+
+@dataclass
+class _Epoch:
+    flags: int = 0
+    error: str = ""
+    psf: PSFFit | None = None
+    gmix: object = None
+    box: bool = False
+
+
+def _prepare_epoch(obs, psf_gmix, pixel_integration, psf_kw) -> _Epoch:
+    """Check one exposure's stamp, fit its PSF image (unless ``psf_gmix`` is given) and
+    prepare the mixture for the pixel integration; problems become the epoch's flags."""
+    epoch = _Epoch()
+    bad = _check_stamp(obs)
+    if bad is not None:
+        epoch.flags, epoch.error = bad
+        return epoch
+    if psf_gmix is None:
+        if not obs.has_psf:
+            epoch.flags = F.NO_PSF
+            epoch.error = "the observation has no PSF image to fit"
+            return epoch
+        epoch.psf = fit_psf(obs.psf, **psf_kw)
+        epoch.flags |= epoch.psf.flags
+        if epoch.psf.gmix is None:
+            return epoch
+        psf_gmix = epoch.psf.gmix
+    try:
+        has_pixel = epoch.psf.pixel if epoch.psf is not None else True
+        epoch.gmix, epoch.box = prepare_psf(
+            psf_gmix, obs.jacobian, pixel_integration,
+            psf_jacobian=obs.psf.jacobian if obs.has_psf else None, has_pixel=has_pixel)
+    except ModelError as err:
+        epoch.flags |= F.PSF_FIT_FAILED
+        epoch.error = str(err)
+        epoch.gmix = None
+    return epoch

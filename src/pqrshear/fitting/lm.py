@@ -12,7 +12,8 @@ from .. import flags as F
 from ..errors import PqrshearValueError
 from ..gmix import GMix
 from ..gmix.likelihood import Likelihood
-from ..priors.nonshape import n_prior_residuals, prior_table
+from ..observation import ObservationList
+from ..priors.nonshape import band_table, n_prior_residuals, prior_table
 from . import _kernels
 
 __all__ = ["LMFit", "fit_lm", "guess_pars"]
@@ -27,7 +28,8 @@ class LMFit:
     Attributes
     ----------
     pars : ndarray (6,)
-        Best-fit ``(v, u, g1, g2, T, flux)`` (NaN if the fit failed).
+        Best-fit ``(v, u, g1, g2, T, flux)`` (NaN if the fit failed); with several bands
+        ``(v, u, g1, g2, T, flux_0 .. flux_{B-1})``.
     cov : ndarray (6, 6)
         Covariance from the inverse of ``J^T J`` at the best fit (priors included).
     pars_err : ndarray (6,)
@@ -65,9 +67,11 @@ class _Problem:
         self.ptable = ptable
         npix = like.npix
         nres = n_prior_residuals(ptable)
-        self._bufs = (np.empty(npix), np.empty((6, npix)), np.empty(nres), np.empty((nres, 6)))
+        npar = like.npars
+        self._bufs = (np.empty(npix), np.empty((npar, npix)), np.empty(nres),
+                      np.empty((nres, npar)))
         self._r = np.empty(npix + nres)
-        self._J = np.empty((npix + nres, 6))
+        self._J = np.empty((npix + nres, npar))
         self._x = None
         self.nfev = 0
 
@@ -94,32 +98,42 @@ class _Problem:
         return self._J.copy()
 
 
-def guess_pars(obs, psf_T: float, rng: np.random.Generator | None = None, width=0.0):
+def guess_pars(obs, psf_T, rng: np.random.Generator | None = None, width=0.0):
     """A starting point from the image moments, optionally perturbed.
 
     Centre at the sky origin, shape zero, ``T`` from the weighted second moment minus
-    the PSF's (at least ``psf_T / 4``), flux from the pixel sum.  With ``rng`` and
+    the PSF's (at least ``psf_T / 4``), flux from the pixel sum.  For an
+    :class:`~pqrshear.observation.ObservationList` (``psf_T`` one per exposure, or one
+    for all) ``T`` is the mean over the exposures and each band's flux the mean over its
+    exposures.  With ``rng`` and
     ``width > 0`` each entry is perturbed by a fractional ``width``.
     """
-    pix = obs.pixels
-    data = pix.data
-    pos = np.clip(data, 0, None)
-    flux = float(data.sum() / 1.0)
-    tot = pos.sum()
-    if tot > 0:
-        T = float(pos @ (pix.v**2 + pix.u**2) / tot) - psf_T
-    else:
-        T = psf_T
-    T = max(T, 0.25 * psf_T)
-    if not flux > 0:
-        flux = float(tot) if tot > 0 else 1.0
-    guess = np.array([0.0, 0.0, 0.0, 0.0, T, flux])
+    exposures = list(obs) if isinstance(obs, ObservationList) else [obs]
+    band = obs.band_index if isinstance(obs, ObservationList) else np.zeros(1, dtype=int)
+    nband = int(band.max()) + 1
+    psf_Ts = np.broadcast_to(np.asarray(psf_T, dtype=np.float64), (len(exposures),))
+    Ts, fluxes = [], []
+    for o, pT in zip(exposures, psf_Ts, strict=True):
+        pix = o.pixels
+        data = pix.data
+        pos = np.clip(data, 0, None)
+        flux = float(data.sum())
+        tot = pos.sum()
+        T = float(pos @ (pix.v**2 + pix.u**2) / tot) - pT if tot > 0 else pT
+        Ts.append(max(T, 0.25 * pT))
+        if not flux > 0:
+            flux = float(tot) if tot > 0 else 1.0
+        fluxes.append(flux)
+    fluxes = np.array(fluxes)
+    band_flux = [float(np.mean(fluxes[band == b])) for b in range(nband)]
+    guess = np.array([0.0, 0.0, 0.0, 0.0, float(np.mean(Ts))] + band_flux)
     if rng is not None and width > 0:
-        scale = obs.jacobian.scale
+        scale = exposures[0].jacobian.scale
         guess[0:2] += rng.uniform(-width, width, 2) * scale
         guess[2:4] += rng.uniform(-width, width, 2) * 0.3
         guess[4] *= 1.0 + rng.uniform(-width, width)
-        guess[5] *= 1.0 + rng.uniform(-width, width)
+        guess[5:] *= 1.0 + (rng.uniform(-width, width) if nband == 1
+                            else rng.uniform(-width, width, nband))
     return guess
 
 
@@ -134,7 +148,7 @@ def _covariance(jac):
     return 0.5 * (cov + cov.T)
 
 
-def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
+def fit_lm(obs, psf, model: str = "exp", prior=None, guess=None,
            rng: np.random.Generator | None = None, ntry: int = 3, xtol: float = 1e-6,
            ftol: float = 1e-8, maxiter: int = 200, method: str = "compiled",
            box: bool = False) -> LMFit:
@@ -148,9 +162,10 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
 
     Parameters
     ----------
-    obs : Observation
-    psf : GMix
-        The fitted PSF mixture.
+    obs : Observation or ObservationList
+        The stamp, or the exposures of one object (fitted jointly).
+    psf : GMix or sequence of GMix
+        The fitted PSF mixture (one per exposure of an ``ObservationList``).
     model : {"exp", "dev", "gauss"}
     prior : JointPrior, optional
         Non-shape priors added as residuals; its shape slot is ignored.
@@ -177,9 +192,11 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
         raise PqrshearValueError(f"method must be 'compiled' or 'scipy', got {method!r}",
                                  value=method)
     like = Likelihood(model, obs, psf, box=box)
-    ptable = prior_table(prior)
+    ptable = band_table(prior_table(prior), like.n_bands)
+    npar = like.npars
     problem = _Problem(like, ptable)
-    psf_T = psf.moments()[0]
+    psf_T = ([p.moments()[0] for p in psf] if isinstance(psf, (list, tuple))
+             else psf.moments()[0])
     if rng is None:
         rng = np.random.default_rng(20140101)
     best = None
@@ -192,7 +209,7 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
         else:
             x0 = guess_pars(obs, psf_T, rng if itry > 0 else None, width=0.2 if itry else 0.0)
         if method == "compiled":
-            result = _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter)
+            result = _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter, npar)
         else:
             result = _one_try_scipy(problem, x0, xtol, ftol, maxiter)
         nfev += result["nfev"]
@@ -206,7 +223,7 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
             break
     pars, cov, flags = best["pars"], best.get("cov"), best["flags"]
     if cov is None:
-        cov = np.full((6, 6), np.nan)
+        cov = np.full((npar, npar), np.nan)
     if np.all(np.isfinite(pars)):
         res = like.residuals(pars)
         chi2 = float(np.sum(res**2))
@@ -214,7 +231,7 @@ def fit_lm(obs, psf: GMix, model: str = "exp", prior=None, guess=None,
     else:
         chi2 = s2n = np.nan
     return LMFit(pars=pars, cov=cov, pars_err=np.sqrt(np.abs(np.diag(cov))), chi2=chi2,
-                 dof=like.npix - 6, s2n=s2n, nfev=nfev, ntry=tries, flags=flags,
+                 dof=like.npix - npar, s2n=s2n, nfev=nfev, ntry=tries, flags=flags,
                  message=best["message"])
 
 
@@ -225,7 +242,7 @@ def _better(a, b):
 
 
 def _check_bounds(pars, flags):
-    if np.hypot(pars[2], pars[3]) > 0.99 or pars[4] <= 0 or pars[5] <= 0:
+    if np.hypot(pars[2], pars[3]) > 0.99 or pars[4] <= 0 or np.any(pars[5:] <= 0):
         flags |= F.LM_AT_BOUNDS
     return flags
 
@@ -245,8 +262,8 @@ def placeholder_args():
     return galaxy_args, psf_args
 
 
-def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter):
-    out = np.empty(6)
+def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter, npar):
+    out = np.empty(npar)
     info = np.empty(5)
     args, m = _kernels.galaxy_lm_args(like.table, like._psf, like.layout, ptable)
     _kernels.lm_minimize(_kernels.LM_GALAXY, args, placeholder_args()[1], x0, m, maxiter, xtol,
@@ -254,13 +271,13 @@ def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter):
     status = int(info[0])
     nfev = int(info[2])
     if status == -1:
-        return dict(pars=np.full(6, np.nan), flags=F.LM_NO_CONVERGE | F.NONFINITE,
+        return dict(pars=np.full(npar, np.nan), flags=F.LM_NO_CONVERGE | F.NONFINITE,
                     cost=np.inf, nfev=nfev, message="invalid starting point")
     flags = 0
     if status <= 0:
         flags |= F.LM_NO_CONVERGE
     if not np.all(np.isfinite(out)):
-        return dict(pars=np.full(6, np.nan), flags=flags | F.NONFINITE, cost=np.inf,
+        return dict(pars=np.full(npar, np.nan), flags=flags | F.NONFINITE, cost=np.inf,
                     nfev=nfev, message="non-finite result")
     if int(info[1]) <= 1 and np.array_equal(out, x0):
         flags |= F.LM_AT_START
@@ -272,16 +289,17 @@ def _one_try_compiled(like, ptable, x0, xtol, ftol, maxiter):
 
 def _one_try_scipy(problem, x0, xtol, ftol, maxiter):
     nfev0 = problem.nfev
+    npar = problem.like.npars
     try:
         sol = least_squares(problem.residuals, x0, jac=problem.jacobian, method="lm",
                             xtol=xtol, ftol=ftol, max_nfev=maxiter * 10, x_scale="jac")
     except (ValueError, np.linalg.LinAlgError) as err:
-        return dict(pars=np.full(6, np.nan), flags=F.LM_NO_CONVERGE | F.NONFINITE,
+        return dict(pars=np.full(npar, np.nan), flags=F.LM_NO_CONVERGE | F.NONFINITE,
                     cost=np.inf, nfev=problem.nfev - nfev0, message=str(err))
     flags = 0 if (sol.success and sol.status > 0) else F.LM_NO_CONVERGE
     pars = sol.x
     if not np.all(np.isfinite(pars)) or not np.isfinite(sol.cost):
-        return dict(pars=np.full(6, np.nan), flags=flags | F.NONFINITE, cost=np.inf,
+        return dict(pars=np.full(npar, np.nan), flags=flags | F.NONFINITE, cost=np.inf,
                     nfev=problem.nfev - nfev0, message=sol.message)
     if np.all(sol.fun == _BAD_RESIDUAL):
         flags |= F.LM_NO_CONVERGE

@@ -6,8 +6,7 @@ import numpy as np
 
 from ..errors import ModelError
 from ..gmix.likelihood import Likelihood
-from ..gmix.models import NPARS
-from ..priors.nonshape import prior_table
+from ..priors.nonshape import band_table, prior_table
 from . import _kernels
 
 __all__ = ["LogPosterior"]
@@ -27,16 +26,17 @@ class LogPosterior:
     def __init__(self, like: Likelihood, prior=None):
         self.like = like
         self.prior = prior
-        self._ptable = prior_table(prior)
+        self._ptable = band_table(prior_table(prior), like.n_bands)
         self.ncalls = 0
 
     def __call__(self, pars) -> np.ndarray:
-        """Log-posterior of ``pars`` (n, 6) -> (n,); ``-inf`` where invalid."""
+        """Log-posterior of ``pars`` (n, ``like.npars``) -> (n,); ``-inf`` where invalid."""
         pars = np.ascontiguousarray(pars, dtype=np.float64)
         if pars.ndim == 1:
             return self(pars[None, :])[0]
-        if pars.shape[1] != NPARS:
-            raise ModelError(f"pars must have shape (n, 6), got {pars.shape}", value=pars.shape)
+        if pars.shape[1] != self.like.npars:
+            raise ModelError(f"pars must have shape (n, {self.like.npars}), got {pars.shape}",
+                             value=pars.shape)
         out = np.empty(pars.shape[0])
         like = self.like
         _kernels.logpost_batch(pars, like.table, like._psf, like.layout, self._ptable,

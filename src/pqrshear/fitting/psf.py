@@ -20,6 +20,11 @@ Two fitters, both for PSF images that include the pixel (as PSFEx models and Gal
     (the same box the galaxy likelihood applies, :mod:`pqrshear.gmix.pixel`), so the
     mixture returned is the PSF *without* its pixel (``PSFFit.pixel`` False) and a
     galaxy fit with ``pixel_integration: box`` is exact whichever number of components.
+``"lm_free"``
+    Levenberg-Marquardt of 1 to 5 free Gaussians (each its own centre, shape, size and
+    flux: ngmix's ``full`` mixture), started from the co-elliptical fit, with or without
+    the box like ``"lm"``; it can follow PSFs whose shape changes with radius, at the
+    cost of 6 parameters per Gaussian.
 
 Goodness of fit: ``resid = sqrt(sum (model - image)^2 / sum image^2)`` over the weighted
 pixels, and ``chi2per`` with the image's weights.  A fit is flagged ``PSF_FIT_FAILED`` only
@@ -46,7 +51,7 @@ from .lm import placeholder_args
 
 __all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT"]
 
-PSF_METHODS = ("em", "lm")
+PSF_METHODS = ("em", "lm", "lm_free")
 MAX_PSF_NGAUSS = 5
 #: a fit whose relative rms residual exceeds this is flagged PSF_FIT_FAILED: 2 % flags one
 #: Gaussian on a Moffat or Kolmogorov PSF (5-10 %, m = -0.135 for LM on a beta = 3.5
@@ -174,9 +179,9 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
         ignored.
     ngauss : int
         Number of Gaussians, 1 to :data:`MAX_PSF_NGAUSS`.
-    method : {"em", "lm"}
-        Expectation-maximisation of free Gaussians or Levenberg-Marquardt of
-        co-elliptical ones.
+    method : {"em", "lm", "lm_free"}
+        Expectation-maximisation of free Gaussians, Levenberg-Marquardt of co-elliptical
+        ones, or Levenberg-Marquardt of free ones.
     maxiter, tol : int, float, optional
         EM: at most ``maxiter`` iterations (default 2000) until the objective changes by
         less than ``tol`` (default 1e-8) of the total flux in one iteration.
@@ -202,7 +207,7 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
     if method not in PSF_METHODS:
         raise PqrshearValueError(f"PSF fit method must be one of {PSF_METHODS}, got "
                                  f"{method!r}", value=method)
-    if box and method != "lm":
+    if box and method == "em":
         raise PqrshearValueError("box=True needs the LM PSF fit (EM fits the pixelised "
                                  "moments)", value=method)
     maxiter = (2000 if method == "em" else 200) if maxiter is None else int(maxiter)
@@ -215,7 +220,10 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
         return bad
     if method == "em":
         return _fit_em(psf_obs, ngauss, maxiter, tol)
-    return _fit_lm(psf_obs, ngauss, maxiter, tol, box)
+    fit = _fit_lm(psf_obs, ngauss, maxiter, tol, box)
+    if method == "lm_free" and fit.gmix is not None:
+        return _fit_lm_free(psf_obs, fit, maxiter, tol, box)
+    return fit
 
 
 def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
@@ -228,7 +236,7 @@ def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
     pix = psf_obs.pixels
     resid = float(np.sqrt(np.sum((model - pix.data) ** 2) / np.sum(pix.data ** 2)))
     chi2 = float(np.sum(((model - pix.data) * pix.sqrtw) ** 2))
-    npar = 6 * gm.shape[0] if method == "em" else 4 + 2 * gm.shape[0]
+    npar = 4 + 2 * gm.shape[0] if method == "lm" else 6 * gm.shape[0]
     chi2per = chi2 / max(pix.data.size - npar, 1)
     if not resid <= RESID_LIMIT:
         flags |= F.PSF_FIT_FAILED
@@ -308,6 +316,51 @@ def _lm_tries(layout, add, npix, n, v0, u0, T0, total, maxiter, tol):
         if best is None or (np.all(np.isfinite(out)) and info[3] < best[1][3]):
             best = (out, info)
     return best
+
+
+def _fit_lm_free(psf_obs, start, maxiter, tol, box):
+    """LM of free Gaussians from the co-elliptical fit ``start`` (which it only improves:
+    where it fails or ends worse, the co-elliptical mixture is kept, relabelled)."""
+    pix = psf_obs.pixels
+    add = box_covariance(psf_obs.jacobian) if box else np.zeros(3)
+    gm0 = start.gmix.data
+    n = gm0.shape[0]
+    x0 = np.empty(6 * n)
+    for k in range(n):
+        irr, irc, icc = gm0[k, 3], gm0[k, 4], gm0[k, 5]
+        T = irr + icc
+        e1, e2 = (icc - irr) / T, 2.0 * irc / T
+        e = math.hypot(e1, e2)
+        fac = math.tanh(0.5 * math.atanh(e)) / e if e > 0 else 0.5  # g = e / (1 + sqrt(1-e^2))
+        x0[6 * k:6 * k + 6] = (gm0[k, 1], gm0[k, 2], e1 * fac, e2 * fac, T, gm0[k, 0])
+    npix = pix.data.size
+    args = (n, pixel_layout(pix, box=box), add, np.empty(npix), np.empty((6 * n, npix)),
+            np.empty((6, npix)))
+    out = np.empty(6 * n)
+    info = np.empty(5)
+    _kernels.lm_minimize(_kernels.LM_FREE, placeholder_args()[0], args, x0, npix, maxiter,
+                         tol, tol, out, info)
+    gm = _free_gmix(out, n)
+    det = gm[:, 3] * gm[:, 5] - gm[:, 4] ** 2
+    if not (np.all(np.isfinite(gm)) and np.all(gm[:, 0] > 0) and np.all(det > 0)):
+        gm, message = np.array(gm0), "free LM gave an invalid mixture; co-elliptical kept"
+    else:
+        message = {0: f"LM stopped at {maxiter} iterations", -1: "invalid LM start",
+                   -2: "LM found no improving step"}.get(int(info[0]), "") \
+            if int(info[0]) <= 0 else ""
+    return _finish(psf_obs, gm, 0, start.niter + int(info[1]), "lm_free", not box,
+                   (start.message + " " + message).strip())
+
+
+def _free_gmix(x, n):
+    """The mixture of free-Gaussian parameters ``x``."""
+    gm = np.empty((n, 6))
+    for k in range(n):
+        v, u, g1, g2, T, flux = x[6 * k:6 * k + 6]
+        fac = 2.0 / (1.0 + g1 * g1 + g2 * g2)
+        e1, e2 = g1 * fac, g2 * fac
+        gm[k] = (flux, v, u, 0.5 * T * (1 - e1), 0.5 * T * e2, 0.5 * T * (1 + e1))
+    return gm
 
 
 def _coellip_gmix(x, n):

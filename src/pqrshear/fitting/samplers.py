@@ -27,7 +27,7 @@ class SampleResult:
 
     Attributes
     ----------
-    samples : ndarray (n, 6)
+    samples : ndarray (n, 6), or (n, 5 + bands) with several bands
         ``(v, u, g1, g2, T, flux)``.
     weights : ndarray (n,)
         Non-negative weights (ones for MCMC); zero for samples outside the support.
@@ -70,14 +70,13 @@ class SampleResult:
 
 
 def _valid(pars):
-    return ((pars[:, 2] ** 2 + pars[:, 3] ** 2 < 1.0) & (pars[:, 4] > 0) & (pars[:, 5] > 0)
-            & np.all(np.isfinite(pars), axis=1))
+    return ((pars[:, 2] ** 2 + pars[:, 3] ** 2 < 1.0) & (pars[:, 4] > 0)
+            & np.all(pars[:, 5:] > 0, axis=1) & np.all(np.isfinite(pars), axis=1))
 
 
 def _widths(center, cov):
-    err = np.sqrt(np.abs(np.diag(cov))) if cov is not None else np.full(6, np.nan)
-    fallback = np.array([0.1, 0.1, 0.05, 0.05, 0.1 * abs(center[4]) + 1e-3,
-                         0.1 * abs(center[5]) + 1e-3])
+    err = np.sqrt(np.abs(np.diag(cov))) if cov is not None else np.full(center.size, np.nan)
+    fallback = np.concatenate([[0.1, 0.1, 0.05, 0.05], 0.1 * np.abs(center[4:]) + 1e-3])
     return np.where(np.isfinite(err) & (err > 0), err, fallback)
 
 
@@ -100,7 +99,7 @@ def safe_start(center, cov):
     if cov is None or not np.all(np.isfinite(cov)):
         cov = np.diag(_widths(center, None) ** 2)
     cov = np.array(cov, dtype=float)
-    scale = np.ones(6)
+    scale = np.ones(center.size)
     for i in (2, 3):
         sd = np.sqrt(abs(cov[i, i]))
         if sd > MAX_G_WIDTH:
@@ -118,13 +117,13 @@ def start_walkers(center, cov, nwalkers, rng: np.random.Generator, logpost=None,
     """
     center, cov = safe_start(center, cov)
     width = _widths(center, cov)
-    p0 = np.empty((nwalkers, 6))
+    p0 = np.empty((nwalkers, center.size))
     need = np.ones(nwalkers, dtype=bool)
     for _ in range(max_rounds):
         k = int(need.sum())
         if k == 0:
             break
-        draw = center + width * rng.standard_normal((k, 6))
+        draw = center + width * rng.standard_normal((k, center.size))
         ok = _valid(draw)
         if logpost is not None and ok.any():
             lp = np.full(k, -np.inf)
@@ -160,14 +159,14 @@ def sample_emcee(logpost, center, cov, rng: np.random.Generator, nwalkers: int =
     import emcee
 
     p0 = start_walkers(np.asarray(center, float), cov, nwalkers, rng, logpost)
-    sampler = emcee.EnsembleSampler(nwalkers, 6, logpost, vectorize=True,
+    sampler = emcee.EnsembleSampler(nwalkers, p0.shape[1], logpost, vectorize=True,
                                     moves=emcee.moves.StretchMove(a=a))
     seed = int(rng.integers(0, 2**32 - 1))
     sampler.random_state = np.random.RandomState(seed).get_state()
     state = sampler.run_mcmc(p0, burnin, progress=False) if burnin > 0 else p0
     sampler.reset()
     sampler.run_mcmc(state, nstep, progress=False)
-    chain = sampler.get_chain()  # (nstep, nwalkers, 6)
+    chain = sampler.get_chain()  # (nstep, nwalkers, ndim)
     acceptance = float(np.mean(sampler.acceptance_fraction))
     return _chain_result(chain, acceptance, nwalkers * (burnin + nstep) + nwalkers,
                          min_acceptance, "emcee",
@@ -205,7 +204,7 @@ def sample_ensemble(logpost, center, cov, rng: np.random.Generator, nwalkers: in
     partner = rng.random((nsteps, nwalkers))
     uz = rng.random((nsteps, nwalkers))
     uacc = rng.random((nsteps, nwalkers))
-    chain = np.empty((nstep, nwalkers, 6))
+    chain = np.empty((nstep, nwalkers, p0.shape[1]))
     chain_lp = np.empty((nstep, nwalkers))
     walkers = np.ascontiguousarray(p0)
     accepted = _kernels.stretch_ensemble(walkers, lp0, like.table, like._psf, like.layout,
@@ -219,7 +218,7 @@ def sample_ensemble(logpost, center, cov, rng: np.random.Generator, nwalkers: in
 
 
 def _chain_result(chain, acceptance, nlike, min_acceptance, name, diagnostics):
-    """SampleResult of an ensemble chain (nstep, nwalkers, 6)."""
+    """SampleResult of an ensemble chain (nstep, nwalkers, ndim)."""
     import emcee
 
     # 200 steps are shorter than emcee's 50 tau rule: the estimate is a rough guide
@@ -234,7 +233,7 @@ def _chain_result(chain, acceptance, nlike, min_acceptance, name, diagnostics):
         tau_g = np.nan
     finally:
         emcee_log.setLevel(level)
-    samples = chain.reshape(-1, 6)
+    samples = chain.reshape(-1, chain.shape[2])
     n = samples.shape[0]
     ess = n / tau_g if np.isfinite(tau_g) and tau_g > 1 else float(n)
     flags = F.LOW_ACCEPTANCE if acceptance < min_acceptance else 0
@@ -254,33 +253,40 @@ def _regularised_cholesky(cov, center):
     return vecs * np.sqrt(vals), vals
 
 
-_OTHERS = np.array([0, 1, 4, 5])  # v, u, T, flux
+def _others(ndim):
+    """The indices of the parameters other than g: v, u, T and the flux(es)."""
+    return np.r_[0, 1, 4:ndim]
 
 
 class _DefensiveProposal:
     """Student-t around the LM fit, mixed with a component uniform in g on the unit disk.
 
-    ``q = (1 - alpha) t_6(x; mu, S) + alpha t_4(x_other; mu_other, S_other) / pi``, with
-    ``x_other = (v, u, T, flux)``.  The second, "defensive" component (Hesterberg 1995)
-    bounds the weights wherever the posterior in g is broader than the t: at low S/N the
-    maximum-likelihood shape often sits at ``|g| -> 1`` with meaningless errors while the
-    posterior spreads over much of the disk.  Both components are normalised densities.
+    ``q = (1 - alpha) t_d(x; mu, S) + alpha t_{d-2}(x_other; mu_other, S_other) / pi``,
+    with ``x_other = (v, u, T, flux ..)`` (``d = 6`` with one flux).  The second,
+    "defensive" component (Hesterberg 1995) bounds the weights wherever the posterior in g
+    is broader than the t: at low S/N the maximum-likelihood shape often sits at
+    ``|g| -> 1`` with meaningless errors while the posterior spreads over much of the disk.
+    Both components are normalised densities.
     """
 
     def __init__(self, center, cov, df, alpha):
         self.center = np.asarray(center, dtype=float)
+        self.ndim = d = self.center.size
+        self.others = _others(d)
         self.df = float(df)
         self.alpha = float(alpha)
         chol, vals = _regularised_cholesky(cov, self.center)
         self.chol = chol
         self.inv_chol = (chol / vals).T  # = Lambda^-1/2 V^T for chol = V Lambda^1/2
-        self.log_norm = self._t_log_norm(6, 0.5 * np.sum(np.log(vals)))
-        sub = np.asarray(cov, dtype=float)[np.ix_(_OTHERS, _OTHERS)] \
-            if np.all(np.isfinite(cov)) else chol[_OTHERS] @ chol[_OTHERS].T
-        sub_chol, sub_vals = _regularised_cholesky(sub, self.center[_OTHERS])
+        self.log_norm = self._t_log_norm(d, 0.5 * np.sum(np.log(vals)))
+        o = self.others
+        sub = np.asarray(cov, dtype=float)[np.ix_(o, o)] \
+            if np.all(np.isfinite(cov)) else chol[o] @ chol[o].T
+        sub_chol, sub_vals = _regularised_cholesky(sub, self.center[o])
         self.sub_chol = sub_chol
         self.sub_inv_chol = (sub_chol / sub_vals).T
-        self.sub_log_norm = self._t_log_norm(4, 0.5 * np.sum(np.log(sub_vals))) - np.log(np.pi)
+        self.sub_log_norm = (self._t_log_norm(d - 2, 0.5 * np.sum(np.log(sub_vals)))
+                             - np.log(np.pi))
 
     def _t_log_norm(self, d, half_log_det):
         from math import lgamma, log, pi
@@ -289,32 +295,32 @@ class _DefensiveProposal:
         return lgamma(0.5 * (nu + d)) - lgamma(0.5 * nu) - 0.5 * d * log(nu * pi) - half_log_det
 
     def draw(self, n, rng):
-        x = np.empty((n, 6))
+        d, o = self.ndim, self.others
+        x = np.empty((n, d))
         n_def = int(rng.binomial(n, self.alpha)) if self.alpha > 0 else 0
-        z = rng.standard_normal((n - n_def, 6)) / np.sqrt(
+        z = rng.standard_normal((n - n_def, d)) / np.sqrt(
             rng.chisquare(self.df, n - n_def) / self.df)[:, None]
         x[: n - n_def] = self.center + z @ self.chol.T
         if n_def:
-            zo = rng.standard_normal((n_def, 4)) / np.sqrt(
+            zo = rng.standard_normal((n_def, d - 2)) / np.sqrt(
                 rng.chisquare(self.df, n_def) / self.df)[:, None]
-            xo = self.center[_OTHERS] + zo @ self.sub_chol.T
+            xo = self.center[o] + zo @ self.sub_chol.T
             r = np.sqrt(rng.random(n_def))
             phi = 2 * np.pi * rng.random(n_def)
-            x[n - n_def:, 0] = xo[:, 0]
-            x[n - n_def:, 1] = xo[:, 1]
+            x[n - n_def:, o] = xo
             x[n - n_def:, 2] = r * np.cos(phi)
             x[n - n_def:, 3] = r * np.sin(phi)
-            x[n - n_def:, 4] = xo[:, 2]
-            x[n - n_def:, 5] = xo[:, 3]
         return x
 
     def log_density(self, x):
         y = (x - self.center) @ self.inv_chol.T
-        lq = self.log_norm - 0.5 * (self.df + 6) * np.log1p(np.einsum("ij,ij->i", y, y) / self.df)
+        lq = self.log_norm - 0.5 * (self.df + self.ndim) * np.log1p(
+            np.einsum("ij,ij->i", y, y) / self.df)
         if self.alpha <= 0:
             return lq
-        yo = (x[:, _OTHERS] - self.center[_OTHERS]) @ self.sub_inv_chol.T
-        lq2 = self.sub_log_norm - 0.5 * (self.df + 4) * np.log1p(
+        o = self.others
+        yo = (x[:, o] - self.center[o]) @ self.sub_inv_chol.T
+        lq2 = self.sub_log_norm - 0.5 * (self.df + self.ndim - 2) * np.log1p(
             np.einsum("ij,ij->i", yo, yo) / self.df)
         lq2 = np.where(x[:, 2] ** 2 + x[:, 3] ** 2 < 1.0, lq2, -np.inf)
         return np.logaddexp(np.log1p(-self.alpha) + lq, np.log(self.alpha) + lq2)
@@ -376,7 +382,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         d = x - prop_center
         prop_cov = (d * wn[:, None]).T @ d * scale**2
     else:  # every proposal gave zero weight
-        return SampleResult(samples=np.full((1, 6), np.nan), weights=np.zeros(1), ess=0.0,
+        return SampleResult(samples=np.full((1, center.size), np.nan), weights=np.zeros(1),
+                            ess=0.0,
                             nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
                             sampler="isample", diagnostics=dict(ess_history=history))
     flags = F.LOW_ESS if ess < low_ess else 0

@@ -8,7 +8,16 @@ Layouts (all float64, C-contiguous):
 - pixels: shape (4, npix), rows ``v, u, data, sqrt(weight)`` plus ``row_start``
   (int64, nrow + 1) for the rows of the weighted pixels;
 - jacobian: ``row0, col0, dvdrow, dvdcol, dudrow, dudcol``; the pixel kernels take the
-  pixel geometry, the same followed by ``ncol, nrow`` (``PixelData.geometry``).
+  pixel geometry, the same followed by ``ncol, nrow`` (``PixelData.geometry``);
+- the galaxy layout of one or more exposures (:func:`~.likelihood.epoch_layout`):
+  ``(pix, row_start, geom, box, row_ptr, psf_ptr, band)`` with the exposures' pixels
+  concatenated in ``pix``, their ``row_start`` arrays (pointing into ``pix``) concatenated
+  with exposure ``e``'s at ``row_start[row_ptr[e]:row_ptr[e + 1]]``, their geometries in
+  the rows of ``geom`` (nexp, 8), and their PSF mixtures concatenated with exposure
+  ``e``'s at ``psf[psf_ptr[e]:psf_ptr[e + 1]]``, and each exposure's band in ``band``
+  (the parameters are then ``(v, u, g1, g2, T, flux_0 .. flux_{nband-1})``).  A convolved
+  mixture holds the blocks of the exposures in turn, ``nobj * psf_ptr[e]`` to
+  ``nobj * psf_ptr[e + 1]``.
 
 The pixel loop runs Gaussians-outer, pixels-inner over contiguous arrays, is branch-free
 and calls only the inline :func:`~._fastexp.gauss_kernel`, so LLVM vectorises it.  Each
@@ -35,7 +44,24 @@ def fill_from_pars(pars, table, gm):
 
     Invalid: non-finite values, ``|g| >= 1`` or ``T < 0``.
     """
-    v, u, g1, g2, T, flux = pars[0], pars[1], pars[2], pars[3], pars[4], pars[5]
+    return fill_flux(pars, pars[5], table, gm)
+
+
+@njit
+def fill_bands(pars, table, gm, nband):
+    """Fill ``gm`` (nband * ncomp, 6) from ``pars = (v, u, g1, g2, T, flux_0 ..
+    flux_{nband-1})``: band ``b``'s mixture in rows ``b * ncomp`` to ``(b + 1) * ncomp``."""
+    ncomp = table.shape[1]
+    for b in range(nband):
+        if not fill_flux(pars, pars[5 + b], table, gm[b * ncomp:(b + 1) * ncomp]):
+            return False
+    return True
+
+
+@njit
+def fill_flux(pars, flux, table, gm):
+    """:func:`fill_from_pars` with the flux ``flux``."""
+    v, u, g1, g2, T = pars[0], pars[1], pars[2], pars[3], pars[4]
     gsq = g1 * g1 + g2 * g2
     if not (gsq < 1.0 and T >= 0.0 and math.isfinite(v) and math.isfinite(u)
             and math.isfinite(T) and math.isfinite(flux)):
@@ -280,27 +306,48 @@ def add_gaussians_box(gm, pix, row_start, jac, box, model):
 
 
 @njit
+def convolve_epochs(obj, psf, layout, out):
+    """Convolve the mixture of each exposure's band (``obj`` from :func:`fill_bands`)
+    with the exposure's PSF (``psf[psf_ptr[e]:psf_ptr[e + 1]]``) into the exposures'
+    blocks of ``out``; False if a component is degenerate."""
+    psf_ptr, band = layout[5], layout[6]
+    nobj = out.shape[0] // psf_ptr[-1]
+    ok = True
+    for e in range(psf_ptr.size - 1):
+        p0, p1 = psf_ptr[e], psf_ptr[e + 1]
+        b = band[e]
+        if not convolve_fill(obj[nobj * b:nobj * (b + 1)], psf[p0:p1],
+                             out[nobj * p0:nobj * p1]):
+            ok = False
+    return ok
+
+
+@njit
 def model_into(gm, layout, model):
     """The model flux of the convolved mixture ``gm`` at the kept pixels into ``model``.
 
-    ``layout = (pix, row_start, geom, box)``: with an empty ``box`` the mixture is
-    evaluated at the pixel centres (the paper); else with the rest of the pixel's box
-    (:func:`add_gaussians_box`).
+    ``layout`` is a galaxy layout (module notes) and ``gm`` holds one block per exposure.
+    With an empty ``box`` each block is evaluated at its exposure's pixel centres (the
+    paper); else with the rest of the pixel's box (:func:`add_gaussians_box`).
     """
-    pix, row_start, geom, box = layout
+    pix, row_start, geom, box, row_ptr, psf_ptr, _ = layout
+    nobj = gm.shape[0] // psf_ptr[-1]
     model[:] = 0.0
-    if box.size == 0:
-        add_gaussians(gm, pix, row_start, geom, model)
-    else:
-        add_gaussians_box(gm, pix, row_start, geom, box, model)
+    for e in range(geom.shape[0]):
+        block = gm[nobj * psf_ptr[e]:nobj * psf_ptr[e + 1]]
+        rows = row_start[row_ptr[e]:row_ptr[e + 1]]
+        if box.size == 0:
+            add_gaussians(block, pix, rows, geom[e], model)
+        else:
+            add_gaussians_box(block, pix, rows, geom[e], box, model)
 
 
 @njit
 def loglike_pars(pars, table, psf, layout, gm_obj, gm_conv, model):
     """Log-likelihood of one parameter vector: fill, convolve, evaluate; -inf if invalid."""
-    if not fill_from_pars(pars, table, gm_obj):
+    if not fill_bands(pars, table, gm_obj, pars.size - 5):
         return -np.inf
-    if not convolve_fill(gm_obj, psf, gm_conv):
+    if not convolve_epochs(gm_obj, psf, layout, gm_conv):
         return -np.inf
     model_into(gm_conv, layout, model)
     return -0.5 * chi2_sum(layout[0], model)
@@ -317,9 +364,9 @@ def loglike_pars_batch(pars, table, psf, layout, gm_obj, gm_conv, model, out):
 def model_pars(pars, table, psf, layout, gm_obj, gm_conv, model):
     """Fill ``model`` with the convolved model of ``pars`` at the pixels; False if invalid."""
     model[:] = 0.0
-    if not fill_from_pars(pars, table, gm_obj):
+    if not fill_bands(pars, table, gm_obj, pars.size - 5):
         return False
-    if not convolve_fill(gm_obj, psf, gm_conv):
+    if not convolve_epochs(gm_obj, psf, layout, gm_conv):
         return False
     model_into(gm_conv, layout, model)
     return True

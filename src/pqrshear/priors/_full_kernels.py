@@ -31,7 +31,7 @@ import math
 
 from .._numba import njit
 from ._nonshape_kernels import FLAT, GAUSS, LOGNORMAL
-from ._shape_kernels import moebius_modulus
+from ._shape_kernels import moebius_modulus, zero_terms
 
 SIZE_T, SIZE_AREA, SIZE_DET = 0, 1, 2
 
@@ -70,13 +70,7 @@ def apply_size_factor(g1, g2, T, s1, s2, variable, kind, a, b, P, Q, R):
             continue
         Ti = T[i]
         if not Ti > 0.0:
-            P[i] = 0.0
-            Q[i, 0] = 0.0
-            Q[i, 1] = 0.0
-            R[i, 0, 0] = 0.0
-            R[i, 0, 1] = 0.0
-            R[i, 1, 0] = 0.0
-            R[i, 1, 1] = 0.0
+            zero_terms(P, Q, R, i)
             continue
         lt = math.log(Ti)
         l_obs = log_size_terms(kind, a, b, lt)[0]

@@ -60,6 +60,18 @@ def moebius_modulus(x, y, s1, s2):
     return u, u1, u2, u11, u12, u22, D1, D2, Dkk, invD
 
 
+@njit(inline="always")
+def zero_terms(P, Q, R, i):
+    """Set sample ``i``'s P, Q, R to zero (no prior density there)."""
+    P[i] = 0.0
+    Q[i, 0] = 0.0
+    Q[i, 1] = 0.0
+    R[i, 0, 0] = 0.0
+    R[i, 0, 1] = 0.0
+    R[i, 1, 0] = 0.0
+    R[i, 1, 1] = 0.0
+
+
 @njit
 def ba_pqr(g1, g2, s1, s2, sigma, P, Q, R):
     """Fill ``P`` (n,), ``Q`` (n, 2), ``R`` (n, 2, 2) for shapes ``g1, g2`` (n,) at shear s.
@@ -82,13 +94,7 @@ def ba_pqr(g1, g2, s1, s2, sigma, P, Q, R):
         y = g2[i]
         G = x * x + y * y
         if G >= 1.0:
-            P[i] = 0.0
-            Q[i, 0] = 0.0
-            Q[i, 1] = 0.0
-            R[i, 0, 0] = 0.0
-            R[i, 0, 1] = 0.0
-            R[i, 1, 0] = 0.0
-            R[i, 1, 1] = 0.0
+            zero_terms(P, Q, R, i)
             continue
         u, u1, u2, u11, u12, u22, D1, D2, Dkk, invD = moebius_modulus(x, y, s1, s2)
         omg = 1.0 - G

@@ -219,6 +219,19 @@ class JointPrior:
         self._table = rows
 
     @classmethod
+    def from_numbers(cls, cen_sigma=None, T_mean=None, T_sd=None, flux_mean=None,
+                     flux_sd=None, shape_sigma=0.3, size_variable="T"):
+        """The priors of a configuration's ``prior`` section: a Gaussian centre prior of
+        ``cen_sigma``, log-normal T and flux priors (each None: no prior), the BA shape
+        prior of ``shape_sigma`` and the size variable (:mod:`pqrshear.priors.full`)."""
+        from .shape import BAPrior
+
+        return cls(center=None if cen_sigma is None else CenterPrior(cen_sigma),
+                   T=None if T_mean is None else LogNormalPrior(T_mean, T_sd),
+                   flux=None if flux_mean is None else LogNormalPrior(flux_mean, flux_sd),
+                   shape=BAPrior(shape_sigma), size_variable=size_variable)
+
+    @classmethod
     def paper(cls, T_mean=4.0, T_frac=0.3, flux_mean=100.0, flux_sd=30.0, center_sigma=0.1,
               shape=None):
         """The priors of the paper's simulations (equal to their true distributions)."""
@@ -296,6 +309,15 @@ _NO_PRIOR_TABLE.setflags(write=False)
 def prior_table(prior) -> np.ndarray:
     """The compiled (6, 3) table of a :class:`JointPrior`, or the empty one for None."""
     return _NO_PRIOR_TABLE if prior is None else prior.table
+
+
+def band_table(table, n_bands: int) -> np.ndarray:
+    """``table`` for parameters with ``n_bands`` fluxes: the flux prior on each of them."""
+    if n_bands == 1:
+        return table
+    out = np.vstack([table] + [table[5:6]] * (n_bands - 1))
+    out.setflags(write=False)
+    return out
 
 
 def n_prior_residuals(table) -> int:

@@ -37,11 +37,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import PqrshearValueError
-from ..observation import Observation
+from ..jacobian import Jacobian
+from ..observation import Observation, ObservationList
 from ..priors import BAPrior
 from ..shapes import g_to_e, shear_shape
-from .backends import get_backend, trace_from_round
-from .noise import noise_sigma, noisy_psf_observation, psf_observation, weight_sigma
+from .backends import backend_from_key, get_backend, trace_from_round
+from .noise import (
+    PSF_NOISE_FRACTION,
+    noise_sigma,
+    noisy_psf_observation,
+    psf_observation,
+    weight_sigma,
+)
 from .spec import SimSpec, lognormal_params
 
 __all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs",
@@ -179,20 +186,75 @@ def _readonly(a):
     return a
 
 
+@dataclass(frozen=True)
+class _Epoch:
+    """One exposure of a multi-epoch pair: its noise fields, PSF and pixel grid."""
+
+    z1: np.ndarray
+    z2: np.ndarray
+    psf_T: float
+    psf_shape: tuple[float, float]
+    jacobian: Jacobian
+
+    def backend_key(self, spec):
+        return (spec.backend, spec.model, self.psf_T, spec.shape, self.jacobian, spec.nsub,
+                (spec.psf, spec.psf_beta, self.psf_shape))
+
+
+def _draw_epochs(spec, rng, z1, z2):
+    """The exposures of a pair (``n_epochs > 1``): after the pair's usual numbers, the
+    noise fields of exposures 2 to n, then each exposure's PSF size factor, PSF
+    ellipticity and rotation of the pixel grid."""
+    fields = [(z1, z2)]
+    for _ in range(1, spec.n_epochs):
+        a = rng.standard_normal(spec.shape)
+        b = rng.standard_normal(spec.shape)
+        fields.append((a, np.ascontiguousarray(np.rot90(a)) if spec.noise_cancel else b))
+    mu, sig = lognormal_params(1.0, spec.epoch_psf_T_scatter)
+    centred = spec.jacobian
+    epochs = []
+    for a, b in fields:
+        factor = float(rng.lognormal(mu, sig))
+        d1, d2 = rng.normal(0.0, 1.0, size=2) * spec.epoch_psf_shape_sd
+        theta = float(rng.uniform(0.0, 2.0 * math.pi))
+        c, si = math.cos(theta) * spec.scale, math.sin(theta) * spec.scale
+        jac = Jacobian(centred.row0, centred.col0, dvdrow=c, dvdcol=-si, dudrow=si,
+                       dudcol=c)
+        shape = (spec.psf_shape[0] + float(d1), spec.psf_shape[1] + float(d2))
+        epochs.append(_Epoch(a, b, spec.psf_T * factor, shape, jac))
+    return tuple(epochs)
+
+
 def _draw_pair(spec, rng, prior):
-    """The random part of a pair: the galaxy and the two noise fields (in stream order)."""
+    """The random part of a pair: the galaxy and the two noise fields (in stream order),
+    then, for several exposures, theirs (:func:`_draw_epochs`)."""
     g0, T, flux, cen = _draw_intrinsic(spec, prior, rng)
     z1 = rng.standard_normal(spec.shape)
     z2 = rng.standard_normal(spec.shape)
     if spec.noise_cancel:
         z2 = np.ascontiguousarray(np.rot90(z1))
-    return g0, T, flux, cen, z1, z2
+    epochs = _draw_epochs(spec, rng, z1, z2) if spec.n_epochs > 1 else None
+    return g0, T, flux, cen, z1, z2, epochs
+
+
+def _epoch_psfs(spec, epochs, rng):
+    """Each exposure's PSF observation (noisy with ``psf_noise``, drawn in order)."""
+    out = []
+    for ep in epochs:
+        image = backend_from_key(ep.backend_key(spec)).psf()
+        sigma = PSF_NOISE_FRACTION * float(image.max())
+        obs = Observation(image, np.full(image.shape, 1.0 / (sigma * sigma)), ep.jacobian,
+                          meta={"kind": "psf"})
+        out.append(_pair_psf(spec, obs, rng))
+    return tuple(out)
 
 
 def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
     """The pair of ``draws`` under ``shear``: two observations and their truth."""
+    if draws[-1] is not None:
+        return _render_epochs_pair(spec, draws, shear, psf_obs, sigma, wsigma, index)
     be = get_backend(spec)
-    g0, T, flux, (v, u), z1, z2 = draws
+    g0, T, flux, (v, u), z1, z2, _ = draws
     e1, e2 = g_to_e(*g0)
     T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
     weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
@@ -222,6 +284,43 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
                 index=index)
 
 
+def _render_epochs_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
+    """:func:`_render_pair` for several exposures: each member an ObservationList; the
+    truth's image and noise are the first exposure's, its S/N that of all together."""
+    g0, T, flux, (v, u), _, _, epochs = draws
+    e1, e2 = g_to_e(*g0)
+    T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
+    weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
+    s1, s2 = shear
+    obs, truth = [], []
+    for member, sign in enumerate((1.0, -1.0)):
+        g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
+        gs1, gs2 = (float(x) for x in shear_shape(g0m[0], g0m[1], s1, s2))
+        if spec.size_under_shear == "T":
+            es1, es2 = g_to_e(gs1, gs2)
+            T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
+        exposures, images, noises = [], [], []
+        for ep, pobs in zip(epochs, psf_obs, strict=True):
+            image = backend_from_key(ep.backend_key(spec)).galaxy(gs1, gs2, T_round, flux,
+                                                                   v, u)
+            noise = sigma * (ep.z1 if member == 0 else ep.z2)
+            images.append(image)
+            noises.append(noise)
+            exposures.append(Observation(image + noise, weight, ep.jacobian, psf=pobs))
+        power = sum(float(np.sum(im * im)) for im in images)
+        s2n_true = math.sqrt(power) / sigma if sigma > 0 else math.inf
+        T_sheared = trace_from_round(T_round, gs1, gs2)
+        truth.append(GalaxyTruth(
+            g0=g0m, g=(gs1, gs2), T=T, T_round=T_round, T_sheared=T_sheared, flux=flux,
+            cen=(v, u), noise_sigma=sigma, s2n_true=s2n_true,
+            pars=_readonly([v, u, gs1, gs2, T_sheared, flux]),
+            image=_readonly(images[0]), noise=_readonly(noises[0])))
+        meta = {"member": member} if index is None else {"member": member, "pair": index}
+        obs.append(ObservationList(exposures, meta=meta))
+    return Pair(obs=tuple(obs), truth=tuple(truth), shear=tuple(shear), psf_T=spec.psf_T,
+                index=index)
+
+
 def _pair_psf(spec, psf_obs, rng):
     """The pair's PSF observation: the run's, with its own noise if ``psf_noise`` (drawn
     after the pair's other numbers, so that the galaxies do not change)."""
@@ -230,10 +329,16 @@ def _pair_psf(spec, psf_obs, rng):
     return psf_obs
 
 
+def _psf_of_pair(spec, draws, psf_obs, rng):
+    if draws[-1] is not None:
+        return _epoch_psfs(spec, draws[-1], rng)
+    return _pair_psf(spec, psf_obs, rng)
+
+
 def _make_pair(spec, rng, prior, psf_obs, sigma, wsigma, index):
     draws = _draw_pair(spec, rng, prior)
-    return _render_pair(spec, draws, spec.shear, _pair_psf(spec, psf_obs, rng), sigma,
-                        wsigma, index)
+    return _render_pair(spec, draws, spec.shear, _psf_of_pair(spec, draws, psf_obs, rng),
+                        sigma, wsigma, index)
 
 
 def simulate_sheared_pairs(spec: SimSpec, rng=None, shears=None) -> tuple[Pair, ...]:
@@ -262,7 +367,7 @@ def simulate_sheared_pairs(spec: SimSpec, rng=None, shears=None) -> tuple[Pair, 
         shears = (spec.shear, (-spec.shear[0], -spec.shear[1]))
     draws = _draw_pair(spec, rng, BAPrior(spec.shape_sigma))
     psf_obs, sigma, wsigma = psf_observation(spec), noise_sigma(spec), weight_sigma(spec)
-    psf_obs = _pair_psf(spec, psf_obs, rng)
+    psf_obs = _psf_of_pair(spec, draws, psf_obs, rng)
     return tuple(_render_pair(spec, draws, tuple(float(x) for x in s), psf_obs, sigma, wsigma,
                               None) for s in shears)
 

@@ -125,6 +125,15 @@ class SimSpec:
         Gaussian noise per pixel of the PSF image given to the fit, in units of the PSF
         image's total flux (0: noiseless); the PSF observation then has the matching
         weight.
+    n_epochs : int
+        Exposures per galaxy (1: one stamp, the paper's).  With more, each exposure has
+        its own pixel grid, rotated by a uniform angle about the stamp centre, its own
+        PSF (size ``psf_T`` times a log-normal factor of fractional scatter
+        ``epoch_psf_T_scatter``, ellipticity ``psf_shape`` plus Gaussian components of
+        ``epoch_psf_shape_sd``) and its own noise at the run's level, so every exposure
+        has the S/N ``s2n``; the fit sees an :class:`~pqrshear.ObservationList`.
+    epoch_psf_T_scatter, epoch_psf_shape_sd : float
+        The exposures' PSF variations (``n_epochs > 1`` only).
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -174,6 +183,9 @@ class SimSpec:
     psf_beta: float = 3.5
     psf_shape: tuple[float, float] = (0.0, 0.0)
     psf_noise: float = 0.0
+    n_epochs: int = 1
+    epoch_psf_T_scatter: float = 0.1
+    epoch_psf_shape_sd: float = 0.02
     shear: tuple[float, float] = (0.08, 0.0)
     s2n: float = 100.0
     noise_cancel: bool = False
@@ -212,6 +224,11 @@ class SimSpec:
             raise ConfigError(f"psf_beta must be > 1.1, got {self.psf_beta}", self.psf_beta,
                               key="psf_beta")
         put(self, "psf_noise", _number(self.psf_noise, "psf_noise", nonneg=True))
+        put(self, "n_epochs", _integer(self.n_epochs, "n_epochs", 1))
+        put(self, "epoch_psf_T_scatter", _number(self.epoch_psf_T_scatter,
+                                                 "epoch_psf_T_scatter", nonneg=True))
+        put(self, "epoch_psf_shape_sd", _number(self.epoch_psf_shape_sd,
+                                                "epoch_psf_shape_sd", nonneg=True))
         try:
             p1, p2 = (float(x) for x in self.psf_shape)
         except (TypeError, ValueError):
