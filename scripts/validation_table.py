@@ -87,7 +87,8 @@ PAIRS = (
     + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
-    + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030")]
+    + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
+       ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
 SELECTION = os.path.join(ROOT, "results", "selection")
@@ -439,6 +440,9 @@ VALUES = {
     "psf_round_g002": lambda S: _fmt(*_m(S["psf-gaussround-exp-g002"])),
     "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
+    "psfmodel_lmfree3": lambda S: _fmt(*_m(S["psfmodel-lm_free3-pixbox-moffat35-exp-g002"])),
+    "psfmodel_lmfree3_dm": lambda S: _paired(S, "psfmodel-lm_free3-pixbox-moffat35-exp-g002",
+                                             "psfmodel-lm3-pixbox-moffat35-exp-g002"),
     "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
     "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
     "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
