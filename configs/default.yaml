@@ -53,7 +53,7 @@ sim:
   # fractional log-normal scatter of the exposures' PSF T (n_epochs > 1)
   epoch_psf_T_scatter: 0.1
   # sigma of each component of the exposures' PSF ellipticity about sim.psf_shape
-  # (n_epochs > 1)
+  # (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)
   epoch_psf_shape_sd: 0.02
   # sub-pixels per axis of the mixture renderer
   nsub: 16

@@ -48,6 +48,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``measure``'s default comes from).
 - ``paired-{exp-s0023,dev-s0053}``: paired-shear simulations (``sim.paired_shear``),
   with the single-shear estimate of the same galaxies in the summary.
+- ``bigstamp-moffat35-exp-s0200``: 48-pixel stamps with ``measure``'s PSF fit and the
+  box (the regression row of the box's bounded series).
 - ``epochs-n4-exp-s0015``: 4 exposures per galaxy (``sim.n_epochs``) at S/N 15 each,
   fitted jointly; ``epochs-n1-exp-s0030``: the same galaxies in one stamp at S/N 30.
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
@@ -224,6 +226,12 @@ def plan():
                          set={**FAST, **PSFS["moffat25"], **PSF_FIT, "fit.psf_ngauss": 5,
                               "sim.shear": [g, 0.0], "sim.n_pairs": n,
                               "run.pairs_per_task": 50}))
+    # MEDS-sized stamps (48 px) with measure's PSF fit and the box: the box's series once
+    # grew without bound far from each Gaussian (m = +0.36 here before the fix)
+    runs.append(dict(name="bigstamp-moffat35-exp-s0200", path=_fig2_file("exp", 187),
+                     set={**FAST, **PSFS["moffat35"], **PSF_FIT, "sim.s2n": 200.0,
+                          "sim.psf_T": 2.0, "sim.T_mean": 2.0, "sim.stamp_size": 48,
+                          "sim.n_pairs": 1000, "run.pairs_per_task": 100}))
     # the round Gaussian PSF: is the c2 of every elliptical PSF the PSF's ellipticity?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"psf-gaussround-exp-g{round(g * 100):03d}",

@@ -87,6 +87,7 @@ PAIRS = (
     + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
+    + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
     + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
@@ -405,6 +406,18 @@ def _paired(summaries, a, b):
     return _fmt(d["dm"], d["dm_err"])
 
 
+def _max_paired(tags):
+    """The largest |paired m difference| of ``psf-TAG-exp-gNNN`` against the elliptical
+    Gaussian, over the tags and both shears, and its error (units of 1e-3)."""
+    from pqrshear.campaign import compare_campaigns
+
+    rows = [compare_campaigns(os.path.join(RESULTS, f"psf-{t}-exp-{g}"),
+                              os.path.join(RESULTS, f"psf-gauss-exp-{g}"))
+            for t in tags for g in ("g002", "g008")]
+    worst = max(rows, key=lambda d: abs(d["dm"]))
+    return f"{abs(worst['dm']) * 1e3:.2f} ± {worst['dm_err'] * 1e3:.2f}"
+
+
 def _mean_of(summaries, prefix, expand="truth"):
     pts = [_m(s, expand) for n, s in summaries.items() if n.startswith(prefix)]
     mean, err, _, _ = weighted_mean(pts)
@@ -438,12 +451,17 @@ VALUES = {
     "psf_gauss_c2": lambda S: _fmt(*_c2(S["psf-gauss-exp-g002"]), scale=1e5),
     "psf_round_c2": lambda S: _fmt(*_c2(S["psf-gaussround-exp-g002"]), scale=1e5),
     "psf_round_g002": lambda S: _fmt(*_m(S["psf-gaussround-exp-g002"])),
+    "psf_round_g008": lambda S: _fmt(*_m(S["psf-gaussround-exp-g008"])),
+    "psf_model_max": lambda S: _max_paired(("moffat35", "moffat45", "kolmogorov")),
+    "psf_ell_dm002": lambda S: _paired(S, "psf-gauss-exp-g002", "psf-gaussround-exp-g002"),
+    "psf_ell_dm008": lambda S: _paired(S, "psf-gauss-exp-g008", "psf-gaussround-exp-g008"),
     "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
     "psfmodel_lmfree3": lambda S: _fmt(*_m(S["psfmodel-lm_free3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lmfree3_dm": lambda S: _paired(S, "psfmodel-lm_free3-pixbox-moffat35-exp-g002",
                                              "psfmodel-lm3-pixbox-moffat35-exp-g002"),
     "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
+    "bigstamp": lambda S: _fmt(*_m(S["bigstamp-moffat35-exp-s0200"])),
     "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
     "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
     "epochs_dm": lambda S: _paired(S, "epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),

@@ -6,6 +6,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import time
 
@@ -35,6 +36,40 @@ def stamp(model, pars, jac, shape=(33, 33), psf_T=4.0, noise=1e-3, rng=None, nsu
     if rng is not None:
         im = im + rng.normal(0, noise, shape)
     return Observation(im, np.full(shape, 1 / noise**2), jac, psf=psf_obs)
+
+
+# --------------------------------------------------------------------------- populations
+def lognormal(rng, mean, sd, n):
+    """``n`` log-normal draws of linear ``mean`` and ``sd`` (independent of the package)."""
+    q = math.log1p((sd / mean) ** 2)
+    return np.exp(rng.normal(math.log(mean) - q / 2, math.sqrt(q), n))
+
+
+def ba_shapes(rng, n, sigma=0.3):
+    """Shapes from (1 - |g|^2)^2 exp(-|g|^2 / 2 sigma^2) by rejection from the unit disk."""
+    out = []
+    while len(out) < n:
+        g = rng.uniform(-1, 1, (4 * n, 2))
+        G = (g**2).sum(axis=1)
+        p = np.where(G < 1, (1 - G) ** 2 * np.exp(-G / (2 * sigma**2)), 0.0)
+        out.extend(g[rng.uniform(0, 1, g.shape[0]) < p])
+    return np.array(out[:n])
+
+
+def assert_lm_jacobian(like, x, h_rel=1e-6):
+    """The LM problem's analytic Jacobian at ``x`` against central differences of the
+    likelihood's residuals (step ``h_rel * max(1, |x_k|)``)."""
+    from pqrshear.fitting.lm import _Problem
+    from pqrshear.priors.nonshape import prior_table
+
+    jac_an = _Problem(like, prior_table(None)).jacobian(x)
+    for k in range(x.size):
+        h = h_rel * max(1.0, abs(x[k]))
+        xp, xm = x.copy(), x.copy()
+        xp[k] += h
+        xm[k] -= h
+        num = (like.residuals(xp) - like.residuals(xm)) / (2 * h)
+        np.testing.assert_allclose(jac_an[:, k], num, rtol=0, atol=1e-6 * np.abs(num).max())
 
 
 # --------------------------------------------------------------------------- shape toys

@@ -188,3 +188,12 @@ def test_output_piped_into_head_ends_quietly():
     r = subprocess.run("pqrshear config --keys | head -1", shell=True, cwd=ROOT,
                        capture_output=True, text=True, timeout=120)
     assert r.stdout.startswith("# every key") and "Traceback" not in r.stderr, r.stderr
+
+
+def test_quiet_run_prints_nothing(tmp_path):
+    """``--quiet`` prints only errors: no progress line either."""
+    out = subprocess.run([sys.executable, "-m", "pqrshear.cli", "run", "--out",
+                          str(tmp_path / "c"), "--set", "sim.n_pairs=4", "--quiet"],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout == "" and out.stderr == ""

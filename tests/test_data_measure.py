@@ -13,6 +13,7 @@ from astropy.io import fits
 
 galsim = pytest.importorskip("galsim")
 
+from helpers import ba_shapes, lognormal  # noqa: E402
 from pqrshear.data import StampFile, open_stamps, read_terms, shear_report, write_stamps  # noqa: E402
 from pqrshear.data.cli import main_measure, main_shear  # noqa: E402
 from pqrshear.io import read_catalog as read_rows  # noqa: E402
@@ -26,22 +27,6 @@ PSF_SIGMA = math.sqrt(2.0) * SCALE
 T_MEAN = 4.0 * SCALE**2           # arcsec^2: the paper's T = 4 px^2
 EXP_T_OVER_R50SQ = 2.0912         # exp profile: T = 2.0912 r50^2 (Hogg & Lang)
 SHAPE_SIGMA = 0.3
-
-
-def lognormal(rng, mean, sd, n):
-    q = math.log1p((sd / mean) ** 2)
-    return np.exp(rng.normal(math.log(mean) - q / 2, math.sqrt(q), n))
-
-
-def ba_shapes(rng, n, sigma=SHAPE_SIGMA):
-    """Shapes from (1 - |g|^2)^2 exp(-|g|^2 / 2 sigma^2) by rejection from the unit disk."""
-    out = []
-    while len(out) < n:
-        g = rng.uniform(-1, 1, (4 * n, 2))
-        G = (g**2).sum(axis=1)
-        p = np.where(G < 1, (1 - G) ** 2 * np.exp(-G / (2 * sigma**2)), 0.0)
-        out.extend(g[rng.uniform(0, 1, g.shape[0]) < p])
-    return np.array(out[:n])
 
 
 def pair_wcs(rng, k):

@@ -7,15 +7,13 @@ import math
 import numpy as np
 import pytest
 
-from helpers import stamp
+from helpers import assert_lm_jacobian, stamp
 from pqrshear import Jacobian, Observation, ObservationList
 from pqrshear import flags as F
 from pqrshear.errors import ModelError, ObservationError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
-from pqrshear.fitting.lm import _Problem
 from pqrshear.gmix import Likelihood
 from pqrshear.gmix.pixel import prepare_psf
-from pqrshear.priors.nonshape import prior_table
 
 PARS = np.array([0.1, -0.2, 0.25, -0.1, 6.0, 100.0])
 
@@ -60,16 +58,7 @@ def test_joint_lm_derivatives_match_finite_differences(rng):
     exposures = _epochs(3, rng=rng, model="dev")
     psfs = [_prepared(o) for o in exposures]
     like = Likelihood("dev", ObservationList(exposures), psfs, box=True)
-    problem = _Problem(like, prior_table(None))
-    x = PARS + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0])
-    jac_an = problem.jacobian(x)
-    for k in range(6):
-        h = 1e-6 * max(1.0, abs(x[k]))
-        xp, xm = x.copy(), x.copy()
-        xp[k] += h
-        xm[k] -= h
-        num = (like.residuals(xp) - like.residuals(xm)) / (2 * h)
-        np.testing.assert_allclose(jac_an[:, k], num, rtol=0, atol=1e-6 * np.abs(num).max())
+    assert_lm_jacobian(like, PARS + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0]))
 
 
 def test_bad_lists_are_refused():
@@ -224,16 +213,8 @@ def test_several_bands_share_the_shape_and_fit_a_flux_each(rng):
     singles = [Likelihood("exp", o, p, box=True) for o, p in zip(exposures, psfs, strict=True)]
     expect = sum(s(x[:6]) for s in singles[:2]) + sum(s(np.r_[x[:5], 40.0]) for s in singles[2:])
     assert like(x) == pytest.approx(expect, rel=1e-12)
-    problem = _Problem(like, prior_table(None))
-    y = x + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0, -1.0])
-    jac_an = problem.jacobian(y)
-    for k in range(7):
-        h = 1e-4 * max(1.0, abs(y[k]))  # steps over the tail cut-off's tiny jumps
-        yp, ym = y.copy(), y.copy()
-        yp[k] += h
-        ym[k] -= h
-        num = (like.residuals(yp) - like.residuals(ym)) / (2 * h)
-        np.testing.assert_allclose(jac_an[:, k], num, rtol=0, atol=1e-6 * np.abs(num).max())
+    # a larger step steps over the tail cut-off's tiny jumps
+    assert_lm_jacobian(like, x + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0, -1.0]), 1e-4)
     fit = fit_galaxy(obs, rng=rng, pixel_integration="box", psf_method="lm")
     assert fit.flags == 0 and fit.bands == ("r", "i") and fit.pars.shape == (7,)
     err = fit.pars_err
@@ -248,3 +229,40 @@ def test_several_bands_share_the_shape_and_fit_a_flux_each(rng):
     assert fit.bands == ("r",) and fit.pars.shape == (6,) and fit.n_epochs == 2
     with pytest.raises(ObservationError, match="3 bands for 4"):
         ObservationList(exposures, bands=["r", "r", "i"])
+
+
+def test_an_exception_in_one_exposure_drops_only_that_exposure(rng, monkeypatch):
+    import pqrshear.fitting.galaxy as galaxy
+
+    exposures = _epochs(3, noise=0.05, rng=rng)
+    real = galaxy.fit_psf
+
+    def flaky(psf_obs, **kw):
+        if psf_obs is exposures[1].psf:
+            raise np.linalg.LinAlgError("Singular matrix")
+        return real(psf_obs, **kw)
+
+    monkeypatch.setattr(galaxy, "fit_psf", flaky)
+    fit = fit_galaxy(ObservationList(exposures), rng=rng, pixel_integration="box",
+                     psf_method="lm")
+    assert list(fit.epoch_flags) == [0, F.EXCEPTION, 0]
+    assert fit.n_epochs == 2 and fit.flags == F.EPOCHS_DROPPED and fit.usable
+    assert "exposure 1: LinAlgError" in fit.error
+
+
+def test_bad_arguments_are_named():
+    from pqrshear.errors import PqrshearValueError
+
+    exposures = _epochs(2)
+    with pytest.raises(ObservationError, match="hashable"):
+        ObservationList(exposures, bands=[["r"], ["i"]])
+    with pytest.raises(ModelError, match="None"):
+        Likelihood("exp", ObservationList(exposures), [_prepared(exposures[0]), None])
+    with pytest.raises(PqrshearValueError, match="ngauss"):
+        fit_psf(exposures[0].psf, 2.0)
+    with pytest.raises(PqrshearValueError, match="maxiter"):
+        fit_psf(exposures[0].psf, 2, "lm", maxiter=1.5)
+    import pickle
+
+    again = pickle.loads(pickle.dumps(ObservationList(exposures, bands=["r", "i"])))
+    assert again.band_names == ("r", "i") and not again.band_index.flags.writeable

@@ -18,6 +18,7 @@ from astropy.io import fits
 
 galsim = pytest.importorskip("galsim")
 
+from helpers import ba_shapes, lognormal  # noqa: E402
 from pqrshear import flags as F  # noqa: E402
 from pqrshear.config import load_measure_config  # noqa: E402
 from pqrshear.data import MEDSFile, measure_file, open_stamps  # noqa: E402
@@ -58,22 +59,6 @@ fit:
 run:
   chunk_size: 25
 """
-
-
-def lognormal(rng, mean, sd, n):
-    q = math.log1p((sd / mean) ** 2)
-    return np.exp(rng.normal(math.log(mean) - q / 2, math.sqrt(q), n))
-
-
-def ba_shapes(rng, n, sigma=SHAPE_SIGMA):
-    """Shapes from (1 - |g|^2)^2 exp(-|g|^2 / 2 sigma^2) by rejection from the unit disk."""
-    out = []
-    while len(out) < n:
-        g = rng.uniform(-1, 1, (4 * n, 2))
-        G = (g**2).sum(axis=1)
-        p = np.where(G < 1, (1 - G) ** 2 * np.exp(-G / (2 * sigma**2)), 0.0)
-        out.extend(g[rng.uniform(0, 1, g.shape[0]) < p])
-    return np.array(out[:n])
 
 
 def epoch_wcs(rng, flip):

@@ -5,16 +5,14 @@ points per pixel."""
 import numpy as np
 import pytest
 
-from helpers import stamp
+from helpers import assert_lm_jacobian, stamp
 from pqrshear import GMix, Jacobian
 from pqrshear import flags as F
 from pqrshear.config import config_from_dict
 from pqrshear.errors import ConfigError, ModelError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
-from pqrshear.fitting.lm import _Problem
 from pqrshear.gmix import Likelihood
 from pqrshear.gmix.pixel import BOX_SERIES, box_table, pixel_integrated, prepare_psf
-from pqrshear.priors.nonshape import prior_table
 
 NSUB = 32  # the truth: a 32 x 32 midpoint sum over each pixel
 
@@ -126,16 +124,7 @@ def test_lm_derivatives_with_the_box(mode, skew_jacobian):
     obs = stamp("dev", pars, jac, nsub=8)
     psf, box = prepare_psf(fit_psf(obs.psf).gmix, jac, mode, obs.psf.jacobian)
     like = Likelihood("dev", obs, psf, box=box)
-    problem = _Problem(like, prior_table(None))
-    x = pars + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0])
-    jac_an = problem.jacobian(x)
-    for k in range(6):
-        h = 1e-6 * max(1.0, abs(x[k]))
-        xp, xm = x.copy(), x.copy()
-        xp[k] += h
-        xm[k] -= h
-        num = (like.residuals(xp) - like.residuals(xm)) / (2 * h)
-        np.testing.assert_allclose(jac_an[:, k], num, rtol=0, atol=1e-6 * np.abs(num).max())
+    assert_lm_jacobian(like, pars + np.array([0.05, -0.03, 0.02, 0.03, 0.2, 2.0]))
 
 
 def test_narrow_components_take_the_copies():
@@ -213,3 +202,31 @@ def test_config_key_and_hash():
     assert hashlib.sha256(canonical_json(d).encode()).hexdigest()[:16] == cfg.hash()
     with pytest.raises(ConfigError, match="fit.pixel_integration"):
         cfg.replace(**{"fit.pixel_integration": 1})
+
+
+@pytest.mark.parametrize("n", [21, 41, 64, 101])
+def test_box_series_is_bounded_on_large_stamps(n):
+    """The box's cumulant series grows like exp(+c6 z^6) far from a Gaussian's centre; it
+    is applied only inside the tail cut-off, so the model of a 41 to 101 pixel stamp
+    is the model of a 21 pixel one (it was 1e36 at 41 pixels and inf at 64)."""
+    jac = Jacobian((n - 1) / 2, (n - 1) / 2)
+    from pqrshear import Observation
+
+    like = Likelihood("gauss", Observation(np.zeros((n, n)), jacobian=jac),
+                      GMix.gaussian(1.9), box=True)
+    model = like.model_pixels(np.array([0.0, 0.0, 0.0, 0.0, 0.2, 1.0]))
+    assert np.all(np.isfinite(model)) and model.max() < 0.16  # the peak: 1 / (2 pi 1.05)
+    assert model.sum() == pytest.approx(1.0, abs=1e-5)
+
+
+def test_lm_with_the_box_is_exact_on_a_large_stamp(skew_jacobian):
+    """A noiseless exp galaxy on a 64 x 64 stamp (a MEDS-sized cutout) with the box: LM
+    recovers the truth (it stopped far from it, flags 0, before the bound above)."""
+    jac = skew_jacobian.with_origin(31.7, 32.2)
+    pars = np.array([0.2, -0.1, 0.2, -0.15, 6.0, 300.0])
+    obs = stamp("exp", pars, jac, shape=(64, 64), nsub=8)
+    psf, box = prepare_psf(fit_psf(obs.psf, 1, "lm", box=True).gmix, jac, "box",
+                           obs.psf.jacobian, has_pixel=False)
+    fit = fit_lm(obs, psf, model="exp", box=box)
+    assert fit.flags == 0
+    np.testing.assert_allclose(fit.pars, pars, atol=2e-3 * np.abs(pars).max())

@@ -105,7 +105,7 @@ def _cmd_run(args) -> int:
         overrides.append(f"run.n_workers={args.workers}")
     if args.scheduler:
         overrides.append(f"run.scheduler={json.dumps(args.scheduler)}")
-    if args.no_progress:
+    if args.no_progress or args.quiet:
         overrides.append("run.progress=false")
     cfg = load_config(args.config, overrides)
     measure = import_measure(args.measure) if args.measure else None

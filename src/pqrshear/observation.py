@@ -285,7 +285,11 @@ class ObservationList(Sequence):
         if len(labels) != len(obs):
             raise ObservationError(f"{len(labels)} bands for {len(obs)} observations",
                                    len(labels))
-        names = list(dict.fromkeys(labels))
+        try:
+            names = list(dict.fromkeys(labels))
+        except TypeError:
+            raise ObservationError(f"bands must be hashable labels (str or int), got "
+                                   f"{labels!r}", labels) from None
         self._obs = obs
         self._labels = tuple(labels)
         self._band_names = tuple(names)
@@ -314,6 +318,10 @@ class ObservationList(Sequence):
 
     def __len__(self) -> int:
         return len(self._obs)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._band.setflags(write=False)
 
     def __getitem__(self, index):
         if isinstance(index, slice):

@@ -74,6 +74,12 @@ DEFAULT_CAMPAIGN: dict[str, Any] = {
 }
 
 
+def _at_most(key, value, maximum):
+    if value > maximum:
+        fail(key, f"must be <= {maximum}", value)
+    return value
+
+
 @dataclass(frozen=True)
 class SimSection:
     """``sim``: the simulated ring-pair population (paper section 3; campaigns only)."""
@@ -132,7 +138,8 @@ class SimSection:
         lambda k, v: check_float(k, v, minimum=0.0))
     epoch_psf_shape_sd: float = config_field(
         0.02, "sigma of each component of the exposures' PSF ellipticity about "
-        "sim.psf_shape (n_epochs > 1)", lambda k, v: check_float(k, v, minimum=0.0))
+        "sim.psf_shape (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)",
+        lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.1))
     nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
                              lambda k, v: check_int(k, v, 1, 256))
     stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "

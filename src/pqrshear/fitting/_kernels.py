@@ -10,6 +10,7 @@ from .._numba import njit
 from ..gmix._fastexp import gauss_kernel
 from ..gmix._kernels import (
     TWO_PI,
+    box_exponent,
     box_terms,
     convolve_epochs,
     fill_bands,
@@ -240,7 +241,7 @@ def _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1, fl
         p2 = z2 * z2
         corr = ((k3 * p1 + k2a) * p1 + k1a) * p1 + k0a \
             + ((k3 * p2 + k2b) * p2 + k1b) * p2 + k0b
-        g_unit = norm1 * gauss_kernel(chi2 - 2.0 * corr)
+        g_unit = norm1 * gauss_kernel(box_exponent(chi2, corr))
         gval = g_unit * flux
         s1 = -2.0 * z1 * ((3.0 * k3 * p1 + 2.0 * k2a) * p1 + k1a)
         s2 = -2.0 * z2 * ((3.0 * k3 * p2 + 2.0 * k2b) * p2 + k1b)
@@ -273,6 +274,19 @@ def _box_and_derivs(pix, i0, i1, model, dmodel, v0, u0, irr, irc, icc, norm1, fl
         d5[n] += g_unit
 
 
+@njit(inline="always")
+def _unit_shape(g1, g2):
+    """For a Gaussian of shape ``g`` and unit size: ``de1/dg1, de1/dg2, de2/dg2`` and the
+    covariance per unit ``T``, ``(cT_vv, cT_vu, cT_uu)``."""
+    den = 1.0 + (g1 * g1 + g2 * g2)
+    e1 = 2.0 * g1 / den
+    e2 = 2.0 * g2 / den
+    de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
+    de1dg2 = -4.0 * g1 * g2 / (den * den)
+    de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
+    return de1dg1, de1dg2, de2dg2, 0.5 * (1.0 - e1), 0.5 * e2, 0.5 * (1.0 + e1)
+
+
 @njit
 def coellip_residuals(x, args, r, J):
     """:func:`lm_minimize` residuals of a co-elliptical PSF mixture.
@@ -293,15 +307,7 @@ def coellip_residuals(x, args, r, J):
     for k in range(n):
         if not (x[4 + k] > 0.0 and math.isfinite(x[4 + k]) and math.isfinite(x[4 + n + k])):
             return False
-    den = 1.0 + gsq
-    e1 = 2.0 * g1 / den
-    e2 = 2.0 * g2 / den
-    de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
-    de1dg2 = -4.0 * g1 * g2 / (den * den)
-    de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
-    cT_vv = 0.5 * (1.0 - e1)
-    cT_vu = 0.5 * e2
-    cT_uu = 0.5 * (1.0 + e1)
+    de1dg1, de1dg2, de2dg2, cT_vv, cT_vu, cT_uu = _unit_shape(g1, g2)
     model[:] = 0.0
     dmodel[:, :] = 0.0
     npix = model.size
@@ -342,16 +348,8 @@ def free_residuals(x, args, r, J):
     npix = model.size
     for k in range(n):
         o = 6 * k
-        g1, g2, Tk = x[o + 2], x[o + 3], x[o + 4]
-        den = 1.0 + g1 * g1 + g2 * g2
-        e1 = 2.0 * g1 / den
-        e2 = 2.0 * g2 / den
-        de1dg1 = 2.0 / den - 4.0 * g1 * g1 / (den * den)
-        de1dg2 = -4.0 * g1 * g2 / (den * den)
-        de2dg2 = 2.0 / den - 4.0 * g2 * g2 / (den * den)
-        cT_vv = 0.5 * (1.0 - e1)
-        cT_vu = 0.5 * e2
-        cT_uu = 0.5 * (1.0 + e1)
+        Tk = x[o + 4]
+        de1dg1, de1dg2, de2dg2, cT_vv, cT_vu, cT_uu = _unit_shape(x[o + 2], x[o + 3])
         scratch[:, :] = 0.0
         _component_and_derivs(pix, row_start, jac, box, model, scratch, x[o], x[o + 1],
                               Tk * cT_vv + add_cov[0], Tk * cT_vu + add_cov[1],

@@ -30,6 +30,10 @@ MAX_CHI2_PER_PIXEL = 1e20
 
 _NAN6 = np.full(6, np.nan)
 
+#: exceptions turned into the EXCEPTION flag (of the object, or of one exposure)
+_CAUGHT = (PqrshearError, ValueError, RuntimeError, np.linalg.LinAlgError,
+           FloatingPointError)
+
 
 def _check_stamp(obs):
     """``(flag, message)`` for a galaxy stamp no fit can use, or None.
@@ -154,7 +158,9 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         Limits of the PSF fit (None: its defaults).
     psf_gmix : GMix or sequence of GMix, optional
         A PSF mixture (one per exposure) to use instead of fitting the PSF images; like
-        a fitted one, it is taken to include the pixel response.
+        a fitted one, it is taken to include the pixel response (an LM fit made with
+        ``box=True`` does not: use its image through ``psf_method`` instead, or add
+        :func:`~pqrshear.gmix.pixel.box_covariance` to its covariances).
     pixel_integration : {0, 2, 3, "box"}
         0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
         for the pixel.  ``"box"``: every convolved Gaussian gets the rest of the pixel's
@@ -187,7 +193,7 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                                  value=rng)
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
-    if isinstance(psf_gmix, (list, tuple)):
+    if isinstance(psf_gmix, (list, tuple, np.ndarray)):
         if len(psf_gmix) != len(exposures):
             raise PqrshearValueError(f"{len(psf_gmix)} PSF mixtures for {len(exposures)} "
                                      "exposures", value=len(psf_gmix))
@@ -204,7 +210,13 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     try:
         used, psfs, box = [], [], False
         for i, (exposure, gm) in enumerate(zip(exposures, given, strict=True)):
-            epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
+            if multi:  # an exception in one exposure's PSF fit drops that exposure
+                try:
+                    epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
+                except _CAUGHT as err:
+                    epoch = _Epoch(flags=F.EXCEPTION, error=f"{type(err).__name__}: {err}")
+            else:
+                epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
             result.epoch_flags[i] = epoch.flags
             result.psfs.append(epoch.psf)
             if multi:
@@ -256,8 +268,7 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                                                **sampler_kw)
         result.flags |= result.samples.flags
         result.seconds["sample"] = time.perf_counter() - t2
-    except (PqrshearError, ValueError, RuntimeError, np.linalg.LinAlgError,
-            FloatingPointError) as err:
+    except _CAUGHT as err:
         result.flags |= F.EXCEPTION
         result.error = f"{type(err).__name__}: {err}"
     return result

@@ -37,6 +37,7 @@ is ``PSF_BAD_IMAGE`` too.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,7 +89,7 @@ class PSFFit:
     T : float
         Second-moment size of the fitted mixture (NaN on failure).
     method : str
-        ``"em"`` or ``"lm"``.
+        ``"em"``, ``"lm"`` or ``"lm_free"``.
     pixel : bool
         True when the mixture includes the pixel's response (EM, or LM without the box);
         False for the PSF without its pixel (LM with ``box=True``).
@@ -201,7 +202,8 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
     PqrshearValueError
         ``ngauss``, ``method``, ``maxiter`` or ``tol`` out of range, or ``box`` with EM.
     """
-    if isinstance(ngauss, bool) or ngauss not in range(1, MAX_PSF_NGAUSS + 1):
+    if (isinstance(ngauss, bool) or not isinstance(ngauss, numbers.Integral)
+            or ngauss not in range(1, MAX_PSF_NGAUSS + 1)):
         raise PqrshearValueError(f"ngauss must be 1 to {MAX_PSF_NGAUSS}, got {ngauss}",
                                  value=ngauss)
     if method not in PSF_METHODS:
@@ -210,6 +212,9 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
     if box and method == "em":
         raise PqrshearValueError("box=True needs the LM PSF fit (EM fits the pixelised "
                                  "moments)", value=method)
+    if maxiter is not None and (isinstance(maxiter, bool)
+                                or not isinstance(maxiter, numbers.Integral)):
+        raise PqrshearValueError(f"maxiter must be an integer, got {maxiter!r}", value=maxiter)
     maxiter = (2000 if method == "em" else 200) if maxiter is None else int(maxiter)
     tol = 1e-8 if tol is None else float(tol)
     if maxiter < 1 or not (0.0 < tol < 1.0):
@@ -309,8 +314,12 @@ def _lm_tries(layout, add, npix, n, v0, u0, T0, total, maxiter, tol):
         x0[4 + n:] = total * np.array(_FRACS[n])
         out = np.empty(npar)
         info = np.empty(5)
-        _kernels.lm_minimize(_kernels.LM_COELLIP, placeholder_args()[0], args, x0, npix,
-                             maxiter, tol, tol, out, info)
+        try:
+            _kernels.lm_minimize(_kernels.LM_COELLIP, placeholder_args()[0], args, x0, npix,
+                                 maxiter, tol, tol, out, info)
+        except np.linalg.LinAlgError:  # a singular step: this try failed
+            out[:] = np.nan
+            info[:] = (-2.0, 0.0, 0.0, np.inf, np.nan)
         if info[0] > 0 and np.all(np.isfinite(out)):
             return out, info
         if best is None or (np.all(np.isfinite(out)) and info[3] < best[1][3]):
@@ -338,8 +347,12 @@ def _fit_lm_free(psf_obs, start, maxiter, tol, box):
             np.empty((6, npix)))
     out = np.empty(6 * n)
     info = np.empty(5)
-    _kernels.lm_minimize(_kernels.LM_FREE, placeholder_args()[0], args, x0, npix, maxiter,
-                         tol, tol, out, info)
+    try:
+        _kernels.lm_minimize(_kernels.LM_FREE, placeholder_args()[0], args, x0, npix, maxiter,
+                             tol, tol, out, info)
+    except np.linalg.LinAlgError:
+        out[:] = np.nan
+        info[:] = (-2.0, 0.0, 0.0, np.inf, np.nan)
     gm = _free_gmix(out, n)
     det = gm[:, 3] * gm[:, 5] - gm[:, 4] ** 2
     if not (np.all(np.isfinite(gm)) and np.all(gm[:, 0] > 0) and np.all(det > 0)):
@@ -348,8 +361,8 @@ def _fit_lm_free(psf_obs, start, maxiter, tol, box):
         message = {0: f"LM stopped at {maxiter} iterations", -1: "invalid LM start",
                    -2: "LM found no improving step"}.get(int(info[0]), "") \
             if int(info[0]) <= 0 else ""
-    return _finish(psf_obs, gm, 0, start.niter + int(info[1]), "lm_free", not box,
-                   (start.message + " " + message).strip())
+    # the co-elliptical start's own verdict (its residual) does not describe this fit
+    return _finish(psf_obs, gm, 0, start.niter + int(info[1]), "lm_free", not box, message)
 
 
 def _free_gmix(x, n):

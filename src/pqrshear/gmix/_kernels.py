@@ -230,6 +230,17 @@ def box_terms(irr, irc, icc, jac, box):
     return ok, w1v, w1u, w2v, w2u, k3, k2a, k1a, k0a, k2b, k1b, k0b
 
 
+@njit(inline="always")
+def box_exponent(chi2, corr):
+    """``chi2 - 2 corr``, the exponent of a Gaussian with the box's cumulant correction,
+    where the Gaussian's own ``chi2 < CHI2_MAX``; ``CHI2_MAX`` (a value of exactly 0)
+    beyond.  The series is an expansion about the centre: within the cut-off its terms are
+    bounded (``z_a^2 <= A_a chi2``, so ``|corr| < 0.25`` per axis for ``A_a <= 1``), but
+    its ``+c6 z^6`` grows without bound far out, where it would turn the tail into an
+    exponential growth on large stamps."""
+    return chi2 - 2.0 * corr if chi2 < CHI2_MAX else CHI2_MAX
+
+
 @njit(fastmath={"contract"})
 def add_gaussians_box(gm, pix, row_start, jac, box, model):
     """:func:`add_gaussians` for mixtures that carry the pixel's box variance, with the
@@ -275,7 +286,7 @@ def add_gaussians_box(gm, pix, row_start, jac, box, model):
                 p2 = z2 * z2
                 corr = ((k3 * p1 + k2a) * p1 + k1a) * p1 + k0a \
                     + ((k3 * p2 + k2b) * p2 + k1b) * p2 + k0b
-                ms[i] += norm * gauss_kernel(chi2 - 2.0 * corr)
+                ms[i] += norm * gauss_kernel(box_exponent(chi2, corr))
             continue
         # the explicit copies: covariance less b^2 along each pixel axis, centres +-b
         crr = irr - b2 * (e1v * e1v + e2v * e2v)

@@ -54,6 +54,9 @@ class Likelihood:
         if len(psfs) != len(exposures):
             raise ModelError(f"{len(psfs)} PSF mixtures for {len(exposures)} exposures",
                              len(psfs))
+        if len(psfs) > 1 and any(p is None for p in psfs) and not all(p is None for p in psfs):
+            raise ModelError("psf: None (no PSF) for some exposures and a mixture for "
+                             "others", psfs)
         psfs = [_DELTA_PSF if p is None else p for p in psfs]
         for p in psfs:
             if not isinstance(p, GMix):

@@ -221,6 +221,9 @@ def _draw_epochs(spec, rng, z1, z2):
         jac = Jacobian(centred.row0, centred.col0, dvdrow=c, dvdcol=-si, dudrow=si,
                        dudcol=c)
         shape = (spec.psf_shape[0] + float(d1), spec.psf_shape[1] + float(d2))
+        norm = math.hypot(*shape)
+        if norm > 0.5:  # a far tail of the draw (or a very elliptical sim.psf_shape)
+            shape = (0.5 * shape[0] / norm, 0.5 * shape[1] / norm)
         epochs.append(_Epoch(a, b, spec.psf_T * factor, shape, jac))
     return tuple(epochs)
 
@@ -250,44 +253,17 @@ def _epoch_psfs(spec, epochs, rng):
 
 
 def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
-    """The pair of ``draws`` under ``shear``: two observations and their truth."""
-    if draws[-1] is not None:
-        return _render_epochs_pair(spec, draws, shear, psf_obs, sigma, wsigma, index)
-    be = get_backend(spec)
-    g0, T, flux, (v, u), z1, z2, _ = draws
-    e1, e2 = g_to_e(*g0)
-    T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
-    weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
-    s1, s2 = shear
-    obs, truth = [], []
-    for member, (z, sign) in enumerate(((z1, 1.0), (z2, -1.0))):
-        g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
-        gs1, gs2 = shear_shape(g0m[0], g0m[1], s1, s2)
-        gs1, gs2 = float(gs1), float(gs2)
-        if spec.size_under_shear == "T":
-            # the drawn T is the trace of the sheared galaxy, the fitted parameter
-            es1, es2 = g_to_e(gs1, gs2)
-            T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
-        image = be.galaxy(gs1, gs2, T_round, flux, v, u)
-        noise = sigma * z
-        T_sheared = trace_from_round(T_round, gs1, gs2)
-        s2n_true = (math.sqrt(float(np.sum(image * image))) / sigma if sigma > 0
-                    else math.inf)
-        truth.append(GalaxyTruth(
-            g0=g0m, g=(gs1, gs2), T=T, T_round=T_round, T_sheared=T_sheared, flux=flux,
-            cen=(v, u), noise_sigma=sigma, s2n_true=s2n_true,
-            pars=_readonly([v, u, gs1, gs2, T_sheared, flux]),
-            image=_readonly(image), noise=_readonly(noise)))
-        meta = {"member": member} if index is None else {"member": member, "pair": index}
-        obs.append(Observation(image + noise, weight, spec.jacobian, psf=psf_obs, meta=meta))
-    return Pair(obs=tuple(obs), truth=tuple(truth), shear=tuple(shear), psf_T=spec.psf_T,
-                index=index)
+    """The pair of ``draws`` under ``shear``: two observations and their truth.
 
-
-def _render_epochs_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
-    """:func:`_render_pair` for several exposures: each member an ObservationList; the
-    truth's image and noise are the first exposure's, its S/N that of all together."""
-    g0, T, flux, (v, u), _, _, epochs = draws
+    With several exposures each member is an ObservationList; the truth's image and noise
+    are then the first exposure's, and its S/N that of all of them together.
+    """
+    g0, T, flux, (v, u), z1, z2, epochs = draws
+    if epochs is None:
+        exposures = [(get_backend(spec), spec.jacobian, psf_obs, z1, z2)]
+    else:
+        exposures = [(backend_from_key(ep.backend_key(spec)), ep.jacobian, pobs, ep.z1, ep.z2)
+                     for ep, pobs in zip(epochs, psf_obs, strict=True)]
     e1, e2 = g_to_e(*g0)
     T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
     weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
@@ -295,28 +271,31 @@ def _render_epochs_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
     obs, truth = [], []
     for member, sign in enumerate((1.0, -1.0)):
         g0m = (sign * g0[0] + 0.0, sign * g0[1] + 0.0)
-        gs1, gs2 = (float(x) for x in shear_shape(g0m[0], g0m[1], s1, s2))
+        gs1, gs2 = shear_shape(g0m[0], g0m[1], s1, s2)
+        gs1, gs2 = float(gs1), float(gs2)
         if spec.size_under_shear == "T":
+            # the drawn T is the trace of the sheared galaxy, the fitted parameter
             es1, es2 = g_to_e(gs1, gs2)
             T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
-        exposures, images, noises = [], [], []
-        for ep, pobs in zip(epochs, psf_obs, strict=True):
-            image = backend_from_key(ep.backend_key(spec)).galaxy(gs1, gs2, T_round, flux,
-                                                                   v, u)
-            noise = sigma * (ep.z1 if member == 0 else ep.z2)
+        meta = {"member": member} if index is None else {"member": member, "pair": index}
+        images, noises, observations = [], [], []
+        for be, jac, pobs, a, b in exposures:
+            image = be.galaxy(gs1, gs2, T_round, flux, v, u)
+            noise = sigma * (a if member == 0 else b)
             images.append(image)
             noises.append(noise)
-            exposures.append(Observation(image + noise, weight, ep.jacobian, psf=pobs))
-        power = sum(float(np.sum(im * im)) for im in images)
-        s2n_true = math.sqrt(power) / sigma if sigma > 0 else math.inf
+            observations.append(Observation(image + noise, weight, jac, psf=pobs,
+                                            meta=meta if epochs is None else None))
         T_sheared = trace_from_round(T_round, gs1, gs2)
+        power = sum(float(np.sum(image * image)) for image in images)
+        s2n_true = math.sqrt(power) / sigma if sigma > 0 else math.inf
         truth.append(GalaxyTruth(
             g0=g0m, g=(gs1, gs2), T=T, T_round=T_round, T_sheared=T_sheared, flux=flux,
             cen=(v, u), noise_sigma=sigma, s2n_true=s2n_true,
             pars=_readonly([v, u, gs1, gs2, T_sheared, flux]),
             image=_readonly(images[0]), noise=_readonly(noises[0])))
-        meta = {"member": member} if index is None else {"member": member, "pair": index}
-        obs.append(ObservationList(exposures, meta=meta))
+        obs.append(observations[0] if epochs is None else ObservationList(observations,
+                                                                          meta=meta))
     return Pair(obs=tuple(obs), truth=tuple(truth), shear=tuple(shear), psf_T=spec.psf_T,
                 index=index)
 

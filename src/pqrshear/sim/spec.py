@@ -38,6 +38,9 @@ __all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
 BACKENDS = ("mixture", "galsim")
 PSF_PROFILES = ("gauss", "moffat", "kolmogorov")
 SIZE_UNDER_SHEAR = ("T", "area")
+MAX_EPOCHS = 64
+#: the exposures' PSF ellipticities are clipped to |g| <= 0.5 (a 5-sigma draw at this sd)
+MAX_EPOCH_PSF_SHAPE_SD = 0.1
 
 
 def lognormal_params(mean: float, sd: float) -> tuple[float, float]:
@@ -133,7 +136,8 @@ class SimSpec:
         ``epoch_psf_shape_sd``) and its own noise at the run's level, so every exposure
         has the S/N ``s2n``; the fit sees an :class:`~pqrshear.ObservationList`.
     epoch_psf_T_scatter, epoch_psf_shape_sd : float
-        The exposures' PSF variations (``n_epochs > 1`` only).
+        The exposures' PSF variations (``n_epochs > 1`` only); ``epoch_psf_shape_sd <=
+        0.1`` and each exposure's PSF ellipticity is clipped to ``|g| <= 0.5``.
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -225,10 +229,18 @@ class SimSpec:
                               key="psf_beta")
         put(self, "psf_noise", _number(self.psf_noise, "psf_noise", nonneg=True))
         put(self, "n_epochs", _integer(self.n_epochs, "n_epochs", 1))
+        if self.n_epochs > MAX_EPOCHS:
+            raise ConfigError(f"n_epochs must be <= {MAX_EPOCHS}, got {self.n_epochs}",
+                              self.n_epochs, key="n_epochs")
         put(self, "epoch_psf_T_scatter", _number(self.epoch_psf_T_scatter,
                                                  "epoch_psf_T_scatter", nonneg=True))
         put(self, "epoch_psf_shape_sd", _number(self.epoch_psf_shape_sd,
                                                 "epoch_psf_shape_sd", nonneg=True))
+        if self.epoch_psf_shape_sd > MAX_EPOCH_PSF_SHAPE_SD:
+            raise ConfigError(f"epoch_psf_shape_sd must be <= {MAX_EPOCH_PSF_SHAPE_SD} (PSF "
+                              f"ellipticities stay well inside |g| < 1), got "
+                              f"{self.epoch_psf_shape_sd}", self.epoch_psf_shape_sd,
+                              key="epoch_psf_shape_sd")
         try:
             p1, p2 = (float(x) for x in self.psf_shape)
         except (TypeError, ValueError):
