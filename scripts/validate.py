@@ -48,6 +48,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``measure``'s default comes from).
 - ``paired-{exp-s0023,dev-s0053}``: paired-shear simulations (``sim.paired_shear``),
   with the single-shear estimate of the same galaxies in the summary.
+- ``psf-{gauss,gaussround}-gaussgal-g002``: Gaussian galaxies (the exact model) through
+  the elliptical and the round Gaussian PSF, for the leakage of the PSF's ellipticity.
 - ``bigstamp-moffat35-exp-s0200``: 48-pixel stamps with ``measure``'s PSF fit and the
   box (the regression row of the box's bounded series).
 - ``epochs-n4-exp-s0015``: 4 exposures per galaxy (``sim.n_epochs``) at S/N 15 each,
@@ -238,6 +240,15 @@ def plan():
                          path=_fig1_file("002"),
                          set={**FAST, **PSFS["gauss"], **PSF_FIT, "sim.psf_shape": [0.0, 0.0],
                               "sim.shear": [g, 0.0], "sim.n_pairs": n,
+                              "run.pairs_per_task": 50}))
+    # the leakage of the PSF's ellipticity with an exact galaxy model (GalSim Gaussians
+    # fitted with one Gaussian): is it the exp mixture's?
+    for tag in ("gauss", "gaussround"):
+        psf = {**PSFS["gauss"], **({"sim.psf_shape": [0.0, 0.0]} if tag == "gaussround"
+                                   else {})}
+        runs.append(dict(name=f"psf-{tag}-gaussgal-g002", path=_fig1_file("002"),
+                         set={**FAST, **psf, **PSF_FIT, "sim.model": "gauss",
+                              "sim.shear": [0.02, 0.0], "sim.n_pairs": 450,
                               "run.pairs_per_task": 50}))
     # the PSF models measure chooses from: Moffat 3.5 at zero noise, shear 0.02, the same
     # galaxies for each

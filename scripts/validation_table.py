@@ -88,6 +88,7 @@ PAIRS = (
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
     + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
+    + [("psf-gauss-gaussgal-g002", "psf-gaussround-gaussgal-g002")]
     + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
@@ -452,6 +453,9 @@ VALUES = {
     "psf_round_c2": lambda S: _fmt(*_c2(S["psf-gaussround-exp-g002"]), scale=1e5),
     "psf_round_g002": lambda S: _fmt(*_m(S["psf-gaussround-exp-g002"])),
     "psf_round_g008": lambda S: _fmt(*_m(S["psf-gaussround-exp-g008"])),
+    "gaussgal_c2": lambda S: _fmt(*_c2(S["psf-gauss-gaussgal-g002"]), scale=1e5),
+    "gaussgal_dm": lambda S: _paired(S, "psf-gauss-gaussgal-g002",
+                                     "psf-gaussround-gaussgal-g002"),
     "psf_model_max": lambda S: _max_paired(("moffat35", "moffat45", "kolmogorov")),
     "psf_ell_dm002": lambda S: _paired(S, "psf-gauss-exp-g002", "psf-gaussround-exp-g002"),
     "psf_ell_dm008": lambda S: _paired(S, "psf-gauss-exp-g008", "psf-gaussround-exp-g008"),
