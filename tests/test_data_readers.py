@@ -700,7 +700,7 @@ def test_measure_takes_a_psf_file(tmp_path, capsys):
     assert len(rows) == 3 and not rows["flags"].any()
     cfg = load_measure_config(overrides={"input.psf_file": psf, "fit.isample.n_samples": 200,
                                          "prior.T_mean": None, "prior.flux_mean": None})
-    assert hdr["CFGHASH"] == cfg.hash()
+    assert hdr["CFGHASH"] == cfg.replace({"input.epochs": hdr["EPOCHS"]}).hash()  # resolved
     stamps = tmp_path / "s.fits"
     write_stamps(stamps, _observations())
     from pqrshear.errors import PqrshearValueError

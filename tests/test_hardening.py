@@ -160,7 +160,8 @@ def test_normal_stamps_are_unaffected(noise, noisy):
     gal = stamp("exp", PARS, GJAC, rng=rng, noise=noise)
     assert np.mean(gal.image**2 * gal.weight) < 1e-3 * MAX_CHI2_PER_PIXEL
     res = fit_galaxy(gal, sampler="isample", rng=np.random.default_rng(8))
-    assert not res.flags & (F.BAD_WEIGHT | F.EMPTY_IMAGE) and res.error == ""
+    assert not res.flags & (F.BAD_WEIGHT | F.EMPTY_IMAGE)
+    assert "weight map" not in res.error and "image is zero" not in res.error
     assert res.lm is not None and res.samples is not None
 
 
@@ -383,3 +384,87 @@ def test_outputs_that_name_a_directory_or_sit_below_a_file(tmp_path, capsys):
     assert main_shear([str(meds), "--out", f"{tmp_path / 'new'}{os.sep}"]) == 2
     assert "names a directory" in capsys.readouterr().err
     assert afile.read_bytes() == b"not a folder" and not (tmp_path / "new").exists()
+
+
+# --------------------------------------------------------------------------- second review
+def test_a_flat_psf_image_is_flagged():
+    """A constant PSF image passes the image checks (positive, not noise) but holds no
+    PSF: the fit is far wider than the image and flagged, never used (it ruined joint
+    fits that still entered the shear); real PSFs keep all but a few % on the image."""
+    flat = Observation(np.full((25, 25), 1 / 625), jacobian=PJAC)
+    for method, box in (("lm", True), ("lm_free", True), ("em", False)):
+        fit = fit_psf(flat, 3, method, box=box)
+        assert fit.flags & F.PSF_FIT_FAILED, (method, fit.message)
+    fit = fit_psf(flat, 3, "lm", box=True)
+    assert fit.flags & F.PSF_BAD_IMAGE and "does not hold its PSF" in fit.message
+    for beta in (2.5, 4.5, None):
+        assert fit_psf(Observation(_psf_image(beta), jacobian=PJAC), 3, "lm",
+                       box=True).flags == 0
+
+
+def test_measure_refuses_to_write_over_its_psf_or_config_file(tmp_path, capsys):
+    path = tmp_path / "m.fits"
+    meds_hdus(n=2).writeto(path)
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("seed: 3\n")
+    before = cfg.read_bytes()
+    assert main_measure([str(path), "--config", str(cfg), "--out", str(cfg), "--overwrite"]
+                        + FAST) == 2
+    assert "is an input of this command" in capsys.readouterr().err
+    assert cfg.read_bytes() == before
+    psf = tmp_path / "psf.fits"
+    from astropy.io import fits
+
+    fits.PrimaryHDU(_psf_image(3.5).astype("f4")).writeto(psf)
+    before = psf.read_bytes()
+    assert main_measure([str(path), "--psf", str(psf), "--out", str(psf), "--overwrite"]
+                        + FAST) == 2
+    assert "is an input of this command" in capsys.readouterr().err
+    assert psf.read_bytes() == before
+
+
+def test_resume_checks_the_input_contents(tmp_path, capsys):
+    """A file replaced by another with the same ids (other pixels) is not resumed or
+    taken as done: its chunks would be mixed with the old file's."""
+    path, out = tmp_path / "m.fits", tmp_path / "c.fits"
+    hdus = meds_hdus(n=4)
+    hdus.writeto(path)
+    assert main_measure([str(path), "--out", str(out), "--max-chunks", "1"] + FAST) == 0
+    obj_pixels(hdus, "image_cutouts", 3)[:] *= 2.0
+    hdus.writeto(path, overwrite=True)
+    assert main_measure([str(path), "--out", str(out)] + FAST) == 2
+    assert "input content_sha256" in capsys.readouterr().err
+    assert main_measure([str(path), "--out", str(out), "--overwrite"] + FAST) == 0
+
+
+def test_auto_epochs_hash_as_what_they_resolve_to(tmp_path):
+    """``input.epochs: auto`` and the mode it resolves to are one configuration: a run
+    started with one resumes with the other."""
+    path, out = tmp_path / "m.fits", tmp_path / "c.fits"
+    meds_hdus(n=4, ncutout=[1, 1, 1, 1]).writeto(path)
+    assert main_measure([str(path), "--out", str(out), "--epochs", "coadd",
+                         "--max-chunks", "1"] + FAST) == 0
+    assert main_measure([str(path), "--out", str(out)] + FAST) == 0
+    rows, hdr = read_catalog(out)
+    assert hdr["EPOCHS"] == "coadd" and len(rows) == 4
+
+
+def test_shear_refuses_a_catalog_given_twice(tmp_path, capsys):
+    path, out = tmp_path / "m.fits", tmp_path / "c.fits"
+    meds_hdus(n=4).writeto(path)
+    assert main_measure([str(path), "--out", str(out)] + FAST) == 0
+    assert main_shear([str(out), str(out)]) == 2
+    assert "given twice" in capsys.readouterr().err
+    copy = tmp_path / "copy.fits"
+    copy.write_bytes(out.read_bytes())
+    with pytest.warns(UserWarning, match="same input objects"):
+        main_shear([str(out), str(copy)])
+
+
+def test_write_stamps_refuses_several_bands(tmp_path):
+    from pqrshear import ObservationList
+    from pqrshear.errors import ObservationError
+
+    obs = [stamp("exp", PARS, GJAC) for _ in range(2)]
+    with pytest.raises(ObservationError, match="2 bands"):
+        write_stamps(tmp_path / "s.fits", [ObservationList(obs, bands=["r", "i"])])

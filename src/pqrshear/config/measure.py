@@ -77,8 +77,9 @@ class InputSection:
     epochs: str = config_field(
         "auto", "MEDS: which cutouts of an object are fitted: coadd (the one cutout "
         "input.cutout, 0: the coadd), single (the single epochs, cutouts 1..ncutout-1, "
-        "jointly), all (every cutout jointly); auto: single when some object of the file "
-        "has epochs (ncutout > 1) and input.cutout is 0, else coadd",
+        "jointly), all (every cutout jointly: counts the photons twice where the coadd is "
+        "made of the exposures); auto: single when some object of the file has epochs "
+        "(ncutout > 1) and input.cutout is 0, else coadd",
         lambda k, v: check_choice(k, v, EPOCHS))
     cutout: int = config_field(0, "MEDS cutout index fitted with input.epochs coadd (0: the "
                                "coadd)", lambda k, v: check_int(k, v, 0, 10**6))
@@ -106,6 +107,13 @@ class MeasureConfig(ConfigTree):
     COMMAND = "measure"
     PROFILE = MEASURE_PROFILE
     EXECUTOR_KEYS = ("run",)
+
+    def _hash_dict(self, science: bool) -> dict:
+        d = super()._hash_dict(science)
+        # the cutout-0 fit of every measurement before input.epochs existed: hash-neutral
+        if d.get("input", {}).get("epochs") == "coadd":
+            d["input"].pop("epochs")
+        return d
 
     seed: int = config_field(314159, "root seed; object k uses SeedSequence(seed, "
                              "spawn_key=(k,))", lambda k, v: check_int(k, v, 0, 2**63 - 1))

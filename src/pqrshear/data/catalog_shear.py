@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -146,7 +147,8 @@ def _read_one(path, columns, pair_col):
             cols[c] = a.astype(np.float64) if a.dtype.kind in "biuf" else a
         meta = {"step": hdr.get("STEP"), "center": hdr.get("EXPCEN", hdr.get("EXPTRUTH",
                                                                              CENTER_INDEX)),
-                "sigma": hdr.get("SHSIGMA"), "method": hdr.get("METHOD")}
+                "sigma": hdr.get("SHSIGMA"), "method": hdr.get("METHOD"),
+                "idsha": hdr.get("IDSHA")}
         pairs = col(pair_col).astype(np.int64) if pair_col else None
         return points, qp, curv, usable, col("flags").astype(np.int64), cols, pairs, meta
 
@@ -173,8 +175,21 @@ def read_terms(paths, columns=(), pair_col: str | None = None) -> CatalogTerms:
     paths = [os.fspath(p) for p in paths]
     if not paths:
         raise PqrshearValueError("no catalogs given", value=paths)
+    for i, a in enumerate(paths):
+        for b in paths[:i]:
+            if os.path.abspath(a) == os.path.abspath(b) or (
+                    os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)):
+                raise PqrshearValueError(f"{a} is given twice: its objects would count "
+                                         "twice", value=a)
     columns = list(dict.fromkeys(columns))
     parts = [_read_one(p, columns, pair_col) for p in paths]
+    seen = {}
+    for path, part in zip(paths, parts, strict=True):
+        ids = part[7].get("idsha")
+        if ids and ids in seen:
+            warnings.warn(f"{path} and {seen[ids]} are catalogs of the same input objects "
+                          "(header IDSHA): objects in both count twice", stacklevel=2)
+        seen.setdefault(ids, path)
     p0, m0 = parts[0][0], parts[0][7]
     for path, part in zip(paths[1:], parts[1:], strict=True):
         pts, meta = part[0], part[7]

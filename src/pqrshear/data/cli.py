@@ -182,6 +182,10 @@ def _measure(args) -> int:
         print(cfg.to_yaml(), end="")
         return 0
     say = (lambda *a: None) if args.quiet else print
+    if args.config:  # the configuration file is an input too
+        from .runner import check_output_path
+
+        check_output_path(args.out, [args.input, args.config], overwrite=True)
     report = measure_file(args.input, args.out, cfg, workers=args.workers,
                           scheduler=args.scheduler,
                           progress=False if args.no_progress else None,

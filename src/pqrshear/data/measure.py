@@ -129,6 +129,8 @@ EPOCH_FLAGS = (F.BAD_INPUT | F.NO_PSF | F.PSF_FIT_FAILED | F.PSF_BAD_IMAGE | F.B
 
 def _fit_epochs(fit, n_obs: int) -> np.ndarray:
     """Per fitted observation: 0 used, else its flags (``fit.epoch_flags`` when given)."""
+    if getattr(fit, "n_epochs", None) == n_obs:  # all fitted (a bare stamp with a
+        return np.zeros(n_obs, dtype=np.int64)    # flagged PSF fit is fitted still)
     got = getattr(fit, "epoch_flags", None)
     if got is not None:
         got = np.asarray(got, dtype=np.int64).reshape(-1)
@@ -297,10 +299,12 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
         "INKIND": (source_identity["kind"], "input format"),
         "NOBJ": (source_identity["n_objects"], "objects in the input"),
         "IDSHA": (source_identity["ids_sha256"], "sha256 of the input ids (16 hex)"),
+        "CONTSHA": (source_identity.get("content_sha256", ""),
+                    "sha256 of the input contents (sampled)"),
         "EPOCHS": (epochs, "MEDS cutouts fitted: coadd, single (1..), all"),
         "CUTOUT": (cfg.input.cutout, "MEDS cutout index fitted with EPOCHS coadd"),
         "SEED": (cfg.seed, "object k: SeedSequence(SEED, spawn_key=(k,))"),
-        "CFGHASH": (cfg.hash(), "science hash of the configuration"),
+        "CFGHASH": (cfg.hash(), "config science hash, epochs resolved"),
         "MODEL": (cfg.fit_model, "fitted model"),
         "SAMPLER": (cfg.fit.sampler, "likelihood sampler"),
         "SHSIGMA": (cfg.shape_sigma, "sigma of the BA14 shape prior"),

@@ -169,7 +169,7 @@ class PartsDir(WorkDir):
             if man.get("config_hash") != cfg.hash():
                 diffs += [f"config {k}" for k in diff_keys(man.get("config", {}),
                                                            _science_dict(cfg))] or ["config"]
-            for key in ("kind", "n_objects", "ids_sha256"):
+            for key in ("kind", "n_objects", "ids_sha256", "content_sha256"):
                 if man.get("input", {}).get(key) != identity[key]:
                     diffs.append(f"input {key}")
             if diffs and discard_other:
@@ -288,6 +288,7 @@ def _is_catalog_of(out, cfg, identity) -> bool:
         return False
     return (hdr.get("PQRCAT") == "measure" and hdr.get("CFGHASH") == cfg.hash()
             and hdr.get("IDSHA") == identity["ids_sha256"]
+            and hdr.get("CONTSHA") == identity["content_sha256"]
             and hdr.get("NOBJ") == identity["n_objects"])
 
 
@@ -438,9 +439,12 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     parts = PartsDir(out + ".parts")
     try:
         epochs = resolve_epochs(cfg, source)
+        if cfg.input.epochs != epochs:  # auto: hashed as what it resolves to
+            cfg = cfg.replace({"input.epochs": epochs})
         identity = source.identity()
         n = source.n_objects
-        check_output_path(out, [input_path], overwrite=True)
+        check_output_path(out, [input_path] + ([cfg.input.psf_file] if cfg.input.psf_file
+                                               else []), overwrite=True)
         if os.path.exists(out) and not os.path.isdir(parts.path):
             if _is_catalog_of(out, cfg, identity) and not overwrite:
                 report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),

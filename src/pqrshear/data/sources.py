@@ -351,10 +351,16 @@ class StampSource:
         return None
 
     def identity(self) -> dict:
-        """What identifies the input for resuming: kind, object count, hash of the ids."""
+        """What identifies the input for resuming: kind, object count, hash of the ids,
+        and a hash of the file's contents (:func:`content_digest`)."""
         ids = np.ascontiguousarray(self.ids, dtype="<i8")
+        files = [getattr(self, "path", None), getattr(self, "psf_file", None)]
+        digest = "".join(content_digest(f) for f in files if f)
+        if len(digest) > 16:  # the stamps and a separate PSF file
+            digest = hashlib.sha256(digest.encode()).hexdigest()[:16]
         return {"kind": self.kind, "n_objects": self.n_objects,
-                "ids_sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16]}
+                "ids_sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16],
+                "content_sha256": digest}
 
     def close(self) -> None:
         pass
@@ -365,6 +371,29 @@ class StampSource:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+#: bytes read by :func:`content_digest`: the whole file up to 2 * this, else this many
+#: in 64 evenly spaced blocks
+DIGEST_BYTES = 4 * 2**20
+
+
+def content_digest(path) -> str:
+    """16 hex digits of sha256 over a file's size and contents: all of a file up to
+    8 MiB, else 64 evenly spaced blocks of 64 KiB (4 MiB, under 0.1 s) including the first
+    and last, so that a file replaced by another of the same layout (other pixels, other
+    PSFs, more epochs) is not taken for the same input."""
+    size = os.path.getsize(path)
+    h = hashlib.sha256(str(size).encode())
+    with open(path, "rb") as fh:
+        if size <= 2 * DIGEST_BYTES:
+            h.update(fh.read())
+        else:
+            block = DIGEST_BYTES // 64
+            for k in range(64):
+                fh.seek((size - block) * k // 63)
+                h.update(fh.read(block))
+    return h.hexdigest()[:16]
 
 
 def scalar_columns(table, skip) -> np.ndarray | None:

@@ -325,7 +325,8 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     Raises
     ------
     ObservationError
-        No observations, a stamp without PSF, or stamps (PSFs) of different shapes.
+        No observations, a stamp without PSF, stamps (PSFs) of different shapes, or an
+        ObservationList of several bands (the format holds one band).
     OutputFileError
         ``path`` exists and ``overwrite`` is False.
     """
@@ -335,6 +336,11 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     if not entries:
         raise ObservationError("write_stamps needs at least one observation", value=0)
     epochs = any(isinstance(e, ObservationList) for e in entries)
+    for i, e in enumerate(entries):
+        if isinstance(e, ObservationList) and e.n_bands > 1:
+            raise ObservationError(f"object {i} has exposures in {e.n_bands} bands "
+                                   f"{e.band_names}; the stamp format holds one band (write "
+                                   "one file per band)", value=e.band_names)
     obs, owner = [], []
     for i, e in enumerate(entries):
         group = list(e) if isinstance(e, ObservationList) else [e]

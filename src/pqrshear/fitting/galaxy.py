@@ -298,6 +298,8 @@ def _prepare_epoch(obs, psf_gmix, pixel_integration, psf_kw) -> _Epoch:
             return epoch
         epoch.psf = fit_psf(obs.psf, **psf_kw)
         epoch.flags |= epoch.psf.flags
+        if epoch.psf.flags:
+            epoch.error = epoch.psf.message
         if epoch.psf.gmix is None:
             return epoch
         psf_gmix = epoch.psf.gmix

@@ -31,7 +31,8 @@ pixels, and ``chi2per`` with the image's weights.  A fit is flagged ``PSF_FIT_FA
 when it did not converge to a valid mixture or ``resid > RESID_LIMIT``; an image without
 positive flux, mostly negative (more than 75 % of its pixels, or negative flux above half
 the positive), or (when it carries a weight map) whose flux is below 5 times its noise,
-is ``PSF_BAD_IMAGE`` too.
+is ``PSF_BAD_IMAGE`` too, and so is a fit that puts less than :data:`MIN_FLUX_INSIDE` of
+its flux on the image (a flat or truncated PSF image, which no real PSF gives).
 """
 
 from __future__ import annotations
@@ -62,6 +63,10 @@ MAX_PSF_NGAUSS = 5
 RESID_LIMIT = 0.02
 #: flux over noise below which a PSF image counts as noise
 MIN_PSF_S2N = 5.0
+#: the fraction of a fitted PSF's flux that must fall on its image: a PSF image holds its
+#: PSF (a Moffat 2.5 of FWHM 3.3 px has 98.6 % of its flux on 25 x 25 pixels); a flat or
+#: badly truncated image gives a mixture far wider than the image
+MIN_FLUX_INSIDE = 0.8
 
 # concentric starts of decreasing size share the flux (the fit separates them)
 _SCALES = {1: [1.0], 2: [0.5, 2.0], 3: [0.3, 1.0, 3.0], 4: [0.2, 0.6, 1.6, 4.0],
@@ -246,8 +251,24 @@ def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
     if not resid <= RESID_LIMIT:
         flags |= F.PSF_FIT_FAILED
         message = message or f"poor PSF fit: relative rms residual {resid:.3g} > {RESID_LIMIT}"
+    inside = _flux_inside(psf_obs, gmix, model, pixel)
+    if not inside >= MIN_FLUX_INSIDE:
+        flags |= F.PSF_BAD_IMAGE | F.PSF_FIT_FAILED
+        message = (f"the PSF image does not hold its PSF: the fitted PSF has only "
+                   f"{100 * inside:.0f} % of its flux on the {psf_obs.shape[0]}x"
+                   f"{psf_obs.shape[1]} image (a flat or truncated PSF image?)")
     return PSFFit(gmix, flags, niter, resid, gmix.moments()[0], method, pixel, chi2per,
                   message)
+
+
+def _flux_inside(psf_obs, gmix, model, pixel) -> float:
+    """The fraction of the mixture's flux that falls on the PSF image (all its pixels)."""
+    if np.any(psf_obs.weight == 0):
+        from ..observation import Observation
+
+        full = Observation(np.zeros(psf_obs.shape), jacobian=psf_obs.jacobian)
+        model = gmix.model_at(full, box=not pixel)
+    return float(model.sum() / gmix.flux)
 
 
 def _fit_em(psf_obs, ngauss, maxiter, tol):

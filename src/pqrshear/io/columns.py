@@ -52,7 +52,8 @@ def fit_columns() -> list[Column]:
              zip(PAR_NAMES, PAR_UNITS, strict=True)]
     cols += [Column("s2n", "f8", doc="matched S/N of the best-fit model"),
              Column("chi2per", "f8", doc="pixel chi^2 per degree of freedom at the best fit"),
-             Column("psf_T", "f8", unit="sky2", doc="T of the fitted PSF mixture"),
+             Column("psf_T", "f8", unit="sky2", doc="T of the fitted PSF mixture (of the first "
+                                                          "exposure used, for several)"),
              Column("ess", "f8", doc="effective number of likelihood samples"),
              Column("nlike", "i8", doc="likelihood evaluations"),
              Column("n_samples", "i8", doc="likelihood samples (0: none, the object cannot "
