@@ -56,6 +56,16 @@ def ba_shapes(rng, n, sigma=0.3):
     return np.array(out[:n])
 
 
+def cutout_hdus(images, weights, segs, psfs):
+    """The pixel HDUs of a MEDS file: each list's cutouts flattened one after the other."""
+    def flat(arrays, dtype, name):
+        return fits.ImageHDU(np.concatenate([a.ravel() for a in arrays]).astype(dtype),
+                             name=name)
+
+    return [flat(images, "f4", "image_cutouts"), flat(weights, "f4", "weight_cutouts"),
+            flat(segs, "i4", "seg_cutouts"), flat(psfs, "f4", "psf")]
+
+
 def assert_lm_jacobian(like, x, h_rel=1e-6):
     """The LM problem's analytic Jacobian at ``x`` against central differences of the
     likelihood's residuals (step ``h_rel * max(1, |x_k|)``)."""

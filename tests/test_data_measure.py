@@ -13,7 +13,7 @@ from astropy.io import fits
 
 galsim = pytest.importorskip("galsim")
 
-from helpers import ba_shapes, lognormal  # noqa: E402
+from helpers import ba_shapes, cutout_hdus, lognormal  # noqa: E402
 from pqrshear.data import StampFile, open_stamps, read_terms, shear_report, write_stamps  # noqa: E402
 from pqrshear.data.cli import main_measure, main_shear  # noqa: E402
 from pqrshear.io import read_catalog as read_rows  # noqa: E402
@@ -94,13 +94,7 @@ def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR):
         fits.BinTableHDU.from_columns(table, name="object_data"),
         fits.BinTableHDU(info, name="image_info"),
         fits.BinTableHDU(np.zeros(1, dtype=[("medsconf", "S8")]), name="metadata"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in images]).astype("f4"),
-                      name="image_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in weights]).astype("f4"),
-                      name="weight_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in segs]).astype("i4"),
-                      name="seg_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in psfs]).astype("f4"), name="psf"),
+        *cutout_hdus(images, weights, segs, psfs),
     ])
     hdus.writeto(path)
     return noise

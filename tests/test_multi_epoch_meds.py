@@ -18,7 +18,7 @@ from astropy.io import fits
 
 galsim = pytest.importorskip("galsim")
 
-from helpers import ba_shapes, lognormal  # noqa: E402
+from helpers import ba_shapes, cutout_hdus, lognormal  # noqa: E402
 from pqrshear import flags as F  # noqa: E402
 from pqrshear.config import load_measure_config  # noqa: E402
 from pqrshear.data import MEDSFile, measure_file, open_stamps  # noqa: E402
@@ -179,13 +179,7 @@ def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR):
     fits.HDUList([
         fits.PrimaryHDU(),
         fits.BinTableHDU.from_columns(table, name="object_data"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in images]).astype("f4"),
-                      name="image_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in weights]).astype("f4"),
-                      name="weight_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in segs]).astype("i4"),
-                      name="seg_cutouts"),
-        fits.ImageHDU(np.concatenate([a.ravel() for a in psfs]).astype("f4"), name="psf"),
+        *cutout_hdus(images, weights, segs, psfs),
     ]).writeto(path)
     truth["ncutout"] = ncut
     return truth

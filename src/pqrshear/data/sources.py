@@ -183,7 +183,9 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
             flags.append(0)
         except ObjectProblem as exc:
             flags.append(int(exc.flag))
-            notes.append(f"{label(k)}: {exc.message}")
+            text = exc.message
+            # the reader's own messages may already start with the cutout's name
+            notes.append(text if text.startswith(f"{label(k)} ") else f"{label(k)}: {text}")
         except _READ_ERRORS as exc:  # a damaged HDU: this exposure is lost, not the rest
             flags.append(F.BAD_INPUT)
             notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")
