@@ -45,7 +45,9 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   an image), zero noise at shear 0.02 and 0.08 and S/N 50, with the PSF fit of
   ``measure`` (3 co-elliptical Gaussians by LM, without the pixel, and the box);
   ``psfmodel-*-moffat35-exp-g002``: the same galaxies with each PSF model (the table
-  ``measure``'s default comes from).
+  ``measure``'s default comes from); ``psf-moffat25ng5-*``: Moffat 2.5 with 5 Gaussians;
+  ``psf-gauss-*`` and ``psf-gaussround-*``: the elliptical and the round Gaussian PSF
+  (the galaxy model's part and the leakage of the PSF's ellipticity).
 - ``paired-{exp-s0023,dev-s0053}``: paired-shear simulations (``sim.paired_shear``),
   with the single-shear estimate of the same galaxies in the summary.
 - ``psf-{gauss,gaussround}-gaussgal-g002``: Gaussian galaxies (the exact model) through
