@@ -53,7 +53,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``psf-{gauss,gaussround}-gaussgal-g002``: Gaussian galaxies (the exact model) through
   the elliptical and the round Gaussian PSF, for the leakage of the PSF's ellipticity.
 - ``bigstamp-moffat35-exp-s0200``: 48-pixel stamps with ``measure``'s PSF fit and the
-  box (the regression row of the box's bounded series).
+  box (the regression row of the box's bounded series); ``bigstamp-ctl-*``: the same
+  galaxies on the default stamps.
 - ``epochs-n4-exp-s0015``: 4 exposures per galaxy (``sim.n_epochs``) at S/N 15 each,
   fitted jointly; ``epochs-n1-exp-s0030``: the same galaxies in one stamp at S/N 30.
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
@@ -235,6 +236,11 @@ def plan():
     runs.append(dict(name="bigstamp-moffat35-exp-s0200", path=_fig2_file("exp", 187),
                      set={**FAST, **PSFS["moffat35"], **PSF_FIT, "sim.s2n": 200.0,
                           "sim.psf_T": 2.0, "sim.T_mean": 2.0, "sim.stamp_size": 48,
+                          "sim.n_pairs": 1000, "run.pairs_per_task": 100}))
+    # its control: the same galaxies on the default stamps (25 px), for a paired comparison
+    runs.append(dict(name="bigstamp-ctl-moffat35-exp-s0200", path=_fig2_file("exp", 187),
+                     set={**FAST, **PSFS["moffat35"], **PSF_FIT, "sim.s2n": 200.0,
+                          "sim.psf_T": 2.0, "sim.T_mean": 2.0,
                           "sim.n_pairs": 1000, "run.pairs_per_task": 100}))
     # the round Gaussian PSF: is the c2 of every elliptical PSF the PSF's ellipticity?
     for g, n in ((0.02, 450), (0.08, 100)):

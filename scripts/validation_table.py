@@ -88,7 +88,8 @@ PAIRS = (
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
     + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
-    + [("psf-gauss-gaussgal-g002", "psf-gaussround-gaussgal-g002")]
+    + [("psf-gauss-gaussgal-g002", "psf-gaussround-gaussgal-g002"),
+       ("bigstamp-moffat35-exp-s0200", "bigstamp-ctl-moffat35-exp-s0200")]
     + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
@@ -466,6 +467,8 @@ VALUES = {
                                              "psfmodel-lm3-pixbox-moffat35-exp-g002"),
     "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
     "bigstamp": lambda S: _fmt(*_m(S["bigstamp-moffat35-exp-s0200"])),
+    "bigstamp_dm": lambda S: _paired(S, "bigstamp-moffat35-exp-s0200",
+                                     "bigstamp-ctl-moffat35-exp-s0200"),
     "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
     "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
     "epochs_dm": lambda S: _paired(S, "epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),

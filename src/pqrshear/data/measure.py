@@ -122,23 +122,12 @@ def _fill(row, fit):
     return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
 
-#: flags of one exposure that keep it out of a fit: the stamp or its PSF is unusable
-EPOCH_FLAGS = (F.BAD_INPUT | F.NO_PSF | F.PSF_FIT_FAILED | F.PSF_BAD_IMAGE | F.BAD_WEIGHT
-               | F.EMPTY_IMAGE)
-
-
 def _fit_epochs(fit, n_obs: int) -> np.ndarray:
-    """Per fitted observation: 0 used, else its flags (``fit.epoch_flags`` when given)."""
-    if getattr(fit, "n_epochs", None) == n_obs:  # all fitted (a bare stamp with a
-        return np.zeros(n_obs, dtype=np.int64)    # flagged PSF fit is fitted still)
-    got = getattr(fit, "epoch_flags", None)
-    if got is not None:
-        got = np.asarray(got, dtype=np.int64).reshape(-1)
-        if got.size == n_obs:
-            return got
-    # a fit of one observation that says nothing per epoch: its stamp and PSF flags
-    bad = int(fit.flags) & EPOCH_FLAGS
-    return np.full(n_obs, bad, dtype=np.int64)
+    """Per observation fitted: 0 where the fit used it, else its flags (``fit_galaxy``'s
+    ``epoch_flags``; a bare stamp with a flagged PSF fit is fitted still)."""
+    if fit.n_epochs == n_obs:
+        return np.zeros(n_obs, dtype=np.int64)
+    return np.asarray(fit.epoch_flags, dtype=np.int64)
 
 
 def _fit_input(obs):
@@ -183,10 +172,8 @@ def _fit_note(rec, fitted_cutouts, fitted, error) -> tuple[str, str]:
 
 
 def _or(flags) -> int:
-    out = 0
-    for f in np.asarray(flags, dtype=np.int64).reshape(-1):
-        out |= int(f)
-    return out
+    return int(np.bitwise_or.reduce(np.asarray(flags, dtype=np.int64).reshape(-1),
+                                    initial=0))
 
 
 def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarray:
@@ -223,9 +210,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
             read = epoch_flags == 0
             fitted = _fit_epochs(fit, int(read.sum()))
             epoch_flags[read] = fitted
-            n_used = getattr(fit, "n_epochs", None)
-            row["n_epochs"] = int(np.count_nonzero(fitted == 0) if n_used is None
-                                  else n_used)
+            row["n_epochs"] = fit.n_epochs
             row["epoch_flags_or"] = _or(epoch_flags)
             got = _fill(row, fit)
             if got is not None:

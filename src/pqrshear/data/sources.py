@@ -190,9 +190,7 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
             flags.append(F.BAD_INPUT)
             notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")
     if not obs:
-        flag = 0
-        for f in flags:
-            flag |= f
+        flag = int(np.bitwise_or.reduce(flags, initial=0))
         raise ObjectProblem(f"none of its {len(cutouts)} {what} can be read: "
                             + "; ".join(notes), flag=flag, cutouts=cutouts, epoch_flags=flags)
     meta = dict(meta, cutouts=[k for k, f in zip(cutouts, flags, strict=True) if f == 0])

@@ -13,6 +13,7 @@ from ..gmix._kernels import (
     box_exponent,
     box_terms,
     convolve_epochs,
+    copy_covariance,
     fill_bands,
     loglike_pars,
     row_band,
@@ -136,9 +137,7 @@ def _component_and_derivs(pix, row_start, jac, box, model, dmodel, v0, u0, irr, 
                             k0b, c4, c6, e1v, e1u, e2v, e2u)
         return
     # too narrow for the series: the 2 x 2 copies (covariance less b^2 per axis)
-    crr = irr - b2 * (e1v * e1v + e2v * e2v)
-    crc = irc - b2 * (e1v * e1u + e2v * e2u)
-    ccc = icc - b2 * (e1u * e1u + e2u * e2u)
+    crr, crc, ccc = copy_covariance(irr, irc, icc, b2, jac)
     det = crr * ccc - crc * crc
     if not det > 0.0:
         return

@@ -241,6 +241,15 @@ def box_exponent(chi2, corr):
     return chi2 - 2.0 * corr if chi2 < CHI2_MAX else CHI2_MAX
 
 
+@njit(inline="always")
+def copy_covariance(irr, irc, icc, b2, jac):
+    """The covariance of each of the 2 x 2 copies of a Gaussian too narrow for the box's
+    series: its own less ``b^2`` along each pixel axis (``jac``'s columns)."""
+    e1v, e1u, e2v, e2u = jac[2], jac[4], jac[3], jac[5]
+    return (irr - b2 * (e1v * e1v + e2v * e2v), irc - b2 * (e1v * e1u + e2v * e2u),
+            icc - b2 * (e1u * e1u + e2u * e2u))
+
+
 @njit(fastmath={"contract"})
 def add_gaussians_box(gm, pix, row_start, jac, box, model):
     """:func:`add_gaussians` for mixtures that carry the pixel's box variance, with the
@@ -289,9 +298,7 @@ def add_gaussians_box(gm, pix, row_start, jac, box, model):
                 ms[i] += norm * gauss_kernel(box_exponent(chi2, corr))
             continue
         # the explicit copies: covariance less b^2 along each pixel axis, centres +-b
-        crr = irr - b2 * (e1v * e1v + e2v * e2v)
-        crc = irc - b2 * (e1v * e1u + e2v * e2u)
-        ccc = icc - b2 * (e1u * e1u + e2u * e2u)
+        crr, crc, ccc = copy_covariance(irr, irc, icc, b2, jac)
         det = crr * ccc - crc * crc
         if not det > 0.0:
             continue  # excluded by prepare_psf: the PSF carries at least the box variance
