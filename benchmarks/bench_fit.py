@@ -6,6 +6,11 @@ PSF fit, the LM fit, the paper-setting MCMC (emcee, 80 walkers, 400 + 200 steps)
 importance sampler (1000 Student-t samples), their sums, and the likelihood calls of each.
 
     python benchmarks/bench_fit.py [--ngal 5]
+
+``--worst N`` times only the fast path (PSF + LM + importance sampling) of the worst
+case, dev at S/N 10, on N galaxies, and reports the median and the mean split by whether
+the LM shape sits at the boundary (``LM_AT_BOUNDS``): the cost is bimodal there, so the
+median of a few galaxies jumps between the two modes.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import time
 import numpy as np
 
 from pqrshear import GMix, Observation
+from pqrshear import flags as F
 from pqrshear.fitting import (
     LogPosterior,
     fit_lm,
@@ -50,9 +56,41 @@ def timed(func):
     return out, time.perf_counter() - t0
 
 
+def worst_case(n, rng, prior):
+    """PSF + LM + importance sampling of ``n`` dev galaxies at S/N 10 (see the notes)."""
+    rows = []
+    for _ in range(n):
+        obs = make_obs("dev", 10, rng)
+        t0 = time.perf_counter()
+        psf = fit_psf(obs.psf)
+        lm = fit_lm(obs, psf.gmix, "dev", prior)
+        t1 = time.perf_counter()
+        lp = LogPosterior(Likelihood("dev", obs, psf.gmix), prior)
+        im = sample_importance(lp, lm.pars, lm.cov, rng)
+        t2 = time.perf_counter()
+        rows.append((t1 - t0, t2 - t1, lm.nfev, im.nlike,
+                     bool(lm.flags & F.LM_AT_BOUNDS)))
+    t = np.array([r[:4] for r in rows])
+    bound = np.array([r[4] for r in rows])
+    total = (t[:, 0] + t[:, 1]) * 1e3
+    print(f"dev S/N 10, PSF + LM + isample, {n} galaxies: median {np.median(total):.2f} ms, "
+          f"mean {total.mean():.2f} ms")
+    print("| LM shape | galaxies | PSF + LM ms (mean) | isample ms (mean) | total ms (mean) | "
+          "LM calls | isample calls |")
+    print("|---|---|---|---|---|---|---|")
+    for name, sel in (("at the boundary", bound), ("inside", ~bound)):
+        if sel.any():
+            s = t[sel]
+            print(f"| {name} | {int(sel.sum())} | {s[:, 0].mean() * 1e3:.2f} | "
+                  f"{s[:, 1].mean() * 1e3:.2f} | {total[sel].mean():.2f} | "
+                  f"{s[:, 2].mean():.0f} | {s[:, 3].mean():.0f} |")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ngal", type=int, default=5, help="galaxies per row (median)")
+    parser.add_argument("--worst", type=int, default=0, metavar="N",
+                        help="only the fast path of dev at S/N 10, on N galaxies")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(42)
     prior = JointPrior.paper()
@@ -65,6 +103,9 @@ def main(argv=None):
         sample_importance(lp, lm.pars, lm.cov, rng)
         sample_emcee(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
         sample_ensemble(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
+    if args.worst:
+        worst_case(args.worst, rng, prior)
+        return
     print("| model | S/N | PSF fit ms | LM fit ms | PSF+LM ms | emcee (paper) s | "
           "compiled ensemble (paper settings) s | isample ms | PSF+LM+isample ms | calls LM | "
           "calls emcee | calls isample |")

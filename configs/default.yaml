@@ -55,6 +55,10 @@ sim:
   # sigma of each component of the exposures' PSF ellipticity about sim.psf_shape
   # (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)
   epoch_psf_shape_sd: 0.02
+  # r.m.s. of a random shear and scale change of each exposure's local WCS on top of its
+  # rotation; above 0 every pair gets its own WCS and PSF draw also for n_epochs 1 (at
+  # most 0.1)
+  wcs_distortion: 0.0
   # sub-pixels per axis of the mixture renderer
   nsub: 16
   # stamp half-size in sigma of the mean convolved galaxy

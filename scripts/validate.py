@@ -57,6 +57,11 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   galaxies on the default stamps.
 - ``epochs-n4-exp-s0015``: 4 exposures per galaxy (``sim.n_epochs``) at S/N 15 each,
   fitted jointly; ``epochs-n1-exp-s0030``: the same galaxies in one stamp at S/N 30.
+- ``wcs-moffat35-exp-{g002,g008}``: ``psf-moffat35-exp-*`` with a local WCS of its own per
+  pair (random rotation, and shear and scale of r.m.s. 0.05: ``sim.wcs_distortion``).
+- ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
+  an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
+  exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
 - ``diag-ensemble-dev-s0053``: the compiled MCMC on the first 2000 pairs of
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
   ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
@@ -96,6 +101,8 @@ PSFS = {"moffat25": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 2.5},
         # separate the galaxy model's bias from the PSF model's
         "gauss": {**_GALSIM_PSF, "sim.psf": "gauss"}}
 PSF_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 3, "fit.pixel_integration": "box"}
+PAIR_WCS = {"sim.wcs_distortion": 0.05, "sim.epoch_psf_T_scatter": 0.0,
+            "sim.epoch_psf_shape_sd": 0.0}
 EPOCH_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 1, "fit.pixel_integration": "box"}
 EPOCH_PAIRS = 8000
 PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
@@ -224,6 +231,14 @@ def plan():
         runs.append(dict(name=f"psf-{tag}-exp-s0050", path=_fig2_file("exp", 53),
                          set={**FAST, **psf, **PSF_FIT, "sim.s2n": 50.0, "sim.n_pairs": 2200,
                               "run.pairs_per_task": 250}))
+    # a local WCS per pair (rotated, sheared and scaled by sim.wcs_distortion), the same
+    # galaxies and PSF (in sky coordinates) as psf-moffat35-exp-*: the pixel grid alone
+    for g, n in ((0.02, 450), (0.08, 100)):
+        runs.append(dict(name=f"wcs-moffat35-exp-g{round(g * 100):03d}",
+                         path=_fig1_file("002"),
+                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, **PAIR_WCS,
+                              "sim.shear": [g, 0.0], "sim.n_pairs": n,
+                              "run.pairs_per_task": 50}))
     # the heaviest wings with 5 Gaussians: is what Moffat 2.5 leaves the PSF model's?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"psf-moffat25ng5-exp-g{round(g * 100):03d}",
@@ -286,6 +301,16 @@ def plan():
     runs.append(dict(name="epochs-n1-exp-s0030", path=_fig2_file("exp", 15),
                      set={**FAST, **EPOCH_FIT, "sim.s2n": 30.0,
                           "sim.n_pairs": EPOCH_PAIRS, "run.pairs_per_task": 100}))
+    # multi-epoch as surveys take it: GalSim exp galaxies under area-preserving shear,
+    # each exposure with its own elliptical Moffat 3.5 PSF drawn with its pixel and its
+    # own rotated pixel grid, measure's PSF fit (3 Gaussians by LM) and the box; against
+    # one stamp of the same galaxies at the same total S/N
+    runs.append(dict(name="epochs-galsim-moffat35-n4-exp-s0050", path=_fig2_file("exp", 53),
+                     set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, "sim.n_epochs": 4,
+                          "sim.s2n": 50.0, "sim.n_pairs": 5000, "run.pairs_per_task": 50}))
+    runs.append(dict(name="epochs-galsim-moffat35-n1-exp-s0100", path=_fig2_file("exp", 53),
+                     set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, "sim.s2n": 100.0,
+                          "sim.n_pairs": 5000, "run.pairs_per_task": 50}))
     # the dev bias between S/N 23 and 123: the compiled MCMC on the first 2000 pairs of
     # the S/N 53 point (same galaxies: compare with compare_campaigns)
     runs.append(dict(name="diag-ensemble-dev-s0053", path=_fig2_file("dev", 53),

@@ -88,9 +88,11 @@ PAIRS = (
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
     + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
+    + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("psf-gauss-gaussgal-g002", "psf-gaussround-gaussgal-g002"),
        ("bigstamp-moffat35-exp-s0200", "bigstamp-ctl-moffat35-exp-s0200")]
     + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
+       ("epochs-galsim-moffat35-n4-exp-s0050", "epochs-galsim-moffat35-n1-exp-s0100"),
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
@@ -472,6 +474,16 @@ VALUES = {
     "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
     "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
     "epochs_dm": lambda S: _paired(S, "epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
+    "wcs_g002": lambda S: _fmt(*_m(S["wcs-moffat35-exp-g002"])),
+    "wcs_g008": lambda S: _fmt(*_m(S["wcs-moffat35-exp-g008"])),
+    "wcs_dm002": lambda S: _paired(S, "wcs-moffat35-exp-g002", "psf-moffat35-exp-g002"),
+    "wcs_dm008": lambda S: _paired(S, "wcs-moffat35-exp-g008", "psf-moffat35-exp-g008"),
+    "wcs_c2": lambda S: _fmt(*_c2(S["wcs-moffat35-exp-g002"]), scale=1e5),
+    "epochs_gs_n4": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n4-exp-s0050"])),
+    "epochs_gs_n1": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n1-exp-s0100"])),
+    "epochs_gs_c2": lambda S: _fmt(*_c2(S["epochs-galsim-moffat35-n4-exp-s0050"]), scale=1e3),
+    "epochs_gs_dm": lambda S: _paired(S, "epochs-galsim-moffat35-n4-exp-s0050",
+                                      "epochs-galsim-moffat35-n1-exp-s0100"),
     "psf_moffat25_dm002": lambda S: _paired(S, "psf-moffat25-exp-g002", "psf-gauss-exp-g002"),
     "psf_moffat25_dm008": lambda S: _paired(S, "psf-moffat25-exp-g008", "psf-gauss-exp-g008"),
     "psf_ng5_dm002": lambda S: _paired(S, "psf-moffat25ng5-exp-g002", "psf-gauss-exp-g002"),

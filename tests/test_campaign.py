@@ -606,6 +606,15 @@ def test_real_measurement_wiring():
     assert np.all(rows["ess"] > 0)
     assert np.all(rows["P"][:, CENTER_INDEX] > 0) and rows["usable"].all()
     assert np.all(np.abs(rows["g1"] - rows["true_g1"]) < 0.3)
+    assert np.all(rows["n_epochs"] == 1) and not rows["epoch_flags_or"].any()
+
+
+def test_campaign_catalog_counts_the_exposures():
+    """With ``sim.n_epochs`` the catalog says how many exposures each fit used."""
+    cfg = load_config(overrides={**REAL, "sim.n_epochs": 3, "fit.psf_fit": "lm",
+                                 "fit.pixel_integration": "box"})
+    rows = run_task(cfg, plan_tasks(4, 2)[0]).rows
+    assert np.all(rows["n_epochs"] == 3) and not rows["epoch_flags_or"].any()
 
 
 def test_real_campaign_serial_and_pool_identical(tmp_path):

@@ -10,6 +10,7 @@ import pytest
 from helpers import assert_lm_jacobian, stamp
 from pqrshear import Jacobian, Observation, ObservationList
 from pqrshear import flags as F
+from pqrshear.campaign.task import from_fit_result
 from pqrshear.errors import ModelError, ObservationError
 from pqrshear.fitting import fit_galaxy, fit_lm, fit_psf
 from pqrshear.gmix import Likelihood
@@ -142,6 +143,9 @@ def test_a_broken_exposure_is_dropped_and_flagged(rng):
                      psf_method="lm")
     assert list(fit.epoch_flags) == [0, F.EMPTY_IMAGE, 0, 0]
     assert fit.n_epochs == 3 and fit.flags & F.EPOCHS_DROPPED
+    assert list(fit.unused_epoch_flags) == [0, F.EMPTY_IMAGE, 0, 0]
+    row = from_fit_result({}, fit)  # what a campaign catalog records
+    assert row.n_epochs == 3 and row.epoch_flags_or == F.EMPTY_IMAGE
     assert fit.usable and "exposure 1" in fit.error
     assert not F.EPOCHS_DROPPED & F.DEFAULT_DROP_MASK
     # every exposure broken: the object carries their flags and has no fit
@@ -151,6 +155,7 @@ def test_a_broken_exposure_is_dropped_and_flagged(rng):
     # a single stamp reports itself as one exposure
     fit = fit_galaxy(good, rng=rng)
     assert list(fit.epoch_flags) == [0] and fit.n_epochs == 1
+    assert list(fit.unused_epoch_flags) == [0]
 
 
 def test_simulated_exposures():
@@ -182,6 +187,36 @@ def test_simulated_exposures():
     # the S/N of three exposures together is about sqrt(3) times one stamp's
     assert pair.truth[0].s2n_true / one.truth[0].s2n_true == pytest.approx(math.sqrt(3),
                                                                            rel=0.1)
+
+
+def test_simulated_wcs_distortion():
+    """``sim.wcs_distortion``: each exposure's WCS is sheared and scaled as well as rotated
+    (a pair its own WCS also with one exposure); the galaxies do not change, and without
+    it nothing does."""
+    from pqrshear.errors import ConfigError
+    from pqrshear.sim import SimSpec, simulate_pair
+
+    spec = SimSpec(model="exp", s2n=30.0, noise_cancel=True)
+    plain = simulate_pair(spec, np.random.default_rng(8))
+    assert plain.obs[0].jacobian == spec.jacobian  # one square grid for all pairs
+    np.testing.assert_array_equal(
+        simulate_pair(spec.replace(wcs_distortion=0.0), np.random.default_rng(8)).obs[0].image,
+        plain.obs[0].image)
+    one = simulate_pair(spec.replace(wcs_distortion=0.05), np.random.default_rng(8))
+    assert isinstance(one.obs[0], Observation)  # one exposure: fitted as one stamp
+    jac = one.obs[0].jacobian
+    m = np.array([[jac.dvdrow, jac.dvdcol], [jac.dudrow, jac.dudcol]])
+    skew = abs(m[:, 0] @ m[:, 1]) / np.sqrt((m[:, 0] @ m[:, 0]) * (m[:, 1] @ m[:, 1]))
+    assert 1e-4 < skew < 0.3 and jac.area != pytest.approx(1.0, abs=1e-6)
+    assert one.obs[1].jacobian == jac and one.obs[0].psf.jacobian == jac
+    np.testing.assert_array_equal(one.truth[0].pars, plain.truth[0].pars)
+    several = simulate_pair(spec.replace(n_epochs=3, wcs_distortion=0.05),
+                            np.random.default_rng(8))
+    areas = [o.jacobian.area for o in several.obs[0]]
+    assert len(set(np.round(areas, 12))) == 3
+    np.testing.assert_array_equal(several.truth[0].pars, plain.truth[0].pars)
+    with pytest.raises(ConfigError, match="wcs_distortion"):
+        spec.replace(wcs_distortion=0.2)
 
 
 def _noise_free(spec, pair, member, epoch):

@@ -36,7 +36,14 @@ from ..estimate import BlockSums
 from ..estimate.pergalaxy import terms_at_points
 from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
 from ..flags import flag_mask
-from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
+from ..io.columns import (
+    PAR_NAMES,
+    Column,
+    ba14_columns,
+    catalog_dtype,
+    epoch_columns,
+    fit_columns,
+)
 from ..runtime.executors import error_text
 from .plan import Task, pair_rng
 
@@ -89,6 +96,8 @@ class ObjectMeasurement:
         Likelihood evaluations.
     chi2per, psf_T : float
         Pixel chi^2 per degree of freedom of the fit, T of the fitted PSF (NaN if unknown).
+    n_epochs, epoch_flags_or : int
+        Exposures the fit used, and the OR of the flags of those it left out.
     """
 
     truth: dict
@@ -104,6 +113,8 @@ class ObjectMeasurement:
     nlike: int = 0
     chi2per: float = math.nan
     psf_T: float = math.nan
+    n_epochs: int = 1
+    epoch_flags_or: int = 0
 
 
 def from_fit_result(truth: dict, result) -> ObjectMeasurement:
@@ -142,6 +153,9 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
         nlike=int(getattr(result, "nlike", 0)),
         chi2per=(lm.chi2 / lm.dof if lm is not None and lm.dof > 0 else math.nan),
         psf_T=(float(psf.T) if psf is not None else math.nan),
+        n_epochs=int(getattr(result, "n_epochs", 1)),
+        epoch_flags_or=int(np.bitwise_or.reduce(getattr(result, "unused_epoch_flags", [0]),
+                                                initial=0)),
     )
 
 
@@ -300,7 +314,7 @@ def task_columns(n_points: int) -> list[Column]:
             Column("task", "i4", doc="task that measured the object")]
     cols += [Column(f"true_{k}", "f8", unit=_TRUTH_UNITS.get(k, ""), doc=_TRUTH_DOCS[k])
              for k in TRUTH_KEYS]
-    return cols + fit_columns() + ba14_columns(n_points)
+    return cols + fit_columns() + epoch_columns() + ba14_columns(n_points)
 
 
 @dataclass
@@ -394,7 +408,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
                                            (N_PARS,)) for o in objs])
         for k, p in enumerate(PAR_NAMES):
             rows[p + name] = values[:, k]
-    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T"):
+    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T", "n_epochs", "epoch_flags_or"):
         rows[key] = [getattr(o, key) for o in objs]
     rows["n_samples"] = [np.size(o.g1) for o in objs]
     rejected = ((rows["flags"] & flag_mask(est.drop_flags)) != 0) | (rows["n_samples"] == 0)

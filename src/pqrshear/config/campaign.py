@@ -140,6 +140,11 @@ class SimSection:
         0.02, "sigma of each component of the exposures' PSF ellipticity about "
         "sim.psf_shape (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)",
         lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.1))
+    wcs_distortion: float = config_field(
+        0.0, "r.m.s. of a random shear and scale change of each exposure's local WCS on top "
+        "of its rotation; above 0 every pair gets its own WCS and PSF draw also for "
+        "n_epochs 1 (at most 0.1)",
+        lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.1))
     nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
                              lambda k, v: check_int(k, v, 1, 256))
     stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "

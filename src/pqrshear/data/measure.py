@@ -39,7 +39,14 @@ from ..config import MeasureConfig
 from ..errors import PqrshearValueError
 from ..estimate.pergalaxy import terms_at_points
 from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
-from ..io.columns import PAR_NAMES, Column, ba14_columns, catalog_dtype, fit_columns
+from ..io.columns import (
+    PAR_NAMES,
+    Column,
+    ba14_columns,
+    catalog_dtype,
+    epoch_columns,
+    fit_columns,
+)
 from ..observation import ObservationList
 from .sources import StampRecord
 
@@ -63,9 +70,7 @@ def measure_columns() -> list[Column]:
     fit = fit_columns()
     cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
                               doc="why the object is flagged (object and problem)")] + fit[1:]
-    cols += [Column("n_epochs", "i4", doc="exposures (cutouts) used by the fit (0: none)"),
-             Column("epoch_flags_or", "i4", doc="OR of the flags of the exposures not used "
-                                                "(0: every exposure asked for was used)")]
+    cols += epoch_columns()
     cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
                                                  "points"))
     return cols + ba14_columns(N_POINTS)
@@ -121,13 +126,6 @@ def _fill(row, fit):
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
     return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
-
-def _fit_epochs(fit, n_obs: int) -> np.ndarray:
-    """Per observation fitted: 0 where the fit used it, else its flags (``fit_galaxy``'s
-    ``epoch_flags``; a bare stamp with a flagged PSF fit is fitted still)."""
-    if fit.n_epochs == n_obs:
-        return np.zeros(n_obs, dtype=np.int64)
-    return np.asarray(fit.epoch_flags, dtype=np.int64)
 
 
 def _fit_input(obs):
@@ -208,7 +206,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
                              pixel_integration=cfg.fit.pixel_integration,
                              sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.psf_kw())
             read = epoch_flags == 0
-            fitted = _fit_epochs(fit, int(read.sum()))
+            fitted = fit.unused_epoch_flags
             epoch_flags[read] = fitted
             row["n_epochs"] = fit.n_epochs
             row["epoch_flags_or"] = _or(epoch_flags)

@@ -118,6 +118,14 @@ class GalaxyFit:
         return n + (self.samples.nlike if self.samples is not None else 0)
 
     @property
+    def unused_epoch_flags(self) -> np.ndarray:
+        """Per exposure: 0 where the galaxy fit used it, else its flags (a bare stamp with
+        a flagged PSF fit is fitted still, so all zeros when every exposure was used)."""
+        if self.n_epochs == len(self.epoch_flags):
+            return np.zeros(len(self.epoch_flags), dtype=np.int64)
+        return np.asarray(self.epoch_flags, dtype=np.int64)
+
+    @property
     def usable(self) -> bool:
         """True when there are samples to average P, Q, R over."""
         return self.samples is not None and not (self.flags & (F.SAMPLER_FAILED | F.EXCEPTION))

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Column", "PAR_NAMES", "PAR_UNITS", "fit_columns", "ba14_columns",
+__all__ = ["Column", "PAR_NAMES", "PAR_UNITS", "fit_columns", "epoch_columns", "ba14_columns",
            "catalog_dtype", "describe_columns"]
 
 #: the fitted parameters, in the order of every parameter vector
@@ -59,6 +59,13 @@ def fit_columns() -> list[Column]:
              Column("n_samples", "i8", doc="likelihood samples (0: none, the object cannot "
                                          "enter)")]
     return cols
+
+
+def epoch_columns() -> list[Column]:
+    """Which exposures an object's fit used (one stamp: 1 and 0)."""
+    return [Column("n_epochs", "i4", doc="exposures (cutouts) used by the fit (0: none)"),
+            Column("epoch_flags_or", "i4", doc="OR of the flags of the exposures not used "
+                                               "(0: every exposure asked for was used)")]
 
 
 def ba14_columns(n_points: int) -> list[Column]:

@@ -202,9 +202,10 @@ class _Epoch:
 
 
 def _draw_epochs(spec, rng, z1, z2):
-    """The exposures of a pair (``n_epochs > 1``): after the pair's usual numbers, the
-    noise fields of exposures 2 to n, then each exposure's PSF size factor, PSF
-    ellipticity and rotation of the pixel grid."""
+    """The exposures of a pair (``n_epochs > 1`` or ``wcs_distortion > 0``): after the
+    pair's usual numbers, the noise fields of exposures 2 to n, then each exposure's PSF
+    size factor, PSF ellipticity, rotation of the pixel grid and (``wcs_distortion``) the
+    shear and scale of its WCS."""
     fields = [(z1, z2)]
     for _ in range(1, spec.n_epochs):
         a = rng.standard_normal(spec.shape)
@@ -218,8 +219,17 @@ def _draw_epochs(spec, rng, z1, z2):
         d1, d2 = rng.normal(0.0, 1.0, size=2) * spec.epoch_psf_shape_sd
         theta = float(rng.uniform(0.0, 2.0 * math.pi))
         c, si = math.cos(theta) * spec.scale, math.sin(theta) * spec.scale
-        jac = Jacobian(centred.row0, centred.col0, dvdrow=c, dvdcol=-si, dudrow=si,
-                       dudcol=c)
+        if spec.wcs_distortion > 0:  # drawn only then: the runs without it do not change
+            lim = 3.0 * spec.wcs_distortion
+            s1, s2, k = np.clip(rng.normal(0.0, spec.wcs_distortion, 3), -lim, lim)
+            c, si = c * (1.0 + k), si * (1.0 + k)
+            # the rotation times the shear [[1 + s1, s2], [s2, 1 - s1]]
+            jac = Jacobian(centred.row0, centred.col0, dvdrow=c * (1 + s1) - si * s2,
+                           dvdcol=c * s2 - si * (1 - s1), dudrow=si * (1 + s1) + c * s2,
+                           dudcol=si * s2 + c * (1 - s1))
+        else:
+            jac = Jacobian(centred.row0, centred.col0, dvdrow=c, dvdcol=-si, dudrow=si,
+                           dudcol=c)
         shape = (spec.psf_shape[0] + float(d1), spec.psf_shape[1] + float(d2))
         norm = math.hypot(*shape)
         if norm > 0.5:  # a far tail of the draw (or a very elliptical sim.psf_shape)
@@ -236,7 +246,8 @@ def _draw_pair(spec, rng, prior):
     z2 = rng.standard_normal(spec.shape)
     if spec.noise_cancel:
         z2 = np.ascontiguousarray(np.rot90(z1))
-    epochs = _draw_epochs(spec, rng, z1, z2) if spec.n_epochs > 1 else None
+    epochs = (_draw_epochs(spec, rng, z1, z2) if spec.n_epochs > 1 or spec.wcs_distortion > 0
+              else None)
     return g0, T, flux, cen, z1, z2, epochs
 
 
@@ -285,7 +296,7 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
             images.append(image)
             noises.append(noise)
             observations.append(Observation(image + noise, weight, jac, psf=pobs,
-                                            meta=meta if epochs is None else None))
+                                            meta=meta if len(exposures) == 1 else None))
         T_sheared = trace_from_round(T_round, gs1, gs2)
         power = sum(float(np.sum(image * image)) for image in images)
         s2n_true = math.sqrt(power) / sigma if sigma > 0 else math.inf
@@ -294,8 +305,8 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
             cen=(v, u), noise_sigma=sigma, s2n_true=s2n_true,
             pars=_readonly([v, u, gs1, gs2, T_sheared, flux]),
             image=_readonly(images[0]), noise=_readonly(noises[0])))
-        obs.append(observations[0] if epochs is None else ObservationList(observations,
-                                                                          meta=meta))
+        obs.append(observations[0] if len(observations) == 1
+                   else ObservationList(observations, meta=meta))
     return Pair(obs=tuple(obs), truth=tuple(truth), shear=tuple(shear), psf_T=spec.psf_T,
                 index=index)
 

@@ -41,6 +41,8 @@ SIZE_UNDER_SHEAR = ("T", "area")
 MAX_EPOCHS = 64
 #: the exposures' PSF ellipticities are clipped to |g| <= 0.5 (a 5-sigma draw at this sd)
 MAX_EPOCH_PSF_SHAPE_SD = 0.1
+#: the largest sim.wcs_distortion (each draw is clipped at 3 times it)
+MAX_WCS_DISTORTION = 0.1
 
 
 def lognormal_params(mean: float, sd: float) -> tuple[float, float]:
@@ -138,6 +140,13 @@ class SimSpec:
     epoch_psf_T_scatter, epoch_psf_shape_sd : float
         The exposures' PSF variations (``n_epochs > 1`` only); ``epoch_psf_shape_sd <=
         0.1`` and each exposure's PSF ellipticity is clipped to ``|g| <= 0.5``.
+    wcs_distortion : float
+        Each exposure's local WCS, besides its rotation, gets a random shear (two
+        Gaussian components) and a scale factor ``1 + N(0, wcs_distortion)``, as field
+        distortion and the tangent-plane projection give real images (at most 0.1).
+        Above 0 the exposures are drawn also for ``n_epochs = 1``: every pair then has its
+        own pixel grid and PSF draw (the fit sees one Observation).  The galaxies are the
+        same as without it.
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -190,6 +199,7 @@ class SimSpec:
     n_epochs: int = 1
     epoch_psf_T_scatter: float = 0.1
     epoch_psf_shape_sd: float = 0.02
+    wcs_distortion: float = 0.0
     shear: tuple[float, float] = (0.08, 0.0)
     s2n: float = 100.0
     noise_cancel: bool = False
@@ -241,6 +251,12 @@ class SimSpec:
                               f"ellipticities stay well inside |g| < 1), got "
                               f"{self.epoch_psf_shape_sd}", self.epoch_psf_shape_sd,
                               key="epoch_psf_shape_sd")
+        put(self, "wcs_distortion", _number(self.wcs_distortion, "wcs_distortion",
+                                            nonneg=True))
+        if self.wcs_distortion > MAX_WCS_DISTORTION:
+            raise ConfigError(f"wcs_distortion must be <= {MAX_WCS_DISTORTION}, got "
+                              f"{self.wcs_distortion}", self.wcs_distortion,
+                              key="wcs_distortion")
         try:
             p1, p2 = (float(x) for x in self.psf_shape)
         except (TypeError, ValueError):
