@@ -59,6 +59,10 @@ sim:
   # rotation; above 0 every pair gets its own WCS and PSF draw also for n_epochs 1 (at
   # most 0.1)
   wcs_distortion: 0.0
+  # fraction of each exposure's pixels masked at random, plus one bad column (weight 0,
+  # garbage in the image); above 0 every pair gets its own exposure draw also for n_epochs
+  # 1 (at most 0.2)
+  mask_fraction: 0.0
   # sub-pixels per axis of the mixture renderer
   nsub: 16
   # stamp half-size in sigma of the mean convolved galaxy

@@ -59,6 +59,12 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   fitted jointly; ``epochs-n1-exp-s0030``: the same galaxies in one stamp at S/N 30.
 - ``wcs-moffat35-exp-{g002,g008}``: ``psf-moffat35-exp-*`` with a local WCS of its own per
   pair (random rotation, and shear and scale of r.m.s. 0.05: ``sim.wcs_distortion``).
+- ``mask-moffat35-exp-{g002,g008}``: ``wcs-moffat35-exp-*`` with 5 % of each stamp's
+  pixels and one column masked (``sim.mask_fraction``); ``{wcs,mask}-gauss-gaussgal-g008``:
+  the same two with the exact model (Gaussian galaxies and PSF).
+- ``undersampled-moffat35-exp-{g002,g008}``: ``psf-moffat35-exp-*`` with the PSF and the
+  galaxies a quarter of the size in T (PSF FWHM 1.7 px, undersampled);
+  ``undersampled-moffat35ng5-*``: the same with 5 Gaussians in the PSF fit.
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
   an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
   exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
@@ -233,12 +239,37 @@ def plan():
                               "run.pairs_per_task": 250}))
     # a local WCS per pair (rotated, sheared and scaled by sim.wcs_distortion), the same
     # galaxies and PSF (in sky coordinates) as psf-moffat35-exp-*: the pixel grid alone
-    for g, n in ((0.02, 450), (0.08, 100)):
+    for g, n in ((0.02, 900), (0.08, 400)):
         runs.append(dict(name=f"wcs-moffat35-exp-g{round(g * 100):03d}",
                          path=_fig1_file("002"),
                          set={**FAST, **PSFS["moffat35"], **PSF_FIT, **PAIR_WCS,
                               "sim.shear": [g, 0.0], "sim.n_pairs": n,
                               "run.pairs_per_task": 50}))
+    # the same with masks (5 % of the pixels and a bad column per pair, garbage in them):
+    # the same galaxies, grids and PSFs as wcs-moffat35-exp-*
+    for g, n in ((0.02, 900), (0.08, 400)):
+        runs.append(dict(name=f"mask-moffat35-exp-g{round(g * 100):03d}",
+                         path=_fig1_file("002"),
+                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, **PAIR_WCS,
+                              "sim.mask_fraction": 0.05, "sim.shear": [g, 0.0],
+                              "sim.n_pairs": n, "run.pairs_per_task": 50}))
+    # both with the exact model (GalSim Gaussian galaxies, an elliptical Gaussian PSF): what
+    # the masks change in the exp rows is the exp model's bias, weighted by other pixels
+    for tag, extra in (("wcs", {}), ("mask", {"sim.mask_fraction": 0.05})):
+        runs.append(dict(name=f"{tag}-gauss-gaussgal-g008", path=_fig1_file("002"),
+                         set={**FAST, **PSFS["gauss"], **PSF_FIT, **PAIR_WCS, **extra,
+                              "sim.model": "gauss", "sim.shear": [0.08, 0.0],
+                              "sim.n_pairs": 400, "run.pairs_per_task": 50}))
+    # an undersampled PSF (FWHM 1.7 px, below Nyquist): psf-moffat35-exp-* with every size
+    # a quarter (the pixel twice as large against the galaxies and the PSF)
+    for tag, ngauss in (("", 3), ("ng5", 5)):
+        for g, n in ((0.02, 450), (0.08, 100)):
+            runs.append(dict(name=f"undersampled-moffat35{tag}-exp-g{round(g * 100):03d}",
+                             path=_fig1_file("002"),
+                             set={**FAST, **PSFS["moffat35"], **PSF_FIT,
+                                  "fit.psf_ngauss": ngauss, "sim.psf_T": 1.0,
+                                  "sim.T_mean": 1.0, "sim.shear": [g, 0.0],
+                                  "sim.n_pairs": n, "run.pairs_per_task": 50}))
     # the heaviest wings with 5 Gaussians: is what Moffat 2.5 leaves the PSF model's?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"psf-moffat25ng5-exp-g{round(g * 100):03d}",

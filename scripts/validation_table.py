@@ -89,6 +89,11 @@ PAIRS = (
        for g in ("g002", "g008")]
     + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
     + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
+    + [(f"mask-moffat35-exp-{g}", f"wcs-moffat35-exp-{g}") for g in ("g002", "g008")]
+    + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
+    + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
+    + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
+       for g in ("g002", "g008")]
     + [("psf-gauss-gaussgal-g002", "psf-gaussround-gaussgal-g002"),
        ("bigstamp-moffat35-exp-s0200", "bigstamp-ctl-moffat35-exp-s0200")]
     + [("epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
@@ -478,6 +483,24 @@ VALUES = {
     "wcs_g008": lambda S: _fmt(*_m(S["wcs-moffat35-exp-g008"])),
     "wcs_dm002": lambda S: _paired(S, "wcs-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "wcs_dm008": lambda S: _paired(S, "wcs-moffat35-exp-g008", "psf-moffat35-exp-g008"),
+    "mask_g002": lambda S: _fmt(*_m(S["mask-moffat35-exp-g002"])),
+    "mask_g008": lambda S: _fmt(*_m(S["mask-moffat35-exp-g008"])),
+    "mask_dm002": lambda S: _paired(S, "mask-moffat35-exp-g002", "wcs-moffat35-exp-g002"),
+    "mask_dm008": lambda S: _paired(S, "mask-moffat35-exp-g008", "wcs-moffat35-exp-g008"),
+    "mask_gaussgal_dm": lambda S: _paired(S, "mask-gauss-gaussgal-g008",
+                                          "wcs-gauss-gaussgal-g008"),
+    "under_g002": lambda S: _fmt(*_m(S["undersampled-moffat35-exp-g002"])),
+    "under_g008": lambda S: _fmt(*_m(S["undersampled-moffat35-exp-g008"])),
+    "under_dm002": lambda S: _paired(S, "undersampled-moffat35-exp-g002",
+                                     "psf-moffat35-exp-g002"),
+    "under_dm008": lambda S: _paired(S, "undersampled-moffat35-exp-g008",
+                                     "psf-moffat35-exp-g008"),
+    "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
+    "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
+    "under5_dm002": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g002",
+                                      "undersampled-moffat35-exp-g002"),
+    "under5_dm008": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g008",
+                                      "undersampled-moffat35-exp-g008"),
     "wcs_c2": lambda S: _fmt(*_c2(S["wcs-moffat35-exp-g002"]), scale=1e5),
     "epochs_gs_n4": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n4-exp-s0050"])),
     "epochs_gs_n1": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n1-exp-s0100"])),

@@ -45,6 +45,18 @@ def test_run_then_summarize(tmp_path, capsys):
     assert "2 already done, 0 run" in capsys.readouterr().out
 
 
+def test_run_warns_of_a_psf_fit_that_cannot_work(tmp_path, capsys):
+    """A PSF with wings and one Gaussian: said before the run, which still runs."""
+    moffat = ["--set", "sim.backend=galsim", "--set", "sim.psf=moffat"]
+    assert main(small(tmp_path / "a", *moffat)) == 0
+    err = capsys.readouterr().err
+    assert "warning: sim.psf moffat with fit.psf_ngauss 1" in err and "psf_ngauss 3" in err
+    assert main(small(tmp_path / "b", *moffat, "--set", "fit.psf_ngauss=3",
+                      "--set", "fit.psf_fit=lm")) == 0
+    assert main(small(tmp_path / "c")) == 0
+    assert "warning" not in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("override,key", [
     ("sim.s2n=-5", "sim.s2n"),
     ("sim.shear=[1.2, 0]", "sim.shear"),

@@ -717,3 +717,22 @@ def test_meds_object_without_psf_does_not_flag_its_neighbour(tmp_path):
         recs = m.records(0, m.n_objects)
     assert recs[2].flags == F.NO_PSF
     assert recs[1].ok and recs[1].flags == 0, recs[1].message
+
+
+def test_epoch_messages_name_each_cutout_once():
+    """A reader's message that already names its cutout (``cutout 1: ...`` or ``cutout 1
+    has ...``) is not named again; one that does not gets the name."""
+    from pqrshear.data.sources import ObjectProblem, read_epochs
+
+    problems = {1: "cutout 1: declared PSF size 21 x 21 (psf_box_size)",
+                2: "cutout 2 has no PSF (psf_start_row = -1)", 3: "weight is zero everywhere"}
+
+    def read_one(k):
+        if k in problems:
+            raise ObjectProblem(problems[k])
+        return Observation(np.ones((5, 5)))
+
+    got = read_epochs(read_one, [1, 2, 3, 4], {})
+    assert got.message.count("cutout 1") == 1 and got.message.count("cutout 2") == 1
+    assert "cutout 3: weight is zero everywhere" in got.message
+    assert list(got.epoch_flags) == [F.BAD_INPUT] * 3 + [0]

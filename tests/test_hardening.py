@@ -25,11 +25,12 @@ from helpers import meds_hdus, obj_pixels, stamp
 from pqrshear import Jacobian, Observation, _numba
 from pqrshear import flags as F
 from pqrshear.config.compat import NEW_FLAGS
+from pqrshear.data.catalog_shear import read_terms
 from pqrshear.data.cli import main_measure, main_shear
 from pqrshear.data.measure import expand_table, rows_dtype
 from pqrshear.data.runner import check_output_path
 from pqrshear.data.stamps import write_stamps
-from pqrshear.errors import OutputFileError
+from pqrshear.errors import OutputFileError, PqrshearValueError
 from pqrshear.estimate import expansion_points, galaxy_pqr
 from pqrshear.fitting import fit_galaxy
 from pqrshear.fitting.galaxy import MAX_CHI2_PER_PIXEL
@@ -457,8 +458,27 @@ def test_shear_refuses_a_catalog_given_twice(tmp_path, capsys):
     assert "given twice" in capsys.readouterr().err
     copy = tmp_path / "copy.fits"
     copy.write_bytes(out.read_bytes())
-    with pytest.warns(UserWarning, match="same input objects"):
-        main_shear([str(out), str(copy)])
+    with pytest.warns(UserWarning, match="same input objects"):  # the API warns
+        read_terms([str(out), str(copy)])
+    capsys.readouterr()
+    main_shear([str(out), str(copy)])  # the command says it in its own voice
+    err = capsys.readouterr().err
+    assert "pqrshear shear: warning:" in err and "same input objects" in err
+    assert "UserWarning" not in err
+
+
+@pytest.mark.parametrize("groups", ["0", "1", "-3", "x"])
+def test_shear_refuses_too_few_jackknife_groups(tmp_path, capsys, groups):
+    from pqrshear.data.catalog_shear import shear_report
+
+    path, out = tmp_path / "m.fits", tmp_path / "c.fits"
+    meds_hdus(n=4).writeto(path)
+    assert main_measure([str(path), "--out", str(out)] + FAST) == 0
+    assert main_shear([str(out), "--jackknife", groups]) == 2
+    assert "--jackknife" in capsys.readouterr().err
+    if groups != "x":
+        with pytest.raises(PqrshearValueError, match="jackknife must be an integer >= 2"):
+            shear_report(read_terms([str(out)]), jackknife=int(groups))
 
 
 def test_write_stamps_refuses_several_bands(tmp_path):

@@ -219,6 +219,32 @@ def test_simulated_wcs_distortion():
         spec.replace(wcs_distortion=0.2)
 
 
+def test_simulated_masks_are_ignored_by_the_fit():
+    """``sim.mask_fraction``: masked pixels (a random fraction and one bad column) have
+    weight 0 and garbage in the image, both members share them, the galaxies, grids and
+    PSFs are those of the run without masks, and a noiseless fit does not see them."""
+    from pqrshear.errors import ConfigError
+    from pqrshear.sim import SimSpec, simulate_pair
+    from pqrshear.sim.spec import MASKED_VALUE
+
+    spec = SimSpec(model="exp", s2n=math.inf, noise_cancel=True, wcs_distortion=0.03,
+                   epoch_psf_T_scatter=0.0, epoch_psf_shape_sd=0.0)
+    clean = simulate_pair(spec, np.random.default_rng(4))
+    masked = simulate_pair(spec.replace(mask_fraction=0.1), np.random.default_rng(4))
+    np.testing.assert_array_equal(masked.truth[0].pars, clean.truth[0].pars)
+    obs, ref = masked.obs[0], clean.obs[0]
+    assert obs.jacobian == ref.jacobian
+    bad = obs.weight == 0
+    assert np.any(bad.all(axis=0))  # a bad column
+    assert 0.1 < bad.mean() < 0.25 and np.all(obs.image[bad] == MASKED_VALUE)
+    np.testing.assert_array_equal(masked.obs[1].weight == 0, bad)
+    np.testing.assert_array_equal(obs.image[~bad], ref.image[~bad])
+    fits = [fit_lm(o, fit_psf(o.psf).gmix, "exp", box=True).pars for o in (obs, ref)]
+    np.testing.assert_allclose(fits[0], fits[1], rtol=1e-3, atol=1e-4)
+    with pytest.raises(ConfigError, match="mask_fraction"):
+        spec.replace(mask_fraction=0.5)
+
+
 def _noise_free(spec, pair, member, epoch):
     from pqrshear.priors import BAPrior
     from pqrshear.sim.backends import backend_from_key

@@ -110,6 +110,8 @@ def _cmd_run(args) -> int:
     cfg = load_config(args.config, overrides)
     measure = import_measure(args.measure) if args.measure else None
     say = (lambda *a: None) if args.quiet else print
+    for text in cfg.warnings():
+        print(f"pqrshear run: warning: {text}", file=sys.stderr)
     report = run_campaign(cfg, args.out, extend=_explicit_n_pairs(args.config, overrides),
                           measure=measure)
     for note in report.notes:

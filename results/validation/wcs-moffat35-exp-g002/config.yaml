@@ -2,7 +2,7 @@ seed: 2001
 sim:
   model: exp
   backend: galsim
-  n_pairs: 450
+  n_pairs: 900
   s2n: inf
   shear:
   - 0.02
@@ -24,6 +24,7 @@ sim:
   epoch_psf_T_scatter: 0.0
   epoch_psf_shape_sd: 0.0
   wcs_distortion: 0.05
+  mask_fraction: 0.0
   nsub: 16
   stamp_nsigma: 5.0
   stamp_size: null

@@ -145,6 +145,11 @@ class SimSection:
         "of its rotation; above 0 every pair gets its own WCS and PSF draw also for "
         "n_epochs 1 (at most 0.1)",
         lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.1))
+    mask_fraction: float = config_field(
+        0.0, "fraction of each exposure's pixels masked at random, plus one bad column "
+        "(weight 0, garbage in the image); above 0 every pair gets its own exposure draw "
+        "also for n_epochs 1 (at most 0.2)",
+        lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.2))
     nsub: int = config_field(16, "sub-pixels per axis of the mixture renderer",
                              lambda k, v: check_int(k, v, 1, 256))
     stamp_nsigma: float = config_field(5.0, "stamp half-size in sigma of the mean convolved "
@@ -216,6 +221,17 @@ class Config(ConfigTree):
         """What the T prior describes (``prior.size``, ``sim``: ``sim.size_under_shear``)."""
         v = self.prior.size
         return self.sim.size_under_shear if v == FROM_SIM else v
+
+    def warnings(self) -> list[str]:
+        """Settings that will make a run useless, said before it starts (not errors: a
+        run may want to show exactly that)."""
+        out = []
+        if self.sim.psf != "gauss" and self.fit.psf_ngauss == 1:
+            out.append(f"sim.psf {self.sim.psf} with fit.psf_ngauss 1: one Gaussian cannot "
+                       "fit a PSF with wings, so every object will be flagged PSF_FIT_FAILED "
+                       "and rejected; measure's default is fit.psf_fit lm, fit.psf_ngauss 3 "
+                       "and fit.pixel_integration box")
+        return out
 
     def _hash_dict(self, science: bool) -> dict:
         d = self.science_dict() if science else self.to_dict()

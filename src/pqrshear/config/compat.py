@@ -46,6 +46,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "sim.epoch_psf_T_scatter": 0.1,
     "sim.epoch_psf_shape_sd": 0.02,
     "sim.wcs_distortion": 0.0,
+    "sim.mask_fraction": 0.0,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

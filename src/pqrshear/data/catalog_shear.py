@@ -428,6 +428,10 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
     method = METHOD_ALIASES.get(method, method)
     if method not in METHODS:
         raise PqrshearValueError(f"method must be one of {METHODS}; got {method!r}", method)
+    if isinstance(jackknife, bool) or not isinstance(jackknife, (int, np.integer)) \
+            or jackknife < 2:
+        raise PqrshearValueError(f"jackknife must be an integer >= 2 (groups left out in "
+                                 f"turn); got {jackknife!r}", value=jackknife)
     mask = select_mask(terms, selections)
 
     def one(m):

@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import sys
+import warnings
 from collections import Counter
 
 from .. import flags as F
@@ -120,7 +121,7 @@ def _shear_args(p):
                    help="estimate reported as 'shear': iterate the expansion point on the "
                    "stencil, center (expanded about the stencil centre; 'fixed' is its old "
                    "name) or zero; default the catalogs' estimate.expand, else iterate")
-    p.add_argument("--jackknife", type=int, default=100,
+    p.add_argument("--jackknife", type=_jackknife_groups, default=100,
                    help="jackknife groups of contiguous objects (default 100)")
     p.add_argument("--pair-col", help="column of group ids (ring pairs): a flag of "
                    "--drop-flags drops the whole group, and the jackknife never splits one; "
@@ -285,6 +286,16 @@ def _fit_prior(args) -> int:
     return 0
 
 
+def _jackknife_groups(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if n < 2:
+        raise argparse.ArgumentTypeError(f"needs at least 2 groups, got {n}")
+    return n
+
+
 def cmd_shear(args) -> int:
     """Ensemble BA14 shear, with jackknife covariance, from one or more catalogs."""
     return _guard(_shear, args)
@@ -300,7 +311,11 @@ def _shear(args) -> int:
     selections = [parse_select(s) for s in args.select]
     bins = parse_bin(args.bin) if args.bin else None
     columns = [c for c, _, _ in selections] + ([bins[0]] if bins else [])
-    terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
+    with warnings.catch_warnings(record=True) as caught:  # printed as ours, not Python's
+        warnings.simplefilter("always", UserWarning)
+        terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
+    for w in caught:
+        print(f"pqrshear shear: warning: {w.message}", file=sys.stderr)
     method = args.method or terms.method or "iterate"
     report = shear_report(terms, selections, bins,
                           drop_mask=int(args.drop_flags) & ~int(args.allow_flags),

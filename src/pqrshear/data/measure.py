@@ -54,7 +54,7 @@ __all__ = ["MESSAGE_LEN", "measure_columns", "rows_dtype", "measure_points", "ob
            "measure_records", "measure_chunk", "catalog_header", "expand_table",
            "attach_columns"]
 
-MESSAGE_LEN = 160
+MESSAGE_LEN = 320
 
 
 def measure_columns() -> list[Column]:

@@ -185,7 +185,8 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
             flags.append(int(exc.flag))
             text = exc.message
             # the reader's own messages may already start with the cutout's name
-            notes.append(text if text.startswith(f"{label(k)} ") else f"{label(k)}: {text}")
+            named = text.startswith((f"{label(k)} ", f"{label(k)}:"))
+            notes.append(text if named else f"{label(k)}: {text}")
         except _READ_ERRORS as exc:  # a damaged HDU: this exposure is lost, not the rest
             flags.append(F.BAD_INPUT)
             notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")

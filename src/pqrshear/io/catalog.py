@@ -8,6 +8,7 @@ time-dependent is written, so equal inputs give byte-identical files.
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 
@@ -49,6 +50,23 @@ def _table_rows(data) -> np.ndarray:
     return rows
 
 
+#: how the units of the Jacobian (not FITS units: arcsec or pixels, as the input's WCS
+#: has them) are named in a column's description
+_SKY_WORDS = {"sky": "sky units of the Jacobian: arcsec for a WCS in arcsec, else pixels",
+              "sky2": "sky units of the Jacobian, squared"}
+
+
+@functools.cache
+def _fits_unit(unit: str) -> bool:
+    import astropy.units as u
+
+    try:
+        u.Unit(unit, format="fits")
+    except ValueError:
+        return False
+    return True
+
+
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
                   extensions: dict | None = None, columns: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
@@ -60,10 +78,12 @@ def catalog_bytes(rows: np.ndarray, header: dict | None = None,
     table = fits.BinTableHDU(data=rows, name=CATALOG_EXT)
     for k, name in enumerate(rows.dtype.names, start=1):
         unit, doc = (columns or {}).get(name, ("", ""))
+        if unit and not _fits_unit(unit):  # e.g. "sky": said in the description instead
+            doc, unit = f"{doc} [{_SKY_WORDS.get(unit, unit)}]".strip(), ""
         if unit:
             table.header[f"TUNIT{k}"] = unit
-        if doc:
-            table.header[f"TCOMM{k}"] = doc[:68]
+        if doc:  # astropy writes a long one with CONTINUE cards
+            table.header[f"TCOMM{k}"] = doc
     for key, value in (header or {}).items():
         table.header[key] = value
     hdus.append(table)

@@ -72,8 +72,9 @@ def ba14_columns(n_points: int) -> list[Column]:
     """The BA14 terms at ``n_points`` expansion shears (table ``EXPAND``)."""
     e = int(n_points)
     return [
-        Column("P", "f8", (e,), doc="sample mean of the shape prior P(g|s) at each expansion "
-                                    "shear"),
+        Column("P", "f8", (e,), doc="sample mean of the prior at each expansion shear s: "
+                                    "P(g|s), or of shape and size with header SIZEVAR "
+                                    "(prior.size area or det)"),
         Column("Q", "f8", (e, 2), doc="sample mean of dP/ds"),
         Column("R", "f8", (e, 2, 2), doc="sample mean of d2P/ds2"),
         Column("qp", "f8", (e, 2), doc="Q/P, ratio-bias corrected when estimate.correction "

@@ -30,6 +30,7 @@ the same noise pattern at every S/N, with and without noise cancellation.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from dataclasses import dataclass
@@ -49,7 +50,7 @@ from .noise import (
     psf_observation,
     weight_sigma,
 )
-from .spec import SimSpec, lognormal_params
+from .spec import MASKED_VALUE, SimSpec, lognormal_params
 
 __all__ = ["GalaxyTruth", "Pair", "sample_population", "simulate_pair", "simulate_pairs",
            "simulate_sheared_pairs"]
@@ -195,6 +196,7 @@ class _Epoch:
     psf_T: float
     psf_shape: tuple[float, float]
     jacobian: Jacobian
+    mask: np.ndarray | None = None  # True: a masked pixel (sim.mask_fraction)
 
     def backend_key(self, spec):
         return (spec.backend, spec.model, self.psf_T, spec.shape, self.jacobian, spec.nsub,
@@ -235,7 +237,17 @@ def _draw_epochs(spec, rng, z1, z2):
         if norm > 0.5:  # a far tail of the draw (or a very elliptical sim.psf_shape)
             shape = (0.5 * shape[0] / norm, 0.5 * shape[1] / norm)
         epochs.append(_Epoch(a, b, spec.psf_T * factor, shape, jac))
+    if spec.mask_fraction > 0:  # after everything else: the same exposures as without
+        epochs = [dataclasses.replace(ep, mask=_draw_mask(spec, rng)) for ep in epochs]
     return tuple(epochs)
+
+
+def _draw_mask(spec, rng):
+    """A random ``mask_fraction`` of the pixels and one whole column."""
+    mask = rng.random(spec.shape) < spec.mask_fraction
+    mask[:, int(rng.integers(spec.shape[1]))] = True
+    mask.setflags(write=False)
+    return mask
 
 
 def _draw_pair(spec, rng, prior):
@@ -246,8 +258,8 @@ def _draw_pair(spec, rng, prior):
     z2 = rng.standard_normal(spec.shape)
     if spec.noise_cancel:
         z2 = np.ascontiguousarray(np.rot90(z1))
-    epochs = (_draw_epochs(spec, rng, z1, z2) if spec.n_epochs > 1 or spec.wcs_distortion > 0
-              else None)
+    own = spec.n_epochs > 1 or spec.wcs_distortion > 0 or spec.mask_fraction > 0
+    epochs = _draw_epochs(spec, rng, z1, z2) if own else None
     return g0, T, flux, cen, z1, z2, epochs
 
 
@@ -271,10 +283,10 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
     """
     g0, T, flux, (v, u), z1, z2, epochs = draws
     if epochs is None:
-        exposures = [(get_backend(spec), spec.jacobian, psf_obs, z1, z2)]
+        exposures = [(get_backend(spec), spec.jacobian, psf_obs, z1, z2, None)]
     else:
-        exposures = [(backend_from_key(ep.backend_key(spec)), ep.jacobian, pobs, ep.z1, ep.z2)
-                     for ep, pobs in zip(epochs, psf_obs, strict=True)]
+        exposures = [(backend_from_key(ep.backend_key(spec)), ep.jacobian, pobs, ep.z1, ep.z2,
+                      ep.mask) for ep, pobs in zip(epochs, psf_obs, strict=True)]
     e1, e2 = g_to_e(*g0)
     T_round = T * math.sqrt(1.0 - float(e1 * e1 + e2 * e2))
     weight = np.full(spec.shape, 1.0 / (wsigma * wsigma))
@@ -290,12 +302,16 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
             T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
         meta = {"member": member} if index is None else {"member": member, "pair": index}
         images, noises, observations = [], [], []
-        for be, jac, pobs, a, b in exposures:
+        for be, jac, pobs, a, b, mask in exposures:
             image = be.galaxy(gs1, gs2, T_round, flux, v, u)
             noise = sigma * (a if member == 0 else b)
             images.append(image)
             noises.append(noise)
-            observations.append(Observation(image + noise, weight, jac, psf=pobs,
+            observed, w = image + noise, weight
+            if mask is not None:
+                observed[mask] = MASKED_VALUE
+                w = np.where(mask, 0.0, weight)
+            observations.append(Observation(observed, w, jac, psf=pobs,
                                             meta=meta if len(exposures) == 1 else None))
         T_sheared = trace_from_round(T_round, gs1, gs2)
         power = sum(float(np.sum(image * image)) for image in images)

@@ -43,6 +43,10 @@ MAX_EPOCHS = 64
 MAX_EPOCH_PSF_SHAPE_SD = 0.1
 #: the largest sim.wcs_distortion (each draw is clipped at 3 times it)
 MAX_WCS_DISTORTION = 0.1
+#: the largest sim.mask_fraction
+MAX_MASK_FRACTION = 0.2
+#: what a masked pixel of a simulated image holds (weight 0: the fit must not see it)
+MASKED_VALUE = 1e30
 
 
 def lognormal_params(mean: float, sd: float) -> tuple[float, float]:
@@ -147,6 +151,14 @@ class SimSpec:
         Above 0 the exposures are drawn also for ``n_epochs = 1``: every pair then has its
         own pixel grid and PSF draw (the fit sees one Observation).  The galaxies are the
         same as without it.
+    mask_fraction : float
+        Each exposure loses this fraction of its pixels at random and, above 0, one whole
+        column (a bad column), as cosmic rays, detector defects and neighbours' masks
+        take them: weight 0 there and the image set to :data:`MASKED_VALUE`, which the fit
+        must ignore (at most 0.2).  Both members of a pair share the masks.  Above 0 the
+        exposures are drawn also for ``n_epochs = 1`` (as for ``wcs_distortion``), the
+        masks after every other number, so the galaxies, grids and PSFs are those of the
+        run without masks.
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -200,6 +212,7 @@ class SimSpec:
     epoch_psf_T_scatter: float = 0.1
     epoch_psf_shape_sd: float = 0.02
     wcs_distortion: float = 0.0
+    mask_fraction: float = 0.0
     shear: tuple[float, float] = (0.08, 0.0)
     s2n: float = 100.0
     noise_cancel: bool = False
@@ -257,6 +270,10 @@ class SimSpec:
             raise ConfigError(f"wcs_distortion must be <= {MAX_WCS_DISTORTION}, got "
                               f"{self.wcs_distortion}", self.wcs_distortion,
                               key="wcs_distortion")
+        put(self, "mask_fraction", _number(self.mask_fraction, "mask_fraction", nonneg=True))
+        if self.mask_fraction > MAX_MASK_FRACTION:
+            raise ConfigError(f"mask_fraction must be <= {MAX_MASK_FRACTION}, got "
+                              f"{self.mask_fraction}", self.mask_fraction, key="mask_fraction")
         try:
             p1, p2 = (float(x) for x in self.psf_shape)
         except (TypeError, ValueError):
