@@ -196,6 +196,30 @@ def test_figures_separate_pixel_integration_series():
     assert labels.count("exp") == 1 and "exp, pixel box as 2 x 2 PSF copies" in labels
 
 
+def test_figure2_tells_set_ups_apart(tmp_path):
+    """Runs that differ in renderer, PSF or exposures get their own series and label, and
+    a narrow S/N range a readable linear axis."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    from pqrshear.plots import _setup, figure2
+
+    d = tmp_path / "r"
+    d.mkdir()
+    (d / "config.yaml").write_text("sim:\n  psf: moffat\n  psf_beta: 3.5\n  n_epochs: 2\n")
+    real = _fake_summary(0.08, 0.0, s2n=50.0)
+    real["backend"] = "galsim"
+    real["_setup"] = _setup(d, real)
+    assert real["_setup"] == "galsim, moffat 3.5, 2 exposures"
+    paper = _fake_summary(0.08, 0.0, s2n=52.0)
+    paper["_setup"] = _setup(tmp_path / "missing", paper)
+    assert paper["_setup"] == ""
+    ax = figure2([real, paper]).axes[0]
+    labels = ax.get_legend_handles_labels()[1]
+    assert "exp" in labels and "exp, galsim, moffat 3.5, 2 exposures" in labels
+    assert ax.get_xscale() == "linear"
+
+
 def test_output_piped_into_head_ends_quietly():
     r = subprocess.run("pqrshear config --keys | head -1", shell=True, cwd=ROOT,
                        capture_output=True, text=True, timeout=120)

@@ -45,8 +45,30 @@ def load_summaries(dirs) -> list[dict]:
                 raise RunError(f"{d}: neither a campaign nor a summary.json ({exc})",
                                     value=d) from None
         s["_dir"] = os.fspath(d)
+        s["_setup"] = _setup(d, s)
         out.append(s)
     return out
+
+
+def _setup(d, s) -> str:
+    """What else tells runs apart in a legend: the renderer, PSF and exposures of the
+    run's ``config.yaml`` (empty for the paper's set-up or without the file)."""
+    import yaml
+
+    try:
+        with open(os.path.join(d, "config.yaml"), encoding="utf-8") as fh:
+            sim = (yaml.safe_load(fh) or {}).get("sim", {})
+    except (OSError, ValueError, AttributeError, yaml.YAMLError):
+        sim = {}
+    words = []
+    if s.get("backend", "mixture") != "mixture":
+        words.append(str(s["backend"]))
+    psf = sim.get("psf", "gauss")
+    if psf != "gauss":
+        words.append(f"{psf} {sim.get('psf_beta', '')}".strip() if psf == "moffat" else psf)
+    if int(sim.get("n_epochs", 1) or 1) > 1:
+        words.append(f"{sim['n_epochs']} exposures")
+    return ", ".join(words)
 
 
 def _component(s: dict) -> int:
@@ -156,30 +178,37 @@ def figure2(summaries, expand=None):
     for s in summaries:
         for name in (expand or [s["expand"]]):
             if name in s["by_expand"]:
-                groups.setdefault((s["model"], name, _pixel(s)), []).append(
-                    (s, s["by_expand"][name]))
+                groups.setdefault((s["model"], name, _pixel(s), s.get("_setup", "")),
+                                  []).append((s, s["by_expand"][name]))
     markers = {"exp": ("o", "tab:blue"), "dev": ("s", "tab:red"), "gauss": ("^", "tab:green")}
     multi = len({k[1] for k in groups}) > 1
     names = sorted({k[1] for k in groups})
-    for (model, name, pixel), items in sorted(groups.items(),
-                                              key=lambda kv: (kv[0][0], kv[0][1],
-                                                              _pixel_rank(kv[0][2]))):
+    setups = sorted({k[3] for k in groups})
+    for (model, name, pixel, setup), items in sorted(
+            groups.items(), key=lambda kv: (kv[0][0], kv[0][1], _pixel_rank(kv[0][2]),
+                                            kv[0][3])):
         x = np.array([_s2n(s) for s, _ in items])
         me = np.array([_m(r, _component(s)) for s, r in items])
         order = np.argsort(x)
         marker, colour = markers.get(model, ("v", "k"))
         # dodge the series of one model
         rank = _pixel_rank(pixel)
-        shift = 1.0 + 0.04 * names.index(name) + 0.06 * rank
+        srank = setups.index(setup)
+        shift = 1.0 + 0.04 * names.index(name) + 0.06 * rank + 0.05 * srank
         err = np.where(np.isfinite(me[order, 1]), me[order, 1], 0.0)
-        label = model + (f" ({name})" if multi else "") + PIXEL_SERIES[pixel]
+        label = (model + (f" ({name})" if multi else "") + PIXEL_SERIES[pixel]
+                 + (f", {setup}" if setup else ""))
+        if srank:  # another set-up of the same model: its own colour
+            rank = (rank + 2 * srank) % 5 or 1
         shades = {"exp": ("tab:blue", "tab:cyan", "tab:green", "tab:olive", "tab:green"),
                   "dev": ("tab:red", "tab:orange", "tab:purple", "tab:pink", "tab:purple")}
         ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker,
                     color=shades.get(model, (colour,) * 5)[rank] if rank else colour,
                     fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
                     zorder=3, label=label)
-    ax.set_xscale("log")
+    finite = [_s2n(s) for s in summaries if math.isfinite(_s2n(s))]
+    if not finite or max(finite) >= 3.0 * min(finite):
+        ax.set_xscale("log")  # else a linear axis: a log one would label overlapping minors
     ax.set_xlabel(r"matched $S/N$")
     ax.set_ylabel(r"$\Delta g / g$")
     ax.legend(fontsize=8)
