@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import glob
 import json
+import math
 import os
 import re
 import sys
@@ -100,7 +101,8 @@ PAIRS = (
        ("epochs-galsim-moffat35-n4-exp-s0050", "epochs-galsim-moffat35-n1-exp-s0100"),
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
-NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-")
+NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
+                "mask-", "undersampled-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -326,7 +328,8 @@ def area_table(summaries) -> list:
 
 def psf_tables(summaries) -> list:
     """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
-    rows = {n: s for n, s in summaries.items() if n.startswith("psf-")}
+    rows = {n: s for n, s in summaries.items()
+            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-"))}
     lines = []
     if rows:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
@@ -337,15 +340,22 @@ def psf_tables(summaries) -> list:
                   "m, c in units of 1e-3):", "",
                   "| PSF | zero noise, g = 0.02: m | c2 | g = 0.08: m | c2 | S/N 50: m | "
                   "objects (S/N 50) |", "|---|---|---|---|---|---|---|"]
-        for tag in ("gauss", "gaussround", "moffat25", "moffat25ng5", "moffat35", "moffat45",
-                    "kolmogorov"):
+        tags = [(t, f"psf-{t}-exp") for t in ("gauss", "gaussround", "moffat25",
+                                              "moffat25ng5", "moffat35", "moffat45",
+                                              "kolmogorov")]
+        tags += [("moffat35, a WCS per pair", "wcs-moffat35-exp"),
+                 ("moffat35, a WCS per pair, masks", "mask-moffat35-exp"),
+                 ("moffat35 undersampled", "undersampled-moffat35-exp"),
+                 ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp")]
+        for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
-                s = rows.get(f"psf-{tag}-exp-{suffix}")
+                s = rows.get(f"{stem}-{suffix}")
                 cells += [_fmt(*_m(s)), _fmt(*_c2(s))] if s else ["", ""]
-            s = rows.get(f"psf-{tag}-exp-s0050")
+            s = rows.get(f"{stem}-s0050")
             cells += [_fmt(*_m(s)), str(s["n_objects"])] if s else ["", ""]
-            lines.append(f"| {tag} | " + " | ".join(cells) + " |")
+            if any(cells):
+                lines.append(f"| {tag} | " + " | ".join(cells) + " |")
         lines.append("")
     models = {n: s for n, s in summaries.items() if n.startswith("psfmodel-")}
     if models:
@@ -406,6 +416,20 @@ def selection_table() -> list:
                          f"{row['n_all']} | {_fmt(row['dm'], row['dm_err'])} |")
     lines.append("")
     return lines
+
+
+def _two_shears(summaries, stem):
+    """m and c1 from the g1 rows at shears 0.02 and 0.08 (``STEM-g002``, ``STEM-g008``):
+    a single shear along g1 cannot tell c1 from m, two can (independent errors)."""
+    (ga, ma, ea), (gb, mb, eb) = [
+        (summaries[f"{stem}-{g}"]["shear_true"][0], *_m(summaries[f"{stem}-{g}"]))
+        for g in ("g002", "g008")]
+    da, db = ma * ga, mb * gb  # the measured g1 minus the truth
+    m = (db - da) / (gb - ga)
+    c = (da * gb - db * ga) / (gb - ga)
+    m_err = math.hypot(gb * eb, ga * ea) / (gb - ga)
+    c_err = math.hypot(gb * ga * ea, ga * gb * eb) / (gb - ga)
+    return (m, m_err), (c, c_err)
 
 
 def _paired(summaries, a, b):
@@ -495,6 +519,11 @@ VALUES = {
                                      "psf-moffat35-exp-g002"),
     "under_dm008": lambda S: _paired(S, "undersampled-moffat35-exp-g008",
                                      "psf-moffat35-exp-g008"),
+    "under_m": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35-exp")[0]),
+    "under_c1": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35-exp")[1], scale=1e5),
+    "under5_m": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[0]),
+    "under5_c1": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[1],
+                                scale=1e5),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
     "under5_dm002": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g002",
