@@ -6,8 +6,11 @@
 seed: 314159
 
 sim:
-  # galaxy profile: exp (Sersic n=1), dev (n=4) or gauss
+  # galaxy profile: exp (Sersic n=1), dev (n=4), gauss, or bd (bulge + disk, backend
+  # galsim and fit.model exp or dev)
   model: exp
+  # flux fraction of the bulge of sim.model bd (its half-light radius is half the disk's)
+  bulge_fraction: 0.3
   # renderer: mixture (Gaussian mixtures, nsub x nsub sub-pixels; the paper's) or galsim
   # (true Sersic, exact pixel)
   backend: mixture

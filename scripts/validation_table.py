@@ -92,6 +92,7 @@ PAIRS = (
     + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"mask-moffat35-exp-{g}", f"wcs-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
+    + [(f"bd-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
        for g in ("g002", "g008")]
@@ -102,7 +103,7 @@ PAIRS = (
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
-                "mask-", "undersampled-")
+                "mask-", "undersampled-", "bd-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -329,7 +330,7 @@ def area_table(summaries) -> list:
 def psf_tables(summaries) -> list:
     """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
     rows = {n: s for n, s in summaries.items()
-            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-"))}
+            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-"))}
     lines = []
     if rows:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
@@ -346,7 +347,8 @@ def psf_tables(summaries) -> list:
         tags += [("moffat35, a WCS per pair", "wcs-moffat35-exp"),
                  ("moffat35, a WCS per pair, masks", "mask-moffat35-exp"),
                  ("moffat35 undersampled", "undersampled-moffat35-exp"),
-                 ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp")]
+                 ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp"),
+                 ("moffat35, bulge + disk galaxies", "bd-moffat35-exp")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -524,6 +526,16 @@ VALUES = {
     "under5_m": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[0]),
     "under5_c1": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[1],
                                 scale=1e5),
+    "psf_moffat35_g002": lambda S: _fmt(*_m(S["psf-moffat35-exp-g002"])),
+    "bd_g002": lambda S: _fmt(*_m(S["bd-moffat35-exp-g002"])),
+    "bd_g008": lambda S: _fmt(*_m(S["bd-moffat35-exp-g008"])),
+    "bd_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[0]),
+    "bd_c1": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[1], scale=1e5),
+    "bd_c2": lambda S: _fmt(*_c2(S["bd-moffat35-exp-g002"]), scale=1e5),
+    # c2 over the PSF's g2 of -0.02 (sim.psf_shape of the psf-* rows), in per cent
+    "bd_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
+        *_c2(S["bd-moffat35-exp-g002"])),
+    "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
     "under5_dm002": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g002",

@@ -190,7 +190,8 @@ def test_config_key_and_hash():
     for key in ("fit.pixel_integration", "fit.psf_fit", "fit.psf_maxiter", "fit.psf_tol",
                 "sim.paired_shear", "sim.psf", "sim.psf_beta", "sim.psf_shape",
                 "sim.psf_noise", "estimate.center", "sim.n_epochs", "sim.epoch_psf_T_scatter",
-                "sim.epoch_psf_shape_sd"):
+                "sim.epoch_psf_shape_sd", "sim.wcs_distortion", "sim.mask_fraction",
+                "sim.bulge_fraction"):
         section, name = key.split(".")
         d[section].pop(name)
     d.pop("prior")

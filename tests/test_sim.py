@@ -386,6 +386,33 @@ def test_galsim_profiles_close_to_mixtures(model, tol):
 
 
 @needs_galsim
+def test_bulge_plus_disk_galaxies():
+    """``model="bd"``: with no bulge it is the exp galaxy; a bulge makes the profile more
+    concentrated at the same T (the mixture convention), keeps the flux, and it has no
+    mixture of its own (GalSim only, and a fit model must be named)."""
+    from pqrshear.config import load_config
+
+    args = (0.2, -0.1, 4.0, 100.0, 0.05, -0.03)
+    exp = get_backend(SimSpec(model="exp", backend="galsim")).galaxy(*args)
+    disk = get_backend(SimSpec(model="bd", backend="galsim", bulge_fraction=0.0)).galaxy(*args)
+    np.testing.assert_allclose(disk, exp, rtol=1e-10, atol=1e-12 * exp.max())
+    bd = get_backend(SimSpec(model="bd", backend="galsim", bulge_fraction=0.3)).galaxy(*args)
+    # the bulge's wings reach past the stamp: a little less flux on it
+    assert bd.sum() == pytest.approx(exp.sum(), rel=1e-2) and bd.max() > 1.02 * exp.max()
+    assert fwhm_ratio(SimSpec(model="bd", backend="galsim")) < fwhm_ratio(
+        SimSpec(model="exp", backend="galsim"))
+    with pytest.raises(ConfigError, match="backend='galsim'"):
+        SimSpec(model="bd")
+    with pytest.raises(ConfigError, match="bulge_fraction"):
+        SimSpec(model="bd", backend="galsim", bulge_fraction=1.5)
+    with pytest.raises(ConfigError, match="fit.model"):
+        load_config(overrides={"sim.model": "bd", "sim.backend": "galsim"})
+    cfg = load_config(overrides={"sim.model": "bd", "sim.backend": "galsim",
+                                 "fit.model": "exp"})
+    assert cfg.fit_model == "exp" and cfg.hash() != load_config().hash()
+
+
+@needs_galsim
 def test_fwhm_ratio_of_mean_galaxy():
     assert fwhm_ratio(SimSpec(model="gauss")) == pytest.approx(math.sqrt(2), rel=1e-9)
     exp = fwhm_ratio(SimSpec(model="exp"))

@@ -63,6 +63,8 @@ __all__ = ["Config", "SimSection", "CampaignRun", "DEFAULT_CAMPAIGN", "EXECUTOR_
            "describe_defaults"]
 
 BACKENDS = ("mixture", "galsim")
+#: the simulated profiles: the fitted models and a bulge + disk
+SIM_MODELS = (*MODELS, "bd")
 
 #: keys that cannot change a catalog row; left out of the science hash
 EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
@@ -84,8 +86,12 @@ def _at_most(key, value, maximum):
 class SimSection:
     """``sim``: the simulated ring-pair population (paper section 3; campaigns only)."""
 
-    model: str = config_field("exp", "galaxy profile: exp (Sersic n=1), dev (n=4) or gauss",
-                              lambda k, v: check_choice(k, v, MODELS))
+    model: str = config_field("exp", "galaxy profile: exp (Sersic n=1), dev (n=4), gauss, "
+                              "or bd (bulge + disk, backend galsim and fit.model exp or dev)",
+                              lambda k, v: check_choice(k, v, SIM_MODELS))
+    bulge_fraction: float = config_field(
+        0.3, "flux fraction of the bulge of sim.model bd (its half-light radius is half "
+        "the disk's)", lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 1.0))
     backend: str = config_field(
         "mixture", "renderer: mixture (Gaussian mixtures, nsub x nsub sub-pixels; the "
         "paper's) or galsim (true Sersic, exact pixel)",
@@ -245,6 +251,12 @@ class Config(ConfigTree):
         if reach >= 1.0:
             fail("estimate.stencil_step", "the stencil around the centre leaves |s| < 1",
                  self.estimate.stencil_step)
+        if self.sim.model == "bd" and self.fit.model is None:
+            fail("fit.model", "sim.model bd (bulge + disk) is no fitted model: set fit.model "
+                 "to exp or dev", None)
+        if self.sim.model == "bd" and self.sim.backend != "galsim":
+            fail("sim.backend", "sim.model bd (bulge + disk) needs sim.backend galsim",
+                 self.sim.backend)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
         return self

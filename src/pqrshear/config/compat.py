@@ -47,6 +47,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "sim.epoch_psf_shape_sd": 0.02,
     "sim.wcs_distortion": 0.0,
     "sim.mask_fraction": 0.0,
+    "sim.bulge_fraction": 0.3,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

@@ -60,6 +60,8 @@ GALSIM_GSPARAMS = {"folding_threshold": 1.0e-3, "maxk_threshold": 1.0e-5,
 
 #: T / r50^2 of the round profiles as used to size GalSim's profiles
 _T_OVER_R50_SQ = dict(T_OVER_R50_SQ, gauss=1.0 / math.log(2.0))
+#: the bulge's half-light radius over the disk's in the ``bd`` model
+BULGE_R50_RATIO = 0.5
 
 
 def trace_from_round(T_round: float, g1: float, g2: float) -> float:
@@ -136,7 +138,8 @@ class MixtureBackend:
 
 
 class GalSimBackend:
-    """GalSim's Gaussian, Exponential or DeVaucouleurs, convolved with a Gaussian PSF.
+    """GalSim's Gaussian, Exponential, DeVaucouleurs or bulge + disk (``bd``), convolved
+    with the PSF.
 
     Drawn with ``method="auto"`` (exact pixel convolution) on an ``ImageD`` whose WCS is
     the stamp Jacobian; the centre offset is passed as ``offset`` in pixels from the stamp
@@ -146,8 +149,10 @@ class GalSimBackend:
     name = "galsim"
 
     def __init__(self, model, psf_T, shape, jacobian, nsub=None,
-                 psf=("gauss", 3.5, (0.0, 0.0))):
+                 psf=("gauss", 3.5, (0.0, 0.0)), bulge_fraction=0.3):
         import galsim
+
+        self.bulge_fraction = float(bulge_fraction)
 
         self._galsim = galsim
         self.model = model
@@ -170,6 +175,18 @@ class GalSimBackend:
     def galaxy_profile(self, g1, g2, T_round, flux):
         """The (pre-PSF, centred) GalSim profile of the galaxy."""
         galsim = self._galsim
+        if self.model == "bd":
+            # T = f_b T_bulge + (1 - f_b) T_disk, the bulge's r50 half the disk's
+            fb = self.bulge_fraction
+            r50 = math.sqrt(T_round / (fb * BULGE_R50_RATIO**2 * _T_OVER_R50_SQ["dev"]
+                                       + (1.0 - fb) * _T_OVER_R50_SQ["exp"]))
+            parts = [galsim.Exponential(half_light_radius=r50, flux=(1.0 - fb) * flux,
+                                        gsparams=self.gsparams)]
+            if fb > 0:
+                parts.append(galsim.DeVaucouleurs(half_light_radius=BULGE_R50_RATIO * r50,
+                                                  flux=fb * flux, gsparams=self.gsparams))
+            prof = galsim.Add(parts, gsparams=self.gsparams)
+            return prof.shear(g1=float(g1), g2=float(g2))
         r50 = math.sqrt(T_round / _T_OVER_R50_SQ[self.model])
         if self.model == "gauss":
             prof = galsim.Gaussian(sigma=math.sqrt(0.5 * T_round), flux=flux,
@@ -206,15 +223,17 @@ class GalSimBackend:
 
 
 @functools.lru_cache(maxsize=32)
-def _backend(backend, model, psf_T, shape, jacobian, nsub, psf=("gauss", 3.5, (0.0, 0.0))):
-    cls = MixtureBackend if backend == "mixture" else GalSimBackend
-    return cls(model, psf_T, shape, jacobian, nsub, psf)
+def _backend(backend, model, psf_T, shape, jacobian, nsub, psf=("gauss", 3.5, (0.0, 0.0)),
+             bulge_fraction=0.3):
+    if backend == "mixture":
+        return MixtureBackend(model, psf_T, shape, jacobian, nsub, psf)
+    return GalSimBackend(model, psf_T, shape, jacobian, nsub, psf, bulge_fraction)
 
 
 def backend_key(spec) -> tuple:
     """The fields of ``spec`` that fix its backend (hashable; keys the caches)."""
     return (spec.backend, spec.model, spec.psf_T, spec.shape, spec.jacobian, spec.nsub,
-            (spec.psf, spec.psf_beta, tuple(spec.psf_shape)))
+            (spec.psf, spec.psf_beta, tuple(spec.psf_shape)), spec.bulge_fraction)
 
 
 def backend_from_key(key: tuple) -> MixtureBackend | GalSimBackend:

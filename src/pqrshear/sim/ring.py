@@ -200,7 +200,7 @@ class _Epoch:
 
     def backend_key(self, spec):
         return (spec.backend, spec.model, self.psf_T, spec.shape, self.jacobian, spec.nsub,
-                (spec.psf, spec.psf_beta, self.psf_shape))
+                (spec.psf, spec.psf_beta, self.psf_shape), spec.bulge_fraction)
 
 
 def _draw_epochs(spec, rng, z1, z2):

@@ -34,6 +34,8 @@ from ..jacobian import Jacobian
 
 __all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
 
+#: the simulated profiles: the fitted ones and a bulge + disk (GalSim only)
+SIM_MODELS = (*sorted(MODELS), "bd")
 #: rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles
 BACKENDS = ("mixture", "galsim")
 PSF_PROFILES = ("gauss", "moffat", "kolmogorov")
@@ -97,8 +99,13 @@ class SimSpec:
 
     Parameters
     ----------
-    model : {"exp", "dev", "gauss"}
-        Galaxy profile: Sersic n = 1, n = 4 or a Gaussian.
+    model : {"exp", "dev", "gauss", "bd"}
+        Galaxy profile: Sersic n = 1, n = 4, a Gaussian, or (``backend="galsim"`` only)
+        ``bd``, a bulge (Sersic n = 4) and a disk (n = 1) of one shape, the bulge with
+        half the disk's half-light radius and the flux fraction ``bulge_fraction``, as
+        nature makes galaxies and no fitted model is (``fit.model`` exp or dev).
+    bulge_fraction : float
+        Flux fraction of the bulge of ``model="bd"`` (0 to 1).
     backend : {"mixture", "galsim"}
         ``"mixture"`` renders the Gaussian-mixture model (as in the paper) integrated over
         ``nsub x nsub`` sub-pixels; ``"galsim"`` draws GalSim's true profiles with exact
@@ -197,6 +204,7 @@ class SimSpec:
 
     model: str = "exp"
     backend: str = "mixture"
+    bulge_fraction: float = 0.3
     T_mean: float = 4.0
     T_scatter: float = 0.3
     flux_mean: float = 100.0
@@ -224,12 +232,21 @@ class SimSpec:
 
     def __post_init__(self):
         put = object.__setattr__
-        if not isinstance(self.model, str) or self.model not in MODELS:
-            raise ConfigError(f"unknown model {self.model!r}; choose one of {sorted(MODELS)}",
+        if not isinstance(self.model, str) or self.model not in SIM_MODELS:
+            raise ConfigError(f"unknown model {self.model!r}; choose one of {SIM_MODELS}",
                               self.model, key="model")
         if not isinstance(self.backend, str) or self.backend not in BACKENDS:
             raise ConfigError(f"unknown backend {self.backend!r}; choose one of {BACKENDS}",
                               self.backend, key="backend")
+        if self.model == "bd" and self.backend != "galsim":
+            raise ConfigError("model 'bd' (bulge + disk) has no Gaussian mixture to render: "
+                              "it needs backend='galsim'", self.model, key="model")
+        put(self, "bulge_fraction", _number(self.bulge_fraction, "bulge_fraction",
+                                            nonneg=True))
+        if self.bulge_fraction > 1.0:
+            raise ConfigError(f"bulge_fraction must be between 0 and 1, got "
+                              f"{self.bulge_fraction}", self.bulge_fraction,
+                              key="bulge_fraction")
         if self.backend == "galsim" and importlib.util.find_spec("galsim") is None:
             raise ConfigError("backend='galsim' needs the galsim package (pip install galsim)",
                               self.backend, key="backend")
