@@ -92,7 +92,8 @@ PAIRS = (
     + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"mask-moffat35-exp-{g}", f"wcs-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
-    + [(f"bd-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
+    + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev")
+       for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
        for g in ("g002", "g008")]
@@ -348,7 +349,8 @@ def psf_tables(summaries) -> list:
                  ("moffat35, a WCS per pair, masks", "mask-moffat35-exp"),
                  ("moffat35 undersampled", "undersampled-moffat35-exp"),
                  ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp"),
-                 ("moffat35, bulge + disk galaxies", "bd-moffat35-exp")]
+                 ("moffat35, bulge + disk galaxies, exp fit", "bd-moffat35-exp"),
+                 ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -535,6 +537,9 @@ VALUES = {
     # c2 over the PSF's g2 of -0.02 (sim.psf_shape of the psf-* rows), in per cent
     "bd_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
         *_c2(S["bd-moffat35-exp-g002"])),
+    "bd_dev_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-dev")[0]),
+    "bd_dev_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
+        *_c2(S["bd-moffat35-dev-g002"])),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
