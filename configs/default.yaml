@@ -53,10 +53,11 @@ sim:
   # exposures per galaxy, fitted jointly: each with its own rotated pixel grid, PSF and
   # noise at S/N sim.s2n
   n_epochs: 1
-  # fractional log-normal scatter of the exposures' PSF T (n_epochs > 1)
+  # fractional log-normal scatter of the exposures' PSF T (n_epochs > 1 or wcs_distortion
+  # > 0)
   epoch_psf_T_scatter: 0.1
   # sigma of each component of the exposures' PSF ellipticity about sim.psf_shape
-  # (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)
+  # (n_epochs > 1 or wcs_distortion > 0; at most 0.1, ellipticities clipped to |g| <= 0.5)
   epoch_psf_shape_sd: 0.02
   # r.m.s. of a random shear and scale change of each exposure's local WCS on top of its
   # rotation; above 0 every pair gets its own WCS and PSF draw also for n_epochs 1 (at

@@ -424,7 +424,9 @@ def selection_table() -> list:
 
 def _two_shears(summaries, stem):
     """m and c1 from the g1 rows at shears 0.02 and 0.08 (``STEM-g002``, ``STEM-g008``):
-    a single shear along g1 cannot tell c1 from m, two can (independent errors)."""
+    a single shear along g1 cannot tell c1 from m, two can.  The errors are combined as
+    if independent; the two rows share their first pairs' galaxies (one seed), so they
+    are approximate."""
     (ga, ma, ea), (gb, mb, eb) = [
         (summaries[f"{stem}-{g}"]["shear_true"][0], *_m(summaries[f"{stem}-{g}"]))
         for g in ("g002", "g008")]

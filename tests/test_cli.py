@@ -206,17 +206,18 @@ def test_figure2_tells_set_ups_apart(tmp_path):
 
     d = tmp_path / "r"
     d.mkdir()
-    (d / "config.yaml").write_text("sim:\n  psf: moffat\n  psf_beta: 3.5\n  n_epochs: 2\n")
+    (d / "config.yaml").write_text("sim:\n  psf: moffat\n  psf_beta: 3.5\n  n_epochs: 2\n"
+                                   "  mask_fraction: 0.05\nfit:\n  psf_ngauss: 3\n")
     real = _fake_summary(0.08, 0.0, s2n=50.0)
     real["backend"] = "galsim"
     real["_setup"] = _setup(d, real)
-    assert real["_setup"] == "galsim, moffat 3.5, 2 exposures"
+    assert real["_setup"] == "galsim, moffat 3.5, 3 PSF Gaussians, 2 exposures, masks"
     paper = _fake_summary(0.08, 0.0, s2n=52.0)
     paper["_setup"] = _setup(tmp_path / "missing", paper)
     assert paper["_setup"] == ""
     ax = figure2([real, paper]).axes[0]
     labels = ax.get_legend_handles_labels()[1]
-    assert "exp" in labels and "exp, galsim, moffat 3.5, 2 exposures" in labels
+    assert "exp" in labels and f"exp, {real['_setup']}" in labels
     assert ax.get_xscale() == "linear"
 
 

@@ -199,9 +199,6 @@ def test_simulated_wcs_distortion():
     spec = SimSpec(model="exp", s2n=30.0, noise_cancel=True)
     plain = simulate_pair(spec, np.random.default_rng(8))
     assert plain.obs[0].jacobian == spec.jacobian  # one square grid for all pairs
-    np.testing.assert_array_equal(
-        simulate_pair(spec.replace(wcs_distortion=0.0), np.random.default_rng(8)).obs[0].image,
-        plain.obs[0].image)
     one = simulate_pair(spec.replace(wcs_distortion=0.05), np.random.default_rng(8))
     assert isinstance(one.obs[0], Observation)  # one exposure: fitted as one stamp
     jac = one.obs[0].jacobian
@@ -237,12 +234,27 @@ def test_simulated_masks_are_ignored_by_the_fit():
     bad = obs.weight == 0
     assert np.any(bad.all(axis=0))  # a bad column
     assert 0.1 < bad.mean() < 0.25 and np.all(obs.image[bad] == MASKED_VALUE)
-    np.testing.assert_array_equal(masked.obs[1].weight == 0, bad)
+    # the partner's mask turns with its noise (noise_cancel)
+    np.testing.assert_array_equal(masked.obs[1].weight == 0, np.rot90(bad))
     np.testing.assert_array_equal(obs.image[~bad], ref.image[~bad])
     fits = [fit_lm(o, fit_psf(o.psf).gmix, "exp", box=True).pars for o in (obs, ref)]
     np.testing.assert_allclose(fits[0], fits[1], rtol=1e-3, atol=1e-4)
     with pytest.raises(ConfigError, match="mask_fraction"):
         spec.replace(mask_fraction=0.5)
+    # masks alone keep the run's own exposure: its grid, its PSF, its noise
+    square = SimSpec(model="exp", s2n=30.0, noise_cancel=True)
+    a = simulate_pair(square, np.random.default_rng(6))
+    b = simulate_pair(square.replace(mask_fraction=0.05), np.random.default_rng(6))
+    assert isinstance(b.obs[0], Observation) and b.obs[0].jacobian == square.jacobian
+    np.testing.assert_array_equal(b.obs[0].psf.image, a.obs[0].psf.image)
+    np.testing.assert_array_equal(b.obs[0].psf.weight, a.obs[0].psf.weight)
+    seen = b.obs[0].weight > 0
+    np.testing.assert_array_equal(b.obs[0].image[seen], a.obs[0].image[seen])
+    # the true S/N counts the pixels the fit sees
+    t = b.truth[0]
+    assert t.s2n_true == pytest.approx(
+        math.sqrt(np.sum(a.truth[0].image[seen] ** 2)) / t.noise_sigma, rel=1e-12)
+    assert t.s2n_true < a.truth[0].s2n_true
 
 
 def _noise_free(spec, pair, member, epoch):

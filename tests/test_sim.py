@@ -409,7 +409,8 @@ def test_bulge_plus_disk_galaxies():
         load_config(overrides={"sim.model": "bd", "sim.backend": "galsim"})
     cfg = load_config(overrides={"sim.model": "bd", "sim.backend": "galsim",
                                  "fit.model": "exp"})
-    assert cfg.fit_model == "exp" and cfg.hash() != load_config().hash()
+    assert cfg.fit_model == "exp"
+    assert cfg.replace(**{"sim.bulge_fraction": 0.5}).hash() != cfg.hash()
 
 
 @needs_galsim

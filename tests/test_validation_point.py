@@ -1,12 +1,15 @@
 """Re-derive committed validation points and check them against their committed summaries.
 
 The points are ``results/validation/fig2-exp-s1000`` (exp, S/N 1000, shear 0.08, the fast
-sampler, noise-cancelled pairs) and ``fig1pix-exp-g010`` (zero noise, shear 0.1, the
-pixel's box in the PSF).  The first task of each (250 or 100 ring pairs) is measured again from
-its committed configuration: the partial sums must equal the committed ones up to
-floating-point differences between CPUs (same code, same seeds), and the m of that task
-must agree with the whole point's committed m within the error of a subset (nested
-samples: sigma^2 = sigma_task^2 - sigma_all^2).
+sampler, noise-cancelled pairs), ``fig1pix-exp-g010`` (zero noise, shear 0.1, the
+pixel's box in the PSF), ``epochs-n4-exp-s0015`` (4 exposures per galaxy) and the GalSim
+rows ``wcs-moffat35-exp-g008`` and ``mask-moffat35-exp-g008`` (a sheared WCS per pair,
+and masks): the random streams of every simulated exposure are guarded too.  The first
+task of each is measured again from its committed configuration: the partial sums must
+equal the committed ones up to floating-point differences between CPUs (same code, same
+seeds).  For the first two, whose tasks are precise enough, the m of that task must agree
+with the whole point's committed m within the error of a subset (nested samples:
+sigma^2 = sigma_task^2 - sigma_all^2).
 """
 
 import functools
@@ -20,7 +23,8 @@ from pqrshear.campaign import CampaignDir, run_task
 from pqrshear.estimate import CENTER_INDEX, estimate_at_point
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "validation")
-POINTS = ("fig2-exp-s1000", "fig1pix-exp-g010")
+POINTS = ("fig2-exp-s1000", "fig1pix-exp-g010", "epochs-n4-exp-s0015", "wcs-moffat35-exp-g008",
+          "mask-moffat35-exp-g008")
 
 
 @functools.cache
@@ -53,8 +57,9 @@ def _task_m(out, summary):
     return est["shear"][0] / g_true - 1, np.sqrt(est["cov"][0][0]) / g_true
 
 
-def test_m_agrees_with_committed_summary(rederived):
-    store, out = rederived
+@pytest.mark.parametrize("name", POINTS[:2])  # precise enough for the 1 % control
+def test_m_agrees_with_committed_summary(name):
+    store, out = _rederive(name)
     with open(os.path.join(store.path, "summary.json")) as fh:
         summary = json.load(fh)
     truth = summary["by_expand"]["truth"]

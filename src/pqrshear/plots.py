@@ -57,17 +57,26 @@ def _setup(d, s) -> str:
 
     try:
         with open(os.path.join(d, "config.yaml"), encoding="utf-8") as fh:
-            sim = (yaml.safe_load(fh) or {}).get("sim", {})
+            data = yaml.safe_load(fh) or {}
+        sim, fit = data.get("sim") or {}, data.get("fit") or {}
     except (OSError, ValueError, AttributeError, yaml.YAMLError):
-        sim = {}
+        sim, fit = {}, {}
     words = []
     if s.get("backend", "mixture") != "mixture":
         words.append(str(s["backend"]))
+    if sim.get("model") == "bd":
+        words.append(f"bulge + disk fitted with {fit.get('model')}")
     psf = sim.get("psf", "gauss")
     if psf != "gauss":
         words.append(f"{psf} {sim.get('psf_beta', '')}".strip() if psf == "moffat" else psf)
+    if int(fit.get("psf_ngauss", 1) or 1) != 1:
+        words.append(f"{fit['psf_ngauss']} PSF Gaussians")
     if int(sim.get("n_epochs", 1) or 1) > 1:
         words.append(f"{sim['n_epochs']} exposures")
+    if float(sim.get("wcs_distortion", 0) or 0) > 0:
+        words.append("a WCS per pair")
+    if float(sim.get("mask_fraction", 0) or 0) > 0:
+        words.append("masks")
     return ", ".join(words)
 
 
@@ -206,7 +215,8 @@ def figure2(summaries, expand=None):
                     color=shades.get(model, (colour,) * 5)[rank] if rank else colour,
                     fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
                     zorder=3, label=label)
-    finite = [_s2n(s) for s in summaries if math.isfinite(_s2n(s))]
+    finite = [_s2n(s) for items in groups.values() for s, _ in items
+              if math.isfinite(_s2n(s))]  # the runs drawn
     if not finite or max(finite) >= 3.0 * min(finite):
         ax.set_xscale("log")  # else a linear axis: a log one would label overlapping minors
     ax.set_xlabel(r"matched $S/N$")

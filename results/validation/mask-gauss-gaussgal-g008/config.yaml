@@ -1,6 +1,7 @@
 seed: 2001
 sim:
   model: gauss
+  bulge_fraction: 0.3
   backend: galsim
   n_pairs: 400
   s2n: inf

@@ -140,11 +140,13 @@ class SimSection:
         1, "exposures per galaxy, fitted jointly: each with its own rotated pixel grid, "
         "PSF and noise at S/N sim.s2n", lambda k, v: check_int(k, v, 1, 64))
     epoch_psf_T_scatter: float = config_field(
-        0.1, "fractional log-normal scatter of the exposures' PSF T (n_epochs > 1)",
+        0.1, "fractional log-normal scatter of the exposures' PSF T (n_epochs > 1 or "
+        "wcs_distortion > 0)",
         lambda k, v: check_float(k, v, minimum=0.0))
     epoch_psf_shape_sd: float = config_field(
         0.02, "sigma of each component of the exposures' PSF ellipticity about "
-        "sim.psf_shape (n_epochs > 1; at most 0.1, ellipticities clipped to |g| <= 0.5)",
+        "sim.psf_shape (n_epochs > 1 or wcs_distortion > 0; at most 0.1, ellipticities "
+        "clipped to |g| <= 0.5)",
         lambda k, v: _at_most(k, check_float(k, v, minimum=0.0), 0.1))
     wcs_distortion: float = config_field(
         0.0, "r.m.s. of a random shear and scale change of each exposure's local WCS on top "

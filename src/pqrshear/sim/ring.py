@@ -204,10 +204,15 @@ class _Epoch:
 
 
 def _draw_epochs(spec, rng, z1, z2):
-    """The exposures of a pair (``n_epochs > 1`` or ``wcs_distortion > 0``): after the
-    pair's usual numbers, the noise fields of exposures 2 to n, then each exposure's PSF
-    size factor, PSF ellipticity, rotation of the pixel grid and (``wcs_distortion``) the
-    shear and scale of its WCS."""
+    """The exposures of a pair (``n_epochs > 1``, ``wcs_distortion > 0`` or
+    ``mask_fraction > 0``): after the pair's usual numbers, the noise fields of exposures
+    2 to n, then each exposure's PSF size factor, PSF ellipticity, rotation of the pixel
+    grid and (``wcs_distortion``) the shear and scale of its WCS, then (``mask_fraction``)
+    each exposure's mask.  With masks alone (one exposure, no distortion) the exposure is
+    the run's: its grid, PSF and noise, and only the mask is drawn."""
+    if spec.n_epochs == 1 and spec.wcs_distortion == 0:  # masks alone: the run's exposure
+        return (_Epoch(z1, z2, spec.psf_T, tuple(spec.psf_shape), spec.jacobian,
+                       _draw_mask(spec, rng)),)
     fields = [(z1, z2)]
     for _ in range(1, spec.n_epochs):
         a = rng.standard_normal(spec.shape)
@@ -301,7 +306,7 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
             es1, es2 = g_to_e(gs1, gs2)
             T_round = T * math.sqrt(1.0 - float(es1 * es1 + es2 * es2))
         meta = {"member": member} if index is None else {"member": member, "pair": index}
-        images, noises, observations = [], [], []
+        images, noises, observations, masks = [], [], [], []
         for be, jac, pobs, a, b, mask in exposures:
             image = be.galaxy(gs1, gs2, T_round, flux, v, u)
             noise = sigma * (a if member == 0 else b)
@@ -309,12 +314,16 @@ def _render_pair(spec, draws, shear, psf_obs, sigma, wsigma, index):
             noises.append(noise)
             observed, w = image + noise, weight
             if mask is not None:
+                if member == 1 and spec.noise_cancel:  # rotated with the noise it masks
+                    mask = np.rot90(mask)
                 observed[mask] = MASKED_VALUE
                 w = np.where(mask, 0.0, weight)
+            masks.append(mask)
             observations.append(Observation(observed, w, jac, psf=pobs,
                                             meta=meta if len(exposures) == 1 else None))
         T_sheared = trace_from_round(T_round, gs1, gs2)
-        power = sum(float(np.sum(image * image)) for image in images)
+        power = sum(float(np.sum(image * image if mask is None else image[~mask] ** 2))
+                    for image, mask in zip(images, masks, strict=True))  # pixels seen
         s2n_true = math.sqrt(power) / sigma if sigma > 0 else math.inf
         truth.append(GalaxyTruth(
             g0=g0m, g=(gs1, gs2), T=T, T_round=T_round, T_sheared=T_sheared, flux=flux,

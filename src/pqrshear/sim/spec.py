@@ -149,7 +149,8 @@ class SimSpec:
         ``epoch_psf_shape_sd``) and its own noise at the run's level, so every exposure
         has the S/N ``s2n``; the fit sees an :class:`~pqrshear.ObservationList`.
     epoch_psf_T_scatter, epoch_psf_shape_sd : float
-        The exposures' PSF variations (``n_epochs > 1`` only); ``epoch_psf_shape_sd <=
+        The exposures' PSF variations (``n_epochs > 1`` or ``wcs_distortion > 0``);
+        ``epoch_psf_shape_sd <=
         0.1`` and each exposure's PSF ellipticity is clipped to ``|g| <= 0.5``.
     wcs_distortion : float
         Each exposure's local WCS, besides its rotation, gets a random shear (two
@@ -162,10 +163,11 @@ class SimSpec:
         Each exposure loses this fraction of its pixels at random and, above 0, one whole
         column (a bad column), as cosmic rays, detector defects and neighbours' masks
         take them: weight 0 there and the image set to :data:`MASKED_VALUE`, which the fit
-        must ignore (at most 0.2).  Both members of a pair share the masks.  Above 0 the
-        exposures are drawn also for ``n_epochs = 1`` (as for ``wcs_distortion``), the
-        masks after every other number, so the galaxies, grids and PSFs are those of the
-        run without masks.
+        must ignore (at most 0.2).  The pair's second member has the first's mask, rotated
+        by 90 degrees with its noise when ``noise_cancel``.  The masks are drawn after
+        every other number, so the galaxies, grids and PSFs are those of the run without
+        masks; with one exposure and no ``wcs_distortion`` the exposure is the run's own
+        (its grid and PSF).
     shear : (float, float)
         Constant reduced shear applied to both pair members, ``|shear| < 1``.
     s2n : float
@@ -173,7 +175,10 @@ class SimSpec:
         ``inf`` for no noise.
     noise_cancel : bool
         Give pair member 2 the 90-degree rotation of member 1's noise field
-        (see :func:`pqrshear.sim.simulate_pair`).
+        (see :func:`pqrshear.sim.simulate_pair`).  The cancellation is exact on square
+        pixels; a sheared WCS (``wcs_distortion``) or a PSF of its own per exposure makes
+        the rotated pixels differ from a rotation on the sky, which costs precision, not
+        accuracy.
     size_under_shear : {"T", "area"}
         What the shear does to the size.  ``"T"`` (default, the paper's set-up): the
         drawn ``T`` is the trace of the *sheared* galaxy, the parameter the fit measures,
