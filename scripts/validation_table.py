@@ -94,6 +94,7 @@ PAIRS = (
     + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
     + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev")
        for g in ("g002", "g008")]
+    + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
        for g in ("g002", "g008")]
@@ -104,7 +105,7 @@ PAIRS = (
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
-                "mask-", "undersampled-", "bd-")
+                "mask-", "undersampled-", "bd-", "bd10-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -331,7 +332,7 @@ def area_table(summaries) -> list:
 def psf_tables(summaries) -> list:
     """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
     rows = {n: s for n, s in summaries.items()
-            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-"))}
+            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-", "bd10-"))}
     lines = []
     if rows:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
@@ -350,7 +351,8 @@ def psf_tables(summaries) -> list:
                  ("moffat35 undersampled", "undersampled-moffat35-exp"),
                  ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp"),
                  ("moffat35, bulge + disk galaxies, exp fit", "bd-moffat35-exp"),
-                 ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev")]
+                 ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev"),
+                 ("moffat35, 10 % bulge, exp fit", "bd10-moffat35-exp")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -542,6 +544,9 @@ VALUES = {
     "bd_dev_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-dev")[0]),
     "bd_dev_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
         *_c2(S["bd-moffat35-dev-g002"])),
+    "bd10_m": lambda S: _fmt(*_two_shears(S, "bd10-moffat35-exp")[0]),
+    "bd10_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
+        *_c2(S["bd10-moffat35-exp-g002"])),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
