@@ -146,9 +146,11 @@ def test_ctrl_c_on_a_process_pool_run_keeps_finished_tasks(tmp_path):
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
     t_int = time.monotonic()
-    _, err = proc.communicate(timeout=60)
+    text, err = proc.communicate(timeout=60)
     waited = time.monotonic() - t_int
-    assert proc.returncode == 130 and "interrupted" in err
+    assert proc.returncode == 130 and "interrupted" in err, (
+        f"rc {proc.returncode} after {time.monotonic() - t0:.1f} s, "
+        f"{len(os.listdir(sums))} tasks done; stdout: {text[-300:]!r}; stderr: {err[-300:]!r}")
     assert waited < 15  # a task takes 2 s; 20 tasks were left
     done = sorted(os.listdir(sums))
     man = json.loads((out / "manifest.json").read_text())
