@@ -118,7 +118,9 @@ class Pair:
     shear : (float, float)
         The applied shear.
     psf_T : float
-        True ``T`` of the (pre-pixel) Gaussian PSF.
+        True ``T`` of the run's (pre-pixel) PSF, ``sim.psf_T`` (a Gaussian's; for a Moffat
+        or Kolmogorov PSF the Gaussian of the same FWHM); with exposures of their own
+        (``n_epochs > 1`` or ``wcs_distortion``) each exposure's PSF is scaled from it.
     index : int or None
         Position in the :func:`simulate_pairs` sequence.
     """
