@@ -92,7 +92,7 @@ PAIRS = (
     + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"mask-moffat35-exp-{g}", f"wcs-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
-    + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev")
+    + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev", "bdf")
        for g in ("g002", "g008")]
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
@@ -352,7 +352,8 @@ def psf_tables(summaries) -> list:
                  ("moffat35 undersampled, 5 Gaussians", "undersampled-moffat35ng5-exp"),
                  ("moffat35, bulge + disk galaxies, exp fit", "bd-moffat35-exp"),
                  ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev"),
-                 ("moffat35, 10 % bulge, exp fit", "bd10-moffat35-exp")]
+                 ("moffat35, 10 % bulge, exp fit", "bd10-moffat35-exp"),
+                 ("moffat35, bulge + disk galaxies, bdf fit", "bd-moffat35-bdf")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -547,6 +548,13 @@ VALUES = {
     "bd10_m": lambda S: _fmt(*_two_shears(S, "bd10-moffat35-exp")[0]),
     "bd10_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
         *_c2(S["bd10-moffat35-exp-g002"])),
+    "bdf_g002": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g002"])),
+    "bdf_g008": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g008"])),
+    "bdf_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-bdf")[0]),
+    "bdf_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
+        *_c2(S["bd-moffat35-bdf-g002"])),
+    "bdf_cost": lambda S: (f"{S['bd-moffat35-bdf-g002']['seconds_per_object']:.3f} against "
+                           f"{S['bd-moffat35-exp-g002']['seconds_per_object']:.3f}"),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),

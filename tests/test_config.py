@@ -404,3 +404,17 @@ def test_paper_configs():
     assert all(c.fit_model == c.sim.model for c in c1 + c2)
     seeds = [c.seed for c in c1 + c2]
     assert len(set(seeds)) == len(seeds)
+
+
+def test_fit_model_names():
+    """fit.model: the mixtures, bdf, and bd:F with F in [0, 1]; anything else is refused
+    with the choices named."""
+    from pqrshear.config import load_config
+    from pqrshear.errors import ConfigError
+
+    for name in ("exp", "bdf", "bd:0.3", "bd:1"):
+        assert load_config(overrides={"fit.model": name}).fit_model == name
+    for bad, text in (("bd:1.5", "in \\[0, 1\\]"), ("bd:x", "followed by the bulge"),
+                      ("sersic", "bdf or bd:F")):
+        with pytest.raises(ConfigError, match=text):
+            load_config(overrides={"fit.model": bad})

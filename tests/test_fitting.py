@@ -311,3 +311,25 @@ def test_fit_galaxy_bad_inputs_become_flags(rng):
         Observation(np.ones(shape), np.zeros(shape))
     with pytest.raises(ValueError, match="sampler"):
         fit_galaxy(obs, "exp", sampler="metropolis", rng=rng)
+
+
+def test_bdf_fits_the_bulge_fraction_and_the_shape():
+    """``model="bdf"``: on a noiseless bulge + disk galaxy (the mixtures, 30 % bulge) the
+    fitted bulge fraction and shape are the truth's, where the exp model is rounder by
+    about 5 % (model bias); the samples use the fitted fraction."""
+    from pqrshear.sim import SimSpec
+    from pqrshear.sim.backends import get_backend
+
+    spec = SimSpec(model="bd", bulge_fraction=0.3)
+    be = get_backend(spec)
+    psf = be.psf()
+    pobs = Observation(psf, np.full(psf.shape, 1e10), spec.jacobian)
+    im = be.galaxy(0.2, 0.0, 4.0, 100.0, 0.0, 0.0)
+    obs = Observation(im, np.full(im.shape, 1e6), spec.jacobian, psf=pobs)
+    bdf = fit_galaxy(obs, "bdf", sampler="isample", rng=np.random.default_rng(3),
+                     pixel_integration="box", sampler_kw={"n_samples": 200})
+    assert bdf.bulge_fraction == pytest.approx(0.3, abs=5e-3)
+    assert bdf.pars[2] == pytest.approx(0.2, abs=2e-4) and bdf.usable
+    assert bdf.lm.nfev > 3 * fit_galaxy(obs, "exp", sampler="none").lm.nfev  # the search
+    exp = fit_galaxy(obs, "exp", sampler="none", pixel_integration="box")
+    assert exp.pars[2] < 0.2 * (1 - 0.03) and np.isnan(exp.bulge_fraction)

@@ -20,6 +20,32 @@ def test_tables_normalised(model):
     assert len(p) == {"gauss": 1, "exp": 6, "dev": 10}[model]
 
 
+def test_bulge_disk_tables():
+    """``bd:F``: the exp and dev mixtures, flux fractions 1 - F and F, the bulge's r50 half
+    the disk's, normalised like the others; F = 0 is exp and F = 1 is dev (its sizes
+    rescaled); bad fractions are refused by name."""
+    from pqrshear.gmix.models import BULGE_R50_RATIO, T_OVER_R50_SQ, model_table
+
+    for f in (0.0, 0.3, 1.0):
+        p, fac = model_table(f"bd:{f}")
+        assert len(p) == 16 and abs(p.sum() - 1) < 1e-7 and abs((p * fac).sum() - 1) < 1e-7
+        g = GMix.from_model(f"bd:{f}", (0.1, 0.0, 0.2, -0.1, 4.0, 10.0))
+        np.testing.assert_allclose(g.moments(), [4.0, 0.2, -0.1], rtol=1e-6, atol=1e-7)
+    p, fac = model_table("bd:0.0")
+    np.testing.assert_allclose(p[:6], MODELS["exp"][0])
+    np.testing.assert_allclose(fac[:6], MODELS["exp"][1])
+    assert not p[6:].any()
+    # the bulge's r50 is BULGE_R50_RATIO times the disk's: its T per unit disk r50^2
+    p, fac = model_table("bd:0.5")
+    t_bulge = (p[6:] * fac[6:]).sum() / p[6:].sum()
+    t_disk = (p[:6] * fac[:6]).sum() / p[:6].sum()
+    assert t_bulge / t_disk == pytest.approx(
+        T_OVER_R50_SQ["dev"] * BULGE_R50_RATIO**2 / T_OVER_R50_SQ["exp"], rel=1e-9)
+    for bad in ("bd:1.5", "bd:x", "bd:"):
+        with pytest.raises(ModelError, match="bd"):
+            model_table(bad)
+
+
 @pytest.mark.parametrize("model", sorted(MODELS))
 def test_analytic_moments(model):
     g = GMix.from_model(model, (0.3, -0.2, 0.25, -0.1, 5.0, 42.0))

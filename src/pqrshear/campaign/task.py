@@ -98,6 +98,8 @@ class ObjectMeasurement:
         Pixel chi^2 per degree of freedom of the fit, T of the fitted PSF (NaN if unknown).
     n_epochs, epoch_flags_or : int
         Exposures the fit used, and the OR of the flags of those it left out.
+    bulge_fraction : float
+        The fitted bulge fraction of a ``bdf`` fit (NaN otherwise).
     """
 
     truth: dict
@@ -115,6 +117,7 @@ class ObjectMeasurement:
     psf_T: float = math.nan
     n_epochs: int = 1
     epoch_flags_or: int = 0
+    bulge_fraction: float = math.nan
 
 
 def from_fit_result(truth: dict, result) -> ObjectMeasurement:
@@ -156,6 +159,7 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
         n_epochs=int(getattr(result, "n_epochs", 1)),
         epoch_flags_or=int(np.bitwise_or.reduce(getattr(result, "unused_epoch_flags", [0]),
                                                 initial=0)),
+        bulge_fraction=float(getattr(result, "bulge_fraction", math.nan)),
     )
 
 
@@ -408,7 +412,8 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
                                            (N_PARS,)) for o in objs])
         for k, p in enumerate(PAR_NAMES):
             rows[p + name] = values[:, k]
-    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T", "n_epochs", "epoch_flags_or"):
+    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T", "n_epochs", "epoch_flags_or",
+                "bulge_fraction"):
         rows[key] = [getattr(o, key) for o in objs]
     rows["n_samples"] = [np.size(o.g1) for o in objs]
     rejected = ((rows["flags"] & flag_mask(est.drop_flags)) != 0) | (rows["n_samples"] == 0)

@@ -87,7 +87,7 @@ class SimSection:
     """``sim``: the simulated ring-pair population (paper section 3; campaigns only)."""
 
     model: str = config_field("exp", "galaxy profile: exp (Sersic n=1), dev (n=4), gauss, "
-                              "or bd (bulge + disk, backend galsim and fit.model exp or dev)",
+                              "or bd (bulge + disk; fit.model must then be named)",
                               lambda k, v: check_choice(k, v, SIM_MODELS))
     bulge_fraction: float = config_field(
         0.3, "flux fraction of the bulge of sim.model bd (its half-light radius is half "
@@ -254,11 +254,8 @@ class Config(ConfigTree):
             fail("estimate.stencil_step", "the stencil around the centre leaves |s| < 1",
                  self.estimate.stencil_step)
         if self.sim.model == "bd" and self.fit.model is None:
-            fail("fit.model", "sim.model bd (bulge + disk) is no fitted model: set fit.model "
-                 "to exp or dev", None)
-        if self.sim.model == "bd" and self.sim.backend != "galsim":
-            fail("sim.backend", "sim.model bd (bulge + disk) needs sim.backend galsim",
-                 self.sim.backend)
+            fail("fit.model", "sim.model bd (bulge + disk) needs the fitted model named: "
+                 "fit.model exp, dev, bdf (the bulge fraction fitted) or bd:F", None)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
         return self

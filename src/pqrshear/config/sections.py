@@ -33,6 +33,27 @@ __all__ = ["FitSection", "IsampleSection", "PriorSection", "EstimateSection", "R
            "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section"]
 
 MODELS = ("exp", "dev", "gauss")
+#: the fitted models: the mixtures, the bulge + disk with its bulge fraction fitted
+#: (``bdf``), and ``bd:F`` with a fixed one (:func:`pqrshear.gmix.models.model_table`)
+FIT_MODELS = (*MODELS, "bdf")
+
+
+def _fit_model(key, value):
+    if value is None or value in FIT_MODELS:
+        return value
+    if isinstance(value, str) and value.startswith("bd:"):
+        from ..errors import ModelError
+        from ..gmix.models import model_table
+
+        try:
+            model_table(value)
+        except ModelError as exc:
+            fail(key, str(exc), value)
+        return value
+    fail(key, f"must be one of {', '.join(FIT_MODELS)} or bd:F (a bulge fraction F in "
+              "[0, 1])", value)
+
+
 SAMPLERS = ("isample", "emcee", "ensemble")
 #: the estimate reported as the result: about zero, about the stencil centre, iterated
 EXPANSIONS = ("zero", "center", "iterate")
@@ -162,9 +183,9 @@ class FitSection:
     """``fit``: the galaxy model, the PSF fit, the pixel and the likelihood sampler."""
 
     model: str | None = config_field(
-        None, "galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) "
-        "in campaigns (the paper fits the true family), exp in measurements",
-        lambda k, v: None if v is None else check_choice(k, v, MODELS))
+        None, "galaxy model fitted: exp, dev, gauss, bdf (bulge + disk, the bulge fraction "
+        "fitted) or bd:F (bulge fraction F); null: the simulated model (sim.model) in "
+        "campaigns (the paper fits the true family), exp in measurements", _fit_model)
     sampler: str = config_field(
         "isample", "likelihood sampler: isample (importance sampling around the LM fit, "
         "fast), ensemble (the paper's affine-invariant MCMC, compiled) or emcee (the same "

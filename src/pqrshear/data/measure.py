@@ -118,6 +118,7 @@ def _fill(row, fit):
     if fit.psf is not None:
         row["psf_T"] = fit.psf.T
     row["nlike"] = fit.nlike
+    row["bulge_fraction"] = fit.bulge_fraction
     if fit.error:
         row["message"] = _message(fit.error)
     sr = fit.samples

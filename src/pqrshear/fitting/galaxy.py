@@ -85,6 +85,9 @@ class GalaxyFit:
         The bands whose fluxes follow ``T`` in ``pars`` (several for a multi-band
         :class:`~pqrshear.observation.ObservationList`; bands whose exposures were all
         left out are not fitted).
+    bulge_fraction : float
+        The bulge fraction of a ``bdf`` fit (the maximum likelihood, then fixed for the
+        samples); NaN for the other models.
     """
 
     flags: int
@@ -98,6 +101,7 @@ class GalaxyFit:
     n_epochs: int = 0
     psfs: list = field(default_factory=list)
     bands: tuple = (0,)
+    bulge_fraction: float = float("nan")
 
     @property
     def pars(self) -> np.ndarray:
@@ -146,7 +150,11 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         centre, shape, size and flux in sky coordinates).  Exposures whose stamp or PSF
         fit is flagged are left out (``epoch_flags``; the object is flagged
         ``EPOCHS_DROPPED``); with none left, the object carries their flags.
-    model : {"exp", "dev", "gauss"}
+    model : {"exp", "dev", "gauss", "bdf"} or "bd:F"
+        The galaxy model.  ``"bd:F"``: a de Vaucouleurs bulge of flux fraction ``F`` and
+        an exponential disk of one shape (:func:`~pqrshear.gmix.models.bulge_disk_table`);
+        ``"bdf"``: the same with ``F`` fitted, the maximum of the LM likelihood over
+        ``F`` in [0, 1] (to :data:`BULGE_FRACTION_TOL`), then fixed for the samples.
     prior : JointPrior, optional
         Non-shape priors used in LM and in sampling (the shape prior is never applied).
     sampler : {"isample", "emcee", "ensemble", "none"}
@@ -256,15 +264,21 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
             result.bands = fit_obs.band_names
         fit_psf_gmix = psfs[0] if not multi else psfs
         # maximum likelihood
-        result.lm = fit_lm(fit_obs, fit_psf_gmix, model=model, prior=prior, rng=rng, box=box,
-                           **lm_kw)
+        fit_model = model
+        if model == BDF:
+            result.bulge_fraction, result.lm = _fit_bulge_fraction(
+                fit_obs, fit_psf_gmix, prior, box, lm_kw)
+            fit_model = bulge_disk_name(result.bulge_fraction)
+        else:
+            result.lm = fit_lm(fit_obs, fit_psf_gmix, model=model, prior=prior, rng=rng,
+                               box=box, **lm_kw)
         result.flags |= result.lm.flags
         t2 = time.perf_counter()
         result.seconds["lm"] = t2 - t1
         if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
             return result
         # sampling
-        logpost = LogPosterior(Likelihood(model, fit_obs, fit_psf_gmix, box=box), prior)
+        logpost = LogPosterior(Likelihood(fit_model, fit_obs, fit_psf_gmix, box=box), prior)
         if sampler == "emcee":
             result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
                                           **sampler_kw)
@@ -280,6 +294,38 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         result.flags |= F.EXCEPTION
         result.error = f"{type(err).__name__}: {err}"
     return result
+
+
+#: the fitted-bulge-fraction model, and how closely its fraction is found
+BDF = "bdf"
+BULGE_FRACTION_TOL = 2e-3
+
+
+def bulge_disk_name(fraction: float) -> str:
+    """The model name of the bulge + disk of bulge fraction ``fraction`` (``"bd:F"``)."""
+    return f"bd:{float(fraction)!r}"
+
+
+def _fit_bulge_fraction(obs, psf, prior, box, lm_kw):
+    """``(F, LMFit)``: the bulge fraction whose LM fit has the least pixel chi^2 (bounded
+    Brent search over [0, 1]) and that fit, whose ``nfev`` counts every try."""
+    from scipy.optimize import minimize_scalar
+
+    fits = {}
+
+    def chi2(f):
+        lm = fit_lm(obs, psf, model=bulge_disk_name(f), prior=prior, box=box, **lm_kw)
+        fits[f] = lm
+        return lm.chi2 if np.isfinite(lm.chi2) else np.inf
+
+    minimize_scalar(chi2, bounds=(0.0, 1.0), method="bounded",
+                    options={"xatol": BULGE_FRACTION_TOL})
+    for edge in (0.0, 1.0):  # the bounded search never tries the ends themselves
+        chi2(edge)
+    f = min(fits, key=lambda k: (fits[k].chi2 if np.isfinite(fits[k].chi2) else np.inf))
+    lm = fits[f]
+    lm.nfev = int(sum(x.nfev for x in fits.values()))
+    return f, lm
 
 
 @dataclass

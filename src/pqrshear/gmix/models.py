@@ -12,7 +12,8 @@ import numpy as np
 
 from ..errors import ModelError
 
-__all__ = ["MODELS", "model_table", "T_OVER_R50_SQ", "NPARS"]
+__all__ = ["MODELS", "model_table", "bulge_disk_table", "BULGE_R50_RATIO", "T_OVER_R50_SQ",
+           "NPARS"]
 
 NPARS = 6  # (v, u, g1, g2, T, flux)
 
@@ -48,11 +49,47 @@ MODELS: dict[str, np.ndarray] = {
 T_OVER_R50_SQ = {"gauss": 1.4427, "exp": 2.0912, "dev": 6.3249}
 
 
+#: the bulge's half-light radius over the disk's in the bulge + disk models
+BULGE_R50_RATIO = 0.5
+
+
+def bulge_disk_table(bulge_fraction: float) -> np.ndarray:
+    """The (2, 16) table of a de Vaucouleurs bulge and an exponential disk of one shape,
+    the bulge with flux fraction ``bulge_fraction`` and :data:`BULGE_R50_RATIO` times the
+    disk's half-light radius; normalised like the others (``T`` the flux-weighted trace of
+    the two, ``sum(p f) = 1``)."""
+    fb = float(bulge_fraction)
+    if not 0.0 <= fb <= 1.0:
+        raise ModelError(f"bulge fraction must be in [0, 1], got {bulge_fraction!r}", fb)
+    t_disk = T_OVER_R50_SQ["exp"]
+    t_bulge = T_OVER_R50_SQ["dev"] * BULGE_R50_RATIO**2
+    t_all = fb * t_bulge + (1.0 - fb) * t_disk  # T over the disk's r50^2
+    exp, dev = MODELS["exp"], MODELS["dev"]
+    p = np.concatenate([(1.0 - fb) * exp[0], fb * dev[0]])
+    f = np.concatenate([exp[1] * t_disk / t_all, dev[1] * t_bulge / t_all])
+    return _table(p, f)
+
+
 def model_table(model: str) -> np.ndarray:
-    """The (2, ncomp) table of ``model``; :class:`ModelError` for an unknown name."""
+    """The (2, ncomp) table of ``model``; :class:`ModelError` for an unknown name.
+
+    Besides :data:`MODELS`, ``"bd:F"`` is the bulge + disk of bulge fraction ``F``
+    (:func:`bulge_disk_table`).
+    """
+    if isinstance(model, str) and model.startswith("bd:"):
+        try:
+            fraction = float(model[3:])
+        except ValueError:
+            raise ModelError(f"model {model!r}: 'bd:' must be followed by the bulge "
+                             "fraction, e.g. 'bd:0.3'", model) from None
+        try:
+            return bulge_disk_table(fraction)
+        except ModelError as exc:
+            raise ModelError(f"model {model!r}: {exc}", model) from None
     try:
         return MODELS[model]
     except (KeyError, TypeError):
         raise ModelError(
-            f"unknown model {model!r}; choose one of {sorted(MODELS)}", model
+            f"unknown model {model!r}; choose one of {sorted(MODELS)} or 'bd:F' (a bulge "
+            "fraction F)", model
         ) from None

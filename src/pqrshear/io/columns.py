@@ -57,7 +57,9 @@ def fit_columns() -> list[Column]:
              Column("ess", "f8", doc="effective number of likelihood samples"),
              Column("nlike", "i8", doc="likelihood evaluations"),
              Column("n_samples", "i8", doc="likelihood samples (0: none, the object cannot "
-                                         "enter)")]
+                                         "enter)"),
+             Column("bulge_fraction", "f8", doc="bulge flux fraction of a bdf fit (NaN for "
+                                                "the other models)")]
     return cols
 
 

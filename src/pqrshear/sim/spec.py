@@ -34,7 +34,7 @@ from ..jacobian import Jacobian
 
 __all__ = ["SimSpec", "BACKENDS", "lognormal_params"]
 
-#: the simulated profiles: the fitted ones and a bulge + disk (GalSim only)
+#: the simulated profiles: the fitted ones and a bulge + disk
 SIM_MODELS = (*sorted(MODELS), "bd")
 #: rendering backends: the paper's Gaussian mixtures, or GalSim's true Sersic profiles
 BACKENDS = ("mixture", "galsim")
@@ -100,10 +100,11 @@ class SimSpec:
     Parameters
     ----------
     model : {"exp", "dev", "gauss", "bd"}
-        Galaxy profile: Sersic n = 1, n = 4, a Gaussian, or (``backend="galsim"`` only)
-        ``bd``, a bulge (Sersic n = 4) and a disk (n = 1) of one shape, the bulge with
-        half the disk's half-light radius and the flux fraction ``bulge_fraction``, as
-        nature makes galaxies and no fitted model is (``fit.model`` exp or dev).
+        Galaxy profile: Sersic n = 1, n = 4, a Gaussian, or ``bd``, a bulge (Sersic n = 4)
+        and a disk (n = 1) of one shape, the bulge with half the disk's half-light radius
+        and the flux fraction ``bulge_fraction``, as nature makes galaxies (the mixture
+        backend renders the mixtures ``bd:F`` of :func:`~pqrshear.gmix.models.model_table`;
+        ``fit.model`` must be named: exp, dev, ``bdf`` or ``bd:F``).
     bulge_fraction : float
         Flux fraction of the bulge of ``model="bd"`` (0 to 1).
     backend : {"mixture", "galsim"}
@@ -243,9 +244,6 @@ class SimSpec:
         if not isinstance(self.backend, str) or self.backend not in BACKENDS:
             raise ConfigError(f"unknown backend {self.backend!r}; choose one of {BACKENDS}",
                               self.backend, key="backend")
-        if self.model == "bd" and self.backend != "galsim":
-            raise ConfigError("model 'bd' (bulge + disk) has no Gaussian mixture to render: "
-                              "it needs backend='galsim'", self.model, key="model")
         put(self, "bulge_fraction", _number(self.bulge_fraction, "bulge_fraction",
                                             nonneg=True))
         if self.bulge_fraction > 1.0:
