@@ -6,8 +6,8 @@
 seed: 314159
 
 sim:
-  # galaxy profile: exp (Sersic n=1), dev (n=4), gauss, or bd (bulge + disk, backend
-  # galsim and fit.model exp or dev)
+  # galaxy profile: exp (Sersic n=1), dev (n=4), gauss, or bd (bulge + disk; fit.model
+  # must then be named)
   model: exp
   # flux fraction of the bulge of sim.model bd (its half-light radius is half the disk's)
   bulge_fraction: 0.3
@@ -84,8 +84,9 @@ sim:
   paired_shear: false
 
 fit:
-  # galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) in
-  # campaigns (the paper fits the true family), exp in measurements
+  # galaxy model fitted: exp, dev, gauss, bdf (bulge + disk, the bulge fraction fitted) or
+  # bd:F (bulge fraction F); null: the simulated model (sim.model) in campaigns (the paper
+  # fits the true family), exp in measurements
   model: null
   # likelihood sampler: isample (importance sampling around the LM fit, fast), ensemble
   # (the paper's affine-invariant MCMC, compiled) or emcee (the same with the emcee

@@ -6,8 +6,9 @@
 seed: 314159
 
 fit:
-  # galaxy model fitted: exp, dev or gauss; null: the simulated model (sim.model) in
-  # campaigns (the paper fits the true family), exp in measurements
+  # galaxy model fitted: exp, dev, gauss, bdf (bulge + disk, the bulge fraction fitted) or
+  # bd:F (bulge fraction F); null: the simulated model (sim.model) in campaigns (the paper
+  # fits the true family), exp in measurements
   model: null
   # likelihood sampler: isample (importance sampling around the LM fit, fast), ensemble
   # (the paper's affine-invariant MCMC, compiled) or emcee (the same with the emcee
