@@ -488,3 +488,21 @@ def test_write_stamps_refuses_several_bands(tmp_path):
     obs = [stamp("exp", PARS, GJAC) for _ in range(2)]
     with pytest.raises(ObservationError, match="2 bands"):
         write_stamps(tmp_path / "s.fits", [ObservationList(obs, bands=["r", "i"])])
+
+
+def test_measure_with_the_bdf_model_reports_the_bulge_fraction(tmp_path):
+    """``fit.model: bdf`` through ``measure``: every fitted row has a bulge fraction in
+    [0, 1]; exp rows have NaN there."""
+    path = tmp_path / "m.fits"
+    meds_hdus(n=4).writeto(path)
+    got = {}
+    for model in ("bdf", "exp"):
+        out = tmp_path / f"{model}.fits"
+        assert main_measure([str(path), "--out", str(out), "--set", f"fit.model={model}"]
+                            + FAST) == 0
+        got[model] = read_catalog(out)[0]
+    fitted = got["bdf"]["n_samples"] > 0
+    assert fitted.any()
+    fb = got["bdf"]["bulge_fraction"][fitted]
+    assert np.all((fb >= 0) & (fb <= 1))
+    assert np.all(np.isnan(got["exp"]["bulge_fraction"]))
