@@ -137,8 +137,11 @@ def test_ctrl_c_on_a_process_pool_run_keeps_finished_tasks(tmp_path):
     args = [sys.executable, "-m", "pqrshear.cli", "run", "--out", str(out), "--workers", "2",
             "--measure", "helpers:fake_measure", "--set", "sim.n_pairs=400",
             "--set", "run.pairs_per_task=20", "--no-progress"]
+    # a Ctrl-C as a terminal sends it: SIGINT at its default in the child even where this
+    # process ignores it (a shell starts background jobs that way; the child inherits it)
     proc = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     sums = out / "sums"
     t0 = time.monotonic()
     while not (sums.is_dir() and len(os.listdir(sums)) >= 2):

@@ -388,8 +388,8 @@ def test_galsim_profiles_close_to_mixtures(model, tol):
 @needs_galsim
 def test_bulge_plus_disk_galaxies():
     """``model="bd"``: with no bulge it is the exp galaxy; a bulge makes the profile more
-    concentrated at the same T (the mixture convention), keeps the flux, and it has no
-    mixture of its own (GalSim only, and a fit model must be named)."""
+    concentrated at the same T (the mixture convention) and keeps the flux; the mixture
+    backend draws the ``bd:F`` mixture; a fit model must be named."""
     from pqrshear.config import load_config
 
     args = (0.2, -0.1, 4.0, 100.0, 0.05, -0.03)
@@ -401,8 +401,9 @@ def test_bulge_plus_disk_galaxies():
     assert bd.sum() == pytest.approx(exp.sum(), rel=1e-2) and bd.max() > 1.02 * exp.max()
     assert fwhm_ratio(SimSpec(model="bd", backend="galsim")) < fwhm_ratio(
         SimSpec(model="exp", backend="galsim"))
-    with pytest.raises(ConfigError, match="backend='galsim'"):
-        SimSpec(model="bd")
+    # the mixture backend renders the bulge + disk mixture of the same fraction
+    mix = get_backend(SimSpec(model="bd", bulge_fraction=0.3)).galaxy(*args)
+    assert np.abs(mix - bd).max() < 0.05 * bd.max()  # the mixtures' accuracy (dev's)
     with pytest.raises(ConfigError, match="bulge_fraction"):
         SimSpec(model="bd", backend="galsim", bulge_fraction=1.5)
     with pytest.raises(ConfigError, match="fit.model"):
