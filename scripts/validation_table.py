@@ -425,6 +425,12 @@ def selection_table() -> list:
     return lines
 
 
+def _leak(s, psf_g2=-0.02):
+    """c2 over the PSF's g2 (``sim.psf_shape`` of the ``psf-*`` rows), in per cent."""
+    c, e = _c2(s)
+    return f"{c * 100 / psf_g2:+.2f} ± {e * 100 / abs(psf_g2):.2f} %"
+
+
 def _two_shears(summaries, stem):
     """m and c1 from the g1 rows at shears 0.02 and 0.08 (``STEM-g002``, ``STEM-g008``):
     a single shear along g1 cannot tell c1 from m, two can.  The errors are combined as
@@ -539,20 +545,15 @@ VALUES = {
     "bd_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[0]),
     "bd_c1": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[1], scale=1e5),
     "bd_c2": lambda S: _fmt(*_c2(S["bd-moffat35-exp-g002"]), scale=1e5),
-    # c2 over the PSF's g2 of -0.02 (sim.psf_shape of the psf-* rows), in per cent
-    "bd_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
-        *_c2(S["bd-moffat35-exp-g002"])),
+    "bd_leak": lambda S: _leak(S["bd-moffat35-exp-g002"]),
     "bd_dev_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-dev")[0]),
-    "bd_dev_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
-        *_c2(S["bd-moffat35-dev-g002"])),
+    "bd_dev_leak": lambda S: _leak(S["bd-moffat35-dev-g002"]),
     "bd10_m": lambda S: _fmt(*_two_shears(S, "bd10-moffat35-exp")[0]),
-    "bd10_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
-        *_c2(S["bd10-moffat35-exp-g002"])),
+    "bd10_leak": lambda S: _leak(S["bd10-moffat35-exp-g002"]),
     "bdf_g002": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g002"])),
     "bdf_g008": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g008"])),
     "bdf_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-bdf")[0]),
-    "bdf_leak": lambda S: (lambda c, e: f"{c * 100 / -0.02:+.2f} ± {e * 100 / 0.02:.2f} %")(
-        *_c2(S["bd-moffat35-bdf-g002"])),
+    "bdf_leak": lambda S: _leak(S["bd-moffat35-bdf-g002"]),
     "bdf_cost": lambda S: (f"{S['bd-moffat35-bdf-g002']['seconds_per_object']:.3f} against "
                            f"{S['bd-moffat35-exp-g002']['seconds_per_object']:.3f}"),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
