@@ -69,7 +69,7 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   (``sim.model: bd``, 30 % bulge) fitted with exp or dev: the model bias of real profiles;
   ``bd10-moffat35-exp-*``: a 10 % bulge; ``bd-moffat35-bdf-*``: fitted with the bulge +
   disk model, its bulge fraction fitted (``fit.model: bdf``); ``bd-moffat35-{exp,bdf}-s0050``:
-  the same galaxies at S/N 50 under area-preserving shear.
+  the same galaxies at S/N 50 (the paper's size convention).
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
   an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
   exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
@@ -277,9 +277,12 @@ def plan():
                                   "sim.n_pairs": n, "run.pairs_per_task": 50}))
     # galaxies as nature makes them, which no fitted model is: a bulge (30 % of the flux,
     # half the radius) and a disk, fitted with exp; the same draws as psf-moffat35-exp-*
-    for fit_model in ("exp", "bdf"):  # with noise: S/N 50, area-preserving shear
+    # with noise (S/N 50), in the paper's size convention: the sim's T prior describes the
+    # true bulge + disk T, not the T an exp or bdf fit finds, and with the size in P, Q, R
+    # (area-preserving shear) that mismatch would be measured too
+    for fit_model in ("exp", "bdf"):
         runs.append(dict(name=f"bd-moffat35-{fit_model}-s0050", path=_fig2_file("exp", 53),
-                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, "sim.model": "bd",
+                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, "sim.model": "bd",
                               "sim.bulge_fraction": 0.3, "fit.model": fit_model,
                               "sim.s2n": 50.0, "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
     for tag, fraction, fit_model in (("bd", 0.3, "exp"), ("bd", 0.3, "dev"),

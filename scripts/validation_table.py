@@ -95,6 +95,7 @@ PAIRS = (
     + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev", "bdf")
        for g in ("g002", "g008")]
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
+    + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
        for g in ("g002", "g008")]
@@ -556,6 +557,9 @@ VALUES = {
     "bdf_leak": lambda S: _leak(S["bd-moffat35-bdf-g002"]),
     "bdf_cost": lambda S: (f"{S['bd-moffat35-bdf-g002']['seconds_per_object']:.3f} against "
                            f"{S['bd-moffat35-exp-g002']['seconds_per_object']:.3f}"),
+    "bd_exp_s50": lambda S: _fmt(*_m(S["bd-moffat35-exp-s0050"])),
+    "bd_bdf_s50": lambda S: _fmt(*_m(S["bd-moffat35-bdf-s0050"])),
+    "bd_s50_dm": lambda S: _paired(S, "bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
