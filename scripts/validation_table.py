@@ -96,6 +96,7 @@ PAIRS = (
        for g in ("g002", "g008")]
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050")]
+    + [(f"exp-moffat35-bdf-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
        for g in ("g002", "g008")]
@@ -106,7 +107,7 @@ PAIRS = (
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
-                "mask-", "undersampled-", "bd-", "bd10-")
+                "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -333,7 +334,8 @@ def area_table(summaries) -> list:
 def psf_tables(summaries) -> list:
     """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
     rows = {n: s for n, s in summaries.items()
-            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-", "bd10-"))}
+            if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-", "bd10-",
+                             "exp-moffat35-bdf-"))}
     lines = []
     if rows:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
@@ -354,7 +356,8 @@ def psf_tables(summaries) -> list:
                  ("moffat35, bulge + disk galaxies, exp fit", "bd-moffat35-exp"),
                  ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev"),
                  ("moffat35, 10 % bulge, exp fit", "bd10-moffat35-exp"),
-                 ("moffat35, bulge + disk galaxies, bdf fit", "bd-moffat35-bdf")]
+                 ("moffat35, bulge + disk galaxies, bdf fit", "bd-moffat35-bdf"),
+                 ("moffat35, exp galaxies, bdf fit", "exp-moffat35-bdf")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -560,6 +563,8 @@ VALUES = {
     "bd_exp_s50": lambda S: _fmt(*_m(S["bd-moffat35-exp-s0050"])),
     "bd_bdf_s50": lambda S: _fmt(*_m(S["bd-moffat35-bdf-s0050"])),
     "bd_s50_dm": lambda S: _paired(S, "bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
+    "expbdf_dm002": lambda S: _paired(S, "exp-moffat35-bdf-g002", "psf-moffat35-exp-g002"),
+    "expbdf_dm008": lambda S: _paired(S, "exp-moffat35-bdf-g008", "psf-moffat35-exp-g008"),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
