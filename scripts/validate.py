@@ -70,7 +70,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``bd10-moffat35-exp-*``: a 10 % bulge; ``bd-moffat35-bdf-*``: fitted with the bulge +
   disk model, its bulge fraction fitted (``fit.model: bdf``); ``bd-moffat35-{exp,bdf}-s0050``:
   the same galaxies at S/N 50 (the paper's size convention); ``exp-moffat35-bdf-*``: the
-  exp galaxies of ``psf-moffat35-exp-*`` fitted with bdf.
+  exp galaxies of ``psf-moffat35-exp-*`` fitted with bdf; ``bdreal-moffat35-{exp,bdf}-g002``:
+  the bulge + disk galaxies under area-preserving shear with a local WCS per pair.
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
   an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
   exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
@@ -278,6 +279,14 @@ def plan():
                                   "sim.n_pairs": n, "run.pairs_per_task": 50}))
     # galaxies as nature makes them, which no fitted model is: a bulge (30 % of the flux,
     # half the radius) and a disk, fitted with exp; the same draws as psf-moffat35-exp-*
+    # the same bulge + disk galaxies as nature gives them: area-preserving shear and a
+    # local WCS per pair, exp against bdf on the same galaxies
+    for fit_model in ("exp", "bdf"):
+        runs.append(dict(name=f"bdreal-moffat35-{fit_model}-g002", path=_fig1_file("002"),
+                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
+                              "sim.model": "bd", "sim.bulge_fraction": 0.3,
+                              "fit.model": fit_model, "sim.shear": [0.02, 0.0],
+                              "sim.n_pairs": 450, "run.pairs_per_task": 50}))
     # bdf on pure exponentials: is the bulge + disk model safe where exp is right?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"exp-moffat35-bdf-g{round(g * 100):03d}",

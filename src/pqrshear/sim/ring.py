@@ -206,15 +206,10 @@ class _Epoch:
 
 
 def _draw_epochs(spec, rng, z1, z2):
-    """The exposures of a pair (``n_epochs > 1``, ``wcs_distortion > 0`` or
-    ``mask_fraction > 0``): after the pair's usual numbers, the noise fields of exposures
-    2 to n, then each exposure's PSF size factor, PSF ellipticity, rotation of the pixel
-    grid and (``wcs_distortion``) the shear and scale of its WCS, then (``mask_fraction``)
-    each exposure's mask.  With masks alone (one exposure, no distortion) the exposure is
-    the run's: its grid, PSF and noise, and only the mask is drawn."""
-    if spec.n_epochs == 1 and spec.wcs_distortion == 0:  # masks alone: the run's exposure
-        return (_Epoch(z1, z2, spec.psf_T, tuple(spec.psf_shape), spec.jacobian,
-                       _draw_mask(spec, rng)),)
+    """The exposures of a pair (``n_epochs > 1`` or ``wcs_distortion > 0``): after the
+    pair's usual numbers, the noise fields of exposures 2 to n, then each exposure's PSF
+    size factor, PSF ellipticity, rotation of the pixel grid and (``wcs_distortion``) the
+    shear and scale of its WCS."""
     fields = [(z1, z2)]
     for _ in range(1, spec.n_epochs):
         a = rng.standard_normal(spec.shape)
@@ -244,8 +239,6 @@ def _draw_epochs(spec, rng, z1, z2):
         if norm > 0.5:  # a far tail of the draw (or a very elliptical sim.psf_shape)
             shape = (0.5 * shape[0] / norm, 0.5 * shape[1] / norm)
         epochs.append(_Epoch(a, b, spec.psf_T * factor, shape, jac))
-    if spec.mask_fraction > 0:  # after everything else: the same exposures as without
-        epochs = [dataclasses.replace(ep, mask=_draw_mask(spec, rng)) for ep in epochs]
     return tuple(epochs)
 
 
@@ -259,14 +252,19 @@ def _draw_mask(spec, rng):
 
 def _draw_pair(spec, rng, prior):
     """The random part of a pair: the galaxy and the two noise fields (in stream order),
-    then, for several exposures, theirs (:func:`_draw_epochs`)."""
+    then, for several exposures, theirs (:func:`_draw_epochs`), then each exposure's mask
+    (``mask_fraction``)."""
     g0, T, flux, cen = _draw_intrinsic(spec, prior, rng)
     z1 = rng.standard_normal(spec.shape)
     z2 = rng.standard_normal(spec.shape)
     if spec.noise_cancel:
         z2 = np.ascontiguousarray(np.rot90(z1))
-    own = spec.n_epochs > 1 or spec.wcs_distortion > 0 or spec.mask_fraction > 0
+    own = spec.n_epochs > 1 or spec.wcs_distortion > 0
     epochs = _draw_epochs(spec, rng, z1, z2) if own else None
+    if spec.mask_fraction > 0:  # drawn last: the exposures are those of the run without
+        if epochs is None:  # the run's own exposure: its grid, PSF and noise
+            epochs = (_Epoch(z1, z2, spec.psf_T, tuple(spec.psf_shape), spec.jacobian),)
+        epochs = tuple(dataclasses.replace(ep, mask=_draw_mask(spec, rng)) for ep in epochs)
     return g0, T, flux, cen, z1, z2, epochs
 
 
