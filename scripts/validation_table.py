@@ -95,7 +95,9 @@ PAIRS = (
     + [(f"bd-moffat35-{f}-{g}", f"psf-moffat35-exp-{g}") for f in ("exp", "dev", "bdf")
        for g in ("g002", "g008")]
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
-    + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050")]
+    + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
+       ("bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002")]
+    + [(f"bd-moffat35-bdf-{g}", f"bd-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"exp-moffat35-bdf-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35ng5-exp-{g}", f"undersampled-moffat35-exp-{g}")
@@ -107,7 +109,8 @@ PAIRS = (
        ("psfmodel-lm_free3-pixbox-moffat35-exp-g002", "psfmodel-lm3-pixbox-moffat35-exp-g002")]
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
-                "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-")
+                "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
+                "bdreal-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -335,7 +338,7 @@ def psf_tables(summaries) -> list:
     """``psf-*`` and ``psfmodel-*``: PSFs with wings."""
     rows = {n: s for n, s in summaries.items()
             if n.startswith(("psf-", "wcs-", "mask-", "undersampled-", "bd-", "bd10-",
-                             "exp-moffat35-bdf-"))}
+                             "exp-moffat35-bdf-", "bdreal-"))}
     lines = []
     if rows:
         lines += ["**PSFs with wings** (`psf-*`: GalSim exp galaxies and PSFs, elliptical "
@@ -357,7 +360,11 @@ def psf_tables(summaries) -> list:
                  ("moffat35, bulge + disk galaxies, dev fit", "bd-moffat35-dev"),
                  ("moffat35, 10 % bulge, exp fit", "bd10-moffat35-exp"),
                  ("moffat35, bulge + disk galaxies, bdf fit", "bd-moffat35-bdf"),
-                 ("moffat35, exp galaxies, bdf fit", "exp-moffat35-bdf")]
+                 ("moffat35, exp galaxies, bdf fit", "exp-moffat35-bdf"),
+                 ("moffat35, bulge + disk, area shear, WCS per pair, exp fit",
+                  "bdreal-moffat35-exp"),
+                 ("moffat35, bulge + disk, area shear, WCS per pair, bdf fit",
+                  "bdreal-moffat35-bdf")]
         for tag, stem in tags:
             cells = []
             for suffix in ("g002", "g008"):
@@ -565,6 +572,11 @@ VALUES = {
     "bd_s50_dm": lambda S: _paired(S, "bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
     "expbdf_dm002": lambda S: _paired(S, "exp-moffat35-bdf-g002", "psf-moffat35-exp-g002"),
     "expbdf_dm008": lambda S: _paired(S, "exp-moffat35-bdf-g008", "psf-moffat35-exp-g008"),
+    "bdreal_exp": lambda S: _fmt(*_m(S["bdreal-moffat35-exp-g002"])),
+    "bdreal_bdf": lambda S: _fmt(*_m(S["bdreal-moffat35-bdf-g002"])),
+    "bdreal_dm": lambda S: _paired(S, "bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002"),
+    "bdreal_leak_exp": lambda S: _leak(S["bdreal-moffat35-exp-g002"]),
+    "bdreal_leak_bdf": lambda S: _leak(S["bdreal-moffat35-bdf-g002"]),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
     "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
