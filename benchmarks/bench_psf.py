@@ -5,8 +5,9 @@
    ratios to the paper's fit (EM, 1 Gaussian) of a Gaussian PSF image of the same FWHM.
 2. The whole per-object measurement (``fit_galaxy``: PSF fit, LM, 1000 importance samples)
    of a GalSim exp galaxy at S/N 50 through that Moffat with ``measure``'s PSF fit (LM, 3
-   Gaussians, box) against the same galaxy through the Gaussian PSF with the paper's PSF
-   fit (EM, 1 Gaussian) and the box, interleaved object by object.
+   Gaussians, box) against one through the Gaussian PSF with the paper's PSF
+   fit (EM, 1 Gaussian) and the box, and through the Moffat with 2 LM Gaussians,
+   interleaved object by object (each case draws its own galaxies from one stream).
 
     python benchmarks/bench_psf.py [--n 40]
 """
@@ -80,21 +81,24 @@ def main(argv=None):
               f"{lm / ref:.2f} | {fl.resid:.1e} |")
     rng = np.random.default_rng(5)
     prior = JointPrior.paper()
-    times = {"gauss": [], "moffat": []}
+    # (label, PSF, PSF fit, Gaussians), interleaved object by object
+    cases = [("Gaussian PSF, EM 1", "gauss", "em", 1), ("Moffat, LM 3", "moffat", "lm", 3),
+             ("Moffat, LM 2", "moffat", "lm", 2)]
+    times = {c[0]: [] for c in cases}
     for k in range(args.n + 1):
-        for kind in ("gauss", "moffat"):
+        for label, kind, method, ngauss in cases:
             obs = _galaxy(kind, rng)
-            kw = (dict(psf_method="em", psf_ngauss=1) if kind == "gauss"
-                  else dict(psf_method="lm", psf_ngauss=3))
             t0 = time.perf_counter()
-            fit_galaxy(obs, "exp", prior, rng=rng, pixel_integration="box", **kw)
+            fit_galaxy(obs, "exp", prior, rng=rng, pixel_integration="box",
+                       psf_method=method, psf_ngauss=ngauss)
             if k:  # the first is compilation
-                times[kind].append(time.perf_counter() - t0)
+                times[label].append(time.perf_counter() - t0)
     med = {k: float(np.median(v)) for k, v in times.items()}
-    print(f"\nwhole measurement per object (S/N 50 exp, box): Gaussian PSF with EM 1 "
-          f"{med['gauss'] * 1e3:.2f} ms, Moffat PSF with LM 3 {med['moffat'] * 1e3:.2f} ms, "
-          f"ratio {med['moffat'] / med['gauss']:.2f}")
-
+    ref = med[cases[0][0]]
+    print("\nwhole measurement per object (S/N 50 exp, box), median, and ratio to the "
+          "Gaussian PSF:")
+    for label in med:
+        print(f"  {label}: {med[label] * 1e3:.2f} ms, ratio {med[label] / ref:.2f}")
 
 if __name__ == "__main__":
     main()

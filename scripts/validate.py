@@ -71,7 +71,15 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   disk model, its bulge fraction fitted (``fit.model: bdf``); ``bd-moffat35-{exp,bdf}-s0050``:
   the same galaxies at S/N 50 (the paper's size convention); ``exp-moffat35-bdf-*``: the
   exp galaxies of ``psf-moffat35-exp-*`` fitted with bdf; ``bdreal-moffat35-{exp,bdf}-g002``:
-  the bulge + disk galaxies under area-preserving shear with a local WCS per pair.
+  the bulge + disk galaxies under area-preserving shear with a local WCS per pair;
+  ``deep-bdreal-moffat35-{exp,bdf}``: a deep field of them (unsheared, zero noise, other
+  draws), whose catalogs give a fitted prior (``prior.yaml``, :func:`deep_prior`, as
+  ``pqrshear fit-prior``); ``bd{true,deep}-moffat35-{exp,bdf}-s0050``: the bdreal
+  galaxies at S/N 50 with the sim's true prior or the deep one (the same galaxies and
+  noise; run the deep rows first); ``bddeep-moffat35-{exp,bdf}-g002``: the zero-noise
+  galaxies of ``bdreal-*`` with the deep prior.
+- ``psf-{moffat25,moffat35,moffat45,kolmogorov}ng2-exp-{g002,g008}``: ``psf-*-exp-*``
+  with 2 Gaussians in the PSF fit (the same draws).
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
   an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
   exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
@@ -87,6 +95,7 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import math
 import os
@@ -94,8 +103,10 @@ import signal
 import sys
 import time
 
+import yaml
 from pqrshear.campaign import format_summary, run_campaign, summarize
 from pqrshear.config import load_config
+from pqrshear.data.prior_fit import fit_prior_catalogs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = os.path.join(ROOT, "configs", "paper")
@@ -244,6 +255,15 @@ def plan():
         runs.append(dict(name=f"psf-{tag}-exp-s0050", path=_fig2_file("exp", 53),
                          set={**FAST, **psf, **PSF_FIT, "sim.s2n": 50.0, "sim.n_pairs": 2200,
                               "run.pairs_per_task": 250}))
+    # 2 Gaussians in the PSF fit, a third fewer convolved Gaussians than 3: the same draws
+    # as psf-*-exp-*, to choose measure's default by the bias on each PSF
+    for tag in ("moffat25", "moffat35", "moffat45", "kolmogorov"):
+        for g, n in ((0.02, 450), (0.08, 100)):
+            runs.append(dict(name=f"psf-{tag}ng2-exp-g{round(g * 100):03d}",
+                             path=_fig1_file("002"),
+                             set={**FAST, **PSFS[tag], **PSF_FIT, "fit.psf_ngauss": 2,
+                                  "sim.shear": [g, 0.0], "sim.n_pairs": n,
+                                  "run.pairs_per_task": 50}))
     # a local WCS per pair (rotated, sheared and scaled by sim.wcs_distortion), the same
     # galaxies and PSF (in sky coordinates) as psf-moffat35-exp-*: the pixel grid alone
     for g, n in ((0.02, 900), (0.08, 400)):
@@ -287,6 +307,33 @@ def plan():
                               "sim.model": "bd", "sim.bulge_fraction": 0.3,
                               "fit.model": fit_model, "sim.shear": [0.02, 0.0],
                               "sim.n_pairs": 450, "run.pairs_per_task": 50}))
+    # the priors as a survey gets them: `pqrshear fit-prior` on the maximum-likelihood
+    # fits of a deep field (the bdreal galaxies unsheared, at zero noise, independent
+    # draws, fitted with the same model), then the bdreal galaxies at S/N 50 with that
+    # prior (bddeep-*) and, on the same galaxies and noise, with the sim's true one
+    # (bdtrue-*)
+    for fit_model in ("exp", "bdf"):
+        real = {**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS, "sim.model": "bd",
+                "sim.bulge_fraction": 0.3, "fit.model": fit_model}
+        deep = f"deep-bdreal-moffat35-{fit_model}"
+        runs.append(dict(name=deep, path=_fig1_file("002"),
+                         set={**real, "seed": 3001, "sim.shear": [0.0, 0.0],
+                              "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
+        for prior in ("true", "deep"):
+            fitted = deep_prior(os.path.join(OUT, deep), fit=False) if prior == "deep" else {}
+            runs.append(dict(name=f"bd{prior}-moffat35-{fit_model}-s0050",
+                             path=_fig2_file("exp", 53),
+                             prior_from=deep if prior == "deep" else None,
+                             set={**real, "sim.s2n": 50.0, "sim.n_pairs": 2000,
+                                  "run.pairs_per_task": 100,
+                                  **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
+        # the deep prior on the zero-noise galaxies of bdreal-moffat35-*-g002 (same draws)
+        fitted = deep_prior(os.path.join(OUT, deep), fit=False)
+        runs.append(dict(name=f"bddeep-moffat35-{fit_model}-g002", path=_fig1_file("002"),
+                         prior_from=deep,
+                         set={**real, "sim.shear": [0.02, 0.0], "sim.n_pairs": 450,
+                              "run.pairs_per_task": 50,
+                              **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
     # bdf on pure exponentials: is the bulge + disk model safe where exp is right?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"exp-moffat35-bdf-g{round(g * 100):03d}",
@@ -414,6 +461,31 @@ def pairs_for_sigma(out, target):
     return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
 
 
+def deep_prior(out, fit=True):
+    """The ``prior`` section fitted to the deep run ``out`` (its ``prior.yaml``), or None.
+
+    Fitted once (``fit``), as ``pqrshear fit-prior`` does (all unflagged objects, the size
+    variable chosen from the data), when the run is complete, and kept beside its summary:
+    the dependent runs' configurations, and so their hashes, come from that file.
+    """
+    path = os.path.join(out, "prior.yaml")
+    if not os.path.exists(path):
+        if not fit:
+            return None
+        summary = os.path.join(out, "summary.json")
+        if not os.path.exists(summary):
+            return None
+        with open(summary) as fh:
+            if not json.load(fh).get("complete"):
+                return None
+        catalogs = sorted(glob.glob(os.path.join(out, "catalogs", "*.fits")))
+        fit = fit_prior_catalogs(catalogs)
+        with open(path, "w") as fh:
+            fh.write(fit.to_yaml())
+    with open(path) as fh:
+        return yaml.safe_load(fh)["prior"]
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description="pqrshear validation campaigns")
     parser.add_argument("--only", action="append", default=[],
@@ -449,6 +521,14 @@ def main(argv=None) -> int:
                 continue
             overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need)
         overrides["run.progress"] = False
+        if r.get("prior_from"):  # fitted now if the deep run finished after plan()
+            prior = deep_prior(os.path.join(OUT, r["prior_from"]))
+            if prior is None:
+                print(f"== {r['name']}: {r['prior_from']} is not complete; skipped "
+                      "(run it first)")
+                status = 1
+                continue
+            overrides.update({f"prior.{k}": v for k, v in prior.items()})
         cfg = load_config(r["path"], overrides)
         t0 = time.time()
         try:

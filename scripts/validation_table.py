@@ -20,6 +20,7 @@ import re
 import sys
 
 import numpy as np
+import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "results", "validation")
@@ -72,6 +73,8 @@ def quadratic_coefficient(runs):
     return a, err, chi2, len(g) - 1, quartic
 
 
+#: the PSFs of the 2-Gaussian PSF-fit rows (``psf-TAGng2-exp-*``)
+NG2_PSFS = ("moffat25", "moffat35", "moffat45", "kolmogorov")
 PAIRS = (
     [(f"sampler-isample-{m}-s{s}", f"sampler-ensemble-{m}-s{s}")
      for m in ("exp", "dev") for s in ("0010", "0035", "1000")]
@@ -89,6 +92,8 @@ PAIRS = (
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
        for g in ("g002", "g008")]
     + [(f"psf-gauss-exp-{g}", f"psf-gaussround-exp-{g}") for g in ("g002", "g008")]
+    + [(f"psf-{p}ng2-exp-{g}", f"psf-{p}-exp-{g}")
+       for p in NG2_PSFS for g in ("g002", "g008")]
     + [(f"wcs-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"mask-moffat35-exp-{g}", f"wcs-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("mask-gauss-gaussgal-g008", "wcs-gauss-gaussgal-g008")]
@@ -97,6 +102,8 @@ PAIRS = (
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
        ("bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002")]
+    + [(f"bddeep-moffat35-{f}-s0050", f"bdtrue-moffat35-{f}-s0050") for f in ("exp", "bdf")]
+    + [(f"bddeep-moffat35-{f}-g002", f"bdreal-moffat35-{f}-g002") for f in ("exp", "bdf")]
     + [(f"bd-moffat35-bdf-{g}", f"bd-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"exp-moffat35-bdf-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
@@ -110,7 +117,7 @@ PAIRS = (
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
                 "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
-                "bdreal-")
+                "bdreal-", "deep-", "bddeep-", "bdtrue-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -246,6 +253,7 @@ def tables(summaries) -> str:
                       f"machine): about {total_pix:,.0f} core-hours."]
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
+    lines += deep_prior_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -271,6 +279,11 @@ def tables(summaries) -> str:
         lines.append("")
     lines.append(f"Total: {len(summaries)} runs, {total:.2f} core-hours.")
     return "\n".join(lines)
+
+
+def _c1(s, expand="truth"):
+    e = s["by_expand"][expand]
+    return e["c"][0], e["c_err"][0]
 
 
 def _c2(s, expand="truth"):
@@ -352,6 +365,7 @@ def psf_tables(summaries) -> list:
         tags = [(t, f"psf-{t}-exp") for t in ("gauss", "gaussround", "moffat25",
                                               "moffat25ng5", "moffat35", "moffat45",
                                               "kolmogorov")]
+        tags += [(f"{t}, 2 Gaussians", f"psf-{t}ng2-exp") for t in NG2_PSFS]
         tags += [("moffat35, a WCS per pair", "wcs-moffat35-exp"),
                  ("moffat35, a WCS per pair, masks", "mask-moffat35-exp"),
                  ("moffat35 undersampled", "undersampled-moffat35-exp"),
@@ -390,6 +404,48 @@ def psf_tables(summaries) -> list:
                          f"{_fmt(*_c2(s))} | {s['seconds_per_object']:.4f} |")
         lines.append("")
     return lines
+
+
+def deep_prior(name):
+    """The ``prior`` section fitted to the deep run ``name`` (``scripts/validate.py``)."""
+    with open(os.path.join(RESULTS, name, "prior.yaml")) as fh:
+        return yaml.safe_load(fh)["prior"]
+
+
+def deep_prior_table(summaries) -> list:
+    """``deep-*``, ``bdtrue-*``, ``bddeep-*``: the prior from deep-field fits."""
+    lines = []
+    for f in ("exp", "bdf"):
+        runs = {"true0": f"bdreal-moffat35-{f}-g002", "deep0": f"bddeep-moffat35-{f}-g002",
+                "true": f"bdtrue-moffat35-{f}-s0050", "deep": f"bddeep-moffat35-{f}-s0050"}
+        if any(r not in summaries for r in runs.values()):
+            continue
+        if not lines:
+            lines += ["**Priors from a deep field** (`deep-bdreal-moffat35-*`: 4000 "
+                      "unsheared bulge + disk galaxies as in `bdreal-*`, zero noise, other "
+                      "draws, fitted with the model, the prior fitted to them by "
+                      "`pqrshear fit-prior`; then the bulge + disk galaxies of `bdreal-*` "
+                      "at zero noise and shear 0.02, and at S/N 50 and shear 0.08, with the "
+                      "sim's true prior (`bdreal-*`, `bdtrue-*`) or the deep one "
+                      "(`bddeep-*`), the same galaxies and noise; m holds c1 / g as well; "
+                      "units of 1e-3):", "",
+                      "| fit | prior: T_mean | T_sd | shape_sigma | size | zero noise: m, "
+                      "true prior | deep prior | Delta m | S/N 50: m, true prior | "
+                      "deep prior | Delta m |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+            with open(os.path.join(RESULTS, runs["true"], "config.yaml")) as fh:
+                sim = yaml.safe_load(fh)["sim"]
+            lines.append(f"| the sim's truth | {sim['T_mean']:.3f} | "
+                         f"{sim['T_scatter'] * sim['T_mean']:.3f} | {sim['shape_sigma']:.4f} | "
+                         f"{sim['size_under_shear']} | | | | | | |")
+        p = deep_prior(f"deep-bdreal-moffat35-{f}")
+        cells = []
+        for zero in ("0", ""):
+            cells += [_fmt(*_m(summaries[runs["true" + zero]])),
+                      _fmt(*_m(summaries[runs["deep" + zero]])),
+                      _paired(summaries, runs["deep" + zero], runs["true" + zero])]
+        lines.append(f"| {f} | {p['T_mean']:.3f} | {p['T_sd']:.3f} | {p['shape_sigma']:.4f} "
+                     f"| {p['size']} | " + " | ".join(cells) + " |")
+    return lines + [""] if lines else []
 
 
 def paired_shear_table(summaries) -> list:
@@ -465,13 +521,14 @@ def _paired(summaries, a, b):
     return _fmt(d["dm"], d["dm_err"])
 
 
-def _max_paired(tags):
-    """The largest |paired m difference| of ``psf-TAG-exp-gNNN`` against the elliptical
-    Gaussian, over the tags and both shears, and its error (units of 1e-3)."""
+def _max_paired(tags, a="psf-{t}-exp-{g}", b="psf-gauss-exp-{g}"):
+    """The largest |paired m difference| of run ``a`` against run ``b`` (patterns in the
+    PSF tag ``t`` and the shear ``g``; default: ``psf-TAG-exp-gNNN`` against the
+    elliptical Gaussian), over the tags and both shears, and its error (units of 1e-3)."""
     from pqrshear.campaign import compare_campaigns
 
-    rows = [compare_campaigns(os.path.join(RESULTS, f"psf-{t}-exp-{g}"),
-                              os.path.join(RESULTS, f"psf-gauss-exp-{g}"))
+    rows = [compare_campaigns(os.path.join(RESULTS, a.format(t=t, g=g)),
+                              os.path.join(RESULTS, b.format(t=t, g=g)))
             for t in tags for g in ("g002", "g008")]
     worst = max(rows, key=lambda d: abs(d["dm"]))
     return f"{abs(worst['dm']) * 1e3:.2f} ± {worst['dm_err'] * 1e3:.2f}"
@@ -515,6 +572,12 @@ VALUES = {
     "gaussgal_dm": lambda S: _paired(S, "psf-gauss-gaussgal-g002",
                                      "psf-gaussround-gaussgal-g002"),
     "psf_model_max": lambda S: _max_paired(("moffat35", "moffat45", "kolmogorov")),
+    "ng2_max": lambda S: _max_paired(("moffat35", "moffat45", "kolmogorov"),
+                                     a="psf-{t}ng2-exp-{g}", b="psf-{t}-exp-{g}"),
+    "ng2_moffat25_g002": lambda S: _paired(S, "psf-moffat25ng2-exp-g002",
+                                           "psf-moffat25-exp-g002"),
+    "ng2_moffat25_g008": lambda S: _paired(S, "psf-moffat25ng2-exp-g008",
+                                           "psf-moffat25-exp-g008"),
     "psf_ell_dm002": lambda S: _paired(S, "psf-gauss-exp-g002", "psf-gaussround-exp-g002"),
     "psf_ell_dm008": lambda S: _paired(S, "psf-gauss-exp-g008", "psf-gaussround-exp-g008"),
     "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
@@ -572,6 +635,24 @@ VALUES = {
     "bd_s50_dm": lambda S: _paired(S, "bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
     "expbdf_dm002": lambda S: _paired(S, "exp-moffat35-bdf-g002", "psf-moffat35-exp-g002"),
     "expbdf_dm008": lambda S: _paired(S, "exp-moffat35-bdf-g008", "psf-moffat35-exp-g008"),
+    "deep_exp_T": lambda S: f"{deep_prior('deep-bdreal-moffat35-exp')['T_mean']:.2f}",
+    "deep_exp_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-exp')['shape_sigma']:.3f}",
+    "deep_bdf_T": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['T_mean']:.2f}",
+    "deep_bdf_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['shape_sigma']:.3f}",
+    "deep_exp_c1": lambda S: _fmt(*_c1(S["deep-bdreal-moffat35-exp"])),
+    "deep_bdf_c1": lambda S: _fmt(*_c1(S["deep-bdreal-moffat35-bdf"])),
+    "bddeep0_exp_dm": lambda S: _paired(S, "bddeep-moffat35-exp-g002",
+                                        "bdreal-moffat35-exp-g002"),
+    "bddeep0_bdf_dm": lambda S: _paired(S, "bddeep-moffat35-bdf-g002",
+                                        "bdreal-moffat35-bdf-g002"),
+    "bdtrue_exp": lambda S: _fmt(*_m(S["bdtrue-moffat35-exp-s0050"])),
+    "bddeep_exp": lambda S: _fmt(*_m(S["bddeep-moffat35-exp-s0050"])),
+    "bddeep_exp_dm": lambda S: _paired(S, "bddeep-moffat35-exp-s0050",
+                                       "bdtrue-moffat35-exp-s0050"),
+    "bdtrue_bdf": lambda S: _fmt(*_m(S["bdtrue-moffat35-bdf-s0050"])),
+    "bddeep_bdf": lambda S: _fmt(*_m(S["bddeep-moffat35-bdf-s0050"])),
+    "bddeep_bdf_dm": lambda S: _paired(S, "bddeep-moffat35-bdf-s0050",
+                                       "bdtrue-moffat35-bdf-s0050"),
     "bdreal_exp": lambda S: _fmt(*_m(S["bdreal-moffat35-exp-g002"])),
     "bdreal_bdf": lambda S: _fmt(*_m(S["bdreal-moffat35-bdf-g002"])),
     "bdreal_dm": lambda S: _paired(S, "bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002"),
