@@ -74,10 +74,13 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   the bulge + disk galaxies under area-preserving shear with a local WCS per pair;
   ``deep-bdreal-moffat35-{exp,bdf}``: a deep field of them (unsheared, zero noise, other
   draws), whose catalogs give a fitted prior (``prior.yaml``, :func:`deep_prior`, as
-  ``pqrshear fit-prior``); ``bd{true,deep}-moffat35-{exp,bdf}-s0050``: the bdreal
-  galaxies at S/N 50 with the sim's true prior or the deep one (the same galaxies and
-  noise; run the deep rows first); ``bddeep-moffat35-{exp,bdf}-g002``: the zero-noise
-  galaxies of ``bdreal-*`` with the deep prior.
+  ``pqrshear fit-prior``); ``bd{true,deep}-moffat35-{exp,bdf}-s0050``: galaxies of the
+  same population at S/N 50 and shear 0.08 (other draws) with the sim's true prior or
+  the deep one (the same galaxies and noise in both; run the deep rows first);
+  ``bddeep-moffat35-{exp,bdf}-g002``: the zero-noise galaxies of ``bdreal-*`` with the
+  deep prior; ``-neg``: each of these, and ``bdreal-*``, under the opposite shear (the
+  same galaxies and noise), which tells m from c1
+  (:func:`pqrshear.campaign.opposite_shears`).
 - ``psf-{moffat25,moffat35,moffat45,kolmogorov}ng2-exp-{g002,g008}``: ``psf-*-exp-*``
   with 2 Gaussians in the PSF fit (the same draws).
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
@@ -104,6 +107,7 @@ import sys
 import time
 
 import yaml
+
 from pqrshear.campaign import format_summary, run_campaign, summarize
 from pqrshear.config import load_config
 from pqrshear.data.prior_fit import fit_prior_catalogs
@@ -301,17 +305,19 @@ def plan():
     # half the radius) and a disk, fitted with exp; the same draws as psf-moffat35-exp-*
     # the same bulge + disk galaxies as nature gives them: area-preserving shear and a
     # local WCS per pair, exp against bdf on the same galaxies
+    # (-neg: under the opposite shear, the same galaxies, which tells m from c1)
     for fit_model in ("exp", "bdf"):
-        runs.append(dict(name=f"bdreal-moffat35-{fit_model}-g002", path=_fig1_file("002"),
-                         set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
-                              "sim.model": "bd", "sim.bulge_fraction": 0.3,
-                              "fit.model": fit_model, "sim.shear": [0.02, 0.0],
-                              "sim.n_pairs": 450, "run.pairs_per_task": 50}))
+        for g, suffix in ((0.02, ""), (-0.02, "-neg")):
+            runs.append(dict(name=f"bdreal-moffat35-{fit_model}-g002{suffix}",
+                             path=_fig1_file("002"),
+                             set={**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
+                                  "sim.model": "bd", "sim.bulge_fraction": 0.3,
+                                  "fit.model": fit_model, "sim.shear": [g, 0.0],
+                                  "sim.n_pairs": 450, "run.pairs_per_task": 50}))
     # the priors as a survey gets them: `pqrshear fit-prior` on the maximum-likelihood
-    # fits of a deep field (the bdreal galaxies unsheared, at zero noise, independent
-    # draws, fitted with the same model), then the bdreal galaxies at S/N 50 with that
-    # prior (bddeep-*) and, on the same galaxies and noise, with the sim's true one
-    # (bdtrue-*)
+    # fits of a deep field (bdreal's population unsheared, at zero noise, other draws,
+    # fitted with the same model), then that population at S/N 50 with that prior
+    # (bddeep-*) and, on the same galaxies and noise, with the sim's true one (bdtrue-*)
     for fit_model in ("exp", "bdf"):
         real = {**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS, "sim.model": "bd",
                 "sim.bulge_fraction": 0.3, "fit.model": fit_model}
@@ -319,21 +325,27 @@ def plan():
         runs.append(dict(name=deep, path=_fig1_file("002"),
                          set={**real, "seed": 3001, "sim.shear": [0.0, 0.0],
                               "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
+        # each also under the opposite shear (-neg: the same galaxies and noise), which
+        # tells m from c1: m from the difference of the two shears, c from their mean
         for prior in ("true", "deep"):
-            fitted = deep_prior(os.path.join(OUT, deep), fit=False) if prior == "deep" else {}
-            runs.append(dict(name=f"bd{prior}-moffat35-{fit_model}-s0050",
-                             path=_fig2_file("exp", 53),
-                             prior_from=deep if prior == "deep" else None,
-                             set={**real, "sim.s2n": 50.0, "sim.n_pairs": 2000,
-                                  "run.pairs_per_task": 100,
-                                  **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
+            fitted = (deep_prior(os.path.join(OUT, deep), fit_missing=False)
+                      if prior == "deep" else {})
+            for sign, suffix in ((1.0, ""), (-1.0, "-neg")):
+                runs.append(dict(name=f"bd{prior}-moffat35-{fit_model}-s0050{suffix}",
+                                 path=_fig2_file("exp", 53),
+                                 prior_from=deep if prior == "deep" else None,
+                                 set={**real, "sim.s2n": 50.0, "sim.n_pairs": 2000,
+                                      "run.pairs_per_task": 100,
+                                      **({"sim.shear": [-0.08, 0.0]} if sign < 0 else {}),
+                                      **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
         # the deep prior on the zero-noise galaxies of bdreal-moffat35-*-g002 (same draws)
-        fitted = deep_prior(os.path.join(OUT, deep), fit=False)
-        runs.append(dict(name=f"bddeep-moffat35-{fit_model}-g002", path=_fig1_file("002"),
-                         prior_from=deep,
-                         set={**real, "sim.shear": [0.02, 0.0], "sim.n_pairs": 450,
-                              "run.pairs_per_task": 50,
-                              **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
+        fitted = deep_prior(os.path.join(OUT, deep), fit_missing=False)
+        for g, suffix in ((0.02, ""), (-0.02, "-neg")):
+            runs.append(dict(name=f"bddeep-moffat35-{fit_model}-g002{suffix}",
+                             path=_fig1_file("002"), prior_from=deep,
+                             set={**real, "sim.shear": [g, 0.0], "sim.n_pairs": 450,
+                                  "run.pairs_per_task": 50,
+                                  **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
     # bdf on pure exponentials: is the bulge + disk model safe where exp is right?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"exp-moffat35-bdf-g{round(g * 100):03d}",
@@ -451,39 +463,50 @@ def plan():
 
 
 def pairs_for_sigma(out, target):
-    """Ring pairs a run needs for sigma_m = ``target``, from its committed summary."""
+    """Ring pairs a run needs for sigma_m = ``target``, from its committed summary (None
+    without one, or for an unsheared run)."""
     path = os.path.join(out, "summary.json")
     if not os.path.exists(path):
         return None
     with open(path) as fh:
         s = json.load(fh)
     err = s["by_expand"]["truth"]["m_err"][0]
+    if err is None:  # an unsheared run has no m
+        return None
     return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
 
 
-def deep_prior(out, fit=True):
+def deep_prior(out, fit_missing=True):
     """The ``prior`` section fitted to the deep run ``out`` (its ``prior.yaml``), or None.
 
-    Fitted once (``fit``), as ``pqrshear fit-prior`` does (all unflagged objects, the size
-    variable chosen from the data), when the run is complete, and kept beside its summary:
-    the dependent runs' configurations, and so their hashes, come from that file.
+    Fitted once (``fit_missing``), as ``pqrshear fit-prior`` does (all unflagged objects,
+    the size variable chosen from the data), when the run is complete, and kept beside
+    its summary with the number of pairs it was fitted to: the dependent runs'
+    configurations, and so their hashes, come from that file.  A deep run grown since
+    is refused (its dependent runs would keep the old prior).
     """
     path = os.path.join(out, "prior.yaml")
+    summary_path = os.path.join(out, "summary.json")
+    summary = None
+    if os.path.exists(summary_path):
+        with open(summary_path) as fh:
+            summary = json.load(fh)
     if not os.path.exists(path):
-        if not fit:
+        if not fit_missing or summary is None or not summary.get("complete"):
             return None
-        summary = os.path.join(out, "summary.json")
-        if not os.path.exists(summary):
-            return None
-        with open(summary) as fh:
-            if not json.load(fh).get("complete"):
-                return None
         catalogs = sorted(glob.glob(os.path.join(out, "catalogs", "*.fits")))
-        fit = fit_prior_catalogs(catalogs)
+        prior_fit = fit_prior_catalogs(catalogs)
         with open(path, "w") as fh:
-            fh.write(fit.to_yaml())
+            fh.write(prior_fit.to_yaml())
+            fh.write(yaml.safe_dump({"deep_run": {"n_pairs": summary["n_pairs"]}}))
     with open(path) as fh:
-        return yaml.safe_load(fh)["prior"]
+        doc = yaml.safe_load(fh)
+    fitted_to = doc.get("deep_run", {}).get("n_pairs")
+    if summary is not None and fitted_to != summary["n_pairs"]:
+        raise SystemExit(f"{path} was fitted to {fitted_to} pairs of the deep run, which now "
+                         f"has {summary['n_pairs']}: remove it to refit, and rerun the runs "
+                         "that use it")
+    return doc["prior"]
 
 
 def main(argv=None) -> int:
@@ -517,7 +540,8 @@ def main(argv=None) -> int:
         if args.target_sigma is not None:
             need = pairs_for_sigma(out, args.target_sigma)
             if need is None:
-                print(f"== {r['name']}: no committed summary to scale from; skipped")
+                print(f"== {r['name']}: no committed summary with an m to scale from; "
+                      "skipped")
                 continue
             overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need)
         overrides["run.progress"] = False

@@ -12,6 +12,7 @@ the prose as ``<!--v:NAME-->value<!--/v-->`` (:data:`VALUES` names them).
 from __future__ import annotations
 
 import argparse
+import functools
 import glob
 import json
 import math
@@ -102,8 +103,7 @@ PAIRS = (
     + [(f"bd10-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [("bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
        ("bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002")]
-    + [(f"bddeep-moffat35-{f}-s0050", f"bdtrue-moffat35-{f}-s0050") for f in ("exp", "bdf")]
-    + [(f"bddeep-moffat35-{f}-g002", f"bdreal-moffat35-{f}-g002") for f in ("exp", "bdf")]
+
     + [(f"bd-moffat35-bdf-{g}", f"bd-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"exp-moffat35-bdf-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
     + [(f"undersampled-moffat35-exp-{g}", f"psf-moffat35-exp-{g}") for g in ("g002", "g008")]
@@ -412,40 +412,69 @@ def deep_prior(name):
         return yaml.safe_load(fh)["prior"]
 
 
+@functools.cache
+def _opposite(plus, ref=None):
+    """:func:`~pqrshear.campaign.opposite_shears` of ``plus`` and ``plus-neg`` (and of a
+    reference twin)."""
+    from pqrshear.campaign import opposite_shears
+
+    refs = (os.path.join(RESULTS, ref), os.path.join(RESULTS, ref + "-neg")) if ref else ()
+    return opposite_shears(os.path.join(RESULTS, plus), os.path.join(RESULTS, plus + "-neg"),
+                           *refs)
+
+
+#: the deep-prior rows: (zero noise, S/N 50) runs by (model, prior), each with a -neg twin
+DEEP_ROWS = {(f, p): (f"{'bdreal' if p == 'true' else 'bddeep'}-moffat35-{f}-g002",
+                      f"bd{p}-moffat35-{f}-s0050")
+             for f in ("exp", "bdf") for p in ("true", "deep")}
+
+
+def _m_c1(d):
+    return (f"{_fmt(d['m'][0], d['m_err'][0])} | {_fmt(d['c'][0], d['c_err'][0])} | "
+            f"{_fmt(d['c'][1], d['c_err'][1])}")
+
+
 def deep_prior_table(summaries) -> list:
-    """``deep-*``, ``bdtrue-*``, ``bddeep-*``: the prior from deep-field fits."""
-    lines = []
+    """``deep-*``, ``bdtrue-*``, ``bddeep-*`` with their ``-neg`` twins: the prior from
+    deep-field fits, m and c told apart by opposite shears."""
+    runs = [r for pair in DEEP_ROWS.values() for r in pair]
+    if any(r not in summaries or r + "-neg" not in summaries for r in runs):
+        return []
+    deep = summaries["deep-bdreal-moffat35-exp"]
+    with open(os.path.join(RESULTS, DEEP_ROWS["exp", "true"][1], "config.yaml")) as fh:
+        sim = yaml.safe_load(fh)["sim"]
+    lines = ["**Priors from a deep field** (`deep-bdreal-moffat35-*`: "
+             f"{deep['n_pairs']} unsheared ring pairs of the bulge + disk population of "
+             "`bdreal-*` at zero noise (other draws; the two members of a pair share size, "
+             "flux and |g|), fitted with the model, the prior fitted to their catalogs by "
+             "`pqrshear fit-prior`. Then the `bdreal-*` galaxies at zero noise and shear "
+             f"{summaries[DEEP_ROWS['exp', 'true'][0]]['shear_true'][0]:g}, and galaxies of "
+             f"that population at S/N {sim['s2n']:g} and shear {sim['shear'][0]:g}, with "
+             "the sim's true prior (`bdreal-*`, `bdtrue-*`) or the deep one (`bddeep-*`), "
+             "each also under the opposite shear (`-neg`, the same galaxies and noise) to "
+             "tell m from c: `pqrshear.campaign.opposite_shears`; units of 1e-3):", "",
+             "| fit | prior | T_mean | T_sd | shape_sigma | size | zero noise: m | c1 | c2 | "
+             f"S/N {sim['s2n']:g}: m | c1 | c2 |", "|" + "---|" * 12]
     for f in ("exp", "bdf"):
-        runs = {"true0": f"bdreal-moffat35-{f}-g002", "deep0": f"bddeep-moffat35-{f}-g002",
-                "true": f"bdtrue-moffat35-{f}-s0050", "deep": f"bddeep-moffat35-{f}-s0050"}
-        if any(r not in summaries for r in runs.values()):
-            continue
-        if not lines:
-            lines += ["**Priors from a deep field** (`deep-bdreal-moffat35-*`: 4000 "
-                      "unsheared bulge + disk galaxies as in `bdreal-*`, zero noise, other "
-                      "draws, fitted with the model, the prior fitted to them by "
-                      "`pqrshear fit-prior`; then the bulge + disk galaxies of `bdreal-*` "
-                      "at zero noise and shear 0.02, and at S/N 50 and shear 0.08, with the "
-                      "sim's true prior (`bdreal-*`, `bdtrue-*`) or the deep one "
-                      "(`bddeep-*`), the same galaxies and noise; m holds c1 / g as well; "
-                      "units of 1e-3):", "",
-                      "| fit | prior: T_mean | T_sd | shape_sigma | size | zero noise: m, "
-                      "true prior | deep prior | Delta m | S/N 50: m, true prior | "
-                      "deep prior | Delta m |", "|---|---|---|---|---|---|---|---|---|---|---|"]
-            with open(os.path.join(RESULTS, runs["true"], "config.yaml")) as fh:
-                sim = yaml.safe_load(fh)["sim"]
-            lines.append(f"| the sim's truth | {sim['T_mean']:.3f} | "
-                         f"{sim['T_scatter'] * sim['T_mean']:.3f} | {sim['shape_sigma']:.4f} | "
-                         f"{sim['size_under_shear']} | | | | | | |")
-        p = deep_prior(f"deep-bdreal-moffat35-{f}")
-        cells = []
-        for zero in ("0", ""):
-            cells += [_fmt(*_m(summaries[runs["true" + zero]])),
-                      _fmt(*_m(summaries[runs["deep" + zero]])),
-                      _paired(summaries, runs["deep" + zero], runs["true" + zero])]
-        lines.append(f"| {f} | {p['T_mean']:.3f} | {p['T_sd']:.3f} | {p['shape_sigma']:.4f} "
-                     f"| {p['size']} | " + " | ".join(cells) + " |")
-    return lines + [""] if lines else []
+        for p in ("true", "deep"):
+            if p == "true":
+                pr = {"T_mean": sim["T_mean"], "T_sd": sim["T_scatter"] * sim["T_mean"],
+                      "shape_sigma": sim["shape_sigma"], "size": sim["size_under_shear"]}
+            else:
+                pr = deep_prior(f"deep-bdreal-moffat35-{f}")
+            zero, noisy = (_opposite(r) for r in DEEP_ROWS[f, p])
+            lines.append(f"| {f} | {p} | {pr['T_mean']:.3f} | {pr['T_sd']:.3f} | "
+                         f"{pr['shape_sigma']:.4f} | {pr['size']} | {_m_c1(zero)} | "
+                         f"{_m_c1(noisy)} |")
+    lines += ["", "Paired differences of m on the same galaxies and noise (1e-3):", "",
+              "| a | b | zero noise | S/N 50 |", "|---|---|---|---|"]
+    for a, b in ((("exp", "deep"), ("exp", "true")), (("bdf", "deep"), ("bdf", "true")),
+                 (("bdf", "true"), ("exp", "true")), (("bdf", "deep"), ("exp", "deep"))):
+        cells = [_fmt(d["dm"], d["dm_err"]) for d in
+                 (_opposite(DEEP_ROWS[a][k], DEEP_ROWS[b][k]) for k in (0, 1))]
+        lines.append(f"| {a[0]}, {a[1]} prior | {b[0]}, {b[1]} prior | " + " | ".join(cells)
+                     + " |")
+    return lines + [""]
 
 
 def paired_shear_table(summaries) -> list:
@@ -639,20 +668,6 @@ VALUES = {
     "deep_exp_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-exp')['shape_sigma']:.3f}",
     "deep_bdf_T": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['T_mean']:.2f}",
     "deep_bdf_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['shape_sigma']:.3f}",
-    "deep_exp_c1": lambda S: _fmt(*_c1(S["deep-bdreal-moffat35-exp"])),
-    "deep_bdf_c1": lambda S: _fmt(*_c1(S["deep-bdreal-moffat35-bdf"])),
-    "bddeep0_exp_dm": lambda S: _paired(S, "bddeep-moffat35-exp-g002",
-                                        "bdreal-moffat35-exp-g002"),
-    "bddeep0_bdf_dm": lambda S: _paired(S, "bddeep-moffat35-bdf-g002",
-                                        "bdreal-moffat35-bdf-g002"),
-    "bdtrue_exp": lambda S: _fmt(*_m(S["bdtrue-moffat35-exp-s0050"])),
-    "bddeep_exp": lambda S: _fmt(*_m(S["bddeep-moffat35-exp-s0050"])),
-    "bddeep_exp_dm": lambda S: _paired(S, "bddeep-moffat35-exp-s0050",
-                                       "bdtrue-moffat35-exp-s0050"),
-    "bdtrue_bdf": lambda S: _fmt(*_m(S["bdtrue-moffat35-bdf-s0050"])),
-    "bddeep_bdf": lambda S: _fmt(*_m(S["bddeep-moffat35-bdf-s0050"])),
-    "bddeep_bdf_dm": lambda S: _paired(S, "bddeep-moffat35-bdf-s0050",
-                                       "bdtrue-moffat35-bdf-s0050"),
     "bdreal_exp": lambda S: _fmt(*_m(S["bdreal-moffat35-exp-g002"])),
     "bdreal_bdf": lambda S: _fmt(*_m(S["bdreal-moffat35-bdf-g002"])),
     "bdreal_dm": lambda S: _paired(S, "bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002"),
@@ -678,6 +693,34 @@ VALUES = {
 }
 _VALUE = re.compile(r"<!--v:([a-z0-9_]+)-->(.*?)<!--/v-->")
 
+
+
+def _deep_values():
+    """README values of the deep-prior rows: ``deepm_F_P_K`` (m), ``deepc1_F_P_K`` (c1) for
+    fit F, prior P, K = 0 (zero noise) or 1 (S/N 50); ``deepdm_F_K`` (deep - true prior)
+    and ``deepdm_bdfexp_P_K`` (bdf - exp), all from opposite shears."""
+    out = {}
+    for (f, p), runs in DEEP_ROWS.items():
+        for k, run in enumerate(runs):
+            out[f"deepm_{f}_{p}_{k}"] = lambda S, r=run: _fmt(_opposite(r)["m"][0],
+                                                              _opposite(r)["m_err"][0])
+            out[f"deepc1_{f}_{p}_{k}"] = lambda S, r=run: _fmt(_opposite(r)["c"][0],
+                                                               _opposite(r)["c_err"][0])
+    for k in (0, 1):
+        for f in ("exp", "bdf"):
+            out[f"deepdm_{f}_{k}"] = lambda S, f=f, k=k: _fmt_dm(
+                _opposite(DEEP_ROWS[f, "deep"][k], DEEP_ROWS[f, "true"][k]))
+        for p in ("true", "deep"):
+            out[f"deepdm_bdfexp_{p}_{k}"] = lambda S, p=p, k=k: _fmt_dm(
+                _opposite(DEEP_ROWS["bdf", p][k], DEEP_ROWS["exp", p][k]))
+    return out
+
+
+def _fmt_dm(d):
+    return _fmt(d["dm"], d["dm_err"])
+
+
+VALUES.update(_deep_values())
 
 def fill_values(text, summaries) -> str:
     """``text`` with every ``<!--v:NAME-->...<!--/v-->`` set to ``VALUES[NAME]``."""

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from helpers import fake_measure
-from pqrshear.campaign import CampaignDir, run_campaign, summarize
+from pqrshear.campaign import CampaignDir, opposite_shears, run_campaign, summarize
 from pqrshear.config import load_config
+from pqrshear.errors import RunError
 from pqrshear.io import read_catalog
 from pqrshear.runtime import SerialExecutor
 from pqrshear.sim import SimSpec, simulate_pair, simulate_sheared_pairs
@@ -94,3 +95,27 @@ def test_minus_half_expands_about_its_own_shear(sign, tmp_path):
     np.testing.assert_allclose(rec.sums.points[5], [0.05 * sign, 0.02])
     np.testing.assert_allclose(rec.sums_minus.points[5], [-0.05 * sign, -0.02])
     np.testing.assert_allclose(rec.sums_minus.points[0], [0.0, 0.0])
+
+
+def test_opposite_shear_campaigns_equal_the_paired_shear_campaign(tmp_path):
+    """Two campaigns under +g and -g (the same seed, so the same galaxies and noise) give
+    through ``opposite_shears`` the m and c of one paired-shear campaign, to 1e-12; and a
+    twin against itself differs by exactly zero."""
+    common = {"sim.s2n": 30, "sim.shear": [0.05, 0.0], "sim.n_pairs": 60}
+    run_campaign(_cfg(**common), tmp_path / "paired", measure=fake_measure,
+                 executor=SerialExecutor())
+    for sign, name in ((1.0, "plus"), (-1.0, "minus")):
+        run_campaign(_cfg(**{**common, "sim.paired_shear": False,
+                             "sim.shear": [0.05 * sign, 0.0]}),
+                     tmp_path / name, measure=fake_measure, executor=SerialExecutor())
+    s = summarize(tmp_path / "paired")["by_expand"]["truth"]
+    d = opposite_shears(tmp_path / "plus", tmp_path / "minus", tmp_path / "plus",
+                        tmp_path / "minus")
+    assert abs(d["m"][0] - s["m"][0]) < 1e-12 and abs(d["m_err"][0] - s["m_err"][0]) < 1e-12
+    assert abs(d["c"][1] - s["c"][1]) < 1e-12 and abs(d["c_err"][1] - s["c_err"][1]) < 1e-12
+    assert abs(d["m"][0]) > 1e-4  # noisy: the comparison above is not between zeros
+    assert d["dm"] == 0.0 and d["dm_err"] == 0.0
+    alone = opposite_shears(tmp_path / "plus", tmp_path / "minus")
+    assert alone["m"][0] == d["m"][0] and "dm" not in alone
+    with pytest.raises(RunError, match="expected"):
+        opposite_shears(tmp_path / "plus", tmp_path / "plus")

@@ -13,3 +13,5 @@ prior:
   flux_sd: 29.90725312120667
   shape_sigma: 0.2954502022914251
   size: area
+deep_run:
+  n_pairs: 2000

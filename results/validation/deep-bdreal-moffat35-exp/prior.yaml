@@ -13,3 +13,5 @@ prior:
   flux_sd: 29.515833284912382
   shape_sigma: 0.27964776115227113
   size: area
+deep_run:
+  n_pairs: 2000

@@ -14,7 +14,7 @@ execution to :mod:`pqrshear.runtime`.  Modules: :mod:`.plan` (tasks and seeds),
 comparison of two campaigns on the same galaxies).
 """
 
-from .paired import compare_campaigns
+from .paired import compare_campaigns, opposite_shears
 from .plan import Task, pair_rng, plan_tasks
 from .runner import RunReport, run_campaign
 from .store import CampaignDir
@@ -37,4 +37,5 @@ __all__ = [
     "import_measure", "run_task", "TaskOutput", "TRUTH_KEYS",
     "CampaignDir", "RunReport", "run_campaign", "summarize", "format_summary", "TIMING_KEYS",
     "compare_campaigns",
+    "opposite_shears",
 ]

@@ -14,11 +14,46 @@ from ..errors import RunError
 from ..estimate import BlockSums, combine_estimates, estimate, m_and_c
 from .store import CampaignDir
 
-__all__ = ["compare_campaigns"]
+__all__ = ["compare_campaigns", "opposite_shears"]
 
 
 def _blocks(store: CampaignDir, tasks) -> BlockSums:
     return BlockSums.concat([store.read_task(k).sums for k in tasks])
+
+
+def _paired_estimates(dirs, expand, max_groups, opposite=False):
+    """Estimates of campaigns on the same galaxies over their common tasks, and the first
+    campaign's true shear; with ``opposite``, the campaigns come in (+g, -g) twins."""
+    stores = [CampaignDir(d) for d in dirs]
+    cfgs = [st.config() for st in stores]
+    if len({tuple(st.breaks) for st in stores}) != 1:
+        raise RunError("the campaigns were grown differently (plan breaks "
+                       f"{[st.breaks for st in stores]}); a paired comparison needs the same "
+                       "galaxies in the same blocks", value=[st.breaks for st in stores])
+    keys = ("seed", "run.pairs_per_task", "estimate.blocks_per_task") + (
+        ("estimate.stencil_step",) if expand == "iterate" else ())
+    for key in keys + (() if opposite else ("sim.shear",)):
+        values = [c.get(key) for c in cfgs]
+        if any(v != values[0] for v in values):
+            raise RunError(f"campaigns differ in {key}: {' != '.join(map(str, values))}; a "
+                           "paired comparison needs the same galaxies", value=key)
+    true = np.asarray(cfgs[0].get("sim.shear"), dtype=np.float64)
+    if opposite:
+        for i, c in enumerate(cfgs):
+            want = true if i % 2 == 0 else -true
+            if not np.array_equal(np.asarray(c.get("sim.shear"), dtype=np.float64), want):
+                raise RunError(f"campaign {dirs[i]} has shear {c.get('sim.shear')}; "
+                               f"expected {tuple(want)} (+g and -g twins)", value=dirs[i])
+    common = sorted(set.intersection(*[st.done_indices() for st in stores]))
+    if not common:
+        raise RunError("the campaigns have no finished task in common", value=None)
+    method = {"truth": "center", "center": "center", "zero": "zero",
+              "iterate": "iterate"}.get(expand)
+    if method is None:
+        raise RunError(f"expand must be truth, zero or iterate; got {expand!r}", expand)
+    ests = [estimate(_blocks(st, common), method, cfgs[0].estimate.stencil_step, max_groups,
+                     cfgs[0].estimate.tol, cfgs[0].estimate.max_iter) for st in stores]
+    return ests, true, len(common)
 
 
 def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 1000) -> dict:
@@ -39,29 +74,8 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
         ``m_a``, ``m_b``, ``m_a_err``, ``m_b_err``, ``dm`` (a - b), ``dm_err``,
         ``n_tasks`` (common), ``n_groups``; for the first shear component.
     """
-    a, b = CampaignDir(dir_a), CampaignDir(dir_b)
-    ca, cb = a.config(), b.config()
-    if a.breaks != b.breaks:
-        raise RunError("the campaigns were grown differently (plan breaks "
-                       f"{a.breaks} and {b.breaks}); a paired comparison needs the same "
-                       "galaxies in the same blocks", value=(a.breaks, b.breaks))
-    keys = ("seed", "run.pairs_per_task", "estimate.blocks_per_task", "sim.shear") + (
-        ("estimate.stencil_step",) if expand == "iterate" else ())
-    for key in keys:
-        if ca.get(key) != cb.get(key):
-            raise RunError(f"campaigns differ in {key}: {ca.get(key)} != {cb.get(key)}; "
-                           "a paired comparison needs the same galaxies", value=key)
-    common = sorted(a.done_indices() & b.done_indices())
-    if not common:
-        raise RunError("the campaigns have no finished task in common", value=None)
-    method = {"truth": "center", "center": "center", "zero": "zero",
-              "iterate": "iterate"}.get(expand)
-    if method is None:
-        raise RunError(f"expand must be truth, zero or iterate; got {expand!r}", expand)
-    true = np.asarray(ca.get("sim.shear"), dtype=np.float64)
-    ests = [estimate(_blocks(store, common), method, ca.estimate.stencil_step, max_groups,
-                     ca.estimate.tol, ca.estimate.max_iter) for store in (a, b)]
-    out = {"n_tasks": len(common)}
+    ests, true, n_tasks = _paired_estimates((dir_a, dir_b), expand, max_groups)
+    out = {"n_tasks": n_tasks}
     for name, e in (("a", ests[0]), ("b", ests[1])):
         m, m_err, _, _ = m_and_c(e["shear"], np.sqrt(np.diag(e["cov"])), true)
         out[f"m_{name}"], out[f"m_{name}_err"] = float(m[0]), float(m_err[0])
@@ -69,4 +83,60 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
     out["dm"] = out["m_a"] - out["m_b"]
     out["dm_err"] = float(np.sqrt(diff["cov"][0, 0]) / abs(true[0]))
     out["n_groups"] = diff["n_groups"]
+    return out
+
+
+def opposite_shears(dir_plus, dir_minus, ref_plus=None, ref_minus=None,
+                    expand: str = "truth", max_groups: int = 1000) -> dict:
+    """m and c from twin campaigns under +g and -g (the same galaxies and noise).
+
+    One shear along g1 cannot tell m from c1; two opposite ones can, as the paired-shear
+    simulations do (``sim.paired_shear``) but from two campaigns: ``m = (s(+g) - s(-g)) /
+    2g - 1`` on the components where ``g != 0`` and ``c = (s(+g) + s(-g)) / 2``, with a
+    jackknife leaving the same block out of both.  With a second twin ``ref_plus``,
+    ``ref_minus`` (the same galaxies again, one thing changed), also the paired
+    difference of m.
+
+    Parameters
+    ----------
+    dir_plus, dir_minus : path-like
+        Campaigns with the same seed and task layout, and shears ``g`` and ``-g``.
+    ref_plus, ref_minus : path-like, optional
+        The twin to compare with.
+    expand, max_groups
+        As :func:`compare_campaigns`.
+
+    Returns
+    -------
+    dict
+        ``m``, ``m_err``, ``c``, ``c_err`` (each (2,), NaN where undefined), ``n_tasks``,
+        ``n_groups``; with a reference also ``m_ref``, ``m_ref_err``, ``dm`` (this -
+        reference) and ``dm_err`` for the first component with ``g != 0``.
+    """
+    dirs = (dir_plus, dir_minus) + ((ref_plus, ref_minus) if ref_plus is not None else ())
+    if (ref_plus is None) != (ref_minus is None):
+        raise RunError("give both ref_plus and ref_minus, or neither", value=None)
+    ests, true, n_tasks = _paired_estimates(dirs, expand, max_groups, opposite=True)
+    nz = true != 0.0
+    if not nz.any():
+        raise RunError("opposite shears need a non-zero shear", value=tuple(true))
+    safe = np.where(nz, true, 1.0)
+
+    def m_of(sp, sm):  # 0 where g = 0 (NaN would spoil the jackknife's covariance)
+        return np.where(nz, (sp - sm) / (2.0 * safe) - 1.0, 0.0)
+
+    out = {"n_tasks": n_tasks}
+    for tag, (ep, em) in (("", ests[:2]), ("_ref", ests[2:4]))[:len(ests) // 2]:
+        mm = combine_estimates([ep, em], m_of)
+        cc = combine_estimates([ep, em], lambda sp, sm: 0.5 * (sp + sm))
+        out[f"m{tag}"] = np.where(nz, mm["value"], np.nan)
+        out[f"m{tag}_err"] = np.where(nz, np.sqrt(np.abs(np.diag(mm["cov"]))), np.nan)
+        out[f"c{tag}"] = cc["value"]
+        out[f"c{tag}_err"] = np.sqrt(np.diag(cc["cov"]))
+        out["n_groups"] = mm["n_groups"]
+    if len(ests) == 4:
+        k = int(np.flatnonzero(nz)[0])
+        d = combine_estimates(ests, lambda a, b, c, d: m_of(a, b) - m_of(c, d))
+        out["dm"] = float(out["m"][k] - out["m_ref"][k])
+        out["dm_err"] = float(np.sqrt(d["cov"][k, k]))
     return out
