@@ -80,7 +80,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``bddeep-moffat35-{exp,bdf}-g002``: the zero-noise galaxies of ``bdreal-*`` with the
   deep prior; ``-neg``: each of these, and ``bdreal-*``, under the opposite shear (the
   same galaxies and noise), which tells m from c1
-  (:func:`pqrshear.campaign.opposite_shears`).
+  (:func:`pqrshear.campaign.opposite_shears`); ``*-bd30-*``: the same with the bulge
+  fraction fixed at the truth (``fit.model: bd:0.3``), deep prior only.
 - ``psf-{moffat25,moffat35,moffat45,kolmogorov}ng2-exp-{g002,g008}``: ``psf-*-exp-*``
   with 2 Gaussians in the PSF fit (the same draws).
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
@@ -318,20 +319,22 @@ def plan():
     # fits of a deep field (bdreal's population unsheared, at zero noise, other draws,
     # fitted with the same model), then that population at S/N 50 with that prior
     # (bddeep-*) and, on the same galaxies and noise, with the sim's true one (bdtrue-*)
-    for fit_model in ("exp", "bdf"):
+    # bd30: the bulge + disk model with its fraction fixed at the truth (0.3), the control
+    # for bdf's fraction held at a noisy LM value (deep prior only)
+    for tag, fit_model in (("exp", "exp"), ("bdf", "bdf"), ("bd30", "bd:0.3")):
         real = {**FAST, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS, "sim.model": "bd",
                 "sim.bulge_fraction": 0.3, "fit.model": fit_model}
-        deep = f"deep-bdreal-moffat35-{fit_model}"
+        deep = f"deep-bdreal-moffat35-{tag}"
         runs.append(dict(name=deep, path=_fig1_file("002"),
                          set={**real, "seed": 3001, "sim.shear": [0.0, 0.0],
                               "sim.n_pairs": 2000, "run.pairs_per_task": 100}))
         # each also under the opposite shear (-neg: the same galaxies and noise), which
         # tells m from c1: m from the difference of the two shears, c from their mean
-        for prior in ("true", "deep"):
+        for prior in ("true", "deep") if tag != "bd30" else ("deep",):
             fitted = (deep_prior(os.path.join(OUT, deep), fit_missing=False)
                       if prior == "deep" else {})
             for sign, suffix in ((1.0, ""), (-1.0, "-neg")):
-                runs.append(dict(name=f"bd{prior}-moffat35-{fit_model}-s0050{suffix}",
+                runs.append(dict(name=f"bd{prior}-moffat35-{tag}-s0050{suffix}",
                                  path=_fig2_file("exp", 53),
                                  prior_from=deep if prior == "deep" else None,
                                  set={**real, "sim.s2n": 50.0, "sim.n_pairs": 2000,
@@ -341,7 +344,7 @@ def plan():
         # the deep prior on the zero-noise galaxies of bdreal-moffat35-*-g002 (same draws)
         fitted = deep_prior(os.path.join(OUT, deep), fit_missing=False)
         for g, suffix in ((0.02, ""), (-0.02, "-neg")):
-            runs.append(dict(name=f"bddeep-moffat35-{fit_model}-g002{suffix}",
+            runs.append(dict(name=f"bddeep-moffat35-{tag}-g002{suffix}",
                              path=_fig1_file("002"), prior_from=deep,
                              set={**real, "sim.shear": [g, 0.0], "sim.n_pairs": 450,
                                   "run.pairs_per_task": 50,

@@ -426,7 +426,10 @@ def _opposite(plus, ref=None):
 #: the deep-prior rows: (zero noise, S/N 50) runs by (model, prior), each with a -neg twin
 DEEP_ROWS = {(f, p): (f"{'bdreal' if p == 'true' else 'bddeep'}-moffat35-{f}-g002",
                       f"bd{p}-moffat35-{f}-s0050")
-             for f in ("exp", "bdf") for p in ("true", "deep")}
+             for f in ("exp", "bdf", "bd30") for p in ("true", "deep")
+             if (f, p) != ("bd30", "true")}
+#: the fits of the deep-prior rows (bd30: the bulge + disk model, fraction fixed at 0.3)
+DEEP_FITS = {"exp": "exp", "bdf": "bdf", "bd30": "bd:0.3"}
 
 
 def _m_c1(d):
@@ -437,7 +440,7 @@ def _m_c1(d):
 def deep_prior_table(summaries) -> list:
     """``deep-*``, ``bdtrue-*``, ``bddeep-*`` with their ``-neg`` twins: the prior from
     deep-field fits, m and c told apart by opposite shears."""
-    runs = [r for pair in DEEP_ROWS.values() for r in pair]
+    runs = [r for key, pair in DEEP_ROWS.items() if key[0] != "bd30" for r in pair]
     if any(r not in summaries or r + "-neg" not in summaries for r in runs):
         return []
     deep = summaries["deep-bdreal-moffat35-exp"]
@@ -455,24 +458,32 @@ def deep_prior_table(summaries) -> list:
              "tell m from c: `pqrshear.campaign.opposite_shears`; units of 1e-3):", "",
              "| fit | prior | T_mean | T_sd | shape_sigma | size | zero noise: m | c1 | c2 | "
              f"S/N {sim['s2n']:g}: m | c1 | c2 |", "|" + "---|" * 12]
-    for f in ("exp", "bdf"):
+    for f, fit in DEEP_FITS.items():
         for p in ("true", "deep"):
+            if (f, p) not in DEEP_ROWS or any(
+                    r not in summaries or r + "-neg" not in summaries for r in DEEP_ROWS[f, p]):
+                continue
             if p == "true":
                 pr = {"T_mean": sim["T_mean"], "T_sd": sim["T_scatter"] * sim["T_mean"],
                       "shape_sigma": sim["shape_sigma"], "size": sim["size_under_shear"]}
             else:
                 pr = deep_prior(f"deep-bdreal-moffat35-{f}")
             zero, noisy = (_opposite(r) for r in DEEP_ROWS[f, p])
-            lines.append(f"| {f} | {p} | {pr['T_mean']:.3f} | {pr['T_sd']:.3f} | "
+            lines.append(f"| {fit} | {p} | {pr['T_mean']:.3f} | {pr['T_sd']:.3f} | "
                          f"{pr['shape_sigma']:.4f} | {pr['size']} | {_m_c1(zero)} | "
                          f"{_m_c1(noisy)} |")
     lines += ["", "Paired differences of m on the same galaxies and noise (1e-3):", "",
               "| a | b | zero noise | S/N 50 |", "|---|---|---|---|"]
     for a, b in ((("exp", "deep"), ("exp", "true")), (("bdf", "deep"), ("bdf", "true")),
-                 (("bdf", "true"), ("exp", "true")), (("bdf", "deep"), ("exp", "deep"))):
+                 (("bdf", "true"), ("exp", "true")), (("bdf", "deep"), ("exp", "deep")),
+                 (("bd30", "deep"), ("bdf", "deep"))):
+        if any(r not in summaries or r + "-neg" not in summaries
+               for r in DEEP_ROWS[a] + DEEP_ROWS[b]):
+            continue
         cells = [_fmt(d["dm"], d["dm_err"]) for d in
                  (_opposite(DEEP_ROWS[a][k], DEEP_ROWS[b][k]) for k in (0, 1))]
-        lines.append(f"| {a[0]}, {a[1]} prior | {b[0]}, {b[1]} prior | " + " | ".join(cells)
+        lines.append(f"| {DEEP_FITS[a[0]]}, {a[1]} prior | {DEEP_FITS[b[0]]}, {b[1]} prior | "
+                     + " | ".join(cells)
                      + " |")
     return lines + [""]
 
@@ -698,7 +709,8 @@ _VALUE = re.compile(r"<!--v:([a-z0-9_]+)-->(.*?)<!--/v-->")
 def _deep_values():
     """README values of the deep-prior rows: ``deepm_F_P_K`` (m), ``deepc1_F_P_K`` (c1) for
     fit F, prior P, K = 0 (zero noise) or 1 (S/N 50); ``deepdm_F_K`` (deep - true prior)
-    and ``deepdm_bdfexp_P_K`` (bdf - exp), all from opposite shears."""
+    ``deepdm_bdfexp_P_K`` (bdf - exp) and ``deepdm_bd30bdf_K`` (bd:0.3 - bdf, deep prior),
+    all from opposite shears."""
     out = {}
     for (f, p), runs in DEEP_ROWS.items():
         for k, run in enumerate(runs):
@@ -713,6 +725,8 @@ def _deep_values():
         for p in ("true", "deep"):
             out[f"deepdm_bdfexp_{p}_{k}"] = lambda S, p=p, k=k: _fmt_dm(
                 _opposite(DEEP_ROWS["bdf", p][k], DEEP_ROWS["exp", p][k]))
+        out[f"deepdm_bd30bdf_{k}"] = lambda S, k=k: _fmt_dm(
+            _opposite(DEEP_ROWS["bd30", "deep"][k], DEEP_ROWS["bdf", "deep"][k]))
     return out
 
 
