@@ -418,3 +418,22 @@ def test_fit_model_names():
                       ("sersic", "bdf or bd:F")):
         with pytest.raises(ConfigError, match=text):
             load_config(overrides={"fit.model": bad})
+
+
+def test_a_deep_prior_follows_its_deep_run(tmp_path):
+    """scripts/validate.py's deep prior: none before the deep run is complete, the file's
+    prior once it is, and a refusal when the deep run has grown since the fit."""
+    import validate
+
+    run = tmp_path / "deep"
+    run.mkdir()
+    assert validate.deep_prior(str(run)) is None
+    (run / "summary.json").write_text(json.dumps({"complete": True, "n_pairs": 10}))
+    prior = {"T_mean": 3.5, "T_sd": 0.9, "flux_mean": 98.0, "flux_sd": 29.0,
+             "shape_sigma": 0.28, "size": "area"}
+    (run / "prior.yaml").write_text(yaml.safe_dump({"prior": prior,
+                                                    "deep_run": {"n_pairs": 10}}))
+    assert validate.deep_prior(str(run), fit_missing=False) == prior
+    (run / "summary.json").write_text(json.dumps({"complete": True, "n_pairs": 20}))
+    with pytest.raises(SystemExit, match="fitted to 10 pairs"):
+        validate.deep_prior(str(run))
