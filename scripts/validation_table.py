@@ -42,6 +42,12 @@ def _m(s, expand="truth"):
     return e["m"][0], e["m_err"][0]
 
 
+def _sigmas(s):
+    """m about the truth in units of its error."""
+    m, e = _m(s)
+    return f"{m / e:.1f}"
+
+
 def _fmt(v, err, scale=1e3):
     return f"{v * scale:+.2f} ± {err * scale:.2f}"
 
@@ -305,6 +311,7 @@ def box_table(summaries) -> list:
              "| model | S/N | m, about the truth | pairs run | pairs planned | "
              "core-seconds per object |", "|---|---|---|---|---|---|"]
     left = 0.0
+    missing = []
     per_obj = {m: float(np.median([s["seconds_per_object"] for (mm, _), s in rows.items()
                                    if mm == m] or [np.nan])) for m in ("exp", "dev")}
     for model, s2n in validate.BOX_ORDER:
@@ -313,6 +320,8 @@ def box_table(summaries) -> list:
         done = s["n_pairs"] if s else 0
         cost = s["seconds_per_object"] if s else per_obj[model]
         left += max(planned - done, 0) * 2 * cost / 3600
+        if done < planned:
+            missing.append(f"{model} at S/N {s2n}")
         m = _fmt(*_m(s)) if s else "not run"
         lines.append(f"| {model} | {s2n} | {m} | {done:,} | {planned:,} | "
                      f"{cost:.4f} |")
@@ -321,8 +330,8 @@ def box_table(summaries) -> list:
     chi2_0 = sum((m / e) ** 2 for m, e in pts)
     lines += ["", f"Over the {len(pts)} points run: weighted mean m = {_fmt(mean, err)} "
               f"(chi^2 against 0: {chi2_0:.1f} for {len(pts)}).  The rest of the plan needs "
-              f"about {left:,.0f} core-hours at the measured cost per object (mostly dev at "
-              "S/N 10 and 15), for a cluster (`--scheduler`).", ""]
+              f"about {left:,.0f} core-hours at the measured cost per object "
+              f"({', '.join(missing) or 'nothing'} left), for a cluster (`--scheduler`).", ""]
     return lines
 
 
@@ -679,6 +688,10 @@ VALUES = {
     "deep_exp_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-exp')['shape_sigma']:.3f}",
     "deep_bdf_T": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['T_mean']:.2f}",
     "deep_bdf_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['shape_sigma']:.3f}",
+    "box_exp15": lambda S: _fmt(*_m(S["fig2box-exp-s0015"])),
+    "box_dev15": lambda S: _fmt(*_m(S["fig2box-dev-s0015"])),
+    "box_exp15_sig": lambda S: _sigmas(S["fig2box-exp-s0015"]),
+    "box_dev15_sig": lambda S: _sigmas(S["fig2box-dev-s0015"]),
     "bdreal_exp": lambda S: _fmt(*_m(S["bdreal-moffat35-exp-g002"])),
     "bdreal_bdf": lambda S: _fmt(*_m(S["bdreal-moffat35-bdf-g002"])),
     "bdreal_dm": lambda S: _paired(S, "bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002"),
