@@ -83,7 +83,9 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   (:func:`pqrshear.campaign.opposite_shears`); ``*-bd30-*``: the same with the bulge
   fraction fixed at the truth (``fit.model: bd:0.3``), deep prior only.
 - ``psf-{moffat25,moffat35,moffat45,kolmogorov}ng2-exp-{g002,g008}``: ``psf-*-exp-*``
-  with 2 Gaussians in the PSF fit (the same draws).
+  with 2 Gaussians in the PSF fit (the same draws); ``realpsf-{moffat25,moffat35,
+  kolmogorov}-ng{2,3}-exp-g002[-neg]``: 2 against 3 Gaussians on GalSim exp galaxies
+  under area-preserving shear with a WCS per pair, under +g and -g.
 - ``epochs-galsim-moffat35-n4-exp-s0050``: the same with GalSim, area-preserving shear and
   an elliptical Moffat 3.5 PSF per exposure drawn with its pixel (measure's PSF fit), 4
   exposures at S/N 50; ``epochs-galsim-moffat35-n1-exp-s0100``: one stamp at S/N 100.
@@ -112,6 +114,7 @@ import yaml
 from pqrshear.campaign import format_summary, run_campaign, summarize
 from pqrshear.config import load_config
 from pqrshear.data.prior_fit import fit_prior_catalogs
+from pqrshear.errors import PqrshearError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PAPER = os.path.join(ROOT, "configs", "paper")
@@ -269,6 +272,16 @@ def plan():
                              set={**FAST, **PSFS[tag], **PSF_FIT, "fit.psf_ngauss": 2,
                                   "sim.shear": [g, 0.0], "sim.n_pairs": n,
                                   "run.pairs_per_task": 50}))
+    # the same choice under nature's conditions: area-preserving shear and a WCS per pair,
+    # 2 and 3 Gaussians on the same galaxies, each under +g and -g (m told from c)
+    for tag in ("moffat25", "moffat35", "kolmogorov"):
+        for ngauss in (2, 3):
+            for g, suffix in ((0.02, ""), (-0.02, "-neg")):
+                runs.append(dict(name=f"realpsf-{tag}-ng{ngauss}-exp-g002{suffix}",
+                                 path=_fig1_file("002"),
+                                 set={**FAST, **PSFS[tag], **PSF_FIT, **AREA, **PAIR_WCS,
+                                      "fit.psf_ngauss": ngauss, "sim.shear": [g, 0.0],
+                                      "sim.n_pairs": 450, "run.pairs_per_task": 50}))
     # a local WCS per pair (rotated, sheared and scaled by sim.wcs_distortion), the same
     # galaxies and PSF (in sky coordinates) as psf-moffat35-exp-*: the pixel grid alone
     for g, n in ((0.02, 900), (0.08, 400)):
@@ -340,7 +353,7 @@ def plan():
                                  set={**real, "sim.s2n": 50.0, "sim.n_pairs": 2000,
                                       "run.pairs_per_task": 100,
                                       **({"sim.shear": [-0.08, 0.0]} if sign < 0 else {}),
-                                      **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
+                                      **_prior_overrides(fitted)}))
         # the deep prior on the zero-noise galaxies of bdreal-moffat35-*-g002 (same draws)
         fitted = deep_prior(os.path.join(OUT, deep), fit_missing=False)
         for g, suffix in ((0.02, ""), (-0.02, "-neg")):
@@ -348,7 +361,7 @@ def plan():
                              path=_fig1_file("002"), prior_from=deep,
                              set={**real, "sim.shear": [g, 0.0], "sim.n_pairs": 450,
                                   "run.pairs_per_task": 50,
-                                  **{f"prior.{k}": v for k, v in (fitted or {}).items()}}))
+                                  **_prior_overrides(fitted)}))
     # bdf on pure exponentials: is the bulge + disk model safe where exp is right?
     for g, n in ((0.02, 450), (0.08, 100)):
         runs.append(dict(name=f"exp-moffat35-bdf-g{round(g * 100):03d}",
@@ -479,6 +492,11 @@ def pairs_for_sigma(out, target):
     return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
 
 
+def _prior_overrides(prior):
+    """``prior.*`` overrides from a ``prior`` section (none for None)."""
+    return {f"prior.{k}": v for k, v in (prior or {}).items()}
+
+
 def deep_prior(out, fit_missing=True):
     """The ``prior`` section fitted to the deep run ``out`` (its ``prior.yaml``), or None.
 
@@ -498,7 +516,10 @@ def deep_prior(out, fit_missing=True):
         if not fit_missing or summary is None or not summary.get("complete"):
             return None
         catalogs = sorted(glob.glob(os.path.join(out, "catalogs", "*.fits")))
-        prior_fit = fit_prior_catalogs(catalogs)
+        try:
+            prior_fit = fit_prior_catalogs(catalogs)
+        except PqrshearError as exc:
+            raise SystemExit(f"{out}: no prior from its catalogs: {exc}") from None
         with open(path, "w") as fh:
             fh.write(prior_fit.to_yaml())
             fh.write(yaml.safe_dump({"deep_run": {"n_pairs": summary["n_pairs"]}}))
@@ -555,7 +576,7 @@ def main(argv=None) -> int:
                       "(run it first)")
                 status = 1
                 continue
-            overrides.update({f"prior.{k}": v for k, v in prior.items()})
+            overrides.update(_prior_overrides(prior))
         cfg = load_config(r["path"], overrides)
         t0 = time.time()
         try:

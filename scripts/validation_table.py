@@ -123,7 +123,7 @@ PAIRS = (
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
                 "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
-                "bdreal-", "deep-", "bddeep-", "bdtrue-")
+                "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -259,7 +259,7 @@ def tables(summaries) -> str:
                       f"machine): about {total_pix:,.0f} core-hours."]
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
-    lines += deep_prior_table(summaries)
+    lines += realpsf_table(summaries) + deep_prior_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -285,11 +285,6 @@ def tables(summaries) -> str:
         lines.append("")
     lines.append(f"Total: {len(summaries)} runs, {total:.2f} core-hours.")
     return "\n".join(lines)
-
-
-def _c1(s, expand="truth"):
-    e = s["by_expand"][expand]
-    return e["c"][0], e["c_err"][0]
 
 
 def _c2(s, expand="truth"):
@@ -417,8 +412,9 @@ def psf_tables(summaries) -> list:
 
 def deep_prior(name):
     """The ``prior`` section fitted to the deep run ``name`` (``scripts/validate.py``)."""
-    with open(os.path.join(RESULTS, name, "prior.yaml")) as fh:
-        return yaml.safe_load(fh)["prior"]
+    import validate
+
+    return validate.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
 
 
 @functools.cache
@@ -444,6 +440,36 @@ DEEP_FITS = {"exp": "exp", "bdf": "bdf", "bd30": "bd:0.3"}
 def _m_c1(d):
     return (f"{_fmt(d['m'][0], d['m_err'][0])} | {_fmt(d['c'][0], d['c_err'][0])} | "
             f"{_fmt(d['c'][1], d['c_err'][1])}")
+
+
+#: the PSFs of the realpsf-* rows (2 against 3 PSF Gaussians under nature's conditions)
+REALPSF = ("moffat25", "moffat35", "kolmogorov")
+
+
+def _realpsf(tag, ref=True):
+    run = f"realpsf-{tag}-ng2-exp-g002"
+    return _opposite(run, f"realpsf-{tag}-ng3-exp-g002") if ref else _opposite(run)
+
+
+def realpsf_table(summaries) -> list:
+    """``realpsf-*``: 2 against 3 PSF Gaussians, area-preserving shear, a WCS per pair."""
+    if any(f"realpsf-{t}-ng{n}-exp-g002{x}" not in summaries
+           for t in REALPSF for n in (2, 3) for x in ("", "-neg")):
+        return []
+    lines = ["**PSF Gaussians under nature's conditions** (`realpsf-*`: GalSim exp galaxies, "
+             "zero noise, area-preserving shear and a WCS per pair, elliptical PSFs drawn "
+             "with the pixel, fitted by LM with 2 or 3 co-elliptical Gaussians and the box, "
+             "the same galaxies for both, each under +g and -g, "
+             "`pqrshear.campaign.opposite_shears`; units of 1e-3):", "",
+             "| PSF | 3 Gaussians: m | c1 | 2 Gaussians: m | c1 | Delta m (2 - 3) |",
+             "|---|---|---|---|---|---|"]
+    for t in REALPSF:
+        d = _realpsf(t)
+        lines.append(f"| {t} | {_fmt(d['m_ref'][0], d['m_ref_err'][0])} | "
+                     f"{_fmt(d['c_ref'][0], d['c_ref_err'][0])} | "
+                     f"{_fmt(d['m'][0], d['m_err'][0])} | {_fmt(d['c'][0], d['c_err'][0])} | "
+                     f"{_fmt(d['dm'], d['dm_err'])} |")
+    return lines + [""]
 
 
 def deep_prior_table(summaries) -> list:
@@ -748,6 +774,10 @@ def _fmt_dm(d):
 
 
 VALUES.update(_deep_values())
+VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})
+VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],
+                                                       _realpsf(t)["m_ref_err"][0]))
+               for t in REALPSF})
 
 def fill_values(text, summaries) -> str:
     """``text`` with every ``<!--v:NAME-->...<!--/v-->`` set to ``VALUES[NAME]``."""

@@ -421,14 +421,17 @@ def test_fit_model_names():
 
 
 def test_a_deep_prior_follows_its_deep_run(tmp_path):
-    """scripts/validate.py's deep prior: none before the deep run is complete, the file's
-    prior once it is, and a refusal when the deep run has grown since the fit."""
+    """scripts/validate.py's deep prior: none before the deep run is complete, a named
+    refusal when its catalogs give no prior, the file's prior once fitted, and a refusal
+    when the deep run has grown since the fit."""
     import validate
 
     run = tmp_path / "deep"
     run.mkdir()
     assert validate.deep_prior(str(run)) is None
     (run / "summary.json").write_text(json.dumps({"complete": True, "n_pairs": 10}))
+    with pytest.raises(SystemExit, match="no prior from its catalogs"):  # no catalogs
+        validate.deep_prior(str(run))
     prior = {"T_mean": 3.5, "T_sd": 0.9, "flux_mean": 98.0, "flux_sd": 29.0,
              "shape_sigma": 0.28, "size": "area"}
     (run / "prior.yaml").write_text(yaml.safe_dump({"prior": prior,

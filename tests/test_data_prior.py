@@ -92,6 +92,8 @@ def test_fit_prior_cli_writes_a_usable_config(tmp_path, capsys):
     assert "0 objects pass the cuts" in capsys.readouterr().err
     with pytest.raises(InputFileError, match="cannot read catalog"):
         fit_prior_catalogs([tmp_path / "missing.fits"])
+    with pytest.raises(PqrshearValueError, match="no catalogs"):  # not numpy's concatenate
+        fit_prior_catalogs([])
 
 
 def test_fit_prior_refuses_two_objects_and_names_the_minimum(tmp_path, capsys):

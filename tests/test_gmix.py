@@ -41,6 +41,10 @@ def test_bulge_disk_tables():
     t_disk = (p[:6] * fac[:6]).sum() / p[:6].sum()
     assert t_bulge / t_disk == pytest.approx(
         T_OVER_R50_SQ["dev"] * BULGE_R50_RATIO**2 / T_OVER_R50_SQ["exp"], rel=1e-9)
+    # the one name of a fraction, read back exactly (bdf's fits and the sim's mixtures)
+    from pqrshear.gmix.models import bulge_disk_name, bulge_disk_table
+    f = 0.1 + 0.2  # not 0.3 in binary: the name must keep every digit
+    np.testing.assert_array_equal(model_table(bulge_disk_name(f)), bulge_disk_table(f))
     for bad in ("bd:1.5", "bd:x", "bd:"):
         with pytest.raises(ModelError, match="bd"):
             model_table(bad)

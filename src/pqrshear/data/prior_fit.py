@@ -274,10 +274,13 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     InputFileError
         Unreadable catalog or missing column (names file and column).
     PqrshearValueError
-        Too few objects, or shapes that do not follow the BA14 form.
+        No catalogs, too few objects, or shapes that do not follow the BA14 form.
     """
     from astropy.io import fits
 
+    paths = list(paths)
+    if not paths:
+        raise PqrshearValueError("no catalogs to fit a prior to", value=paths)
     need = list(g_cols) + [T_col, flux_col] + [c for c, _, _ in selections]
     if min_s2n is not None:
         need.append(s2n_col)

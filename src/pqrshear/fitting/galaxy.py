@@ -11,6 +11,7 @@ from .. import flags as F
 from ..errors import ModelError, PqrshearError, PqrshearValueError
 from ..flags import flags_to_string
 from ..gmix.likelihood import Likelihood
+from ..gmix.models import bulge_disk_name
 from ..gmix.pixel import PIXEL_INTEGRATIONS, prepare_psf
 from ..observation import ObservationList
 from .lm import LMFit, fit_lm
@@ -299,11 +300,6 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
 #: the fitted-bulge-fraction model, and how closely its fraction is found
 BDF = "bdf"
 BULGE_FRACTION_TOL = 2e-3
-
-
-def bulge_disk_name(fraction: float) -> str:
-    """The model name of the bulge + disk of bulge fraction ``fraction`` (``"bd:F"``)."""
-    return f"bd:{float(fraction)!r}"
 
 
 def _fit_bulge_fraction(obs, psf, prior, box, lm_kw):

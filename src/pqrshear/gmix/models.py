@@ -12,8 +12,8 @@ import numpy as np
 
 from ..errors import ModelError
 
-__all__ = ["MODELS", "model_table", "bulge_disk_table", "BULGE_R50_RATIO", "T_OVER_R50_SQ",
-           "NPARS"]
+__all__ = ["MODELS", "model_table", "bulge_disk_table", "bulge_disk_name", "BULGE_R50_RATIO",
+           "T_OVER_R50_SQ", "NPARS"]
 
 NPARS = 6  # (v, u, g1, g2, T, flux)
 
@@ -68,6 +68,12 @@ def bulge_disk_table(bulge_fraction: float) -> np.ndarray:
     p = np.concatenate([(1.0 - fb) * exp[0], fb * dev[0]])
     f = np.concatenate([exp[1] * t_disk / t_all, dev[1] * t_bulge / t_all])
     return _table(p, f)
+
+
+def bulge_disk_name(fraction: float) -> str:
+    """The model name of the bulge + disk of bulge fraction ``fraction`` (``"bd:F"``,
+    which :func:`model_table` reads back exactly)."""
+    return f"bd:{float(fraction)!r}"
 
 
 def model_table(model: str) -> np.ndarray:

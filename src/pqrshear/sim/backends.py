@@ -46,7 +46,7 @@ import math
 import numpy as np
 
 from ..gmix import GMix
-from ..gmix.models import BULGE_R50_RATIO, T_OVER_R50_SQ
+from ..gmix.models import BULGE_R50_RATIO, T_OVER_R50_SQ, bulge_disk_name
 from ..shapes import g_to_e
 from ._kernels import render_subpixel
 
@@ -60,7 +60,6 @@ GALSIM_GSPARAMS = {"folding_threshold": 1.0e-3, "maxk_threshold": 1.0e-5,
 
 #: T / r50^2 of the round profiles as used to size GalSim's profiles
 _T_OVER_R50_SQ = dict(T_OVER_R50_SQ, gauss=1.0 / math.log(2.0))
-
 
 
 def trace_from_round(T_round: float, g1: float, g2: float) -> float:
@@ -94,7 +93,7 @@ class MixtureBackend:
     def __init__(self, model, psf_T, shape, jacobian, nsub, psf=("gauss", 3.5, (0.0, 0.0)),
                  bulge_fraction=0.3):
         # the bulge + disk as its mixture (gmix.models.bulge_disk_table)
-        self.model = f"bd:{float(bulge_fraction)!r}" if model == "bd" else model
+        self.model = bulge_disk_name(bulge_fraction) if model == "bd" else model
         self.shape = tuple(shape)
         self.jacobian = jacobian
         self.nsub = int(nsub)
