@@ -119,8 +119,8 @@ fit:
   # paper's models at pixel centres)
   pixel_integration: box
   isample:
-    # importance samples per galaxy (with the jackknife correction the ratio bias at 1000
-    # is below 1e-4; docs: estimate.correction)
+    # importance samples per galaxy (m(1000) - m(4000) is consistent with zero at S/N 15,
+    # to 1e-3: README, Validation)
     n_samples: 1000
     # degrees of freedom of the Student-t proposal
     df: 4.0
@@ -129,6 +129,10 @@ fit:
     # weight of the proposal's defensive component, uniform in g on the disk (0.5 when the
     # LM shape is at the boundary)
     defensive: 0.1
+    # return the samples in a random order, so that the jackknife correction's contiguous
+    # groups are alike (false: the order drawn, the defensive part last, which biases the
+    # correction; campaigns before this key)
+    shuffle: true
 
 prior:
   # sigma of the BA14 shape prior P0(g) used for P, Q, R; sim: sim.shape_sigma
@@ -170,7 +174,8 @@ estimate:
   # per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife (default;
   # removes the O(1/n_samples) bias) or null (the paper's plain means)
   correction: jackknife
-  # sample groups of the per-galaxy jackknife correction
+  # contiguous sample groups of the per-galaxy jackknife correction (they must be alike:
+  # fit.isample.shuffle)
   n_groups: 10
   # fit flags that keep an object (and its ring pair) out of the ensemble; by default
   # those of objects without samples or unusable inputs, never a flag that depends on the

@@ -475,6 +475,10 @@ def plan():
                              set={**FAST, "fit.isample.n_samples": n_samples,
                                   "estimate.correction": None if corr == "plain" else corr,
                                   "sim.n_pairs": 8000, "run.pairs_per_task": 250}))
+    # every run above was committed with the importance samples in the order drawn
+    # (before fit.isample.shuffle): they keep it, and with it their hashes
+    for r in runs:
+        r["set"].setdefault("fit.isample.shuffle", False)
     return runs
 
 

@@ -260,6 +260,7 @@ def tables(summaries) -> str:
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
     lines += realpsf_table(summaries) + deep_prior_table(summaries)
+    lines += order_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -769,11 +770,111 @@ def _deep_values():
     return out
 
 
+RATIO_BIAS = os.path.join(ROOT, "results", "ratio_bias")
+#: the points where the order of the samples in the jackknife was measured
+ORDER_POINTS = (("exp", 10), ("exp", 15), ("exp", 23), ("exp", 35), ("dev", 15), ("dev", 23),
+                ("dev", 35))
+
+
+@functools.cache
+def ratio_bias_report(model, s2n=15, pool=4000, split=4):
+    """``scripts/ratio_bias.py --report`` of a run under ``results/ratio_bias/``, or None."""
+    import ratio_bias
+
+    path = os.path.join(RATIO_BIAS, f"{model}-s{s2n:04d}-pool{pool}-split{split}")
+    return ratio_bias.report(path) if os.path.isdir(path) else None
+
+
+def _order_shift(model, s2n):
+    """m(jackknife, samples in the order drawn) - m(the same shuffled) on a campaign's own
+    draws (``--pool 1000 --split 1``): value, error."""
+    d = ratio_bias_report(model, s2n, 1000, 1)["jackknife-jackknife_shuffled"]
+    return d["pool"], d["pool_err"]
+
+
+def _order_fixed(S, model, s2n):
+    """The committed ``fig2box`` m less the measured shift of the order (errors added in
+    quadrature)."""
+    m, e = _m(S[f"fig2box-{model}-s{s2n:04d}"])
+    d, ed = _order_shift(model, s2n)
+    return m - d, math.hypot(e, ed)
+
+
+def order_table(summaries) -> list:
+    """The jackknife correction with the samples as drawn and shuffled, on fig2box draws."""
+    rows = [(m, s) for m, s in ORDER_POINTS if ratio_bias_report(m, s, 1000, 1)
+            and f"fig2box-{m}-s{s:04d}" in summaries]
+    if not rows:
+        return []
+    lines = ["**The order of the importance samples in the per-galaxy jackknife** "
+             "(`python scripts/ratio_bias.py --model M --s2n S --pool 1000 --split 1`: the "
+             "first pairs of each `fig2box` point, the campaign's own draws, the correction "
+             "computed with the samples in the order drawn, as the committed campaigns did, "
+             "and shuffled, as `fit.isample.shuffle` now does; m in units of 1e-3):", "",
+             "| model | S/N | pairs | m, drawn - shuffled (paired) | m of the `fig2box` "
+             "point | the point less the shift | m, plain - shuffled (paired) | "
+             "sigma_m shuffled / plain |", "|---|---|---|---|---|---|---|---|"]
+    for m, s in rows:
+        r = ratio_bias_report(m, s, 1000, 1)
+        d = r["plain-jackknife_shuffled"]
+        ratio = r["jackknife_shuffled"]["m_pool_err"] / r["plain"]["m_pool_err"]
+        lines.append(f"| {m} | {s} | {r['n_pairs']:,} | {_fmt(*_order_shift(m, s))} | "
+                     f"{_fmt(*_m(summaries[f'fig2box-{m}-s{s:04d}']))} | "
+                     f"{_fmt(*_order_fixed(summaries, m, s))} | "
+                     f"{_fmt(d['pool'], d['pool_err'])} | {ratio:.2f} |")
+    return lines + [""]
+
+
+def _fixed_points(S):
+    """Every fig2box point's m, less the measured shift of the sample order where there is
+    one: (m, err) pairs."""
+    pts = []
+    for name, summ in S.items():
+        if name.startswith("fig2box-"):
+            model, s2n = summ["model"], round(float(summ["s2n"]))
+            if (model, s2n) in ORDER_POINTS and ratio_bias_report(model, s2n, 1000, 1):
+                pts.append(_order_fixed(S, model, s2n))
+            else:
+                pts.append(_m(summ))
+    return pts
+
+
+def _fixed_mean(S):
+    mean, err, chi2, dof = weighted_mean(_fixed_points(S))
+    chi2_0 = sum((m / e) ** 2 for m, e in _fixed_points(S))
+    return f"{_fmt(mean, err)} (chi^2 against 0: {chi2_0:.1f} for {dof + 1})"
+
+
+def _ratio_bias_values():
+    """``rb_M_V``: the pool-split ratio bias b = m(1000 samples) - m(4000) of model M at
+    S/N 15 with variant V; ``rb_M_corr``: plain minus shuffled-corrected m at 1000 samples;
+    ``rb_M_pairs``: its ring pairs; ``order_M_S``, ``fixed_M_S``:
+    the shift of the sample order and the fig2box point less it (:func:`order_table`)."""
+    out = {}
+    for model in ("exp", "dev"):
+        out[f"rb_{model}_pairs"] = lambda S, m=model: f"{ratio_bias_report(m)['n_pairs']:,}"
+        for var in ("plain", "jackknife", "jackknife_shuffled"):
+            out[f"rb_{model}_{var}"] = lambda S, m=model, v=var: _fmt(
+                ratio_bias_report(m)[v]["b"], ratio_bias_report(m)[v]["b_err"])
+        # what the (shuffled) correction changes at 1000 samples: plain - corrected
+        out[f"rb_{model}_corr"] = lambda S, m=model: _fmt(
+            ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets"],
+            ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets_err"])
+    out["fixed_mean"] = _fixed_mean
+    out["nsamples_dm"] = lambda S: _paired(S, "nsamples-exp-s0015-n1000-plain",
+                                           "nsamples-exp-s0015-n1000-jackknife")
+    for model, s2n in ORDER_POINTS:
+        out[f"order_{model}_{s2n}"] = lambda S, m=model, s=s2n: _fmt(*_order_shift(m, s))
+        out[f"fixed_{model}_{s2n}"] = lambda S, m=model, s=s2n: _fmt(*_order_fixed(S, m, s))
+    return out
+
+
 def _fmt_dm(d):
     return _fmt(d["dm"], d["dm_err"])
 
 
 VALUES.update(_deep_values())
+VALUES.update(_ratio_bias_values())
 VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})
 VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],
                                                        _realpsf(t)["m_ref_err"][0]))

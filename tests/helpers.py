@@ -277,3 +277,29 @@ def cell(hdus, col, i, k=0):
 def obj_pixels(hdus, ext, i, k=0, size=BOX * BOX):
     start = hdus["object_data"].data["start_row" if ext != "psf" else "psf_start_row"][i, k]
     return hdus[ext].data[start:start + size]
+
+
+#: a task measured again on another CPU, or with another numpy or numba build: most
+#: objects round the same, so most blocks of pairs agree to 1e-10; now and then a rounding
+#: tips an object over a threshold (an LM retry, the sampler's second pass, the LM's
+#: stopping test), which moves its block, by up to 6.5e-3 of the task's largest sum (both
+#: seen on an AMD EPYC with numpy 2.4.6 and numba 0.68.1; at S/N 23, 6 blocks of 10 in a
+#: task).  A change of the science moves every block
+#: (``test_validation_point.py::test_a_change_of_the_science_is_caught``).
+RERUN_SAME = 1e-10
+RERUN_TIPPED = 5e-2
+RERUN_MIN_SAME = 0.25
+
+
+def assert_sums_rerun(new, committed):
+    """Partial sums of a task measured again against the committed ones: the same counts;
+    every block within :data:`RERUN_TIPPED` of the largest sum (a few objects' worth), and at
+    least :data:`RERUN_MIN_SAME` of the blocks within :data:`RERUN_SAME` of it."""
+    np.testing.assert_array_equal(new.n_used, committed.n_used)
+    same = []
+    for a, b in ((new.sum_qp, committed.sum_qp), (new.sum_curv, committed.sum_curv)):
+        diff = np.abs(a - b).reshape(len(b), -1).max(axis=1) / np.abs(b).max()
+        assert np.all(diff <= RERUN_TIPPED), diff
+        same.append(diff <= RERUN_SAME)
+    same = same[0] & same[1]
+    assert same.mean() >= RERUN_MIN_SAME, f"only blocks {np.flatnonzero(same)} agree"

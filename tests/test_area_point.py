@@ -16,6 +16,7 @@ import os
 
 import numpy as np
 
+from helpers import assert_sums_rerun
 from pqrshear.campaign import CampaignDir, run_task
 from pqrshear.campaign.task import measure_pair
 from pqrshear.estimate import CENTER_INDEX, combine_estimates, estimate_at_point
@@ -53,11 +54,7 @@ def test_committed_area_sums_reproduced():
     store, full, _ = _rederive()
     for k, out in enumerate(full):
         committed = store.read_task(k).sums
-        np.testing.assert_array_equal(out.sums.n_used, committed.n_used)
-        scale = np.abs(committed.sum_qp).max()
-        np.testing.assert_allclose(out.sums.sum_qp, committed.sum_qp, rtol=1e-6,
-                                   atol=1e-9 * scale)
-        np.testing.assert_allclose(out.sums.sum_curv, committed.sum_curv, rtol=1e-6)
+        assert_sums_rerun(out.sums, committed)
 
 
 def test_full_prior_unbiased_and_shape_only_prior_biased_on_the_same_galaxies():

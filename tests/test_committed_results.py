@@ -48,7 +48,23 @@ def test_summary_reproduced_from_partial_sums(path):
         _compare(new["by_expand"][name], est, name)
     for key, value in old.items():
         if key not in TIMING_KEYS and key != "by_expand" and not isinstance(value, float):
-            assert new[key] == value, key
+            _same(new[key], value, key)
+
+
+def _same(a, b, where):
+    """Equal structure and values, floats to 1e-12 (another CPU rounds differently)."""
+    if isinstance(b, dict):
+        assert isinstance(a, dict) and a.keys() == b.keys(), where
+        for k in b:
+            _same(a[k], b[k], f"{where}.{k}")
+    elif isinstance(b, list):
+        assert isinstance(a, list) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _same(x, y, f"{where}[{i}]")
+    elif isinstance(b, float) and not isinstance(a, bool):
+        assert abs(a - b) <= 1e-12 * max(1.0, abs(b)), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
 
 
 def test_the_check_can_fail(tmp_path):
@@ -65,3 +81,7 @@ def test_the_check_can_fail(tmp_path):
         old = json.load(fh)
     with pytest.raises(AssertionError):
         _compare(summarize(dst, write=False), old, "top")
+    with pytest.raises(AssertionError):
+        _same({"a": [1.0, 2.0]}, {"a": [1.0, 2.0 + 1e-9]}, "top")
+    with pytest.raises(AssertionError):
+        _same({"a": 1}, {"a": 1, "b": 2}, "top")

@@ -367,6 +367,9 @@ def test_a_changed_neutral_key_changes_the_hash():
     assert cfg.fit.pixel_integration == 0  # absent from the old file: its value then
     assert cfg.replace(**{"fit.pixel_integration": 2}).hash() != man["config_hash"]
     assert cfg.replace(**{"prior.T_mean": 4.0}).hash() != man["config_hash"]
+    # the importance samples in the order drawn, as every campaign before the key
+    assert cfg.fit.isample.shuffle is False and load_config().fit.isample.shuffle is True
+    assert cfg.replace(**{"fit.isample.shuffle": True}).hash() != man["config_hash"]
 
 
 def test_hash_stable_across_processes():

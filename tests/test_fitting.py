@@ -151,6 +151,34 @@ def test_importance_iterates_on_poor_proposal():
     assert _agrees(res, MEAN, COV)
 
 
+def _far_share_per_tenth(res):
+    """Per contiguous tenth of the samples, the number far from the target in g (> 6 sigma:
+    all but never a Student-t draw, mostly the defensive component's)."""
+    far = np.hypot(*((res.samples[:, 2:4] - MEAN[2:4]) / SIG[2:4]).T) > 6.0
+    return np.array([c.sum() for c in np.array_split(far, 10)]), far.mean()
+
+
+def test_importance_samples_come_in_random_order():
+    """The defensive part is drawn last; the samples are returned in a random order, so
+    each contiguous tenth (a jackknife group of galaxy_pqr) holds its share of it, within
+    5 binomial sigma.  Control: ``shuffle=False`` keeps the order drawn and fails that."""
+    logpost = _gauss_logpost(MEAN, COV)
+    kw = dict(n_samples=4000, defensive=0.3)
+    mixed = sample_importance(logpost, MEAN, COV, np.random.default_rng(5), **kw)
+    drawn = sample_importance(logpost, MEAN, COV, np.random.default_rng(5), shuffle=False,
+                              **kw)
+    # the same draws and weights, in another order
+    a, b = np.lexsort(mixed.samples.T), np.lexsort(drawn.samples.T)
+    np.testing.assert_array_equal(mixed.samples[a], drawn.samples[b])
+    np.testing.assert_array_equal(mixed.weights[a], drawn.weights[b])
+    for res, alike in ((mixed, True), (drawn, False)):
+        counts, share = _far_share_per_tenth(res)
+        n = len(res.samples) / 10
+        sigma = np.sqrt(n * share * (1 - share))
+        assert 0.1 < share < 0.3
+        assert bool(np.all(np.abs(counts - n * share) < 5 * sigma)) is alike
+
+
 def test_defensive_proposal_is_normalised():
     """E_q[p / q] = 1 for a normalised target p inside the disk; a wrong norm fails."""
     from pqrshear.fitting.samplers import _DefensiveProposal

@@ -7,9 +7,9 @@ rows ``wcs-moffat35-exp-g008`` and ``mask-moffat35-exp-g008`` (a sheared WCS per
 and masks): the random streams of every simulated exposure are guarded too.  The first
 task of each is measured again from its committed configuration: the partial sums must
 equal the committed ones up to floating-point differences between CPUs (same code, same
-seeds).  For the first two, whose tasks are precise enough, the m of that task must agree
-with the whole point's committed m within the error of a subset (nested samples:
-sigma^2 = sigma_task^2 - sigma_all^2).
+seeds; ``helpers.assert_sums_rerun``).  For the first two, whose tasks are precise enough,
+the m of that task must agree with the whole point's committed m within the error of a
+subset (nested samples: sigma^2 = sigma_task^2 - sigma_all^2).
 """
 
 import functools
@@ -19,6 +19,7 @@ import os
 import numpy as np
 import pytest
 
+from helpers import assert_sums_rerun
 from pqrshear.campaign import CampaignDir, run_task
 from pqrshear.estimate import CENTER_INDEX, estimate_at_point
 
@@ -43,12 +44,18 @@ def rederived(request):
 def test_partial_sums_reproduced(rederived):
     store, out = rederived
     committed = store.read_task(0).sums
-    np.testing.assert_array_equal(out.sums.n_used, committed.n_used)
     np.testing.assert_array_equal(out.sums.n_objects, committed.n_objects)
-    scale = np.abs(committed.sum_qp).max()
-    np.testing.assert_allclose(out.sums.sum_qp, committed.sum_qp, rtol=1e-6,
-                               atol=1e-9 * scale)
-    np.testing.assert_allclose(out.sums.sum_curv, committed.sum_curv, rtol=1e-6)
+    assert_sums_rerun(out.sums, committed)
+
+
+def test_a_change_of_the_science_is_caught():
+    """The rerun check fails when the science changes: the importance samples shuffled
+    (a different random stream after each fit) move every block."""
+    store, _ = _rederive("fig2-exp-s1000")
+    cfg = store.config().replace(**{"fit.isample.shuffle": True})
+    out = run_task(cfg, store.tasks(cfg)[0])
+    with pytest.raises(AssertionError):
+        assert_sums_rerun(out.sums, store.read_task(0).sums)
 
 
 def _task_m(out, summary):

@@ -48,6 +48,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "sim.wcs_distortion": 0.0,
     "sim.mask_fraction": 0.0,
     "sim.bulge_fraction": 0.3,
+    "fit.isample.shuffle": False,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

@@ -167,8 +167,8 @@ class IsampleSection:
     """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
 
     n_samples: int = config_field(
-        1000, "importance samples per galaxy (with the jackknife correction the ratio bias "
-        "at 1000 is below 1e-4; docs: estimate.correction)", _int(2, 10**7))
+        1000, "importance samples per galaxy (m(1000) - m(4000) is consistent with zero at "
+        "S/N 15, to 1e-3: README, Validation)", _int(2, 10**7))
     df: float = config_field(4.0, "degrees of freedom of the Student-t proposal",
                              _float(positive=True))
     scale: float = config_field(1.2, "proposal scale matrix = scale^2 x the LM covariance",
@@ -176,6 +176,10 @@ class IsampleSection:
     defensive: float = config_field(
         0.1, "weight of the proposal's defensive component, uniform in g on the disk (0.5 "
         "when the LM shape is at the boundary)", check_fraction)
+    shuffle: bool = config_field(
+        True, "return the samples in a random order, so that the jackknife correction's "
+        "contiguous groups are alike (false: the order drawn, the defensive part last, "
+        "which biases the correction; campaigns before this key)", check_bool)
 
 
 @dataclass(frozen=True)
@@ -228,7 +232,7 @@ class FitSection:
         if self.sampler == "isample":
             s = self.isample
             return {"n_samples": s.n_samples, "df": s.df, "scale": s.scale,
-                    "defensive": s.defensive}
+                    "defensive": s.defensive, "shuffle": s.shuffle}
         return {"nwalkers": self.nwalkers, "burnin": self.burnin, "nstep": self.nstep,
                 "a": self.a}
 
@@ -296,7 +300,8 @@ class EstimateSection:
         "jackknife", "per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife "
         "(default; removes the O(1/n_samples) bias) or null (the paper's plain means)",
         _choice(CORRECTIONS))
-    n_groups: int = config_field(10, "sample groups of the per-galaxy jackknife correction",
+    n_groups: int = config_field(10, "contiguous sample groups of the per-galaxy jackknife "
+                                 "correction (they must be alike: fit.isample.shuffle)",
                                  _int(2, 10**6))
     drop_flags: tuple = config_field(
         list(DROP_FLAGS), "fit flags that keep an object (and its ring pair) out of the "

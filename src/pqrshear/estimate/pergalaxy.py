@@ -177,6 +177,10 @@ def galaxy_pqr(
     n_groups : int
         Number of contiguous sample blocks of the jackknife (2 <= n_groups <= n_samples).
         Blocks differ in size by at most one sample when ``n_samples`` is not a multiple.
+        The correction assumes that the blocks are alike: give independent samples in a
+        random order (:func:`~pqrshear.fitting.sample_importance` shuffles its samples;
+        drawn component by component, its defensive part last, they bias the correction),
+        and chains in time order with blocks longer than their autocorrelation.
     T : array_like, shape (n_gal, n_samples), optional
         Samples of the observed size ``T``; needed by a :class:`FullPrior` whose size
         enters P, Q, R.

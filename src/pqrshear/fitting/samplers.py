@@ -329,7 +329,8 @@ class _DefensiveProposal:
 def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
                       df: float = 4.0, scale: float = 1.2, defensive: float = 0.1,
                       defensive_broad: float = 0.5, min_ess_frac: float = 0.3,
-                      max_iter: int = 2, low_ess: float = 50.0) -> SampleResult:
+                      max_iter: int = 2, low_ess: float = 50.0,
+                      shuffle: bool = True) -> SampleResult:
     """Importance sampling from a multivariate Student-t proposal around the LM fit.
 
     The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
@@ -341,6 +342,14 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     If the effective sample size falls below ``min_ess_frac * n_samples``, the proposal is
     rebuilt once from the weighted mean and covariance of the samples and a fresh set is
     drawn (``max_iter = 2`` proposals at most).
+
+    The samples are drawn component by component (the Student-t part, then the defensive
+    part).  With ``shuffle`` (the default) they are returned in a random order, so that
+    any contiguous group of them is a random subsample: the per-galaxy jackknife
+    correction of P, Q, R (:func:`~pqrshear.estimate.galaxy_pqr`, ``correction=
+    "jackknife"``) deletes contiguous groups, and groups that differ in kind bias it (at
+    dev S/N 15 by +2.8e-3 in m; README, Validation).  ``shuffle=False`` keeps the order
+    drawn, as in the campaigns committed before this option.
 
     Returns
     -------
@@ -387,6 +396,9 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
                             nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
                             sampler="isample", diagnostics=dict(ess_history=history))
     flags = F.LOW_ESS if ess < low_ess else 0
+    if shuffle:
+        order = rng.permutation(x.shape[0])
+        x, w = x[order], w[order]
     return SampleResult(samples=x, weights=w, ess=ess, nlike=nlike, flags=flags,
                         sampler="isample",
                         diagnostics=dict(ess_history=history, iterations=len(history),

@@ -1,0 +1,223 @@
+"""The importance sampler's finite-sample biases on Figure 2 galaxies, paired.
+
+The galaxies, noise and fits of a ``fig2box-*`` point (the same configuration and seed,
+so the same pairs), with every object sampled with a pool of ``--pool`` importance
+samples (one proposal, the sampler's own), cut at random into ``--split`` disjoint subsets
+of ``pool / split`` samples kept in the order drawn.  Each galaxy's P, Q, R are computed
+from the pool and from every subset in three ways, from the same samples:
+
+- ``plain``: no correction;
+- ``jackknife``: the campaigns' per-galaxy delete-a-group correction
+  (``estimate.correction``), on contiguous groups of the samples in the order drawn (the
+  importance sampler draws its defensive component last, so the groups are not alike);
+- ``jackknife_shuffled``: the same correction after a random permutation of the samples
+  (groups alike).
+
+With ``m(n)`` the ensemble's m when each galaxy's terms come from ``n`` samples,
+
+    b = mean over subsets of m(subset) - m(whole pool)
+
+is the second-order (ratio) bias, with a small error: the galaxies, their noise and the
+parts of the sampling noise linear in it are common to both terms and cancel (the subsets
+partition the pool); ``m(n) - m(oo) = b * split / (split - 1)`` for a bias in ``1/n``.
+The differences between the three ways on the same samples (``plain - jackknife`` and so
+on) are paired in the same way.  With ``--pool 1000 --split 1`` the pool is exactly a
+campaign's draw and its ``jackknife`` terms are the campaign's.
+
+Work is done in chunks of ``--chunk`` pairs, each written to ``OUT/chunk-NNNNN.json`` (the
+additive sums of every variant); a killed run resumes, and a larger ``--pairs`` extends
+it.  ``python scripts/ratio_bias.py --model dev --s2n 15 --pairs 10000 --workers 2``;
+``--report`` prints the result of what is there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+VARIANTS = ("plain", "jackknife", "jackknife_shuffled")
+CONFIG_NAME = "config.json"
+
+
+def config_for(model: str, s2n: int, pool: int):
+    """The fig2box point's configuration with ``pool`` importance samples per object."""
+    import validate
+
+    from pqrshear.config import load_config
+
+    name = f"fig2box-{model}-s{s2n:04d}"
+    row = next((r for r in validate.plan() if r["name"] == name), None)
+    if row is None:
+        raise SystemExit(f"no plan row {name}")
+    return load_config(row["path"], {**row["set"], "fit.isample.n_samples": pool})
+
+
+def _chunk(args):
+    """Measure the pairs of one chunk; the sums of every variant at the truth."""
+    from pqrshear.campaign.plan import pair_rng
+    from pqrshear.campaign.task import measure_pair, population_prior
+    from pqrshear.estimate import PQRSums
+    from pqrshear.estimate.pergalaxy import terms_at_points
+    from pqrshear.flags import flag_mask
+
+    model, s2n, pool, split, first, n_pairs = args
+    cfg = config_for(model, s2n, pool)
+    prior = population_prior(cfg).full
+    center = np.asarray(cfg.stencil_center, dtype=np.float64)
+    drop = flag_mask(cfg.estimate.drop_flags)
+    objs, pids = [], []
+    for pid in range(first, first + n_pairs):
+        got = measure_pair(cfg, pid, pair_rng(cfg.seed, cfg.run.pairs_per_task, pid))
+        objs.extend(got)
+        pids.extend([pid] * len(got))
+    pids = np.array(pids)
+    rejected = np.array([bool(o.flags & drop) or np.size(o.g1) == 0 for o in objs])
+    # one random cut of each object's pool into `split` subsets, each in draw order, and
+    # a random order of each
+    drawn = [[] for _ in range(split + 1)]
+    shuffled = [[] for _ in range(split + 1)]
+    for o, pid in zip(objs, pids, strict=True):
+        n = np.size(o.g1)
+        rng = np.random.default_rng([cfg.seed, pid, 20141209])
+        cut = np.array_split(rng.permutation(n), split)
+        for k, idx in enumerate([np.arange(n)] + [np.sort(c) for c in cut]):
+            for target, order in ((drawn, idx), (shuffled, rng.permutation(idx))):
+                target[k].append(tuple(None if a is None else a[order]
+                                       for a in (o.g1, o.g2, o.weights, o.T)))
+    out = {"first_pair": first, "n_pairs": n_pairs, "nlike": int(sum(o.nlike for o in objs))}
+    usable = ~rejected
+    terms = {}
+    for corr, sets in (("plain", drawn), ("jackknife", drawn),
+                       ("jackknife_shuffled", shuffled)):
+        c = None if corr == "plain" else "jackknife"
+        terms[corr] = [terms_at_points(prior, s, center[None, :], c, cfg.estimate.n_groups)
+                       for s in sets]
+        for t in terms[corr]:
+            usable &= t[5][:, 0]  # a pair enters every variant or none
+    for corr in VARIANTS:
+        out[corr] = [PQRSums.from_terms(t[3][:, 0], t[4][:, 0], usable, center,
+                                        pids).to_dict() for t in terms[corr]]
+    return out
+
+
+def _m(sums, g_true):
+    return sums.shear()[0][0] / g_true - 1.0
+
+
+#: the paired differences ``report`` gives, between variants on the same samples
+DIFFERENCES = (("plain", "jackknife"), ("plain", "jackknife_shuffled"),
+               ("jackknife", "jackknife_shuffled"))
+
+
+def report(out: str) -> dict:
+    """What a run holds, with a delete-one-chunk jackknife error on every number.
+
+    Per variant: ``m_pool``, ``m_subsets`` (mean over the subsets) and, with ``split > 1``,
+    ``b = m_subsets - m_pool``.  ``A-B``: ``m_A - m_B`` of the pool and of the subsets for
+    each pair of :data:`DIFFERENCES`.
+    """
+    from pqrshear.estimate import PQRSums
+
+    with open(os.path.join(out, CONFIG_NAME)) as fh:
+        meta = json.load(fh)
+    g = meta["shear"][0]
+    chunks = []
+    for name in sorted(os.listdir(out)):
+        if name.startswith("chunk-"):
+            with open(os.path.join(out, name)) as fh:
+                chunks.append(json.load(fh))
+    if len(chunks) < 2:
+        raise SystemExit(f"{out}: fewer than 2 chunks")
+    n = len(chunks)
+    # parts[variant, chunk, sums]: the pool, then the subsets
+    parts = np.array([[[PQRSums.from_dict(d) for d in c[corr]] for c in chunks]
+                      for corr in VARIANTS], dtype=object)
+    total = parts.sum(axis=1)
+    index = {v: i for i, v in enumerate(VARIANTS)}
+    names = []
+    for v in VARIANTS:
+        names += [(v, "m_pool"), (v, "m_subsets"), (v, "b")]
+    for a, b in DIFFERENCES:
+        names += [(f"{a}-{b}", "pool"), (f"{a}-{b}", "subsets")]
+
+    def stat(tot):
+        ms = np.array([[_m(s, g) for s in row] for row in tot])
+        m_pool, m_sub = ms[:, 0], ms[:, 1:].mean(axis=1)
+        vals = []
+        for i in range(len(VARIANTS)):
+            vals += [m_pool[i], m_sub[i], m_sub[i] - m_pool[i]]
+        for a, b in DIFFERENCES:
+            ia, ib = index[a], index[b]
+            vals += [m_pool[ia] - m_pool[ib], m_sub[ia] - m_sub[ib]]
+        return np.array(vals)
+
+    value = stat(total)
+    jk = np.array([stat(total - parts[:, i]) for i in range(n)])
+    err = np.sqrt((n - 1) / n * np.sum((jk - jk.mean(axis=0)) ** 2, axis=0))
+    res = {"n_pairs": sum(c["n_pairs"] for c in chunks), "n_chunks": n,
+           "pool": meta["pool"], "split": meta["split"],
+           "nlike": sum(c["nlike"] for c in chunks)}
+    for (group, key), v, e in zip(names, value, err, strict=True):
+        if key == "b" and meta["split"] == 1:
+            continue
+        res.setdefault(group, {})[key] = v
+        res[group][key + "_err"] = e
+    return res
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", choices=("exp", "dev"), required=True)
+    parser.add_argument("--s2n", type=int, default=15)
+    parser.add_argument("--pairs", type=int, default=2000)
+    parser.add_argument("--pool", type=int, default=4000)
+    parser.add_argument("--split", type=int, default=4)
+    parser.add_argument("--chunk", type=int, default=100)
+    parser.add_argument("--workers", type=int, default=1)
+    parser.add_argument("--out", default=None,
+                        help="default results/ratio_bias/MODEL-sNNNN-poolP-splitK")
+    parser.add_argument("--report", action="store_true", help="only report what is there")
+    args = parser.parse_args(argv)
+    out = args.out or os.path.join(
+        ROOT, "results", "ratio_bias",
+        f"{args.model}-s{args.s2n:04d}-pool{args.pool}-split{args.split}")
+    if args.pairs % args.chunk:
+        raise SystemExit("--pairs must be a multiple of --chunk")
+    if not args.report:
+        os.makedirs(out, exist_ok=True)
+        cfg = config_for(args.model, args.s2n, args.pool)
+        meta = {"model": args.model, "s2n": args.s2n, "pool": args.pool,
+                "split": args.split, "chunk": args.chunk, "seed": cfg.seed,
+                "shear": list(cfg.sim.shear), "config_hash": cfg.hash()}
+        path = os.path.join(out, CONFIG_NAME)
+        if os.path.exists(path):
+            with open(path) as fh:
+                old = json.load(fh)
+            if old != meta:
+                raise SystemExit(f"{out} holds another run: {old}")
+        else:
+            with open(path, "w") as fh:
+                json.dump(meta, fh, indent=1)
+        todo = [(args.model, args.s2n, args.pool, args.split, first, args.chunk)
+                for first in range(0, args.pairs, args.chunk)
+                if not os.path.exists(os.path.join(out, f"chunk-{first // args.chunk:05d}.json"))]
+        with ProcessPoolExecutor(args.workers) as ex:
+            for job, res in zip(todo, ex.map(_chunk, todo), strict=True):
+                name = os.path.join(out, f"chunk-{job[4] // args.chunk:05d}.json")
+                with open(name + ".tmp", "w") as fh:
+                    json.dump(res, fh)
+                os.replace(name + ".tmp", name)
+                print(f"{name}: done", flush=True)
+    print(json.dumps(report(out), indent=1))
+
+
+if __name__ == "__main__":
+    main()

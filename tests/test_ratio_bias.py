@@ -1,0 +1,77 @@
+"""scripts/ratio_bias.py: the same galaxies and terms as a campaign, and its estimator."""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from pqrshear.campaign.plan import Task
+from pqrshear.campaign.task import run_task
+from pqrshear.estimate import PQRSums
+from pqrshear.estimate.points import CENTER_INDEX
+from pqrshear.flags import flag_mask
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "scripts"))
+
+import ratio_bias  # noqa: E402
+
+
+def test_pool_sums_are_the_campaigns_on_the_same_pairs():
+    """The whole pool's sums are those of a campaign task of the same configuration: the
+    same galaxies, noise, fits and per-galaxy terms at the truth."""
+    pool, n = 200, 3
+    cfg = ratio_bias.config_for("exp", 15, pool)
+    out = ratio_bias._chunk(("exp", 15, pool, 4, 0, n))
+    rows = run_task(cfg, Task(0, 0, n)).rows
+    rejected = (rows["flags"] & flag_mask(cfg.estimate.drop_flags)) != 0
+    campaign = PQRSums.from_terms(rows["qp"][:, CENTER_INDEX], rows["curv"][:, CENTER_INDEX],
+                                  rows["usable"][:, CENTER_INDEX] & ~rejected,
+                                  pair_ids=rows["pair_id"])
+    whole = PQRSums.from_dict(out["jackknife"][0])
+    assert whole.n_used == campaign.n_used == 2 * n
+    np.testing.assert_allclose(whole.sum_qp, campaign.sum_qp, rtol=1e-12)
+    np.testing.assert_allclose(whole.sum_curv, campaign.sum_curv, rtol=1e-12)
+    # the order of the samples changes the corrected terms
+    shuffled = PQRSums.from_dict(out["jackknife_shuffled"][0])
+    assert not np.allclose(shuffled.sum_qp, whole.sum_qp)
+    # the subsets are other sums: the estimator has something to measure
+    sub = PQRSums.from_dict(out["jackknife"][1])
+    assert not np.allclose(sub.sum_qp, whole.sum_qp)
+
+
+def _write(tmp_path, chunk_ms, g=0.08):
+    """Chunks whose pool and subsets give m values ``chunk_ms[i] = (m_pool, m_1 .. m_K)``
+    (one galaxy's worth of curvature each)."""
+    with open(tmp_path / ratio_bias.CONFIG_NAME, "w") as fh:
+        json.dump({"shear": [g, 0.0], "pool": 4, "split": len(chunk_ms[0]) - 1}, fh)
+    for i, ms in enumerate(chunk_ms):
+        sums = [PQRSums(np.array([g * (1 + m), 0.0]), np.eye(2), 1, 0).to_dict() for m in ms]
+        with open(tmp_path / f"chunk-{i:05d}.json", "w") as fh:
+            json.dump({"first_pair": i, "n_pairs": 1, "nlike": 10,
+                       **{c: sums for c in ratio_bias.VARIANTS}}, fh)
+
+
+def test_report_is_mean_of_subsets_minus_pool(tmp_path):
+    _write(tmp_path, [(0.01, 0.012, 0.014)] * 3)
+    r = ratio_bias.report(str(tmp_path))
+    for corr in ratio_bias.VARIANTS:
+        assert r[corr]["b"] == pytest.approx(0.003, abs=1e-12)
+        assert r[corr]["b_err"] == pytest.approx(0.0, abs=1e-12)   # identical chunks
+    assert r["n_pairs"] == 3 and r["nlike"] == 30
+    assert r["plain-jackknife"]["subsets"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_report_error_follows_the_scatter_of_chunks(tmp_path):
+    """Chunks with b = 0.001 and 0.003 alternately: b = 0.002, and the delete-one error of a
+    mean of n equal-weight chunks is the standard error, 0.001 / sqrt(n - 1)."""
+    n = 10
+    _write(tmp_path, [(0.0, 0.001 if i % 2 else 0.003, 0.001 if i % 2 else 0.003)
+                      for i in range(n)])
+    r = ratio_bias.report(str(tmp_path))["plain"]
+    assert r["b"] == pytest.approx(0.002, abs=1e-12)
+    assert r["b_err"] == pytest.approx(0.001 / np.sqrt(n - 1), rel=1e-9)
