@@ -41,8 +41,8 @@ fit:
   # paper's models at pixel centres)
   pixel_integration: box
   isample:
-    # importance samples per galaxy (m(1000) - m(4000) is consistent with zero at S/N 15,
-    # to 1e-3: README, Validation)
+    # importance samples per galaxy (m(1000) - m(4000), measured at S/N 15: README,
+    # Validation)
     n_samples: 1000
     # degrees of freedom of the Student-t proposal
     df: 4.0

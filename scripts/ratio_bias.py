@@ -57,7 +57,16 @@ def config_for(model: str, s2n: int, pool: int):
     row = next((r for r in validate.plan() if r["name"] == name), None)
     if row is None:
         raise SystemExit(f"no plan row {name}")
-    return load_config(row["path"], {**row["set"], "fit.isample.n_samples": pool})
+    # the samples in the order drawn, whatever the row says: the script orders them itself
+    return load_config(row["path"], {**row["set"], "fit.isample.n_samples": pool,
+                                     "fit.isample.shuffle": False})
+
+
+def cuts(n: int, split: int, rng: np.random.Generator):
+    """Index sets of one object's ``n`` samples: the pool, then ``split`` random disjoint
+    subsets; each in the order drawn (``drawn``) and in a random order (``shuffled``)."""
+    parts = [np.arange(n)] + [np.sort(c) for c in np.array_split(rng.permutation(n), split)]
+    return parts, [rng.permutation(idx) for idx in parts]
 
 
 def _chunk(args):
@@ -85,11 +94,10 @@ def _chunk(args):
     drawn = [[] for _ in range(split + 1)]
     shuffled = [[] for _ in range(split + 1)]
     for o, pid in zip(objs, pids, strict=True):
-        n = np.size(o.g1)
         rng = np.random.default_rng([cfg.seed, pid, 20141209])
-        cut = np.array_split(rng.permutation(n), split)
-        for k, idx in enumerate([np.arange(n)] + [np.sort(c) for c in cut]):
-            for target, order in ((drawn, idx), (shuffled, rng.permutation(idx))):
+        for target, sets in zip((drawn, shuffled), cuts(np.size(o.g1), split, rng),
+                                strict=True):
+            for k, order in enumerate(sets):
                 target[k].append(tuple(None if a is None else a[order]
                                        for a in (o.g1, o.g2, o.weights, o.T)))
     out = {"first_pair": first, "n_pairs": n_pairs, "nlike": int(sum(o.nlike for o in objs))}
@@ -122,7 +130,9 @@ def report(out: str) -> dict:
 
     Per variant: ``m_pool``, ``m_subsets`` (mean over the subsets) and, with ``split > 1``,
     ``b = m_subsets - m_pool``.  ``A-B``: ``m_A - m_B`` of the pool and of the subsets for
-    each pair of :data:`DIFFERENCES`.
+    each pair of :data:`DIFFERENCES`; with ``split = 1``, where the "subset" is the pool
+    again in a second random order, also ``both``, their mean (the order's effect
+    averaged over two shuffles).
     """
     from pqrshear.estimate import PQRSums
 
@@ -131,7 +141,7 @@ def report(out: str) -> dict:
     g = meta["shear"][0]
     chunks = []
     for name in sorted(os.listdir(out)):
-        if name.startswith("chunk-"):
+        if name.startswith("chunk-") and name.endswith(".json"):
             with open(os.path.join(out, name)) as fh:
                 chunks.append(json.load(fh))
     if len(chunks) < 2:
@@ -146,7 +156,7 @@ def report(out: str) -> dict:
     for v in VARIANTS:
         names += [(v, "m_pool"), (v, "m_subsets"), (v, "b")]
     for a, b in DIFFERENCES:
-        names += [(f"{a}-{b}", "pool"), (f"{a}-{b}", "subsets")]
+        names += [(f"{a}-{b}", "pool"), (f"{a}-{b}", "subsets"), (f"{a}-{b}", "both")]
 
     def stat(tot):
         ms = np.array([[_m(s, g) for s in row] for row in tot])
@@ -156,7 +166,8 @@ def report(out: str) -> dict:
             vals += [m_pool[i], m_sub[i], m_sub[i] - m_pool[i]]
         for a, b in DIFFERENCES:
             ia, ib = index[a], index[b]
-            vals += [m_pool[ia] - m_pool[ib], m_sub[ia] - m_sub[ib]]
+            d_pool, d_sub = m_pool[ia] - m_pool[ib], m_sub[ia] - m_sub[ib]
+            vals += [d_pool, d_sub, 0.5 * (d_pool + d_sub)]
         return np.array(vals)
 
     value = stat(total)
@@ -166,7 +177,7 @@ def report(out: str) -> dict:
            "pool": meta["pool"], "split": meta["split"],
            "nlike": sum(c["nlike"] for c in chunks)}
     for (group, key), v, e in zip(names, value, err, strict=True):
-        if key == "b" and meta["split"] == 1:
+        if (key == "b" and meta["split"] == 1) or (key == "both" and meta["split"] > 1):
             continue
         res.setdefault(group, {})[key] = v
         res[group][key + "_err"] = e

@@ -478,7 +478,8 @@ def plan():
     # every run above was committed with the importance samples in the order drawn
     # (before fit.isample.shuffle): they keep it, and with it their hashes
     for r in runs:
-        r["set"].setdefault("fit.isample.shuffle", False)
+        committed_order = r["name"] != "fig2box-dev-s0010"  # the one point not yet run
+        r["set"].setdefault("fit.isample.shuffle", not committed_order)
     return runs
 
 

@@ -786,10 +786,10 @@ def ratio_bias_report(model, s2n=15, pool=4000, split=4):
 
 
 def _order_shift(model, s2n):
-    """m(jackknife, samples in the order drawn) - m(the same shuffled) on a campaign's own
-    draws (``--pool 1000 --split 1``): value, error."""
+    """m(jackknife, samples in the order drawn) - m(the same shuffled, two shuffles
+    averaged) on a campaign's own draws (``--pool 1000 --split 1``): value, error."""
     d = ratio_bias_report(model, s2n, 1000, 1)["jackknife-jackknife_shuffled"]
-    return d["pool"], d["pool_err"]
+    return d["both"], d["both_err"]
 
 
 def _order_fixed(S, model, s2n):
@@ -810,18 +810,20 @@ def order_table(summaries) -> list:
              "(`python scripts/ratio_bias.py --model M --s2n S --pool 1000 --split 1`: the "
              "first pairs of each `fig2box` point, the campaign's own draws, the correction "
              "computed with the samples in the order drawn, as the committed campaigns did, "
-             "and shuffled, as `fit.isample.shuffle` now does; m in units of 1e-3):", "",
+             "and shuffled, as `fit.isample.shuffle` now does (two random orders averaged); "
+             "m in units of 1e-3):", "",
              "| model | S/N | pairs | m, drawn - shuffled (paired) | m of the `fig2box` "
              "point | the point less the shift | m, plain - shuffled (paired) | "
              "sigma_m shuffled / plain |", "|---|---|---|---|---|---|---|---|"]
     for m, s in rows:
         r = ratio_bias_report(m, s, 1000, 1)
         d = r["plain-jackknife_shuffled"]
-        ratio = r["jackknife_shuffled"]["m_pool_err"] / r["plain"]["m_pool_err"]
+        ratio = 0.5 * (r["jackknife_shuffled"]["m_pool_err"]
+                       + r["jackknife_shuffled"]["m_subsets_err"]) / r["plain"]["m_pool_err"]
         lines.append(f"| {m} | {s} | {r['n_pairs']:,} | {_fmt(*_order_shift(m, s))} | "
                      f"{_fmt(*_m(summaries[f'fig2box-{m}-s{s:04d}']))} | "
                      f"{_fmt(*_order_fixed(summaries, m, s))} | "
-                     f"{_fmt(d['pool'], d['pool_err'])} | {ratio:.2f} |")
+                     f"{_fmt(d['both'], d['both_err'])} | {ratio:.2f} |")
     return lines + [""]
 
 
@@ -847,7 +849,7 @@ def _fixed_mean(S):
 
 def _ratio_bias_values():
     """``rb_M_V``: the pool-split ratio bias b = m(1000 samples) - m(4000) of model M at
-    S/N 15 with variant V; ``rb_M_corr``: plain minus shuffled-corrected m at 1000 samples;
+    S/N 15 with variant V; ``rb_M_corr``: shuffled-corrected minus plain m at 1000 samples;
     ``rb_M_pairs``: its ring pairs; ``order_M_S``, ``fixed_M_S``:
     the shift of the sample order and the fig2box point less it (:func:`order_table`)."""
     out = {}
@@ -856,11 +858,12 @@ def _ratio_bias_values():
         for var in ("plain", "jackknife", "jackknife_shuffled"):
             out[f"rb_{model}_{var}"] = lambda S, m=model, v=var: _fmt(
                 ratio_bias_report(m)[v]["b"], ratio_bias_report(m)[v]["b_err"])
-        # what the (shuffled) correction changes at 1000 samples: plain - corrected
+        # what the (shuffled) correction changes at 1000 samples: corrected - plain
         out[f"rb_{model}_corr"] = lambda S, m=model: _fmt(
-            ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets"],
+            -ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets"],
             ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets_err"])
     out["fixed_mean"] = _fixed_mean
+    out["box_npoints"] = lambda S: str(sum(n.startswith("fig2box-") for n in S))
     out["nsamples_dm"] = lambda S: _paired(S, "nsamples-exp-s0015-n1000-plain",
                                            "nsamples-exp-s0015-n1000-jackknife")
     for model, s2n in ORDER_POINTS:

@@ -288,13 +288,15 @@ def obj_pixels(hdus, ext, i, k=0, size=BOX * BOX):
 #: (``test_validation_point.py::test_a_change_of_the_science_is_caught``).
 RERUN_SAME = 1e-10
 RERUN_TIPPED = 5e-2
-RERUN_MIN_SAME = 0.25
+RERUN_MIN_SAME = 0.6
 
 
-def assert_sums_rerun(new, committed):
+def assert_sums_rerun(new, committed, min_same=RERUN_MIN_SAME):
     """Partial sums of a task measured again against the committed ones: the same counts;
     every block within :data:`RERUN_TIPPED` of the largest sum (a few objects' worth), and at
-    least :data:`RERUN_MIN_SAME` of the blocks within :data:`RERUN_SAME` of it."""
+    least ``min_same`` of the blocks within :data:`RERUN_SAME` of it (0.8 to 1 seen on the
+    points of ``test_validation_point.py``; at S/N 23, where more fits meet a threshold,
+    0.4).  A change that touches only a few per cent of the objects can pass."""
     np.testing.assert_array_equal(new.n_used, committed.n_used)
     same = []
     for a, b in ((new.sum_qp, committed.sum_qp), (new.sum_curv, committed.sum_curv)):
@@ -302,4 +304,4 @@ def assert_sums_rerun(new, committed):
         assert np.all(diff <= RERUN_TIPPED), diff
         same.append(diff <= RERUN_SAME)
     same = same[0] & same[1]
-    assert same.mean() >= RERUN_MIN_SAME, f"only blocks {np.flatnonzero(same)} agree"
+    assert same.mean() >= min_same, f"only blocks {np.flatnonzero(same)} agree"

@@ -54,7 +54,7 @@ def test_committed_area_sums_reproduced():
     store, full, _ = _rederive()
     for k, out in enumerate(full):
         committed = store.read_task(k).sums
-        assert_sums_rerun(out.sums, committed)
+        assert_sums_rerun(out.sums, committed, min_same=0.25)  # S/N 23: see helpers
 
 
 def test_full_prior_unbiased_and_shape_only_prior_biased_on_the_same_galaxies():

@@ -75,3 +75,20 @@ def test_report_error_follows_the_scatter_of_chunks(tmp_path):
     r = ratio_bias.report(str(tmp_path))["plain"]
     assert r["b"] == pytest.approx(0.002, abs=1e-12)
     assert r["b_err"] == pytest.approx(0.001 / np.sqrt(n - 1), rel=1e-9)
+
+
+@pytest.mark.parametrize("split", [1, 4])
+def test_cuts_partition_the_pool_in_draw_order_and_shuffled(split):
+    n = 1003
+    drawn, shuffled = ratio_bias.cuts(n, split, np.random.default_rng(1))
+    assert len(drawn) == len(shuffled) == split + 1
+    np.testing.assert_array_equal(drawn[0], np.arange(n))
+    # the subsets partition the pool, each in the order drawn
+    np.testing.assert_array_equal(np.sort(np.concatenate(drawn[1:])), np.arange(n))
+    assert all(np.all(np.diff(d) > 0) for d in drawn)
+    for d, s in zip(drawn, shuffled, strict=True):
+        np.testing.assert_array_equal(np.sort(s), d)  # the same samples ...
+        assert not np.array_equal(s, d)                # ... in another order
+    # deterministic for a given generator
+    again = ratio_bias.cuts(n, split, np.random.default_rng(1))
+    assert all(np.array_equal(a, b) for a, b in zip(shuffled, again[1], strict=True))

@@ -167,8 +167,8 @@ class IsampleSection:
     """``fit.isample``: the importance sampler (LM start, Student-t proposal)."""
 
     n_samples: int = config_field(
-        1000, "importance samples per galaxy (m(1000) - m(4000) is consistent with zero at "
-        "S/N 15, to 1e-3: README, Validation)", _int(2, 10**7))
+        1000, "importance samples per galaxy (m(1000) - m(4000), measured at S/N 15: README, "
+        "Validation)", _int(2, 10**7))
     df: float = config_field(4.0, "degrees of freedom of the Student-t proposal",
                              _float(positive=True))
     scale: float = config_field(1.2, "proposal scale matrix = scale^2 x the LM covariance",

@@ -347,8 +347,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     part).  With ``shuffle`` (the default) they are returned in a random order, so that
     any contiguous group of them is a random subsample: the per-galaxy jackknife
     correction of P, Q, R (:func:`~pqrshear.estimate.galaxy_pqr`, ``correction=
-    "jackknife"``) deletes contiguous groups, and groups that differ in kind bias it (at
-    dev S/N 15 by +2.8e-3 in m; README, Validation).  ``shuffle=False`` keeps the order
+    "jackknife"``) deletes contiguous groups, and groups that differ in kind bias it (README,
+    Validation: "The order of the importance samples").  ``shuffle=False`` keeps the order
     drawn, as in the campaigns committed before this option.
 
     Returns
