@@ -26,8 +26,9 @@ campaign's draw and its ``jackknife`` terms are the campaign's.
 
 Work is done in chunks of ``--chunk`` pairs, each written to ``OUT/chunk-NNNNN.json`` (the
 additive sums of every variant); a killed run resumes, and a larger ``--pairs`` extends
-it.  ``python scripts/ratio_bias.py --model dev --s2n 15 --pairs 10000 --workers 2``;
-``--report`` prints the result of what is there.
+it.  ``python scripts/ratio_bias.py --model dev --s2n 15 --pairs 10000 --workers 2`` (a
+``fig2box`` point), or ``--row NAME [--set KEY=VALUE ...] --out DIR`` (any row of the
+plan); ``--report`` prints the result of what is there.
 """
 
 from __future__ import annotations
@@ -47,19 +48,29 @@ VARIANTS = ("plain", "jackknife", "jackknife_shuffled")
 CONFIG_NAME = "config.json"
 
 
-def config_for(model: str, s2n: int, pool: int):
-    """The fig2box point's configuration with ``pool`` importance samples per object."""
+def config_for(row: str, pool: int, overrides=()):
+    """The configuration of plan row ``row`` (``scripts/validate.py --list``) with ``pool``
+    importance samples per object, in the order drawn, and ``overrides`` (``KEY=VALUE``)."""
     import validate
 
-    from pqrshear.config import load_config
+    from pqrshear.config import apply_overrides, load_config
+    from pqrshear.errors import PqrshearError
 
-    name = f"fig2box-{model}-s{s2n:04d}"
-    row = next((r for r in validate.plan() if r["name"] == name), None)
-    if row is None:
-        raise SystemExit(f"no plan row {name}")
+    found = next((r for r in validate.plan() if r["name"] == row), None)
+    if found is None:
+        raise SystemExit(f"no plan row {row!r} (python scripts/validate.py --list)")
     # the samples in the order drawn, whatever the row says: the script orders them itself
-    return load_config(row["path"], {**row["set"], "fit.isample.n_samples": pool,
-                                     "fit.isample.shuffle": False})
+    cfg = load_config(found["path"], {**found["set"], "fit.isample.n_samples": pool,
+                                      "fit.isample.shuffle": False})
+    try:
+        cfg = apply_overrides(cfg, list(overrides))
+    except PqrshearError as err:
+        raise SystemExit(f"--set: {err}") from None
+    if cfg.fit.sampler != "isample" or cfg.fit.isample.n_samples != pool \
+            or cfg.fit.isample.shuffle:
+        raise SystemExit("the overrides must keep the importance sampler, --pool samples "
+                         "and fit.isample.shuffle false")
+    return cfg
 
 
 def cuts(n: int, split: int, rng: np.random.Generator):
@@ -77,8 +88,7 @@ def _chunk(args):
     from pqrshear.estimate.pergalaxy import terms_at_points
     from pqrshear.flags import flag_mask
 
-    model, s2n, pool, split, first, n_pairs = args
-    cfg = config_for(model, s2n, pool)
+    cfg, split, first, n_pairs = args
     prior = population_prior(cfg).full
     center = np.asarray(cfg.stencil_center, dtype=np.float64)
     drop = flag_mask(cfg.estimate.drop_flags)
@@ -186,47 +196,69 @@ def report(out: str) -> dict:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--model", choices=("exp", "dev"), required=True)
+    parser.add_argument("--model", choices=("exp", "dev"),
+                        help="with --s2n: the plan row fig2box-MODEL-sNNNN")
     parser.add_argument("--s2n", type=int, default=15)
+    parser.add_argument("--row", help="any plan row instead (scripts/validate.py --list)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a configuration key of the row (repeatable)")
     parser.add_argument("--pairs", type=int, default=2000)
     parser.add_argument("--pool", type=int, default=4000)
     parser.add_argument("--split", type=int, default=4)
     parser.add_argument("--chunk", type=int, default=100)
     parser.add_argument("--workers", type=int, default=1)
     parser.add_argument("--out", default=None,
-                        help="default results/ratio_bias/MODEL-sNNNN-poolP-splitK")
+                        help="default results/ratio_bias/MODEL-sNNNN-poolP-splitK, or "
+                        "ROW-poolP-splitK; needed with --set")
     parser.add_argument("--report", action="store_true", help="only report what is there")
     args = parser.parse_args(argv)
-    out = args.out or os.path.join(
-        ROOT, "results", "ratio_bias",
-        f"{args.model}-s{args.s2n:04d}-pool{args.pool}-split{args.split}")
-    if args.pairs % args.chunk:
-        raise SystemExit("--pairs must be a multiple of --chunk")
-    if not args.report:
-        os.makedirs(out, exist_ok=True)
-        cfg = config_for(args.model, args.s2n, args.pool)
-        meta = {"model": args.model, "s2n": args.s2n, "pool": args.pool,
-                "split": args.split, "chunk": args.chunk, "seed": cfg.seed,
-                "shear": list(cfg.sim.shear), "config_hash": cfg.hash()}
-        path = os.path.join(out, CONFIG_NAME)
-        if os.path.exists(path):
-            with open(path) as fh:
-                old = json.load(fh)
-            if old != meta:
-                raise SystemExit(f"{out} holds another run: {old}")
-        else:
-            with open(path, "w") as fh:
-                json.dump(meta, fh, indent=1)
-        todo = [(args.model, args.s2n, args.pool, args.split, first, args.chunk)
-                for first in range(0, args.pairs, args.chunk)
-                if not os.path.exists(os.path.join(out, f"chunk-{first // args.chunk:05d}.json"))]
-        with ProcessPoolExecutor(args.workers) as ex:
-            for job, res in zip(todo, ex.map(_chunk, todo), strict=True):
-                name = os.path.join(out, f"chunk-{job[4] // args.chunk:05d}.json")
-                with open(name + ".tmp", "w") as fh:
-                    json.dump(res, fh)
-                os.replace(name + ".tmp", name)
-                print(f"{name}: done", flush=True)
+    if args.report and args.out:
+        out = args.out
+    else:
+        if (args.model is None) == (args.row is None):
+            raise SystemExit("give --model (a fig2box point) or --row, not both")
+        if args.set and not args.out:
+            raise SystemExit("--set needs --out (the default name does not hold the overrides)")
+        stem = args.row or f"{args.model}-s{args.s2n:04d}"
+        out = args.out or os.path.join(ROOT, "results", "ratio_bias",
+                                       f"{stem}-pool{args.pool}-split{args.split}")
+    if args.report:
+        if not os.path.isfile(os.path.join(out, CONFIG_NAME)):
+            raise SystemExit(f"{out}: not a ratio_bias run (no {CONFIG_NAME})")
+        print(json.dumps(report(out), indent=1))
+        return
+    if args.pairs <= 0 or args.chunk <= 0 or args.pairs % args.chunk:
+        raise SystemExit("--pairs must be a positive multiple of --chunk")
+    if args.split < 1 or args.pool < 2 * args.split:
+        raise SystemExit("need --split >= 1 and at least 2 samples per subset "
+                         "(--pool >= 2 --split)")
+    row = args.row or f"fig2box-{args.model}-s{args.s2n:04d}"
+    cfg = config_for(row, args.pool, args.set)
+    meta = {"model": cfg.sim.model if args.row else args.model,
+            "s2n": cfg.sim.s2n if args.row else args.s2n, "pool": args.pool,
+            "split": args.split, "chunk": args.chunk, "seed": cfg.seed,
+            "shear": list(cfg.sim.shear), "config_hash": cfg.hash()}
+    if args.row:
+        meta.update(row=args.row, set=list(args.set))
+    os.makedirs(out, exist_ok=True)
+    path = os.path.join(out, CONFIG_NAME)
+    if os.path.exists(path):
+        with open(path) as fh:
+            old = json.load(fh)
+        if old != meta:
+            raise SystemExit(f"{out} holds another run: {old}")
+    else:
+        with open(path, "w") as fh:
+            json.dump(meta, fh, indent=1)
+    todo = [(cfg, args.split, first, args.chunk) for first in range(0, args.pairs, args.chunk)
+            if not os.path.exists(os.path.join(out, f"chunk-{first // args.chunk:05d}.json"))]
+    with ProcessPoolExecutor(args.workers) as ex:
+        for job, res in zip(todo, ex.map(_chunk, todo), strict=True):
+            name = os.path.join(out, f"chunk-{job[2] // args.chunk:05d}.json")
+            with open(name + ".tmp", "w") as fh:
+                json.dump(res, fh)
+            os.replace(name + ".tmp", name)
+            print(f"{name}: done", flush=True)
     print(json.dumps(report(out), indent=1))
 
 

@@ -172,6 +172,10 @@ def _fig2_file(model, s2n):
     return os.path.join(PAPER, "fig2", f"{model}-s2n{s2n:04d}.yaml")
 
 
+#: the plan's rows that had not been run when ``fit.isample.shuffle`` came (2026-12-23)
+UNRUN_BEFORE_SHUFFLE = frozenset({"fig2box-dev-s0010"})
+
+
 def plan():
     runs = []
     for name in sorted(os.listdir(os.path.join(PAPER, "fig1"))):
@@ -475,11 +479,11 @@ def plan():
                              set={**FAST, "fit.isample.n_samples": n_samples,
                                   "estimate.correction": None if corr == "plain" else corr,
                                   "sim.n_pairs": 8000, "run.pairs_per_task": 250}))
-    # every run above was committed with the importance samples in the order drawn
-    # (before fit.isample.shuffle): they keep it, and with it their hashes
+    # the runs above were committed with the importance samples in the order drawn
+    # (before fit.isample.shuffle): they keep it, and with it their hashes; those not yet
+    # run when the key came shuffle
     for r in runs:
-        committed_order = r["name"] != "fig2box-dev-s0010"  # the one point not yet run
-        r["set"].setdefault("fit.isample.shuffle", not committed_order)
+        r["set"].setdefault("fit.isample.shuffle", r["name"] in UNRUN_BEFORE_SHUFFLE)
     return runs
 
 

@@ -140,6 +140,11 @@ def weighted_mean(values):
     return mean, 1 / np.sqrt(np.sum(w)), float(np.sum(w * (m - mean) ** 2)), len(m) - 1
 
 
+def chi2_zero(values):
+    """chi^2 of ``(m, err)`` pairs against zero."""
+    return float(sum((m / e) ** 2 for m, e in values))
+
+
 def paired_rows(summaries):
     from pqrshear.campaign import compare_campaigns
 
@@ -226,7 +231,7 @@ def tables(summaries) -> str:
                     if not pts:
                         continue
                     mean, err, _, _ = weighted_mean(pts)
-                    chi2_0 = sum((m / e) ** 2 for m, e in pts)
+                    chi2_0 = chi2_zero(pts)
                     lines.append(f"| {model} | {label} | {lo} to {hi} | {len(pts)} | "
                                  f"{_fmt(mean, err)} | {chi2_0:.1f} for {len(pts)} |")
         lines.append("")
@@ -323,7 +328,7 @@ def box_table(summaries) -> list:
                      f"{cost:.4f} |")
     pts = [_m(s) for s in rows.values()]
     mean, err, chi2, dof = weighted_mean(pts)
-    chi2_0 = sum((m / e) ** 2 for m, e in pts)
+    chi2_0 = chi2_zero(pts)
     lines += ["", f"Over the {len(pts)} points run: weighted mean m = {_fmt(mean, err)} "
               f"(chi^2 against 0: {chi2_0:.1f} for {len(pts)}).  The rest of the plan needs "
               f"about {left:,.0f} core-hours at the measured cost per object "
@@ -827,6 +832,14 @@ def order_table(summaries) -> list:
     return lines + [""]
 
 
+@functools.cache
+def _real_order_report():
+    import ratio_bias
+
+    return ratio_bias.report(os.path.join(RATIO_BIAS,
+                                          "bdtrue-moffat35-exp-s0015-pool1000-split1"))
+
+
 def _fixed_points(S):
     """Every fig2box point's m, less the measured shift of the sample order where there is
     one: (m, err) pairs."""
@@ -842,9 +855,9 @@ def _fixed_points(S):
 
 
 def _fixed_mean(S):
-    mean, err, chi2, dof = weighted_mean(_fixed_points(S))
-    chi2_0 = sum((m / e) ** 2 for m, e in _fixed_points(S))
-    return f"{_fmt(mean, err)} (chi^2 against 0: {chi2_0:.1f} for {dof + 1})"
+    pts = _fixed_points(S)
+    mean, err, _, _ = weighted_mean(pts)
+    return f"{_fmt(mean, err)} (chi^2 against 0: {chi2_zero(pts):.1f} for {len(pts)})"
 
 
 def _ratio_bias_values():
@@ -863,6 +876,12 @@ def _ratio_bias_values():
             -ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets"],
             ratio_bias_report(m)["plain-jackknife_shuffled"]["subsets_err"])
     out["fixed_mean"] = _fixed_mean
+    # the same on GalSim bulge + disk galaxies (exp fitted), Moffat 3.5 PSF drawn with its
+    # pixel, area-preserving shear and a WCS per pair, at S/N 15
+    real = _real_order_report
+    out["order_real15"] = lambda S: _fmt(real()["jackknife-jackknife_shuffled"]["both"],
+                                         real()["jackknife-jackknife_shuffled"]["both_err"])
+    out["order_real15_pairs"] = lambda S: f"{real()['n_pairs']:,}"
     out["box_npoints"] = lambda S: str(sum(n.startswith("fig2box-") for n in S))
     out["nsamples_dm"] = lambda S: _paired(S, "nsamples-exp-s0015-n1000-plain",
                                            "nsamples-exp-s0015-n1000-jackknife")

@@ -25,8 +25,8 @@ def test_pool_sums_are_the_campaigns_on_the_same_pairs():
     """The whole pool's sums are those of a campaign task of the same configuration: the
     same galaxies, noise, fits and per-galaxy terms at the truth."""
     pool, n = 200, 3
-    cfg = ratio_bias.config_for("exp", 15, pool)
-    out = ratio_bias._chunk(("exp", 15, pool, 4, 0, n))
+    cfg = ratio_bias.config_for("fig2box-exp-s0015", pool)
+    out = ratio_bias._chunk((cfg, 4, 0, n))
     rows = run_task(cfg, Task(0, 0, n)).rows
     rejected = (rows["flags"] & flag_mask(cfg.estimate.drop_flags)) != 0
     campaign = PQRSums.from_terms(rows["qp"][:, CENTER_INDEX], rows["curv"][:, CENTER_INDEX],
@@ -92,3 +92,19 @@ def test_cuts_partition_the_pool_in_draw_order_and_shuffled(split):
     # deterministic for a given generator
     again = ratio_bias.cuts(n, split, np.random.default_rng(1))
     assert all(np.array_equal(a, b) for a, b in zip(shuffled, again[1], strict=True))
+
+
+def test_bad_arguments_are_named(tmp_path):
+    for argv, words in (
+            (["--model", "exp", "--row", "fig2box-exp-s0015"], "not both"),
+            (["--row", "no-such-row", "--out", str(tmp_path / "a")], "no plan row"),
+            (["--model", "exp", "--set", "sim.s2n=20"], "--set needs --out"),
+            (["--model", "exp", "--pairs", "150", "--chunk", "100"], "multiple of --chunk"),
+            (["--model", "exp", "--pool", "5", "--split", "4"], "2 samples per subset"),
+            (["--report", "--out", str(tmp_path)], "not a ratio_bias run"),
+            (["--row", "fig2box-exp-s0015", "--set", "fit.sampler=emcee", "--out",
+              str(tmp_path / "b")], "importance sampler"),
+            (["--row", "fig2box-exp-s0015", "--set", "sim.s2n=abc", "--out",
+              str(tmp_path / "c")], "--set: ")):
+        with pytest.raises(SystemExit, match=words):
+            ratio_bias.main(argv)
