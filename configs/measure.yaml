@@ -55,6 +55,10 @@ fit:
     # groups are alike (false: the order drawn, the defensive part last, which biases the
     # correction; campaigns before this key)
     shuffle: true
+    # shape width of the proposal when the LM shape is at the boundary (|g| > 0.9),
+    # isotropic and uncorrelated with the other parameters; null: the LM covariance,
+    # degenerate there (campaigns before this key)
+    boundary_width: 0.3
 
 prior:
   # sigma of the BA14 shape prior P0(g) used for P, Q, R; sim: sim.shape_sigma [measure]

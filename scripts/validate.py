@@ -174,6 +174,17 @@ def _fig2_file(model, s2n):
 
 #: the plan's rows that had not been run when ``fit.isample.shuffle`` came (2026-12-23)
 UNRUN_BEFORE_SHUFFLE = frozenset({"fig2box-dev-s0010"})
+#: the sampler's keys added after campaigns were committed: each row written before the
+#: key keeps the old value (and with it its hash); the rows named here, not yet run when
+#: the key came, and every row after them in the plan take today's default
+SAMPLER_KEYS_ADDED = {
+    "fit.isample.shuffle": (False, UNRUN_BEFORE_SHUFFLE),
+    "fit.isample.boundary_width": (None, UNRUN_BEFORE_SHUFFLE),
+}
+#: dev galaxies at S/N 10 (the fast sampler's worst case, Figure 2's box point): the LM
+#: shape is at the boundary for about 60 % of them; the proposal there with the LM
+#: covariance (lmcov) and with an isotropic shape width (iso), on the same galaxies
+BOUNDARY_PAIRS = 40000
 
 
 def plan():
@@ -479,11 +490,18 @@ def plan():
                              set={**FAST, "fit.isample.n_samples": n_samples,
                                   "estimate.correction": None if corr == "plain" else corr,
                                   "sim.n_pairs": 8000, "run.pairs_per_task": 250}))
-    # the runs above were committed with the importance samples in the order drawn
-    # (before fit.isample.shuffle): they keep it, and with it their hashes; those not yet
-    # run when the key came shuffle
+    # the runs above were committed before the sampler's later keys: they keep the old
+    # values, and with them their hashes; those not yet run take today's defaults
     for r in runs:
-        r["set"].setdefault("fit.isample.shuffle", r["name"] in UNRUN_BEFORE_SHUFFLE)
+        for key, (old, unrun) in SAMPLER_KEYS_ADDED.items():
+            if r["name"] not in unrun:
+                r["set"].setdefault(key, old)
+    # the proposal at the LM boundary, paired (the same galaxies and noise)
+    for tag, width in (("lmcov", None), ("iso", 0.3)):
+        runs.append(dict(name=f"boundary-{tag}-dev-s0010", path=_fig2_file("dev", 10),
+                         set={**FAST, "fit.pixel_integration": "box",
+                              "fit.isample.boundary_width": width,
+                              "sim.n_pairs": BOUNDARY_PAIRS, "run.pairs_per_task": 250}))
     return runs
 
 

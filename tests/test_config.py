@@ -370,6 +370,10 @@ def test_a_changed_neutral_key_changes_the_hash():
     # the importance samples in the order drawn, as every campaign before the key
     assert cfg.fit.isample.shuffle is False and load_config().fit.isample.shuffle is True
     assert cfg.replace(**{"fit.isample.shuffle": True}).hash() != man["config_hash"]
+    # and the LM covariance at the boundary
+    assert cfg.fit.isample.boundary_width is None
+    assert load_config().fit.isample.boundary_width == 0.3
+    assert cfg.replace(**{"fit.isample.boundary_width": 0.3}).hash() != man["config_hash"]
 
 
 def test_hash_stable_across_processes():

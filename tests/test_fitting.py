@@ -198,9 +198,10 @@ def test_defensive_proposal_is_normalised():
 
 
 def test_importance_at_the_boundary_matches_mcmc(rng):
-    """Low S/N, maximum likelihood at |g| -> 1 with meaningless errors: the defensive
-    component keeps the effective sample size up and the moments of g agree with the
-    compiled MCMC; without it the sampler collapses onto a few samples."""
+    """Low S/N, maximum likelihood at |g| -> 1 with meaningless errors: the moments of g
+    agree with the compiled MCMC, with the isotropic shape width of the proposal there
+    (the default) and with the LM covariance and the defensive component; with the LM
+    covariance alone the sampler collapses onto a few samples."""
     prior = JointPrior.paper()
     found = None
     for seed in range(200):
@@ -215,12 +216,18 @@ def test_importance_at_the_boundary_matches_mcmc(rng):
     obs, psf, lm = found
     logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
     res = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1), n_samples=2000)
+    lmcov = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1),
+                              n_samples=2000, boundary_width=None)
     bare = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1), n_samples=2000,
-                             defensive=0.0, defensive_broad=0.0)
-    assert res.ess > 200 and res.ess > 10 * bare.ess
+                             defensive=0.0, defensive_broad=0.0, boundary_width=None)
+    assert min(res.ess, lmcov.ess) > 200 and lmcov.ess > 10 * bare.ess
+    # the first proposal does far better with the isotropic width (580 against 259)
+    first = [r.diagnostics["ess_history"][0] for r in (res, lmcov)]
+    assert first[0] > 1.5 * first[1], first
     mc = sample_ensemble(logpost, lm.pars, lm.cov, np.random.default_rng(2))
-    err = np.sqrt(np.diag(mc.cov())[2:4] / res.ess + np.diag(mc.cov())[2:4] / mc.ess)
-    assert np.all(np.abs(res.mean()[2:4] - mc.mean()[2:4]) < 4 * err)
+    for r in (res, lmcov):
+        err = np.sqrt(np.diag(mc.cov())[2:4] / r.ess + np.diag(mc.cov())[2:4] / mc.ess)
+        assert np.all(np.abs(r.mean()[2:4] - mc.mean()[2:4]) < 4 * err)
 
 
 def _bright_gauss_posterior(rng):

@@ -49,6 +49,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "sim.mask_fraction": 0.0,
     "sim.bulge_fraction": 0.3,
     "fit.isample.shuffle": False,
+    "fit.isample.boundary_width": None,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

@@ -79,6 +79,13 @@ def _float(**kw):
     return lambda k, v: check_float(k, v, **kw)
 
 
+def _boundary_width(key, v):
+    x = check_float(key, v, positive=True, optional=True)
+    if x is not None and x > 1.0:
+        fail(key, "must be at most 1 (the unit disk) or null", v)
+    return x
+
+
 def _choice(choices):
     return lambda k, v: check_choice(k, v, choices)
 
@@ -180,6 +187,10 @@ class IsampleSection:
         True, "return the samples in a random order, so that the jackknife correction's "
         "contiguous groups are alike (false: the order drawn, the defensive part last, "
         "which biases the correction; campaigns before this key)", check_bool)
+    boundary_width: float | None = config_field(
+        0.3, "shape width of the proposal when the LM shape is at the boundary (|g| > "
+        "0.9), isotropic and uncorrelated with the other parameters; null: the LM "
+        "covariance, degenerate there (campaigns before this key)", _boundary_width)
 
 
 @dataclass(frozen=True)
@@ -232,7 +243,8 @@ class FitSection:
         if self.sampler == "isample":
             s = self.isample
             return {"n_samples": s.n_samples, "df": s.df, "scale": s.scale,
-                    "defensive": s.defensive, "shuffle": s.shuffle}
+                    "defensive": s.defensive, "shuffle": s.shuffle,
+                    "boundary_width": s.boundary_width}
         return {"nwalkers": self.nwalkers, "burnin": self.burnin, "nstep": self.nstep,
                 "a": self.a}
 

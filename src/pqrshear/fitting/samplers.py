@@ -82,6 +82,8 @@ def _widths(center, cov):
 
 MAX_G_WIDTH = 0.5
 MAX_START_G = 0.9
+#: shape width of the importance proposal when the LM shape is at the boundary
+BOUNDARY_G_WIDTH = 0.3
 
 
 def safe_start(center, cov):
@@ -330,7 +332,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
                       df: float = 4.0, scale: float = 1.2, defensive: float = 0.1,
                       defensive_broad: float = 0.5, min_ess_frac: float = 0.3,
                       max_iter: int = 2, low_ess: float = 50.0,
-                      shuffle: bool = True) -> SampleResult:
+                      shuffle: bool = True,
+                      boundary_width: float | None = BOUNDARY_G_WIDTH) -> SampleResult:
     """Importance sampling from a multivariate Student-t proposal around the LM fit.
 
     The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
@@ -351,6 +354,17 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     Validation: "The order of the importance samples").  ``shuffle=False`` keeps the order
     drawn, as in the campaigns committed before this option.
 
+    When the LM shape sits at the boundary (``|g| > 0.9``), its covariance says nothing
+    about the posterior in g: it is degenerate (g1 and g2 correlated by +-1) and
+    correlated with the flux, and the first proposal built from it reached a median
+    effective sample size of 150 out of 1000 on dev galaxies at S/N 10, so that nearly
+    every such galaxy needed the second proposal.  With ``boundary_width`` (the default)
+    the proposal's g block is replaced by an isotropic width ``boundary_width``,
+    uncorrelated with the other parameters (their block, from the LM fit, is kept):
+    there the first proposal reaches the target in most cases, with the same final
+    effective sample size (``benchmarks/bench_fit.py --worst``).  ``None`` keeps the LM
+    covariance, as in the campaigns committed before this option.
+
     Returns
     -------
     SampleResult
@@ -363,6 +377,10 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
              or np.hypot(center[2], center[3]) > MAX_START_G)
     alpha = defensive_broad if broad else defensive
     prop_center, prop_cov = safe_start(center, cov)
+    if boundary_width is not None and np.hypot(center[2], center[3]) > MAX_START_G:
+        prop_cov[2:4, :] = 0.0
+        prop_cov[:, 2:4] = 0.0
+        prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
     prop_cov = prop_cov * scale**2
     nlike = 0
     history = []

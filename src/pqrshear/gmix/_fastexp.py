@@ -1,13 +1,16 @@
 """A fast, unbiased exp for the likelihood kernel, written so that LLVM vectorises it.
 
-``exp(x) = 2^n exp(r)``: ``n`` is the nearest integer to ``x log2(e)`` found by a
-truncating float-to-int conversion (``math.floor`` would stop the vectorisation),
+``exp(x) = 2^n exp(r)``: ``n`` is the nearest integer to ``x log2(e)``, found by adding
+``1.5 * 2^52`` (the float addition rounds, and the integer sits in the sum's low mantissa
+bits) rather than by a float-to-int conversion, which AVX2 has no vector instruction for
+(``math.floor`` or a truncating conversion would leave the loop scalar there: 2.3 against
+0.97 ns per exp on an AVX2 machine, ``benchmarks/bench_loglike.py``);
 ``r = (x log2(e) - n) ln 2`` lies in ``[-ln2/2, ln2/2]``, ``exp(r)`` is the degree-6
 polynomial interpolating exp at the Chebyshev nodes of that interval (near-minimax:
 relative error below 2.6e-9, oscillating about zero, so unbiased; the step where ``n``
 changes is the difference of the errors at the two ends, 3.9e-9; the coefficients are
 made by :func:`_chebyshev_coefficients`), and ``2^n`` is built directly as the float64 bit pattern
-``(1023 + n) << 52``.  Valid for ``-700 < x <= 0``; callers clamp.
+``(1023 + n) << 52`` from the sum's bits, with integer operations that do vectorise.  Valid for ``-700 < x <= 0``; callers clamp.
 """
 
 from __future__ import annotations
@@ -21,6 +24,8 @@ from .._numba import njit
 
 LOG2E = 1.4426950408889634
 LN2 = 0.6931471805599453
+# 1.5 * 2^52: adding it to |y| < 2^51 rounds y to an integer in the low mantissa bits
+_ROUND = 6755399441055744.0
 
 
 def _chebyshev_coefficients(degree: int = 6) -> np.ndarray:
@@ -62,14 +67,25 @@ def _int64_bits_as_float64(typingctx, x):
     return sig, codegen
 
 
+@intrinsic
+def _float64_bits_as_int64(typingctx, x):
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
 @njit(inline="always", fastmath={"contract"})
 def exp_neg(x):
     """exp(x) for ``-700 < x <= 0`` (branch-free; relative error < 2.6e-9)."""
     y = x * LOG2E
-    n = np.int64(y - 0.5)  # truncation toward zero of a negative number: nearest integer
-    r = (y - n) * LN2
+    t = y + _ROUND  # rounds y to the nearest integer n, held in t's low mantissa bits
+    r = (y - (t - _ROUND)) * LN2
     p = _C0 + r * (_C1 + r * (_C2 + r * (_C3 + r * (_C4 + r * (_C5 + r * _C6)))))
-    return p * _int64_bits_as_float64((n + 1023) << 52)
+    # t's bits are those of _ROUND plus n; shifted by 52 only n + 1023 survives
+    return p * _int64_bits_as_float64((_float64_bits_as_int64(t) + 1023) << 52)
 
 
 @njit(inline="always", fastmath={"contract"})
