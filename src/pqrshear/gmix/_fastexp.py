@@ -9,8 +9,9 @@ bits) rather than by a float-to-int conversion, which AVX2 has no vector instruc
 polynomial interpolating exp at the Chebyshev nodes of that interval (near-minimax:
 relative error below 2.6e-9, oscillating about zero, so unbiased; the step where ``n``
 changes is the difference of the errors at the two ends, 3.9e-9; the coefficients are
-made by :func:`_chebyshev_coefficients`), and ``2^n`` is built directly as the float64 bit pattern
-``(1023 + n) << 52`` from the sum's bits, with integer operations that do vectorise.  Valid for ``-700 < x <= 0``; callers clamp.
+made by :func:`_chebyshev_coefficients`), and ``2^n`` is built directly as the float64
+bit pattern ``(1023 + n) << 52`` from the sum's bits, with integer operations that do
+vectorise.  Valid for ``-700 < x <= 0``; callers clamp.
 """
 
 from __future__ import annotations
