@@ -7,10 +7,11 @@ importance sampler (1000 Student-t samples), their sums, and the likelihood call
 
     python benchmarks/bench_fit.py [--ngal 5]
 
-``--worst N`` times only the fast path (PSF + LM + importance sampling) of the worst
-case, dev at S/N 10, on N galaxies, and reports the median and the mean split by whether
-the LM shape sits at the boundary (``LM_AT_BOUNDS``): the cost is bimodal there, so the
-median of a few galaxies jumps between the two modes.
+``--worst N [--box]`` times only the fast path (PSF + LM + importance sampling) of the
+worst case, dev at S/N 10, on N galaxies, and reports the means split by whether the LM
+shape sits at the boundary (``LM_AT_BOUNDS``; the cost is bimodal there), for both
+proposals at the boundary (``fit.isample.boundary_width``: the LM covariance, and today's
+isotropic width) on the same galaxies and LM fits, and the ratio of their mean costs.
 """
 
 from __future__ import annotations
@@ -56,34 +57,59 @@ def timed(func):
     return out, time.perf_counter() - t0
 
 
-def worst_case(n, rng, prior):
-    """PSF + LM + importance sampling of ``n`` dev galaxies at S/N 10 (see the notes)."""
+#: the proposal at the LM boundary: the LM covariance (before fit.isample.boundary_width)
+#: and today's default, an isotropic shape width
+PROPOSALS = (("LM covariance", None), ("isotropic 0.3", 0.3))
+
+
+def worst_case(n, rng, prior, box=False):
+    """PSF + LM + importance sampling of ``n`` dev galaxies at S/N 10 (see the notes).
+
+    Each galaxy is sampled with both proposals at the LM boundary
+    (``fit.isample.boundary_width``), in alternating order, from the same LM fit.
+    """
     rows = []
-    for _ in range(n):
+    for i in range(n):
         obs = make_obs("dev", 10, rng)
         t0 = time.perf_counter()
         psf = fit_psf(obs.psf)
-        lm = fit_lm(obs, psf.gmix, "dev", prior)
+        lm = fit_lm(obs, psf.gmix, "dev", prior, box=box)
         t1 = time.perf_counter()
-        lp = LogPosterior(Likelihood("dev", obs, psf.gmix), prior)
-        im = sample_importance(lp, lm.pars, lm.cov, rng)
-        t2 = time.perf_counter()
-        rows.append((t1 - t0, t2 - t1, lm.nfev, im.nlike,
-                     bool(lm.flags & F.LM_AT_BOUNDS)))
-    t = np.array([r[:4] for r in rows])
-    bound = np.array([r[4] for r in rows])
-    total = (t[:, 0] + t[:, 1]) * 1e3
-    print(f"dev S/N 10, PSF + LM + isample, {n} galaxies: median {np.median(total):.2f} ms, "
-          f"mean {total.mean():.2f} ms")
-    print("| LM shape | galaxies | PSF + LM ms (mean) | isample ms (mean) | total ms (mean) | "
-          "LM calls | isample calls |")
-    print("|---|---|---|---|---|---|---|")
-    for name, sel in (("at the boundary", bound), ("inside", ~bound)):
-        if sel.any():
+        lp = LogPosterior(Likelihood("dev", obs, psf.gmix, box=box), prior)
+        row = {"lm": t1 - t0, "lm_calls": lm.nfev, "bound": bool(lm.flags & F.LM_AT_BOUNDS)}
+        order = PROPOSALS if i % 2 == 0 else PROPOSALS[::-1]
+        for name, width in order:
+            t2 = time.perf_counter()
+            im = sample_importance(lp, lm.pars, lm.cov, rng, boundary_width=width)
+            hist = im.diagnostics["ess_history"]
+            row[name] = (time.perf_counter() - t2, im.nlike, hist[0], im.ess, len(hist))
+        rows.append(row)
+    bound = np.array([r["bound"] for r in rows])
+    lm_ms = np.array([r["lm"] for r in rows]) * 1e3
+    lm_calls = np.array([r["lm_calls"] for r in rows])
+    print(f"dev S/N 10{' (box)' if box else ''}, PSF + LM + isample, {n} galaxies "
+          "(each with both proposals at the LM boundary):")
+    print("| proposal at the boundary | LM shape | galaxies | PSF + LM ms | isample ms | "
+          "total ms | LM calls | isample calls | first ESS (median) | final ESS (median) | "
+          "second proposal |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    totals = {}
+    for name, _ in PROPOSALS:
+        t = np.array([r[name] for r in rows])
+        total = lm_ms + t[:, 0] * 1e3
+        totals[name] = total.mean()
+        for label, sel in (("at the boundary", bound), ("inside", ~bound),
+                           ("all", np.ones_like(bound))):
+            if not sel.any():
+                continue
             s = t[sel]
-            print(f"| {name} | {int(sel.sum())} | {s[:, 0].mean() * 1e3:.2f} | "
-                  f"{s[:, 1].mean() * 1e3:.2f} | {total[sel].mean():.2f} | "
-                  f"{s[:, 2].mean():.0f} | {s[:, 3].mean():.0f} |")
+            print(f"| {name} | {label} | {int(sel.sum())} | {lm_ms[sel].mean():.2f} | "
+                  f"{s[:, 0].mean() * 1e3:.2f} | {total[sel].mean():.2f} | "
+                  f"{lm_calls[sel].mean():.0f} | {s[:, 1].mean():.0f} | "
+                  f"{np.median(s[:, 2]):.0f} | {np.median(s[:, 3]):.0f} | "
+                  f"{np.mean(s[:, 4] > 1):.2f} |")
+    (a, ta), (b, tb) = totals.items()
+    print(f"mean cost per object, {b} / {a}: {tb / ta:.2f}")
 
 
 def main(argv=None):
@@ -91,6 +117,8 @@ def main(argv=None):
     parser.add_argument("--ngal", type=int, default=5, help="galaxies per row (median)")
     parser.add_argument("--worst", type=int, default=0, metavar="N",
                         help="only the fast path of dev at S/N 10, on N galaxies")
+    parser.add_argument("--box", action="store_true",
+                        help="with --worst: the pixel's box (the campaigns' default)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(42)
     prior = JointPrior.paper()
@@ -103,8 +131,11 @@ def main(argv=None):
         sample_importance(lp, lm.pars, lm.cov, rng)
         sample_emcee(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
         sample_ensemble(lp, lm.pars, lm.cov, rng, burnin=2, nstep=2)
+        lm = fit_lm(obs, p, model, prior, box=True)
+        sample_importance(LogPosterior(Likelihood(model, obs, p, box=True), prior), lm.pars,
+                          lm.cov, rng)
     if args.worst:
-        worst_case(args.worst, rng, prior)
+        worst_case(args.worst, rng, prior, box=args.box)
         return
     print("| model | S/N | PSF fit ms | LM fit ms | PSF+LM ms | emcee (paper) s | "
           "compiled ensemble (paper settings) s | isample ms | PSF+LM+isample ms | calls LM | "

@@ -5,7 +5,9 @@ exp and dev models convolved with a 1-Gaussian PSF on 25x25, 32x32 and 48x48 sta
 single calls (from Python) and batches of 80 (one compiled call), the bare kernel (a
 pre-filled convolved mixture evaluated over the pixels, 80 times in one compiled loop),
 a plain-numpy reference with exact exp, and GalSim's drawImage of the same galaxy.
-Then the cold start (import plus first call, with and without numba's on-disk cache).
+Then the kernel's fast exp per value against the truncating float-to-int conversion it
+used before (which AVX2 machines run scalar) and numpy's exp, and the cold start
+(import plus first call, with and without numba's on-disk cache).
 
     python benchmarks/bench_loglike.py
 """
@@ -21,7 +23,7 @@ import numba
 import numpy as np
 
 from pqrshear import GMix, Observation
-from pqrshear.gmix import Likelihood
+from pqrshear.gmix import Likelihood, _fastexp
 from pqrshear.gmix import _kernels as K
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
@@ -37,6 +39,32 @@ def _bare_batch(gm, pix, row_start, jac, model, n):
     for _ in range(n):
         s += K.loglike_gmix(gm, pix, row_start, jac, model)
     return s
+
+
+@numba.njit  # the flags of _fastexp._exp_neg_array, which it is compared with
+def _exp_truncating(x, out):
+    """The kernel's exp as it was before the rounding by addition: the nearest integer by
+    a truncating float-to-int conversion, which AVX2 cannot do in a vector register."""
+    for i in range(x.size):
+        y = x[i] * _fastexp.LOG2E
+        n = np.int64(y - 0.5)
+        r = (y - n) * _fastexp.LN2
+        p = _fastexp._C0 + r * (_fastexp._C1 + r * (_fastexp._C2 + r * (
+            _fastexp._C3 + r * (_fastexp._C4 + r * (_fastexp._C5 + r * _fastexp._C6)))))
+        out[i] = p * _fastexp._int64_bits_as_float64((n + 1023) << 52)
+
+
+def exp_times(n=100_000):
+    """ns per value of the kernel's exp, the truncating variant and numpy's exp, and
+    whether the two fast ones agree bit for bit."""
+    x = -np.random.default_rng(2).uniform(0.0, 20.0, n)
+    a, b = np.empty(n), np.empty(n)
+    _fastexp._exp_neg_array(x, a)
+    _exp_truncating(x, b)
+    t_new = best_time(lambda: _fastexp._exp_neg_array(x, a), number=20) / n
+    t_old = best_time(lambda: _exp_truncating(x, b), number=20) / n
+    t_np = best_time(lambda: np.exp(x), number=20) / n
+    return t_new, t_old, t_np, bool(np.array_equal(a, b))
 
 
 def best_time(func, repeat=5, number=1):
@@ -98,6 +126,12 @@ def main():
         print(f"| {model} | {size}x{size} | {ng} | {tb / npg * 1e9:.2f} | "
               f"{tbatch / npg * 1e9:.2f} | {tbatch / tb:.2f} | {tbatch * 1e6:.2f} | "
               f"{ts * 1e6:.2f} | {tn * 1e6:.0f} | {tg * 1e6:.0f} |")
+    print()
+    t_new, t_old, t_np, same = exp_times()
+    print(f"exp of 1e5 values in [-20, 0], ns per value: the kernel's (rounding by adding "
+          f"1.5 * 2^52) {t_new * 1e9:.2f}, a truncating float-to-int conversion (the kernel "
+          f"before) {t_old * 1e9:.2f} ({t_old / t_new:.2f} times), numpy.exp "
+          f"{t_np * 1e9:.2f}; the two fast ones bit-identical: {same}")
     print()
     code = ("import time; t=time.perf_counter(); import numpy as np; import pqrshear; "
             "from pqrshear.gmix import Likelihood; from pqrshear import GMix, Observation; "

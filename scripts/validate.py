@@ -184,7 +184,7 @@ SAMPLER_KEYS_ADDED = {
 #: dev galaxies at S/N 10 (the fast sampler's worst case, Figure 2's box point): the LM
 #: shape is at the boundary for about 60 % of them; the proposal there with the LM
 #: covariance (lmcov) and with an isotropic shape width (iso), on the same galaxies
-BOUNDARY_PAIRS = 40000
+BOUNDARY_PAIRS = 80000
 
 
 def plan():

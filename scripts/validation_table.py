@@ -123,7 +123,7 @@ PAIRS = (
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
                 "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
-                "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-")
+                "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-", "boundary-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -265,7 +265,7 @@ def tables(summaries) -> str:
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
     lines += realpsf_table(summaries) + deep_prior_table(summaries)
-    lines += order_table(summaries)
+    lines += order_table(summaries) + boundary_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -549,6 +549,52 @@ def paired_shear_table(summaries) -> list:
         lines.append(f"| {n} | {noise} | {_fmt(mp, ep)} | {_fmt(ms, es)} | "
                      f"{ep**2 * s['n_objects']:.3f} | {es**2 * s['n_objects'] / 2:.3f} |")
     lines.append("")
+    return lines
+
+
+BOUNDARY = ("boundary-iso-dev-s0010", "boundary-lmcov-dev-s0010")
+
+
+def _boundary():
+    """The paired comparison of the two proposals at the LM boundary, or None."""
+    from pqrshear.campaign import compare_campaigns
+
+    if not all(os.path.isdir(os.path.join(RESULTS, n)) for n in BOUNDARY):
+        return None
+    return compare_campaigns(*(os.path.join(RESULTS, n) for n in BOUNDARY))
+
+
+def _boundary_ratios(S):
+    """(sigma_m^2 x objects, iso / lmcov; core-seconds per object, iso / lmcov)."""
+    iso, lmcov = (S[n] for n in BOUNDARY)
+    var = (_m(iso)[1] ** 2 * iso["n_objects"]) / (_m(lmcov)[1] ** 2 * lmcov["n_objects"])
+    return var, iso["seconds_per_object"] / lmcov["seconds_per_object"]
+
+
+def boundary_table(summaries) -> list:
+    """``boundary-*``: the importance proposal at the LM boundary, two ways, paired."""
+    if not all(n in summaries for n in BOUNDARY):
+        return []
+    d = _boundary()
+    lines = ["**The importance proposal at the LM boundary** (`boundary-*-dev-s0010`: dev "
+             "at S/N 10 with the box, where the LM shape sits at |g| > 0.9 for about 60 % of "
+             "the galaxies; the same galaxies and noise in both rows; "
+             "`fit.isample.boundary_width` 0.3, today's default (iso), or null, the LM "
+             "covariance there (lmcov); m in units of 1e-3; lmcov and iso ran in turn, "
+             "twice, on the same 2 cores; `python scripts/validate.py --only boundary-`):",
+             "",
+             "| run | m | sigma_m^2 x objects | core-seconds per object |",
+             "|---|---|---|---|"]
+    for n in BOUNDARY:
+        s = summaries[n]
+        m, e = _m(s)
+        lines.append(f"| {n} | {_fmt(m, e)} | {e**2 * s['n_objects']:.3f} | "
+                     f"{s['seconds_per_object']:.4f} |")
+    var, cost = _boundary_ratios(summaries)
+    lines += ["", f"Paired, iso - lmcov: Delta m = {_fmt(d['dm'], d['dm_err'])} "
+              f"({d['n_tasks']} tasks).  iso / lmcov: sigma_m^2 x objects {var:.2f}, cost "
+              f"per object {cost:.2f}, so {var * cost:.2f} of the core-hours for a given "
+              "sigma_m.", ""]
     return lines
 
 
@@ -896,6 +942,12 @@ def _fmt_dm(d):
 
 
 VALUES.update(_deep_values())
+VALUES.update({
+    "boundary_dm": lambda S: _fmt_dm(_boundary()),
+    "boundary_var": lambda S: f"{_boundary_ratios(S)[0]:.2f}",
+    "boundary_cost": lambda S: f"{_boundary_ratios(S)[1]:.2f}",
+    "boundary_hours": lambda S: f"{_boundary_ratios(S)[0] * _boundary_ratios(S)[1]:.2f}",
+})
 VALUES.update(_ratio_bias_values())
 VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})
 VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],

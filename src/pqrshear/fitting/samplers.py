@@ -357,12 +357,12 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     When the LM shape sits at the boundary (``|g| > 0.9``), its covariance says nothing
     about the posterior in g: it is degenerate (g1 and g2 correlated by +-1) and
     correlated with the flux, and the first proposal built from it reached a median
-    effective sample size of 150 out of 1000 on dev galaxies at S/N 10, so that nearly
-    every such galaxy needed the second proposal.  With ``boundary_width`` (the default)
-    the proposal's g block is replaced by an isotropic width ``boundary_width``,
-    uncorrelated with the other parameters (their block, from the LM fit, is kept):
-    there the first proposal reaches the target in most cases, with the same final
-    effective sample size (``benchmarks/bench_fit.py --worst``).  ``None`` keeps the LM
+    effective sample size of 137 out of 1000 on dev galaxies at S/N 10, so that 99 % of
+    them needed the second proposal.  With ``boundary_width`` (the default) the
+    proposal's g block is replaced by an isotropic width ``boundary_width``, uncorrelated
+    with the other parameters (their block, from the LM fit, is kept): there the first
+    proposal reached a median of 349 and 29 % needed the second, with the same final
+    effective sample size (``python benchmarks/bench_fit.py --worst 200``).  ``None`` keeps the LM
     covariance, as in the campaigns committed before this option.
 
     Returns

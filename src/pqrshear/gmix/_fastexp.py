@@ -3,8 +3,8 @@
 ``exp(x) = 2^n exp(r)``: ``n`` is the nearest integer to ``x log2(e)``, found by adding
 ``1.5 * 2^52`` (the float addition rounds, and the integer sits in the sum's low mantissa
 bits) rather than by a float-to-int conversion, which AVX2 has no vector instruction for
-(``math.floor`` or a truncating conversion would leave the loop scalar there: 2.3 against
-0.97 ns per exp on an AVX2 machine, ``benchmarks/bench_loglike.py``);
+(``math.floor`` or a truncating conversion would leave the loop scalar there: 2.21 against
+0.88 ns per exp on an AVX2 machine, ``benchmarks/bench_loglike.py``);
 ``r = (x log2(e) - n) ln 2`` lies in ``[-ln2/2, ln2/2]``, ``exp(r)`` is the degree-6
 polynomial interpolating exp at the Chebyshev nodes of that interval (near-minimax:
 relative error below 2.6e-9, oscillating about zero, so unbiased; the step where ``n``
