@@ -56,7 +56,8 @@ def _exp_truncating(x, out):
 
 def exp_times(n=100_000):
     """ns per value of the kernel's exp, the truncating variant and numpy's exp, and
-    whether the two fast ones agree bit for bit."""
+    whether the two fast ones agree bit for bit on random values (within an ulp of a tie,
+    x log2(e) a half-integer, they round n differently: a step of at most 3.9e-9)."""
     x = -np.random.default_rng(2).uniform(0.0, 20.0, n)
     a, b = np.empty(n), np.empty(n)
     _fastexp._exp_neg_array(x, a)
@@ -131,7 +132,7 @@ def main():
     print(f"exp of 1e5 values in [-20, 0], ns per value: the kernel's (rounding by adding "
           f"1.5 * 2^52) {t_new * 1e9:.2f}, a truncating float-to-int conversion (the kernel "
           f"before) {t_old * 1e9:.2f} ({t_old / t_new:.2f} times), numpy.exp "
-          f"{t_np * 1e9:.2f}; the two fast ones bit-identical: {same}")
+          f"{t_np * 1e9:.2f}; the two fast ones bit-identical on these values: {same}")
     print()
     code = ("import time; t=time.perf_counter(); import numpy as np; import pqrshear; "
             "from pqrshear.gmix import Likelihood; from pqrshear import GMix, Observation; "

@@ -56,8 +56,8 @@ fit:
     # correction; campaigns before this key)
     shuffle: true
     # shape width of the proposal when the LM shape is at the boundary (|g| > 0.9),
-    # isotropic and uncorrelated with the other parameters; null: the LM covariance,
-    # degenerate there (campaigns before this key)
+    # isotropic and uncorrelated with the other parameters, before the scale; null: the LM
+    # covariance, degenerate there (campaigns before this key)
     boundary_width: 0.3
 
 prior:

@@ -174,9 +174,10 @@ def _fig2_file(model, s2n):
 
 #: the plan's rows that had not been run when ``fit.isample.shuffle`` came (2026-12-23)
 UNRUN_BEFORE_SHUFFLE = frozenset({"fig2box-dev-s0010"})
-#: the sampler's keys added after campaigns were committed: each row written before the
-#: key keeps the old value (and with it its hash); the rows named here, not yet run when
-#: the key came, and every row after them in the plan take today's default
+#: the sampler's keys added after campaigns were committed, with their old values.  In
+#: plan(), every row built before the loop that applies this table keeps the old value
+#: (and with it its hash), except the rows named here, not yet run when the key came;
+#: rows appended after that loop take today's defaults
 SAMPLER_KEYS_ADDED = {
     "fit.isample.shuffle": (False, UNRUN_BEFORE_SHUFFLE),
     "fit.isample.boundary_width": (None, UNRUN_BEFORE_SHUFFLE),

@@ -555,6 +555,7 @@ def paired_shear_table(summaries) -> list:
 BOUNDARY = ("boundary-iso-dev-s0010", "boundary-lmcov-dev-s0010")
 
 
+@functools.cache
 def _boundary():
     """The paired comparison of the two proposals at the LM boundary, or None."""
     from pqrshear.campaign import compare_campaigns

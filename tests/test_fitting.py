@@ -4,7 +4,7 @@ import pytest
 from helpers import NSUB, stamp  # noqa: E402
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear import flags as F
-from pqrshear.errors import ObservationError
+from pqrshear.errors import ObservationError, PqrshearValueError
 from pqrshear.fitting import (
     LogPosterior,
     fit_galaxy,
@@ -368,3 +368,10 @@ def test_bdf_fits_the_bulge_fraction_and_the_shape():
     assert bdf.lm.nfev > 3 * fit_galaxy(obs, "exp", sampler="none").lm.nfev  # the search
     exp = fit_galaxy(obs, "exp", sampler="none", pixel_integration="box")
     assert exp.pars[2] < 0.2 * (1 - 0.03) and np.isnan(exp.bulge_fraction)
+
+
+@pytest.mark.parametrize("width", [0.0, -0.1, 1.5])
+def test_importance_boundary_width_out_of_range_is_named(width):
+    with pytest.raises(PqrshearValueError, match="boundary_width"):
+        sample_importance(lambda x: np.zeros(len(x)), np.array([0, 0, 0.95, 0, 4, 100.0]),
+                          np.eye(6), np.random.default_rng(0), boundary_width=width)

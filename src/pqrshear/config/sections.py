@@ -189,7 +189,8 @@ class IsampleSection:
         "which biases the correction; campaigns before this key)", check_bool)
     boundary_width: float | None = config_field(
         0.3, "shape width of the proposal when the LM shape is at the boundary (|g| > "
-        "0.9), isotropic and uncorrelated with the other parameters; null: the LM "
+        "0.9), isotropic and uncorrelated with the other parameters, before the scale; "
+        "null: the LM "
         "covariance, degenerate there (campaigns before this key)", _boundary_width)
 
 

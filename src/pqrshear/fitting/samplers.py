@@ -357,10 +357,12 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     When the LM shape sits at the boundary (``|g| > 0.9``), its covariance says nothing
     about the posterior in g: it is degenerate (g1 and g2 correlated by +-1) and
     correlated with the flux, and the first proposal built from it reached a median
-    effective sample size of 137 out of 1000 on dev galaxies at S/N 10, so that 99 % of
-    them needed the second proposal.  With ``boundary_width`` (the default) the
-    proposal's g block is replaced by an isotropic width ``boundary_width``, uncorrelated
-    with the other parameters (their block, from the LM fit, is kept): there the first
+    effective sample size of 137 out of 1000 on dev galaxies at S/N 10 flagged
+    ``LM_AT_BOUNDS``, so that 99 % of them needed the second proposal.  With
+    ``boundary_width`` (the default) the proposal's g block is replaced by an isotropic
+    width ``boundary_width`` (before the proposal's ``scale``: 0.36 for the defaults),
+    uncorrelated with the other parameters (their block, from the LM fit, is kept): there
+    the first
     proposal reached a median of 349 and 29 % needed the second, with the same final
     effective sample size (``python benchmarks/bench_fit.py --worst 200``).  ``None`` keeps the LM
     covariance, as in the campaigns committed before this option.
@@ -371,6 +373,9 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
         ``LOW_ESS`` if the final effective sample size is below ``low_ess``.
     """
+    if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
+        raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
+                                 f"{boundary_width!r}", value=boundary_width)
     center = np.asarray(center, dtype=float)
     g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
     broad = (not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH)

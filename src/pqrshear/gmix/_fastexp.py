@@ -80,7 +80,12 @@ def _float64_bits_as_int64(typingctx, x):
 
 @njit(inline="always", fastmath={"contract"})
 def exp_neg(x):
-    """exp(x) for ``-700 < x <= 0`` (branch-free; relative error < 2.6e-9)."""
+    """exp(x) for ``-700 < x <= 0`` (branch-free; relative error < 2.6e-9).
+
+    Inlined at numba's IR level, it is compiled with its caller's fastmath flags: a caller
+    must not allow ``reassoc`` (or ``fast``), which may fold ``(y + _ROUND) - _ROUND`` to
+    ``y`` and so return 2^n without its polynomial.  ``contract`` is safe.
+    """
     y = x * LOG2E
     t = y + _ROUND  # rounds y to the nearest integer n, held in t's low mantissa bits
     r = (y - (t - _ROUND)) * LN2
