@@ -378,11 +378,11 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
                                  f"{boundary_width!r}", value=boundary_width)
     center = np.asarray(center, dtype=float)
     g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
-    broad = (not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH)
-             or np.hypot(center[2], center[3]) > MAX_START_G)
+    at_edge = np.hypot(center[2], center[3]) > MAX_START_G
+    broad = not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH) or at_edge
     alpha = defensive_broad if broad else defensive
     prop_center, prop_cov = safe_start(center, cov)
-    if boundary_width is not None and np.hypot(center[2], center[3]) > MAX_START_G:
+    if boundary_width is not None and at_edge:
         prop_cov[2:4, :] = 0.0
         prop_cov[:, 2:4] = 0.0
         prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
