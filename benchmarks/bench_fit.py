@@ -11,7 +11,8 @@ importance sampler (1000 Student-t samples), their sums, and the likelihood call
 worst case, dev at S/N 10, on N galaxies, and reports the means split by whether the LM
 shape sits at the boundary (``LM_AT_BOUNDS``; the cost is bimodal there), for both
 proposals at the boundary (``fit.isample.boundary_width``: the LM covariance, and today's
-isotropic width) on the same galaxies and LM fits, and the ratio of their mean costs.
+isotropic width, and it with the sampler's model merged, ``fit.merge_tol``) on the same
+galaxies and LM fits, and the ratios of their mean costs to the first.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from pqrshear.fitting import (
     sample_emcee,
     sample_ensemble,
     sample_importance,
+    sampler_table,
 )
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import JointPrior
@@ -58,8 +60,10 @@ def timed(func):
 
 
 #: the proposal at the LM boundary: the LM covariance (before fit.isample.boundary_width)
-#: and today's default, an isotropic shape width
-PROPOSALS = (("LM covariance", None), ("isotropic 0.3", 0.3))
+#: and today's default, an isotropic shape width; then the same with the sampler's model
+#: merged (fit.merge_tol, today's default)
+PROPOSALS = (("LM covariance", None, None), ("isotropic 0.3", 0.3, None),
+             ("isotropic 0.3, merged 1e-4", 0.3, 1e-4))
 
 
 def worst_case(n, rng, prior, box=False):
@@ -75,11 +79,12 @@ def worst_case(n, rng, prior, box=False):
         psf = fit_psf(obs.psf)
         lm = fit_lm(obs, psf.gmix, "dev", prior, box=box)
         t1 = time.perf_counter()
-        lp = LogPosterior(Likelihood("dev", obs, psf.gmix, box=box), prior)
         row = {"lm": t1 - t0, "lm_calls": lm.nfev, "bound": bool(lm.flags & F.LM_AT_BOUNDS)}
         order = PROPOSALS if i % 2 == 0 else PROPOSALS[::-1]
-        for name, width in order:
+        for name, width, tol in order:
             t2 = time.perf_counter()
+            table = sampler_table("dev", lm.pars[4], [psf.gmix], tol)
+            lp = LogPosterior(Likelihood("dev", obs, psf.gmix, box=box, table=table), prior)
             im = sample_importance(lp, lm.pars, lm.cov, rng, boundary_width=width)
             hist = im.diagnostics["ess_history"]
             row[name] = (time.perf_counter() - t2, im.nlike, hist[0], im.ess, len(hist))
@@ -94,7 +99,7 @@ def worst_case(n, rng, prior, box=False):
           "second proposal |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     totals = {}
-    for name, _ in PROPOSALS:
+    for name, _, _ in PROPOSALS:
         t = np.array([r[name] for r in rows])
         total = lm_ms + t[:, 0] * 1e3
         totals[name] = total.mean()
@@ -108,8 +113,9 @@ def worst_case(n, rng, prior, box=False):
                   f"{lm_calls[sel].mean():.0f} | {s[:, 1].mean():.0f} | "
                   f"{np.median(s[:, 2]):.0f} | {np.median(s[:, 3]):.0f} | "
                   f"{np.mean(s[:, 4] > 1):.2f} |")
-    (a, ta), (b, tb) = totals.items()
-    print(f"mean cost per object, {b} / {a}: {tb / ta:.2f}")
+    (a, ta), *others = totals.items()
+    for b, tb in others:
+        print(f"mean cost per object, {b} / {a}: {tb / ta:.2f}")
 
 
 def main(argv=None):

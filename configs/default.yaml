@@ -118,6 +118,13 @@ fit:
   # little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, slower), or 0 (the
   # paper's models at pixel centres)
   pixel_integration: box
+  # the galaxy model with its narrowest Gaussians merged into one where the PSF hides them
+  # (pqrshear.gmix.models.merge_narrow): the bound on the merge's error measure, which
+  # bounds the noiseless shape error |dg|/|g| (0.15 to 0.97 times it, tests/test_merge.py)
+  # for a T up to 4 times the larger of the fit's and the PSF's; the same flux and T,
+  # fewer Gaussians (dev: 10 to 5 on the paper's galaxies); null or 0: the model's own
+  # table (campaigns before this key)
+  merge_tol: 0.0001
   isample:
     # importance samples per galaxy (m(1000) - m(4000), measured at S/N 15: README,
     # Validation)

@@ -174,18 +174,21 @@ def _fig2_file(model, s2n):
 
 #: the plan's rows that had not been run when ``fit.isample.shuffle`` came (2026-12-23)
 UNRUN_BEFORE_SHUFFLE = frozenset({"fig2box-dev-s0010"})
-#: the sampler's keys added after campaigns were committed, with their old values.  In
+#: the fit's keys added after campaigns were committed, with their old values.  In
 #: plan(), every row built before the loop that applies this table keeps the old value
 #: (and with it its hash), except the rows named here, not yet run when the key came;
 #: rows appended after that loop take today's defaults
 SAMPLER_KEYS_ADDED = {
     "fit.isample.shuffle": (False, UNRUN_BEFORE_SHUFFLE),
     "fit.isample.boundary_width": (None, UNRUN_BEFORE_SHUFFLE),
+    "fit.merge_tol": (None, frozenset()),
 }
 #: dev galaxies at S/N 10 (the fast sampler's worst case, Figure 2's box point): the LM
 #: shape is at the boundary for about 60 % of them; the proposal there with the LM
 #: covariance (lmcov) and with an isotropic shape width (iso), on the same galaxies
 BOUNDARY_PAIRS = 80000
+#: dev at S/N 10 with and without the merged model: paired draws, so a few thousand pairs
+MERGE_PAIRS_S10 = 4000
 
 
 def plan():
@@ -501,8 +504,22 @@ def plan():
     for tag, width in (("lmcov", None), ("iso", 0.3)):
         runs.append(dict(name=f"boundary-{tag}-dev-s0010", path=_fig2_file("dev", 10),
                          set={**FAST, "fit.pixel_integration": "box",
-                              "fit.isample.boundary_width": width,
+                              "fit.isample.boundary_width": width, "fit.merge_tol": None,
                               "sim.n_pairs": BOUNDARY_PAIRS, "run.pairs_per_task": 250}))
+    # the sampler's model with its narrowest Gaussians merged (fit.merge_tol), paired
+    # against the model's own table: the same galaxies, noise and sampler draws
+    for tag, tol in (("exact", None), ("tol", 1e-4)):
+        merge = {**FAST, "fit.pixel_integration": "box", "fit.merge_tol": tol}
+        for model in ("exp", "dev"):
+            runs.append(dict(name=f"merge-{tag}-{model}-g002", path=_fig1_file("002"),
+                             set={**merge, "sim.model": model, "sim.n_pairs": 450,
+                                  "run.pairs_per_task": 50}))
+        runs.append(dict(name=f"merge-{tag}-moffat35-exp-g002", path=_fig1_file("002"),
+                         set={**merge, **PSFS["moffat35"], **PSF_FIT, "sim.n_pairs": 450,
+                              "run.pairs_per_task": 50}))
+        runs.append(dict(name=f"merge-{tag}-dev-s0010", path=_fig2_file("dev", 10),
+                         set={**merge, "sim.n_pairs": MERGE_PAIRS_S10,
+                              "run.pairs_per_task": 250}))
     return runs
 
 

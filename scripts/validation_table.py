@@ -123,7 +123,8 @@ PAIRS = (
 )
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
                 "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
-                "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-", "boundary-")
+                "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-", "boundary-",
+                "merge-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -265,7 +266,7 @@ def tables(summaries) -> str:
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
     lines += realpsf_table(summaries) + deep_prior_table(summaries)
-    lines += order_table(summaries) + boundary_table(summaries)
+    lines += order_table(summaries) + boundary_table(summaries) + merge_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -596,6 +597,50 @@ def boundary_table(summaries) -> list:
               f"({d['n_tasks']} tasks).  iso / lmcov: sigma_m^2 x objects {var:.2f}, cost "
               f"per object {cost:.2f}, so {var * cost:.2f} of the core-hours for a given "
               "sigma_m.", ""]
+    return lines
+
+
+#: the merged model's paired rows: case -> what it is
+MERGE_CASES = {
+    "exp-g002": "exp, zero noise, shear 0.02",
+    "dev-g002": "dev, zero noise, shear 0.02",
+    "moffat35-exp-g002": "GalSim exp through Moffat 3.5, LM 3 PSF fit, zero noise",
+    "dev-s0010": "dev at S/N 10, shear 0.08",
+}
+
+
+@functools.cache
+def _merge(case):
+    """The paired comparison merged - exact of ``merge-*-CASE``, or None."""
+    from pqrshear.campaign import compare_campaigns
+
+    names = [os.path.join(RESULTS, f"merge-{t}-{case}") for t in ("tol", "exact")]
+    if not all(os.path.isdir(n) for n in names):
+        return None
+    return compare_campaigns(*names)
+
+
+def merge_table(summaries) -> list:
+    """``merge-*``: the galaxy model with its narrowest Gaussians merged, paired."""
+    cases = [c for c in MERGE_CASES if all(f"merge-{t}-{c}" in summaries
+                                           for t in ("exact", "tol"))]
+    if not cases:
+        return []
+    lines = ["**The galaxy model with its narrowest Gaussians merged** (`merge-*`: "
+             "`fit.merge_tol` 1e-4, today's default (tol), or null, the model's own table "
+             "(exact); the same galaxies, noise and seeds in both rows, the box; `python "
+             "scripts/validate.py --only merge-`; m in units of 1e-3, Delta m in 1e-6; the "
+             "costs from runs at different times on a shared machine, "
+             "`benchmarks/bench_merge.py` times the two in one run):", "",
+             "| case | m, exact | m, merged | Delta m (1e-6), paired | pairs | "
+             "core-seconds per object, exact | merged |", "|---|---|---|---|---|---|---|"]
+    for c in cases:
+        a, b = summaries[f"merge-exact-{c}"], summaries[f"merge-tol-{c}"]
+        d = _merge(c)
+        lines.append(f"| {MERGE_CASES[c]} | {_fmt(*_m(a))} | {_fmt(*_m(b))} | "
+                     f"{_fmt(d['dm'], d['dm_err'], 1e6)} | {a['n_pairs']:,} | "
+                     f"{a['seconds_per_object']:.4f} | {b['seconds_per_object']:.4f} |")
+    lines.append("")
     return lines
 
 
@@ -952,6 +997,8 @@ VALUES.update({
     "boundary_cost": lambda S: f"{_boundary_ratios(S)[1]:.2f}",
     "boundary_hours": lambda S: f"{_boundary_ratios(S)[0] * _boundary_ratios(S)[1]:.2f}",
 })
+VALUES.update({f"merge_dm_{c.replace('-', '_')}": (lambda S, c=c: _fmt(
+    _merge(c)["dm"], _merge(c)["dm_err"], 1e6)) for c in MERGE_CASES})
 VALUES.update(_ratio_bias_values())
 VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})
 VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],

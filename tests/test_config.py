@@ -153,6 +153,10 @@ def test_every_key_documented():
     ("fit.isample.boundary_width=1.5", "fit.isample.boundary_width"),
     ("fit.isample.boundary_width=0", "fit.isample.boundary_width"),
     ("fit.isample.boundary_width=wide", "fit.isample.boundary_width"),
+    ("fit.merge_tol=0.5", "fit.merge_tol"),
+    ("fit.merge_tol=-1e-6", "fit.merge_tol"),
+    ("fit.merge_tol=tight", "fit.merge_tol"),
+    ("fit.psf_tol=0.5", "fit.psf_tol"),
     ("estimate.drop_flags=[EXCEPTION, OOPS]", "estimate.drop_flags[1]"),
     ("estimate.drop_flags=EXCEPTION", "estimate.drop_flags"),
     ("sim.stamp_size=2", "sim.stamp_size"),
@@ -377,6 +381,19 @@ def test_a_changed_neutral_key_changes_the_hash():
     assert cfg.fit.isample.boundary_width is None
     assert load_config().fit.isample.boundary_width == 0.3
     assert cfg.replace(**{"fit.isample.boundary_width": 0.3}).hash() != man["config_hash"]
+    # and the model's own table in the sampler
+    assert cfg.fit.merge_tol is None and load_config().fit.merge_tol == 1e-4
+    assert cfg.replace(**{"fit.merge_tol": 1e-4}).hash() != man["config_hash"]
+
+
+def test_numbers_in_exponent_notation():
+    """PyYAML reads 1e-6 (no dot) as a string; the numeric keys take it as the number,
+    and 0 for the merge is no merge (null)."""
+    cfg = load_config(overrides=["fit.psf_tol=1e-6", "fit.merge_tol=2E-6"])
+    assert cfg.fit.psf_tol == 1e-6 and cfg.fit.merge_tol == 2e-6
+    assert load_config(overrides=["fit.merge_tol=0"]).fit.merge_tol is None
+    assert (load_config(overrides=["fit.merge_tol=0"]).hash()
+            == load_config(overrides=["fit.merge_tol=null"]).hash())
 
 
 def test_hash_stable_across_processes():

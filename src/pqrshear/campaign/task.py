@@ -250,8 +250,7 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
         for obs, truth in zip(pair.obs, pair.truth, strict=True):
             result = fit_galaxy(obs, model=config.fit_model, prior=prior,
                                 sampler=config.fit.sampler, rng=rng,
-                                pixel_integration=config.fit.pixel_integration,
-                                sampler_kw=kw, **config.fit.psf_kw())
+                                sampler_kw=kw, **config.fit.galaxy_kw())
             out.append(from_fit_result(truth_of(truth), result))
     return out
 

@@ -50,6 +50,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "sim.bulge_fraction": 0.3,
     "fit.isample.shuffle": False,
     "fit.isample.boundary_width": None,
+    "fit.merge_tol": None,
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

@@ -21,6 +21,7 @@ import hashlib
 import json
 import math
 import os
+import re
 from dataclasses import field
 from typing import Any
 
@@ -86,11 +87,18 @@ def check_fraction(key, v):
     return x
 
 
-def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=False):
+#: a number in exponent notation without a dot, which PyYAML leaves a string
+_YAML11_EXPONENT = re.compile(r"[+-]?[0-9]+[eE][+-]?[0-9]+")
+
+
+def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=False,
+                maximum=None):
     """A finite number as float (``allow_inf``: also +inf or the string 'inf'; ``optional``:
-    also None)."""
+    also None), at least ``minimum`` and at most ``maximum`` where given."""
     if v is None and optional:
         return None
+    if isinstance(v, str) and _YAML11_EXPONENT.fullmatch(v.strip()):
+        v = float(v)  # YAML 1.1 (PyYAML) reads 1e-6 without a dot as a string
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
     if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -103,6 +111,8 @@ def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=
         fail(key, "must be > 0", v)
     if minimum is not None and x < minimum:
         fail(key, f"must be >= {minimum}", v)
+    if maximum is not None and x > maximum:
+        fail(key, f"must be <= {maximum}", v)
     return x
 
 

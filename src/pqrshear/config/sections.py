@@ -86,6 +86,11 @@ def _boundary_width(key, v):
     return x
 
 
+def _merge_tol(key, v):
+    x = check_float(key, v, minimum=0.0, maximum=1e-2, optional=True)
+    return None if x == 0.0 else x
+
+
 def _choice(choices):
     return lambda k, v: check_choice(k, v, choices)
 
@@ -232,12 +237,26 @@ class FitSection:
         "cumulants applied to every convolved Gaussian, which removes the paper's pixel "
         "approximation at little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, "
         "slower), or 0 (the paper's models at pixel centres)", _choice(PIXEL_INTEGRATIONS))
+    merge_tol: float | None = config_field(
+        1e-4, "the galaxy model with its narrowest Gaussians merged into one where the "
+        "PSF hides them (pqrshear.gmix.models.merge_narrow): the bound on the merge's "
+        "error measure, which bounds the noiseless shape error |dg|/|g| (0.15 to 0.97 "
+        "times it, tests/test_merge.py) for a T up to 4 times the larger of the fit's "
+        "and the PSF's; the same flux and T, fewer Gaussians (dev: 10 to 5 on the "
+        "paper's galaxies); null or 0: the model's own table (campaigns before this "
+        "key)", _merge_tol)
     isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
 
     def psf_kw(self) -> dict:
         """Keyword arguments of the PSF fit for :func:`~pqrshear.fitting.fit_galaxy`."""
         return {"psf_ngauss": self.psf_ngauss, "psf_method": self.psf_fit,
                 "psf_maxiter": self.psf_maxiter, "psf_tol": self.psf_tol}
+
+    def galaxy_kw(self) -> dict:
+        """The galaxy fit's keyword arguments of :func:`~pqrshear.fitting.fit_galaxy`
+        besides the sampler's: the PSF fit's, the pixel's and the model's merge."""
+        return {**self.psf_kw(), "pixel_integration": self.pixel_integration,
+                "merge_tol": self.merge_tol}
 
     def sampler_kw(self) -> dict:
         """Keyword arguments of the sampler for :func:`~pqrshear.fitting.fit_galaxy`."""

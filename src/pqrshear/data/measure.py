@@ -204,8 +204,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
             obs = _fit_input(rec.obs)
             fit = fit_galaxy(obs, model=cfg.fit_model, prior=prior,
                              sampler=cfg.fit.sampler, rng=object_rng(cfg.seed, rec.index),
-                             pixel_integration=cfg.fit.pixel_integration,
-                             sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.psf_kw())
+                             sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.galaxy_kw())
             read = epoch_flags == 0
             fitted = fit.unused_epoch_flags
             epoch_flags[read] = fitted

@@ -1,6 +1,6 @@
 """Fitting: PSF mixtures, maximum-likelihood galaxy fits, likelihood sampling."""
 
-from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy
+from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy, sampler_table
 from .lm import LMFit, fit_lm, guess_pars
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
@@ -13,6 +13,6 @@ from .samplers import (
                        start_walkers,
 )
 
-__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
+__all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
            "LogPosterior", "PSFFit", "fit_psf", "SampleResult", "sample_emcee",
            "sample_importance", "start_walkers", "sample_ensemble", "safe_start"]

@@ -11,7 +11,7 @@ from .. import flags as F
 from ..errors import ModelError, PqrshearError, PqrshearValueError
 from ..flags import flags_to_string
 from ..gmix.likelihood import Likelihood
-from ..gmix.models import bulge_disk_name
+from ..gmix.models import bulge_disk_name, merge_narrow, model_table
 from ..gmix.pixel import PIXEL_INTEGRATIONS, prepare_psf
 from ..observation import ObservationList
 from .lm import LMFit, fit_lm
@@ -19,7 +19,8 @@ from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
 from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
 
-__all__ = ["GalaxyFit", "fit_galaxy", "SAMPLERS", "MAX_CHI2_PER_PIXEL"]
+__all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "MAX_CHI2_PER_PIXEL",
+           "MERGE_T_FACTOR"]
 
 SAMPLERS = ("isample", "emcee", "ensemble", "none")
 
@@ -28,6 +29,11 @@ SAMPLERS = ("isample", "emcee", "ensemble", "none")
 #: under 1e8 even for a saturating star; 1e20 would need some 1e22 photons in one stamp.
 #: A fit that improves on the blank model has a lower chi^2, so this bounds it too.
 MAX_CHI2_PER_PIXEL = 1e20
+
+#: the largest galaxy ``T`` a merged model table is built for (``merge_tol``), in units of
+#: the larger of the LM fit's ``T`` and the PSF's; the merge error grows as its square
+#: beyond it
+MERGE_T_FACTOR = 4.0
 
 _NAN6 = np.full(6, np.nan)
 
@@ -89,6 +95,9 @@ class GalaxyFit:
     bulge_fraction : float
         The bulge fraction of a ``bdf`` fit (the maximum likelihood, then fixed for the
         samples); NaN for the other models.
+    model_ngauss : int
+        Gaussians in the galaxy model the sampler took: fewer than the model's own where
+        ``merge_tol`` merged its narrowest (0 where sampling was not reached).
     """
 
     flags: int
@@ -103,6 +112,7 @@ class GalaxyFit:
     psfs: list = field(default_factory=list)
     bands: tuple = (0,)
     bulge_fraction: float = float("nan")
+    model_ngauss: int = 0
 
     @property
     def pars(self) -> np.ndarray:
@@ -140,7 +150,8 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                rng: np.random.Generator | None = None, psf_ngauss: int = 1,
                psf_gmix=None, pixel_integration: int = 0, lm_kw: dict | None = None,
                sampler_kw: dict | None = None, psf_method: str = "em",
-               psf_maxiter: int | None = None, psf_tol: float | None = None) -> GalaxyFit:
+               psf_maxiter: int | None = None, psf_tol: float | None = None,
+               merge_tol: float | None = None) -> GalaxyFit:
     """Measure one galaxy: fit the PSF image, find the maximum likelihood, sample.
 
     Parameters
@@ -187,6 +198,14 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         ``benchmarks/bench_pixel.py``).
     lm_kw, sampler_kw : dict, optional
         Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
+    merge_tol : float, optional
+        Sample with the model's narrowest Gaussians merged into one where the PSF hides
+        them (:func:`~pqrshear.gmix.models.merge_narrow`, with ``size`` the largest ``T``
+        considered, :data:`MERGE_T_FACTOR` times the larger of the LM fit's and the
+        PSF's, over the PSF's smallest variance): the same flux and ``T``, fewer
+        Gaussians in every likelihood evaluation of the sampler.  The LM fit keeps the
+        model's own table, so its result, the proposal and the sampler's random draws
+        are those without the merge.  None or 0: no merge.
 
     Returns
     -------
@@ -279,7 +298,10 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
             return result
         # sampling
-        logpost = LogPosterior(Likelihood(fit_model, fit_obs, fit_psf_gmix, box=box), prior)
+        table = sampler_table(fit_model, result.lm.pars[4], psfs, merge_tol)
+        result.model_ngauss = table.shape[1]
+        logpost = LogPosterior(Likelihood(fit_model, fit_obs, fit_psf_gmix, box=box,
+                                          table=table), prior)
         if sampler == "emcee":
             result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
                                           **sampler_kw)
@@ -300,6 +322,44 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
 #: the fitted-bulge-fraction model, and how closely its fraction is found
 BDF = "bdf"
 BULGE_FRACTION_TOL = 2e-3
+
+
+def sampler_table(model: str, T_lm: float, psfs, merge_tol: float | None) -> np.ndarray:
+    """``model``'s mixture table for the sampler (``fit_galaxy``'s ``merge_tol``).
+
+    Parameters
+    ----------
+    model : str
+        The galaxy model.
+    T_lm : float
+        The LM fit's ``T``.
+    psfs : sequence of GMix
+        The PSF mixture of each exposure, as the likelihood takes them.
+    merge_tol : float or None
+        :func:`~pqrshear.gmix.models.merge_narrow`'s ``tol``; None or 0: no merge.
+
+    Returns
+    -------
+    array (2, ncomp)
+        The table with its narrowest Gaussians merged for a ``T`` up to
+        :data:`MERGE_T_FACTOR` times the larger of ``T_lm`` and the PSFs', over the PSFs'
+        smallest variance (none merged if that is not positive).
+    """
+    table = model_table(model)
+    if not merge_tol:
+        return table
+    var_min = min(_smallest_variance(p) for p in psfs)
+    if not var_min > 0.0:
+        return table
+    T_max = MERGE_T_FACTOR * max(float(T_lm), max(p.moments()[0] for p in psfs))
+    return merge_narrow(table, T_max / var_min, merge_tol)
+
+
+def _smallest_variance(psf) -> float:
+    """The smallest eigenvalue of the covariances of a PSF mixture's components."""
+    irr, irc, icc = psf.data[:, 3], psf.data[:, 4], psf.data[:, 5]
+    half = 0.5 * (irr + icc)
+    return float(np.min(half - np.sqrt(0.25 * (irr - icc) ** 2 + irc**2)))
 
 
 def _fit_bulge_fraction(obs, psf, prior, box, lm_kw):

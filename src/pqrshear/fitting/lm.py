@@ -151,7 +151,7 @@ def _covariance(jac):
 def fit_lm(obs, psf, model: str = "exp", prior=None, guess=None,
            rng: np.random.Generator | None = None, ntry: int = 3, xtol: float = 1e-6,
            ftol: float = 1e-8, maxiter: int = 200, method: str = "compiled",
-           box: bool = False) -> LMFit:
+           box: bool = False, table=None) -> LMFit:
     """Levenberg-Marquardt maximum-likelihood fit of a galaxy model convolved with ``psf``.
 
     The residual vector is the normalised pixel residuals followed by the residuals of the
@@ -182,6 +182,8 @@ def fit_lm(obs, psf, model: str = "exp", prior=None, guess=None,
         residuals and Jacobian, kept as a reference.
     box : bool
         Apply the pixel's box to the model as a filter (:mod:`pqrshear.gmix.pixel`).
+    table : array (2, ncomp), optional
+        The model's mixture table instead of ``model``'s own (:class:`Likelihood`).
 
     Returns
     -------
@@ -191,7 +193,7 @@ def fit_lm(obs, psf, model: str = "exp", prior=None, guess=None,
     if method not in ("compiled", "scipy"):
         raise PqrshearValueError(f"method must be 'compiled' or 'scipy', got {method!r}",
                                  value=method)
-    like = Likelihood(model, obs, psf, box=box)
+    like = Likelihood(model, obs, psf, box=box, table=table)
     ptable = band_table(prior_table(prior), like.n_bands)
     npar = like.npars
     problem = _Problem(like, ptable)

@@ -42,13 +42,16 @@ class Likelihood:
         Convolve every Gaussian with the rest of the pixel's box (:mod:`.pixel`, the
         ``box`` pixel integration); ``psf`` must then carry the box's variance (a PSF
         fitted to a pixelised image does).  Default: the model at the pixel centres.
+    table : array (2, ncomp), optional
+        The model's mixture table instead of ``model``'s own, for example with its
+        narrowest components merged (:func:`~pqrshear.gmix.models.merge_narrow`).
 
     Notes
     -----
     Not thread-safe: each thread needs its own instance (the buffers are shared).
     """
 
-    def __init__(self, model: str, obs, psf, box: bool = False):
+    def __init__(self, model: str, obs, psf, box: bool = False, table=None):
         exposures = list(obs) if isinstance(obs, ObservationList) else [obs]
         psfs = list(psf) if isinstance(psf, (list, tuple)) else [psf] * len(exposures)
         if len(psfs) != len(exposures):
@@ -65,7 +68,11 @@ class Likelihood:
                 raise ModelError(f"psf mixture must have positive flux, got {p.flux}",
                                  p.flux)
         self.model = model
-        self.table = model_table(model)
+        self.table = (model_table(model) if table is None
+                      else np.ascontiguousarray(table, dtype=np.float64))
+        if self.table.ndim != 2 or self.table.shape[0] != 2 or self.table.shape[1] < 1:
+            raise ModelError(f"table must have shape (2, ncomp), got {self.table.shape}",
+                             self.table.shape)
         self.obs = obs
         self.psf = psfs[0] if len(psfs) == 1 else psfs
         self.n_exposures = len(exposures)

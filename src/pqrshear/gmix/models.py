@@ -13,7 +13,7 @@ import numpy as np
 from ..errors import ModelError
 
 __all__ = ["MODELS", "model_table", "bulge_disk_table", "bulge_disk_name", "BULGE_R50_RATIO",
-           "T_OVER_R50_SQ", "NPARS"]
+           "T_OVER_R50_SQ", "NPARS", "merge_narrow", "merge_error"]
 
 NPARS = 6  # (v, u, g1, g2, T, flux)
 
@@ -99,3 +99,64 @@ def model_table(model: str) -> np.ndarray:
             f"unknown model {model!r}; choose one of {sorted(MODELS)} or 'bd:F' (a bulge "
             "fraction F)", model
         ) from None
+
+
+def merge_error(table, k: int, size: float) -> float:
+    """The error measure of merging the ``k`` narrowest components of ``table``.
+
+    ``sum_i p_i (f_i - F)^2 size^2`` over them, with ``F`` their flux-weighted mean size
+    factor and ``size`` the largest galaxy ``T`` considered over the smallest variance of
+    the PSF (an eigenvalue of its narrowest component's covariance).  A weight times a
+    variance of the merged covariances in units of the PSF's: the fourth-moment change
+    the merge makes after the convolution.  On noiseless fits of exp and dev galaxies
+    through a Gaussian PSF with the pixel's box (``T`` from 1/4 to 3 times the PSF's) it
+    bounds the shape error: ``|dg| / |g|`` was 0.15 to 0.97 times it
+    (``tests/test_merge.py``).
+    """
+    p, f = np.asarray(table[0]), np.asarray(table[1])
+    idx = np.argsort(f, kind="stable")[:k]
+    pk, fk = p[idx], f[idx]
+    fbar = float(np.sum(pk * fk) / np.sum(pk))
+    return float(np.sum(pk * (fk - fbar) ** 2)) * size * size
+
+
+def merge_narrow(table, size: float, tol: float) -> np.ndarray:
+    """``table`` with its narrowest components merged into one where the PSF hides them.
+
+    The merged component keeps their flux and second moment (``sum p`` and ``sum p f``),
+    so the model's flux and ``T`` are exact; what changes is the profile's inner shape
+    below the PSF's scale, by :func:`merge_error`.  The most components are merged whose
+    error is at most ``tol``; none (``table`` itself) if even two exceed it, or if
+    ``tol`` is 0.
+
+    Parameters
+    ----------
+    table : array (2, ncomp)
+        A model table (:func:`model_table`).
+    size : float
+        The largest galaxy ``T`` the fit may reach over the PSF's smallest variance
+        (both in sky units); the error grows as its square.
+    tol : float
+        Bound on :func:`merge_error`, >= 0.
+
+    Returns
+    -------
+    array (2, ncomp - k + 1)
+        The merged component first, then the others in their order.
+    """
+    table = np.asarray(table, dtype=np.float64)
+    if not (np.isfinite(tol) and tol >= 0.0):
+        raise ModelError(f"merge tolerance must be finite and >= 0, got {tol!r}", tol)
+    if not (np.isfinite(size) and size > 0.0):
+        raise ModelError(f"merge size must be finite and positive, got {size!r}", size)
+    n = table.shape[1]
+    k = 1
+    while k < n - 1 and merge_error(table, k + 1, size) <= tol:
+        k += 1
+    if k < 2:
+        return table
+    order = np.argsort(table[1], kind="stable")
+    merged, rest = order[:k], np.sort(order[k:])
+    pm = float(np.sum(table[0, merged]))
+    fm = float(np.sum(table[0, merged] * table[1, merged]) / pm)
+    return _table(np.r_[pm, table[0, rest]], np.r_[fm, table[1, rest]])
