@@ -17,16 +17,21 @@ ratio bias with a small error.  Errors: jackknife over groups of ring pairs.
 
 Run:  PYTHONPATH=src python benchmarks/bench_sample_bias.py [--pairs 20000] [--pool 2000]
 
-Measured (``--pairs 30000``, default otherwise; 70 s on 2 shared cores)::
+Measured (``--pairs 20000``, default otherwise; 190 s on 2 shared cores; the last
+columns are the error of m with one subset of each correction, on the same galaxies)::
 
-    # pairs dropped (P <= 0 in some subsample, same pairs for every row): 218
-    n_samples              bias plain          bias jackknife    n*bias
-           50    -1.693e-02 +- 8.0e-04    -2.463e-03 +- 5.9e-04    -0.847
-          200    -5.089e-03 +- 3.9e-04    -6.692e-04 +- 3.1e-04    -1.018
-         1000    -1.154e-03 +- 1.3e-04    -3.918e-05 +- 1.0e-04    -1.154
+    # pairs dropped (P <= 0 in some subsample, same pairs for every row): 144
+    n_samples      bias plain              bias jackknife          bias delta             n*bias
+           50    -1.800e-02 +- 1.1e-03    -3.086e-03 +- 8.1e-04    -6.058e-03 +- 1.0e-03  -0.900
+          200    -5.458e-03 +- 5.5e-04    -7.128e-04 +- 4.0e-04    -1.275e-03 +- 4.5e-04  -1.092
+         1000    -1.294e-03 +- 1.8e-04    -1.391e-04 +- 1.5e-04    -2.206e-04 +- 1.5e-04  -1.294
+    sigma_m of one subset (plain, jackknife, delta): 2.23e-02, 2.31e-02, 2.27e-02 at 50;
+    2.16e-02, 2.18e-02, 2.18e-02 at 200; 2.08e-02, 2.09e-02, 2.09e-02 at 1000
 
-With ``--groups 50`` (delete-one at 50 samples), 10,000 pairs: -1.85e-2 plain,
--2.7e-3 +- 1.2e-3 corrected at 50 samples; -5.0e-3 and -0.4e-4 +- 5.2e-4 at 200.
+An earlier run (``--pairs 30000``, before the delta column): -1.69e-2, -5.09e-3 and
+-1.15e-3 plain, -2.5e-3, -6.7e-4 and -0.4e-4 jackknife.  With ``--groups 50`` (delete-one
+at 50 samples), 10,000 pairs: -1.85e-2 plain, -2.7e-3 +- 1.2e-3 corrected at 50 samples;
+-5.0e-3 and -0.4e-4 +- 5.2e-4 at 200.
 """
 
 from __future__ import annotations
@@ -39,6 +44,9 @@ import numpy as np
 from pqrshear.estimate import galaxy_pqr
 from pqrshear.priors import BAPrior
 from pqrshear.shapes import shear_shape
+
+#: the per-galaxy corrections compared
+CORRECTIONS = (None, "jackknife", "delta")
 
 
 def ring_toy(prior, n_pairs, shear, noise, rng):
@@ -96,7 +104,7 @@ def main(argv=None):
         for n in args.sizes:
             for k in range(args.pool // n):
                 cols = slice(k * n, (k + 1) * n)
-                for corr in (None, "jackknife"):
+                for corr in CORRECTIONS:
                     gal = galaxy_pqr(prior, z1[:, cols], z2[:, cols], expand=shear,
                                      correction=corr, n_groups=args.groups)
                     per_pair((n, corr, k), gal)
@@ -126,16 +134,18 @@ def main(argv=None):
     print(f"# m of the pool estimate (jackknife-corrected): {m_ref:+.2e} +- {m_ref_err:.1e}"
           " (noise-limited; the rows below are differences on common data)")
     print(f"# pairs dropped (P <= 0 in some subsample, same pairs for every row): {n_dropped}")
-    print(f"{'n_samples':>9}  {'bias plain':>22}  {'bias jackknife':>22}  {'n*bias':>8}")
+    print(f"{'n_samples':>9}  {'bias plain':>22}  {'bias jackknife':>22}  "
+          f"{'bias delta':>22}  {'n*bias':>8}  sigma_m of one subset: plain, jackknife, delta")
     for n in args.sizes:
-        row = []
-        for corr in (None, "jackknife"):
+        row, sig = [], []
+        for corr in CORRECTIONS:
             keys = [(n, corr, k) for k in range(args.pool // n)]
             b, e = with_jk(lambda t, keys=keys: np.mean([m_of(t[k]) for k in keys])
                            - m_of(t[("ref",)]))
             row.append((b, e))
-        print(f"{n:9d}  {row[0][0]:+12.3e} +- {row[0][1]:.1e}  "
-              f"{row[1][0]:+12.3e} +- {row[1][1]:.1e}  {n * row[0][0]:+8.3f}")
+            sig.append(with_jk(lambda t, key=keys[0]: m_of(t[key]))[1])
+        print(f"{n:9d}  " + "  ".join(f"{b:+12.3e} +- {e:.1e}" for b, e in row)
+              + f"  {n * row[0][0]:+8.3f}  " + ", ".join(f"{x:.2e}" for x in sig))
     print(f"# {time.perf_counter() - t0:.1f} s")
     return 0
 

@@ -40,12 +40,13 @@ fit:
   # little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, slower), or 0 (the
   # paper's models at pixel centres)
   pixel_integration: box
-  # the galaxy model with its narrowest Gaussians merged into one where the PSF hides them
-  # (pqrshear.gmix.models.merge_narrow): the bound on the merge's error measure, which
-  # bounds the noiseless shape error |dg|/|g| (0.15 to 0.97 times it, tests/test_merge.py)
-  # for a T up to 4 times the larger of the fit's and the PSF's; the same flux and T,
-  # fewer Gaussians (dev: 10 to 5 on the paper's galaxies); null or 0: the model's own
-  # table (campaigns before this key)
+  # the sampler's galaxy model with its narrowest Gaussians merged into one where the PSF
+  # hides them (pqrshear.gmix.models.merge_narrow; the LM fit keeps the model's own): the
+  # bound on the merge's error measure for a T up to 4 times the larger of the LM fit's
+  # and the PSF's (the measure was 1 to 7 times the noiseless shape error |dg|/|g| in
+  # tests/test_merge.py, round Gaussian PSF, T 1/4 to 3 times the PSF's); the same flux
+  # and T, fewer Gaussians (dev: 10 to 5 on the paper's galaxies); null or 0: the model's
+  # own table (campaigns before this key)
   merge_tol: 0.0001
   isample:
     # importance samples per galaxy (m(1000) - m(4000), measured at S/N 15: README,
@@ -106,7 +107,9 @@ estimate:
   # the iteration stops when a step is shorter than tol (in shear)
   tol: 1.0e-10
   # per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife (default;
-  # removes the O(1/n_samples) bias) or null (the paper's plain means)
+  # removes the O(1/n_samples) bias), delta (the same bias estimated from the samples by
+  # the delta method, for independent samples: the importance sampler's) or null (the
+  # paper's plain means)
   correction: jackknife
   # contiguous sample groups of the per-galaxy jackknife correction (they must be alike:
   # fit.isample.shuffle)

@@ -11,7 +11,9 @@ from the pool and from every subset in three ways, from the same samples:
   (``estimate.correction``), on contiguous groups of the samples in the order drawn (the
   importance sampler draws its defensive component last, so the groups are not alike);
 - ``jackknife_shuffled``: the same correction after a random permutation of the samples
-  (groups alike).
+  (groups alike);
+- ``delta``: the delta-method correction (``estimate.correction: delta``), which does
+  not depend on the order (runs before it have the other three only).
 
 With ``m(n)`` the ensemble's m when each galaxy's terms come from ``n`` samples,
 
@@ -44,7 +46,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-VARIANTS = ("plain", "jackknife", "jackknife_shuffled")
+VARIANTS = ("plain", "jackknife", "jackknife_shuffled", "delta")
 CONFIG_NAME = "config.json"
 
 
@@ -114,8 +116,8 @@ def _chunk(args):
     usable = ~rejected
     terms = {}
     for corr, sets in (("plain", drawn), ("jackknife", drawn),
-                       ("jackknife_shuffled", shuffled)):
-        c = None if corr == "plain" else "jackknife"
+                       ("jackknife_shuffled", shuffled), ("delta", drawn)):
+        c = {"plain": None, "delta": "delta"}.get(corr, "jackknife")
         terms[corr] = [terms_at_points(prior, s, center[None, :], c, cfg.estimate.n_groups)
                        for s in sets]
         for t in terms[corr]:
@@ -132,7 +134,8 @@ def _m(sums, g_true):
 
 #: the paired differences ``report`` gives, between variants on the same samples
 DIFFERENCES = (("plain", "jackknife"), ("plain", "jackknife_shuffled"),
-               ("jackknife", "jackknife_shuffled"))
+               ("jackknife", "jackknife_shuffled"), ("plain", "delta"),
+               ("jackknife_shuffled", "delta"))
 
 
 def report(out: str) -> dict:
@@ -157,24 +160,26 @@ def report(out: str) -> dict:
     if len(chunks) < 2:
         raise SystemExit(f"{out}: fewer than 2 chunks")
     n = len(chunks)
+    variants = [v for v in VARIANTS if all(v in c for c in chunks)]
+    differences = [(a, b) for a, b in DIFFERENCES if a in variants and b in variants]
     # parts[variant, chunk, sums]: the pool, then the subsets
     parts = np.array([[[PQRSums.from_dict(d) for d in c[corr]] for c in chunks]
-                      for corr in VARIANTS], dtype=object)
+                      for corr in variants], dtype=object)
     total = parts.sum(axis=1)
-    index = {v: i for i, v in enumerate(VARIANTS)}
+    index = {v: i for i, v in enumerate(variants)}
     names = []
-    for v in VARIANTS:
+    for v in variants:
         names += [(v, "m_pool"), (v, "m_subsets"), (v, "b")]
-    for a, b in DIFFERENCES:
+    for a, b in differences:
         names += [(f"{a}-{b}", "pool"), (f"{a}-{b}", "subsets"), (f"{a}-{b}", "both")]
 
     def stat(tot):
         ms = np.array([[_m(s, g) for s in row] for row in tot])
         m_pool, m_sub = ms[:, 0], ms[:, 1:].mean(axis=1)
         vals = []
-        for i in range(len(VARIANTS)):
+        for i in range(len(variants)):
             vals += [m_pool[i], m_sub[i], m_sub[i] - m_pool[i]]
-        for a, b in DIFFERENCES:
+        for a, b in differences:
             ia, ib = index[a], index[b]
             d_pool, d_sub = m_pool[ia] - m_pool[ib], m_sub[ia] - m_sub[ib]
             vals += [d_pool, d_sub, 0.5 * (d_pool + d_sub)]

@@ -266,7 +266,8 @@ def tables(summaries) -> str:
         lines.append("")
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
     lines += realpsf_table(summaries) + deep_prior_table(summaries)
-    lines += order_table(summaries) + boundary_table(summaries) + merge_table(summaries)
+    lines += order_table(summaries) + corrections_table() + boundary_table(summaries)
+    lines += merge_table(summaries)
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -629,16 +630,16 @@ def merge_table(summaries) -> list:
     lines = ["**The galaxy model with its narrowest Gaussians merged** (`merge-*`: "
              "`fit.merge_tol` 1e-4, today's default (tol), or null, the model's own table "
              "(exact); the same galaxies, noise and seeds in both rows, the box; `python "
-             "scripts/validate.py --only merge-`; m in units of 1e-3, Delta m in 1e-6; the "
-             "costs from runs at different times on a shared machine, "
-             "`benchmarks/bench_merge.py` times the two in one run):", "",
-             "| case | m, exact | m, merged | Delta m (1e-6), paired | pairs | "
+             "scripts/validate.py --only merge-`; m in units of 1e-3; the costs from runs "
+             "at different times on a shared machine, `benchmarks/bench_merge.py` times "
+             "the two in one run):", "",
+             "| case | m, exact | m, merged | Delta m, paired | pairs | "
              "core-seconds per object, exact | merged |", "|---|---|---|---|---|---|---|"]
     for c in cases:
         a, b = summaries[f"merge-exact-{c}"], summaries[f"merge-tol-{c}"]
         d = _merge(c)
         lines.append(f"| {MERGE_CASES[c]} | {_fmt(*_m(a))} | {_fmt(*_m(b))} | "
-                     f"{_fmt(d['dm'], d['dm_err'], 1e6)} | {a['n_pairs']:,} | "
+                     f"{d['dm']:+.1e} ± {d['dm_err']:.1e} | {a['n_pairs']:,} | "
                      f"{a['seconds_per_object']:.4f} | {b['seconds_per_object']:.4f} |")
     lines.append("")
     return lines
@@ -927,6 +928,53 @@ def order_table(summaries) -> list:
     return lines + [""]
 
 
+#: the per-galaxy corrections compared on one point's own draws, with the delta method
+CORRECTION_POINTS = (("dev", 10),)
+_CORRECTION_LABELS = {"plain": "none (plain)", "jackknife_shuffled": "jackknife, shuffled",
+                      "delta": "delta method"}
+
+
+def corrections_table() -> list:
+    """The ratio-bias corrections on a point's own draws: m, sigma_m, shift from plain."""
+    lines = []
+    for m, s in CORRECTION_POINTS:
+        r = ratio_bias_report(m, s, 1000, 1)
+        if r is None or "delta" not in r:
+            continue
+        plain_err = r["plain"]["m_pool_err"]
+        lines += [f"**The per-galaxy ratio-bias corrections at {m} S/N {s}** (`python "
+                  f"scripts/ratio_bias.py --model {m} --s2n {s} --pool 1000 --split 1 "
+                  f"--pairs {r['n_pairs']}`: the first {r['n_pairs']:,} pairs of "
+                  f"`fig2box-{m}-s{s:04d}` (its galaxies, noise and sampler), each galaxy's terms "
+                  "without a correction, with the jackknife on the samples shuffled "
+                  "(`estimate.correction: jackknife`, today's default; two random orders "
+                  "averaged) and with the delta method (`delta`); the same samples in all "
+                  "three; m in units of 1e-3):", "",
+                  "| correction | m | sigma_m | sigma_m^2 / plain's | m - plain's "
+                  "(paired) |", "|---|---|---|---|---|"]
+        for v in ("plain", "jackknife_shuffled", "delta"):
+            if v == "jackknife_shuffled":
+                val = 0.5 * (r[v]["m_pool"] + r[v]["m_subsets"])
+                err = 0.5 * (r[v]["m_pool_err"] + r[v]["m_subsets_err"])
+                d = r["plain-jackknife_shuffled"]
+                shift = _fmt(-d["both"], d["both_err"])
+            else:
+                val, err = r[v]["m_pool"], r[v]["m_pool_err"]
+                d = r.get(f"plain-{v}")
+                shift = "" if d is None else _fmt(-d["pool"], d["pool_err"])
+            lines.append(f"| {_CORRECTION_LABELS[v]} | {val * 1e3:+.2f} | {err * 1e3:.2f} | "
+                         f"{(err / plain_err) ** 2:.2f} | {shift} |")
+        lines.append("")
+    return lines
+
+
+def _correction_ratio(v, m="dev", s=10):
+    r = ratio_bias_report(m, s, 1000, 1)
+    err = (0.5 * (r[v]["m_pool_err"] + r[v]["m_subsets_err"]) if v == "jackknife_shuffled"
+           else r[v]["m_pool_err"])
+    return (err / r["plain"]["m_pool_err"]) ** 2
+
+
 @functools.cache
 def _real_order_report():
     import ratio_bias
@@ -999,6 +1047,17 @@ VALUES.update({
 })
 VALUES.update({f"merge_dm_{c.replace('-', '_')}": (lambda S, c=c: _fmt(
     _merge(c)["dm"], _merge(c)["dm_err"], 1e6)) for c in MERGE_CASES})
+VALUES["merge_dm_dev_s0010_1e3"] = lambda S: _fmt_dm(_merge("dev-s0010"))
+VALUES.update({
+    "corr10_var_jk": lambda S: f"{_correction_ratio('jackknife_shuffled'):.2f}",
+    "corr10_var_delta": lambda S: f"{_correction_ratio('delta'):.2f}",
+    "corr10_delta_shift": lambda S: _fmt(-ratio_bias_report("dev", 10, 1000, 1)[
+        "plain-delta"]["pool"], ratio_bias_report("dev", 10, 1000, 1)["plain-delta"][
+        "pool_err"]),
+    "corr10_jk_minus_delta": lambda S: _fmt(
+        ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both"],
+        ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both_err"]),
+})
 VALUES.update(_ratio_bias_values())
 VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})
 VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],

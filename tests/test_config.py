@@ -394,6 +394,34 @@ def test_numbers_in_exponent_notation():
     assert load_config(overrides=["fit.merge_tol=0"]).fit.merge_tol is None
     assert (load_config(overrides=["fit.merge_tol=0"]).hash()
             == load_config(overrides=["fit.merge_tol=null"]).hash())
+    assert load_config(overrides=["estimate.correction=delta"]).estimate.correction == "delta"
+    with pytest.raises(ConfigError, match="range.*'1e999'"):
+        load_config(overrides=["sim.s2n=1e999"])
+    with pytest.raises(ConfigError, match="integer"):
+        load_config(overrides=["sim.n_pairs=1e3"])
+
+
+def test_campaign_manifest_rebuilt_from_an_old_config_yaml(tmp_path):
+    """A campaign directory without its manifest is rebuilt from config.yaml and the sums;
+    keys added since the yaml was written take their value of that time (the hash-neutral
+    one), not today's default, so the rebuilt hash is the campaign's."""
+    import shutil
+
+    from pqrshear.campaign.store import CampaignDir
+
+    src = os.path.join(RESULTS, "boundary-iso-dev-s0010")
+    with open(os.path.join(src, "manifest.json")) as fh:
+        man = json.load(fh)
+    dst = tmp_path / "run"
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("manifest.json", "summary.json"))
+    text = (dst / "config.yaml").read_text()
+    assert "merge_tol" not in text  # written before the key
+    cfg = stored_config(man["config"])
+    store = CampaignDir(str(dst))
+    store.prepare(cfg)
+    store.unlock()
+    with open(dst / "manifest.json") as fh:
+        assert json.load(fh)["config_hash"] == man["config_hash"]
 
 
 def test_hash_stable_across_processes():

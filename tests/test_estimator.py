@@ -239,7 +239,7 @@ def test_jackknife_removes_finite_sample_ratio_bias():
     gals = {"ref": galaxy_pqr(PRIOR, s1, s2, expand=SHEAR, correction="jackknife")}
     for k in range(n_pool // n):
         cols = slice(k * n, (k + 1) * n)
-        for corr in (None, "jackknife"):
+        for corr in (None, "jackknife", "delta"):
             gals[corr, k] = galaxy_pqr(PRIOR, s1[:, cols], s2[:, cols], expand=SHEAR,
                                        correction=corr)
     # the same galaxies must enter every estimate (P <= 0 in some subsample drops a pair)
@@ -261,16 +261,20 @@ def test_jackknife_removes_finite_sample_ratio_bias():
         tot = {key: v.sum(0) - (0 if drop is None else v[drop]) for key, v in per_group.items()}
         ref = m_of(tot["ref"])
         b = [np.mean([m_of(tot[corr, k]) for k in range(n_pool // n)]) - ref
-             for corr in (None, "jackknife")]
-        return np.array([b[0], b[1], b[1] - b[0]])
+             for corr in (None, "jackknife", "delta")]
+        return np.array([b[0], b[1], b[1] - b[0], b[2], b[2] - b[0]])
 
-    (b_plain, b_jk, gain) = stats()
+    (b_plain, b_jk, gain, b_delta, gain_delta) = stats()
     dels = np.array([stats(j) for j in range(n_groups)])
-    e_plain, e_jk, e_gain = np.sqrt((n_groups - 1) / n_groups
-                                    * np.sum((dels - dels.mean(0)) ** 2, axis=0))
+    e_plain, e_jk, e_gain, e_delta, e_gain_delta = np.sqrt(
+        (n_groups - 1) / n_groups * np.sum((dels - dels.mean(0)) ** 2, axis=0))
     assert b_plain < -4 * e_plain  # the plain estimate fails: negative control
     assert gain > 4 * e_gain  # the correction removes a significant part ...
     assert abs(b_jk) < 4 * e_jk + 2e-3  # ... leaving at most an O(1/n^2) rest
+    # the delta method removes most of it too; at 30 samples its higher orders leave more
+    # (measured here: b_delta about a quarter of b_plain)
+    assert gain_delta > 4 * e_gain_delta
+    assert abs(b_delta) < 4 * e_delta + 0.4 * abs(b_plain)
 
 
 # ---------------------------------------------------------------- per-galaxy terms
@@ -302,6 +306,32 @@ def test_galaxy_pqr_means_and_weights():
                    correction="jackknife", n_groups=5)
     np.testing.assert_allclose(a.qp, b.qp, rtol=1e-12)
     np.testing.assert_allclose(a.curv, b.curv, rtol=1e-12)
+
+
+def test_delta_correction_is_the_delete_one_jackknife_to_first_order():
+    """The delta method's bias of each galaxy's terms against the delete-one jackknife's
+    (the same first-order term, estimated otherwise), with weights; and nothing to
+    correct for constant samples."""
+    rng = np.random.default_rng(73)
+    s1, s2, _ = noisy_pairs(500, 400, 0.4, SHEAR, rng)
+    w = rng.gamma(2.0, 1.0, size=s1.shape)
+    plain, jk, delta = (galaxy_pqr(PRIOR, s1, s2, weights=w, expand=SHEAR, correction=c,
+                                   n_groups=400) for c in (None, "jackknife", "delta"))
+    ok = plain.usable & jk.usable & delta.usable
+    assert ok.mean() > 0.99
+    for a, b, c in ((jk.qp, delta.qp, plain.qp), (jk.curv, delta.curv, plain.curv)):
+        x = (a - c)[ok].reshape(ok.sum(), -1)
+        y = (b - c)[ok].reshape(ok.sum(), -1)
+        for j in range(x.shape[1]):
+            # measured: correlations 0.63 to 0.97 (the jackknife carries higher orders
+            # too), median ratios 0.95 to 0.97; a wrong sign or factor fails both
+            assert np.corrcoef(x[:, j], y[:, j])[0, 1] > 0.5
+            assert 0.85 < np.median(y[:, j] / x[:, j]) < 1.05
+    s1c, s2c = np.full((3, 20), 0.2), np.full((3, 20), -0.1)
+    const = galaxy_pqr(PRIOR, s1c, s2c, correction="delta")
+    base = galaxy_pqr(PRIOR, s1c, s2c)
+    np.testing.assert_allclose(const.qp, base.qp, rtol=1e-12)
+    np.testing.assert_allclose(const.curv, base.curv, rtol=1e-12, atol=1e-15)
 
 
 def test_jackknife_correction_is_exact_for_constant_samples():

@@ -30,8 +30,24 @@ def test_merge_keeps_flux_and_size(table):
             assert merge_error(table, k, size) <= tol
         if k < table.shape[1] - 1:
             assert merge_error(table, k + 1, size) > tol
-    assert merge_narrow(table, 8.0, 0.0) is not None
+        if merged.shape[1] < table.shape[1]:  # the narrowest were merged, in any order
+            kept = np.sort(table[1])[k:]
+            np.testing.assert_array_equal(np.sort(merged[1, 1:]), kept)
+            assert merged[1, 0] <= kept.min()
     assert merge_narrow(table, 8.0, 0.0).shape == table.shape
+
+
+@pytest.mark.parametrize("fraction,nonzero", [(0.0, 6), (1.0, 10)])
+def test_merge_drops_components_without_flux(fraction, nonzero):
+    """bd:0 and bd:1 (bdf's end points) carry one part at zero flux: dropped, exactly,
+    and the rest merged as for its own model."""
+    table = bulge_disk_table(fraction)
+    assert np.sum(table[0] > 0) == nonzero
+    merged = merge_narrow(table, 8.0, 1e-4)
+    assert np.all(merged[0] > 0)
+    assert merged.shape[1] < nonzero
+    assert np.isclose(merged[0] @ merged[1], table[0] @ table[1], rtol=1e-14)
+    assert merge_error(table[:, table[0] == 0], 3, 8.0) == 0.0
 
 
 def test_merge_bad_inputs():
@@ -105,6 +121,8 @@ def test_fit_galaxy_merge(rng):
     assert 4 <= merged.model_ngauss < 10
     assert exact.flags == merged.flags == 0
     np.testing.assert_array_equal(exact.lm.pars, merged.lm.pars)
+    # one proposal (the first set kept): the same draws, only the weights differ
+    assert len(exact.samples.diagnostics["ess_history"]) == 1
     np.testing.assert_array_equal(exact.samples.g, merged.samples.g)
     dg = merged.samples.mean()[2:4] - exact.samples.mean()[2:4]
     err = np.sqrt(np.diag(exact.samples.cov())[2:4])
@@ -121,3 +139,6 @@ def test_fit_galaxy_merge_follows_the_size(rng):
     assert 10 > big.model_ngauss > small.model_ngauss
     degenerate = GMix(np.array([[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]]))  # irr icc = irc^2
     assert sampler_table("dev", 4.0, [degenerate], 1e-4).shape[1] == 10
+    # a size that is not a positive number (a PSF of no positive T, a galaxy of T <= 0)
+    odd = GMix(np.array([[1.0, 0.0, 0.0, 1.0, 0.0, 1.0], [-0.5, 0.0, 0.0, 2.0, 0.0, 2.0]]))
+    assert sampler_table("dev", -1.0, [odd], 1e-4).shape[1] == 10

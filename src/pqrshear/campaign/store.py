@@ -33,7 +33,9 @@ import os
 import re
 from dataclasses import dataclass
 
-from ..config import EXECUTOR_KEYS, Config, load_config, stored_config
+import yaml
+
+from ..config import EXECUTOR_KEYS, Config, stored_config
 from ..errors import ConfigError, PqrshearValueError, RunError
 from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
@@ -224,8 +226,11 @@ class CampaignDir(WorkDir):
     def _rebuilt_manifest(self, config: Config, why: str) -> dict | None:
         """A manifest rebuilt from config.yaml and the sums files, if they fit ``config``."""
         try:
-            stored = load_config(os.path.join(self.path, "config.yaml"))
-        except ConfigError:
+            with open(os.path.join(self.path, "config.yaml")) as fh:
+                data = yaml.safe_load(fh)
+            # keys added since it was written take the value of that time, not today's
+            stored = stored_config(data if isinstance(data, dict) else {})
+        except (ConfigError, OSError, yaml.YAMLError):
             return None
         if stored.hash() != config.hash():
             return None

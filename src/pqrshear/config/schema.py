@@ -97,8 +97,11 @@ def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=
     also None), at least ``minimum`` and at most ``maximum`` where given."""
     if v is None and optional:
         return None
-    if isinstance(v, str) and _YAML11_EXPONENT.fullmatch(v.strip()):
-        v = float(v)  # YAML 1.1 (PyYAML) reads 1e-6 without a dot as a string
+    if isinstance(v, str) and _YAML11_EXPONENT.fullmatch(v):
+        # YAML 1.1 (PyYAML) reads 1e-6 without a dot as a string
+        if math.isinf(float(v)):
+            fail(key, "is out of the range of a float", v)
+        v = float(v)
     if isinstance(v, str) and allow_inf and v.strip().lower() in ("inf", "+inf", "infinity"):
         return math.inf
     if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -57,7 +57,7 @@ def _fit_model(key, value):
 SAMPLERS = ("isample", "emcee", "ensemble")
 #: the estimate reported as the result: about zero, about the stencil centre, iterated
 EXPANSIONS = ("zero", "center", "iterate")
-CORRECTIONS = (None, "jackknife")
+CORRECTIONS = (None, "jackknife", "delta")
 #: the value of a ``prior`` key that takes the simulated population's (campaigns)
 FROM_SIM = "sim"
 #: the value of ``estimate.center`` that takes the true shear (campaigns)
@@ -238,13 +238,14 @@ class FitSection:
         "approximation at little cost), 2 or 3 (2 x 2 or 3 x 3 copies of each PSF component, "
         "slower), or 0 (the paper's models at pixel centres)", _choice(PIXEL_INTEGRATIONS))
     merge_tol: float | None = config_field(
-        1e-4, "the galaxy model with its narrowest Gaussians merged into one where the "
-        "PSF hides them (pqrshear.gmix.models.merge_narrow): the bound on the merge's "
-        "error measure, which bounds the noiseless shape error |dg|/|g| (0.15 to 0.97 "
-        "times it, tests/test_merge.py) for a T up to 4 times the larger of the fit's "
-        "and the PSF's; the same flux and T, fewer Gaussians (dev: 10 to 5 on the "
-        "paper's galaxies); null or 0: the model's own table (campaigns before this "
-        "key)", _merge_tol)
+        1e-4, "the sampler's galaxy model with its narrowest Gaussians merged into one "
+        "where the PSF hides them (pqrshear.gmix.models.merge_narrow; the LM fit keeps "
+        "the model's own): the bound on the merge's error measure for a T up to 4 times "
+        "the larger of the LM fit's and the PSF's (the measure was 1 to 7 times the "
+        "noiseless shape error |dg|/|g| in tests/test_merge.py, round Gaussian PSF, T 1/4 "
+        "to 3 times the PSF's); the same flux and T, fewer Gaussians (dev: 10 to 5 on the "
+        "paper's galaxies); null or 0: the model's own table (campaigns before this key)",
+        _merge_tol)
     isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
 
     def psf_kw(self) -> dict:
@@ -330,7 +331,9 @@ class EstimateSection:
                               "(in shear)", _float(positive=True))
     correction: str | None = config_field(
         "jackknife", "per-galaxy ratio-bias correction of Q/P and QQ^T/P^2 - R/P: jackknife "
-        "(default; removes the O(1/n_samples) bias) or null (the paper's plain means)",
+        "(default; removes the O(1/n_samples) bias), delta (the same bias estimated from "
+        "the samples by the delta method, for independent samples: the importance "
+        "sampler's) or null (the paper's plain means)",
         _choice(CORRECTIONS))
     n_groups: int = config_field(10, "contiguous sample groups of the per-galaxy jackknife "
                                  "correction (they must be alike: fit.isample.shuffle)",

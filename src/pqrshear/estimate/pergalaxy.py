@@ -28,7 +28,16 @@ jackknife errors over ring pairs::
      1000       (-1.15 +- 0.13)e-3     (-0.4 +- 1.0)e-4         -1.15
 
 The plain bias approaches -1.2 / n; the jackknife removes 85-90 % of it at 50 and 200
-samples and leaves nothing measurable at 1000.  Delete-one (50 groups at 50 samples)
+samples and leaves nothing measurable at 1000.
+
+``correction="delta"`` subtracts the same first-order bias estimated from the samples by
+the delta method (``_delta_terms``), for independent samples.  In the same benchmark
+(``--pairs 20000``, its third column) it leaves (-6.1 +- 1.0)e-3 at 50 samples,
+(-1.3 +- 0.5)e-3 at 200 and (-0.2 +- 0.2)e-3 at 1000, against (-3.1 +- 0.8)e-3,
+(-0.7 +- 0.4)e-3 and (-0.1 +- 0.2)e-3 for the jackknife: it misses the higher orders the
+jackknife carries.  Its own noise is much smaller: on the importance samples of dev
+galaxies at S/N 10 (README, "The per-galaxy ratio-bias corrections") sigma_m^2 is 1.14
+times the plain estimate's, against 1.87 with the jackknife.  Delete-one (50 groups at 50 samples)
 does no better: -2.7e-3.  At 50 samples the correction makes 0.07 % of the galaxies
 unusable (all of a galaxy's few samples with ``|g| < 1`` fall in one block, so leaving
 it out gives ``P = 0``), against 0.01 % without it; none at 1000 samples.
@@ -46,7 +55,7 @@ from ..priors.shape import ShapePrior
 
 __all__ = ["GalaxyPQR", "galaxy_pqr", "pqr_terms", "terms_at_points"]
 
-CORRECTIONS = (None, "jackknife")
+CORRECTIONS = (None, "jackknife", "delta")
 
 
 @dataclass(frozen=True)
@@ -70,7 +79,7 @@ class GalaxyPQR:
     expand : ndarray, shape (2,)
         The expansion shear ``s0``.
     correction : str or None
-        ``None`` or ``"jackknife"``.
+        ``None``, ``"jackknife"`` or ``"delta"``.
     """
 
     P: np.ndarray
@@ -172,8 +181,11 @@ def galaxy_pqr(
         Non-negative importance weights; each galaxy needs a positive total.
     expand : (float, float)
         The expansion shear ``s0``.
-    correction : {None, "jackknife"}
-        Finite-sample bias correction of ``Q/P`` and ``QQ^T/P^2 - R/P`` (module notes).
+    correction : {None, "jackknife", "delta"}
+        Finite-sample bias correction of ``Q/P`` and ``QQ^T/P^2 - R/P`` (module notes):
+        ``"jackknife"`` by deleting groups of samples; ``"delta"`` by the first-order
+        (delta-method) bias of the ratios estimated from the samples themselves, for
+        independent samples (importance samples, not MCMC chains).
     n_groups : int
         Number of contiguous sample blocks of the jackknife (2 <= n_groups <= n_samples).
         Blocks differ in size by at most one sample when ``n_samples`` is not a multiple.
@@ -250,6 +262,11 @@ def galaxy_pqr(
         qp, curv, usable = _jackknife_terms(
             p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups
         )
+    elif correction == "delta":
+        qp, curv = _delta_terms(p, q, r, w, sums_p, qp, curv, R / np.where(
+            P > 0, P, np.nan)[:, None, None])
+        usable = usable & np.all(np.isfinite(qp), axis=-1) \
+            & np.all(np.isfinite(curv), axis=(-2, -1))
     return GalaxyPQR(P, Q, R, qp, curv, usable, s0, correction)
 
 
@@ -266,6 +283,32 @@ def _check_weights(weights, shape):
     if np.any(w.sum(axis=1) <= 0.0):
         raise PqrshearValueError("every galaxy needs a positive total weight", value="weights")
     return w
+
+
+def _delta_terms(p, q, r, w, sums_p, qp, curv, rp):
+    """``qp`` and ``curv`` less their first-order finite-sample bias, from the samples.
+
+    ``Q/P = sum w q / sum w p`` is a self-normalised mean of ``q/p`` with weights
+    ``u = w p``; for independent samples its bias is ``sum u^2 (Q/P - q/p) / (sum u)^2``
+    to O(1/n), and its covariance ``sum u^2 (q/p - Q/P)(q/p - Q/P)^T / (sum u)^2``; the
+    same for ``R/P``.  ``curv = (Q/P)(Q/P)^T - R/P`` is biased by ``b a^T + a b^T + Cov
+    - b_R`` (``a = Q/P``, ``b`` its bias, ``b_R`` that of ``R/P``).  Written with sums of
+    ``w^2 p^2``, ``w^2 p q`` and ``w^2 p r``, so samples with ``p = 0`` need no care.
+    """
+    w2 = np.ones_like(p) if w is None else w * w
+    s2 = sums_p * sums_p
+    with np.errstate(divide="ignore", invalid="ignore"):
+        upp = np.einsum("ij,ij->i", w2, p * p) / s2
+        upq = np.einsum("ij,ijk->ik", w2 * p, q) / s2[:, None]
+        upr = np.einsum("ij,ijkl->ikl", w2 * p, r) / s2[:, None, None]
+        dev = q - p[..., None] * qp[:, None, :]  # q - p Q/P, (n_gal, n_samp, 2)
+        cov = np.einsum("ij,ijk,ijl->ikl", w2, dev, dev) / s2[:, None, None]
+    b = qp * upp[:, None] - upq
+    b_r = rp * upp[:, None, None] - upr
+    qp_c = qp - b
+    curv_c = curv - (b[:, :, None] * qp[:, None, :] + qp[:, :, None] * b[:, None, :]
+                     + cov - b_r)
+    return qp_c, curv_c
 
 
 def _jackknife_terms(p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups):

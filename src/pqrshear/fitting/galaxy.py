@@ -204,8 +204,10 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         considered, :data:`MERGE_T_FACTOR` times the larger of the LM fit's and the
         PSF's, over the PSF's smallest variance): the same flux and ``T``, fewer
         Gaussians in every likelihood evaluation of the sampler.  The LM fit keeps the
-        model's own table, so its result, the proposal and the sampler's random draws
-        are those without the merge.  None or 0: no merge.
+        model's own table, so its result and the first proposal are those without the
+        merge (later proposals and MCMC steps depend on the likelihood, so they may
+        differ slightly).  None or 0 (the default here; ``fit.merge_tol`` of campaigns
+        and ``measure`` defaults to 1e-4): no merge.
 
     Returns
     -------
@@ -343,7 +345,7 @@ def sampler_table(model: str, T_lm: float, psfs, merge_tol: float | None) -> np.
     array (2, ncomp)
         The table with its narrowest Gaussians merged for a ``T`` up to
         :data:`MERGE_T_FACTOR` times the larger of ``T_lm`` and the PSFs', over the PSFs'
-        smallest variance (none merged if that is not positive).
+        smallest variance (none merged if that is not positive and finite).
     """
     table = model_table(model)
     if not merge_tol:
@@ -351,8 +353,13 @@ def sampler_table(model: str, T_lm: float, psfs, merge_tol: float | None) -> np.
     var_min = min(_smallest_variance(p) for p in psfs)
     if not var_min > 0.0:
         return table
-    T_max = MERGE_T_FACTOR * max(float(T_lm), max(p.moments()[0] for p in psfs))
-    return merge_narrow(table, T_max / var_min, merge_tol)
+    psf_T = max(float(np.sum(p.data[:, 0] * (p.data[:, 3] + p.data[:, 5]))
+                      / np.sum(p.data[:, 0])) for p in psfs)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        size = MERGE_T_FACTOR * max(float(T_lm), psf_T) / var_min
+    if not (np.isfinite(size) and size > 0.0):
+        return table
+    return merge_narrow(table, size, merge_tol)
 
 
 def _smallest_variance(psf) -> float:

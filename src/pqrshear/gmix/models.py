@@ -106,17 +106,23 @@ def merge_error(table, k: int, size: float) -> float:
 
     ``sum_i p_i (f_i - F)^2 size^2`` over them, with ``F`` their flux-weighted mean size
     factor and ``size`` the largest galaxy ``T`` considered over the smallest variance of
-    the PSF (an eigenvalue of its narrowest component's covariance).  A weight times a
-    variance of the merged covariances in units of the PSF's: the fourth-moment change
-    the merge makes after the convolution.  On noiseless fits of exp and dev galaxies
-    through a Gaussian PSF with the pixel's box (``T`` from 1/4 to 3 times the PSF's) it
-    bounds the shape error: ``|dg| / |g|`` was 0.15 to 0.97 times it
-    (``tests/test_merge.py``).
+    the PSF (the smallest eigenvalue of its components' covariances).  Their flux
+    fraction times the variance of their sizes ``T f_i``, over that variance squared: the
+    fourth-moment change the merge makes after the convolution.  On noiseless fits of exp
+    and dev galaxies of shape (0.3, 0.1) through a round Gaussian PSF with the pixel's box,
+    with ``size`` from the galaxy's own ``T`` (1/4 to 3 times the PSF's), it bounds the
+    shape error: ``|dg| / |g|`` was 0.15 to 0.97 times it (``tests/test_merge.py``).
+    Below a quarter of the PSF's ``T`` it does not (2 times at 0.07, 5 times at 0.024,
+    for dev); :func:`~pqrshear.fitting.galaxy.sampler_table` takes ``T`` at least 4 times
+    the PSF's.
     """
     p, f = np.asarray(table[0]), np.asarray(table[1])
     idx = np.argsort(f, kind="stable")[:k]
     pk, fk = p[idx], f[idx]
-    fbar = float(np.sum(pk * fk) / np.sum(pk))
+    total = float(np.sum(pk))
+    if not total > 0.0:
+        return 0.0
+    fbar = float(np.sum(pk * fk) / total)
     return float(np.sum(pk * (fk - fbar) ** 2)) * size * size
 
 
@@ -126,8 +132,8 @@ def merge_narrow(table, size: float, tol: float) -> np.ndarray:
     The merged component keeps their flux and second moment (``sum p`` and ``sum p f``),
     so the model's flux and ``T`` are exact; what changes is the profile's inner shape
     below the PSF's scale, by :func:`merge_error`.  The most components are merged whose
-    error is at most ``tol``; none (``table`` itself) if even two exceed it, or if
-    ``tol`` is 0.
+    error is at most ``tol``; none if even two exceed it, or if ``tol`` is 0.  Components
+    without flux are dropped first (they contribute nothing).
 
     Parameters
     ----------
@@ -141,10 +147,11 @@ def merge_narrow(table, size: float, tol: float) -> np.ndarray:
 
     Returns
     -------
-    array (2, ncomp - k + 1)
-        The merged component first, then the others in their order.
+    array (2, m)
+        The merged component first (if any), then the others in their order.
     """
     table = np.asarray(table, dtype=np.float64)
+    table = table[:, table[0] != 0.0]  # components without flux (bd:0, bd:1): exactly nothing
     if not (np.isfinite(tol) and tol >= 0.0):
         raise ModelError(f"merge tolerance must be finite and >= 0, got {tol!r}", tol)
     if not (np.isfinite(size) and size > 0.0):

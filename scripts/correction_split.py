@@ -1,0 +1,86 @@
+"""m of a campaign with and without the per-galaxy ratio-bias correction, paired.
+
+Reads a campaign's catalogs (``DIR/catalogs/task-*.fits``, written by every campaign run
+on this machine; they are not committed) and, at the expansion about the truth, compares
+the campaign's own terms (``qp``, ``curv``: ratio-bias corrected where
+``estimate.correction`` is set) with the plain ones recomputed from the sample means
+(``Q/P``, ``QQ^T/P^2 - R/P``), on the same objects and samples.  Errors: delete-one-task
+jackknife (a task holds whole ring pairs).
+
+    python scripts/correction_split.py results/validation/fig2box-dev-s0010
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import os
+
+import numpy as np
+from astropy.io import fits
+
+
+def load(path):
+    """(task, terms corrected (qp, curv), terms plain, usable) at the truth."""
+    files = sorted(glob.glob(os.path.join(path, "catalogs", "task-*.fits")))
+    if not files:
+        raise SystemExit(f"{path}: no catalogs/task-*.fits")
+    out = {k: [] for k in ("task", "qp", "curv", "qpp", "curvp", "use")}
+    for name in files:
+        with fits.open(name) as hdul:
+            names = [n.strip() for n in hdul["EXPAND"].data["name"]]
+            k = names.index("stencil(+0,+0)")
+            d = hdul["CATALOG"].data
+            P, Q, R = d["P"][:, k], d["Q"][:, k], d["R"][:, k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                qpp = Q / P[:, None]
+                curvp = np.einsum("ni,nj->nij", qpp, qpp) - R / P[:, None, None]
+            out["task"].append(d["task"])
+            out["qp"].append(d["qp"][:, k])
+            out["curv"].append(d["curv"][:, k])
+            out["qpp"].append(qpp)
+            out["curvp"].append(curvp)
+            out["use"].append(d["usable"][:, k].astype(bool))
+            center = np.array([hdul["EXPAND"].data["s1"][k], hdul["EXPAND"].data["s2"][k]])
+    out = {key: np.concatenate(v) for key, v in out.items()}
+    return out, center
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("campaign", help="a campaign directory with catalogs/")
+    args = parser.parse_args(argv)
+    d, s = load(args.campaign)
+    use = d["use"] & np.all(np.isfinite(d["qpp"]), axis=1) \
+        & np.all(np.isfinite(d["curvp"]), axis=(1, 2))
+    tasks, group = np.unique(d["task"], return_inverse=True)
+    ng = len(tasks)
+
+    def sums(q, c):
+        sq, sc = np.zeros((ng, 2)), np.zeros((ng, 2, 2))
+        np.add.at(sq, group[use], q[use])
+        np.add.at(sc, group[use], c[use])
+        return sq, sc
+
+    corr, plain = sums(d["qp"], d["curv"]), sums(d["qpp"], d["curvp"])
+
+    def m(t, keep):
+        g = s + np.linalg.solve(t[1][keep].sum(0), t[0][keep].sum(0))
+        return g[0] / s[0] - 1.0
+
+    def stat(keep):
+        a, b = m(corr, keep), m(plain, keep)
+        return np.array([a, b, a - b])
+
+    value = stat(np.ones(ng, bool))
+    jk = np.array([stat(np.arange(ng) != i) for i in range(ng)])
+    err = np.sqrt((ng - 1) / ng * np.sum((jk - jk.mean(0)) ** 2, axis=0))
+    print(f"{args.campaign}: {int(use.sum()):,} objects in {ng} tasks, expansion about "
+          f"({s[0]:g}, {s[1]:g}); m in units of 1e-3")
+    for label, v, e in zip(("the campaign's terms (corrected)", "plain",
+                            "corrected - plain, paired"), value, err, strict=True):
+        print(f"  {label}: {v * 1e3:+.2f} +- {e * 1e3:.2f}")
+
+
+if __name__ == "__main__":
+    main()
