@@ -188,7 +188,7 @@ SAMPLER_KEYS_ADDED = {
 #: covariance (lmcov) and with an isotropic shape width (iso), on the same galaxies
 BOUNDARY_PAIRS = 80000
 #: dev at S/N 10 with and without the merged model: paired draws, so a few thousand pairs
-MERGE_PAIRS_S10 = 4000
+MERGE_PAIRS_S10 = 16000
 
 
 def plan():

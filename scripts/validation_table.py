@@ -942,6 +942,8 @@ def corrections_table() -> list:
         if r is None or "delta" not in r:
             continue
         plain_err = r["plain"]["m_pool_err"]
+        r4 = ratio_bias_report(m, s, 1000, 4)
+        r4 = r4 if r4 is not None and "delta" in r4 else None
         lines += [f"**The per-galaxy ratio-bias corrections at {m} S/N {s}** (`python "
                   f"scripts/ratio_bias.py --model {m} --s2n {s} --pool 1000 --split 1 "
                   f"--pairs {r['n_pairs']}`: the first {r['n_pairs']:,} pairs of "
@@ -949,9 +951,17 @@ def corrections_table() -> list:
                   "without a correction, with the jackknife on the samples shuffled "
                   "(`estimate.correction: jackknife`, today's default; two random orders "
                   "averaged) and with the delta method (`delta`); the same samples in all "
-                  "three; m in units of 1e-3):", "",
+                  "three; m in units of 1e-3)"
+                  + ("" if r4 is None else
+                     f".  The last two columns: the same {r4['n_pairs']:,} pairs with each "
+                     "galaxy's 1000 samples also cut at random into 4 subsets of 250 "
+                     "(`--split 4`), b = m(250) - m(1000) (3/4 of the bias at 250 samples "
+                     "for a bias in 1/n), and the correction's shift at 250 samples")
+                  + ":", "",
                   "| correction | m | sigma_m | sigma_m^2 / plain's | m - plain's "
-                  "(paired) |", "|---|---|---|---|---|"]
+                  "(paired) |" + ("" if r4 is None else
+                                  " b = m(250) - m(1000) | m - plain's at 250 (paired) |"),
+                  "|---|---|---|---|---|" + ("" if r4 is None else "---|---|")]
         for v in ("plain", "jackknife_shuffled", "delta"):
             if v == "jackknife_shuffled":
                 val = 0.5 * (r[v]["m_pool"] + r[v]["m_subsets"])
@@ -962,8 +972,14 @@ def corrections_table() -> list:
                 val, err = r[v]["m_pool"], r[v]["m_pool_err"]
                 d = r.get(f"plain-{v}")
                 shift = "" if d is None else _fmt(-d["pool"], d["pool_err"])
-            lines.append(f"| {_CORRECTION_LABELS[v]} | {val * 1e3:+.2f} | {err * 1e3:.2f} | "
-                         f"{(err / plain_err) ** 2:.2f} | {shift} |")
+            row = (f"| {_CORRECTION_LABELS[v]} | {val * 1e3:+.2f} | {err * 1e3:.2f} | "
+                   f"{(err / plain_err) ** 2:.2f} | {shift} |")
+            if r4 is not None:
+                d4 = r4.get(f"plain-{v}")
+                row += (f" {_fmt(r4[v]['b'], r4[v]['b_err'])} | "
+                        + ("" if d4 is None else _fmt(-d4["subsets"], d4["subsets_err"]))
+                        + " |")
+            lines.append(row)
         lines.append("")
     return lines
 
@@ -1054,6 +1070,13 @@ VALUES.update({
     "corr10_delta_shift": lambda S: _fmt(-ratio_bias_report("dev", 10, 1000, 1)[
         "plain-delta"]["pool"], ratio_bias_report("dev", 10, 1000, 1)["plain-delta"][
         "pool_err"]),
+    "corr10_b_plain": lambda S: _fmt(ratio_bias_report("dev", 10, 1000, 4)["plain"]["b"],
+                                     ratio_bias_report("dev", 10, 1000, 4)["plain"]["b_err"]),
+    "corr10_b_delta": lambda S: _fmt(ratio_bias_report("dev", 10, 1000, 4)["delta"]["b"],
+                                     ratio_bias_report("dev", 10, 1000, 4)["delta"]["b_err"]),
+    "corr10_delta_shift250": lambda S: _fmt(
+        -ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets"],
+        ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets_err"]),
     "corr10_jk_minus_delta": lambda S: _fmt(
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both"],
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both_err"]),

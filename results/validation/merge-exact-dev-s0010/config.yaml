@@ -3,7 +3,7 @@ sim:
   model: dev
   bulge_fraction: 0.3
   backend: mixture
-  n_pairs: 4000
+  n_pairs: 16000
   s2n: 10.0
   shear:
   - 0.08
