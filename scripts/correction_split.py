@@ -46,11 +46,11 @@ def load(path):
     return out, center
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("campaign", help="a campaign directory with catalogs/")
-    args = parser.parse_args(argv)
-    d, s = load(args.campaign)
+def split(path) -> dict:
+    """m with the campaign's terms and with the plain ones, their paired difference, and
+    delete-one-task jackknife errors: ``{"corrected": (m, err), "plain": ..., "difference":
+    ..., "n_objects": int, "n_tasks": int, "center": (s1, s2)}``."""
+    d, s = load(path)
     use = d["use"] & np.all(np.isfinite(d["qpp"]), axis=1) \
         & np.all(np.isfinite(d["curvp"]), axis=(1, 2))
     tasks, group = np.unique(d["task"], return_inverse=True)
@@ -75,10 +75,22 @@ def main(argv=None):
     value = stat(np.ones(ng, bool))
     jk = np.array([stat(np.arange(ng) != i) for i in range(ng)])
     err = np.sqrt((ng - 1) / ng * np.sum((jk - jk.mean(0)) ** 2, axis=0))
-    print(f"{args.campaign}: {int(use.sum()):,} objects in {ng} tasks, expansion about "
-          f"({s[0]:g}, {s[1]:g}); m in units of 1e-3")
-    for label, v, e in zip(("the campaign's terms (corrected)", "plain",
-                            "corrected - plain, paired"), value, err, strict=True):
+    out = {k: (float(v), float(e)) for k, v, e in
+           zip(("corrected", "plain", "difference"), value, err, strict=True)}
+    out.update(n_objects=int(use.sum()), n_tasks=ng, center=(float(s[0]), float(s[1])))
+    return out
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("campaign", help="a campaign directory with catalogs/")
+    args = parser.parse_args(argv)
+    r = split(args.campaign)
+    print(f"{args.campaign}: {r['n_objects']:,} objects in {r['n_tasks']} tasks, expansion "
+          f"about ({r['center'][0]:g}, {r['center'][1]:g}); m in units of 1e-3")
+    for key, label in (("corrected", "the campaign's terms (corrected)"), ("plain", "plain"),
+                       ("difference", "corrected - plain, paired")):
+        v, e = r[key]
         print(f"  {label}: {v * 1e3:+.2f} +- {e * 1e3:.2f}")
 
 

@@ -108,3 +108,33 @@ def test_bad_arguments_are_named(tmp_path):
               str(tmp_path / "c")], "--set: ")):
         with pytest.raises(SystemExit, match=words):
             ratio_bias.main(argv)
+
+
+def test_correction_split_reproduces_the_campaigns(tmp_path):
+    """scripts/correction_split.py on a campaign's catalogs: its corrected m is the
+    campaign's m about the truth, and its plain m that of the same campaign run without
+    the correction (the same galaxies and samples)."""
+    import correction_split
+
+    from pqrshear.campaign import run_campaign, summarize
+    from pqrshear.config import load_config
+    from pqrshear.runtime import SerialExecutor
+
+    base = {"sim.n_pairs": 40, "sim.s2n": 20, "run.pairs_per_task": 10,
+            "run.progress": False, "estimate.blocks_per_task": 5,
+            "fit.isample.n_samples": 200}
+    ms = {}
+    for corr in ("jackknife", None):
+        out = str(tmp_path / f"run-{corr}")
+        run_campaign(load_config(overrides={**base, "estimate.correction": corr}), out,
+                     executor=SerialExecutor())
+        ms[corr] = summarize(out)["by_expand"]["truth"]["m"][0]
+        if corr == "jackknife":
+            r = correction_split.split(out)
+    assert r["n_objects"] == 80 and r["n_tasks"] == 4
+    assert r["corrected"][0] == pytest.approx(ms["jackknife"], abs=1e-10)
+    assert r["plain"][0] == pytest.approx(ms[None], abs=1e-10)
+    assert r["difference"][0] == pytest.approx(ms["jackknife"] - ms[None], abs=1e-10)
+    assert r["corrected"][0] != pytest.approx(r["plain"][0], abs=1e-8)
+    with pytest.raises(SystemExit, match="no catalogs"):
+        correction_split.split(str(tmp_path))
