@@ -395,6 +395,8 @@ def test_numbers_in_exponent_notation():
     assert (load_config(overrides=["fit.merge_tol=0"]).hash()
             == load_config(overrides=["fit.merge_tol=null"]).hash())
     assert load_config(overrides=["estimate.correction=delta"]).estimate.correction == "delta"
+    with pytest.raises(ConfigError, match="independent samples"):
+        load_config(overrides=["estimate.correction=delta", "fit.sampler=emcee"])
     with pytest.raises(ConfigError, match="range.*'1e999'"):
         load_config(overrides=["sim.s2n=1e999"])
     with pytest.raises(ConfigError, match="integer"):

@@ -55,6 +55,7 @@ from .sections import (
     FitSection,
     PriorSection,
     RunSection,
+    check_correction_sampler,
     section,
 )
 
@@ -258,6 +259,7 @@ class Config(ConfigTree):
                  "fit.model exp, dev, bdf (the bulge fraction fitted) or bd:F", None)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+        check_correction_sampler(self)
         return self
 
 

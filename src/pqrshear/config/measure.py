@@ -47,6 +47,7 @@ from .sections import (
     FitSection,
     PriorSection,
     RunSection,
+    check_correction_sampler,
     section,
 )
 
@@ -145,6 +146,7 @@ class MeasureConfig(ConfigTree):
                                        p.shape_sigma, p.size)
 
     def _cross_check(self) -> MeasureConfig:
+        check_correction_sampler(self)
         for key in self.prior.uses_sim():
             fail(f"prior.{key}", "'sim' (the simulated population's) exists in campaigns "
                  "only; give a number", FROM_SIM)

@@ -30,7 +30,8 @@ from .schema import (
 )
 
 __all__ = ["FitSection", "IsampleSection", "PriorSection", "EstimateSection", "RunSection",
-           "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section"]
+           "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section",
+           "check_correction_sampler"]
 
 MODELS = ("exp", "dev", "gauss")
 #: the fitted models: the mixtures, the bulge + disk with its bulge fraction fitted
@@ -364,3 +365,11 @@ class RunSection:
         _cluster)
     progress: bool = config_field(True, "show progress: a bar on a terminal, plain lines in "
                                   "logs", check_bool)
+
+
+def check_correction_sampler(cfg) -> None:
+    """``estimate.correction: delta`` assumes independent samples, which MCMC chains are
+    not (shared by the campaign and measurement configurations)."""
+    if cfg.estimate.correction == "delta" and cfg.fit.sampler != "isample":
+        fail("estimate.correction", "delta assumes independent samples (fit.sampler: "
+             f"isample); the {cfg.fit.sampler} sampler gives chains: use jackknife", "delta")
