@@ -14,45 +14,60 @@ from __future__ import annotations
 
 import argparse
 import glob
+import json
 import os
 
 import numpy as np
 from astropy.io import fits
 
+from pqrshear.config import stored_config
+from pqrshear.estimate.sums import keep_mask
+from pqrshear.flags import flag_mask
+
 
 def load(path):
-    """(task, terms corrected (qp, curv), terms plain, usable) at the truth."""
+    """Every object's task, pair, flags, terms (the catalog's and plain) and usability at
+    the truth; the truth; the campaign's drop mask."""
     files = sorted(glob.glob(os.path.join(path, "catalogs", "task-*.fits")))
     if not files:
         raise SystemExit(f"{path}: no catalogs/task-*.fits")
-    out = {k: [] for k in ("task", "qp", "curv", "qpp", "curvp", "use")}
+    out = {k: [] for k in ("task", "pair", "flags", "qp", "curv", "qpp", "curvp", "use")}
     for name in files:
         with fits.open(name) as hdul:
             names = [n.strip() for n in hdul["EXPAND"].data["name"]]
             k = names.index("stencil(+0,+0)")
             d = hdul["CATALOG"].data
+            if np.any(d["shear_sign"] != 1):
+                raise SystemExit(f"{name}: a paired-shear campaign (sim.paired_shear); "
+                                 "this script reads single-shear campaigns")
             P, Q, R = d["P"][:, k], d["Q"][:, k], d["R"][:, k]
             with np.errstate(divide="ignore", invalid="ignore"):
                 qpp = Q / P[:, None]
                 curvp = np.einsum("ni,nj->nij", qpp, qpp) - R / P[:, None, None]
             out["task"].append(d["task"])
+            out["pair"].append(d["pair_id"])
+            out["flags"].append(d["flags"])
             out["qp"].append(d["qp"][:, k])
             out["curv"].append(d["curv"][:, k])
             out["qpp"].append(qpp)
             out["curvp"].append(curvp)
             out["use"].append(d["usable"][:, k].astype(bool))
             center = np.array([hdul["EXPAND"].data["s1"][k], hdul["EXPAND"].data["s2"][k]])
+            config = hdul["CONFIG"].data[0][0]
     out = {key: np.concatenate(v) for key, v in out.items()}
-    return out, center
+    cfg = stored_config(json.loads(config))
+    return out, center, flag_mask(cfg.estimate.drop_flags)
 
 
 def split(path) -> dict:
     """m with the campaign's terms and with the plain ones, their paired difference, and
     delete-one-task jackknife errors: ``{"corrected": (m, err), "plain": ..., "difference":
     ..., "n_objects": int, "n_tasks": int, "center": (s1, s2)}``."""
-    d, s = load(path)
-    use = d["use"] & np.all(np.isfinite(d["qpp"]), axis=1) \
+    d, s, drop = load(path)
+    # the campaign's selection: no dropped flag, usable terms, the whole ring pair
+    use = d["use"] & ((d["flags"] & drop) == 0) & np.all(np.isfinite(d["qpp"]), axis=1) \
         & np.all(np.isfinite(d["curvp"]), axis=(1, 2))
+    use = keep_mask(use, d["pair"])
     tasks, group = np.unique(d["task"], return_inverse=True)
     ng = len(tasks)
 

@@ -1077,6 +1077,12 @@ VALUES.update({
     "corr10_delta_shift250": lambda S: _fmt(
         -ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets"],
         ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets_err"]),
+    "corr10_b_plain_third": lambda S: _fmt(
+        ratio_bias_report("dev", 10, 1000, 4)["plain"]["b"] / 3.0,
+        ratio_bias_report("dev", 10, 1000, 4)["plain"]["b_err"] / 3.0),
+    "corr10_jk_shift": lambda S: _fmt(
+        -ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both"],
+        ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both_err"]),
     "corr10_jk_minus_delta": lambda S: _fmt(
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both"],
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both_err"]),

@@ -397,6 +397,12 @@ def test_numbers_in_exponent_notation():
     assert load_config(overrides=["estimate.correction=delta"]).estimate.correction == "delta"
     with pytest.raises(ConfigError, match="independent samples"):
         load_config(overrides=["estimate.correction=delta", "fit.sampler=emcee"])
+    from pqrshear.config.measure import load_measure_config
+    assert load_measure_config(overrides=["estimate.correction=delta"]).estimate.correction \
+        == "delta"
+    with pytest.raises(ConfigError, match="independent samples"):
+        load_measure_config(overrides=["estimate.correction=delta", "fit.sampler=ensemble"])
+    assert load_config(overrides=["sim.s2n=1.5e3"]).sim.s2n == 1500.0
     with pytest.raises(ConfigError, match="range.*'1e999'"):
         load_config(overrides=["sim.s2n=1e999"])
     with pytest.raises(ConfigError, match="integer"):

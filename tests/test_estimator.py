@@ -327,6 +327,13 @@ def test_delta_correction_is_the_delete_one_jackknife_to_first_order():
             # too), median ratios 0.95 to 0.97; a wrong sign or factor fails both
             assert np.corrcoef(x[:, j], y[:, j])[0, 1] > 0.5
             assert 0.85 < np.median(y[:, j] / x[:, j]) < 1.05
+    # no weights is unit weights
+    a = galaxy_pqr(PRIOR, s1[:50], s2[:50], expand=SHEAR, correction="delta")
+    b = galaxy_pqr(PRIOR, s1[:50], s2[:50], weights=np.ones((50, s1.shape[1])),
+                   expand=SHEAR, correction="delta")
+    np.testing.assert_allclose(a.qp, b.qp, rtol=1e-12)
+    np.testing.assert_allclose(a.curv, b.curv, rtol=1e-12)
+    assert not np.allclose(a.curv, galaxy_pqr(PRIOR, s1[:50], s2[:50], expand=SHEAR).curv)
     s1c, s2c = np.full((3, 20), 0.2), np.full((3, 20), -0.1)
     const = galaxy_pqr(PRIOR, s1c, s2c, correction="delta")
     base = galaxy_pqr(PRIOR, s1c, s2c)

@@ -33,9 +33,8 @@ import os
 import re
 from dataclasses import dataclass
 
-import yaml
-
 from ..config import EXECUTOR_KEYS, Config, stored_config
+from ..config.schema import read_yaml
 from ..errors import ConfigError, PqrshearValueError, RunError
 from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
@@ -226,11 +225,12 @@ class CampaignDir(WorkDir):
     def _rebuilt_manifest(self, config: Config, why: str) -> dict | None:
         """A manifest rebuilt from config.yaml and the sums files, if they fit ``config``."""
         try:
-            with open(os.path.join(self.path, "config.yaml")) as fh:
-                data = yaml.safe_load(fh)
+            data = read_yaml(os.path.join(self.path, "config.yaml"))
+            if not isinstance(data, dict):
+                return None
             # keys added since it was written take the value of that time, not today's
-            stored = stored_config(data if isinstance(data, dict) else {})
-        except (ConfigError, OSError, yaml.YAMLError):
+            stored = stored_config(data)
+        except ConfigError:
             return None
         if stored.hash() != config.hash():
             return None

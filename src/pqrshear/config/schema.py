@@ -87,8 +87,9 @@ def check_fraction(key, v):
     return x
 
 
-#: a number in exponent notation without a dot, which PyYAML leaves a string
-_YAML11_EXPONENT = re.compile(r"[+-]?[0-9]+[eE][+-]?[0-9]+")
+#: a number in exponent notation that PyYAML (YAML 1.1) leaves a string: without a dot,
+#: or with one but no sign in the exponent (1e-6, 1.5e3)
+_YAML11_EXPONENT = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][+-]?[0-9]+")
 
 
 def check_float(key, v, minimum=None, positive=False, allow_inf=False, optional=False,

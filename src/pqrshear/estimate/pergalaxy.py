@@ -28,19 +28,20 @@ jackknife errors over ring pairs::
      1000       (-1.15 +- 0.13)e-3     (-0.4 +- 1.0)e-4         -1.15
 
 The plain bias approaches -1.2 / n; the jackknife removes 85-90 % of it at 50 and 200
-samples and leaves nothing measurable at 1000.
+samples and leaves nothing measurable at 1000.  Delete-one (50 groups at 50 samples)
+does no better: -2.7e-3.  At 50 samples the jackknife makes 0.07 % of the galaxies
+unusable (all of a galaxy's few samples with ``|g| < 1`` fall in one block, so leaving
+it out gives ``P = 0``), against 0.01 % without it; none at 1000 samples.
 
 ``correction="delta"`` subtracts the same first-order bias estimated from the samples by
 the delta method (``_delta_terms``), for independent samples.  In the same benchmark
 (``--pairs 20000``, its third column) it leaves (-6.1 +- 1.0)e-3 at 50 samples,
 (-1.3 +- 0.5)e-3 at 200 and (-0.2 +- 0.2)e-3 at 1000, against (-3.1 +- 0.8)e-3,
-(-0.7 +- 0.4)e-3 and (-0.1 +- 0.2)e-3 for the jackknife: it misses the higher orders the
-jackknife carries.  Its own noise is much smaller: on the importance samples of dev
+(-0.7 +- 0.4)e-3 and (-0.1 +- 0.2)e-3 for the jackknife: about twice the jackknife's rest
+at 50 and 200 samples (it misses the higher orders the jackknife carries); at 1000
+neither rest is resolved.  Its own noise is much smaller: on the importance samples of dev
 galaxies at S/N 10 (README, "The per-galaxy ratio-bias corrections") sigma_m^2 is 1.14
-times the plain estimate's, against 1.87 with the jackknife.  Delete-one (50 groups at 50 samples)
-does no better: -2.7e-3.  At 50 samples the correction makes 0.07 % of the galaxies
-unusable (all of a galaxy's few samples with ``|g| < 1`` fall in one block, so leaving
-it out gives ``P = 0``), against 0.01 % without it; none at 1000 samples.
+times the plain estimate's, against 1.87 with the jackknife.
 """
 
 from __future__ import annotations
@@ -74,8 +75,9 @@ class GalaxyPQR:
         ``Q Q^T / P^2 - R / P`` (bias-corrected if ``correction`` is set); NaN where not
         ``usable``.
     usable : ndarray of bool, shape (n,)
-        ``P > 0`` and the terms are finite (with a correction: also in every jackknife
-        subsample).  Unusable galaxies are dropped by the ensemble, and counted.
+        ``P > 0`` and the terms are finite (with the jackknife: also in every
+        subsample; with the delta method: also after the correction).  Unusable
+        galaxies are dropped by the ensemble, and counted.
     expand : ndarray, shape (2,)
         The expansion shear ``s0``.
     correction : str or None
@@ -267,6 +269,8 @@ def galaxy_pqr(
             P > 0, P, np.nan)[:, None, None])
         usable = usable & np.all(np.isfinite(qp), axis=-1) \
             & np.all(np.isfinite(curv), axis=(-2, -1))
+        qp = np.where(usable[:, None], qp, np.nan)
+        curv = np.where(usable[:, None, None], curv, np.nan)
     return GalaxyPQR(P, Q, R, qp, curv, usable, s0, correction)
 
 
@@ -295,14 +299,16 @@ def _delta_terms(p, q, r, w, sums_p, qp, curv, rp):
     - b_R`` (``a = Q/P``, ``b`` its bias, ``b_R`` that of ``R/P``).  Written with sums of
     ``w^2 p^2``, ``w^2 p q`` and ``w^2 p r``, so samples with ``p = 0`` need no care.
     """
-    w2 = np.ones_like(p) if w is None else w * w
-    s2 = sums_p * sums_p
+    w = np.ones_like(p) if w is None else w
     with np.errstate(divide="ignore", invalid="ignore"):
-        upp = np.einsum("ij,ij->i", w2, p * p) / s2
-        upq = np.einsum("ij,ijk->ik", w2 * p, q) / s2[:, None]
-        upr = np.einsum("ij,ijkl->ikl", w2 * p, r) / s2[:, None, None]
+        # normalised by sum w p first, so that a small sum cannot underflow when squared
+        u = w / sums_p[:, None]
+        u2 = u * u
+        upp = np.einsum("ij,ij->i", u2, p * p)
+        upq = np.einsum("ij,ijk->ik", u2 * p, q)
+        upr = np.einsum("ij,ijkl->ikl", u2 * p, r)
         dev = q - p[..., None] * qp[:, None, :]  # q - p Q/P, (n_gal, n_samp, 2)
-        cov = np.einsum("ij,ijk,ijl->ikl", w2, dev, dev) / s2[:, None, None]
+        cov = np.einsum("ij,ijk,ijl->ikl", u2, dev, dev)
     b = qp * upp[:, None] - upq
     b_r = rp * upp[:, None, None] - upr
     qp_c = qp - b
