@@ -984,6 +984,19 @@ def corrections_table() -> list:
     return lines
 
 
+@functools.cache
+def _fig2_dev10_order():
+    """The order shift (drawn - shuffled) of ``fig2-dev-s0010``'s jackknife on its first
+    pairs, and that point less it (errors in quadrature)."""
+    import ratio_bias
+
+    r = ratio_bias.report(os.path.join(RATIO_BIAS, "fig2-dev-s0010-pool1000-split1"))
+    d = r["jackknife-jackknife_shuffled"]
+    with open(os.path.join(RESULTS, "fig2-dev-s0010", "summary.json")) as fh:
+        m, e = _m(json.load(fh))
+    return (d["both"], d["both_err"]), (m - d["both"], math.hypot(e, d["both_err"]))
+
+
 def _correction_ratio(v, m="dev", s=10):
     r = ratio_bias_report(m, s, 1000, 1)
     err = (0.5 * (r[v]["m_pool_err"] + r[v]["m_subsets_err"]) if v == "jackknife_shuffled"
@@ -1083,6 +1096,9 @@ VALUES.update({
     "corr10_jk_shift": lambda S: _fmt(
         -ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both"],
         ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both_err"]),
+    "fig2_dev10_m": lambda S: _fmt(*_m(S["fig2-dev-s0010"])),
+    "order_fig2_dev10": lambda S: _fmt(*_fig2_dev10_order()[0]),
+    "fig2_dev10_fixed": lambda S: _fmt(*_fig2_dev10_order()[1]),
     "corr10_jk_minus_delta": lambda S: _fmt(
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both"],
         ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both_err"]),
