@@ -82,9 +82,9 @@ def worst_case(n, rng, prior, box=False):
         row = {"lm": t1 - t0, "lm_calls": lm.nfev, "bound": bool(lm.flags & F.LM_AT_BOUNDS)}
         order = PROPOSALS if i % 2 == 0 else PROPOSALS[::-1]
         for name, width, tol in order:
-            t2 = time.perf_counter()
             table = sampler_table("dev", lm.pars[4], [psf.gmix], tol)
             lp = LogPosterior(Likelihood("dev", obs, psf.gmix, box=box, table=table), prior)
+            t2 = time.perf_counter()  # the sampler alone, as before the merged line
             im = sample_importance(lp, lm.pars, lm.cov, rng, boundary_width=width)
             hist = im.diagnostics["ess_history"]
             row[name] = (time.perf_counter() - t2, im.nlike, hist[0], im.ess, len(hist))

@@ -517,6 +517,11 @@ def plan():
         runs.append(dict(name=f"merge-{tag}-moffat35-exp-g002", path=_fig1_file("002"),
                          set={**merge, **PSFS["moffat35"], **PSF_FIT, "sim.n_pairs": 450,
                               "run.pairs_per_task": 50}))
+        # under nature's conditions: area-preserving shear and a WCS per pair
+        runs.append(dict(name=f"merge-{tag}-realpsf-moffat35-exp-g002",
+                         path=_fig1_file("002"),
+                         set={**merge, **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
+                              "sim.n_pairs": 450, "run.pairs_per_task": 50}))
         runs.append(dict(name=f"merge-{tag}-dev-s0010", path=_fig2_file("dev", 10),
                          set={**merge, "sim.n_pairs": MERGE_PAIRS_S10,
                               "run.pairs_per_task": 250}))

@@ -606,6 +606,7 @@ MERGE_CASES = {
     "exp-g002": "exp, zero noise, shear 0.02",
     "dev-g002": "dev, zero noise, shear 0.02",
     "moffat35-exp-g002": "GalSim exp through Moffat 3.5, LM 3 PSF fit, zero noise",
+    "realpsf-moffat35-exp-g002": "the same, area-preserving shear, a WCS per pair",
     "dev-s0010": "dev at S/N 10, shear 0.08",
 }
 
@@ -997,6 +998,13 @@ def _fig2_dev10_order():
     return (d["both"], d["both_err"]), (m - d["both"], math.hypot(e, d["both_err"]))
 
 
+def _rb10(split, group, key, factor=1.0):
+    """A value of the dev S/N 10 ratio-bias run with ``--split split``, times ``factor``
+    (its error times ``abs(factor)``), formatted."""
+    d = ratio_bias_report("dev", 10, 1000, split)[group]
+    return _fmt(factor * d[key], abs(factor) * d[key + "_err"])
+
+
 def _correction_ratio(v, m="dev", s=10):
     r = ratio_bias_report(m, s, 1000, 1)
     err = (0.5 * (r[v]["m_pool_err"] + r[v]["m_subsets_err"]) if v == "jackknife_shuffled"
@@ -1080,28 +1088,16 @@ VALUES["merge_dm_dev_s0010_1e3"] = lambda S: _fmt_dm(_merge("dev-s0010"))
 VALUES.update({
     "corr10_var_jk": lambda S: f"{_correction_ratio('jackknife_shuffled'):.2f}",
     "corr10_var_delta": lambda S: f"{_correction_ratio('delta'):.2f}",
-    "corr10_delta_shift": lambda S: _fmt(-ratio_bias_report("dev", 10, 1000, 1)[
-        "plain-delta"]["pool"], ratio_bias_report("dev", 10, 1000, 1)["plain-delta"][
-        "pool_err"]),
-    "corr10_b_plain": lambda S: _fmt(ratio_bias_report("dev", 10, 1000, 4)["plain"]["b"],
-                                     ratio_bias_report("dev", 10, 1000, 4)["plain"]["b_err"]),
-    "corr10_b_delta": lambda S: _fmt(ratio_bias_report("dev", 10, 1000, 4)["delta"]["b"],
-                                     ratio_bias_report("dev", 10, 1000, 4)["delta"]["b_err"]),
-    "corr10_delta_shift250": lambda S: _fmt(
-        -ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets"],
-        ratio_bias_report("dev", 10, 1000, 4)["plain-delta"]["subsets_err"]),
-    "corr10_b_plain_third": lambda S: _fmt(
-        ratio_bias_report("dev", 10, 1000, 4)["plain"]["b"] / 3.0,
-        ratio_bias_report("dev", 10, 1000, 4)["plain"]["b_err"] / 3.0),
-    "corr10_jk_shift": lambda S: _fmt(
-        -ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both"],
-        ratio_bias_report("dev", 10, 1000, 1)["plain-jackknife_shuffled"]["both_err"]),
+    "corr10_delta_shift": lambda S: _rb10(1, "plain-delta", "pool", -1.0),
+    "corr10_b_plain": lambda S: _rb10(4, "plain", "b"),
+    "corr10_b_delta": lambda S: _rb10(4, "delta", "b"),
+    "corr10_b_plain_third": lambda S: _rb10(4, "plain", "b", 1.0 / 3.0),
+    "corr10_delta_shift250": lambda S: _rb10(4, "plain-delta", "subsets", -1.0),
+    "corr10_jk_shift": lambda S: _rb10(1, "plain-jackknife_shuffled", "both", -1.0),
     "fig2_dev10_m": lambda S: _fmt(*_m(S["fig2-dev-s0010"])),
     "order_fig2_dev10": lambda S: _fmt(*_fig2_dev10_order()[0]),
     "fig2_dev10_fixed": lambda S: _fmt(*_fig2_dev10_order()[1]),
-    "corr10_jk_minus_delta": lambda S: _fmt(
-        ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both"],
-        ratio_bias_report("dev", 10, 1000, 1)["jackknife_shuffled-delta"]["both_err"]),
+    "corr10_jk_minus_delta": lambda S: _rb10(1, "jackknife_shuffled-delta", "both"),
 })
 VALUES.update(_ratio_bias_values())
 VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in REALPSF})

@@ -353,8 +353,7 @@ def sampler_table(model: str, T_lm: float, psfs, merge_tol: float | None) -> np.
     var_min = min(_smallest_variance(p) for p in psfs)
     if not var_min > 0.0:
         return table
-    psf_T = max(float(np.sum(p.data[:, 0] * (p.data[:, 3] + p.data[:, 5]))
-                      / np.sum(p.data[:, 0])) for p in psfs)
+    psf_T = max(float(np.trace(p.covariance())) for p in psfs)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         size = MERGE_T_FACTOR * max(float(T_lm), psf_T) / var_min
     if not (np.isfinite(size) and size > 0.0):
