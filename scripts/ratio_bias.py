@@ -2,7 +2,7 @@
 
 The galaxies, noise and fits of a ``fig2box-*`` point (the same configuration and seed,
 so the same pairs), with every object sampled with a pool of ``--pool`` importance
-samples (one proposal, the sampler's own), cut at random into ``--split`` disjoint subsets
+samples (the sampler's own proposals), cut at random into ``--split`` disjoint subsets
 of ``pool / split`` samples kept in the order drawn.  Each galaxy's P, Q, R are computed
 from the pool and from every subset in three ways, from the same samples:
 
@@ -62,10 +62,14 @@ def config_for(row: str, pool: int, overrides=()):
     if found is None:
         raise SystemExit(f"no plan row {row!r} (python scripts/validate.py --list)")
     # the samples in the order drawn, whatever the row says: the script orders them itself
-    cfg = load_config(found["path"], {**found["set"], "fit.isample.n_samples": pool,
-                                      "fit.isample.shuffle": False})
+    # and computes every correction itself (the posterior target's jackknife in that order
+    # is refused by the configuration, so there the row's own is left out)
+    over = {**found["set"], "fit.isample.n_samples": pool, "fit.isample.shuffle": False}
     try:
-        cfg = apply_overrides(cfg, list(overrides))
+        if apply_overrides(load_config(found["path"], found["set"]),
+                           list(overrides)).fit.isample.target == "posterior":
+            over["estimate.correction"] = None
+        cfg = apply_overrides(load_config(found["path"], over), list(overrides))
     except PqrshearError as err:
         raise SystemExit(f"--set: {err}") from None
     if cfg.fit.sampler != "isample" or cfg.fit.isample.n_samples != pool \

@@ -93,6 +93,10 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``fig2-dev-s0053``, to test whether the fast sampler causes the dev offset there;
   ``diag-n4000-dev-s{0023,0035,0053}``: the first 8000, 10,000 or 9750 pairs of
   ``fig2-dev-s0023``, ``-s0035`` and ``-s0053`` with 4000 importance samples per galaxy.
+- ``target-posterior-{dev,exp}-s0010``: the first pairs of ``fig2box-{dev,exp}-s0010`` with
+  the importance proposals aimed at the posterior with the shape prior
+  (``fit.isample.target: posterior``); ``target-posterior-realpsf-moffat35-exp-g002``:
+  ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise).
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -182,13 +186,19 @@ SAMPLER_KEYS_ADDED = {
     "fit.isample.shuffle": (False, UNRUN_BEFORE_SHUFFLE),
     "fit.isample.boundary_width": (None, UNRUN_BEFORE_SHUFFLE),
     "fit.merge_tol": (None, frozenset()),
+    "fit.isample.target": ("likelihood", frozenset()),
 }
+#: the proposal's target of the runs made before fit.isample.target (and after the loop
+#: that gives the earlier rows their old values)
+LIKELIHOOD_TARGET = {"fit.isample.target": "likelihood"}
 #: dev galaxies at S/N 10 (the fast sampler's worst case, Figure 2's box point): the LM
 #: shape is at the boundary for about 60 % of them; the proposal there with the LM
 #: covariance (lmcov) and with an isotropic shape width (iso), on the same galaxies
 BOUNDARY_PAIRS = 80000
 #: dev at S/N 10 with and without the merged model: paired draws, so a few thousand pairs
 MERGE_PAIRS_S10 = 16000
+#: fig2box-dev-s0010's pairs (those run so far) with the proposals aimed at the posterior
+TARGET_PAIRS_S10 = 345000
 
 
 def plan():
@@ -503,13 +513,14 @@ def plan():
     # the proposal at the LM boundary, paired (the same galaxies and noise)
     for tag, width in (("lmcov", None), ("iso", 0.3)):
         runs.append(dict(name=f"boundary-{tag}-dev-s0010", path=_fig2_file("dev", 10),
-                         set={**FAST, "fit.pixel_integration": "box",
+                         set={**FAST, **LIKELIHOOD_TARGET, "fit.pixel_integration": "box",
                               "fit.isample.boundary_width": width, "fit.merge_tol": None,
                               "sim.n_pairs": BOUNDARY_PAIRS, "run.pairs_per_task": 250}))
     # the sampler's model with its narrowest Gaussians merged (fit.merge_tol), paired
     # against the model's own table: the same galaxies, noise and sampler draws
     for tag, tol in (("exact", None), ("tol", 1e-4)):
-        merge = {**FAST, "fit.pixel_integration": "box", "fit.merge_tol": tol}
+        merge = {**FAST, **LIKELIHOOD_TARGET, "fit.pixel_integration": "box",
+                 "fit.merge_tol": tol}
         for model in ("exp", "dev"):
             runs.append(dict(name=f"merge-{tag}-{model}-g002", path=_fig1_file("002"),
                              set={**merge, "sim.model": model, "sim.n_pairs": 450,
@@ -525,6 +536,24 @@ def plan():
         runs.append(dict(name=f"merge-{tag}-dev-s0010", path=_fig2_file("dev", 10),
                          set={**merge, "sim.n_pairs": MERGE_PAIRS_S10,
                               "run.pairs_per_task": 250}))
+    # dev at S/N 10 (fig2box-dev-s0010, low by 1e-2) with the importance proposals aimed at
+    # the posterior with the shape prior (fit.isample.target): the same galaxies and noise;
+    # and exp at S/N 10, the control (fig2box-exp-s0010's galaxies and its proposal at the
+    # boundary; the samples shuffled, as the posterior target's jackknife needs)
+    for model, width in (("dev", 0.3), ("exp", None)):
+        runs.append(dict(name=f"target-posterior-{model}-s0010", path=_fig2_file(model, 10),
+                         set={**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
+                              "fit.isample.shuffle": True, "fit.isample.boundary_width": width,
+                              "fit.isample.target": "posterior",
+                              "sim.n_pairs": TARGET_PAIRS_S10, "run.pairs_per_task": 250}))
+    # and on GalSim galaxies under nature's conditions (zero noise): merge-tol-realpsf-*
+    # with the proposals aimed at the posterior
+    runs.append(dict(name="target-posterior-realpsf-moffat35-exp-g002",
+                     path=_fig1_file("002"),
+                     set={**FAST, "fit.pixel_integration": "box", "fit.merge_tol": 1e-4,
+                          **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
+                          "fit.isample.target": "posterior", "sim.n_pairs": 450,
+                          "run.pairs_per_task": 50}))
     return runs
 
 

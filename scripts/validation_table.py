@@ -124,7 +124,7 @@ PAIRS = (
 NEW_SECTIONS = ("fig2box-", "area-", "areactl-", "psf-", "psfmodel-", "paired-", "wcs-",
                 "mask-", "undersampled-", "bd-", "bd10-", "exp-moffat35-bdf-",
                 "bdreal-", "deep-", "bddeep-", "bdtrue-", "realpsf-", "boundary-",
-                "merge-")
+                "merge-", "target-")
 SELECTION = os.path.join(ROOT, "results", "selection")
 
 
@@ -267,7 +267,7 @@ def tables(summaries) -> str:
     lines += box_table(summaries) + area_table(summaries) + psf_tables(summaries)
     lines += realpsf_table(summaries) + deep_prior_table(summaries)
     lines += order_table(summaries) + corrections_table() + boundary_table(summaries)
-    lines += merge_table(summaries)
+    lines += merge_table(summaries) + target_table(summaries) + target_split_table()
     lines += selection_table() + paired_shear_table(summaries)
     other = {n: s for n, s in summaries.items()
              if not n.startswith(("fig1-", "fig2-", "fig1ctl-", "fig1pix-", "fig2pix-")
@@ -644,6 +644,143 @@ def merge_table(summaries) -> list:
                      f"{a['seconds_per_object']:.4f} | {b['seconds_per_object']:.4f} |")
     lines.append("")
     return lines
+
+
+#: the importance proposals aimed at the posterior, and the likelihood target's run on
+#: the same galaxies and noise
+TARGET = ("target-posterior-dev-s0010", "fig2box-dev-s0010")
+#: the control: exp at S/N 10
+TARGET_EXP = ("target-posterior-exp-s0010", "fig2box-exp-s0010")
+#: the same on GalSim galaxies under nature's conditions, zero noise
+TARGET_REAL = ("target-posterior-realpsf-moffat35-exp-g002",
+               "merge-tol-realpsf-moffat35-exp-g002")
+
+
+@functools.cache
+def _target(pair=TARGET):
+    """The paired comparison posterior - likelihood target on their common tasks, or
+    None."""
+    from pqrshear.campaign import compare_campaigns
+
+    if not all(os.path.isdir(os.path.join(RESULTS, n)) for n in pair):
+        return None
+    return compare_campaigns(*(os.path.join(RESULTS, n) for n in pair))
+
+
+def _target_pairs(S, pair=TARGET):
+    """Ring pairs in the common tasks (every task has the same number)."""
+    post = S[pair[0]]
+    return _target(pair)["n_tasks"] * post["n_pairs"] // post["n_tasks_done"]
+
+
+def _target_ratios(S, pair=TARGET):
+    """(sigma_m^2 on the common pairs, posterior / likelihood target; core-seconds per
+    object, the same ratio, from runs at different times)."""
+    d = _target(pair)
+    post, like = (S[n] for n in pair)
+    return ((d["m_a_err"] / d["m_b_err"]) ** 2,
+            post["seconds_per_object"] / like["seconds_per_object"])
+
+
+def target_table(summaries) -> list:
+    """``target-*``: the importance proposals aimed at the posterior, paired."""
+    pairs = [p for p in (TARGET, TARGET_EXP) if all(n in summaries for n in p)]
+    if not pairs:
+        return []
+    lines = ["**The importance proposals aimed at the posterior** (S/N 10 with the box: "
+             "`target-posterior-*-s0010`, `fit.isample.target: posterior` (opt-in), "
+             "against `fig2box-*-s0010`, `likelihood`, on its first pairs, the same "
+             "galaxies and noise; m in units of 1e-3; `python scripts/validate.py --only "
+             "target-`; the costs from runs at different times, "
+             "`benchmarks/bench_target.py` times both in one run):", "",
+             "| model | target | m on the common pairs | pairs | m, whole run | pairs | "
+             "core-seconds per object |", "|---|---|---|---|---|---|---|"]
+    notes = []
+    for pair in pairs:
+        d = _target(pair)
+        post, like = (summaries[n] for n in pair)
+        n = _target_pairs(summaries, pair)
+        model = post["model"]
+        for name, s, m, e in (("posterior", post, d["m_a"], d["m_a_err"]),
+                              ("likelihood", like, d["m_b"], d["m_b_err"])):
+            lines.append(f"| {model} | {name} | {_fmt(m, e)} | {n:,} | {_fmt(*_m(s))} | "
+                         f"{s['n_pairs']:,} | {s['seconds_per_object']:.4f} |")
+        var, cost = _target_ratios(summaries, pair)
+        notes.append(f"{model}: paired, posterior - likelihood Delta m = "
+                     f"{_fmt(d['dm'], d['dm_err'])} ({d['n_tasks']} tasks); posterior / "
+                     f"likelihood sigma_m^2 on the same pairs {var:.2f}, cost per object "
+                     f"{cost:.2f}.")
+    lines += ["", "  ".join(notes) + "  For sigma_m = 1e-3 at dev S/N 10 (from each run's "
+              f"sigma_m sqrt(pairs)): {_target_plan(summaries, 0)} with the posterior "
+              f"target, against {_target_plan(summaries, 1)} with the likelihood target.",
+              ""]
+    return lines + _target_real_line(summaries)
+
+
+#: the two targets' pool splits at dev S/N 10 (``scripts/ratio_bias.py --pool 4000
+#: --split 4``): target -> directory under results/ratio_bias
+TARGET_SPLITS = {"likelihood": "dev-s0010-pool4000-split4",
+                 "posterior": "target-posterior-dev-s0010-pool4000-split4"}
+
+
+@functools.cache
+def _target_split(target):
+    """``ratio_bias.py --report`` of a target's pool split, or None."""
+    import ratio_bias
+
+    path = os.path.join(RATIO_BIAS, TARGET_SPLITS[target])
+    return ratio_bias.report(path) if os.path.isdir(path) else None
+
+
+def _split_value(target, group, key, factor=1.0):
+    d = _target_split(target)[group]
+    return _fmt(factor * d[key], abs(factor) * d[key + "_err"])
+
+
+def target_split_table() -> list:
+    """The finite-sample bias of the two targets at dev S/N 10, from their pool splits."""
+    rows = [t for t in TARGET_SPLITS if _target_split(t)]
+    if not rows:
+        return []
+    lines = ["**The two targets' finite-sample bias at dev S/N 10** (`python "
+             "scripts/ratio_bias.py --model dev --s2n 10 --pool 4000 --split 4 --pairs N "
+             "--workers 2` for the likelihood target, `--row target-posterior-dev-s0010` "
+             "for the posterior one: the first N pairs of `fig2box-dev-s0010`, each "
+             "galaxy's 4000 samples and 4 random subsets of 1000 of them; b = m(1000) - "
+             "m(4000), 3/4 of the bias at 1000 for a bias in 1/n; the corrections' shifts "
+             "from plain on the same samples; m in units of 1e-3):", "",
+             "| target | pairs | b, plain | b, jackknife (shuffled) | b, delta | "
+             "jackknife - plain at 1000 | at 4000 |", "|---|---|---|---|---|---|---|"]
+    for t in rows:
+        r = _target_split(t)
+        lines.append(f"| {t} | {r['n_pairs']:,} | {_split_value(t, 'plain', 'b')} | "
+                     f"{_split_value(t, 'jackknife_shuffled', 'b')} | "
+                     f"{_split_value(t, 'delta', 'b')} | "
+                     f"{_split_value(t, 'plain-jackknife_shuffled', 'subsets', -1.0)} | "
+                     f"{_split_value(t, 'plain-jackknife_shuffled', 'pool', -1.0)} |")
+    lines.append("")
+    return lines
+
+
+def _target_real_line(S) -> list:
+    """The GalSim zero-noise pair of the targets, as a sentence (none if not run)."""
+    if not all(n in S for n in TARGET_REAL):
+        return []
+    d = _target(TARGET_REAL)
+    return [f"On GalSim exp galaxies through an elliptical Moffat 3.5 drawn with its pixel "
+            f"(3 Gaussians by LM), area-preserving shear, a WCS per pair, zero noise, shear "
+            f"0.02 (`{TARGET_REAL[0]}` against `{TARGET_REAL[1]}`, "
+            f"{S[TARGET_REAL[0]]['n_pairs']} pairs): posterior - likelihood Delta m = "
+            f"{d['dm']:+.1e} ± {d['dm_err']:.1e} (in m, not 1e-3).", ""]
+
+
+def _target_plan(S, i):
+    """'N pairs, H core-hours' for sigma_m = 1e-3 from run ``TARGET[i]``."""
+    import validate
+
+    s = S[TARGET[i]]
+    pairs = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[i]), 1e-3)
+    return f"{pairs:,} pairs, {pairs * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
 
 
 def selection_table() -> list:
@@ -1085,6 +1222,42 @@ VALUES.update({
 VALUES.update({f"merge_dm_{c.replace('-', '_')}": (lambda S, c=c: _fmt(
     _merge(c)["dm"], _merge(c)["dm_err"], 1e6)) for c in MERGE_CASES})
 VALUES["merge_dm_dev_s0010_1e3"] = lambda S: _fmt_dm(_merge("dev-s0010"))
+VALUES.update({
+    "target_m": lambda S: _fmt(_target()["m_a"], _target()["m_a_err"]),
+    "target_m_like": lambda S: _fmt(_target()["m_b"], _target()["m_b_err"]),
+    "target_dm": lambda S: _fmt_dm(_target()),
+    "target_pairs": lambda S: f"{_target_pairs(S):,}",
+    "target_var": lambda S: f"{_target_ratios(S)[0]:.2f}",
+    "target_var_inv": lambda S: f"{1 / _target_ratios(S)[0]:.1f}",
+    "target_cost": lambda S: f"{_target_ratios(S)[1]:.2f}",
+    "target_sig": lambda S: f"{_target()['m_a'] / _target()['m_a_err']:+.1f}",
+    "target_plan": lambda S: _target_plan(S, 0),
+    "split_post_b_plain": lambda S: _split_value("posterior", "plain", "b"),
+    "split_post_b_jk": lambda S: _split_value("posterior", "jackknife_shuffled", "b"),
+    "split_post_b_delta": lambda S: _split_value("posterior", "delta", "b"),
+    "split_post_jk1000": lambda S: _split_value("posterior", "plain-jackknife_shuffled",
+                                                "subsets", -1.0),
+    "split_post_jk4000": lambda S: _split_value("posterior", "plain-jackknife_shuffled",
+                                                "pool", -1.0),
+    "split_post_drawn": lambda S: _split_value("posterior", "jackknife-jackknife_shuffled",
+                                               "subsets"),
+    "split_like_b_plain": lambda S: _split_value("likelihood", "plain", "b"),
+    "split_like_b_jk": lambda S: _split_value("likelihood", "jackknife_shuffled", "b"),
+    "split_like_b_delta": lambda S: _split_value("likelihood", "delta", "b"),
+    "split_like_jk1000": lambda S: _split_value("likelihood", "plain-jackknife_shuffled",
+                                                "subsets", -1.0),
+    "split_pairs_post": lambda S: f"{_target_split('posterior')['n_pairs']:,}",
+    "split_pairs_like": lambda S: f"{_target_split('likelihood')['n_pairs']:,}",
+    "target_plan_like": lambda S: _target_plan(S, 1),
+    "target_exp_m": lambda S: _fmt(_target(TARGET_EXP)["m_a"], _target(TARGET_EXP)["m_a_err"]),
+    "target_exp_m_like": lambda S: _fmt(_target(TARGET_EXP)["m_b"],
+                                        _target(TARGET_EXP)["m_b_err"]),
+    "target_exp_dm": lambda S: _fmt_dm(_target(TARGET_EXP)),
+    "target_exp_pairs": lambda S: f"{_target_pairs(S, TARGET_EXP):,}",
+    "target_exp_var": lambda S: f"{_target_ratios(S, TARGET_EXP)[0]:.2f}",
+    "target_real_dm": lambda S: _fmt(_target(TARGET_REAL)["dm"],
+                                     _target(TARGET_REAL)["dm_err"], 1e6),
+})
 VALUES.update({
     "corr10_var_jk": lambda S: f"{_correction_ratio('jackknife_shuffled'):.2f}",
     "corr10_var_delta": lambda S: f"{_correction_ratio('delta'):.2f}",

@@ -207,11 +207,13 @@ def test_figure2_tells_set_ups_apart(tmp_path):
     d = tmp_path / "r"
     d.mkdir()
     (d / "config.yaml").write_text("sim:\n  psf: moffat\n  psf_beta: 3.5\n  n_epochs: 2\n"
-                                   "  mask_fraction: 0.05\nfit:\n  psf_ngauss: 3\n")
+                                   "  mask_fraction: 0.05\nfit:\n  psf_ngauss: 3\n"
+                                   "  isample:\n    target: posterior\n")
     real = _fake_summary(0.08, 0.0, s2n=50.0)
     real["backend"] = "galsim"
     real["_setup"] = _setup(d, real)
-    assert real["_setup"] == "galsim, moffat 3.5, 3 PSF Gaussians, 2 exposures, masks"
+    assert real["_setup"] == ("galsim, moffat 3.5, 3 PSF Gaussians, 2 exposures, masks, "
+                              "proposals at the posterior")
     paper = _fake_summary(0.08, 0.0, s2n=52.0)
     paper["_setup"] = _setup(tmp_path / "missing", paper)
     assert paper["_setup"] == ""

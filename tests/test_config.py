@@ -156,6 +156,7 @@ def test_every_key_documented():
     ("fit.merge_tol=0.5", "fit.merge_tol"),
     ("fit.merge_tol=-1e-6", "fit.merge_tol"),
     ("fit.merge_tol=tight", "fit.merge_tol"),
+    ("fit.isample.target=prior", "fit.isample.target"),
     ("fit.psf_tol=0.5", "fit.psf_tol"),
     ("estimate.drop_flags=[EXCEPTION, OOPS]", "estimate.drop_flags[1]"),
     ("estimate.drop_flags=EXCEPTION", "estimate.drop_flags"),
@@ -384,6 +385,12 @@ def test_a_changed_neutral_key_changes_the_hash():
     # and the model's own table in the sampler
     assert cfg.fit.merge_tol is None and load_config().fit.merge_tol == 1e-4
     assert cfg.replace(**{"fit.merge_tol": 1e-4}).hash() != man["config_hash"]
+    # and the proposals aimed at the likelihood
+    assert cfg.fit.isample.target == "likelihood"
+    assert load_config().fit.isample.target == "likelihood"  # the posterior: opt-in
+    shuffled = cfg.replace(**{"fit.isample.shuffle": True})  # as the posterior target needs
+    assert (shuffled.replace(**{"fit.isample.target": "posterior"}).hash()
+            != shuffled.hash())
 
 
 def test_numbers_in_exponent_notation():
@@ -503,3 +510,19 @@ def test_a_deep_prior_follows_its_deep_run(tmp_path):
     (run / "summary.json").write_text(json.dumps({"complete": True, "n_pairs": 20}))
     with pytest.raises(SystemExit, match="fitted to 10 pairs"):
         validate.deep_prior(str(run))
+
+
+def test_posterior_target_needs_alike_jackknife_groups():
+    """The posterior target's two sets in the order drawn would make the jackknife's groups
+    unlike: refused, by name, in campaigns and measurements; fine shuffled, with the delta
+    correction, or with the likelihood target."""
+    from pqrshear.config.measure import load_measure_config
+
+    post = "fit.isample.target=posterior"
+    for load in (load_config, load_measure_config):
+        with pytest.raises(ConfigError, match="fit.isample.shuffle"):
+            load(overrides=["fit.isample.shuffle=false", post])
+        for ok in (["estimate.correction=delta", post], ["fit.isample.target=likelihood"],
+                   ["estimate.correction=null", post]):
+            assert load(overrides=["fit.isample.shuffle=false", *ok]).fit.isample.shuffle \
+                is False

@@ -197,23 +197,26 @@ def test_defensive_proposal_is_normalised():
     assert abs(2 * ratio.mean() - 1) > 5 * err  # a density off by a factor 2 is caught
 
 
-def test_importance_at_the_boundary_matches_mcmc(rng):
-    """Low S/N, maximum likelihood at |g| -> 1 with meaningless errors: the moments of g
-    agree with the compiled MCMC, with the isotropic shape width of the proposal there
-    (the default) and with the LM covariance and the defensive component; with the LM
-    covariance alone the sampler collapses onto a few samples."""
-    prior = JointPrior.paper()
-    found = None
+def _boundary_galaxy(prior):
+    """The first low-S/N exp stamp (seeds 0, 1, ...) whose LM shape is at the boundary:
+    (observation, PSF mixture, LM fit)."""
     for seed in range(200):
         obs = stamp("exp", np.array([0, 0, 0.1, 0.3, 3.5, 80]), Jacobian.centred((21, 21)),
                      shape=(21, 21), noise=2.2, rng=np.random.default_rng(seed))
         psf = fit_psf(obs.psf).gmix
         lm = fit_lm(obs, psf, "exp", prior)
         if lm.flags & F.LM_AT_BOUNDS:
-            found = (obs, psf, lm)
-            break
-    assert found is not None
-    obs, psf, lm = found
+            return obs, psf, lm
+    raise AssertionError("no boundary galaxy in 200 seeds")
+
+
+def test_importance_at_the_boundary_matches_mcmc(rng):
+    """Low S/N, maximum likelihood at |g| -> 1 with meaningless errors: the moments of g
+    agree with the compiled MCMC, with the isotropic shape width of the proposal there
+    (the default) and with the LM covariance and the defensive component; with the LM
+    covariance alone the sampler collapses onto a few samples."""
+    prior = JointPrior.paper()
+    obs, psf, lm = _boundary_galaxy(prior)
     logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
     res = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1), n_samples=2000)
     lmcov = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1),
@@ -368,6 +371,155 @@ def test_bdf_fits_the_bulge_fraction_and_the_shape():
     assert bdf.lm.nfev > 3 * fit_galaxy(obs, "exp", sampler="none").lm.nfev  # the search
     exp = fit_galaxy(obs, "exp", sampler="none", pixel_integration="box")
     assert exp.pars[2] < 0.2 * (1 - 0.03) and np.isnan(exp.bulge_fraction)
+
+
+def test_prior_proposal_is_normalised():
+    """E_q[p / q] = 1 for a normalised target p inside the priors' support, for the priors
+    as a proposal and for their mixture with the LM proposal; a wrong norm fails."""
+    from pqrshear.fitting.samplers import _DefensiveProposal, _Mixture, _PriorProposal
+    from pqrshear.priors import BAPrior
+
+    prior = JointPrior.paper(shape=BAPrior(0.3))
+    mean = np.array([0.0, 0.0, 0.05, -0.02, 4.0, 100.0])
+    sig = np.array([0.1, 0.1, 0.15, 0.15, 1.0, 25.0])
+    priors = _PriorProposal(prior)
+    lm = _DefensiveProposal(mean, np.diag(sig**2), df=4.0, alpha=0.1)
+    for prop in (priors, _Mixture([lm, priors], [0.8, 0.2])):
+        x = prop.draw(200_000, np.random.default_rng(12))
+        logp = (-0.5 * np.sum(((x - mean) / sig) ** 2, axis=1)
+                - 3 * np.log(2 * np.pi) - np.sum(np.log(sig)))
+        ratio = np.exp(logp - prop.log_density(x))
+        err = ratio.std() / np.sqrt(ratio.size)
+        assert abs(ratio.mean() - 1) < 5 * err
+        assert abs(2 * ratio.mean() - 1) > 5 * err
+
+
+def _pulled_gauss():
+    """A Gaussian 'likelihood' whose shape sits far from the shape prior's centre."""
+    from pqrshear.priors import BAPrior
+
+    mean = np.array([0.02, -0.03, 0.55, 0.1, 4.2, 95.0])
+    sig = np.array([0.08, 0.08, 0.25, 0.25, 1.0, 12.0])
+    return mean, np.diag(sig**2), JointPrior.paper(shape=BAPrior(0.3))
+
+
+def test_posterior_target_keeps_the_likelihood():
+    """Aimed at the posterior with the shape prior, the weighted samples still describe
+    the likelihood (times the non-shape priors, here none): the Gaussian's moments within
+    5 Monte Carlo errors, and not a target shifted by half a sigma."""
+    mean, cov, prior = _pulled_gauss()
+    logpost = _gauss_logpost(mean, cov)
+    inside = lambda x: np.where(np.hypot(x[:, 2], x[:, 3]) < 1, logpost(x), -np.inf)  # noqa
+    res = sample_importance(inside, mean, cov, np.random.default_rng(3), n_samples=20000,
+                            target="posterior", prior=prior)
+    # the disk truncates the Gaussian in g: compare the other parameters' moments
+    keep = [0, 1, 4, 5]
+    sub = type(res)(samples=res.samples[:, keep], weights=res.weights, ess=res.ess,
+                    nlike=res.nlike, flags=res.flags, sampler=res.sampler)
+    assert res.flags == 0 and res.nlike <= 20000
+    assert _agrees(sub, mean[keep], cov[np.ix_(keep, keep)])
+    shifted = mean[keep] + 0.5 * np.sqrt(np.diag(cov))[keep]
+    assert not _agrees(sub, shifted, cov[np.ix_(keep, keep)])
+
+
+def test_posterior_target_weights_are_unbiased_at_small_n():
+    """With a normalised target, E[sum of the raw weights] / n = 1 at n = 64 (mean of 1500
+    draws, within 5 of its errors): each set weighted by its own proposal.  Control: the
+    first set reweighted by the mixture with the second, which was adapted from it, is
+    low (the bias that weighting had)."""
+    from pqrshear.fitting.samplers import _DefensiveProposal, _sample_posterior_target
+
+    mean, cov, prior = _pulled_gauss()
+    mean, cov = mean.copy(), cov / 4
+    mean[2:4] = (0.3, 0.0)  # well inside the disk: the normalised Gaussian's mass is 1
+    sig = np.sqrt(np.diag(cov))
+
+    def logpost(x):
+        return (-0.5 * np.sum(((x - mean) / sig) ** 2, axis=1)
+                - 3 * np.log(2 * np.pi) - np.sum(np.log(sig)))
+
+    rng = np.random.default_rng(8)
+    own, mixed = [], []
+    for _ in range(1500):
+        x, logw, _, _ = _sample_posterior_target(logpost, mean, cov * 1.44, 0.1, False, rng,
+                                                 64, 4.0, 1.2, 0.1, prior)
+        own.append(np.exp(logw).mean())
+        # the control: rebuild the second proposal as the sampler did and reweight the
+        # first set by the mixture
+        x1, lw1 = x[:32], logw[:32]
+        lp1 = lw1 + _DefensiveProposal(mean, cov * 1.44, 4.0, 0.1).log_density(x1)
+        w1 = np.exp(lp1 - lp1.max()) * prior.shape.density(x1[:, 2], x1[:, 3])
+        wn = w1 / w1.sum()
+        c2 = wn @ x1
+        d = x1 - c2
+        e1 = w1.sum() ** 2 / np.sum(w1 * w1)
+        cov2 = (e1 * (d * wn[:, None]).T @ d + np.diag(np.minimum(np.diag(cov),
+                                                                    np.inf))) / (e1 + 1)
+        q2 = _DefensiveProposal(c2, cov2 * 1.44, 4.0, 0.1)
+        lq = np.logaddexp(np.log(0.5) + _DefensiveProposal(mean, cov * 1.44, 4.0,
+                                                             0.1).log_density(x1),
+                          np.log(0.5) + q2.log_density(x1))
+        mixed.append(np.exp(lp1 - lq).mean())
+    own, mixed = np.array(own), np.array(mixed)
+    err = own.std() / np.sqrt(own.size)
+    assert abs(own.mean() - 1) < 5 * err, (own.mean(), err)
+    assert mixed.mean() < 1 - 5 * mixed.std() / np.sqrt(mixed.size), mixed.mean()
+
+
+def test_posterior_target_puts_samples_where_the_shape_prior_weighs():
+    """Against the likelihood target on the same galaxy: the same posterior mean of g with
+    the shape prior (within 5 errors from each side's effective sample size), reached with
+    at least 1.3 times the effective samples of the weights times the shape prior (1210
+    against 827 here)."""
+    mean, cov, prior = _pulled_gauss()
+    logpost = _gauss_logpost(mean, cov)
+    means, ess = [], []
+    for target in ("likelihood", "posterior"):
+        res = sample_importance(logpost, mean, cov, np.random.default_rng(4),
+                                n_samples=4000, target=target, prior=prior)
+        wp = res.weights * prior.shape.density(res.samples[:, 2], res.samples[:, 3])
+        means.append(wp @ res.samples[:, 2:4] / wp.sum())
+        ess.append(wp.sum() ** 2 / np.sum(wp * wp))
+    assert ess[1] > 1.3 * ess[0], ess
+    err = 0.2 * np.sqrt(1 / ess[0] + 1 / ess[1])  # the posterior's width in g is < 0.2
+    assert np.all(np.abs(means[1] - means[0]) < 5 * err), (means, err)
+    # the shape prior really pulls: the posterior mean is well inside the likelihood's
+    assert means[1][0] < mean[2] - 0.2
+
+
+def test_posterior_target_on_a_boundary_galaxy(rng):
+    """Low S/N, LM shape at the boundary: the effective sample size of the weights times
+    the shape prior is at least 1.2 times the likelihood target's (527 against 398 here),
+    at no more likelihood calls, and the posterior means of g agree."""
+    from pqrshear.priors import BAPrior
+
+    prior = JointPrior.paper(shape=BAPrior(0.3))
+    obs, psf, lm = _boundary_galaxy(prior)
+    logpost = LogPosterior(Likelihood("exp", obs, psf), prior)
+    out = {}
+    for target in ("likelihood", "posterior"):
+        res = sample_importance(logpost, lm.pars, lm.cov, np.random.default_rng(1),
+                                n_samples=2000, target=target, prior=prior)
+        wp = res.weights * prior.shape.density(res.samples[:, 2], res.samples[:, 3])
+        out[target] = (wp @ res.samples[:, 2:4] / wp.sum(),
+                       wp.sum() ** 2 / np.sum(wp * wp), res.nlike)
+    (m0, e0, n0), (m1, e1, n1) = out["likelihood"], out["posterior"]
+    assert e1 > 1.2 * e0 and n1 <= n0 + 100, out
+    assert np.all(np.abs(m1 - m0) < 5 * 0.3 * np.sqrt(1 / e0 + 1 / e1)), out
+
+
+def test_importance_target_is_checked():
+    args = (lambda x: np.zeros(len(x)), np.array([0, 0, 0.1, 0, 4, 100.0]), np.eye(6),
+            np.random.default_rng(0))
+    with pytest.raises(PqrshearValueError, match="target"):
+        sample_importance(*args, target="prior")
+    with pytest.raises(PqrshearValueError, match="shape prior"):
+        sample_importance(*args, target="posterior", prior=JointPrior.paper())
+    obs = stamp("gauss", np.array([0, 0, 0.1, 0.0, 4.0, 100]), Jacobian.centred((21, 21)),
+                shape=(21, 21), noise=1.0, rng=np.random.default_rng(0))
+    with pytest.raises(PqrshearValueError, match="shape prior"):
+        fit_galaxy(obs, "gauss", rng=np.random.default_rng(0),
+                   sampler_kw={"target": "posterior"})
 
 
 @pytest.mark.parametrize("width", [0.0, -0.1, 1.5])

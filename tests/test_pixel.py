@@ -194,6 +194,7 @@ def test_config_key_and_hash():
                 "sim.bulge_fraction"):
         section, name = key.split(".")
         d[section].pop(name)
+    d["fit"]["isample"].pop("target")  # at its neutral value, likelihood
     d.pop("prior")
     d["run"]["measure"] = None
     import hashlib

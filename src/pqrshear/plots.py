@@ -51,8 +51,9 @@ def load_summaries(dirs) -> list[dict]:
 
 
 def _setup(d, s) -> str:
-    """What else tells runs apart in a legend: the renderer, PSF and exposures of the
-    run's ``config.yaml`` (empty for the paper's set-up or without the file)."""
+    """What else tells runs apart in a legend: the renderer, PSF, exposures and importance
+    proposals of the run's ``config.yaml`` (empty for the paper's set-up or without the
+    file)."""
     import yaml
 
     try:
@@ -77,6 +78,9 @@ def _setup(d, s) -> str:
         words.append("a WCS per pair")
     if float(sim.get("mask_fraction", 0) or 0) > 0:
         words.append("masks")
+    if (fit.get("sampler", "isample") == "isample"
+            and (fit.get("isample") or {}).get("target") == "posterior"):
+        words.append("proposals at the posterior")
     return ", ".join(words)
 
 
@@ -207,12 +211,15 @@ def figure2(summaries, expand=None):
         err = np.where(np.isfinite(me[order, 1]), me[order, 1], 0.0)
         label = (model + (f" ({name})" if multi else "") + PIXEL_SERIES[pixel]
                  + (f", {setup}" if setup else ""))
-        if srank:  # another set-up of the same model: its own colour
-            rank = (rank + 2 * srank) % 5 or 1
         shades = {"exp": ("tab:blue", "tab:cyan", "tab:green", "tab:olive", "tab:green"),
                   "dev": ("tab:red", "tab:orange", "tab:purple", "tab:pink", "tab:purple")}
+        other = {"exp": ("tab:gray", "k"), "dev": ("tab:brown", "k")}  # other set-ups
+        if srank:
+            shade = other.get(model, (colour,) * 2)[(srank - 1) % 2]
+        else:
+            shade = shades.get(model, (colour,) * 5)[rank] if rank else colour
         ax.errorbar(x[order] * shift, me[order, 0], yerr=err, fmt=marker,
-                    color=shades.get(model, (colour,) * 5)[rank] if rank else colour,
+                    color=shade,
                     fillstyle="none" if name == "iterate" else "full", capsize=2, ms=5,
                     zorder=3, label=label)
     finite = [_s2n(s) for items in groups.values() for s, _ in items

@@ -51,6 +51,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "fit.isample.shuffle": False,
     "fit.isample.boundary_width": None,
     "fit.merge_tol": None,
+    "fit.isample.target": "likelihood",
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

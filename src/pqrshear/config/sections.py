@@ -198,6 +198,13 @@ class IsampleSection:
         "0.9), isotropic and uncorrelated with the other parameters, before the scale; "
         "null: the LM "
         "covariance, degenerate there (campaigns before this key)", _boundary_width)
+    target: str = config_field(
+        "likelihood", "what the proposals aim at: likelihood (times the non-shape priors "
+        "only, the default) or posterior (times all the priors, the shape prior too: where "
+        "P, Q, R get their weight; the LM proposal mixed with the priors, then one adapted "
+        "to the first samples; converged terms and 0.2 of the variance at dev S/N 10, but "
+        "a few objects of the GalSim MEDS test fall to 40 effective samples: README, "
+        "Validation, dev at S/N 10)", _choice(("likelihood", "posterior")))
 
 
 @dataclass(frozen=True)
@@ -266,7 +273,7 @@ class FitSection:
             s = self.isample
             return {"n_samples": s.n_samples, "df": s.df, "scale": s.scale,
                     "defensive": s.defensive, "shuffle": s.shuffle,
-                    "boundary_width": s.boundary_width}
+                    "boundary_width": s.boundary_width, "target": s.target}
         return {"nwalkers": self.nwalkers, "burnin": self.burnin, "nstep": self.nstep,
                 "a": self.a}
 
@@ -369,7 +376,16 @@ class RunSection:
 
 def check_correction_sampler(cfg) -> None:
     """``estimate.correction: delta`` assumes independent samples, which MCMC chains are
-    not (shared by the campaign and measurement configurations)."""
+    not; the jackknife's contiguous groups must be alike, which the two sets of the
+    posterior target in the order drawn are not (shared by the campaign and measurement
+    configurations)."""
     if cfg.estimate.correction == "delta" and cfg.fit.sampler != "isample":
         fail("estimate.correction", "delta assumes independent samples (fit.sampler: "
              f"isample); the {cfg.fit.sampler} sampler gives chains: use jackknife", "delta")
+    s = cfg.fit.isample
+    if (cfg.estimate.correction == "jackknife" and cfg.fit.sampler == "isample"
+            and s.target == "posterior" and not s.shuffle):
+        fail("fit.isample.shuffle", "false with fit.isample.target posterior and the "
+             "jackknife correction: its groups would hold the two proposals' sets apart "
+             "(README, Validation, dev at S/N 10); set it true, or the correction to delta",
+             False)

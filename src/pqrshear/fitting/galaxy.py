@@ -197,7 +197,8 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         as 4 or 9 copies of each component (the same correction, several times slower;
         ``benchmarks/bench_pixel.py``).
     lm_kw, sampler_kw : dict, optional
-        Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler.
+        Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler
+        (the importance sampler also gets ``prior``, for its ``target="posterior"``).
     merge_tol : float, optional
         Sample with the model's narrowest Gaussians merged into one where the PSF hides
         them (:func:`~pqrshear.gmix.models.merge_narrow`, with ``size`` the largest ``T``
@@ -229,6 +230,10 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     if sampler != "none" and rng is None:
         raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
                                  value=rng)
+    if (sampler == "isample" and (sampler_kw or {}).get("target") == "posterior"
+            and getattr(prior, "shape", None) is None):
+        raise PqrshearValueError("the importance sampler's target 'posterior' needs a prior "
+                                 "with a shape prior (JointPrior(shape=...))", value=prior)
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
     if isinstance(psf_gmix, (list, tuple, np.ndarray)):
@@ -312,7 +317,7 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
                                              **sampler_kw)
         else:
             result.samples = sample_importance(logpost, result.lm.pars, result.lm.cov, rng,
-                                               **sampler_kw)
+                                               prior=prior, **sampler_kw)
         result.flags |= result.samples.flags
         result.seconds["sample"] = time.perf_counter() - t2
     except _CAUGHT as err:

@@ -328,12 +328,147 @@ class _DefensiveProposal:
         return np.logaddexp(np.log1p(-self.alpha) + lq, np.log(self.alpha) + lq2)
 
 
+class _PriorProposal:
+    """The priors themselves as a proposal: centre, T and flux from their priors, g from
+    the shape prior (normalised densities; one band, proper priors only)."""
+
+    def __init__(self, prior):
+        self.prior = prior
+
+    @staticmethod
+    def usable(prior, ndim) -> bool:
+        """Whether ``prior`` can be drawn from and has a normalised density."""
+        if prior is None or ndim != 6 or prior.shape is None or prior.center is None:
+            return False
+        for p in (prior.T, prior.flux):
+            if p is None or not hasattr(p, "sample"):
+                return False
+            if hasattr(p, "lo") and not (np.isfinite(p.lo) and np.isfinite(p.hi)):
+                return False
+        return True
+
+    def variances(self):
+        """Per-parameter variances of the prior (the shape's per component)."""
+        p = self.prior
+        # the shape's second moments on a polar grid of the disk (midpoints)
+        r = (np.arange(128) + 0.5) / 128
+        phi = (np.arange(64) + 0.5) * (2 * np.pi / 64)
+        g1 = np.outer(r, np.cos(phi)).ravel()
+        g2 = np.outer(r, np.sin(phi)).ravel()
+        dens = p.shape.density(g1, g2) * np.repeat(r, phi.size)
+
+        def var(q):
+            return q.sigma**2 if hasattr(q, "sigma") else (q.hi - q.lo) ** 2 / 12.0
+
+        return np.array([p.center.sigma**2, p.center.sigma**2, dens @ g1**2 / dens.sum(),
+                         dens @ g2**2 / dens.sum(), var(p.T), var(p.flux)])
+
+    def draw(self, n, rng):
+        return self.prior.sample(n, rng)
+
+    def log_density(self, x):
+        p = self.prior
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (p.center.log_density(x[:, 0], x[:, 1]) + p.T.log_density(x[:, 4])
+                    + p.flux.log_density(x[:, 5])
+                    + p.shape.log_density(x[:, 2], x[:, 3], normalised=True))
+
+
+class _Mixture:
+    """A mixture of proposals with fixed fractions (drawn component by component)."""
+
+    def __init__(self, components, fractions):
+        self.components = [c for c, f in zip(components, fractions, strict=True) if f > 0]
+        self.fractions = np.array([f for f in fractions if f > 0], dtype=float)
+        self.fractions /= self.fractions.sum()
+
+    def draw(self, n, rng):
+        counts = rng.multinomial(n, self.fractions)
+        return np.vstack([c.draw(int(k), rng)
+                          for c, k in zip(self.components, counts, strict=True)])
+
+    def log_density(self, x):
+        return np.logaddexp.reduce([np.log(f) + c.log_density(x) for c, f in
+                                    zip(self.components, self.fractions, strict=True)], axis=0)
+
+
+#: importance-sampler proposal targets (``fit.isample.target``)
+TARGETS = ("likelihood", "posterior")
+#: the posterior target: the priors' fraction of the first proposal (at the boundary), and
+#: the weight, in effective samples, of the reference variances in the second's covariance
+PRIOR_FRACTION = 0.2
+PRIOR_SHRINK = 1.0
+
+
+def _draw_and_evaluate(proposal, n, rng, logpost):
+    x = proposal.draw(n, rng)
+    ok = _valid(x)
+    lp = np.full(n, -np.inf)
+    if ok.any():
+        lp[ok] = logpost(x[ok])
+    return x, lp, int(ok.sum())
+
+
+def _normalised_weights(logw):
+    w = np.zeros(logw.size)
+    finite = np.isfinite(logw)
+    if finite.any():
+        w[finite] = np.exp(logw[finite] - logw[finite].max())
+    return w
+
+
+def _ess(w) -> float:
+    total = float(w.sum())
+    return total * total / float(np.sum(w * w)) if total > 0 else 0.0
+
+
+def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, n_samples,
+                             df, scale, defensive, prior):
+    """Two proposals aimed at the posterior with the shape prior (``target="posterior"``):
+    the LM proposal (mixed with the priors where ``broad``), then a Student-t adapted to
+    the first set's posterior-weighted moments; both sets kept, each weighted by its own
+    proposal.  Returns the samples, their log-weights ``ln L p - ln q`` (not rescaled),
+    the likelihood calls and the first set's effective sample size times the shape
+    prior."""
+    first = _DefensiveProposal(prop_center, prop_cov, df, alpha)
+    # the second proposal's covariance is shrunk toward this diagonal: the first's
+    # variances, capped at the priors' where they are known
+    reference = np.diag(prop_cov).copy() / scale**2
+    if _PriorProposal.usable(prior, prop_center.size):
+        priors = _PriorProposal(prior)
+        reference = np.minimum(reference, priors.variances())
+        if broad:
+            first = _Mixture([first, priors], [1.0 - PRIOR_FRACTION, PRIOR_FRACTION])
+    reference = np.diag(reference)
+    n1 = n_samples // 2
+    x1, lp1, nlike = _draw_and_evaluate(first, n1, rng, logpost)
+    lq1 = first.log_density(x1)
+    w1 = _normalised_weights(lp1 - lq1 + prior.shape.log_density(x1[:, 2], x1[:, 3]))
+    ess1 = _ess(w1)
+    if ess1 > 0:
+        wn = w1 / w1.sum()
+        center2 = wn @ x1
+        d = x1 - center2
+        cov2 = (ess1 * ((d * wn[:, None]).T @ d) + PRIOR_SHRINK * reference) \
+            / (ess1 + PRIOR_SHRINK)
+    else:
+        center2, cov2 = prop_center, reference
+    second = _DefensiveProposal(center2, cov2 * scale**2, df, defensive)
+    x2, lp2, n_ok = _draw_and_evaluate(second, n_samples - n1, rng, logpost)
+    nlike += n_ok
+    x = np.vstack([x1, x2])
+    # each set weighted by its own proposal: the second depends on the first set, so
+    # weighting the first set by the mixture of both would bias it (at order 1/n)
+    return x, np.concatenate([lp1 - lq1, lp2 - second.log_density(x2)]), nlike, ess1
+
+
 def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
                       df: float = 4.0, scale: float = 1.2, defensive: float = 0.1,
                       defensive_broad: float = 0.5, min_ess_frac: float = 0.3,
                       max_iter: int = 2, low_ess: float = 50.0,
                       shuffle: bool = True,
-                      boundary_width: float | None = BOUNDARY_G_WIDTH) -> SampleResult:
+                      boundary_width: float | None = BOUNDARY_G_WIDTH,
+                      target: str = "likelihood", prior=None) -> SampleResult:
     """Importance sampling from a multivariate Student-t proposal around the LM fit.
 
     The proposal has ``df`` degrees of freedom, centre ``center`` and scale matrix
@@ -367,15 +502,57 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     effective sample size (``python benchmarks/bench_fit.py --worst 200``).  ``None`` keeps the LM
     covariance, as in the campaigns committed before this option.
 
+    ``target="posterior"`` aims the proposals at where P, Q and R get their weight: the
+    likelihood times the priors *with* the shape prior (``prior.shape``; the samples and
+    their weights still describe the likelihood times the non-shape priors, as BA14 needs).
+    At low S/N the two differ most: on dev galaxies at S/N 10 whose LM fit sits at the
+    boundary, often with several times the prior's size, the posterior lies at small ``|g|``
+    and the prior's size, where the LM proposal puts almost nothing; there the effective
+    sample size of the weights times the shape prior had a median of 91 of 1000 and was
+    below 20 for 5 % of them (``benchmarks/bench_target.py``).  Half the samples come from
+    the first proposal above, mixed (a fraction :data:`PRIOR_FRACTION`) with the priors
+    themselves where the LM fit is at the boundary or its shape errors exceed 0.5 (when the
+    priors are proper and the object has one band); the other half from a Student-t at the
+    first set's mean and covariance weighted by the shape prior, shrunk by
+    :data:`PRIOR_SHRINK` effective samples toward the first proposal's variances capped at
+    the priors', with the defensive fraction ``defensive``.  Both sets are kept, each
+    weighted by its own proposal (``L p / q1`` and ``L p / q2``: weighting the first set by
+    a mixture that includes ``q2``, built from it, biases the weights at order 1/n), so the
+    cost is ``n_samples`` likelihood calls; ``min_ess_frac`` and ``max_iter`` are not used.
+    README, Validation, "dev at S/N 10".
+    ``"likelihood"`` (the default here): the proposals aim at the likelihood times the
+    non-shape priors, as in the campaigns committed before this option.
+
+    Parameters
+    ----------
+    target : {"likelihood", "posterior"}
+        What the proposals aim at (above).
+    prior : JointPrior, optional
+        Needed by ``target="posterior"``: its shape prior, and its non-shape priors for
+        the first proposal.
+
     Returns
     -------
     SampleResult
         Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
-        ``LOW_ESS`` if the final effective sample size is below ``low_ess``.
+        ``LOW_ESS`` if the final effective sample size is below ``low_ess``.  With
+        ``target="posterior"``, ``diagnostics["ess_posterior"]`` is the effective sample
+        size of the weights times the shape prior (``LOW_ESS`` also when it is below
+        ``low_ess``), and ``diagnostics["ess_history"]`` has it for the first set and for
+        the whole.
     """
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
                                  f"{boundary_width!r}", value=boundary_width)
+    if target not in TARGETS:
+        raise PqrshearValueError(f"target must be one of {TARGETS}, got {target!r}",
+                                 value=target)
+    if target == "posterior" and (prior is None or prior.shape is None):
+        raise PqrshearValueError("target='posterior' needs prior=JointPrior with a shape "
+                                 "prior", value=prior)
+    if target == "posterior" and n_samples < 2:
+        raise PqrshearValueError(f"target='posterior' needs n_samples >= 2 (two sets), got "
+                                 f"{n_samples!r}", value=n_samples)
     center = np.asarray(center, dtype=float)
     g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
     at_edge = np.hypot(center[2], center[3]) > MAX_START_G
@@ -387,6 +564,14 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         prop_cov[:, 2:4] = 0.0
         prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
     prop_cov = prop_cov * scale**2
+    if target == "posterior":
+        x, logw, nlike, ess1 = _sample_posterior_target(
+            logpost, prop_center, prop_cov, alpha, broad, rng, n_samples, df, scale,
+            defensive, prior)
+        w = _normalised_weights(logw)
+        history = [ess1, _ess(w * prior.shape.density(x[:, 2], x[:, 3]))]
+        return _importance_result(x, w, _ess(w), nlike, low_ess, shuffle, rng, history, df,
+                                  scale, alpha, ess_posterior=history[-1])
     nlike = 0
     history = []
     for it in range(max_iter):
@@ -418,11 +603,22 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
                             ess=0.0,
                             nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
                             sampler="isample", diagnostics=dict(ess_history=history))
-    flags = F.LOW_ESS if ess < low_ess else 0
+    return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
+                              alpha)
+
+
+def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale, alpha,
+                       **extra):
+    if not w.sum() > 0:
+        return SampleResult(samples=np.full((1, x.shape[1]), np.nan), weights=np.zeros(1),
+                            ess=0.0, nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
+                            sampler="isample", diagnostics=dict(ess_history=history))
+    # P, Q, R rest on the weights times the shape prior where that size is known
+    flags = F.LOW_ESS if min(ess, extra.get("ess_posterior", ess)) < low_ess else 0
     if shuffle:
         order = rng.permutation(x.shape[0])
         x, w = x[order], w[order]
     return SampleResult(samples=x, weights=w, ess=ess, nlike=nlike, flags=flags,
                         sampler="isample",
                         diagnostics=dict(ess_history=history, iterations=len(history),
-                                         df=df, scale=scale, defensive=alpha))
+                                         df=df, scale=scale, defensive=alpha, **extra))
