@@ -26,18 +26,12 @@ import numpy as np
 
 from pqrshear import flags as F
 from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_importance
-from pqrshear.fitting.samplers import TARGETS
+from pqrshear.fitting.samplers import TARGETS, _ess
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import BAPrior, JointPrior
 
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_fit import make_obs  # noqa: E402
-
-
-def ess_prior(res, shape):
-    """ESS of the weights times the shape prior."""
-    wp = res.weights * shape.density(res.samples[:, 2], res.samples[:, 3])
-    return float(wp.sum() ** 2 / np.sum(wp * wp)) if wp.sum() > 0 else 0.0
 
 
 def main(argv=None):
@@ -47,6 +41,8 @@ def main(argv=None):
     ap.add_argument("--model", default="dev", choices=("exp", "dev"))
     ap.add_argument("--s2n", type=float, default=10.0)
     args = ap.parse_args(argv)
+    if args.ngal < 1 or not args.s2n > 0:
+        ap.error("--ngal must be >= 1 and --s2n > 0")
     # the galaxies from one stream, the samplers from another: the same galaxies whatever
     # the samplers draw
     gal_seed, sample_seed = np.random.SeedSequence(args.seed).spawn(2)
@@ -67,7 +63,7 @@ def main(argv=None):
                                     prior=prior)
             dt = time.perf_counter() - t0
             wp = res.weights * prior.shape.density(res.samples[:, 2], res.samples[:, 3])
-            rows[target].append((ess_prior(res, prior.shape), res.nlike, dt, lm.pars[4],
+            rows[target].append((_ess(wp), res.nlike, dt, lm.pars[4],
                                  wp @ res.samples[:, 4] / wp.sum(),
                                  np.hypot(*(wp @ res.samples[:, 2:4] / wp.sum()))))
     edge = np.array(edge)

@@ -733,7 +733,13 @@ def _target_split(target):
 
 
 def _split_value(target, group, key, factor=1.0):
-    d = _target_split(target)[group]
+    return _report_value(_target_split(target), group, key, factor)
+
+
+def _report_value(report, group, key, factor=1.0):
+    """``factor`` times a value of a ``ratio_bias.py`` report (its error times
+    ``abs(factor)``), formatted."""
+    d = report[group]
     return _fmt(factor * d[key], abs(factor) * d[key + "_err"])
 
 
@@ -1138,8 +1144,7 @@ def _fig2_dev10_order():
 def _rb10(split, group, key, factor=1.0):
     """A value of the dev S/N 10 ratio-bias run with ``--split split``, times ``factor``
     (its error times ``abs(factor)``), formatted."""
-    d = ratio_bias_report("dev", 10, 1000, split)[group]
-    return _fmt(factor * d[key], abs(factor) * d[key + "_err"])
+    return _report_value(ratio_bias_report("dev", 10, 1000, split), group, key, factor)
 
 
 def _correction_ratio(v, m="dev", s=10):

@@ -8,6 +8,7 @@ likelihood times the non-shape priors (never the shape prior), with weights.
 
 from __future__ import annotations
 
+import functools
 import logging
 import warnings
 from dataclasses import dataclass, field
@@ -16,6 +17,7 @@ import numpy as np
 
 from .. import flags as F
 from ..errors import FitError, PqrshearValueError
+from ..priors.nonshape import FlatPrior
 
 __all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance",
            "start_walkers", "safe_start"]
@@ -328,6 +330,18 @@ class _DefensiveProposal:
         return np.logaddexp(np.log1p(-self.alpha) + lq, np.log(self.alpha) + lq2)
 
 
+@functools.lru_cache(maxsize=16)
+def _shape_variances(shape):
+    """A shape prior's second moments of g1 and g2, on a polar grid of the disk (midpoints;
+    once per prior: the priors are hashable)."""
+    r = (np.arange(128) + 0.5) / 128
+    phi = (np.arange(64) + 0.5) * (2 * np.pi / 64)
+    g1 = np.outer(r, np.cos(phi)).ravel()
+    g2 = np.outer(r, np.sin(phi)).ravel()
+    dens = shape.density(g1, g2) * np.repeat(r, phi.size)
+    return float(dens @ g1**2 / dens.sum()), float(dens @ g2**2 / dens.sum())
+
+
 class _PriorProposal:
     """The priors themselves as a proposal: centre, T and flux from their priors, g from
     the shape prior (normalised densities; one band, proper priors only)."""
@@ -341,27 +355,25 @@ class _PriorProposal:
         if prior is None or ndim != 6 or prior.shape is None or prior.center is None:
             return False
         for p in (prior.T, prior.flux):
-            if p is None or not hasattr(p, "sample"):
+            if p is None:
                 return False
-            if hasattr(p, "lo") and not (np.isfinite(p.lo) and np.isfinite(p.hi)):
+            if isinstance(p, FlatPrior) and not (np.isfinite(p.lo) and np.isfinite(p.hi)):
                 return False
         return True
 
     def variances(self):
         """Per-parameter variances of the prior (the shape's per component)."""
         p = self.prior
-        # the shape's second moments on a polar grid of the disk (midpoints)
-        r = (np.arange(128) + 0.5) / 128
-        phi = (np.arange(64) + 0.5) * (2 * np.pi / 64)
-        g1 = np.outer(r, np.cos(phi)).ravel()
-        g2 = np.outer(r, np.sin(phi)).ravel()
-        dens = p.shape.density(g1, g2) * np.repeat(r, phi.size)
 
         def var(q):
-            return q.sigma**2 if hasattr(q, "sigma") else (q.hi - q.lo) ** 2 / 12.0
+            return (q.hi - q.lo) ** 2 / 12.0 if isinstance(q, FlatPrior) else q.sigma**2
 
-        return np.array([p.center.sigma**2, p.center.sigma**2, dens @ g1**2 / dens.sum(),
-                         dens @ g2**2 / dens.sum(), var(p.T), var(p.flux)])
+        try:
+            shape = _shape_variances(p.shape)
+        except TypeError:  # a shape prior that cannot be hashed
+            shape = _shape_variances.__wrapped__(p.shape)
+        return np.array([p.center.sigma**2, p.center.sigma**2, *shape, var(p.T),
+                         var(p.flux)])
 
     def draw(self, n, rng):
         return self.prior.sample(n, rng)
@@ -422,6 +434,14 @@ def _ess(w) -> float:
     return total * total / float(np.sum(w * w)) if total > 0 else 0.0
 
 
+def _weighted_moments(x, w):
+    """The weighted mean and covariance of samples ``x`` (weights with a positive sum)."""
+    wn = w / w.sum()
+    mean = wn @ x
+    d = x - mean
+    return mean, (d * wn[:, None]).T @ d
+
+
 def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, n_samples,
                              df, scale, defensive, prior):
     """Two proposals aimed at the posterior with the shape prior (``target="posterior"``):
@@ -446,11 +466,8 @@ def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, 
     w1 = _normalised_weights(lp1 - lq1 + prior.shape.log_density(x1[:, 2], x1[:, 3]))
     ess1 = _ess(w1)
     if ess1 > 0:
-        wn = w1 / w1.sum()
-        center2 = wn @ x1
-        d = x1 - center2
-        cov2 = (ess1 * ((d * wn[:, None]).T @ d) + PRIOR_SHRINK * reference) \
-            / (ess1 + PRIOR_SHRINK)
+        center2, cov1 = _weighted_moments(x1, w1)
+        cov2 = (ess1 * cov1 + PRIOR_SHRINK * reference) / (ess1 + PRIOR_SHRINK)
     else:
         center2, cov2 = prop_center, reference
     second = _DefensiveProposal(center2, cov2 * scale**2, df, defensive)
@@ -576,45 +593,38 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     history = []
     for it in range(max_iter):
         proposal = _DefensiveProposal(prop_center, prop_cov, df, alpha)
-        x = proposal.draw(n_samples, rng)
-        logq = proposal.log_density(x)
-        ok = _valid(x)
-        lp = np.full(n_samples, -np.inf)
-        if ok.any():
-            lp[ok] = logpost(x[ok])
-        nlike += int(ok.sum())
-        logw = lp - logq
-        finite = np.isfinite(logw)
-        if not finite.any():
+        x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, logpost)
+        nlike += n_ok
+        w = _normalised_weights(lp - proposal.log_density(x))
+        if not w.sum() > 0:
             history.append(0.0)
             continue
-        w = np.zeros(n_samples)
-        w[finite] = np.exp(logw[finite] - logw[finite].max())
-        ess = float(w.sum() ** 2 / np.sum(w * w))
+        ess = _ess(w)
         history.append(ess)
         if ess >= min_ess_frac * n_samples or it == max_iter - 1:
             break
-        wn = w / w.sum()
-        prop_center = wn @ x
-        d = x - prop_center
-        prop_cov = (d * wn[:, None]).T @ d * scale**2
+        prop_center, prop_cov = _weighted_moments(x, w)
+        prop_cov = prop_cov * scale**2
     else:  # every proposal gave zero weight
-        return SampleResult(samples=np.full((1, center.size), np.nan), weights=np.zeros(1),
-                            ess=0.0,
-                            nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
-                            sampler="isample", diagnostics=dict(ess_history=history))
+        return _failed(center.size, nlike, history)
     return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
                               alpha)
 
 
+def _failed(ndim, nlike, history) -> SampleResult:
+    """The result when every sample has zero weight."""
+    return SampleResult(samples=np.full((1, ndim), np.nan), weights=np.zeros(1), ess=0.0,
+                        nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS, sampler="isample",
+                        diagnostics=dict(ess_history=history))
+
+
 def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale, alpha,
-                       **extra):
+                       ess_posterior=None):
     if not w.sum() > 0:
-        return SampleResult(samples=np.full((1, x.shape[1]), np.nan), weights=np.zeros(1),
-                            ess=0.0, nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS,
-                            sampler="isample", diagnostics=dict(ess_history=history))
+        return _failed(x.shape[1], nlike, history)
     # P, Q, R rest on the weights times the shape prior where that size is known
-    flags = F.LOW_ESS if min(ess, extra.get("ess_posterior", ess)) < low_ess else 0
+    flags = F.LOW_ESS if min(ess, ess_posterior or ess) < low_ess else 0
+    extra = {} if ess_posterior is None else {"ess_posterior": ess_posterior}
     if shuffle:
         order = rng.permutation(x.shape[0])
         x, w = x[order], w[order]
