@@ -3,12 +3,13 @@
 dev galaxies at S/N 10 (``bench_fit.make_obs``: T = 4, flux 100, |g| < 0.3 per component,
 the paper's PSF and priors), each fitted once by LM and then sampled with 1000 importance
 samples twice, on the same fit, with ``fit.isample.target`` ``likelihood`` (the proposals
-of the campaigns before the key) and ``posterior`` (today's default).  P, Q and R are
+of the campaigns before the key) and ``posterior`` (opt-in).  P, Q and R are
 averages of the shape prior and its derivatives over the samples, so what counts is the
 effective sample size of the weights *times the shape prior*, ESS_P = (sum w P0)^2 /
 sum (w P0)^2.  Printed per class of galaxy (LM shape inside, or at the boundary,
 ``LM_AT_BOUNDS``): the median ESS_P, its 2 % quantile, the galaxies with ESS_P < 20,
-the likelihood calls and the sampler's time per galaxy, timed in one run; then, for the
+the share whose first proposal was redrawn (a poor first set), the likelihood calls and
+the sampler's time per galaxy, timed in one run; then, for the
 galaxies with ESS_P < 20 aimed at the likelihood, their LM size and where the posterior
 with the shape prior lies (its mean T and |g|, from the posterior target's samples).
 
@@ -63,16 +64,20 @@ def main(argv=None):
                                     prior=prior)
             dt = time.perf_counter() - t0
             wp = res.weights * prior.shape.density(res.samples[:, 2], res.samples[:, 3])
+            # the history has one entry per first proposal drawn, and the posterior
+            # target's one more for the whole
+            first_sets = len(res.diagnostics["ess_history"]) - (target == "posterior")
             rows[target].append((_ess(wp), res.nlike, dt, lm.pars[4],
                                  wp @ res.samples[:, 4] / wp.sum(),
-                                 np.hypot(*(wp @ res.samples[:, 2:4] / wp.sum()))))
+                                 np.hypot(*(wp @ res.samples[:, 2:4] / wp.sum())),
+                                 first_sets > 1))
     edge = np.array(edge)
     print(f"{args.ngal} {args.model} galaxies at S/N {args.s2n:g}, 1000 importance samples "
           "each, both targets "
           f"on the same LM fits ({edge.sum()} with the LM shape at the boundary)")
-    print("| target | galaxies | median ESS_P | 2 % quantile | ESS_P < 20 | "
+    print("| target | galaxies | median ESS_P | 2 % quantile | ESS_P < 20 | redrawn | "
           "likelihood calls | ms per galaxy |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     times = {}
     for target in TARGETS:
         r = np.array(rows[target])
@@ -83,7 +88,8 @@ def main(argv=None):
                 continue
             print(f"| {target} | {name} | {np.median(s[:, 0]):.0f} | "
                   f"{np.percentile(s[:, 0], 2):.0f} | {int(np.sum(s[:, 0] < 20))} | "
-                  f"{s[:, 1].mean():.0f} | {1e3 * s[:, 2].mean():.2f} |")
+                  f"{100 * s[:, 6].mean():.0f} % | {s[:, 1].mean():.0f} | "
+                  f"{1e3 * s[:, 2].mean():.2f} |")
     print(f"\nsampler time, posterior / likelihood: "
           f"{times['posterior'] / times['likelihood']:.2f}")
     like, post = np.array(rows["likelihood"]), np.array(rows["posterior"])

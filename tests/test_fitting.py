@@ -442,7 +442,7 @@ def test_posterior_target_weights_are_unbiased_at_small_n():
     own, mixed = [], []
     for _ in range(1500):
         x, logw, _, _ = _sample_posterior_target(logpost, mean, cov * 1.44, 0.1, False, rng,
-                                                 64, 4.0, 1.2, 0.1, prior)
+                                                 64, 4.0, 1.2, 0.1, prior, 1)
         own.append(np.exp(logw).mean())
         # the control: rebuild the second proposal as the sampler did and reweight the
         # first set by the mixture
@@ -464,6 +464,37 @@ def test_posterior_target_weights_are_unbiased_at_small_n():
     err = own.std() / np.sqrt(own.size)
     assert abs(own.mean() - 1) < 5 * err, (own.mean(), err)
     assert mixed.mean() < 1 - 5 * mixed.std() / np.sqrt(mixed.size), mixed.mean()
+
+
+def test_posterior_target_redraws_a_poor_first_set():
+    """A first proposal far from the posterior (1.5 sigma off in T and flux, 3 times too
+    narrow; as the LM covariance of some objects is): its set is dropped and redrawn from
+    its own weighted moments, which gives at least 5 times the effective samples of the
+    weights times the shape prior of no redraw (``max_iter=1``; 1035 against 62 here), and
+    the weighted samples
+    keep the posterior's moments in T and flux (within 5 errors; not a target shifted by
+    half a sigma)."""
+    mean, cov, prior = _pulled_gauss()
+    mean = mean.copy()
+    mean[2:4] = (0.1, 0.0)  # inside the shape prior: the posterior is close to Gaussian
+    logpost = _gauss_logpost(mean, cov)
+    sig = np.sqrt(np.diag(cov))
+    start = mean + 1.5 * sig * np.array([0, 0, 0, 0, 1, 1])
+    out = {}
+    for max_iter in (1, 2):
+        out[max_iter] = sample_importance(logpost, start, cov / 9, np.random.default_rng(5),
+                                          n_samples=4000, target="posterior", prior=prior,
+                                          max_iter=max_iter)
+    one, two = out[1], out[2]
+    assert len(two.diagnostics["ess_history"]) == 3  # two first sets, then the whole
+    assert two.diagnostics["ess_posterior"] > 5 * one.diagnostics["ess_posterior"], (
+        one.diagnostics, two.diagnostics)
+    assert two.nlike <= 6000 and one.nlike <= 4000
+    keep = [4, 5]
+    sub = type(two)(samples=two.samples[:, keep], weights=two.weights, ess=two.ess,
+                    nlike=two.nlike, flags=two.flags, sampler=two.sampler)
+    assert _agrees(sub, mean[keep], cov[np.ix_(keep, keep)])
+    assert not _agrees(sub, mean[keep] + 0.5 * sig[keep], cov[np.ix_(keep, keep)])
 
 
 def test_posterior_target_puts_samples_where_the_shape_prior_weighs():

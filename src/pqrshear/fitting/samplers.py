@@ -406,10 +406,14 @@ class _Mixture:
 
 #: importance-sampler proposal targets (``fit.isample.target``)
 TARGETS = ("likelihood", "posterior")
-#: the posterior target: the priors' fraction of the first proposal (at the boundary), and
-#: the weight, in effective samples, of the reference variances in the second's covariance
+#: the posterior target: the priors' fraction of the first proposal (at the boundary), the
+#: weight, in effective samples, of the reference variances in the second's covariance,
+#: the first proposal's share of the second (its defensive cover), and the effective
+#: sample size, as a fraction of the first set, below which the first set is redrawn
 PRIOR_FRACTION = 0.2
 PRIOR_SHRINK = 1.0
+SECOND_COVER = 0.25
+POOR_FIRST = 0.1
 
 
 def _draw_and_evaluate(proposal, n, rng, logpost):
@@ -442,16 +446,27 @@ def _weighted_moments(x, w):
     return mean, (d * wn[:, None]).T @ d
 
 
+def _adapted(x, w, ess, fallback_center, reference):
+    """A proposal's centre and covariance (before ``scale``) from weighted samples: their
+    moments, shrunk by :data:`PRIOR_SHRINK` effective samples toward ``reference``."""
+    if not ess > 0:
+        return fallback_center, reference
+    center, cov = _weighted_moments(x, w)
+    return center, (ess * cov + PRIOR_SHRINK * reference) / (ess + PRIOR_SHRINK)
+
+
 def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, n_samples,
-                             df, scale, defensive, prior):
-    """Two proposals aimed at the posterior with the shape prior (``target="posterior"``):
-    the LM proposal (mixed with the priors where ``broad``), then a Student-t adapted to
-    the first set's posterior-weighted moments; both sets kept, each weighted by its own
+                             df, scale, defensive, prior, max_iter):
+    """Two sets aimed at the posterior with the shape prior (``target="posterior"``): the
+    LM proposal (mixed with the priors where ``broad``), redrawn from its own adapted
+    moments while its effective sample size is below :data:`POOR_FIRST` of the set (at
+    most ``max_iter - 1`` times; the poor sets are dropped), then a mixture of a Student-t
+    adapted to the first set and the first set's proposal; each set weighted by its own
     proposal.  Returns the samples, their log-weights ``ln L p - ln q`` (not rescaled),
-    the likelihood calls and the first set's effective sample size times the shape
+    the likelihood calls and the first sets' effective sample sizes times the shape
     prior."""
     first = _DefensiveProposal(prop_center, prop_cov, df, alpha)
-    # the second proposal's covariance is shrunk toward this diagonal: the first's
+    # the adapted proposals' covariances are shrunk toward this diagonal: the first's
     # variances, capped at the priors' where they are known
     reference = np.diag(prop_cov).copy() / scale**2
     if _PriorProposal.usable(prior, prop_center.size):
@@ -461,22 +476,32 @@ def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, 
             first = _Mixture([first, priors], [1.0 - PRIOR_FRACTION, PRIOR_FRACTION])
     reference = np.diag(reference)
     n1 = n_samples // 2
-    x1, lp1, nlike = _draw_and_evaluate(first, n1, rng, logpost)
-    lq1 = first.log_density(x1)
-    w1 = _normalised_weights(lp1 - lq1 + prior.shape.log_density(x1[:, 2], x1[:, 3]))
-    ess1 = _ess(w1)
-    if ess1 > 0:
-        center2, cov1 = _weighted_moments(x1, w1)
-        cov2 = (ess1 * cov1 + PRIOR_SHRINK * reference) / (ess1 + PRIOR_SHRINK)
-    else:
-        center2, cov2 = prop_center, reference
-    second = _DefensiveProposal(center2, cov2 * scale**2, df, defensive)
+    nlike, history = 0, []
+    for it in range(max_iter):
+        x1, lp1, n_ok = _draw_and_evaluate(first, n1, rng, logpost)
+        nlike += n_ok
+        lq1 = first.log_density(x1)
+        w1 = _normalised_weights(lp1 - lq1 + prior.shape.log_density(x1[:, 2], x1[:, 3]))
+        history.append(_ess(w1))
+        center, cov = _adapted(x1, w1, history[-1], prop_center, reference)
+        if history[-1] >= POOR_FIRST * n1 or it == max_iter - 1:
+            break
+        # a poor set is dropped: given it, the next proposal is fixed, so the sets kept
+        # stay unbiased
+        first = _DefensiveProposal(center, cov * scale**2, df, alpha)
+    # the first proposal is part of the second, so that no second-set weight exceeds
+    # 1 / SECOND_COVER times what the first proposal would give it (an adapted t that is
+    # too narrow otherwise gives a few samples all the weight).  Given the first set the
+    # mixture is fixed, so its weights stay unbiased
+    second = _Mixture([_DefensiveProposal(center, cov * scale**2, df, defensive), first],
+                      [1.0 - SECOND_COVER, SECOND_COVER])
     x2, lp2, n_ok = _draw_and_evaluate(second, n_samples - n1, rng, logpost)
     nlike += n_ok
     x = np.vstack([x1, x2])
     # each set weighted by its own proposal: the second depends on the first set, so
-    # weighting the first set by the mixture of both would bias it (at order 1/n)
-    return x, np.concatenate([lp1 - lq1, lp2 - second.log_density(x2)]), nlike, ess1
+    # weighting the first set by a mixture that includes the second would bias it (at
+    # order 1/n)
+    return x, np.concatenate([lp1 - lq1, lp2 - second.log_density(x2)]), nlike, history
 
 
 def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
@@ -529,13 +554,18 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     below 20 for 5 % of them (``benchmarks/bench_target.py``).  Half the samples come from
     the first proposal above, mixed (a fraction :data:`PRIOR_FRACTION`) with the priors
     themselves where the LM fit is at the boundary or its shape errors exceed 0.5 (when the
-    priors are proper and the object has one band); the other half from a Student-t at the
-    first set's mean and covariance weighted by the shape prior, shrunk by
+    priors are proper and the object has one band); the other half from a mixture: a
+    Student-t at the first set's mean and covariance weighted by the shape prior, shrunk by
     :data:`PRIOR_SHRINK` effective samples toward the first proposal's variances capped at
-    the priors', with the defensive fraction ``defensive``.  Both sets are kept, each
-    weighted by its own proposal (``L p / q1`` and ``L p / q2``: weighting the first set by
-    a mixture that includes ``q2``, built from it, biases the weights at order 1/n), so the
-    cost is ``n_samples`` likelihood calls; ``min_ess_frac`` and ``max_iter`` are not used.
+    the priors', with the defensive fraction ``defensive``, and the first proposal itself
+    (a fraction :data:`SECOND_COVER`, so that a t too narrow cannot give a few samples all
+    the weight).  Where the first set's effective sample size times the shape prior is
+    below :data:`POOR_FIRST` of its size (the LM covariance far from the posterior), that
+    set is dropped and redrawn from a Student-t at its own weighted moments, at most
+    ``max_iter - 1`` times (so up to ``(1 + max_iter) / 2 * n_samples`` likelihood calls).
+    The sets kept are each weighted by their own proposal (``L p / q1`` and ``L p / q2``:
+    weighting the first set by a mixture that includes ``q2``, built from it, biases the
+    weights at order 1/n); ``min_ess_frac`` is not used.
     README, Validation, "dev at S/N 10".
     ``"likelihood"`` (the default here): the proposals aim at the likelihood times the
     non-shape priors, as in the campaigns committed before this option.
@@ -554,9 +584,10 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         Weights ``exp(ln posterior - ln proposal)`` scaled to a maximum of one; flagged
         ``LOW_ESS`` if the final effective sample size is below ``low_ess``.  With
         ``target="posterior"``, ``diagnostics["ess_posterior"]`` is the effective sample
-        size of the weights times the shape prior (``LOW_ESS`` also when it is below
-        ``low_ess``), and ``diagnostics["ess_history"]`` has it for the first set and for
-        the whole.
+        size of the weights times the shape prior, ``LOW_ESS`` is set when it (not the
+        plain size: the likelihood's tails, where the shape prior is small, get few
+        samples by design) is below ``low_ess``, and ``diagnostics["ess_history"]`` has it
+        for each first set drawn and for the whole.
     """
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
@@ -582,11 +613,11 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
     prop_cov = prop_cov * scale**2
     if target == "posterior":
-        x, logw, nlike, ess1 = _sample_posterior_target(
+        x, logw, nlike, history = _sample_posterior_target(
             logpost, prop_center, prop_cov, alpha, broad, rng, n_samples, df, scale,
-            defensive, prior)
+            defensive, prior, max_iter)
         w = _normalised_weights(logw)
-        history = [ess1, _ess(w * prior.shape.density(x[:, 2], x[:, 3]))]
+        history.append(_ess(w * prior.shape.density(x[:, 2], x[:, 3])))
         return _importance_result(x, w, _ess(w), nlike, low_ess, shuffle, rng, history, df,
                                   scale, alpha, ess_posterior=history[-1])
     nlike = 0
@@ -622,8 +653,10 @@ def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, sca
                        ess_posterior=None):
     if not w.sum() > 0:
         return _failed(x.shape[1], nlike, history)
-    # P, Q, R rest on the weights times the shape prior where that size is known
-    flags = F.LOW_ESS if min(ess, ess_posterior or ess) < low_ess else 0
+    # P, Q, R rest on the weights times the shape prior: with the posterior target that
+    # size is what counts (the likelihood's tails, where the shape prior is small, get few
+    # samples by design)
+    flags = F.LOW_ESS if (ess if ess_posterior is None else ess_posterior) < low_ess else 0
     extra = {} if ess_posterior is None else {"ess_posterior": ess_posterior}
     if shuffle:
         order = rng.permutation(x.shape[0])
