@@ -27,7 +27,8 @@ import numpy as np
 
 from pqrshear import flags as F
 from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_importance
-from pqrshear.fitting.samplers import TARGETS, _ess
+from pqrshear.fitting.proposals import _ess
+from pqrshear.fitting.samplers import TARGETS
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import BAPrior, JointPrior
 

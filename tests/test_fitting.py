@@ -181,7 +181,7 @@ def test_importance_samples_come_in_random_order():
 
 def test_defensive_proposal_is_normalised():
     """E_q[p / q] = 1 for a normalised target p inside the disk; a wrong norm fails."""
-    from pqrshear.fitting.samplers import _DefensiveProposal
+    from pqrshear.fitting.proposals import _DefensiveProposal
 
     rng = np.random.default_rng(11)
     mean = np.array([0.0, 0.0, 0.05, -0.02, 4.0, 100.0])
@@ -376,7 +376,7 @@ def test_bdf_fits_the_bulge_fraction_and_the_shape():
 def test_prior_proposal_is_normalised():
     """E_q[p / q] = 1 for a normalised target p inside the priors' support, for the priors
     as a proposal and for their mixture with the LM proposal; a wrong norm fails."""
-    from pqrshear.fitting.samplers import _DefensiveProposal, _Mixture, _PriorProposal
+    from pqrshear.fitting.proposals import _DefensiveProposal, _Mixture, _PriorProposal
     from pqrshear.priors import BAPrior
 
     prior = JointPrior.paper(shape=BAPrior(0.3))
@@ -427,7 +427,7 @@ def test_posterior_target_weights_are_unbiased_at_small_n():
     draws, within 5 of its errors): each set weighted by its own proposal.  Control: the
     first set reweighted by the mixture with the second, which was adapted from it, is
     low (the bias that weighting had)."""
-    from pqrshear.fitting.samplers import _DefensiveProposal, _sample_posterior_target
+    from pqrshear.fitting.proposals import _DefensiveProposal, _sample_posterior_target
 
     mean, cov, prior = _pulled_gauss()
     mean, cov = mean.copy(), cov / 4
