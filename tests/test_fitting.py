@@ -551,6 +551,11 @@ def test_importance_target_is_checked():
     with pytest.raises(PqrshearValueError, match="shape prior"):
         fit_galaxy(obs, "gauss", rng=np.random.default_rng(0),
                    sampler_kw={"target": "posterior"})
+    with pytest.raises(PqrshearValueError, match="target must be one of"):
+        fit_galaxy(obs, "gauss", rng=np.random.default_rng(0), sampler_kw={"target": "prior"})
+    with pytest.raises(PqrshearValueError, match="must not hold 'prior'"):
+        fit_galaxy(obs, "gauss", rng=np.random.default_rng(0),
+                   sampler_kw={"prior": JointPrior.paper()})
 
 
 @pytest.mark.parametrize("width", [0.0, -0.1, 1.5])

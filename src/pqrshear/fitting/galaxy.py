@@ -17,7 +17,13 @@ from ..observation import ObservationList
 from .lm import LMFit, fit_lm
 from .posterior import LogPosterior
 from .psf import PSFFit, fit_psf
-from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
+from .samplers import (
+    SampleResult,
+    check_target,
+    sample_emcee,
+    sample_ensemble,
+    sample_importance,
+)
 
 __all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "MAX_CHI2_PER_PIXEL",
            "MERGE_T_FACTOR"]
@@ -230,10 +236,11 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
     if sampler != "none" and rng is None:
         raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
                                  value=rng)
-    if (sampler == "isample" and (sampler_kw or {}).get("target") == "posterior"
-            and getattr(prior, "shape", None) is None):
-        raise PqrshearValueError("the importance sampler's target 'posterior' needs a prior "
-                                 "with a shape prior (JointPrior(shape=...))", value=prior)
+    if "prior" in (sampler_kw or {}):
+        raise PqrshearValueError("sampler_kw must not hold 'prior': the samplers get "
+                                 "fit_galaxy's prior", value=sorted(sampler_kw))
+    if sampler == "isample":  # checked here: errors inside the fit become flags
+        check_target((sampler_kw or {}).get("target", "likelihood"), prior)
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
     if isinstance(psf_gmix, (list, tuple, np.ndarray)):

@@ -247,6 +247,18 @@ def _chain_result(chain, acceptance, nlike, min_acceptance, name, diagnostics):
 TARGETS = ("likelihood", "posterior")
 
 
+def check_target(target, prior) -> None:
+    """Raise :class:`~pqrshear.errors.PqrshearValueError` unless ``target`` is one of
+    :data:`TARGETS` and, for ``"posterior"``, ``prior`` has a shape prior."""
+    if target not in TARGETS:
+        raise PqrshearValueError(f"target must be one of {TARGETS}, got {target!r}",
+                                 value=target)
+    if target == "posterior" and getattr(prior, "shape", None) is None:
+        raise PqrshearValueError("the importance sampler's target 'posterior' needs "
+                                 "prior=JointPrior with a shape prior "
+                                 "(JointPrior(shape=...))", value=prior)
+
+
 def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples: int = 1000,
                       df: float = 4.0, scale: float = 1.2, defensive: float = 0.1,
                       defensive_broad: float = 0.5, min_ess_frac: float = 0.3,
@@ -337,12 +349,7 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
                                  f"{boundary_width!r}", value=boundary_width)
-    if target not in TARGETS:
-        raise PqrshearValueError(f"target must be one of {TARGETS}, got {target!r}",
-                                 value=target)
-    if target == "posterior" and (prior is None or prior.shape is None):
-        raise PqrshearValueError("target='posterior' needs prior=JointPrior with a shape "
-                                 "prior", value=prior)
+    check_target(target, prior)
     if target == "posterior" and n_samples < 2:
         raise PqrshearValueError(f"target='posterior' needs n_samples >= 2 (two sets), got "
                                  f"{n_samples!r}", value=n_samples)
