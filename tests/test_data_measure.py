@@ -142,6 +142,11 @@ def test_meds_end_to_end_recovers_shear(measured, capsys):
     assert "pair" in rows.dtype.names and "number" in rows.dtype.names  # carried columns
     # S/N about 50; sizes in arcsec^2 (the Jacobian's units)
     assert 40 < np.median(rows["s2n"]) < 60
+    # the effective samples behind P, Q, R (weights times the shape prior): positive and
+    # at most the samples drawn where there are samples, NaN where there are none
+    got = rows["n_samples"] > 0
+    assert np.all((rows["ess_shape"][got] > 0) & (rows["ess_shape"][got] <= rows["n_samples"][got]))
+    assert np.all(np.isnan(rows["ess_shape"][~got]))
     assert 0.6 * T_MEAN < np.median(rows["T"]) < 1.4 * T_MEAN
     out = measured["dir"] / "shear.json"
     rc = main_shear([str(measured["catalog"]), "--pair-col", "pair", "--out", str(out),

@@ -71,6 +71,9 @@ def measure_columns() -> list[Column]:
     cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
                               doc="why the object is flagged (object and problem)")] + fit[1:]
     cols += epoch_columns()
+    cols.append(Column("ess_shape", "f8", doc="effective number of samples behind P, Q, R: "
+                       "of the weights times the shape prior (with fit.isample.target "
+                       "posterior, LOW_ESS is set on it; NaN: no samples)"))
     cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
                                                  "points"))
     return cols + ba14_columns(N_POINTS)
@@ -105,8 +108,9 @@ def _empty_rows(records) -> np.ndarray:
     return rows
 
 
-def _fill(row, fit):
-    """The fit's columns of ``row``; returns the samples ``(g1, g2, weights)`` or None."""
+def _fill(row, fit, shape=None):
+    """The fit's columns of ``row`` (``ess_shape`` with the shape prior ``shape``); returns
+    the samples ``(g1, g2, weights, T)`` or None."""
     lm = fit.lm
     row["flags"] |= int(fit.flags)
     pars, errs = fit.pars, fit.pars_err
@@ -125,6 +129,10 @@ def _fill(row, fit):
     if not fit.usable or sr is None:
         return None
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
+    if shape is not None:
+        wp = sr.weights * shape.density(sr.samples[:, 2], sr.samples[:, 3])
+        total = float(wp.sum())
+        row["ess_shape"] = total * total / float(np.sum(wp * wp)) if total > 0 else 0.0
     return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
 
@@ -210,7 +218,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
             epoch_flags[read] = fitted
             row["n_epochs"] = fit.n_epochs
             row["epoch_flags_or"] = _or(epoch_flags)
-            got = _fill(row, fit)
+            got = _fill(row, fit, prior.shape)
             if got is not None:
                 samples[i] = got
             if multi:
