@@ -3,8 +3,9 @@
 dev galaxies at S/N 10 (``bench_fit.make_obs``: T = 4, flux 100, |g| < 0.3 per component,
 the paper's PSF and priors), each fitted once by LM and then sampled with 1000 importance
 samples twice, on the same fit, with ``fit.isample.target`` ``likelihood`` (the proposals
-of the campaigns before the key) and ``posterior`` (opt-in).  P, Q and R are
-averages of the shape prior and its derivatives over the samples, so what counts is the
+of the campaigns before the key) and ``posterior`` (the configuration's default).  P, Q
+and R are averages of the shape prior and its derivatives over the samples, so what
+counts is the
 effective sample size of the weights *times the shape prior*, ESS_P = (sum w P0)^2 /
 sum (w P0)^2.  Printed per class of galaxy (LM shape inside, or at the boundary,
 ``LM_AT_BOUNDS``): the median ESS_P, its 2 % quantile, the galaxies with ESS_P < 20,

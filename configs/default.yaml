@@ -145,13 +145,13 @@ fit:
     # isotropic and uncorrelated with the other parameters, before the scale; null: the LM
     # covariance, degenerate there (campaigns before this key)
     boundary_width: 0.3
-    # what the proposals aim at: likelihood (times the non-shape priors only, the default)
-    # or posterior (times all the priors, the shape prior too: where P, Q, R get their
-    # weight; the LM proposal mixed with the priors, then one adapted to the first
-    # samples; converged terms and 0.2 of the variance at dev S/N 10, but a few objects of
-    # the GalSim MEDS test fall to 40 effective samples: README, Validation, dev at S/N
-    # 10)
-    target: likelihood
+    # what the proposals aim at: posterior (times all the priors, the shape prior too:
+    # where P, Q, R get their weight, the default; the LM proposal mixed with the priors,
+    # redrawn once if poor, then one adapted to the first samples with the first as cover;
+    # converged terms and a fifth of the variance at dev S/N 10: README, Validation, dev
+    # at S/N 10) or likelihood (times the non-shape priors only, the campaigns committed
+    # before this key)
+    target: posterior
 
 prior:
   # sigma of the BA14 shape prior P0(g) used for P, Q, R; sim: sim.shape_sigma

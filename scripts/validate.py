@@ -96,7 +96,9 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``target-posterior-{dev,exp}-s0010``: the first pairs of ``fig2box-{dev,exp}-s0010`` with
   the importance proposals aimed at the posterior with the shape prior
   (``fit.isample.target: posterior``); ``target-posterior-realpsf-moffat35-exp-g002``:
-  ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise).
+  ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise);
+  ``target-{likelihood,posterior}-realpsf-moffat35-exp-s0015-g{002,008}``: the same set-up
+  at S/N 15 and shear 0.02 or 0.08 with each target, on the same galaxies and noise.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -199,6 +201,8 @@ BOUNDARY_PAIRS = 80000
 MERGE_PAIRS_S10 = 16000
 #: fig2box-dev-s0010's pairs (those run so far) with the proposals aimed at the posterior
 TARGET_PAIRS_S10 = 345000
+#: GalSim exp galaxies through a Moffat at S/N 15 with both targets (paired)
+TARGET_PAIRS_REAL15 = 8000
 
 
 def plan():
@@ -554,6 +558,17 @@ def plan():
                           **PSFS["moffat35"], **PSF_FIT, **AREA, **PAIR_WCS,
                           "fit.isample.target": "posterior", "sim.n_pairs": 450,
                           "run.pairs_per_task": 50}))
+    # and at low S/N on those GalSim galaxies, both targets on the same galaxies and noise
+    # (shear 0.02, and 0.08 for a smaller sigma_m)
+    for g in ("002", "008"):
+        for target in ("likelihood", "posterior"):
+            runs.append(dict(name=f"target-{target}-realpsf-moffat35-exp-s0015-g{g}",
+                             path=_fig1_file(g),
+                             set={**FAST, "fit.pixel_integration": "box",
+                                  "fit.merge_tol": 1e-4, **PSFS["moffat35"], **PSF_FIT,
+                                  **AREA, **PAIR_WCS, "fit.isample.target": target,
+                                  "sim.s2n": 15.0, "sim.n_pairs": TARGET_PAIRS_REAL15,
+                                  "run.pairs_per_task": 250}))
     return runs
 
 

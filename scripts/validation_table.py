@@ -654,6 +654,15 @@ TARGET_EXP = ("target-posterior-exp-s0010", "fig2box-exp-s0010")
 #: the same on GalSim galaxies under nature's conditions, zero noise
 TARGET_REAL = ("target-posterior-realpsf-moffat35-exp-g002",
                "merge-tol-realpsf-moffat35-exp-g002")
+#: and at S/N 15 there, both targets run for the pair, at shears 0.02 and 0.08
+TARGET_REAL15_G002 = ("target-posterior-realpsf-moffat35-exp-s0015-g002",
+                      "target-likelihood-realpsf-moffat35-exp-s0015-g002")
+TARGET_REAL15 = ("target-posterior-realpsf-moffat35-exp-s0015-g008",
+                 "target-likelihood-realpsf-moffat35-exp-s0015-g008")
+#: how target_table names each pair's set-up
+TARGET_SETUPS = {TARGET: "dev, S/N 10, mixtures", TARGET_EXP: "exp, S/N 10, mixtures",
+                 TARGET_REAL15_G002: "exp, S/N 15, GalSim Moffat 3.5, shear 0.02",
+                 TARGET_REAL15: "exp, S/N 15, GalSim Moffat 3.5, shear 0.08"}
 
 
 @functools.cache
@@ -684,29 +693,31 @@ def _target_ratios(S, pair=TARGET):
 
 def target_table(summaries) -> list:
     """``target-*``: the importance proposals aimed at the posterior, paired."""
-    pairs = [p for p in (TARGET, TARGET_EXP) if all(n in summaries for n in p)]
+    pairs = [p for p in TARGET_SETUPS if all(n in summaries for n in p)]
     if not pairs:
         return []
-    lines = ["**The importance proposals aimed at the posterior** (S/N 10 with the box: "
-             "`target-posterior-*-s0010`, `fit.isample.target: posterior` (opt-in), "
-             "against `fig2box-*-s0010`, `likelihood`, on its first pairs, the same "
-             "galaxies and noise; m in units of 1e-3; `python scripts/validate.py --only "
-             "target-`; the costs from runs at different times, "
-             "`benchmarks/bench_target.py` times both in one run):", "",
-             "| model | target | m on the common pairs | pairs | m, whole run | pairs | "
+    lines = ["**The importance proposals aimed at the posterior** (`fit.isample.target: "
+             "posterior`, today's default, against `likelihood`, on the same galaxies and "
+             "noise: at S/N 10 with the box, `target-posterior-*-s0010` against the first "
+             "pairs of `fig2box-*-s0010`; on GalSim exp galaxies through an elliptical "
+             "Moffat 3.5 drawn with its pixel (3 Gaussians by LM), area-preserving shear and "
+             "a WCS per pair at S/N 15, `target-*-realpsf-moffat35-exp-s0015-*`; m in units "
+             "of 1e-3; `python scripts/validate.py --only target-`; the costs from runs at "
+             "different times, `benchmarks/bench_target.py` times both in one run):", "",
+             "| set-up | target | m on the common pairs | pairs | m, whole run | pairs | "
              "core-seconds per object |", "|---|---|---|---|---|---|---|"]
     notes = []
     for pair in pairs:
         d = _target(pair)
         post, like = (summaries[n] for n in pair)
         n = _target_pairs(summaries, pair)
-        model = post["model"]
+        setup = TARGET_SETUPS[pair]
         for name, s, m, e in (("posterior", post, d["m_a"], d["m_a_err"]),
                               ("likelihood", like, d["m_b"], d["m_b_err"])):
-            lines.append(f"| {model} | {name} | {_fmt(m, e)} | {n:,} | {_fmt(*_m(s))} | "
+            lines.append(f"| {setup} | {name} | {_fmt(m, e)} | {n:,} | {_fmt(*_m(s))} | "
                          f"{s['n_pairs']:,} | {s['seconds_per_object']:.4f} |")
         var, cost = _target_ratios(summaries, pair)
-        notes.append(f"{model}: paired, posterior - likelihood Delta m = "
+        notes.append(f"{setup}: paired, posterior - likelihood Delta m = "
                      f"{_fmt(d['dm'], d['dm_err'])} ({d['n_tasks']} tasks); posterior / "
                      f"likelihood sigma_m^2 on the same pairs {var:.2f}, cost per object "
                      f"{cost:.2f}.")
@@ -777,7 +788,7 @@ def _target_real_line(S) -> list:
             f"(3 Gaussians by LM), area-preserving shear, a WCS per pair, zero noise, shear "
             f"0.02 (`{TARGET_REAL[0]}` against `{TARGET_REAL[1]}`, "
             f"{S[TARGET_REAL[0]]['n_pairs']} pairs): posterior - likelihood Delta m = "
-            f"{d['dm']:+.1e} ± {d['dm_err']:.1e} (in m, not 1e-3).", ""]
+            f"{_fmt(d['dm'], d['dm_err'])} (1e-3).", ""]
 
 
 def _target_plan(S, i):
@@ -1260,8 +1271,15 @@ VALUES.update({
     "target_exp_dm": lambda S: _fmt_dm(_target(TARGET_EXP)),
     "target_exp_pairs": lambda S: f"{_target_pairs(S, TARGET_EXP):,}",
     "target_exp_var": lambda S: f"{_target_ratios(S, TARGET_EXP)[0]:.2f}",
+    "target_real15_m": lambda S: _fmt(_target(TARGET_REAL15)["m_a"],
+                                      _target(TARGET_REAL15)["m_a_err"]),
+    "target_real15_m_like": lambda S: _fmt(_target(TARGET_REAL15)["m_b"],
+                                           _target(TARGET_REAL15)["m_b_err"]),
+    "target_real15_dm": lambda S: _fmt_dm(_target(TARGET_REAL15)),
+    "target_real15_pairs": lambda S: f"{_target_pairs(S, TARGET_REAL15):,}",
+    "target_real15_var": lambda S: f"{_target_ratios(S, TARGET_REAL15)[0]:.2f}",
     "target_real_dm": lambda S: _fmt(_target(TARGET_REAL)["dm"],
-                                     _target(TARGET_REAL)["dm_err"], 1e6),
+                                     _target(TARGET_REAL)["dm_err"]),
 })
 VALUES.update({
     "corr10_var_jk": lambda S: f"{_correction_ratio('jackknife_shuffled'):.2f}",

@@ -387,7 +387,7 @@ def test_a_changed_neutral_key_changes_the_hash():
     assert cfg.replace(**{"fit.merge_tol": 1e-4}).hash() != man["config_hash"]
     # and the proposals aimed at the likelihood
     assert cfg.fit.isample.target == "likelihood"
-    assert load_config().fit.isample.target == "likelihood"  # the posterior: opt-in
+    assert load_config().fit.isample.target == "posterior"  # today's default
     shuffled = cfg.replace(**{"fit.isample.shuffle": True})  # as the posterior target needs
     assert (shuffled.replace(**{"fit.isample.target": "posterior"}).hash()
             != shuffled.hash())

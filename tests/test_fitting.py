@@ -471,9 +471,8 @@ def test_posterior_target_redraws_a_poor_first_set():
     narrow; as the LM covariance of some objects is): its set is dropped and redrawn from
     its own weighted moments, which gives at least 5 times the effective samples of the
     weights times the shape prior of no redraw (``max_iter=1``; 1035 against 62 here), and
-    the weighted samples
-    keep the posterior's moments in T and flux (within 5 errors; not a target shifted by
-    half a sigma)."""
+    the weighted samples keep the likelihood's moments in T and flux (within 5 errors;
+    not a target shifted by half a sigma)."""
     mean, cov, prior = _pulled_gauss()
     mean = mean.copy()
     mean[2:4] = (0.1, 0.0)  # inside the shape prior: the posterior is close to Gaussian

@@ -194,7 +194,8 @@ def test_config_key_and_hash():
                 "sim.bulge_fraction"):
         section, name = key.split(".")
         d[section].pop(name)
-    d["fit"]["isample"].pop("target")  # at its neutral value, likelihood
+    # today's default target is not the neutral likelihood: it stays in the hash
+    assert d["fit"]["isample"]["target"] == "posterior"
     d.pop("prior")
     d["run"]["measure"] = None
     import hashlib

@@ -199,12 +199,13 @@ class IsampleSection:
         "null: the LM "
         "covariance, degenerate there (campaigns before this key)", _boundary_width)
     target: str = config_field(
-        "likelihood", "what the proposals aim at: likelihood (times the non-shape priors "
-        "only, the default) or posterior (times all the priors, the shape prior too: where "
-        "P, Q, R get their weight; the LM proposal mixed with the priors, then one adapted "
-        "to the first samples; converged terms and 0.2 of the variance at dev S/N 10, but "
-        "a few objects of the GalSim MEDS test fall to 40 effective samples: README, "
-        "Validation, dev at S/N 10)", _choice(("likelihood", "posterior")))
+        "posterior", "what the proposals aim at: posterior (times all the priors, the shape "
+        "prior too: where P, Q, R get their weight, the default; the LM proposal mixed "
+        "with the priors, redrawn once if poor, then one adapted to the first samples "
+        "with the first as cover; converged "
+        "terms and a fifth of the variance at dev S/N 10: README, Validation, dev at S/N "
+        "10) or likelihood (times the non-shape priors only, the campaigns committed "
+        "before this key)", _choice(("likelihood", "posterior")))
 
 
 @dataclass(frozen=True)

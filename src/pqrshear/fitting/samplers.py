@@ -324,8 +324,10 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     (``L p / q1`` and ``L p / q2``: weighting the first set by a mixture that includes
     ``q2``, built from it, biases the weights at order 1/n); ``min_ess_frac`` is not used.
     README, Validation, "dev at S/N 10".
-    ``"likelihood"`` (the default here): the proposals aim at the likelihood times the
-    non-shape priors, as in the campaigns committed before this option.
+    ``"likelihood"`` (the default here, since it needs no prior; the configuration's
+    default, ``fit.isample.target``, is ``"posterior"``): the proposals aim at the
+    likelihood times the non-shape priors, as in the campaigns committed before the
+    option.
 
     Parameters
     ----------
