@@ -9,7 +9,10 @@ counts is the
 effective sample size of the weights *times the shape prior*, ESS_P = (sum w P0)^2 /
 sum (w P0)^2.  Printed per class of galaxy (LM shape inside, or at the boundary,
 ``LM_AT_BOUNDS``): the median ESS_P, its 2 % quantile, the galaxies with ESS_P < 20,
-the share whose first proposal was redrawn (a poor first set), the likelihood calls and
+the share whose first proposal was replaced (the likelihood target: its first set's
+effective sample size below 0.3 of the set; the posterior target: its pilot's ESS_P
+below a tenth of the pilot, drawn where the LM fit is at the boundary), the likelihood
+calls and
 the sampler's time per galaxy, timed in one run; then, for the
 galaxies with ESS_P < 20 aimed at the likelihood, their LM size and where the posterior
 with the shape prior lies (its mean T and |g|, from the posterior target's samples).
@@ -28,13 +31,16 @@ import numpy as np
 
 from pqrshear import flags as F
 from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_importance
-from pqrshear.fitting.proposals import _ess
+from pqrshear.fitting.proposals import PILOT_FRACTION, POOR_FIRST, _ess
 from pqrshear.fitting.samplers import TARGETS
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import BAPrior, JointPrior
 
 sys.path.insert(0, os.path.dirname(__file__))
 from bench_fit import make_obs  # noqa: E402
+
+#: the posterior target's pilot at 1000 samples
+N_PILOT = int(round(PILOT_FRACTION * 1000))
 
 
 def main(argv=None):
@@ -66,18 +72,20 @@ def main(argv=None):
                                     prior=prior)
             dt = time.perf_counter() - t0
             wp = res.weights * prior.shape.density(res.samples[:, 2], res.samples[:, 3])
-            # the history has one entry per first proposal drawn, and the posterior
-            # target's one more for the whole
-            first_sets = len(res.diagnostics["ess_history"]) - (target == "posterior")
+            hist = res.diagnostics["ess_history"]
+            if target == "posterior":  # [pilot (where drawn),] first set, whole
+                replaced = len(hist) == 3 and hist[0] < POOR_FIRST * N_PILOT
+            else:  # one entry per proposal: a second when the first's ESS < 0.3 n
+                replaced = len(hist) > 1
             rows[target].append((_ess(wp), res.nlike, dt, lm.pars[4],
                                  wp @ res.samples[:, 4] / wp.sum(),
                                  np.hypot(*(wp @ res.samples[:, 2:4] / wp.sum())),
-                                 first_sets > 1))
+                                 replaced))
     edge = np.array(edge)
     print(f"{args.ngal} {args.model} galaxies at S/N {args.s2n:g}, 1000 importance samples "
           "each, both targets "
           f"on the same LM fits ({edge.sum()} with the LM shape at the boundary)")
-    print("| target | galaxies | median ESS_P | 2 % quantile | ESS_P < 20 | redrawn | "
+    print("| target | galaxies | median ESS_P | 2 % quantile | ESS_P < 20 | replaced | "
           "likelihood calls | ms per galaxy |")
     print("|---|---|---|---|---|---|---|---|")
     times = {}

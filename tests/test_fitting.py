@@ -466,34 +466,88 @@ def test_posterior_target_weights_are_unbiased_at_small_n():
     assert mixed.mean() < 1 - 5 * mixed.std() / np.sqrt(mixed.size), mixed.mean()
 
 
-def test_posterior_target_redraws_a_poor_first_set():
+def test_posterior_target_replaces_a_poor_first_proposal():
     """A first proposal far from the posterior (1.5 sigma off in T and flux, 3 times too
-    narrow; as the LM covariance of some objects is): its set is dropped and redrawn from
-    its own weighted moments, which gives at least 5 times the effective samples of the
-    weights times the shape prior of no redraw (``max_iter=1``; 1035 against 62 here), and
-    the weighted samples keep the likelihood's moments in T and flux (within 5 errors;
-    not a target shifted by half a sigma)."""
+    narrow there) and an LM fit with large shape errors (so a pilot set is drawn first,
+    as where the LM fit is at the boundary): the pilot's poor effective sample size
+    replaces the proposal by one at the pilot's weighted moments, which gives at least 3
+    times the effective samples of the weights times the shape prior of no pilot
+    (``max_iter=1``), and the weighted samples keep the likelihood's moments in T and flux
+    (within 5 errors; not a target shifted by half a sigma)."""
     mean, cov, prior = _pulled_gauss()
     mean = mean.copy()
     mean[2:4] = (0.1, 0.0)  # inside the shape prior: the posterior is close to Gaussian
     logpost = _gauss_logpost(mean, cov)
     sig = np.sqrt(np.diag(cov))
     start = mean + 1.5 * sig * np.array([0, 0, 0, 0, 1, 1])
+    start_cov = cov / 9
+    start_cov[2, 2] = start_cov[3, 3] = 0.6**2  # LM shape errors > 0.5: broad
     out = {}
     for max_iter in (1, 2):
-        out[max_iter] = sample_importance(logpost, start, cov / 9, np.random.default_rng(5),
-                                          n_samples=4000, target="posterior", prior=prior,
+        out[max_iter] = sample_importance(logpost, start, start_cov,
+                                          np.random.default_rng(5), n_samples=4000,
+                                          target="posterior", prior=prior,
                                           max_iter=max_iter)
     one, two = out[1], out[2]
-    assert len(two.diagnostics["ess_history"]) == 3  # two first sets, then the whole
-    assert two.diagnostics["ess_posterior"] > 5 * one.diagnostics["ess_posterior"], (
+    assert len(two.diagnostics["ess_history"]) == 3  # the pilot, the first set, the whole
+    assert two.diagnostics["ess_posterior"] > 3 * one.diagnostics["ess_posterior"], (
         one.diagnostics, two.diagnostics)
-    assert two.nlike <= 6000 and one.nlike <= 4000
+    assert two.nlike <= 4800 and one.nlike <= 4000
     keep = [4, 5]
     sub = type(two)(samples=two.samples[:, keep], weights=two.weights, ess=two.ess,
                     nlike=two.nlike, flags=two.flags, sampler=two.sampler)
     assert _agrees(sub, mean[keep], cov[np.ix_(keep, keep)])
     assert not _agrees(sub, mean[keep] + 0.5 * sig[keep], cov[np.ix_(keep, keep)])
+
+
+def test_posterior_target_pilot_keeps_the_weights_unbiased():
+    """With a poor first proposal and the pilot (n = 64, 1 sigma off in T and flux, the
+    covariance 0.11 of the likelihood's), E[sum of the raw weights] / n of the sets kept
+    is 1 (4000 draws, within 5 errors): the pilot that decides is never kept.  Control:
+    judging the first set itself, kept if its effective sample size reaches the same
+    threshold and redrawn otherwise, gives kept sets short of the large weights, and a
+    mean far below 1 (a review measured 0.84 +- 0.01)."""
+    from pqrshear.fitting.proposals import (
+        POOR_FIRST,
+        _adapted,
+        _DefensiveProposal,
+        _draw_and_evaluate,
+        _ess,
+        _normalised_weights,
+        _sample_posterior_target,
+    )
+
+    _, _, prior = _pulled_gauss()
+    mean = np.array([0.02, -0.03, 0.3, 0.0, 4.2, 95.0])
+    sig = np.array([0.04, 0.04, 0.125, 0.125, 0.5, 6.0])
+
+    def logpost(x):
+        return (-0.5 * np.sum(((x - mean) / sig) ** 2, axis=1)
+                - 3 * np.log(2 * np.pi) - np.sum(np.log(sig)))
+
+    start = mean + sig * np.array([0, 0, 0, 0, 1, 1])
+    start_cov = np.diag(sig**2) * 0.11 * 1.44
+    rng = np.random.default_rng(11)
+    pilot, judged = [], []
+    for _ in range(4000):
+        _, logw, _, _ = _sample_posterior_target(logpost, start, start_cov, 0.1, True, rng,
+                                                 64, 4.0, 1.2, 0.1, prior, 2)
+        pilot.append(np.exp(logw).mean())
+        # the control: the first set (32 samples) judged on its own weights
+        q = _DefensiveProposal(start, start_cov, 4.0, 0.1)
+        x, lp, _ = _draw_and_evaluate(q, 32, rng, logpost)
+        logw1 = lp - q.log_density(x)
+        wp = _normalised_weights(logw1 + prior.shape.log_density(x[:, 2], x[:, 3]))
+        if _ess(wp) < POOR_FIRST * 32:
+            center, cov = _adapted(x, wp, _ess(wp), start, np.diag(np.diag(start_cov)))
+            q = _DefensiveProposal(center, cov, 4.0, 0.1)
+            x, lp, _ = _draw_and_evaluate(q, 32, rng, logpost)
+            logw1 = lp - q.log_density(x)
+        judged.append(np.exp(logw1).mean())
+    pilot, judged = np.array(pilot), np.array(judged)
+    err = pilot.std() / np.sqrt(pilot.size)
+    assert abs(pilot.mean() - 1) < 5 * err, (pilot.mean(), err)
+    assert judged.mean() < 1 - 5 * judged.std() / np.sqrt(judged.size), judged.mean()
 
 
 def test_posterior_target_puts_samples_where_the_shape_prior_weighs():
@@ -543,6 +597,8 @@ def test_importance_target_is_checked():
             np.random.default_rng(0))
     with pytest.raises(PqrshearValueError, match="target"):
         sample_importance(*args, target="prior")
+    with pytest.raises(PqrshearValueError, match="max_iter"):
+        sample_importance(*args, max_iter=0)
     with pytest.raises(PqrshearValueError, match="shape prior"):
         sample_importance(*args, target="posterior", prior=JointPrior.paper())
     obs = stamp("gauss", np.array([0, 0, 0.1, 0.0, 4.0, 100]), Jacobian.centred((21, 21)),

@@ -174,7 +174,9 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         ``"bdf"``: the same with ``F`` fitted, the maximum of the LM likelihood over
         ``F`` in [0, 1] (to :data:`BULGE_FRACTION_TOL`), then fixed for the samples.
     prior : JointPrior, optional
-        Non-shape priors used in LM and in sampling (the shape prior is never applied).
+        Non-shape priors used in LM and in sampling (the shape prior is never in the
+        likelihood samples' weights; the importance sampler's ``target="posterior"``
+        aims its proposals with it).
     sampler : {"isample", "emcee", "ensemble", "none"}
         ``"isample"``: importance sampling from a Student-t around the LM point (fast);
         ``"emcee"``: the paper's affine-invariant MCMC with emcee; ``"ensemble"``: the

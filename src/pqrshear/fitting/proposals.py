@@ -185,11 +185,13 @@ class _Mixture:
 
 #: the posterior target: the priors' fraction of the first proposal (at the boundary), the
 #: weight, in effective samples, of the reference variances in the second's covariance,
-#: the first proposal's share of the second (its defensive cover), and the effective
-#: sample size, as a fraction of the first set, below which the first set is redrawn
+#: the first proposal's share of the second (its defensive cover), the pilot's size as a
+#: fraction of the samples, and the effective sample size, as a fraction of the pilot,
+#: below which the first proposal is replaced
 PRIOR_FRACTION = 0.2
 PRIOR_SHRINK = 1.0
 SECOND_COVER = 0.25
+PILOT_FRACTION = 0.2
 POOR_FIRST = 0.1
 
 
@@ -234,14 +236,14 @@ def _adapted(x, w, ess, fallback_center, reference):
 
 def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, n_samples,
                              df, scale, defensive, prior, max_iter):
-    """Two sets aimed at the posterior with the shape prior (``target="posterior"``): the
-    LM proposal (mixed with the priors where ``broad``), redrawn from its own adapted
-    moments while its effective sample size is below :data:`POOR_FIRST` of the set (at
-    most ``max_iter - 1`` times; the poor sets are dropped), then a mixture of a Student-t
-    adapted to the first set and the first set's proposal; each set weighted by its own
-    proposal.  Returns the samples, their log-weights ``ln L p - ln q`` (not rescaled),
-    the likelihood calls and the first sets' effective sample sizes times the shape
-    prior."""
+    """Two sets aimed at the posterior with the shape prior (``target="posterior"``): the LM
+    proposal (where ``broad``, mixed with the priors and first tried on a pilot set that
+    is never kept, and replaced by a Student-t at the pilot's adapted moments where the
+    pilot's effective sample size is below :data:`POOR_FIRST` of its size; up to
+    ``max_iter - 1`` pilots); then a mixture of a Student-t adapted to the first set and
+    the first set's proposal; each set weighted by its own proposal.  Returns the
+    samples, their log-weights ``ln L p - ln q`` (not rescaled), the likelihood calls
+    and the pilots' and the first set's effective sample sizes times the shape prior."""
     first = _DefensiveProposal(prop_center, prop_cov, df, alpha)
     # the adapted proposals' covariances are shrunk toward this diagonal: the first's
     # variances, capped at the priors' where they are known
@@ -252,30 +254,43 @@ def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, 
         if broad:
             first = _Mixture([first, priors], [1.0 - PRIOR_FRACTION, PRIOR_FRACTION])
     reference = np.diag(reference)
-    n1 = n_samples // 2
+
+    def draw(proposal, n):
+        x, lp, n_ok = _draw_and_evaluate(proposal, n, rng, logpost)
+        lq = proposal.log_density(x)
+        wp = _normalised_weights(lp - lq + prior.shape.log_density(x[:, 2], x[:, 3]))
+        return x, lp - lq, n_ok, wp, _ess(wp)
+
     nlike, history = 0, []
-    for it in range(max_iter):
-        x1, lp1, n_ok = _draw_and_evaluate(first, n1, rng, logpost)
+    # the pilot decides whether the LM proposal is kept.  It is never kept itself: a set
+    # kept or dropped on its own weights is biased (kept sets lack the large weights that
+    # make the effective sample size small), while the sets drawn after the pilot are
+    # unbiased given it
+    # (only where the LM fit is at the boundary or its shape errors are large, a choice
+    # made before any sample is drawn)
+    n_pilot = max(2, int(round(PILOT_FRACTION * n_samples)))
+    for _ in range(max_iter - 1 if broad else 0):
+        xp, _, n_ok, wp, ess_p = draw(first, n_pilot)
         nlike += n_ok
-        lq1 = first.log_density(x1)
-        w1 = _normalised_weights(lp1 - lq1 + prior.shape.log_density(x1[:, 2], x1[:, 3]))
-        history.append(_ess(w1))
-        center, cov = _adapted(x1, w1, history[-1], prop_center, reference)
-        if history[-1] >= POOR_FIRST * n1 or it == max_iter - 1:
+        history.append(ess_p)
+        if ess_p >= POOR_FIRST * n_pilot:
             break
-        # a poor set is dropped: given it, the next proposal is fixed, so the sets kept
-        # stay unbiased
+        center, cov = _adapted(xp, wp, ess_p, prop_center, reference)
         first = _DefensiveProposal(center, cov * scale**2, df, alpha)
+    n1 = n_samples // 2
+    x1, logw1, n_ok, w1, ess1 = draw(first, n1)
+    nlike += n_ok
+    history.append(ess1)
+    center, cov = _adapted(x1, w1, ess1, prop_center, reference)
     # the first proposal is part of the second, so that no second-set weight exceeds
     # 1 / SECOND_COVER times what the first proposal would give it (an adapted t that is
     # too narrow otherwise gives a few samples all the weight).  Given the first set the
     # mixture is fixed, so its weights stay unbiased
     second = _Mixture([_DefensiveProposal(center, cov * scale**2, df, defensive), first],
                       [1.0 - SECOND_COVER, SECOND_COVER])
-    x2, lp2, n_ok = _draw_and_evaluate(second, n_samples - n1, rng, logpost)
+    x2, logw2, n_ok, _, _ = draw(second, n_samples - n1)
     nlike += n_ok
-    x = np.vstack([x1, x2])
     # each set weighted by its own proposal: the second depends on the first set, so
     # weighting the first set by a mixture that includes the second would bias it (at
     # order 1/n)
-    return x, np.concatenate([lp1 - lq1, lp2 - second.log_density(x2)]), nlike, history
+    return np.vstack([x1, x2]), np.concatenate([logw1, logw2]), nlike, history

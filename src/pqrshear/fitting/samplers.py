@@ -316,13 +316,18 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     proposal's variances capped at the priors', with the defensive fraction ``defensive``,
     and the first proposal itself (a fraction
     :data:`~pqrshear.fitting.proposals.SECOND_COVER`, so that a t too narrow cannot give a
-    few samples all the weight).  Where the first set's effective sample size times the
-    shape prior is below :data:`~pqrshear.fitting.proposals.POOR_FIRST` of its size (the LM
-    covariance far from the posterior), that set is dropped and redrawn from a Student-t at
-    its own weighted moments, at most ``max_iter - 1`` times (so up to ``(1 + max_iter) / 2
-    * n_samples`` likelihood calls). The sets kept are each weighted by their own proposal
-    (``L p / q1`` and ``L p / q2``: weighting the first set by a mixture that includes
-    ``q2``, built from it, biases the weights at order 1/n); ``min_ess_frac`` is not used.
+    few samples all the weight).  Where the LM fit is at the boundary or its shape errors
+    exceed 0.5 (a choice made from the fit, before any sample), a pilot set of
+    :data:`~pqrshear.fitting.proposals.PILOT_FRACTION` of ``n_samples`` is drawn from the
+    first proposal and never kept; if its effective sample size times the shape prior is
+    below :data:`~pqrshear.fitting.proposals.POOR_FIRST` of its size (the LM covariance
+    far from the posterior), the first proposal is replaced by a Student-t at the pilot's
+    weighted moments (at most ``max_iter - 1`` pilots).  The set that decides is never
+    kept: a set kept or dropped on its own weights is biased, since the sets kept lack
+    the large weights that make the effective sample size small.  The sets kept are each
+    weighted by their own proposal (``L p / q1`` and ``L p / q2``: weighting the first
+    set by a mixture that includes ``q2``, built from it, biases the weights at order
+    1/n); ``min_ess_frac`` is not used.
     README, Validation, "dev at S/N 10".
     ``"likelihood"`` (the default here, since it needs no prior; the configuration's
     default, ``fit.isample.target``, is ``"posterior"``): the proposals aim at the
@@ -346,12 +351,15 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         size of the weights times the shape prior, ``LOW_ESS`` is set when it (not the
         plain size: the likelihood's tails, where the shape prior is small, get few
         samples by design) is below ``low_ess``, and ``diagnostics["ess_history"]`` has it
-        for each first set drawn and for the whole.
+        for each pilot drawn, the first set and the whole.
     """
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
                                  f"{boundary_width!r}", value=boundary_width)
     check_target(target, prior)
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise PqrshearValueError(f"max_iter must be an integer >= 1, got {max_iter!r}",
+                                 value=max_iter)
     if target == "posterior" and n_samples < 2:
         raise PqrshearValueError(f"target='posterior' needs n_samples >= 2 (two sets), got "
                                  f"{n_samples!r}", value=n_samples)
