@@ -31,7 +31,7 @@ import numpy as np
 
 from pqrshear import flags as F
 from pqrshear.fitting import LogPosterior, fit_lm, fit_psf, sample_importance
-from pqrshear.fitting.proposals import PILOT_FRACTION, POOR_FIRST, _ess
+from pqrshear.fitting.proposals import PILOT_FRACTION, POOR_FIRST, effective_sample_size
 from pqrshear.fitting.samplers import TARGETS
 from pqrshear.gmix import Likelihood
 from pqrshear.priors import BAPrior, JointPrior
@@ -77,7 +77,7 @@ def main(argv=None):
                 replaced = len(hist) == 3 and hist[0] < POOR_FIRST * N_PILOT
             else:  # one entry per proposal: a second when the first's ESS < 0.3 n
                 replaced = len(hist) > 1
-            rows[target].append((_ess(wp), res.nlike, dt, lm.pars[4],
+            rows[target].append((effective_sample_size(wp), res.nlike, dt, lm.pars[4],
                                  wp @ res.samples[:, 4] / wp.sum(),
                                  np.hypot(*(wp @ res.samples[:, 2:4] / wp.sum())),
                                  replaced))

@@ -97,8 +97,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   the importance proposals aimed at the posterior with the shape prior
   (``fit.isample.target: posterior``); ``target-posterior-realpsf-moffat35-exp-g002``:
   ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise);
-  ``target-{likelihood,posterior}-realpsf-moffat35-exp-s0015-g{002,008}``: the same set-up
-  at S/N 15 and shear 0.02 or 0.08 with each target, on the same galaxies and noise.
+  ``target-{likelihood,posterior}-realpsf-moffat35-exp-s0015-g008``: the same set-up at
+  S/N 15 and shear 0.08 with each target, on the same galaxies and noise.
 - ``nsamples-exp-s0015-nNNNN-{plain,jackknife}``: the ratio bias against importance
   samples per galaxy on images, with and without the per-galaxy correction (same
   galaxies in every run).
@@ -559,8 +559,8 @@ def plan():
                           "fit.isample.target": "posterior", "sim.n_pairs": 450,
                           "run.pairs_per_task": 50}))
     # and at low S/N on those GalSim galaxies, both targets on the same galaxies and noise
-    # (shear 0.02, and 0.08 for a smaller sigma_m)
-    for g in ("002", "008"):
+    # (shear 0.08 for a smaller sigma_m than at 0.02)
+    for g in ("008",):
         for target in ("likelihood", "posterior"):
             runs.append(dict(name=f"target-{target}-realpsf-moffat35-exp-s0015-g{g}",
                              path=_fig1_file(g),

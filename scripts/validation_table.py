@@ -654,14 +654,11 @@ TARGET_EXP = ("target-posterior-exp-s0010", "fig2box-exp-s0010")
 #: the same on GalSim galaxies under nature's conditions, zero noise
 TARGET_REAL = ("target-posterior-realpsf-moffat35-exp-g002",
                "merge-tol-realpsf-moffat35-exp-g002")
-#: and at S/N 15 there, both targets run for the pair, at shears 0.02 and 0.08
-TARGET_REAL15_G002 = ("target-posterior-realpsf-moffat35-exp-s0015-g002",
-                      "target-likelihood-realpsf-moffat35-exp-s0015-g002")
+#: and at S/N 15 and shear 0.08 there, both targets run for the pair
 TARGET_REAL15 = ("target-posterior-realpsf-moffat35-exp-s0015-g008",
                  "target-likelihood-realpsf-moffat35-exp-s0015-g008")
 #: how target_table names each pair's set-up
 TARGET_SETUPS = {TARGET: "dev, S/N 10, mixtures", TARGET_EXP: "exp, S/N 10, mixtures",
-                 TARGET_REAL15_G002: "exp, S/N 15, GalSim Moffat 3.5, shear 0.02",
                  TARGET_REAL15: "exp, S/N 15, GalSim Moffat 3.5, shear 0.08"}
 
 

@@ -512,9 +512,9 @@ def test_posterior_target_pilot_keeps_the_weights_unbiased():
         _adapted,
         _DefensiveProposal,
         _draw_and_evaluate,
-        _ess,
         _normalised_weights,
         _sample_posterior_target,
+        effective_sample_size,
     )
 
     _, _, prior = _pulled_gauss()
@@ -538,8 +538,9 @@ def test_posterior_target_pilot_keeps_the_weights_unbiased():
         x, lp, _ = _draw_and_evaluate(q, 32, rng, logpost)
         logw1 = lp - q.log_density(x)
         wp = _normalised_weights(logw1 + prior.shape.log_density(x[:, 2], x[:, 3]))
-        if _ess(wp) < POOR_FIRST * 32:
-            center, cov = _adapted(x, wp, _ess(wp), start, np.diag(np.diag(start_cov)))
+        ess = effective_sample_size(wp)
+        if ess < POOR_FIRST * 32:
+            center, cov = _adapted(x, wp, ess, start, np.diag(np.diag(start_cov)))
             q = _DefensiveProposal(center, cov, 4.0, 0.1)
             x, lp, _ = _draw_and_evaluate(q, 32, rng, logpost)
             logw1 = lp - q.log_density(x)

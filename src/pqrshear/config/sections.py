@@ -201,7 +201,8 @@ class IsampleSection:
     target: str = config_field(
         "posterior", "what the proposals aim at: posterior (times all the priors, the shape "
         "prior too: where P, Q, R get their weight, the default; the LM proposal mixed "
-        "with the priors, redrawn once if poor, then one adapted to the first samples "
+        "with the priors and tried on a pilot where the fit is broad, then one adapted to "
+        "the first samples "
         "with the first as cover; converged "
         "terms and a fifth of the variance at dev S/N 10: README, Validation, dev at S/N "
         "10) or likelihood (times the non-shape priors only, the campaigns committed "

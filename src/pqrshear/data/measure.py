@@ -71,9 +71,10 @@ def measure_columns() -> list[Column]:
     cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
                               doc="why the object is flagged (object and problem)")] + fit[1:]
     cols += epoch_columns()
-    cols.append(Column("ess_shape", "f8", doc="effective number of samples behind P, Q, R: "
-                       "of the weights times the shape prior (with fit.isample.target "
-                       "posterior, LOW_ESS is set on it; NaN: no samples)"))
+    cols.append(Column("ess_shape", "f8", doc="effective number of samples of the weights "
+                       "times the shape prior, what P, Q, R rest on (with "
+                       "fit.isample.target posterior, LOW_ESS is set on it; NaN: no "
+                       "samples)"))
     cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
                                                  "points"))
     return cols + ba14_columns(N_POINTS)
@@ -130,9 +131,10 @@ def _fill(row, fit, shape=None):
         return None
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
     if shape is not None:
-        wp = sr.weights * shape.density(sr.samples[:, 2], sr.samples[:, 3])
-        total = float(wp.sum())
-        row["ess_shape"] = total * total / float(np.sum(wp * wp)) if total > 0 else 0.0
+        from ..fitting import effective_sample_size
+
+        row["ess_shape"] = effective_sample_size(
+            sr.weights * shape.density(sr.samples[:, 2], sr.samples[:, 3]))
     return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
 
 

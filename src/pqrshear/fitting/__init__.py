@@ -3,6 +3,7 @@
 from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy, sampler_table
 from .lm import LMFit, fit_lm, guess_pars
 from .posterior import LogPosterior
+from .proposals import effective_sample_size
 from .psf import PSFFit, fit_psf
 from .samplers import (
                        SampleResult,
@@ -15,4 +16,5 @@ from .samplers import (
 
 __all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
            "LogPosterior", "PSFFit", "fit_psf", "SampleResult", "sample_emcee",
-           "sample_importance", "start_walkers", "sample_ensemble", "safe_start"]
+           "sample_importance", "start_walkers", "sample_ensemble", "safe_start",
+           "effective_sample_size"]

@@ -212,7 +212,9 @@ def _normalised_weights(logw):
     return w
 
 
-def _ess(w) -> float:
+def effective_sample_size(w) -> float:
+    """Kish's effective sample size ``(sum w)^2 / sum w^2`` of weights ``w`` (0 if their
+    sum is not positive)."""
     total = float(w.sum())
     return total * total / float(np.sum(w * w)) if total > 0 else 0.0
 
@@ -259,7 +261,7 @@ def _sample_posterior_target(logpost, prop_center, prop_cov, alpha, broad, rng, 
         x, lp, n_ok = _draw_and_evaluate(proposal, n, rng, logpost)
         lq = proposal.log_density(x)
         wp = _normalised_weights(lp - lq + prior.shape.log_density(x[:, 2], x[:, 3]))
-        return x, lp - lq, n_ok, wp, _ess(wp)
+        return x, lp - lq, n_ok, wp, effective_sample_size(wp)
 
     nlike, history = 0, []
     # the pilot decides whether the LM proposal is kept.  It is never kept itself: a set

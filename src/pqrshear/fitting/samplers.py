@@ -19,12 +19,12 @@ from ..errors import FitError, PqrshearValueError
 from .proposals import (
     _DefensiveProposal,
     _draw_and_evaluate,
-    _ess,
     _normalised_weights,
     _sample_posterior_target,
     _valid,
     _weighted_moments,
     _widths,
+    effective_sample_size,
 )
 
 __all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance",
@@ -379,9 +379,9 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
             logpost, prop_center, prop_cov, alpha, broad, rng, n_samples, df, scale,
             defensive, prior, max_iter)
         w = _normalised_weights(logw)
-        history.append(_ess(w * prior.shape.density(x[:, 2], x[:, 3])))
-        return _importance_result(x, w, _ess(w), nlike, low_ess, shuffle, rng, history, df,
-                                  scale, alpha, ess_posterior=history[-1])
+        history.append(effective_sample_size(w * prior.shape.density(x[:, 2], x[:, 3])))
+        return _importance_result(x, w, effective_sample_size(w), nlike, low_ess, shuffle,
+                                  rng, history, df, scale, alpha, ess_posterior=history[-1])
     nlike = 0
     history = []
     for it in range(max_iter):
@@ -392,7 +392,7 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         if not w.sum() > 0:
             history.append(0.0)
             continue
-        ess = _ess(w)
+        ess = effective_sample_size(w)
         history.append(ess)
         if ess >= min_ess_frac * n_samples or it == max_iter - 1:
             break
