@@ -305,8 +305,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     At low S/N the two differ most: on dev galaxies at S/N 10 whose LM fit sits at the
     boundary, often with several times the prior's size, the posterior lies at small ``|g|``
     and the prior's size, where the LM proposal puts almost nothing; there the effective
-    sample size of the weights times the shape prior had a median of 91 of 1000 and was
-    below 20 for 5 % of them (``benchmarks/bench_target.py``).  Half the samples come from
+    sample size of the weights times the shape prior had a median of 92 of 1000 and was
+    below 20 for 4 % of them (``benchmarks/bench_target.py``).  Half the samples come from
     the first proposal above, mixed (a fraction
     :data:`~pqrshear.fitting.proposals.PRIOR_FRACTION`) with the priors themselves where the
     LM fit is at the boundary or its shape errors exceed 0.5 (when the priors are proper and
