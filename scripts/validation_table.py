@@ -1236,11 +1236,6 @@ VALUES.update({f"merge_dm_{c.replace('-', '_')}": (lambda S, c=c: _fmt(
     _merge(c)["dm"], _merge(c)["dm_err"], 1e6)) for c in MERGE_CASES})
 VALUES["merge_dm_dev_s0010_1e3"] = lambda S: _fmt_dm(_merge("dev-s0010"))
 VALUES.update({
-    "target_m": lambda S: _fmt(_target()["m_a"], _target()["m_a_err"]),
-    "target_m_like": lambda S: _fmt(_target()["m_b"], _target()["m_b_err"]),
-    "target_dm": lambda S: _fmt_dm(_target()),
-    "target_pairs": lambda S: f"{_target_pairs(S):,}",
-    "target_var": lambda S: f"{_target_ratios(S)[0]:.2f}",
     "target_var_inv": lambda S: f"{1 / _target_ratios(S)[0]:.1f}",
     "target_cost": lambda S: f"{_target_ratios(S)[1]:.2f}",
     "target_sig": lambda S: f"{_target()['m_a'] / _target()['m_a_err']:+.1f}",
@@ -1262,22 +1257,26 @@ VALUES.update({
     "split_pairs_post": lambda S: f"{_target_split('posterior')['n_pairs']:,}",
     "split_pairs_like": lambda S: f"{_target_split('likelihood')['n_pairs']:,}",
     "target_plan_like": lambda S: _target_plan(S, 1),
-    "target_exp_m": lambda S: _fmt(_target(TARGET_EXP)["m_a"], _target(TARGET_EXP)["m_a_err"]),
-    "target_exp_m_like": lambda S: _fmt(_target(TARGET_EXP)["m_b"],
-                                        _target(TARGET_EXP)["m_b_err"]),
-    "target_exp_dm": lambda S: _fmt_dm(_target(TARGET_EXP)),
-    "target_exp_pairs": lambda S: f"{_target_pairs(S, TARGET_EXP):,}",
-    "target_exp_var": lambda S: f"{_target_ratios(S, TARGET_EXP)[0]:.2f}",
-    "target_real15_m": lambda S: _fmt(_target(TARGET_REAL15)["m_a"],
-                                      _target(TARGET_REAL15)["m_a_err"]),
-    "target_real15_m_like": lambda S: _fmt(_target(TARGET_REAL15)["m_b"],
-                                           _target(TARGET_REAL15)["m_b_err"]),
-    "target_real15_dm": lambda S: _fmt_dm(_target(TARGET_REAL15)),
-    "target_real15_pairs": lambda S: f"{_target_pairs(S, TARGET_REAL15):,}",
-    "target_real15_var": lambda S: f"{_target_ratios(S, TARGET_REAL15)[0]:.2f}",
     "target_real_dm": lambda S: _fmt(_target(TARGET_REAL)["dm"],
                                      _target(TARGET_REAL)["dm_err"]),
 })
+
+
+def _target_values(prefix, pair) -> dict:
+    """The inline values of one paired target comparison: ``{prefix}_m`` (posterior),
+    ``_m_like``, ``_dm``, ``_pairs`` and ``_var`` (sigma_m^2 ratio)."""
+    return {
+        f"{prefix}_m": lambda S: _fmt(_target(pair)["m_a"], _target(pair)["m_a_err"]),
+        f"{prefix}_m_like": lambda S: _fmt(_target(pair)["m_b"], _target(pair)["m_b_err"]),
+        f"{prefix}_dm": lambda S: _fmt_dm(_target(pair)),
+        f"{prefix}_pairs": lambda S: f"{_target_pairs(S, pair):,}",
+        f"{prefix}_var": lambda S: f"{_target_ratios(S, pair)[0]:.2f}",
+    }
+
+
+for _prefix, _pair in (("target", TARGET), ("target_exp", TARGET_EXP),
+                       ("target_real15", TARGET_REAL15)):
+    VALUES.update(_target_values(_prefix, _pair))
 VALUES.update({
     "corr10_var_jk": lambda S: f"{_correction_ratio('jackknife_shuffled'):.2f}",
     "corr10_var_delta": lambda S: f"{_correction_ratio('delta'):.2f}",

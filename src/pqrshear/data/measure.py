@@ -131,7 +131,9 @@ def _fill(row, fit, shape=None):
     if not fit.usable or sr is None:
         return None
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
-    if shape is not None:
+    if "ess_posterior" in sr.diagnostics:  # the posterior target computed it
+        row["ess_shape"] = sr.diagnostics["ess_posterior"]
+    elif shape is not None:
         from ..fitting import effective_sample_size
 
         row["ess_shape"] = effective_sample_size(
