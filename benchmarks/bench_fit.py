@@ -11,8 +11,9 @@ importance sampler (1000 Student-t samples), their sums, and the likelihood call
 worst case, dev at S/N 10, on N galaxies, and reports the means split by whether the LM
 shape sits at the boundary (``LM_AT_BOUNDS``; the cost is bimodal there), for both
 proposals at the boundary (``fit.isample.boundary_width``: the LM covariance, and today's
-isotropic width, and it with the sampler's model merged, ``fit.merge_tol``) on the same
-galaxies and LM fits, and the ratios of their mean costs to the first.
+isotropic width, and it with the sampler's model merged, ``fit.merge_tol``, and that with
+the proposals aimed at the posterior, ``fit.isample.target``: all of today's defaults) on
+the same galaxies and LM fits, and the ratios of their mean costs to the first.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from pqrshear.fitting import (
     sampler_table,
 )
 from pqrshear.gmix import Likelihood
-from pqrshear.priors import JointPrior
+from pqrshear.priors import BAPrior, JointPrior
 
 SIZE = 32
 
@@ -61,9 +62,12 @@ def timed(func):
 
 #: the proposal at the LM boundary: the LM covariance (before fit.isample.boundary_width)
 #: and today's default, an isotropic shape width; then the same with the sampler's model
-#: merged (fit.merge_tol, today's default)
-PROPOSALS = (("LM covariance", None, None), ("isotropic 0.3", 0.3, None),
-             ("isotropic 0.3, merged 1e-4", 0.3, 1e-4))
+#: merged (fit.merge_tol, today's default), and that with the proposals aimed at the
+#: posterior (fit.isample.target, today's default): (name, width, merge_tol, target)
+PROPOSALS = (("LM covariance", None, None, "likelihood"),
+             ("isotropic 0.3", 0.3, None, "likelihood"),
+             ("isotropic 0.3, merged 1e-4", 0.3, 1e-4, "likelihood"),
+             ("isotropic 0.3, merged 1e-4, posterior target", 0.3, 1e-4, "posterior"))
 
 
 def worst_case(n, rng, prior, box=False):
@@ -81,13 +85,18 @@ def worst_case(n, rng, prior, box=False):
         t1 = time.perf_counter()
         row = {"lm": t1 - t0, "lm_calls": lm.nfev, "bound": bool(lm.flags & F.LM_AT_BOUNDS)}
         order = PROPOSALS if i % 2 == 0 else PROPOSALS[::-1]
-        for name, width, tol in order:
+        for name, width, tol, target in order:
             table = sampler_table("dev", lm.pars[4], [psf.gmix], tol)
             lp = LogPosterior(Likelihood("dev", obs, psf.gmix, box=box, table=table), prior)
             t2 = time.perf_counter()  # the sampler alone, as before the merged line
-            im = sample_importance(lp, lm.pars, lm.cov, rng, boundary_width=width)
+            im = sample_importance(lp, lm.pars, lm.cov, rng, boundary_width=width,
+                                   target=target, prior=prior)
             hist = im.diagnostics["ess_history"]
-            row[name] = (time.perf_counter() - t2, im.nlike, hist[0], im.ess, len(hist))
+            # the posterior target: ESS of the weights times the shape prior, and its
+            # history is [pilot (where drawn), first set, all]
+            ess = im.diagnostics.get("ess_posterior", im.ess)
+            extra = len(hist) > (2 if target == "posterior" else 1)
+            row[name] = (time.perf_counter() - t2, im.nlike, hist[0], ess, extra)
         rows.append(row)
     bound = np.array([r["bound"] for r in rows])
     lm_ms = np.array([r["lm"] for r in rows]) * 1e3
@@ -99,7 +108,7 @@ def worst_case(n, rng, prior, box=False):
           "second proposal |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     totals = {}
-    for name, _, _ in PROPOSALS:
+    for name, *_ in PROPOSALS:
         t = np.array([r[name] for r in rows])
         total = lm_ms + t[:, 0] * 1e3
         totals[name] = total.mean()
@@ -112,7 +121,9 @@ def worst_case(n, rng, prior, box=False):
                   f"{s[:, 0].mean() * 1e3:.2f} | {total[sel].mean():.2f} | "
                   f"{lm_calls[sel].mean():.0f} | {s[:, 1].mean():.0f} | "
                   f"{np.median(s[:, 2]):.0f} | {np.median(s[:, 3]):.0f} | "
-                  f"{np.mean(s[:, 4] > 1):.2f} |")
+                  f"{np.mean(s[:, 4]):.2f} |")
+    print("(posterior target: the ESS columns count the weights times the shape prior, and "
+          "'second proposal' is the pilot's share)")
     (a, ta), *others = totals.items()
     for b, tb in others:
         print(f"mean cost per object, {b} / {a}: {tb / ta:.2f}")
@@ -127,7 +138,8 @@ def main(argv=None):
                         help="with --worst: the pixel's box (the campaigns' default)")
     args = parser.parse_args(argv)
     rng = np.random.default_rng(42)
-    prior = JointPrior.paper()
+    # the shape prior only for the posterior target (the LM fit and the samples do not use it)
+    prior = JointPrior.paper(shape=BAPrior(0.3))
     # compile everything once
     obs = make_obs("exp", 100, rng)
     for model in ("exp", "dev"):
