@@ -614,6 +614,32 @@ def test_importance_target_is_checked():
                    sampler_kw={"prior": JointPrior.paper()})
 
 
+@pytest.mark.parametrize("target", ["likelihood", "posterior"])
+def test_importance_nan_log_posterior_is_flagged_and_counted(target):
+    """A log posterior that is NaN at valid points (here where g1 > 0.3) gives those samples
+    no weight, counts them in ``n_nan`` and flags ``NONFINITE`` (recorded, not dropped);
+    the same target without NaN flags nothing and counts 0."""
+    mean, cov, prior = _pulled_gauss()
+    good = _gauss_logpost(mean, cov)
+
+    def with_nan(x):
+        lp = good(x)
+        lp[np.atleast_2d(x)[:, 2] > 0.3] = np.nan
+        return lp
+
+    for logpost, bad in ((with_nan, True), (good, False)):
+        res = sample_importance(logpost, mean, cov, np.random.default_rng(2),
+                                n_samples=1000, target=target, prior=prior)
+        n_nan = res.diagnostics["n_nan"]
+        assert bool(res.flags & F.NONFINITE) == bad and (n_nan > 0) == bad, res.diagnostics
+        if bad:
+            x = res.samples  # evaluated where |g| < 1 and T, flux > 0
+            valid = (np.hypot(x[:, 2], x[:, 3]) < 1) & np.all(x[:, 4:] > 0, axis=1)
+            nan_g1 = valid & (x[:, 2] > 0.3)
+            assert n_nan == nan_g1.sum() and np.all(res.weights[nan_g1] == 0)
+            assert not res.flags & F.SAMPLER_FAILED and res.weights.sum() > 0
+
+
 @pytest.mark.parametrize("width", [0.0, -0.1, 1.5])
 def test_importance_boundary_width_out_of_range_is_named(width):
     with pytest.raises(PqrshearValueError, match="boundary_width"):

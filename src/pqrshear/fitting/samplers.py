@@ -351,7 +351,9 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         size of the weights times the shape prior, ``LOW_ESS`` is set when it (not the
         plain size: the likelihood's tails, where the shape prior is small, get few
         samples by design) is below ``low_ess``, and ``diagnostics["ess_history"]`` has it
-        for each pilot drawn, the first set and the whole.
+        for each pilot drawn, the first set and the whole.  Samples whose log posterior
+        is NaN at a valid point (a failure of the model's evaluation) get no weight; they
+        are counted in ``diagnostics["n_nan"]`` and flag the result ``NONFINITE``.
     """
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
@@ -381,14 +383,16 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         w = _normalised_weights(logw)
         history.append(effective_sample_size(w * prior.shape.density(x[:, 2], x[:, 3])))
         return _importance_result(x, w, effective_sample_size(w), nlike, low_ess, shuffle,
-                                  rng, history, df, scale, alpha, ess_posterior=history[-1])
+                                  rng, history, df, scale, alpha, ess_posterior=history[-1],
+                                  n_nan=int(np.isnan(logw).sum()))
     nlike = 0
     history = []
     for it in range(max_iter):
         proposal = _DefensiveProposal(prop_center, prop_cov, df, alpha)
         x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, logpost)
         nlike += n_ok
-        w = _normalised_weights(lp - proposal.log_density(x))
+        logw = lp - proposal.log_density(x)
+        w = _normalised_weights(logw)
         if not w.sum() > 0:
             history.append(0.0)
             continue
@@ -401,7 +405,7 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     else:  # every proposal gave zero weight
         return _failed(center.size, nlike, history)
     return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
-                              alpha)
+                              alpha, n_nan=int(np.isnan(logw).sum()))
 
 
 def _failed(ndim, nlike, history) -> SampleResult:
@@ -412,13 +416,18 @@ def _failed(ndim, nlike, history) -> SampleResult:
 
 
 def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale, alpha,
-                       ess_posterior=None):
+                       ess_posterior=None, n_nan=0):
     if not w.sum() > 0:
         return _failed(x.shape[1], nlike, history)
+    # a log posterior that is NaN at a valid point is a failure of the model's evaluation,
+    # not a point of no probability: its sample gets no weight, and the object is flagged
+    # NONFINITE (recorded, not dropped) with the count in the diagnostics
     # P, Q, R rest on the weights times the shape prior: with the posterior target that
     # size is what counts (the likelihood's tails, where the shape prior is small, get few
     # samples by design)
     flags = F.LOW_ESS if (ess if ess_posterior is None else ess_posterior) < low_ess else 0
+    if n_nan:
+        flags |= F.NONFINITE
     extra = {} if ess_posterior is None else {"ess_posterior": ess_posterior}
     if shuffle:
         order = rng.permutation(x.shape[0])
@@ -426,4 +435,5 @@ def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, sca
     return SampleResult(samples=x, weights=w, ess=ess, nlike=nlike, flags=flags,
                         sampler="isample",
                         diagnostics=dict(ess_history=history, iterations=len(history),
-                                         df=df, scale=scale, defensive=alpha, **extra))
+                                         df=df, scale=scale, defensive=alpha, n_nan=n_nan,
+                                         **extra))
