@@ -387,8 +387,10 @@ def test_resume_after_sigkill_no_task_twice(reference, tmp_path):
             "--workers", "2", "--set", "sim.n_pairs=60", "--set", "sim.s2n=20",
             "--set", "run.pairs_per_task=10", "--measure", "helpers:fake_measure",
             "--set", "run.progress=false", "--set", "estimate.blocks_per_task=5"]
+    # 2 s per task: the kill must land before the last tasks finish (4 tasks after the
+    # first two, on 2 workers: 4 s), however slow a loaded machine is to poll and signal
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([TESTS, os.environ.get("PYTHONPATH", "")]),
-               PQR_TEST_LOG=str(log), PQR_TEST_SLEEP="0.08", PQR_TEST_TAG="first")
+               PQR_TEST_LOG=str(log), PQR_TEST_SLEEP="0.2", PQR_TEST_TAG="first")
     proc = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     sums = out / "sums"
