@@ -797,6 +797,16 @@ def _target_plan(S, i):
     return f"{pairs:,} pairs, {pairs * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
 
 
+def _target_left(S):
+    """'N pairs, H core-hours' still to run for sigma_m = 1e-3 in ``TARGET[0]``."""
+    import validate
+
+    s = S[TARGET[0]]
+    need = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[0]), 1e-3)
+    left = max(0, need - s["n_pairs"])
+    return f"{left:,} pairs, {left * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
+
+
 def selection_table() -> list:
     """``results/selection/*.json``: the shift an S/N cut makes (``pqrshear shear``)."""
     paths = sorted(glob.glob(os.path.join(SELECTION, "*.json")))
@@ -1240,6 +1250,7 @@ VALUES.update({
     "target_cost": lambda S: f"{_target_ratios(S)[1]:.2f}",
     "target_sig": lambda S: f"{_target()['m_a'] / _target()['m_a_err']:+.1f}",
     "target_plan": lambda S: _target_plan(S, 0),
+    "target_left": _target_left,
     "split_post_b_plain": lambda S: _split_value("posterior", "plain", "b"),
     "split_post_b_jk": lambda S: _split_value("posterior", "jackknife_shuffled", "b"),
     "split_post_b_delta": lambda S: _split_value("posterior", "delta", "b"),
