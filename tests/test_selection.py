@@ -95,3 +95,24 @@ def test_shear_reports_what_an_s2n_cut_does(low_s2n_campaign, capsys, tmp_path):
     # no selection, no report
     assert main_shear(low_s2n_campaign + ["--pair-col", "pair_id"]) == 0
     assert "selection_shift" not in json.loads(capsys.readouterr().out)
+
+
+def test_bins_report_their_selection_shift(low_s2n_campaign, capsys):
+    """A bin on a measured quantity is a selection: each bin's ``selection_shift`` is the
+    one ``--select`` gives for the same range (both against all objects), and a bin that
+    holds every object shifts nothing."""
+    terms = read_terms(low_s2n_campaign, columns=["s2n"], pair_col="pair_id")
+    edges = np.array([0.0, 12.0, np.inf])
+    rep = shear_report(terms, bins=("s2n", edges), method="center")
+    for k, b in enumerate(rep["bins"]["results"]):
+        sel = shear_report(terms, selections=[("s2n", edges[k], edges[k + 1])],
+                           method="center")
+        assert b["selection_shift"]["shift"] == sel["selection_shift"]["shift"]
+        assert b["selection_shift"]["n_kept"] == b["estimates"]["center"]["n_used"]
+    whole = shear_report(terms, bins=("s2n", np.array([-np.inf, np.inf])), method="center")
+    shift = whole["bins"]["results"][0]["selection_shift"]
+    assert shift["n_kept"] == shift["n_all"]
+    np.testing.assert_allclose(shift["shift"], 0.0, atol=1e-14)
+    assert main_shear(low_s2n_campaign + ["--bin", "s2n:0,12,inf", "--pair-col",
+                                          "pair_id"]) == 0
+    assert "--bin s2n selects like --select" in capsys.readouterr().err

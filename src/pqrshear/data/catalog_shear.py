@@ -423,7 +423,10 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         ``EPOCHS_DROPPED``: they enter), ``shear``, ``err``, ``cov``, ``estimates`` (all
         three); with
         ``selections``, ``selection_shift`` (:func:`selection_report`); with ``bins``,
-        ``bins`` (a list of results, one per bin, with ``lo``, ``hi``).
+        ``bins`` (a list of results, one per bin, with ``lo``, ``hi`` and, for a bin with
+        objects, the bin's own ``selection_shift`` against all objects: a bin on a measured
+        quantity is a selection, and where the true shear is the same in every bin the
+        shift is its bias).
     """
     method = METHOD_ALIASES.get(method, method)
     if method not in METHODS:
@@ -463,8 +466,12 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         rows = []
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
             with np.errstate(invalid="ignore"):
-                r = one(mask & (x >= lo) & (x < hi))
-            r = {"lo": finite(lo), "hi": finite(hi), **r}
+                in_bin = mask & (x >= lo) & (x < hi)
+            r = {"lo": finite(lo), "hi": finite(hi), **one(in_bin)}
+            # a bin on a measured quantity is a selection like --select, measured the same
+            # way (against all objects, before --select)
+            if in_bin.any():
+                r["selection_shift"] = selection_report(terms, in_bin, drop_mask, jackknife)
             rows.append(r)
         report["bins"] = {"column": col, "edges": [finite(e) for e in edges], "results": rows}
     return report

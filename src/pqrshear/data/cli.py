@@ -331,6 +331,11 @@ def _shear(args) -> int:
               f"({d[0]:+.5f} +- {e[0]:.5f}, {d[1]:+.5f} +- {e[1]:.5f}) relative to all "
               f"{shift['n_all']} objects (selection_shift in the JSON): treat it as a bias",
               file=sys.stderr)
+    bins = report.get("bins")
+    if bins and any("shift" in r.get("selection_shift", {}) for r in bins["results"]):
+        print(f"pqrshear shear: --bin {bins['column']} selects like --select; each bin's "
+              "shift relative to all objects is its selection_shift in the JSON (a bias "
+              "where the true shear is the same in every bin)", file=sys.stderr)
     if "error" in report:
         _err(f"no usable object: {report['error']} ({report['n_selected']} selected, "
              f"{report['n_rejected']} rejected by their flags; see the JSON for details)")
