@@ -21,7 +21,7 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   built into the PSF (:mod:`pqrshear.gmix.pixel`), so that the model is exact without
   changing the truth.
 - ``fig2-{exp,dev}-sNNNN``: matched S/N 10 ... 1000, shear 0.08, noise-cancelled ring
-  pairs, the fast sampler (isample) at its defaults (Figure 2).
+  pairs, the fast sampler (isample) at the defaults of the time (Figure 2).
 - ``fig2pix-{exp,dev}-sNNNN``: the Figure 2 points from S/N 23 up, again with
   ``fit.pixel_integration: 2`` (same seeds: their first pairs are those of ``fig2-*``).
 - ``fig2box-{exp,dev}-sNNNN``: all 24 points with ``fit.pixel_integration: box`` (the box

@@ -208,7 +208,8 @@ def tables(summaries) -> str:
     if fig2:
         fig2.sort(key=lambda s: (s["model"], s["s2n"]))
         lines += ["**Figure 2** (shear 0.08, noise-cancelled ring pairs, the fast sampler "
-                  "at its defaults; m in units of 1e-3):", "",
+                  "at the defaults of the time of each run, in its config.yaml; m in units "
+                  "of 1e-3):", "",
                   "| model | S/N | m, about the truth | m, iterated | objects | "
                   "core-seconds per object | core-hours | m, box in the PSF (`fig2pix-*`) | "
                   "objects, box | core-seconds per object, box |",
