@@ -56,7 +56,9 @@ def _measure_args(p):
     p.add_argument("--out", required=True, help="output FITS catalog (OUT.parts holds the "
                    "work in progress; run the same command again to resume)")
     p.add_argument("--config", help="YAML configuration (e.g. the output of fit-prior); "
-                   "default: the paper's priors, exp model, importance sampling")
+                   "default: the built-in defaults (configs/measure.yaml, --print-config), "
+                   "whose priors are the paper's for unit pixels (they are in the "
+                   "Jacobian's units: set them for your data)")
     p.add_argument("--set", dest="overrides", action="append", default=[],
                    metavar="KEY=VALUE", help="override a configuration key, repeatable")
     p.add_argument("--psf", metavar="FILE", help="MEDS: a FITS image used as the PSF of "
