@@ -12,8 +12,11 @@ worst case, dev at S/N 10, on N galaxies, and reports the means split by whether
 shape sits at the boundary (``LM_AT_BOUNDS``; the cost is bimodal there), for both
 proposals at the boundary (``fit.isample.boundary_width``: the LM covariance, and today's
 isotropic width, and it with the sampler's model merged, ``fit.merge_tol``, and that with
-the proposals aimed at the posterior, ``fit.isample.target``: all of today's defaults) on
-the same galaxies and LM fits, and the ratios of their mean costs to the first.
+the proposals aimed at the posterior, ``fit.isample.target``: the sampler's defaults of
+today, and with ``--box`` the pixel's as well) on the same galaxies and LM fits, and the
+ratios of their mean costs to the first.  On the posterior target's line the ESS columns
+count the weights times the shape prior, its "first ESS" is that of its pilot (200
+samples) or first set (500), and "second proposal" is the share with a pilot drawn.
 """
 
 from __future__ import annotations

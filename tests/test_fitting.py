@@ -636,8 +636,15 @@ def test_importance_nan_log_posterior_is_flagged_and_counted(target):
             x = res.samples  # evaluated where |g| < 1 and T, flux > 0
             valid = (np.hypot(x[:, 2], x[:, 3]) < 1) & np.all(x[:, 4:] > 0, axis=1)
             nan_g1 = valid & (x[:, 2] > 0.3)
-            assert n_nan == nan_g1.sum() and np.all(res.weights[nan_g1] == 0)
+            # every set drawn counts (a redrawn set's too): at least those returned
+            assert n_nan >= nan_g1.sum() > 0 and np.all(res.weights[nan_g1] == 0)
             assert not res.flags & F.SAMPLER_FAILED and res.weights.sum() > 0
+    # all NaN: the sampler fails, and says why
+    res = sample_importance(lambda x: np.full(len(x), np.nan), mean, cov,
+                            np.random.default_rng(2), n_samples=200, target=target,
+                            prior=prior)
+    assert res.flags & F.SAMPLER_FAILED and res.flags & F.NONFINITE
+    assert res.diagnostics["n_nan"] > 0
 
 
 @pytest.mark.parametrize("width", [0.0, -0.1, 1.5])

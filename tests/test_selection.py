@@ -99,16 +99,26 @@ def test_shear_reports_what_an_s2n_cut_does(low_s2n_campaign, capsys, tmp_path):
 
 def test_bins_report_their_selection_shift(low_s2n_campaign, capsys):
     """A bin on a measured quantity is a selection: each bin's ``selection_shift`` is the
-    one ``--select`` gives for the same range (both against all objects), and a bin that
-    holds every object shifts nothing."""
+    one ``--select`` gives for the same range, against all objects (not those of a
+    ``--select`` given too); a bin that holds every object shifts nothing; a bin of one
+    object has a shift but no error (too few groups), and the CLI says so."""
     terms = read_terms(low_s2n_campaign, columns=["s2n"], pair_col="pair_id")
-    edges = np.array([0.0, 12.0, np.inf])
-    rep = shear_report(terms, bins=("s2n", edges), method="center")
-    for k, b in enumerate(rep["bins"]["results"]):
-        sel = shear_report(terms, selections=[("s2n", edges[k], edges[k + 1])],
+    s2n = terms.columns["s2n"]
+    top = float(np.max(s2n[np.isfinite(s2n)]))
+    edges = np.array([0.0, 12.0, top, np.inf])  # the last bin: the one brightest object
+    sel = [("s2n", 10.0, np.inf)]
+    rep = shear_report(terms, selections=sel, bins=("s2n", edges), method="center")
+    n_all = rep["selection_shift"]["n_all"]
+    assert rep["n_selected"] < n_all  # the --select keeps fewer than all
+    for k, b in enumerate(rep["bins"]["results"][:2]):
+        one = shear_report(terms, selections=[("s2n", max(edges[k], 10.0),
+                                               np.nextafter(edges[k + 1], 0))],
                            method="center")
-        assert b["selection_shift"]["shift"] == sel["selection_shift"]["shift"]
-        assert b["selection_shift"]["n_kept"] == b["estimates"]["center"]["n_used"]
+        assert b["selection_shift"]["shift"] == one["selection_shift"]["shift"]
+        assert b["selection_shift"]["n_all"] == n_all
+        assert all(e is not None and e > 0 for e in b["selection_shift"]["err"])
+    last = rep["bins"]["results"][2]["selection_shift"]
+    assert last["n_kept"] == 1 and last["err"] == [None, None]
     whole = shear_report(terms, bins=("s2n", np.array([-np.inf, np.inf])), method="center")
     shift = whole["bins"]["results"][0]["selection_shift"]
     assert shift["n_kept"] == shift["n_all"]
@@ -116,3 +126,26 @@ def test_bins_report_their_selection_shift(low_s2n_campaign, capsys):
     assert main_shear(low_s2n_campaign + ["--bin", "s2n:0,12,inf", "--pair-col",
                                           "pair_id"]) == 0
     assert "--bin s2n selects like --select" in capsys.readouterr().err
+    assert main_shear(low_s2n_campaign + ["--select", f"s2n:{top}:", "--pair-col",
+                                          "pair_id"]) == 0
+    assert "n/a" in capsys.readouterr().err
+
+
+def test_selection_shift_has_no_error_when_the_kept_objects_sit_in_one_group():
+    """Leaving out the group that holds every kept object leaves nothing kept: the
+    jackknife has no error to give (NaN), where dropping that replicate would report a
+    small one; a selection spread over the groups has its error."""
+    rng = np.random.default_rng(4)
+    n = 400
+    qp = rng.normal(0.0, 0.3, (n, 2))
+    curv = np.eye(2)[None] * rng.uniform(0.5, 1.5, n)[:, None, None]
+    usable = np.ones(n, bool)
+    groups = np.arange(n) // 2
+    few = np.zeros(n, bool)
+    few[[10, 11]] = True  # one ring pair: one group
+    res = selection_shift(qp, curv, usable, few, groups)
+    assert np.all(np.isfinite(res["shift"])) and np.all(np.isnan(res["cov"]))
+    assert res["n_groups"] == 0
+    spread = rng.random(n) < 0.5
+    res = selection_shift(qp, curv, usable, spread, groups)
+    assert np.all(np.diag(res["cov"]) > 0) and res["n_groups"] == 100

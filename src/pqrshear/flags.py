@@ -22,8 +22,8 @@ PSF_FIT_FAILED = 2**2
 LM_NO_CONVERGE = 2**3
 LM_SINGULAR_COV = 2**4
 LM_AT_BOUNDS = 2**5
-# the LM fit's parameters, or the importance sampler's log posterior at valid points
-# (those samples get no weight; recorded, not dropped), were not finite
+# the LM fit's parameters were not finite, or the importance sampler's log posterior was
+# NaN at valid points (those samples get no weight; recorded, not dropped)
 NONFINITE = 2**6
 # samplers
 LOW_ACCEPTANCE = 2**7

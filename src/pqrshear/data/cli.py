@@ -329,10 +329,15 @@ def _shear(args) -> int:
     shift = report.get("selection_shift", {})
     if "shift" in shift:
         d, e = shift["shift"], shift["err"]
+
+        def num(x, fmt):
+            return "n/a" if x is None else format(x, fmt)
+
         print(f"pqrshear shear: --select is not part of the BA14 model; it moves the shear by "
-              f"({d[0]:+.5f} +- {e[0]:.5f}, {d[1]:+.5f} +- {e[1]:.5f}) relative to all "
-              f"{shift['n_all']} objects (selection_shift in the JSON): treat it as a bias",
-              file=sys.stderr)
+              f"({num(d[0], '+.5f')} +- {num(e[0], '.5f')}, {num(d[1], '+.5f')} +- "
+              f"{num(e[1], '.5f')}) relative to all {shift['n_all']} objects "
+              "(selection_shift in the JSON; n/a: too few groups for its error): treat it "
+              "as a bias", file=sys.stderr)
     bins = report.get("bins")
     if bins and any("shift" in r.get("selection_shift", {}) for r in bins["results"]):
         print(f"pqrshear shear: --bin {bins['column']} selects like --select; each bin's "

@@ -45,7 +45,9 @@ def selection_shift(qp, curv, usable, keep, groups=None, n_groups: int = 100) ->
     -------
     dict
         ``shift`` (2,), ``cov`` (2, 2) jackknife covariance of the shift, ``n_all``,
-        ``n_kept`` (usable objects in each estimate), ``n_groups``.
+        ``n_kept`` (usable objects in each estimate), ``n_groups``.  ``cov`` is NaN
+        (``n_groups`` 0) when leaving out some group leaves no kept object: the kept
+        objects then lie in too few groups for a jackknife.
 
     Raises
     ------
@@ -90,6 +92,12 @@ def selection_shift(qp, curv, usable, keep, groups=None, n_groups: int = 100) ->
 
     value = shift(*tot)
     reps = shift(*[t[None] - b for t, b in zip(tot, blocks, strict=True)])
+    if not np.all(np.isfinite(reps)):
+        # a replicate without kept objects (a small selection inside one group): leaving
+        # it out, as jackknife_cov does with singular replicates, would understate the
+        # error, so there is none
+        return {"shift": value, "cov": np.full((2, 2), np.nan), "n_all": int(usable.sum()),
+                "n_kept": int(kept.sum()), "n_groups": 0}
     cov, k = jackknife_cov(reps)
     return {"shift": value, "cov": cov, "n_all": int(usable.sum()), "n_kept": int(kept.sum()),
             "n_groups": k}

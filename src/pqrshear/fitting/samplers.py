@@ -47,7 +47,8 @@ class SampleResult:
     nlike : int
         Likelihood evaluations.
     flags : int
-        ``LOW_ACCEPTANCE``, ``LOW_ESS``, ``SAMPLER_FAILED`` bits.
+        ``LOW_ACCEPTANCE``, ``LOW_ESS``, ``SAMPLER_FAILED`` bits, and ``NONFINITE`` where
+        the importance sampler met a NaN log posterior (``diagnostics["n_nan"]``).
     sampler : str
         ``"emcee"``, ``"ensemble"`` or ``"isample"``.
     diagnostics : dict
@@ -353,7 +354,8 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         samples by design) is below ``low_ess``, and ``diagnostics["ess_history"]`` has it
         for each pilot drawn, the first set and the whole.  Samples whose log posterior
         is NaN at a valid point (a failure of the model's evaluation) get no weight; they
-        are counted in ``diagnostics["n_nan"]`` and flag the result ``NONFINITE``.
+        are counted in ``diagnostics["n_nan"]``, over every set drawn (pilots and sets
+        drawn again included), and flag the result ``NONFINITE``.
     """
     if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
         raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
@@ -376,23 +378,30 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         prop_cov[:, 2:4] = 0.0
         prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
     prop_cov = prop_cov * scale**2
+    # NaN log posteriors at valid points, in every set drawn (pilots and redrawn sets too)
+    n_nan = [0]
+
+    def counted(x):
+        lp = logpost(x)
+        n_nan[0] += int(np.count_nonzero(np.isnan(lp)))
+        return lp
+
     if target == "posterior":
         x, logw, nlike, history = _sample_posterior_target(
-            logpost, prop_center, prop_cov, alpha, broad, rng, n_samples, df, scale,
+            counted, prop_center, prop_cov, alpha, broad, rng, n_samples, df, scale,
             defensive, prior, max_iter)
         w = _normalised_weights(logw)
         history.append(effective_sample_size(w * prior.shape.density(x[:, 2], x[:, 3])))
         return _importance_result(x, w, effective_sample_size(w), nlike, low_ess, shuffle,
                                   rng, history, df, scale, alpha, ess_posterior=history[-1],
-                                  n_nan=int(np.isnan(logw).sum()))
+                                  n_nan=n_nan[0])
     nlike = 0
     history = []
     for it in range(max_iter):
         proposal = _DefensiveProposal(prop_center, prop_cov, df, alpha)
-        x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, logpost)
+        x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, counted)
         nlike += n_ok
-        logw = lp - proposal.log_density(x)
-        w = _normalised_weights(logw)
+        w = _normalised_weights(lp - proposal.log_density(x))
         if not w.sum() > 0:
             history.append(0.0)
             continue
@@ -403,31 +412,34 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         prop_center, prop_cov = _weighted_moments(x, w)
         prop_cov = prop_cov * scale**2
     else:  # every proposal gave zero weight
-        return _failed(center.size, nlike, history)
+        return _failed(center.size, nlike, history, n_nan[0])
     return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
-                              alpha, n_nan=int(np.isnan(logw).sum()))
+                              alpha, n_nan=n_nan[0])
 
 
-def _failed(ndim, nlike, history) -> SampleResult:
+def _nan_flag(n_nan) -> int:
+    # a log posterior that is NaN at a valid point is a failure of the model's evaluation,
+    # not a point of no probability: its sample gets no weight, and the object is flagged
+    # NONFINITE (recorded, not dropped) with the count in the diagnostics
+    return F.NONFINITE if n_nan else 0
+
+
+def _failed(ndim, nlike, history, n_nan=0) -> SampleResult:
     """The result when every sample has zero weight."""
     return SampleResult(samples=np.full((1, ndim), np.nan), weights=np.zeros(1), ess=0.0,
-                        nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS, sampler="isample",
-                        diagnostics=dict(ess_history=history))
+                        nlike=nlike, flags=F.SAMPLER_FAILED | F.LOW_ESS | _nan_flag(n_nan),
+                        sampler="isample", diagnostics=dict(ess_history=history, n_nan=n_nan))
 
 
 def _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale, alpha,
                        ess_posterior=None, n_nan=0):
     if not w.sum() > 0:
-        return _failed(x.shape[1], nlike, history)
-    # a log posterior that is NaN at a valid point is a failure of the model's evaluation,
-    # not a point of no probability: its sample gets no weight, and the object is flagged
-    # NONFINITE (recorded, not dropped) with the count in the diagnostics
+        return _failed(x.shape[1], nlike, history, n_nan)
     # P, Q, R rest on the weights times the shape prior: with the posterior target that
     # size is what counts (the likelihood's tails, where the shape prior is small, get few
     # samples by design)
     flags = F.LOW_ESS if (ess if ess_posterior is None else ess_posterior) < low_ess else 0
-    if n_nan:
-        flags |= F.NONFINITE
+    flags |= _nan_flag(n_nan)
     extra = {} if ess_posterior is None else {"ess_posterior": ess_posterior}
     if shuffle:
         order = rng.permutation(x.shape[0])
