@@ -1,9 +1,10 @@
 """Cold start: import and the first object of the whole chain, compiling or from the cache.
 
 Runs, in fresh Python processes, ``import pqrshear`` and then one object through the whole
-chain with ``measure``'s settings (PSF fit by LM of one Gaussian on a Gaussian PSF image,
-LM, the importance sampler aimed at the posterior, P, Q, R with the jackknife
-correction), and prints the wall time of each part: first with an empty numba cache
+chain (``bench_fit.make_obs``'s exp galaxy at S/N 50 on the paper's Gaussian PSF; PSF fit
+by LM of one Gaussian, LM, and ``measure``'s sampler settings: the box, the merged model,
+the importance sampler aimed at the posterior; P, Q, R with the jackknife correction),
+and prints the wall time of each part: first with an empty numba cache
 (``NUMBA_CACHE_DIR`` in a new temporary folder: every kernel compiles), then twice with
 that cache filled.
 
@@ -18,25 +19,21 @@ import subprocess
 import sys
 import tempfile
 
+#: the child process: the galaxy of ``bench_fit.make_obs`` (exp, S/N 50, the paper's
+#: Gaussian PSF), fitted with measure's sampler settings
 CHILD = r"""
-import json, time
+import json, sys, time
 t0 = time.perf_counter()
 import numpy as np
 import pqrshear
-from pqrshear import GMix, Observation
 from pqrshear.estimate import galaxy_pqr
 from pqrshear.fitting import fit_galaxy
 from pqrshear.priors import BAPrior, JointPrior
 t1 = time.perf_counter()
+sys.path.insert(0, BENCHMARKS)
+from bench_fit import make_obs
 rng = np.random.default_rng(1)
-psf = GMix.gaussian(4.0)
-psf_im = psf.render((25, 25), nsub=4)
-im = GMix.from_model("exp", (0, 0, 0.2, 0.1, 4.0, 100.0)).convolve(psf).render((32, 32),
-                                                                            nsub=4)
-sigma = np.sqrt(np.sum(im**2)) / 50.0
-im = im + rng.normal(0, sigma, im.shape)
-obs = Observation(im, np.full(im.shape, 1 / sigma**2),
-                  psf=Observation(psf_im / psf_im.sum()))
+obs = make_obs("exp", 50, rng)
 prior = JointPrior.paper(shape=BAPrior(0.3))
 fit = fit_galaxy(obs, "exp", prior, "isample", rng, pixel_integration="box",
                  psf_method="lm", psf_ngauss=1, merge_tol=1e-4,
@@ -51,7 +48,9 @@ print(json.dumps({"import": t1 - t0, "first object": t2 - t1, "flags": int(fit.f
 
 def run(cache_dir):
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, PQRSHEAR_NUMBA_CACHE="1")
-    out = subprocess.run([sys.executable, "-c", CHILD], env=env, capture_output=True,
+    here = os.path.dirname(os.path.abspath(__file__))
+    code = f"BENCHMARKS = {here!r}\n" + CHILD
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                          text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
