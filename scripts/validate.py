@@ -574,7 +574,11 @@ def plan():
 
 def pairs_for_sigma(out, target):
     """Ring pairs a run needs for sigma_m = ``target``, from its committed summary (None
-    without one, or for an unsheared run)."""
+    without one, or for an unsheared run).
+
+    Never fewer than the run already plans: the estimate moves as the run grows, and a
+    campaign cannot shrink, so a run extended before resumes at its own size.
+    """
     path = os.path.join(out, "summary.json")
     if not os.path.exists(path):
         return None
@@ -583,7 +587,12 @@ def pairs_for_sigma(out, target):
     err = s["by_expand"]["truth"]["m_err"][0]
     if err is None:  # an unsheared run has no m
         return None
-    return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
+    need = int(math.ceil(s["n_pairs"] * (err / target) ** 2))
+    manifest = os.path.join(out, "manifest.json")
+    if os.path.exists(manifest):
+        with open(manifest) as fh:
+            need = max(need, int(json.load(fh)["config"]["sim"]["n_pairs"]))
+    return need
 
 
 def _prior_overrides(prior):

@@ -512,6 +512,26 @@ def test_a_deep_prior_follows_its_deep_run(tmp_path):
         validate.deep_prior(str(run))
 
 
+def test_pairs_for_sigma_scales_and_never_shrinks_a_plan(tmp_path):
+    """scripts/validate.py's --target-sigma: sigma_m scales as 1/sqrt(n_pairs) from the
+    committed summary, nothing for an unsheared run, and never fewer pairs than the run
+    already plans (the estimate moves as the run grows; a campaign cannot shrink)."""
+    import validate
+
+    run = tmp_path / "point"
+    run.mkdir()
+    assert validate.pairs_for_sigma(str(run), 1e-3) is None
+    summary = {"n_pairs": 1000, "by_expand": {"truth": {"m_err": [2e-3, 2e-3]}}}
+    (run / "summary.json").write_text(json.dumps(summary))
+    assert validate.pairs_for_sigma(str(run), 1e-3) == 4000
+    (run / "manifest.json").write_text(json.dumps({"config": {"sim": {"n_pairs": 5000}}}))
+    assert validate.pairs_for_sigma(str(run), 1e-3) == 5000
+    assert validate.pairs_for_sigma(str(run), 5e-4) == 16000
+    summary["by_expand"]["truth"]["m_err"] = [None, None]
+    (run / "summary.json").write_text(json.dumps(summary))
+    assert validate.pairs_for_sigma(str(run), 1e-3) is None
+
+
 def test_posterior_target_needs_alike_jackknife_groups():
     """The posterior target's two sets in the order drawn would make the jackknife's groups
     unlike: refused, by name, in campaigns and measurements; fine shuffled, with the delta
