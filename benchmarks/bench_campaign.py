@@ -7,7 +7,8 @@ Cases (each a short campaign in a temporary directory, run with 1 and then 2 wor
     dev10-ensemble the same with the compiled ensemble MCMC (emcee's moves and settings)
     dev10-isample  the same with the importance sampler
     overhead       the campaign machinery alone: the tests' fake measurement
-                   (P, Q, R at 10 expansion points, FITS, sums), no simulation or fit
+                   (P, Q, R at 10 expansion points, FITS, sums), no simulation or fit;
+                   printed at the end as a share of each other case's cost per object
 
 Objects per core-second is ``1 / seconds_per_object`` of the summary (thread CPU time of
 the tasks, so it does not depend on the number of workers); the scaling is the ratio of
@@ -38,7 +39,7 @@ CASES = {
     "dev10-emcee": ("configs/paper/fig2/dev-s2n0010.yaml", {}, 20),
     "dev10-ensemble": ("configs/paper/fig2/dev-s2n0010.yaml", {"fit.sampler": "ensemble"}, 40),
     "dev10-isample": ("configs/paper/fig2/dev-s2n0010.yaml", {"fit.sampler": "isample"}, 400),
-    "overhead": (None, {"run.measure": "test_campaign:fake_measure"}, 4000),
+    "overhead": (None, {}, 4000),
 }
 
 
@@ -52,11 +53,15 @@ def run_case(name, pairs=None, workers=(1, 2)):
     over.update({"sim.n_pairs": n_pairs, "run.progress": False,
                  "run.pairs_per_task": max(1, n_pairs // 8)})
     cfg = load_config(os.path.join(ROOT, path) if path else None, over)
+    measure = None
+    if name == "overhead":  # a configuration cannot name code: the fake is passed in
+        from helpers import fake_measure as measure
     out = {"case": name, "n_pairs": n_pairs, "n_objects": 2 * n_pairs}
     with tempfile.TemporaryDirectory() as tmp:
         for w in workers:
             t0 = time.perf_counter()
-            report = run_campaign(cfg.replace(**{"run.n_workers": w}), os.path.join(tmp, f"w{w}"))
+            report = run_campaign(cfg.replace(**{"run.n_workers": w}), os.path.join(tmp, f"w{w}"),
+                                  measure=measure)
             wall = time.perf_counter() - t0
             if report.failures:
                 first = next(iter(report.failures.values())).strip().splitlines()[0]
@@ -89,6 +94,14 @@ def main(argv=None) -> int:
                   f"{r['objects_per_core_second_1']:9.1f} obj/core-s  "
                   f"wall 1 worker {r['wall_s_1']:7.2f} s, 2 workers {r['wall_s_2']:7.2f} s  "
                   f"scaling x{r['scaling_1_to_2']:.2f}")
+    by_name = {r["case"]: r for r in results if "error" not in r}
+    if "overhead" in by_name:
+        per_obj = 1.0 / by_name["overhead"]["objects_per_core_second_1"]
+        for name, r in by_name.items():
+            if name != "overhead":
+                share = per_obj * r["objects_per_core_second_1"]
+                print(f"the campaign machinery per object is {100 * share:.1f} % of "
+                      f"{name}'s cost")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
             json.dump(results, fh, indent=1)

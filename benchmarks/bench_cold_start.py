@@ -13,6 +13,7 @@ that cache filled.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import subprocess
@@ -55,7 +56,8 @@ def run(cache_dir):
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     with tempfile.TemporaryDirectory() as cache:
         rows = [("compiling (empty cache)", run(cache))]
         rows += [(f"from the cache ({k})", run(cache)) for k in (1, 2)]

@@ -17,6 +17,11 @@ today, and with ``--box`` the pixel's as well) on the same galaxies and LM fits,
 ratios of their mean costs to the first.  On the posterior target's line the ESS columns
 count the weights times the shape prior, its "first ESS" is that of its pilot (200
 samples) or first set (500), and "second proposal" is the share with a pilot drawn.
+
+``--lm-methods N`` times the two LM fits, the compiled one (the default) and scipy's
+MINPACK on the same residuals and analytic Jacobian (``fit_lm(method="scipy")``), on the
+same N exp galaxies at S/N 100, in alternating order, and prints the ratio of their
+median costs.
 """
 
 from __future__ import annotations
@@ -132,11 +137,34 @@ def worst_case(n, rng, prior, box=False):
         print(f"mean cost per object, {b} / {a}: {tb / ta:.2f}")
 
 
+def lm_methods(n, rng, prior):
+    """The compiled LM against scipy's MINPACK on the same ``n`` galaxies (see the notes)."""
+    cost = {"compiled": [], "scipy": []}
+    delta = []
+    for i in range(n):
+        obs = make_obs("exp", 100, rng)
+        psf = fit_psf(obs.psf).gmix
+        fits = {}
+        for method in (("compiled", "scipy") if i % 2 == 0 else ("scipy", "compiled")):
+            fits[method], t = timed(lambda obs=obs, psf=psf, method=method: fit_lm(
+                obs, psf, "exp", prior, method=method))
+            cost[method].append(t * 1e3)
+        err = np.sqrt(np.diag(fits["compiled"].cov))
+        delta.append(np.max(np.abs(fits["compiled"].pars - fits["scipy"].pars) / err))
+    med = {k: float(np.median(v)) for k, v in cost.items()}
+    print(f"exp S/N 100, {SIZE}x{SIZE}, LM fit alone, median of {n} galaxies: compiled "
+          f"{med['compiled']:.3f} ms, scipy (MINPACK) {med['scipy']:.3f} ms, compiled / "
+          f"scipy {med['compiled'] / med['scipy']:.2f}; largest parameter difference "
+          f"{max(delta):.1e} sigma")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--ngal", type=int, default=5, help="galaxies per row (median)")
     parser.add_argument("--worst", type=int, default=0, metavar="N",
                         help="only the fast path of dev at S/N 10, on N galaxies")
+    parser.add_argument("--lm-methods", type=int, default=0, metavar="N",
+                        help="only the compiled LM against scipy's MINPACK, on N galaxies")
     parser.add_argument("--box", action="store_true",
                         help="with --worst: the pixel's box (the campaigns' default)")
     args = parser.parse_args(argv)
@@ -157,6 +185,10 @@ def main(argv=None):
                           lm.cov, rng)
     if args.worst:
         worst_case(args.worst, rng, prior, box=args.box)
+        return
+    if args.lm_methods:
+        fit_lm(obs, p, "exp", prior, method="scipy")
+        lm_methods(args.lm_methods, rng, prior)
         return
     print("| model | S/N | PSF fit ms | LM fit ms | PSF+LM ms | emcee (paper) s | "
           "compiled ensemble (paper settings) s | isample ms | PSF+LM+isample ms | calls LM | "

@@ -14,6 +14,7 @@ used before (which AVX2 machines run scalar) and numpy's exp, and the cold start
 
 from __future__ import annotations
 
+import argparse
 import os
 import subprocess
 import sys
@@ -92,7 +93,8 @@ def galsim_draw_time(model, size):
     return best_time(lambda: prof.drawImage(img), repeat=3, number=20)
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(description=__doc__.splitlines()[0]).parse_args(argv)
     rng = np.random.default_rng(1)
     psf = GMix.gaussian(4.0)
     rows = []
