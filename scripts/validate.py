@@ -574,11 +574,7 @@ def plan():
 
 def pairs_for_sigma(out, target):
     """Ring pairs a run needs for sigma_m = ``target``, from its committed summary (None
-    without one, or for an unsheared run).
-
-    Never fewer than the run already plans: the estimate moves as the run grows, and a
-    campaign cannot shrink, so a run extended before resumes at its own size.
-    """
+    without one, or for an unsheared run)."""
     path = os.path.join(out, "summary.json")
     if not os.path.exists(path):
         return None
@@ -587,12 +583,16 @@ def pairs_for_sigma(out, target):
     err = s["by_expand"]["truth"]["m_err"][0]
     if err is None:  # an unsheared run has no m
         return None
-    need = int(math.ceil(s["n_pairs"] * (err / target) ** 2))
-    manifest = os.path.join(out, "manifest.json")
-    if os.path.exists(manifest):
-        with open(manifest) as fh:
-            need = max(need, int(json.load(fh)["config"]["sim"]["n_pairs"]))
-    return need
+    return int(math.ceil(s["n_pairs"] * (err / target) ** 2))
+
+
+def planned_pairs(out):
+    """The ring pairs campaign ``out`` plans (its manifest's), 0 before it is created."""
+    path = os.path.join(out, "manifest.json")
+    if not os.path.exists(path):
+        return 0
+    with open(path) as fh:
+        return int(json.load(fh)["config"]["sim"]["n_pairs"])
 
 
 def _prior_overrides(prior):
@@ -670,7 +670,9 @@ def main(argv=None) -> int:
                 print(f"== {r['name']}: no committed summary with an m to scale from; "
                       "skipped")
                 continue
-            overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need)
+            # never below the run's own plan: the estimate moves as the run grows, and a
+            # campaign cannot shrink (a run extended before resumes at its own size)
+            overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need, planned_pairs(out))
         overrides["run.progress"] = False
         if r.get("prior_from"):  # fitted now if the deep run finished after plan()
             prior = deep_prior(os.path.join(OUT, r["prior_from"]))

@@ -512,24 +512,41 @@ def test_a_deep_prior_follows_its_deep_run(tmp_path):
         validate.deep_prior(str(run))
 
 
-def test_pairs_for_sigma_scales_and_never_shrinks_a_plan(tmp_path):
+def test_target_sigma_scales_and_never_shrinks_a_plan(tmp_path, monkeypatch):
     """scripts/validate.py's --target-sigma: sigma_m scales as 1/sqrt(n_pairs) from the
-    committed summary, nothing for an unsheared run, and never fewer pairs than the run
-    already plans (the estimate moves as the run grows; a campaign cannot shrink)."""
+    committed summary, nothing for an unsheared run, and a run is never asked for fewer
+    pairs than it already plans (the estimate moves as the run grows and a campaign cannot
+    shrink: the dev S/N 10 extension was refused so)."""
     import validate
 
     run = tmp_path / "point"
     run.mkdir()
     assert validate.pairs_for_sigma(str(run), 1e-3) is None
+    assert validate.planned_pairs(str(run)) == 0
     summary = {"n_pairs": 1000, "by_expand": {"truth": {"m_err": [2e-3, 2e-3]}}}
     (run / "summary.json").write_text(json.dumps(summary))
     assert validate.pairs_for_sigma(str(run), 1e-3) == 4000
     (run / "manifest.json").write_text(json.dumps({"config": {"sim": {"n_pairs": 5000}}}))
-    assert validate.pairs_for_sigma(str(run), 1e-3) == 5000
-    assert validate.pairs_for_sigma(str(run), 5e-4) == 16000
+    assert validate.planned_pairs(str(run)) == 5000
     summary["by_expand"]["truth"]["m_err"] = [None, None]
     (run / "summary.json").write_text(json.dumps(summary))
     assert validate.pairs_for_sigma(str(run), 1e-3) is None
+    # the plan given to the campaign: the larger of the estimate and the run's own size
+    summary["by_expand"]["truth"]["m_err"] = [2e-3, 2e-3]
+    (run / "summary.json").write_text(json.dumps(summary))
+    asked = []
+
+    def fake_run(cfg, out, **kw):
+        asked.append(cfg.sim.n_pairs)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(validate, "OUT", str(tmp_path))
+    monkeypatch.setattr(validate, "run_campaign", fake_run)
+    monkeypatch.setattr(validate, "plan", lambda: [dict(
+        name="point", path=None, set={"sim.n_pairs": 100, "run.pairs_per_task": 50})])
+    assert validate.main(["--target-sigma", "1e-3"]) == 130
+    assert validate.main(["--target-sigma", "5e-4"]) == 130
+    assert asked == [5000, 16000]
 
 
 def test_posterior_target_needs_alike_jackknife_groups():
