@@ -332,11 +332,43 @@ def box_table(summaries) -> list:
     pts = [_m(s) for s in rows.values()]
     mean, err, chi2, dof = weighted_mean(pts)
     chi2_0 = chi2_zero(pts)
+    past = [k for k, s in rows.items() if s["n_pairs"] > validate.BOX_PAIRS[k]]
+    if past:
+        lines += ["", f"{len(past)} points are run past their plan, where the planned pairs "
+                  "left sigma_m just above 1e-3: `python scripts/validate.py --only "
+                  "fig2box-MODEL-sSSSS --target-sigma 0.99e-3` grew them to the pairs that "
+                  "their sigma_m sqrt(pairs) gives for 0.99e-3."]
     lines += ["", f"Over the {len(pts)} points run: weighted mean m = {_fmt(mean, err)} "
               f"(chi^2 against 0: {chi2_0:.1f} for {len(pts)}).  The rest of the plan needs "
               f"about {left:,.0f} core-hours at the measured cost per object "
               f"({', '.join(missing) or 'nothing'} left), for a cluster (`--scheduler`).", ""]
-    return lines
+    return lines + _fig2_at_1e3(summaries, rows)
+
+
+def _fig2_at_1e3(summaries, rows) -> list:
+    """Figure 2 at sigma_m <= 1e-3: the box's points with the posterior target's point in
+    place of dev at S/N 10 (the likelihood target's terms had not converged there)."""
+    post = summaries.get(TARGET[0])
+    if post is None:
+        return []
+    pts = {k: _m(s) for k, s in rows.items()}
+    pts[("dev", 10)] = _m(post)
+    over = sorted(((e, k) for k, (_, e) in pts.items() if e > 1e-3), reverse=True)
+    worst_e, worst_k = max((e, k) for k, (_, e) in pts.items())
+    mean, err, chi2, dof = weighted_mean(list(pts.values()))
+    chi2_0 = chi2_zero(list(pts.values()))
+    beyond = [f"{k[0]} at S/N {k[1]} ({_fmt(*pts[k])})" for k in sorted(pts)
+              if abs(pts[k][0]) > 2 * pts[k][1]]
+    state = ("all of them have sigma_m <= 1e-3" if not over else
+             f"{len(pts) - len(over)} have sigma_m <= 1e-3, and "
+             + ", ".join(f"{k[0]} at S/N {k[1]} ({1e3 * e:.2f})" for e, k in over)
+             + " not yet")
+    return [f"With the posterior target's point (`{TARGET[0]}`, {post['n_pairs']:,} pairs) "
+            f"for dev at S/N 10 in place of the likelihood target's, Figure 2 has "
+            f"{len(pts)} points: {state}; the largest is {1e3 * worst_e:.2f} (1e-3, "
+            f"{worst_k[0]} at S/N {worst_k[1]}). Weighted mean m = {_fmt(mean, err)} (chi^2 "
+            f"against 0: {chi2_0:.1f} for {len(pts)}); beyond 2 sigma: "
+            f"{'; '.join(beyond) or 'none'}.", ""]
 
 
 def area_table(summaries) -> list:

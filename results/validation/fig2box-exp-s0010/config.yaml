@@ -1,8 +1,9 @@
 seed: 1000
 sim:
   model: exp
+  bulge_fraction: 0.3
   backend: mixture
-  n_pairs: 646250
+  n_pairs: 662215
   s2n: 10.0
   shear:
   - 0.08
@@ -23,6 +24,8 @@ sim:
   n_epochs: 1
   epoch_psf_T_scatter: 0.1
   epoch_psf_shape_sd: 0.02
+  wcs_distortion: 0.0
+  mask_fraction: 0.0
   nsub: 16
   stamp_nsigma: 5.0
   stamp_size: null
@@ -41,11 +44,15 @@ fit:
   psf_maxiter: null
   psf_tol: null
   pixel_integration: box
+  merge_tol: null
   isample:
     n_samples: 1000
     df: 4.0
     scale: 1.2
     defensive: 0.1
+    shuffle: false
+    boundary_width: null
+    target: likelihood
 prior:
   shape_sigma: sim
   cen_sigma: sim

@@ -1,8 +1,9 @@
 seed: 1003
 sim:
   model: exp
+  bulge_fraction: 0.3
   backend: mixture
-  n_pairs: 30250
+  n_pairs: 32244
   s2n: 35.0
   shear:
   - 0.08
@@ -20,6 +21,11 @@ sim:
   - 0.0
   - 0.0
   psf_noise: 0.0
+  n_epochs: 1
+  epoch_psf_T_scatter: 0.1
+  epoch_psf_shape_sd: 0.02
+  wcs_distortion: 0.0
+  mask_fraction: 0.0
   nsub: 16
   stamp_nsigma: 5.0
   stamp_size: null
@@ -38,11 +44,15 @@ fit:
   psf_maxiter: null
   psf_tol: null
   pixel_integration: box
+  merge_tol: null
   isample:
     n_samples: 1000
     df: 4.0
     scale: 1.2
     defensive: 0.1
+    shuffle: false
+    boundary_width: null
+    target: likelihood
 prior:
   shape_sigma: sim
   cen_sigma: sim
@@ -66,6 +76,8 @@ estimate:
   - SAMPLER_FAILED
   - EXCEPTION
   - PSF_BAD_IMAGE
+  - BAD_WEIGHT
+  - EMPTY_IMAGE
   blocks_per_task: 10
   max_jackknife_groups: 1000
 run:
