@@ -830,6 +830,17 @@ def _target_plan(S, i):
     return f"{pairs:,} pairs, {pairs * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
 
 
+def _target_reach(S):
+    """Whether ``TARGET[0]`` on all its pairs is at sigma_m <= 1e-3, and what is left."""
+    s = S[TARGET[0]]
+    m, e = _m(s)
+    whole = f"m = {_fmt(m, e)} on all its {s['n_pairs']:,} pairs"
+    if e <= 1e-3:
+        return f"and at sigma_m <= 1e-3: {whole}"
+    return (f"but not yet at sigma_m <= 1e-3 ({whole}): that needs {_target_plan(S, 0)} in "
+            f"all, {_target_left(S)} more")
+
+
 def _target_left(S):
     """'N pairs, H core-hours' still to run for sigma_m = 1e-3 in ``TARGET[0]``."""
     import validate
@@ -1284,6 +1295,7 @@ VALUES.update({
     "target_sig": lambda S: f"{_target()['m_a'] / _target()['m_a_err']:+.1f}",
     "target_plan": lambda S: _target_plan(S, 0),
     "target_left": _target_left,
+    "target_reach": _target_reach,
     "split_post_b_plain": lambda S: _split_value("posterior", "plain", "b"),
     "split_post_b_jk": lambda S: _split_value("posterior", "jackknife_shuffled", "b"),
     "split_post_b_delta": lambda S: _split_value("posterior", "delta", "b"),

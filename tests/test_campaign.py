@@ -129,6 +129,26 @@ def test_plan_with_a_break_keeps_the_short_task():
     assert [t.index for t in tasks] == list(range(7))
 
 
+def test_paired_comparison_matches_tasks_by_their_pairs(tmp_path):
+    """Campaigns grown differently (one from 25 pairs, so with a short task and a break)
+    share the tasks that cover the same pairs, whatever their index; the same measurement
+    on both gives Delta m = 0.  The comparison used to refuse any difference of breaks."""
+    from pqrshear.campaign import compare_campaigns
+
+    straight, grown = tmp_path / "straight", tmp_path / "grown"
+    run(cfg_for(**{"sim.shear": [0.05, 0.0]}), straight)
+    run(cfg_for(**{"sim.shear": [0.05, 0.0], "sim.n_pairs": 25}), grown)
+    run(cfg_for(**{"sim.shear": [0.05, 0.0]}), grown, extend=True)
+    store = CampaignDir(str(grown))
+    store.config()
+    assert store.breaks == [25]
+    d = compare_campaigns(straight, grown)
+    # (0, 10), (10, 10), (30, 10), (40, 10), (50, 10); not (20, 10) against (20, 5), (25, 5)
+    assert d["n_tasks"] == 5
+    assert d["dm"] == 0.0 and d["dm_err"] == 0.0
+    assert d["m_a"] == d["m_b"]
+
+
 def test_pair_streams_depend_on_the_global_pair_only():
     # pair j of standard task k draws from SeedSequence(seed, spawn_key=(k, j)): the k-th
     # child of the root, then its j-th child, whatever the number of tasks

@@ -21,15 +21,18 @@ def _blocks(store: CampaignDir, tasks) -> BlockSums:
     return BlockSums.concat([store.read_task(k).sums for k in tasks])
 
 
+def _done_ranges(store: CampaignDir, config) -> dict:
+    """``{(first_pair, n_pairs): task index}`` of the finished tasks of a campaign."""
+    done = store.done_indices()
+    return {(t.first_pair, t.n_pairs): t.index for t in store.tasks(config)
+            if t.index in done}
+
+
 def _paired_estimates(dirs, expand, max_groups, opposite=False):
     """Estimates of campaigns on the same galaxies over their common tasks, and the first
     campaign's true shear; with ``opposite``, the campaigns come in (+g, -g) twins."""
     stores = [CampaignDir(d) for d in dirs]
     cfgs = [st.config() for st in stores]
-    if len({tuple(st.breaks) for st in stores}) != 1:
-        raise RunError("the campaigns were grown differently (plan breaks "
-                       f"{[st.breaks for st in stores]}); a paired comparison needs the same "
-                       "galaxies in the same blocks", value=[st.breaks for st in stores])
     keys = ("seed", "run.pairs_per_task", "estimate.blocks_per_task") + (
         ("estimate.stencil_step",) if expand == "iterate" else ())
     for key in keys + (() if opposite else ("sim.shear",)):
@@ -44,25 +47,36 @@ def _paired_estimates(dirs, expand, max_groups, opposite=False):
             if not np.array_equal(np.asarray(c.get("sim.shear"), dtype=np.float64), want):
                 raise RunError(f"campaign {dirs[i]} has shear {c.get('sim.shear')}; "
                                f"expected {tuple(want)} (+g and -g twins)", value=dirs[i])
-    common = sorted(set.intersection(*[st.done_indices() for st in stores]))
+    # a pair's galaxies and noise depend on its id alone, so tasks of the same pairs match
+    # whatever their index: campaigns grown differently (other plan breaks) share the
+    # tasks that cover the same pairs
+    ranges = [_done_ranges(st, c) for st, c in zip(stores, cfgs, strict=True)]
+    common = sorted(set.intersection(*[set(r) for r in ranges]))
     if not common:
-        raise RunError("the campaigns have no finished task in common", value=None)
+        raise RunError("the campaigns have no finished task of the same pairs in common",
+                       value=None)
     method = {"truth": "center", "center": "center", "zero": "zero",
               "iterate": "iterate"}.get(expand)
     if method is None:
         raise RunError(f"expand must be truth, zero or iterate; got {expand!r}", expand)
-    ests = [estimate(_blocks(st, common), method, cfgs[0].estimate.stencil_step, max_groups,
-                     cfgs[0].estimate.tol, cfgs[0].estimate.max_iter) for st in stores]
+    ests = [estimate(_blocks(st, [r[k] for k in common]), method,
+                     cfgs[0].estimate.stencil_step, max_groups, cfgs[0].estimate.tol,
+                     cfgs[0].estimate.max_iter) for st, r in zip(stores, ranges, strict=True)]
     return ests, true, len(common)
 
 
 def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 1000) -> dict:
     """m of two campaigns on their common tasks, and their difference with a paired error.
 
+    The common tasks are those finished in both that cover the same ring pairs, wherever
+    the campaigns' plans differ (one grown from a size that is not a multiple of
+    ``run.pairs_per_task`` keeps its short task, and the tasks after it cover other pairs).
+
     Parameters
     ----------
     dir_a, dir_b : path-like
-        Campaign directories with the same seed and task layout.
+        Campaign directories with the same seed, ``run.pairs_per_task`` and
+        ``estimate.blocks_per_task``.
     expand : {"truth", "zero", "iterate"}
         Expansion point.
     max_groups : int
@@ -72,7 +86,7 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
     -------
     dict
         ``m_a``, ``m_b``, ``m_a_err``, ``m_b_err``, ``dm`` (a - b), ``dm_err``,
-        ``n_tasks`` (common), ``n_groups``; for the first shear component.
+        ``n_tasks`` (the common tasks), ``n_groups``; for the first shear component.
     """
     ests, true, n_tasks = _paired_estimates((dir_a, dir_b), expand, max_groups)
     out = {"n_tasks": n_tasks}
