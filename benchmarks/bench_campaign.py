@@ -7,8 +7,11 @@ Cases (each a short campaign in a temporary directory, run with 1 and then 2 wor
     dev10-ensemble the same with the compiled ensemble MCMC (emcee's moves and settings)
     dev10-isample  the same with the importance sampler
     overhead       the campaign machinery alone: the tests' fake measurement
-                   (P, Q, R at 10 expansion points, FITS, sums), no simulation or fit;
-                   printed at the end as a share of each other case's cost per object
+                   (P, Q, R at 10 expansion points, catalog rows, sums), no simulation
+                   or fit; printed at the end as a share of each other case's CPU time
+                   per object (the tasks' thread time: the FITS writing and manifest
+                   checkpoints in the parent process are not in it, the fake's own
+                   random draws are)
 
 Objects per core-second is ``1 / seconds_per_object`` of the summary (thread CPU time of
 the tasks, so it does not depend on the number of workers); the scaling is the ratio of

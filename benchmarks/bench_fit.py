@@ -149,13 +149,15 @@ def lm_methods(n, rng, prior):
             fits[method], t = timed(lambda obs=obs, psf=psf, method=method: fit_lm(
                 obs, psf, "exp", prior, method=method))
             cost[method].append(t * 1e3)
-        err = np.sqrt(np.diag(fits["compiled"].cov))
-        delta.append(np.max(np.abs(fits["compiled"].pars - fits["scipy"].pars) / err))
+        if fits["compiled"].flags == 0 and fits["scipy"].flags == 0:
+            err = np.sqrt(np.diag(fits["compiled"].cov))
+            delta.append(np.max(np.abs(fits["compiled"].pars - fits["scipy"].pars) / err))
     med = {k: float(np.median(v)) for k, v in cost.items()}
     print(f"exp S/N 100, {SIZE}x{SIZE}, LM fit alone, median of {n} galaxies: compiled "
           f"{med['compiled']:.3f} ms, scipy (MINPACK) {med['scipy']:.3f} ms, compiled / "
           f"scipy {med['compiled'] / med['scipy']:.2f}; largest parameter difference "
-          f"{max(delta):.1e} sigma")
+          f"{max(delta, default=np.nan):.1e} sigma ({len(delta)} galaxies fitted unflagged "
+          "by both)")
 
 
 def main(argv=None):

@@ -587,12 +587,14 @@ def pairs_for_sigma(out, target):
 
 
 def planned_pairs(out):
-    """The ring pairs campaign ``out`` plans (its manifest's), 0 before it is created."""
+    """The ring pairs campaign ``out`` plans (its manifest's), 0 before it is created or
+    where the manifest is unreadable (the campaign then rebuilds or refuses it by name)."""
     path = os.path.join(out, "manifest.json")
-    if not os.path.exists(path):
+    try:
+        with open(path) as fh:
+            return int(json.load(fh)["config"]["sim"]["n_pairs"])
+    except (OSError, ValueError, KeyError, TypeError):
         return 0
-    with open(path) as fh:
-        return int(json.load(fh)["config"]["sim"]["n_pairs"])
 
 
 def _prior_overrides(prior):
@@ -662,17 +664,19 @@ def main(argv=None) -> int:
     status = 0
     for r in runs:
         overrides = dict(r["set"])
-        overrides["sim.n_pairs"] = int(round(overrides["sim.n_pairs"] * args.scale))
         out = os.path.join(OUT, r["name"])
+        # never below the run's own size: a campaign cannot shrink, and a run grown before
+        # (by --scale or --target-sigma, whose estimate moves as the run grows) resumes at
+        # its own size
+        overrides["sim.n_pairs"] = max(int(round(overrides["sim.n_pairs"] * args.scale)),
+                                       planned_pairs(out))
         if args.target_sigma is not None:
             need = pairs_for_sigma(out, args.target_sigma)
             if need is None:
                 print(f"== {r['name']}: no committed summary with an m to scale from; "
                       "skipped")
                 continue
-            # never below the run's own plan: the estimate moves as the run grows, and a
-            # campaign cannot shrink (a run extended before resumes at its own size)
-            overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need, planned_pairs(out))
+            overrides["sim.n_pairs"] = max(overrides["sim.n_pairs"], need)
         overrides["run.progress"] = False
         if r.get("prior_from"):  # fitted now if the deep run finished after plan()
             prior = deep_prior(os.path.join(OUT, r["prior_from"]))

@@ -332,12 +332,12 @@ def box_table(summaries) -> list:
     pts = [_m(s) for s in rows.values()]
     mean, err, chi2, dof = weighted_mean(pts)
     chi2_0 = chi2_zero(pts)
-    past = [k for k, s in rows.items() if s["n_pairs"] > validate.BOX_PAIRS[k]]
+    past = sorted(k for k, s in rows.items() if s["n_pairs"] > validate.BOX_PAIRS[k])
     if past:
-        lines += ["", f"{len(past)} points are run past their plan, where the planned pairs "
-                  "left sigma_m just above 1e-3: `python scripts/validate.py --only "
-                  "fig2box-MODEL-sSSSS --target-sigma 0.99e-3` grew them to the pairs that "
-                  "their sigma_m sqrt(pairs) gives for 0.99e-3."]
+        names = ", ".join(f"{m} at S/N {n}" for m, n in past)
+        lines += ["", f"Run past the plan ({names}): grown with `--target-sigma` where the "
+                  "planned pairs left sigma_m just above 1e-3 (`python scripts/validate.py "
+                  "--only fig2box-exp-s0081 --target-sigma 0.99e-3`, and so on)."]
     lines += ["", f"Over the {len(pts)} points run: weighted mean m = {_fmt(mean, err)} "
               f"(chi^2 against 0: {chi2_0:.1f} for {len(pts)}).  The rest of the plan needs "
               f"about {left:,.0f} core-hours at the measured cost per object "
@@ -363,12 +363,12 @@ def _fig2_at_1e3(summaries, rows) -> list:
              f"{len(pts) - len(over)} have sigma_m <= 1e-3, and "
              + ", ".join(f"{k[0]} at S/N {k[1]} ({1e3 * e:.2f})" for e, k in over)
              + " not yet")
-    return [f"With the posterior target's point (`{TARGET[0]}`, {post['n_pairs']:,} pairs) "
-            f"for dev at S/N 10 in place of the likelihood target's, Figure 2 has "
-            f"{len(pts)} points: {state}; the largest is {1e3 * worst_e:.2f} (1e-3, "
-            f"{worst_k[0]} at S/N {worst_k[1]}). Weighted mean m = {_fmt(mean, err)} (chi^2 "
-            f"against 0: {chi2_0:.1f} for {len(pts)}); beyond 2 sigma: "
-            f"{'; '.join(beyond) or 'none'}.", ""]
+    return [f"Of Figure 2's {len(pts)} points with the box, taking the posterior target's "
+            f"point (`{TARGET[0]}`, {post['n_pairs']:,} pairs) for dev at S/N 10 in place of "
+            f"the likelihood target's (both are drawn): {state} (sigma_m in 1e-3); the "
+            f"largest sigma_m is {1e3 * worst_e:.2f}e-3 ({worst_k[0]} at S/N {worst_k[1]}). "
+            f"Weighted mean m = {_fmt(mean, err)} (chi^2 against 0: {chi2_0:.1f} for "
+            f"{len(pts)}); beyond 2 sigma: {'; '.join(beyond) or 'none'}.", ""]
 
 
 def area_table(summaries) -> list:
@@ -707,9 +707,8 @@ def _target(pair=TARGET):
 
 
 def _target_pairs(S, pair=TARGET):
-    """Ring pairs in the common tasks (every task has the same number)."""
-    post = S[pair[0]]
-    return _target(pair)["n_tasks"] * post["n_pairs"] // post["n_tasks_done"]
+    """Ring pairs in the common tasks."""
+    return _target(pair)["n_pairs"]
 
 
 def _target_ratios(S, pair=TARGET):

@@ -22,6 +22,8 @@ def benchmarks_on_path():
 
 @pytest.mark.parametrize("path", BENCHMARKS, ids=os.path.basename)
 def test_benchmark_answers_help(path):
+    if os.path.basename(path) in ("bench_psf.py", "bench_merge.py"):
+        pytest.importorskip("galsim")  # they render GalSim PSFs (the test extra has it)
     res = subprocess.run([sys.executable, path, "--help"], capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 0, res.stderr

@@ -144,9 +144,22 @@ def test_paired_comparison_matches_tasks_by_their_pairs(tmp_path):
     assert store.breaks == [25]
     d = compare_campaigns(straight, grown)
     # (0, 10), (10, 10), (30, 10), (40, 10), (50, 10); not (20, 10) against (20, 5), (25, 5)
-    assert d["n_tasks"] == 5
+    assert (d["n_tasks"], d["n_pairs"]) == (5, 50)
     assert d["dm"] == 0.0 and d["dm_err"] == 0.0
     assert d["m_a"] == d["m_b"]
+    # the same breaks (none), one campaign's last task short: (50, 5) is not (50, 10)
+    short = tmp_path / "short"
+    run(cfg_for(**{"sim.shear": [0.05, 0.0], "sim.n_pairs": 55}), short)
+    d = compare_campaigns(straight, short)
+    assert (d["n_tasks"], d["n_pairs"]) == (5, 50)
+    # a sums file that is not what its plan says is refused by name
+    path = os.path.join(short, "sums", "task-000001.json")
+    doc = read_json(path)
+    doc["first_pair"] = 30
+    with open(path, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh)
+    with pytest.raises(RunError, match="task 1 holds pairs 30..39, not 10..19"):
+        compare_campaigns(straight, short)
 
 
 def test_pair_streams_depend_on_the_global_pair_only():

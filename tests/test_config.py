@@ -515,8 +515,8 @@ def test_a_deep_prior_follows_its_deep_run(tmp_path):
 def test_target_sigma_scales_and_never_shrinks_a_plan(tmp_path, monkeypatch):
     """scripts/validate.py's --target-sigma: sigma_m scales as 1/sqrt(n_pairs) from the
     committed summary, nothing for an unsheared run, and a run is never asked for fewer
-    pairs than it already plans (the estimate moves as the run grows and a campaign cannot
-    shrink: the dev S/N 10 extension was refused so)."""
+    pairs than it already plans, with or without a target (the estimate moves as the run
+    grows and a campaign cannot shrink: the dev S/N 10 extension was refused so)."""
     import validate
 
     run = tmp_path / "point"
@@ -546,7 +546,12 @@ def test_target_sigma_scales_and_never_shrinks_a_plan(tmp_path, monkeypatch):
         name="point", path=None, set={"sim.n_pairs": 100, "run.pairs_per_task": 50})])
     assert validate.main(["--target-sigma", "1e-3"]) == 130
     assert validate.main(["--target-sigma", "5e-4"]) == 130
-    assert asked == [5000, 16000]
+    # without a target, and scaled, a run grown past its plan resumes at its own size
+    assert validate.main([]) == 130
+    assert validate.main(["--scale", "80"]) == 130
+    assert asked == [5000, 16000, 5000, 8000]
+    (run / "manifest.json").write_text("{not json")
+    assert validate.planned_pairs(str(run)) == 0
 
 
 def test_posterior_target_needs_alike_jackknife_groups():

@@ -1,9 +1,13 @@
 """Paired comparison of two campaigns run on the same galaxies.
 
 Two campaigns with the same seed, ``pairs_per_task`` and ``blocks_per_task`` simulate the
-same ring pairs in the same blocks, whatever else differs (sampler, number of samples,
-corrections ...).  Their difference in m then has a far smaller error than either m:
-the jackknife below leaves out the same block from both runs at once.
+same galaxies and noise for each ring pair, whatever else differs (sampler, number of
+samples, corrections ...), and a task of the same pairs has the same blocks.  The
+comparison takes the finished tasks that cover the same pairs in every campaign (the
+plans differ where one was grown from a size that is not a multiple of
+``pairs_per_task``) and leaves the others out.  The difference in m then has a far
+smaller error than either m: the jackknife below leaves out the same block from both runs
+at once.
 """
 
 from __future__ import annotations
@@ -17,8 +21,16 @@ from .store import CampaignDir
 __all__ = ["compare_campaigns", "opposite_shears"]
 
 
-def _blocks(store: CampaignDir, tasks) -> BlockSums:
-    return BlockSums.concat([store.read_task(k).sums for k in tasks])
+def _blocks(store: CampaignDir, tasks, ranges) -> BlockSums:
+    """The block sums of tasks ``tasks``, which must cover the pairs ``ranges``."""
+    records = [store.read_task(k) for k in tasks]
+    for rec, (first, n) in zip(records, ranges, strict=True):
+        if rec.n_pairs != n or rec.first_pair not in (first, -1):  # -1: not recorded
+            raise RunError(f"{store.path}: task {rec.index} holds pairs {rec.first_pair}.."
+                           f"{rec.first_pair + rec.n_pairs - 1}, not {first}..{first + n - 1} "
+                           "as its plan says; run the campaign again to check its files",
+                           value=rec.index)
+    return BlockSums.concat([rec.sums for rec in records])
 
 
 def _done_ranges(store: CampaignDir, config) -> dict:
@@ -29,8 +41,9 @@ def _done_ranges(store: CampaignDir, config) -> dict:
 
 
 def _paired_estimates(dirs, expand, max_groups, opposite=False):
-    """Estimates of campaigns on the same galaxies over their common tasks, and the first
-    campaign's true shear; with ``opposite``, the campaigns come in (+g, -g) twins."""
+    """Estimates of campaigns on the same galaxies over their common tasks, the first
+    campaign's true shear and the common tasks' ``(first_pair, n_pairs)``; with
+    ``opposite``, the campaigns come in (+g, -g) twins."""
     stores = [CampaignDir(d) for d in dirs]
     cfgs = [st.config() for st in stores]
     keys = ("seed", "run.pairs_per_task", "estimate.blocks_per_task") + (
@@ -59,10 +72,10 @@ def _paired_estimates(dirs, expand, max_groups, opposite=False):
               "iterate": "iterate"}.get(expand)
     if method is None:
         raise RunError(f"expand must be truth, zero or iterate; got {expand!r}", expand)
-    ests = [estimate(_blocks(st, [r[k] for k in common]), method,
+    ests = [estimate(_blocks(st, [r[k] for k in common], common), method,
                      cfgs[0].estimate.stencil_step, max_groups, cfgs[0].estimate.tol,
                      cfgs[0].estimate.max_iter) for st, r in zip(stores, ranges, strict=True)]
-    return ests, true, len(common)
+    return ests, true, common
 
 
 def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 1000) -> dict:
@@ -86,10 +99,11 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
     -------
     dict
         ``m_a``, ``m_b``, ``m_a_err``, ``m_b_err``, ``dm`` (a - b), ``dm_err``,
-        ``n_tasks`` (the common tasks), ``n_groups``; for the first shear component.
+        ``n_tasks`` and ``n_pairs`` (of the common tasks; the others are left out),
+        ``n_groups``; for the first shear component.
     """
-    ests, true, n_tasks = _paired_estimates((dir_a, dir_b), expand, max_groups)
-    out = {"n_tasks": n_tasks}
+    ests, true, common = _paired_estimates((dir_a, dir_b), expand, max_groups)
+    out = {"n_tasks": len(common), "n_pairs": sum(n for _, n in common)}
     for name, e in (("a", ests[0]), ("b", ests[1])):
         m, m_err, _, _ = m_and_c(e["shear"], np.sqrt(np.diag(e["cov"])), true)
         out[f"m_{name}"], out[f"m_{name}_err"] = float(m[0]), float(m_err[0])
@@ -114,7 +128,9 @@ def opposite_shears(dir_plus, dir_minus, ref_plus=None, ref_minus=None,
     Parameters
     ----------
     dir_plus, dir_minus : path-like
-        Campaigns with the same seed and task layout, and shears ``g`` and ``-g``.
+        Campaigns with the same seed, ``run.pairs_per_task`` and
+        ``estimate.blocks_per_task``, and shears ``g`` and ``-g``; compared on the
+        finished tasks that cover the same pairs in all of them.
     ref_plus, ref_minus : path-like, optional
         The twin to compare with.
     expand, max_groups
@@ -123,14 +139,15 @@ def opposite_shears(dir_plus, dir_minus, ref_plus=None, ref_minus=None,
     Returns
     -------
     dict
-        ``m``, ``m_err``, ``c``, ``c_err`` (each (2,), NaN where undefined), ``n_tasks``,
-        ``n_groups``; with a reference also ``m_ref``, ``m_ref_err``, ``dm`` (this -
-        reference) and ``dm_err`` for the first component with ``g != 0``.
+        ``m``, ``m_err``, ``c``, ``c_err`` (each (2,), NaN where undefined), ``n_tasks``
+        and ``n_pairs`` (of the common tasks), ``n_groups``; with a reference also
+        ``m_ref``, ``m_ref_err``, ``dm`` (this - reference) and ``dm_err`` for the first
+        component with ``g != 0``.
     """
     dirs = (dir_plus, dir_minus) + ((ref_plus, ref_minus) if ref_plus is not None else ())
     if (ref_plus is None) != (ref_minus is None):
         raise RunError("give both ref_plus and ref_minus, or neither", value=None)
-    ests, true, n_tasks = _paired_estimates(dirs, expand, max_groups, opposite=True)
+    ests, true, common = _paired_estimates(dirs, expand, max_groups, opposite=True)
     nz = true != 0.0
     if not nz.any():
         raise RunError("opposite shears need a non-zero shear", value=tuple(true))
@@ -139,7 +156,7 @@ def opposite_shears(dir_plus, dir_minus, ref_plus=None, ref_minus=None,
     def m_of(sp, sm):  # 0 where g = 0 (NaN would spoil the jackknife's covariance)
         return np.where(nz, (sp - sm) / (2.0 * safe) - 1.0, 0.0)
 
-    out = {"n_tasks": n_tasks}
+    out = {"n_tasks": len(common), "n_pairs": sum(n for _, n in common)}
     for tag, (ep, em) in (("", ests[:2]), ("_ref", ests[2:4]))[:len(ests) // 2]:
         mm = combine_estimates([ep, em], m_of)
         cc = combine_estimates([ep, em], lambda sp, sm: 0.5 * (sp + sm))
