@@ -361,11 +361,11 @@ def _fig2_at_1e3(summaries, rows) -> list:
               if abs(pts[k][0]) > 2 * pts[k][1]]
     state = ("all of them have sigma_m <= 1e-3" if not over else
              f"{len(pts) - len(over)} have sigma_m <= 1e-3, and "
-             + ", ".join(f"{k[0]} at S/N {k[1]} ({1e3 * e:.2f})" for e, k in over)
+             + ", ".join(f"{k[0]} at S/N {k[1]} ({1e3 * e:.2f}e-3)" for e, k in over)
              + " not yet")
     return [f"Of Figure 2's {len(pts)} points with the box, taking the posterior target's "
             f"point (`{TARGET[0]}`, {post['n_pairs']:,} pairs) for dev at S/N 10 in place of "
-            f"the likelihood target's (both are drawn): {state} (sigma_m in 1e-3); the "
+            f"the likelihood target's (both are drawn): {state}; the "
             f"largest sigma_m is {1e3 * worst_e:.2f}e-3 ({worst_k[0]} at S/N {worst_k[1]}). "
             f"Weighted mean m = {_fmt(mean, err)} (chi^2 against 0: {chi2_0:.1f} for "
             f"{len(pts)}); beyond 2 sigma: {'; '.join(beyond) or 'none'}.", ""]

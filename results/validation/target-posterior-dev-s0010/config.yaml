@@ -3,7 +3,7 @@ sim:
   model: dev
   bulge_fraction: 0.3
   backend: mixture
-  n_pairs: 612535
+  n_pairs: 650969
   s2n: 10.0
   shear:
   - 0.08
