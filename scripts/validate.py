@@ -117,7 +117,7 @@ import time
 
 import yaml
 
-from pqrshear.campaign import format_summary, run_campaign, summarize
+from pqrshear.campaign import CampaignDir, format_summary, run_campaign, summarize
 from pqrshear.config import load_config
 from pqrshear.data.prior_fit import fit_prior_catalogs
 from pqrshear.errors import PqrshearError
@@ -589,11 +589,10 @@ def pairs_for_sigma(out, target):
 def planned_pairs(out):
     """The ring pairs campaign ``out`` plans (its manifest's), 0 before it is created or
     where the manifest is unreadable (the campaign then rebuilds or refuses it by name)."""
-    path = os.path.join(out, "manifest.json")
     try:
-        with open(path) as fh:
-            return int(json.load(fh)["config"]["sim"]["n_pairs"])
-    except (OSError, ValueError, KeyError, TypeError):
+        man = CampaignDir(out).read_manifest()
+        return 0 if man is None else int(man["config"]["sim"]["n_pairs"])
+    except (PqrshearError, KeyError, TypeError, ValueError):
         return 0
 
 

@@ -526,7 +526,8 @@ def test_target_sigma_scales_and_never_shrinks_a_plan(tmp_path, monkeypatch):
     summary = {"n_pairs": 1000, "by_expand": {"truth": {"m_err": [2e-3, 2e-3]}}}
     (run / "summary.json").write_text(json.dumps(summary))
     assert validate.pairs_for_sigma(str(run), 1e-3) == 4000
-    (run / "manifest.json").write_text(json.dumps({"config": {"sim": {"n_pairs": 5000}}}))
+    (run / "manifest.json").write_text(json.dumps({"format": 1,
+                                                   "config": {"sim": {"n_pairs": 5000}}}))
     assert validate.planned_pairs(str(run)) == 5000
     summary["by_expand"]["truth"]["m_err"] = [None, None]
     (run / "summary.json").write_text(json.dumps(summary))
