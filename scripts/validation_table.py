@@ -80,6 +80,8 @@ def quadratic_coefficient(runs):
     return a, err, chi2, len(g) - 1, quartic
 
 
+#: the S/N of the Figure 2 points run with the box in the PSF (``fig2pix-*``)
+FIG2PIX_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 #: the PSFs of the 2-Gaussian PSF-fit rows (``psf-TAGng2-exp-*``)
 NG2_PSFS = ("moffat25", "moffat35", "moffat45", "kolmogorov")
 PAIRS = (
@@ -91,7 +93,7 @@ PAIRS = (
        for n in ("0100", "0300") for c in ("plain", "jackknife")]
     + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
     + [(f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
-       for m in ("exp", "dev") for s in (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)]
+       for m in ("exp", "dev") for s in FIG2PIX_S2N]
     + [(f"modelbiaspix-{m}-s1000", f"modelbias-{m}-s1000") for m in ("exp", "dev")]
     + [(f"diag-n4000-dev-s{s}", f"fig2-dev-s{s}") for s in ("0023", "0035", "0053")]
     + [(f"areactl-shapeonly-{m}-s0023", f"area-{m}-s0023") for m in ("exp", "dev")]
@@ -146,15 +148,23 @@ def chi2_zero(values):
     return float(sum((m / e) ** 2 for m, e in values))
 
 
-def paired_rows(summaries):
+@functools.cache
+def _compare(a, b):
+    """:func:`~pqrshear.campaign.compare_campaigns` of the runs ``a`` and ``b`` (names
+    under results/validation)."""
     from pqrshear.campaign import compare_campaigns
 
-    rows = []
-    for a, b in PAIRS:
-        if a in summaries and b in summaries:
-            rows.append((a, b, compare_campaigns(os.path.join(RESULTS, a),
-                                                 os.path.join(RESULTS, b))))
-    return rows
+    return compare_campaigns(os.path.join(RESULTS, a), os.path.join(RESULTS, b))
+
+
+def paired_rows(summaries):
+    return [(a, b, _compare(a, b)) for a, b in PAIRS if a in summaries and b in summaries]
+
+
+def _fig2_points(summaries, prefix, model, lo=23, hi=1000):
+    """(m, err) about the truth of the runs ``PREFIX*`` of ``model`` with lo <= S/N <= hi."""
+    return [_m(t) for n, t in summaries.items() if n.startswith(prefix)
+            and t["model"] == model and lo <= float(t["s2n"]) <= hi]
 
 
 def tables(summaries) -> str:
@@ -228,8 +238,7 @@ def tables(summaries) -> str:
             for label, prefix in (("paper (pixel centres)", "fig2-"),
                                   ("box in the PSF", "fig2pix-")):
                 for lo, hi in ((23, 123), (23, 1000)):
-                    pts = [_m(t) for n, t in summaries.items() if n.startswith(prefix)
-                           and t["model"] == model and lo <= float(t["s2n"]) <= hi]
+                    pts = _fig2_points(summaries, prefix, model, lo, hi)
                     if not pts:
                         continue
                     mean, err, _, _ = weighted_mean(pts)
@@ -894,9 +903,7 @@ def _two_shears(summaries, stem):
 
 
 def _paired(summaries, a, b):
-    from pqrshear.campaign import compare_campaigns
-
-    d = compare_campaigns(os.path.join(RESULTS, a), os.path.join(RESULTS, b))
+    d = _compare(a, b)
     return _fmt(d["dm"], d["dm_err"])
 
 
@@ -1351,6 +1358,128 @@ VALUES.update({f"realpsf_dm_{t}": (lambda S, t=t: _fmt_dm(_realpsf(t))) for t in
 VALUES.update({f"realpsf_m3_{t}": (lambda S, t=t: _fmt(_realpsf(t)["m_ref"][0],
                                                        _realpsf(t)["m_ref_err"][0]))
                for t in REALPSF})
+
+
+def _span(values, fmt="+.2f", scale=1e3):
+    """'LO to HI' of ``values`` times ``scale`` (one value where the two read the same)."""
+    lo, hi = (format(v * scale, fmt) for v in (min(values), max(values)))
+    return lo if lo == hi else f"{lo} to {hi}"
+
+
+def _fig1pix(S):
+    """The ``fig1pix-*`` summaries by shear."""
+    return sorted((s for n, s in S.items() if n.startswith("fig1pix-")),
+                  key=lambda s: s["shear_true"][0])
+
+
+def _fig1pix_err(S, pick):
+    """The smallest or largest (``pick``) error of m among ``fig1pix-*``, its shear and
+    pairs."""
+    s = pick(_fig1pix(S), key=lambda s: _m(s)[1])
+    return f"{_m(s)[1] * 1e3:.2f} (g = {s['shear_true'][0]:g}, {s['n_pairs']:,} pairs)"
+
+
+def _pix_shifts(S, lo, hi):
+    """The paired shifts ``fig2pix-*`` - ``fig2-*`` on the same galaxies at lo <= S/N <=
+    hi: (model, S/N, :func:`_compare` dict)."""
+    names = [(m, s, f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
+             for m in ("exp", "dev") for s in FIG2PIX_S2N if lo <= s <= hi]
+    return [(m, s, _compare(a, b)) for m, s, a, b in names if a in S and b in S]
+
+
+def _pix_shift_end(S, lo, hi, pick, with_err):
+    """The smallest or largest (``pick``) paired shift of :func:`_pix_shifts`, where."""
+    m, s, d = pick(_pix_shifts(S, lo, hi), key=lambda r: r[2]["dm"])
+    v = _fmt_dm(d) if with_err else f"{d['dm'] * 1e3:+.2f}"
+    return f"{v} ({m} at S/N {s})"
+
+
+def _fig2pix_five(S):
+    """The ``fig2pix-dev-*`` points from S/N 23 to 123: weighted mean, its error, chi^2
+    against 0, points."""
+    pts = _fig2_points(S, "fig2pix-", "dev", 23, 123)
+    mean, err, _, _ = weighted_mean(pts)
+    return mean, err, chi2_zero(pts), len(pts)
+
+
+#: the dev points of fig2pix run with more pairs than fig2's (S/N 23 to 123)
+FIG2PIX_DEV_MORE = (23, 35, 53, 81, 123)
+#: isample (the Figure 2 point) against the compiled MCMC on the same galaxies
+ENSEMBLE_PAIR = ("fig2-dev-s0053", "diag-ensemble-dev-s0053")
+#: the 4000-sample diagnostic runs of dev (``diag-n4000-dev-sNNNN``)
+N4000_S2N = (23, 35, 53)
+
+
+def _n4000(s):
+    """The paired comparison 4000 - 1000 importance samples of dev at S/N ``s``."""
+    return _compare(f"diag-n4000-dev-s{s:04d}", f"fig2-dev-s{s:04d}")
+
+
+def _fig2pix_values():
+    """The prose of Figure 1 and 2 with the pixel's box in the PSF (``fig1pix-*``,
+    ``fig2pix-*``), the control (``fig1ctl-*``) and the sampler's checks (``diag-*``)."""
+    out = {
+        "fig1pix_n": lambda S: str(len(_fig1pix(S))),
+        "fig1pix_mean": lambda S: _mean_of(S, "fig1pix-"),
+        "fig1pix_chi2": lambda S: "{2:.1f} for {3}".format(
+            *weighted_mean([_m(s) for s in _fig1pix(S)])),
+        "fig1pix_max_m": lambda S: f"{max(abs(_m(s)[0]) for s in _fig1pix(S)) * 1e3:.2f}",
+        "fig1pix_err_lo": lambda S: _fig1pix_err(S, min),
+        "fig1pix_err_hi": lambda S: _fig1pix_err(S, max),
+        "fig1ctl_max_sigma": lambda S: _max_abs_sigma(S, "fig1ctl-"),
+        "fig1ctl_err": lambda S: _span([_m(s)[1] for n, s in S.items()
+                                        if n.startswith("fig1ctl-")], ".2f"),
+        "fig2_dev_mean5": lambda S: _fmt(*weighted_mean(
+            _fig2_points(S, "fig2-", "dev", 23, 123))[:2]),
+        "fig2pix_npts": lambda S: "/".join(sorted({str(len(_fig2_points(S, "fig2pix-", m)))
+                                                   for m in ("exp", "dev")})),
+        "fig2pix_max_sigma": lambda S: _max_abs_sigma(S, "fig2pix-"),
+        "fig2pix_shift_hi": lambda S: _span([d["dm"] for _, _, d in _pix_shifts(S, 123, 1e9)]),
+        "fig2pix_shift_hi_err": lambda S: _span([d["dm_err"] for _, _, d in
+                                                 _pix_shifts(S, 123, 1e9)], ".2f"),
+        "fig2pix_shift_lo_min": lambda S: _pix_shift_end(S, 0, 122, min, True),
+        "fig2pix_shift_lo_max": lambda S: _pix_shift_end(S, 0, 122, max, False),
+        "fig2pix_shift_lo_err": lambda S: _span([d["dm_err"] for _, _, d in
+                                                 _pix_shifts(S, 0, 122)], ".2f"),
+        "fig2pix_dev_ratio": lambda S: _span(
+            [S[f"fig2pix-dev-s{s:04d}"]["n_pairs"] / S[f"fig2-dev-s{s:04d}"]["n_pairs"]
+             for s in FIG2PIX_DEV_MORE], ".1f", 1),
+        "fig2pix_dev_pairs": lambda S: ", ".join(
+            f"{S[f'fig2pix-dev-s{s:04d}']['n_pairs']:,}" + (" pairs" if i == 0 else "")
+            + f" at {'S/N ' if i == 0 else ''}{s}" for i, s in enumerate(FIG2PIX_DEV_MORE)),
+        "fig2pix_dev_mean5": lambda S: _fmt(*_fig2pix_five(S)[:2]),
+        "fig2pix_dev_sig5": lambda S: f"{abs(_fig2pix_five(S)[0]) / _fig2pix_five(S)[1]:.1f}",
+        "fig2pix_dev_chi2_5": lambda S: "{2:.1f} for {3}".format(*_fig2pix_five(S)),
+        "ens_pairs": lambda S: f"{_compare(*ENSEMBLE_PAIR)['n_pairs']:,}",
+        "ens_dm": lambda S: _paired(S, *ENSEMBLE_PAIR),
+        "n4000_mean": lambda S: _fmt(*weighted_mean(
+            [(_n4000(s)["dm"], _n4000(s)["dm_err"]) for s in N4000_S2N])[:2]),
+        "n4000_cost": lambda S: _span([S[f"diag-n4000-dev-s{s:04d}"]["seconds_per_object"]
+                                       for s in N4000_S2N], ".3f", 1),
+        "n1000_cost": lambda S: _span([S[f"fig2-dev-s{s:04d}"]["seconds_per_object"]
+                                       for s in N4000_S2N], ".3f", 1),
+    }
+    for model in ("exp", "dev"):
+        for prefix, fmt in (("fig2pix", ".1f"), ("fig2", ".0f")):
+            out[f"{prefix}_chi2_{model}"] = lambda S, p=prefix, m=model, f=fmt: format(
+                chi2_zero(_fig2_points(S, p + "-", m)), f)
+        out[f"fig2pix_mean_{model}"] = lambda S, m=model: _fmt(
+            *weighted_mean(_fig2_points(S, "fig2pix-", m))[:2])
+    for s in (23, 53):  # the first pairs (those of fig2-*) against all of fig2pix's
+        pix, ref = f"fig2pix-dev-s{s:04d}", f"fig2-dev-s{s:04d}"
+        out[f"pix_dev{s}_first_n"] = lambda S, a=pix, b=ref: f"{_compare(a, b)['n_pairs']:,}"
+        out[f"pix_dev{s}_first"] = lambda S, a=pix, b=ref: _fmt(_compare(a, b)["m_a"],
+                                                                _compare(a, b)["m_a_err"])
+        out[f"pix_dev{s}_all_n"] = lambda S, a=pix: f"{S[a]['n_pairs']:,}"
+        out[f"pix_dev{s}_all"] = lambda S, a=pix: _fmt(*_m(S[a]))
+    for s in N4000_S2N:
+        out[f"n4000_dm_{s}"] = lambda S, s=s: _fmt_dm(_n4000(s))
+        out[f"n4000_pairs_{s}"] = lambda S, s=s: f"{_n4000(s)['n_pairs']:,}"
+    return out
+
+
+VALUES.update(_fig2pix_values())
+
 
 def fill_values(text, summaries) -> str:
     """``text`` with every ``<!--v:NAME-->...<!--/v-->`` set to ``VALUES[NAME]``."""
