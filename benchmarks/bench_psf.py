@@ -4,10 +4,13 @@
    pixel) for 1, 2, 3 and 5 Gaussians, EM and LM (without the pixel, for the box), as
    ratios to the paper's fit (EM, 1 Gaussian) of a Gaussian PSF image of the same FWHM.
 2. The whole per-object measurement (``fit_galaxy``: PSF fit, LM, 1000 importance samples)
-   of a GalSim exp galaxy at S/N 50 through that Moffat with ``measure``'s PSF fit (LM, 3
-   Gaussians, box) against one through the Gaussian PSF with the paper's PSF
-   fit (EM, 1 Gaussian) and the box, and through the Moffat with 2 LM Gaussians,
-   interleaved object by object (each case draws its own galaxies from one stream).
+   of a GalSim exp galaxy at S/N 50 with ``measure``'s defaults (its PSF fit, LM of 3
+   Gaussians without the pixel, the box, the merged model, the proposals aimed at the
+   posterior: ``MeasureConfig``'s ``fit`` section, so the benchmark follows the defaults)
+   through that Moffat, against the same through the Gaussian PSF with the paper's PSF
+   fit (EM, 1 Gaussian) in its place; and, with ``measure``'s defaults otherwise, the
+   Moffat with 2 LM Gaussians and the Gaussian PSF with measure's own 3; interleaved
+   object by object (each case draws its own galaxies from one stream).
 
     python benchmarks/bench_psf.py [--n 40]
 """
@@ -22,9 +25,9 @@ import galsim
 import numpy as np
 
 from pqrshear import Jacobian, Observation
+from pqrshear.config.measure import measure_config_from_dict
 from pqrshear.fitting import fit_galaxy
 from pqrshear.fitting.psf import fit_psf
-from pqrshear.priors import JointPrior
 
 FWHM = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(2.0)
 JAC = Jacobian(12.0, 12.0, dvdrow=1.0, dvdcol=0.0, dudrow=0.0, dudcol=1.0)
@@ -80,25 +83,35 @@ def main(argv=None):
         print(f"| {n} | {em * 1e3:.3f} | {em / ref:.2f} | {fe.niter} | {lm * 1e3:.3f} | "
               f"{lm / ref:.2f} | {fl.resid:.1e} |")
     rng = np.random.default_rng(5)
-    prior = JointPrior.paper()
+    cfg = measure_config_from_dict(None)
+    prior, fit_kw, sampler_kw = cfg.joint_prior(), cfg.fit.galaxy_kw(), cfg.fit.sampler_kw()
     # (label, PSF, PSF fit, Gaussians), interleaved object by object
-    cases = [("Gaussian PSF, EM 1", "gauss", "em", 1), ("Moffat, LM 3", "moffat", "lm", 3),
-             ("Moffat, LM 2", "moffat", "lm", 2)]
+    cases = [("Gaussian PSF, EM 1", "gauss", "em", 1),
+             (f"Moffat, measure's default ({fit_kw['psf_method'].upper()} "
+              f"{fit_kw['psf_ngauss']})", "moffat", fit_kw["psf_method"], fit_kw["psf_ngauss"]),
+             ("Moffat, LM 2", "moffat", "lm", 2),
+             (f"Gaussian PSF, measure's default ({fit_kw['psf_method'].upper()} "
+              f"{fit_kw['psf_ngauss']})", "gauss", fit_kw["psf_method"], fit_kw["psf_ngauss"])]
     times = {c[0]: [] for c in cases}
+    ngauss = {}
     for k in range(args.n + 1):
-        for label, kind, method, ngauss in cases:
+        for label, kind, method, npsf in cases:
             obs = _galaxy(kind, rng)
+            kw = {**fit_kw, "psf_method": method, "psf_ngauss": npsf}
             t0 = time.perf_counter()
-            fit_galaxy(obs, "exp", prior, rng=rng, pixel_integration="box",
-                       psf_method=method, psf_ngauss=ngauss)
+            fit = fit_galaxy(obs, cfg.fit_model, prior, sampler=cfg.fit.sampler, rng=rng,
+                             sampler_kw=sampler_kw, **kw)
             if k:  # the first is compilation
                 times[label].append(time.perf_counter() - t0)
+                ngauss[label] = fit.model_ngauss * npsf
     med = {k: float(np.median(v)) for k, v in times.items()}
     ref = med[cases[0][0]]
-    print("\nwhole measurement per object (S/N 50 exp, box), median, and ratio to the "
-          "Gaussian PSF:")
+    print(f"\nwhole measurement per object (S/N 50 exp; measure's defaults: "
+          f"{fit_kw}, sampler {cfg.fit.sampler} {sampler_kw}), median of {args.n}, and "
+          "ratio to the Gaussian PSF with EM 1:")
     for label in med:
-        print(f"  {label}: {med[label] * 1e3:.2f} ms, ratio {med[label] / ref:.2f}")
+        print(f"  {label}: {med[label] * 1e3:.2f} ms, ratio {med[label] / ref:.2f}, "
+              f"{ngauss[label]} convolved Gaussians in the sampler")
 
 if __name__ == "__main__":
     main()
