@@ -1481,6 +1481,60 @@ def _fig2pix_values():
 VALUES.update(_fig2pix_values())
 
 
+#: the PSF shape of the ``psf-*`` rows (``sim.psf_shape``)
+PSF_SHAPE = (0.03, -0.02)
+
+
+def _psf_g1_leak(S, shear=None):
+    """The elliptical Gaussian PSF's leakage measured in c2 (``psf-gauss-exp-g002``), carried
+    over to the PSF's g1: c1 in units of 1e-5, or c1 / ``shear`` (what one shear along g1
+    shows as m) in units of 1e-3."""
+    c, e = _c2(S["psf-gauss-exp-g002"])
+    ratio = PSF_SHAPE[0] / PSF_SHAPE[1]
+    if shear is None:
+        return _fmt(c * ratio, e * abs(ratio), scale=1e5)
+    return _fmt(c * ratio / shear, e * abs(ratio) / shear)
+
+
+def _pairs_ratio(S, a, b):
+    """sigma_m^2 x pairs of run ``a`` over run ``b``'s: how many times the pairs ``a`` needs
+    for ``b``'s sigma_m."""
+    return (_m(S[a])[1] ** 2 * S[a]["n_pairs"]) / (_m(S[b])[1] ** 2 * S[b]["n_pairs"])
+
+
+def _sig_dm(d):
+    """|Delta m| / its error of a paired comparison."""
+    return f"{abs(d['dm'] / d['dm_err']):.1f}"
+
+
+VALUES.update({
+    "realpsf_dm_span": lambda S: _span([_realpsf(t)["dm"] for t in REALPSF], ".1f"),
+    "psf_gauss_leak": lambda S: _leak(S["psf-gauss-exp-g002"]),
+    "psf_gauss_c1": lambda S: _psf_g1_leak(S),
+    "psf_ell_exp002": lambda S: _psf_g1_leak(S, 0.02),
+    "psf_ell_exp008": lambda S: _psf_g1_leak(S, 0.08),
+    "fig2_exp10_m": lambda S: _fmt(*_m(S["fig2-exp-s0010"])),
+    "boundary_sig": lambda S: _sig_dm(_boundary()),
+    # the share of the two runs' variance that the pairing removes, and the pairs that a
+    # paired error of 1e-3 would take, in units of the pairs run
+    "boundary_paired_share": lambda S: "{:.2f}".format(
+        1 - _boundary()["dm_err"] ** 2 / (_boundary()["m_a_err"] ** 2
+                                          + _boundary()["m_b_err"] ** 2)),
+    "boundary_pairs_1e3": lambda S: f"{(_boundary()['dm_err'] / 1e-3) ** 2:.0f}",
+    "merge_dev10_pairs": lambda S: f"{_merge('dev-s0010')['n_pairs']:,}",
+    "merge_dev10_sig": lambda S: _sig_dm(_merge("dev-s0010")),
+    "merge_dev10_tasks": lambda S: str(_merge("dev-s0010")["n_tasks"]),
+    "nc_exp35": lambda S: _fmt(*_m(S["fig2-exp-s0035"])),
+    "nc_indep35": lambda S: _fmt(*_m(S["noisecancel-exp-s0035-independent"])),
+    "nc_pairs_ratio": lambda S: "{:.0f}".format(_pairs_ratio(
+        S, "noisecancel-exp-s0035-independent", "fig2-exp-s0035")),
+    "modelbias_exp": lambda S: _fmt(*_m(S["modelbias-exp-s1000"])),
+    "modelbias_dev": lambda S: _fmt(*_m(S["modelbias-dev-s1000"]), scale=1e2),
+    "modelbiaspix_exp": lambda S: _fmt(*_m(S["modelbiaspix-exp-s1000"])),
+    "modelbiaspix_dev": lambda S: _fmt(*_m(S["modelbiaspix-dev-s1000"]), scale=1e2),
+})
+
+
 def fill_values(text, summaries) -> str:
     """``text`` with every ``<!--v:NAME-->...<!--/v-->`` set to ``VALUES[NAME]``."""
     def one(match):
