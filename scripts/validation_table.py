@@ -1502,6 +1502,13 @@ def _pairs_ratio(S, a, b):
     return (_m(S[a])[1] ** 2 * S[a]["n_pairs"]) / (_m(S[b])[1] ** 2 * S[b]["n_pairs"])
 
 
+def _box_plan(model, s2n):
+    """The pairs ``validate.py``'s plan gives ``fig2box-MODEL-sNNNN``."""
+    import validate
+
+    return validate.BOX_PAIRS[(model, s2n)]
+
+
 def _sig_dm(d):
     """|Delta m| / its error of a paired comparison."""
     return f"{abs(d['dm'] / d['dm_err']):.1f}"
@@ -1520,6 +1527,9 @@ VALUES.update({
     "boundary_paired_share": lambda S: "{:.2f}".format(
         1 - _boundary()["dm_err"] ** 2 / (_boundary()["m_a_err"] ** 2
                                           + _boundary()["m_b_err"] ** 2)),
+    "boundary_pairs": lambda S: f"{_boundary()['n_pairs']:,}",
+    "boundary_iso_pairs": lambda S: f"{S[BOUNDARY[0]]['n_pairs']:,}",
+    "box_dev10_plan": lambda S: f"{_box_plan('dev', 10):,}",
     "boundary_pairs_1e3": lambda S: f"{(_boundary()['dm_err'] / 1e-3) ** 2:.0f}",
     "merge_dev10_pairs": lambda S: f"{_merge('dev-s0010')['n_pairs']:,}",
     "merge_dev10_sig": lambda S: _sig_dm(_merge("dev-s0010")),
