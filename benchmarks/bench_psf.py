@@ -4,12 +4,12 @@
    pixel) for 1, 2, 3 and 5 Gaussians, EM and LM (without the pixel, for the box), as
    ratios to the paper's fit (EM, 1 Gaussian) of a Gaussian PSF image of the same FWHM.
 2. The whole per-object measurement (``fit_galaxy``: PSF fit, LM, 1000 importance samples)
-   of a GalSim exp galaxy at S/N 50 with ``measure``'s defaults (its PSF fit, LM of 3
-   Gaussians without the pixel, the box, the merged model, the proposals aimed at the
-   posterior: ``MeasureConfig``'s ``fit`` section, so the benchmark follows the defaults)
+   of a GalSim exp galaxy at S/N 50 with ``measure``'s defaults (``MeasureConfig``'s
+   ``fit`` section, so the benchmark follows them: today LM of 3 PSF Gaussians without the
+   pixel, the box, the merged model, the proposals aimed at the posterior)
    through that Moffat, against the same through the Gaussian PSF with the paper's PSF
    fit (EM, 1 Gaussian) in its place; and, with ``measure``'s defaults otherwise, the
-   Moffat with 2 LM Gaussians and the Gaussian PSF with measure's own 3; interleaved
+   Moffat with 2 LM Gaussians and the Gaussian PSF with measure's own PSF fit; interleaved
    object by object (each case draws its own galaxies from one stream).
 
     python benchmarks/bench_psf.py [--n 40]
@@ -68,8 +68,10 @@ def _time(fn, n):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--n", type=int, default=40, help="repeats per row (median)")
+    parser.add_argument("--n", type=int, default=40, help="repeats per row (median), >= 1")
     args = parser.parse_args(argv)
+    if args.n < 1:
+        parser.error(f"--n must be at least 1, got {args.n}")
     moffat, gauss = _psf_obs("moffat"), _psf_obs("gauss")
     ref = _time(lambda: fit_psf(gauss, 1, "em"), args.n)
     print(f"PSF fit, 25 x 25 image; reference: EM of 1 Gaussian on the Gaussian PSF "
@@ -93,7 +95,7 @@ def main(argv=None):
              (f"Gaussian PSF, measure's default ({fit_kw['psf_method'].upper()} "
               f"{fit_kw['psf_ngauss']})", "gauss", fit_kw["psf_method"], fit_kw["psf_ngauss"])]
     times = {c[0]: [] for c in cases}
-    ngauss = {}
+    ngauss = {c[0]: [] for c in cases}
     for k in range(args.n + 1):
         for label, kind, method, npsf in cases:
             obs = _galaxy(kind, rng)
@@ -103,15 +105,17 @@ def main(argv=None):
                              sampler_kw=sampler_kw, **kw)
             if k:  # the first is compilation
                 times[label].append(time.perf_counter() - t0)
-                ngauss[label] = fit.model_ngauss * npsf
+                ngauss[label].append(fit.model_ngauss * npsf)
     med = {k: float(np.median(v)) for k, v in times.items()}
     ref = med[cases[0][0]]
     print(f"\nwhole measurement per object (S/N 50 exp; measure's defaults: "
           f"{fit_kw}, sampler {cfg.fit.sampler} {sampler_kw}), median of {args.n}, and "
           "ratio to the Gaussian PSF with EM 1:")
     for label in med:
+        n = sorted(set(ngauss[label]))
+        span = f"{n[0]}" if len(n) == 1 else f"{n[0]} to {n[-1]}"
         print(f"  {label}: {med[label] * 1e3:.2f} ms, ratio {med[label] / ref:.2f}, "
-              f"{ngauss[label]} convolved Gaussians in the sampler")
+              f"{span} convolved Gaussians in the sampler")
 
 if __name__ == "__main__":
     main()

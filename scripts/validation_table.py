@@ -82,20 +82,25 @@ def quadratic_coefficient(runs):
 
 #: the S/N of the Figure 2 points run with the box in the PSF (``fig2pix-*``)
 FIG2PIX_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
+#: the PSF shape of the GalSim rows (``validate.py``'s ``sim.psf_shape``)
+PSF_SHAPE = (0.03, -0.02)
+#: isample (the Figure 2 point) against the compiled MCMC on the same galaxies
+ENSEMBLE_PAIR = ("fig2-dev-s0053", "diag-ensemble-dev-s0053")
+#: the 4000-sample diagnostic runs of dev (``diag-n4000-dev-sNNNN``)
+N4000_S2N = (23, 35, 53)
 #: the PSFs of the 2-Gaussian PSF-fit rows (``psf-TAGng2-exp-*``)
 NG2_PSFS = ("moffat25", "moffat35", "moffat45", "kolmogorov")
 PAIRS = (
     [(f"sampler-isample-{m}-s{s}", f"sampler-ensemble-{m}-s{s}")
      for m in ("exp", "dev") for s in ("0010", "0035", "1000")]
-    + [("fig2-dev-s0053", "diag-ensemble-dev-s0053"),
-       ("size-area-exp-s0023", "size-T-exp-s0023")]
+    + [ENSEMBLE_PAIR, ("size-area-exp-s0023", "size-T-exp-s0023")]
     + [(f"nsamples-exp-s0015-n{n}-{c}", "nsamples-exp-s0015-n1000-jackknife")
        for n in ("0100", "0300") for c in ("plain", "jackknife")]
     + [("nsamples-exp-s0015-n1000-plain", "nsamples-exp-s0015-n1000-jackknife")]
     + [(f"fig2pix-{m}-s{s:04d}", f"fig2-{m}-s{s:04d}")
        for m in ("exp", "dev") for s in FIG2PIX_S2N]
     + [(f"modelbiaspix-{m}-s1000", f"modelbias-{m}-s1000") for m in ("exp", "dev")]
-    + [(f"diag-n4000-dev-s{s}", f"fig2-dev-s{s}") for s in ("0023", "0035", "0053")]
+    + [(f"diag-n4000-dev-s{s:04d}", f"fig2-dev-s{s:04d}") for s in N4000_S2N]
     + [(f"areactl-shapeonly-{m}-s0023", f"area-{m}-s0023") for m in ("exp", "dev")]
     + [(f"psf-{p}-exp-{g}", f"psf-gauss-exp-{g}")
        for p in ("moffat25", "moffat25ng5", "moffat35", "moffat45", "kolmogorov")
@@ -602,18 +607,16 @@ BOUNDARY = ("boundary-iso-dev-s0010", "boundary-lmcov-dev-s0010")
 @functools.cache
 def _boundary():
     """The paired comparison of the two proposals at the LM boundary, or None."""
-    from pqrshear.campaign import compare_campaigns
-
     if not all(os.path.isdir(os.path.join(RESULTS, n)) for n in BOUNDARY):
         return None
-    return compare_campaigns(*(os.path.join(RESULTS, n) for n in BOUNDARY))
+    return _compare(*BOUNDARY)
 
 
 def _boundary_ratios(S):
     """(sigma_m^2 x objects, iso / lmcov; core-seconds per object, iso / lmcov)."""
     iso, lmcov = (S[n] for n in BOUNDARY)
-    var = (_m(iso)[1] ** 2 * iso["n_objects"]) / (_m(lmcov)[1] ** 2 * lmcov["n_objects"])
-    return var, iso["seconds_per_object"] / lmcov["seconds_per_object"]
+    return (_pairs_ratio(S, *BOUNDARY, count="n_objects"),
+            iso["seconds_per_object"] / lmcov["seconds_per_object"])
 
 
 def boundary_table(summaries) -> list:
@@ -656,12 +659,10 @@ MERGE_CASES = {
 @functools.cache
 def _merge(case):
     """The paired comparison merged - exact of ``merge-*-CASE``, or None."""
-    from pqrshear.campaign import compare_campaigns
-
-    names = [os.path.join(RESULTS, f"merge-{t}-{case}") for t in ("tol", "exact")]
-    if not all(os.path.isdir(n) for n in names):
+    names = [f"merge-{t}-{case}" for t in ("tol", "exact")]
+    if not all(os.path.isdir(os.path.join(RESULTS, n)) for n in names):
         return None
-    return compare_campaigns(*names)
+    return _compare(*names)
 
 
 def merge_table(summaries) -> list:
@@ -708,11 +709,9 @@ TARGET_SETUPS = {TARGET: "dev, S/N 10, mixtures", TARGET_EXP: "exp, S/N 10, mixt
 def _target(pair=TARGET):
     """The paired comparison posterior - likelihood target on their common tasks, or
     None."""
-    from pqrshear.campaign import compare_campaigns
-
     if not all(os.path.isdir(os.path.join(RESULTS, n)) for n in pair):
         return None
-    return compare_campaigns(*(os.path.join(RESULTS, n) for n in pair))
+    return _compare(*pair)
 
 
 def _target_pairs(S, pair=TARGET):
@@ -880,8 +879,9 @@ def selection_table() -> list:
     return lines
 
 
-def _leak(s, psf_g2=-0.02):
+def _leak(s, psf_g2=None):
     """c2 over the PSF's g2 (``sim.psf_shape`` of the ``psf-*`` rows), in per cent."""
+    psf_g2 = PSF_SHAPE[1] if psf_g2 is None else psf_g2
     c, e = _c2(s)
     return f"{c * 100 / psf_g2:+.2f} ± {e * 100 / abs(psf_g2):.2f} %"
 
@@ -911,10 +911,7 @@ def _max_paired(tags, a="psf-{t}-exp-{g}", b="psf-gauss-exp-{g}"):
     """The largest |paired m difference| of run ``a`` against run ``b`` (patterns in the
     PSF tag ``t`` and the shear ``g``; default: ``psf-TAG-exp-gNNN`` against the
     elliptical Gaussian), over the tags and both shears, and its error (units of 1e-3)."""
-    from pqrshear.campaign import compare_campaigns
-
-    rows = [compare_campaigns(os.path.join(RESULTS, a.format(t=t, g=g)),
-                              os.path.join(RESULTS, b.format(t=t, g=g)))
+    rows = [_compare(a.format(t=t, g=g), b.format(t=t, g=g))
             for t in tags for g in ("g002", "g008")]
     worst = max(rows, key=lambda d: abs(d["dm"]))
     return f"{abs(worst['dm']) * 1e3:.2f} ± {worst['dm_err'] * 1e3:.2f}"
@@ -1397,17 +1394,13 @@ def _pix_shift_end(S, lo, hi, pick, with_err):
 def _fig2pix_five(S):
     """The ``fig2pix-dev-*`` points from S/N 23 to 123: weighted mean, its error, chi^2
     against 0, points."""
-    pts = _fig2_points(S, "fig2pix-", "dev", 23, 123)
+    pts = _fig2_points(S, "fig2pix-", "dev", min(FIG2PIX_DEV_MORE), max(FIG2PIX_DEV_MORE))
     mean, err, _, _ = weighted_mean(pts)
     return mean, err, chi2_zero(pts), len(pts)
 
 
 #: the dev points of fig2pix run with more pairs than fig2's (S/N 23 to 123)
 FIG2PIX_DEV_MORE = (23, 35, 53, 81, 123)
-#: isample (the Figure 2 point) against the compiled MCMC on the same galaxies
-ENSEMBLE_PAIR = ("fig2-dev-s0053", "diag-ensemble-dev-s0053")
-#: the 4000-sample diagnostic runs of dev (``diag-n4000-dev-sNNNN``)
-N4000_S2N = (23, 35, 53)
 
 
 def _n4000(s):
@@ -1481,10 +1474,6 @@ def _fig2pix_values():
 VALUES.update(_fig2pix_values())
 
 
-#: the PSF shape of the ``psf-*`` rows (``sim.psf_shape``)
-PSF_SHAPE = (0.03, -0.02)
-
-
 def _psf_g1_leak(S, shear=None):
     """The elliptical Gaussian PSF's leakage measured in c2 (``psf-gauss-exp-g002``), carried
     over to the PSF's g1: c1 in units of 1e-5, or c1 / ``shear`` (what one shear along g1
@@ -1496,10 +1485,10 @@ def _psf_g1_leak(S, shear=None):
     return _fmt(c * ratio / shear, e * abs(ratio) / shear)
 
 
-def _pairs_ratio(S, a, b):
-    """sigma_m^2 x pairs of run ``a`` over run ``b``'s: how many times the pairs ``a`` needs
-    for ``b``'s sigma_m."""
-    return (_m(S[a])[1] ** 2 * S[a]["n_pairs"]) / (_m(S[b])[1] ** 2 * S[b]["n_pairs"])
+def _pairs_ratio(S, a, b, count="n_pairs"):
+    """sigma_m^2 x ``count`` (pairs or objects) of run ``a`` over run ``b``'s: how many
+    times the pairs ``a`` needs for ``b``'s sigma_m."""
+    return (_m(S[a])[1] ** 2 * S[a][count]) / (_m(S[b])[1] ** 2 * S[b][count])
 
 
 def _box_plan(model, s2n):
@@ -1551,7 +1540,11 @@ def fill_values(text, summaries) -> str:
         name = match.group(1)
         if name not in VALUES:
             raise KeyError(f"README quotes an unknown value {name!r}")
-        return f"<!--v:{name}-->{VALUES[name](summaries)}<!--/v-->"
+        try:
+            text = VALUES[name](summaries)
+        except (KeyError, TypeError, ValueError) as exc:  # a run missing or not comparable
+            raise RuntimeError(f"README value {name!r}: {type(exc).__name__}: {exc}") from exc
+        return f"<!--v:{name}-->{text}<!--/v-->"
     return _VALUE.sub(one, text)
 
 
