@@ -95,7 +95,9 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
   ``fig2-dev-s0023``, ``-s0035`` and ``-s0053`` with 4000 importance samples per galaxy.
 - ``target-posterior-{dev,exp}-s0010``: the first pairs of ``fig2box-{dev,exp}-s0010`` with
   the importance proposals aimed at the posterior with the shape prior
-  (``fit.isample.target: posterior``); ``target-posterior-realpsf-moffat35-exp-g002``:
+  (``fit.isample.target: posterior``); ``target-posterior-{dev,exp}-s0015``: the same
+  for the first pairs of ``fig2box-{dev,exp}-s0015`` (their proposal at the boundary);
+  ``target-posterior-realpsf-moffat35-exp-g002``:
   ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise);
   ``target-{likelihood,posterior}-realpsf-moffat35-exp-s0015-g008``: the same set-up at
   S/N 15 and shear 0.08 with each target, on the same galaxies and noise.
@@ -201,6 +203,8 @@ BOUNDARY_PAIRS = 80000
 MERGE_PAIRS_S10 = 16000
 #: fig2box-dev-s0010's pairs (those run so far) with the proposals aimed at the posterior
 TARGET_PAIRS_S10 = 345000
+#: the first pairs of fig2box-{exp,dev}-s0015 with the proposals aimed at the posterior
+TARGET_PAIRS_S15 = {"exp": 120000, "dev": 100000}
 #: GalSim exp galaxies through a Moffat at S/N 15 with both targets (paired)
 TARGET_PAIRS_REAL15 = 8000
 
@@ -550,6 +554,16 @@ def plan():
                               "fit.isample.shuffle": True, "fit.isample.boundary_width": width,
                               "fit.isample.target": "posterior",
                               "sim.n_pairs": TARGET_PAIRS_S10, "run.pairs_per_task": 250}))
+    # and at S/N 15 (fig2box-{exp,dev}-s0015, both high with the samples in the order
+    # drawn: README): fig2box's settings with the posterior target and the
+    # samples shuffled (which that target needs), on the same galaxies and noise
+    for model in ("exp", "dev"):
+        runs.append(dict(name=f"target-posterior-{model}-s0015", path=_fig2_file(model, 15),
+                         set={**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
+                              "fit.isample.shuffle": True, "fit.isample.boundary_width": None,
+                              "fit.isample.target": "posterior",
+                              "sim.n_pairs": TARGET_PAIRS_S15[model],
+                              "run.pairs_per_task": 250}))
     # and on GalSim galaxies under nature's conditions (zero noise): merge-tol-realpsf-*
     # with the proposals aimed at the posterior
     runs.append(dict(name="target-posterior-realpsf-moffat35-exp-g002",
