@@ -37,3 +37,12 @@ def test_check_detects_a_stale_inline_value(tmp_path, monkeypatch):
 
     with pytest.raises(KeyError, match="no_such_value"):
         validation_table.main(["--check"])
+
+
+def test_a_value_whose_run_is_missing_names_itself(monkeypatch):
+    import pytest
+
+    monkeypatch.setitem(validation_table.VALUES, "fig1_floor",
+                        lambda S: S["no-such-run"]["m"])
+    with pytest.raises(RuntimeError, match="fig1_floor.*no-such-run"):
+        validation_table.fill_values("<!--v:fig1_floor-->x<!--/v-->", {})
