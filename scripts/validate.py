@@ -96,7 +96,8 @@ Plan (sizes from a 400-pair pilot per S/N: sigma_m sqrt(n_pairs) is about 1.8 at
 - ``target-posterior-{dev,exp}-s0010``: the first pairs of ``fig2box-{dev,exp}-s0010`` with
   the importance proposals aimed at the posterior with the shape prior
   (``fit.isample.target: posterior``); ``target-posterior-{dev,exp}-s0015``: the same
-  for the first pairs of ``fig2box-{dev,exp}-s0015`` (their proposal at the boundary);
+  for the first pairs of ``fig2box-{dev,exp}-s0015`` (their proposal at the boundary),
+  and ``target-posterior-exp-s0015-seed1901`` the exp one on galaxies of another seed;
   ``target-posterior-realpsf-moffat35-exp-g002``:
   ``merge-tol-realpsf-moffat35-exp-g002`` with that target (GalSim, zero noise);
   ``target-{likelihood,posterior}-realpsf-moffat35-exp-s0015-g008``: the same set-up at
@@ -205,6 +206,8 @@ MERGE_PAIRS_S10 = 16000
 TARGET_PAIRS_S10 = 345000
 #: the first pairs of fig2box-{exp,dev}-s0015 with the proposals aimed at the posterior
 TARGET_PAIRS_S15 = {"exp": 120000, "dev": 100000}
+#: exp at S/N 15 with the posterior target on galaxies of another seed
+TARGET_PAIRS_S15_RESEED = 80000
 #: GalSim exp galaxies through a Moffat at S/N 15 with both targets (paired)
 TARGET_PAIRS_REAL15 = 8000
 
@@ -557,13 +560,16 @@ def plan():
     # and at S/N 15 (fig2box-{exp,dev}-s0015, both high with the samples in the order
     # drawn: README): fig2box's settings with the posterior target and the
     # samples shuffled (which that target needs), on the same galaxies and noise
+    posterior15 = {**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
+                   "fit.isample.shuffle": True, "fit.isample.boundary_width": None,
+                   "fit.isample.target": "posterior", "run.pairs_per_task": 250}
     for model in ("exp", "dev"):
         runs.append(dict(name=f"target-posterior-{model}-s0015", path=_fig2_file(model, 15),
-                         set={**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
-                              "fit.isample.shuffle": True, "fit.isample.boundary_width": None,
-                              "fit.isample.target": "posterior",
-                              "sim.n_pairs": TARGET_PAIRS_S15[model],
-                              "run.pairs_per_task": 250}))
+                         set={**posterior15, "sim.n_pairs": TARGET_PAIRS_S15[model]}))
+    # and exp at S/N 15 with those settings on other galaxies and noise (another seed):
+    # whether the point is high on these pairs only
+    runs.append(dict(name="target-posterior-exp-s0015-seed1901", path=_fig2_file("exp", 15),
+                     set={**posterior15, "seed": 1901, "sim.n_pairs": TARGET_PAIRS_S15_RESEED}))
     # and on GalSim galaxies under nature's conditions (zero noise): merge-tol-realpsf-*
     # with the proposals aimed at the posterior
     runs.append(dict(name="target-posterior-realpsf-moffat35-exp-g002",
