@@ -700,8 +700,12 @@ TARGET_REAL = ("target-posterior-realpsf-moffat35-exp-g002",
 #: and at S/N 15 and shear 0.08 there, both targets run for the pair
 TARGET_REAL15 = ("target-posterior-realpsf-moffat35-exp-s0015-g008",
                  "target-likelihood-realpsf-moffat35-exp-s0015-g008")
+#: and at S/N 15 (fig2box-*-s0015, high with the samples in the order drawn)
+TARGET_EXP15 = ("target-posterior-exp-s0015", "fig2box-exp-s0015")
+TARGET_DEV15 = ("target-posterior-dev-s0015", "fig2box-dev-s0015")
 #: how target_table names each pair's set-up
 TARGET_SETUPS = {TARGET: "dev, S/N 10, mixtures", TARGET_EXP: "exp, S/N 10, mixtures",
+                 TARGET_DEV15: "dev, S/N 15, mixtures", TARGET_EXP15: "exp, S/N 15, mixtures",
                  TARGET_REAL15: "exp, S/N 15, GalSim Moffat 3.5, shear 0.08"}
 
 
@@ -735,8 +739,9 @@ def target_table(summaries) -> list:
         return []
     lines = ["**The importance proposals aimed at the posterior** (`fit.isample.target: "
              "posterior`, today's default, against `likelihood`, on the same galaxies and "
-             "noise: at S/N 10 with the box, `target-posterior-*-s0010` against the first "
-             "pairs of `fig2box-*-s0010`; on GalSim exp galaxies through an elliptical "
+             "noise: at S/N 10 and 15 with the box, `target-posterior-*-s0010` and `-s0015` "
+             "(the samples shuffled, which that target needs) against the first pairs of "
+             "`fig2box-*-s0010` and `-s0015`; on GalSim exp galaxies through an elliptical "
              "Moffat 3.5 drawn with its pixel (3 Gaussians by LM), area-preserving shear and "
              "a WCS per pair at S/N 15, `target-*-realpsf-moffat35-exp-s0015-*`; m in units "
              "of 1e-3; `python scripts/validate.py --only target-`; the costs from runs at "
@@ -1333,7 +1338,15 @@ def _target_values(prefix, pair) -> dict:
     }
 
 
+#: exp at S/N 15 with today's settings on galaxies of another seed
+RESEED_EXP15 = "target-posterior-exp-s0015-seed1901"
+VALUES.update({
+    "reseed_exp15_m": lambda S: _fmt(*_m(S[RESEED_EXP15])),
+    "reseed_exp15_pairs": lambda S: f"{S[RESEED_EXP15]['n_pairs']:,}",
+    "reseed_exp15_sig": lambda S: _sigmas(S[RESEED_EXP15]),
+})
 for _prefix, _pair in (("target", TARGET), ("target_exp", TARGET_EXP),
+                       ("target_exp15", TARGET_EXP15), ("target_dev15", TARGET_DEV15),
                        ("target_real15", TARGET_REAL15)):
     VALUES.update(_target_values(_prefix, _pair))
 VALUES.update({
