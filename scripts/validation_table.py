@@ -1344,6 +1344,11 @@ VALUES.update({
     "reseed_exp15_m": lambda S: _fmt(*_m(S[RESEED_EXP15])),
     "reseed_exp15_pairs": lambda S: f"{S[RESEED_EXP15]['n_pairs']:,}",
     "reseed_exp15_sig": lambda S: _sigmas(S[RESEED_EXP15]),
+    # the two exp runs at S/N 15 with today's settings (independent galaxies): together
+    "exp15_today_mean": lambda S: _fmt(*weighted_mean(
+        [_m(S[n]) for n in (TARGET_EXP15[0], RESEED_EXP15)])[:2]),
+    "exp15_today_pairs": lambda S: "{:,}".format(
+        sum(S[n]["n_pairs"] for n in (TARGET_EXP15[0], RESEED_EXP15))),
 })
 for _prefix, _pair in (("target", TARGET), ("target_exp", TARGET_EXP),
                        ("target_exp15", TARGET_EXP15), ("target_dev15", TARGET_DEV15),
