@@ -133,7 +133,9 @@ S2N = (10, 15, 23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
 FIG2_PAIRS = {10: 20000, 15: 16000, 23: 12000, 35: 10000, 53: 6000, 81: 4000}
 FAST = {"fit.sampler": "isample", "sim.noise_cancel": True}
 AREA = {"sim.size_under_shear": "area", "fit.pixel_integration": "box"}
-_GALSIM_PSF = {"sim.backend": "galsim", "sim.psf_shape": [0.03, -0.02]}
+#: the PSF shape of the GalSim rows (g1, g2)
+PSF_SHAPE = (0.03, -0.02)
+_GALSIM_PSF = {"sim.backend": "galsim", "sim.psf_shape": list(PSF_SHAPE)}
 PSFS = {"moffat25": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 2.5},
         "moffat35": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 3.5},
         "moffat45": {**_GALSIM_PSF, "sim.psf": "moffat", "sim.psf_beta": 4.5},
@@ -551,25 +553,25 @@ def plan():
     # the posterior with the shape prior (fit.isample.target): the same galaxies and noise;
     # and exp at S/N 10, the control (fig2box-exp-s0010's galaxies and its proposal at the
     # boundary; the samples shuffled, as the posterior target's jackknife needs)
+    def posterior_box(width, n_pairs):  # fig2box's settings, the posterior target
+        return {**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
+                "fit.isample.shuffle": True, "fit.isample.boundary_width": width,
+                "fit.isample.target": "posterior", "sim.n_pairs": n_pairs,
+                "run.pairs_per_task": 250}
+
     for model, width in (("dev", 0.3), ("exp", None)):
         runs.append(dict(name=f"target-posterior-{model}-s0010", path=_fig2_file(model, 10),
-                         set={**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
-                              "fit.isample.shuffle": True, "fit.isample.boundary_width": width,
-                              "fit.isample.target": "posterior",
-                              "sim.n_pairs": TARGET_PAIRS_S10, "run.pairs_per_task": 250}))
+                         set=posterior_box(width, TARGET_PAIRS_S10)))
     # and at S/N 15 (fig2box-{exp,dev}-s0015, both high with the samples in the order
     # drawn: README): fig2box's settings with the posterior target and the
     # samples shuffled (which that target needs), on the same galaxies and noise
-    posterior15 = {**FAST, "fit.pixel_integration": "box", "fit.merge_tol": None,
-                   "fit.isample.shuffle": True, "fit.isample.boundary_width": None,
-                   "fit.isample.target": "posterior", "run.pairs_per_task": 250}
     for model in ("exp", "dev"):
         runs.append(dict(name=f"target-posterior-{model}-s0015", path=_fig2_file(model, 15),
-                         set={**posterior15, "sim.n_pairs": TARGET_PAIRS_S15[model]}))
+                         set=posterior_box(None, TARGET_PAIRS_S15[model])))
     # and exp at S/N 15 with those settings on other galaxies and noise (another seed):
     # whether the point is high on these pairs only
     runs.append(dict(name="target-posterior-exp-s0015-seed1901", path=_fig2_file("exp", 15),
-                     set={**posterior15, "seed": 1901, "sim.n_pairs": TARGET_PAIRS_S15_RESEED}))
+                     set={**posterior_box(None, TARGET_PAIRS_S15_RESEED), "seed": 1901}))
     # and on GalSim galaxies under nature's conditions (zero noise): merge-tol-realpsf-*
     # with the proposals aimed at the posterior
     runs.append(dict(name="target-posterior-realpsf-moffat35-exp-g002",

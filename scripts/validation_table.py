@@ -21,6 +21,7 @@ import re
 import sys
 
 import numpy as np
+import validate  # scripts/, beside this one: the plan
 import yaml
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -80,10 +81,10 @@ def quadratic_coefficient(runs):
     return a, err, chi2, len(g) - 1, quartic
 
 
-#: the S/N of the Figure 2 points run with the box in the PSF (``fig2pix-*``)
-FIG2PIX_S2N = (23, 35, 53, 81, 123, 187, 285, 433, 658, 1000)
-#: the PSF shape of the GalSim rows (``validate.py``'s ``sim.psf_shape``)
-PSF_SHAPE = (0.03, -0.02)
+#: the S/N of the Figure 2 points run with the box in the PSF (``fig2pix-*``), and the PSF
+#: shape of the GalSim rows: the plan's
+FIG2PIX_S2N = validate.PIXEL_S2N
+PSF_SHAPE = validate.PSF_SHAPE
 #: isample (the Figure 2 point) against the compiled MCMC on the same galaxies
 ENSEMBLE_PAIR = ("fig2-dev-s0053", "diag-ensemble-dev-s0053")
 #: the 4000-sample diagnostic runs of dev (``diag-n4000-dev-sNNNN``)
@@ -317,8 +318,6 @@ def _c2(s, expand="truth"):
 
 def box_table(summaries) -> list:
     """``fig2box-*``: Figure 2 with the box from its cumulants, and what is left to run."""
-    import validate
-
     rows = {(s["model"], round(float(s["s2n"]))): s for n, s in summaries.items()
             if n.startswith("fig2box-")}
     if not rows:
@@ -467,8 +466,6 @@ def psf_tables(summaries) -> list:
 
 def deep_prior(name):
     """The ``prior`` section fitted to the deep run ``name`` (``scripts/validate.py``)."""
-    import validate
-
     return validate.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
 
 
@@ -835,8 +832,6 @@ def _target_real_line(S) -> list:
 
 def _target_plan(S, i):
     """'N pairs, H core-hours' for sigma_m = 1e-3 from run ``TARGET[i]``."""
-    import validate
-
     s = S[TARGET[i]]
     pairs = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[i]), 1e-3)
     return f"{pairs:,} pairs, {pairs * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
@@ -855,8 +850,6 @@ def _target_reach(S):
 
 def _target_left(S):
     """'N pairs, H core-hours' still to run for sigma_m = 1e-3 in ``TARGET[0]``."""
-    import validate
-
     s = S[TARGET[0]]
     need = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[0]), 1e-3)
     left = max(0, need - s["n_pairs"])
@@ -1511,8 +1504,6 @@ def _pairs_ratio(S, a, b, count="n_pairs"):
 
 def _box_plan(model, s2n):
     """The pairs ``validate.py``'s plan gives ``fig2box-MODEL-sNNNN``."""
-    import validate
-
     return validate.BOX_PAIRS[(model, s2n)]
 
 
