@@ -210,6 +210,10 @@ TARGET_PAIRS_S10 = 345000
 TARGET_PAIRS_S15 = {"exp": 120000, "dev": 100000}
 #: exp at S/N 15 with the posterior target on galaxies of another seed
 TARGET_PAIRS_S15_RESEED = 80000
+#: issue 34: dev at S/N 15 on a fresh seed, planned for sigma_m = 7e-4 (1.68e-3 on 100,000
+#: pairs of target-posterior-dev-s0015, scaled as 1/sqrt(n_pairs))
+REPLICATE_PAIRS_S15 = {"dev": 580000, "exp": 235000}
+REPLICATE_SEED_S15 = 2026
 #: GalSim exp galaxies through a Moffat at S/N 15 with both targets (paired)
 TARGET_PAIRS_REAL15 = 8000
 
@@ -572,6 +576,13 @@ def plan():
     # whether the point is high on these pairs only
     runs.append(dict(name="target-posterior-exp-s0015-seed1901", path=_fig2_file("exp", 15),
                      set={**posterior_box(None, TARGET_PAIRS_S15_RESEED), "seed": 1901}))
+    # issue 34: independent replications at S/N 15 with today's settings on a fresh seed,
+    # each planned for sigma_m = 7e-4
+    for model in ("dev", "exp"):
+        runs.append(dict(name=f"replicate-{model}-s0015-seed{REPLICATE_SEED_S15}",
+                         path=_fig2_file(model, 15),
+                         set={**posterior_box(None, REPLICATE_PAIRS_S15[model]),
+                              "seed": REPLICATE_SEED_S15}))
     # and on GalSim galaxies under nature's conditions (zero noise): merge-tol-realpsf-*
     # with the proposals aimed at the posterior
     runs.append(dict(name="target-posterior-realpsf-moffat35-exp-g002",
