@@ -1,5 +1,5 @@
-"""The ``pqrshear`` command line: ``run``, ``summarize``, ``plot``, ``config``, and for real
-data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`).
+"""The ``pqrshear`` command line: ``run``, ``summarize``, ``pack``, ``plot``, ``config``, and
+for real data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`).
 
 ``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
 is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
@@ -12,6 +12,7 @@ Examples::
     pqrshear run configs/paper/fig2/dev-s2n0010.yaml --out runs/dev10 --set sim.n_pairs=20000
     pqrshear run cfg.yaml --out runs/x --scheduler tcp://10.0.0.5:8786
     pqrshear summarize runs/dev10
+    pqrshear pack runs/dev10                       # its sums files into runs/dev10/sums.npz
     pqrshear plot runs/fig2/* --out fig2.png       # writes fig2.png and fig2.pdf
     pqrshear config --keys run                     # every key, its default and meaning
 """
@@ -57,6 +58,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print summary.json instead of text")
     s.add_argument("--no-write", action="store_true", help="do not write DIR/summary.json "
                    "(implied for a read-only directory)")
+
+    k = sub.add_parser("pack", help="pack a campaign's sums files into one file, checked")
+    k.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
+    k.add_argument("--dry-run", action="store_true", help="check only; write and remove "
+                   "nothing")
 
     pl = sub.add_parser("plot", help="draw Figure 1 or 2 from campaign directories")
     pl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
@@ -147,6 +153,27 @@ def _cmd_summarize(args) -> int:
     return 0
 
 
+def _cmd_pack(args) -> int:
+    from .campaign import pack_campaign
+
+    status = 0
+    for path in args.dirs:
+        try:
+            r = pack_campaign(path, dry_run=args.dry_run)
+        except PqrshearError as exc:
+            _err(str(exc))
+            status = 2
+            continue
+        if not r.n_files:
+            print(f"{r.path}: nothing to pack ({r.n_tasks} tasks already packed)")
+            continue
+        checked = "summary.json reproduced" if r.summary_checked else "no summary.json"
+        did = "would pack" if args.dry_run else "packed"
+        print(f"{r.path}: {did} {r.n_files} sums files ({r.file_bytes} bytes) into "
+              f"sums.npz ({r.n_tasks} tasks, {r.pack_bytes} bytes); {checked}")
+    return status
+
+
 def _cmd_plot(args) -> int:
     from .plots import plot_campaigns
 
@@ -194,7 +221,7 @@ def main(argv=None) -> int:
     except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
     handler = getattr(args, "handler", None) or {
-        "run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,
+        "run": _cmd_run, "summarize": _cmd_summarize, "pack": _cmd_pack, "plot": _cmd_plot,
         "config": _cmd_config}[args.command]
     try:
         return handler(args)

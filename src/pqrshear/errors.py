@@ -21,6 +21,7 @@ __all__ = [
     "FitError",
     "RunError",
     "CampaignError",
+    "PackError",
     "InputFileError",
     "OutputFileError",
 ]
@@ -97,6 +98,11 @@ class RunError(PqrshearError, RuntimeError):
 
 #: the name of :class:`RunError` before measurements shared the run layer
 CampaignError = RunError
+
+
+class PackError(RunError):
+    """A campaign's packed partial sums (``sums.npz``) cannot be read, or a campaign cannot
+    be packed; the message names the file and the task."""
 
 
 class InputFileError(PqrshearError, OSError):

@@ -11,9 +11,11 @@ An adapter: it reads, writes and orchestrates, and leaves the science to
 execution to :mod:`pqrshear.runtime`.  Modules: :mod:`.plan` (tasks and seeds),
 :mod:`.task` (one task: simulate, fit, per-object terms, partial sums), :mod:`.store`
 (directory, manifest, resume), :mod:`.runner`, :mod:`.summary`, :mod:`.paired` (paired
-comparison of two campaigns on the same galaxies).
+comparison of two campaigns on the same galaxies), :mod:`.packed` and :mod:`.pack` (a
+campaign's partial sums packed into one file).
 """
 
+from .pack import PackReport, pack_campaign
 from .paired import compare_campaigns, opposite_shears
 from .plan import Task, pair_rng, plan_tasks
 from .runner import RunReport, run_campaign
@@ -38,4 +40,5 @@ __all__ = [
     "CampaignDir", "RunReport", "run_campaign", "summarize", "format_summary", "TIMING_KEYS",
     "compare_campaigns",
     "opposite_shears",
+    "pack_campaign", "PackReport",
 ]

@@ -9,6 +9,8 @@ Layout::
                                (one row per object), EXPAND (expansion shears), CONFIG
                                (the science configuration as JSON)
     DIR/sums/task-K.json       its partial sums and timing: the task's *done marker*
+    DIR/sums.npz               the sums files of finished tasks packed into one file
+                               (:mod:`.packed`, :func:`~pqrshear.campaign.pack_campaign`)
     DIR/summary.json           written by :func:`~pqrshear.campaign.summarize`
 
 A task is done when its sums file exists and verifies (:mod:`pqrshear.runtime.workdir`):
@@ -17,6 +19,13 @@ is run again; on every start a sums file that does not read back, or a file that
 match its checksum, is removed, reported and run again.  Catalogs may be deleted: a
 campaign copied as its small files alone (manifest, config and ``sums/``) resumes,
 summarises and extends without re-running its finished tasks.
+
+A packed task is done as a task with a sums file is, and reads the same: a task's sums
+are read from its file if it has one, else from ``sums.npz``.  A resumed or grown packed
+campaign writes its new tasks as files (pack it again to fold them in).  On every start
+each packed task's sums must rebuild the bytes of its sums file that the manifest
+recorded; a pack that does not is a :class:`~pqrshear.errors.PackError` naming it (a pack
+is never removed or rewritten by a run).
 
 Rules for an existing directory: the science hash (:meth:`~pqrshear.config.Config.hash`)
 must match, else the run is refused naming the keys that differ; a larger ``sim.n_pairs``
@@ -28,6 +37,7 @@ rebuilt from ``config.yaml`` and the sums files when they agree with the request
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import re
@@ -35,11 +45,12 @@ from dataclasses import dataclass
 
 from ..config import EXECUTOR_KEYS, Config, stored_config
 from ..config.schema import read_yaml
-from ..errors import ConfigError, PqrshearValueError, RunError
+from ..errors import ConfigError, PackError, PqrshearValueError, RunError
 from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
 from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
+from .packed import PACK_FILE, PackedSums
 from .plan import Task, plan_tasks
 from .task import TaskOutput, task_columns
 
@@ -62,20 +73,29 @@ class TaskRecord:
     sums_minus: BlockSums | None = None
 
 
+_UNREAD = object()
+
+
 class CampaignDir(WorkDir):
     """A campaign directory (see the module notes for the layout and the rules).
 
     Parameters
     ----------
     path : path-like
+    packed : PackedSums, optional
+        Read the packed sums from this instead of ``DIR/sums.npz``, and no sums file: a
+        view of a pack being checked before it replaces them (:mod:`.pack`).
     """
 
-    def __init__(self, path):
+    def __init__(self, path, packed: PackedSums | None = None):
         super().__init__(path, FORMAT, "campaign", unit="task")
         self.catalog_dir = os.path.join(self.path, "catalogs")
         self.sums_dir = os.path.join(self.path, "sums")
+        self.pack_path = os.path.join(self.path, PACK_FILE)
         self.breaks: list[int] = []
         self.config_: Config | None = None
+        self._read_files = packed is None
+        self._packed = _UNREAD if packed is None else packed
 
     # ------------------------------------------------------------------ reading
     def manifest(self) -> dict:
@@ -111,9 +131,37 @@ class CampaignDir(WorkDir):
                 out.add(int(m.group(1)))
         return out
 
+    def packed(self) -> PackedSums | None:
+        """The packed sums (``DIR/sums.npz``, read once), None without; PackError if it
+        cannot be read."""
+        if self._packed is _UNREAD:
+            self._packed = PackedSums(self.pack_path) if os.path.isfile(self.pack_path) \
+                else None
+        return self._packed
+
+    def task_files(self) -> set[int]:
+        """Tasks with a sums file."""
+        return self._present(self.sums_dir, "json") if self._read_files else set()
+
     def done_indices(self) -> set[int]:
-        """Tasks whose sums file exists (verified by :meth:`prepare` when a run starts)."""
-        return self._present(self.sums_dir, "json")
+        """Tasks with a sums file or packed sums (verified by :meth:`prepare` when a run
+        starts)."""
+        packed = self.packed()
+        return self.task_files() | (packed.indices() if packed is not None else set())
+
+    def _packed_only(self, index: int) -> bool:
+        """Task ``index`` is read from the pack (it has no sums file)."""
+        packed = self.packed()
+        return packed is not None and index in packed and not (
+            self._read_files and os.path.isfile(self.sums_path(index)))
+
+    def task_text(self, index: int) -> bytes:
+        """The bytes of task ``index``'s sums file (rebuilt from the pack for a packed
+        task); OSError if it has none."""
+        if self._packed_only(index):
+            return self.packed().task_text(index)
+        with open(self.sums_path(index), "rb") as fh:
+            return fh.read()
 
     def tasks(self, config: Config | None = None) -> list[Task]:
         """The plan of the campaign (from ``config`` or the stored configuration)."""
@@ -122,17 +170,26 @@ class CampaignDir(WorkDir):
 
     def read_task(self, index: int) -> TaskRecord:
         """The partial sums of one finished task (RunError naming the file if unreadable)."""
+        if self._packed_only(index):
+            return self._record(self.packed().record(index))
         path = self.sums_path(index)
         try:
             with open(path, encoding="utf-8") as fh:
-                d = json.load(fh)
-            minus = d.get("sums_minus")
-            return TaskRecord(int(d["task"]), int(d.get("first_pair", -1)), int(d["n_pairs"]),
-                              BlockSums.from_dict(d["sums"]), dict(d.get("timing", {})),
-                              None if minus is None else BlockSums.from_dict(minus))
+                return self._record(json.load(fh))
         except (OSError, ValueError, KeyError, TypeError, PqrshearValueError) as exc:
             raise RunError(f"{path}: unreadable partial sums ({exc}); run the campaign "
                            "again to redo this task", value=path) from None
+
+    @staticmethod
+    def _record(d: dict) -> TaskRecord:
+        """A sums file's dict (its sums as dicts or, from a pack, as BlockSums)."""
+        def sums(v):
+            return v if isinstance(v, BlockSums) else BlockSums.from_dict(v)
+
+        minus = d.get("sums_minus")
+        return TaskRecord(int(d["task"]), int(d.get("first_pair", -1)), int(d["n_pairs"]),
+                          sums(d["sums"]), dict(d.get("timing", {})),
+                          None if minus is None else sums(minus))
 
     # ------------------------------------------------------------------ preparing
     def prepare(self, config: Config, extend: bool = False) -> Config:
@@ -194,6 +251,7 @@ class CampaignDir(WorkDir):
             self.config_ = config
             self.verify_done(self.done_indices(), self._files_of, self._check_task,
                              self._remove_task)
+            self.verify_packed()
             atomic_write_text(os.path.join(self.path, "config.yaml"), config.to_yaml())
             self.write_manifest(config)
         except OSError as exc:
@@ -263,7 +321,49 @@ class CampaignDir(WorkDir):
     def _files_of(self, k: int) -> list[str]:
         return [p for p in (self.catalog_path(k), self.sums_path(k)) if os.path.isfile(p)]
 
+    def sums_key(self, k: int) -> str:
+        """The manifest's checksum key of task ``k``'s sums file (``sums/task-K.json``)."""
+        return os.path.relpath(self.sums_path(k), self.path)
+
+    def record_done(self, index: int, paths) -> None:
+        """:meth:`WorkDir.record_done`, with a packed task's sums file checksummed from
+        the bytes the pack rebuilds."""
+        super().record_done(index, paths)
+        if self._packed_only(int(index)):
+            text = self.packed().task_text(int(index))
+            self.checksums[int(index)][self.sums_key(index)] = _sha256(text)
+
+    def verify_packed(self) -> None:
+        """Check every packed task against the checksum of its sums file in the manifest.
+
+        Raises
+        ------
+        PackError
+            A packed task rebuilds other bytes than its sums file had, naming the pack and
+            the task.
+        """
+        packed = self.packed()
+        if packed is None:
+            return
+        for k in sorted(packed.indices()):
+            want = self.checksums.get(k, {}).get(self.sums_key(k))
+            if want is not None and self._packed_only(k) and \
+                    _sha256(packed.task_text(k)) != want:
+                raise PackError(f"{packed.path}: the packed sums of task {k} do not match "
+                                f"the checksum of {self.sums_key(k)} in the manifest; "
+                                "restore the pack from version control (git checkout -- "
+                                "PATH), or move it away to run its tasks again", value=k)
+
     def _check_task(self, k: int) -> str | None:
+        problem = self._task_problem(k)
+        if problem is not None and self._packed_only(k):
+            # a pack is never rewritten by a run: refuse rather than lose its other tasks
+            raise PackError(f"{self.pack_path}: packed task {k}: {problem}; restore the pack "
+                            "from version control, or move it away to run its tasks again",
+                            value=k)
+        return problem
+
+    def _task_problem(self, k: int) -> str | None:
         try:
             rec = self.read_task(k)
         except RunError as exc:
@@ -331,3 +431,7 @@ class CampaignDir(WorkDir):
     def manifest_done(self) -> set[int]:
         """The done set the manifest records (without looking at the files)."""
         return expand_ranges(self.manifest().get("done", []))
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()

@@ -1,8 +1,9 @@
 """Summaries of a campaign from its partial sums alone: shear, jackknife errors, m and c.
 
-:func:`summarize` reads only ``manifest.json`` and the ``sums/`` files (never the
-catalogs), so a campaign spread over several machines can be summarised from the small
-files, and an extended campaign simply has more of them.  The main result uses
+:func:`summarize` reads only ``manifest.json`` and the partial sums (the ``sums/`` files
+and the packed ``sums.npz``, never the catalogs), so a campaign spread over several
+machines can be summarised from the small files, and an extended campaign simply has
+more of them.  The main result uses
 ``estimate.expand``; ``by_expand`` holds all three (``zero``, ``truth``, ``iterate``),
 which is what Figure 1 needs from a single run.  Timing keys (``seconds_per_object``,
 ``wall_seconds_per_object``, ``cpu_seconds``) differ between runs of one configuration;
@@ -92,7 +93,7 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
 
     Parameters
     ----------
-    path : path-like
+    path : path-like or CampaignDir
         Campaign directory.
     write : bool
         Also write ``summary.json`` there (atomically).
@@ -116,7 +117,7 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     RunError
         Not a campaign, or no finished task.
     """
-    store = CampaignDir(path)
+    store = path if isinstance(path, CampaignDir) else CampaignDir(path)
     man = store.manifest()
     cfg = store.config()
     tasks = store.tasks(cfg)
