@@ -1,6 +1,7 @@
 """Every committed validation summary follows from its committed partial sums.
 
-``pqrshear summarize`` reads only the manifest and ``sums/``; on every directory under
+``pqrshear summarize`` reads only the manifest and the partial sums (``sums/`` or the
+packed ``sums.npz``, :mod:`pqrshear.campaign.packed`); on every directory under
 ``results/validation/`` it must reproduce the committed ``summary.json``: the shear, m and
 c with their errors to 1e-12 (the same code on the same sums gives the same floats up to
 the CPU's rounding), and every count exactly.
@@ -13,7 +14,7 @@ import os
 import numpy as np
 import pytest
 
-from pqrshear.campaign import summarize
+from pqrshear.campaign import CampaignDir, summarize
 from pqrshear.campaign.summary import TIMING_KEYS
 
 RESULTS = os.path.join(os.path.dirname(__file__), "..", "results", "validation")
@@ -73,10 +74,12 @@ def test_the_check_can_fail(tmp_path):
     src = os.path.join(RESULTS, "fig2-exp-s1000")
     dst = tmp_path / "copy"
     shutil.copytree(src, dst)
-    sums = sorted((dst / "sums").iterdir())[0]
-    d = json.loads(sums.read_text())
+    store = CampaignDir(dst)
+    k = min(store.done_indices())
+    d = json.loads(store.task_text(k))  # packed or not; a sums file takes precedence
     d["sums"]["sum_qp"][0][5][0] += 1e-6  # one partial sum of one block off by 1e-6
-    sums.write_text(json.dumps(d))
+    (dst / "sums").mkdir(exist_ok=True)
+    (dst / "sums" / f"task-{k:06d}.json").write_text(json.dumps(d))
     with open(os.path.join(src, "summary.json")) as fh:
         old = json.load(fh)
     with pytest.raises(AssertionError):
