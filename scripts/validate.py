@@ -1,9 +1,10 @@
 """The validation campaigns of the README's "Validation" section, in one resumable script.
 
 Each run is a campaign directory under ``results/validation/NAME`` (catalogs are written
-there too but not committed: ``*.fits`` is ignored; the partial sums in ``sums/``, the
-manifest, the resolved config and ``summary.json`` are committed, so any machine can
-extend a point with ``--scale``).  Rerunning skips finished work.
+there too but not committed: ``*.fits`` is ignored; the partial sums in ``sums/`` (or
+packed in ``sums.npz`` by ``pqrshear pack``, read the same), the manifest, the resolved
+config and ``summary.json`` are committed, so any machine can extend a point with
+``--scale``).  Rerunning skips finished work.
 
     python scripts/validate.py                      # everything, in plan order
     python scripts/validate.py --only fig2-exp      # runs whose name starts so

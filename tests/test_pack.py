@@ -231,6 +231,22 @@ def test_packing_refuses_a_stale_summary(campaign):
     assert tree(campaign) == kept
 
 
+def test_a_sums_file_beside_the_pack_is_read_and_a_conflict_refused(campaign):
+    before = summarize(campaign, write=False)
+    pack_campaign(campaign)
+    store = CampaignDir(campaign)
+    d = json.loads(store.task_text(0))
+    d["sums"]["sum_qp"] = (np.array(d["sums"]["sum_qp"]) + 1e-3).tolist()
+    os.makedirs(os.path.join(campaign, "sums"))
+    with open(os.path.join(campaign, "sums", "task-000000.json"), "w") as fh:
+        json.dump(d, fh)
+    assert summarize(campaign, write=False)["shear"] != before["shear"]  # the file wins
+    kept = tree(campaign)
+    with pytest.raises(PackError, match=r"task-000000\.json (does not match|differs)"):
+        pack_campaign(campaign)
+    assert tree(campaign) == kept
+
+
 def test_a_dry_run_writes_nothing(campaign):
     kept = tree(campaign)
     report = pack_campaign(campaign, dry_run=True)

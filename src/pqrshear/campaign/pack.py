@@ -4,8 +4,9 @@
 earlier pack into a new pack, and only when it has checked it removes the files:
 
 1. every done task of the manifest must have its sums (a file or in the earlier pack), and
-   every file must match the checksum the manifest recorded for it (or, without one,
-   read back as the sums of its task of the plan); else it refuses, naming the file;
+   every file and packed task must match the checksum the manifest recorded for its sums
+   file (or, without one, read back as the sums of its task of the plan); else it
+   refuses, naming the file;
 2. the new pack, read back, rebuilds every task's sums file byte for byte;
 3. the summary from the new pack alone equals the one from the files it replaces, and
    reproduces the committed ``summary.json`` (when there is one) to 1e-12;
@@ -81,6 +82,7 @@ def _gather(store: CampaignDir) -> tuple[dict[int, bytes], list[int]]:
     files = sorted(store.task_files())
     texts = {}
     if old is not None:
+        store.verify_packed()  # against the manifest's checksums of the sums files
         texts = {k: old.task_text(k) for k in sorted(old.indices())}
     plan = {t.index: t for t in store.tasks()}
     for k in files:
