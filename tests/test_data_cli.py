@@ -162,7 +162,8 @@ def test_progress_bar_on_a_terminal_only(meds, tmp_path):
                                                           "input.epochs=coadd"])
     tty = TTY()
     measure_file(meds, tmp_path / "a.fits", cfg, workers=1, stream=tty)
-    assert "3/3" in tty.text and "obj/s" in tty.text
+    # counted in objects (6 in 3 chunks), each object as it is done
+    assert "6/6" in tty.text and "obj/s" in tty.text and "first object done after" in tty.text
     tty = TTY()
     measure_file(meds, tmp_path / "b.fits", cfg, workers=1, stream=tty, progress=False)
     assert tty.text == ""

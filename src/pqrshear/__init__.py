@@ -21,20 +21,40 @@ Subpackages: :mod:`.gmix` (mixtures, likelihood), :mod:`.priors`, :mod:`.fitting
 
 __version__ = "0.2.0"
 
-from . import errors, flags  # noqa: E402
-from .estimate import (  # noqa: E402
-    GalaxyPQR,
-    PQRSums,
-    galaxy_pqr,
-    iterate_shear,
-    jackknife_shear,
-    shear_from_pqr,
-)
-from .fitting import GalaxyFit, fit_galaxy, fit_psf  # noqa: E402
-from .gmix import GMix  # noqa: E402
-from .jacobian import Jacobian  # noqa: E402
-from .observation import Observation, ObservationList  # noqa: E402
-from .priors import BAPrior, CenterPrior, FlatPrior, JointPrior, LogNormalPrior  # noqa: E402
+from . import errors, flags  # noqa: E402  (light: no numpy)
+
+#: public names and the submodule each comes from, imported on first use so that
+#: ``pqrshear --help`` and ``--version`` do not load numba, scipy or astropy
+_LAZY = {
+    "GalaxyPQR": "estimate", "PQRSums": "estimate", "galaxy_pqr": "estimate",
+    "iterate_shear": "estimate", "jackknife_shear": "estimate", "shear_from_pqr": "estimate",
+    "GalaxyFit": "fitting", "fit_galaxy": "fitting", "fit_psf": "fitting",
+    "GMix": "gmix",
+    "Jacobian": "jacobian",
+    "Observation": "observation", "ObservationList": "observation",
+    "BAPrior": "priors", "CenterPrior": "priors", "FlatPrior": "priors",
+    "JointPrior": "priors", "LogNormalPrior": "priors",
+}
+_SUBMODULES = {"campaign", "config", "data", "estimate", "fitting", "gmix", "io",
+               "jacobian", "observation", "plots", "priors", "runtime", "shapes", "sim"}
+
+
+def __getattr__(name):
+    import importlib
+
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    elif name in _SUBMODULES:  # ``import pqrshear; pqrshear.sim...`` as before
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY) | _SUBMODULES)
+
 
 __all__ = [
     "Observation", "ObservationList", "Jacobian", "GMix",

@@ -23,7 +23,7 @@ import json
 import sys
 
 from . import __version__
-from .data.cli import add_data_commands
+from .data.cli import add_data_commands, override_arg
 from .errors import PqrshearError
 
 __all__ = ["main", "build_parser"]
@@ -43,7 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "default campaign)")
     r.add_argument("--out", default=DEFAULT_OUT, help=f"campaign directory ({DEFAULT_OUT})")
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a configuration key (YAML value), repeatable")
+                   type=override_arg, help="override a configuration key (YAML value), "
+                   "repeatable")
     r.add_argument("--scheduler", help="address of a running Dask scheduler")
     r.add_argument("--workers", type=int, help="local worker processes (1: this process)")
     r.add_argument("--measure", metavar="MODULE:FUNCTION",
@@ -71,7 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("config", help="print the resolved configuration and its hash")
     c.add_argument("config", nargs="?", help="YAML configuration (default: the built-in "
                    "default of the command)")
-    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   type=override_arg, help="override a configuration key, repeatable")
     c.add_argument("--keys", nargs="?", const="run", choices=("run", "measure"),
                    help="list every key of the run (default) or measure configuration with "
                    "the default that command uses")
@@ -189,8 +191,9 @@ def main(argv=None) -> int:
         Arguments without the program name (default ``sys.argv[1:]``).
     """
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        args = parser.parse_args(argv)
+        args = _parse(parser, argv)
     except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
     handler = getattr(args, "handler", None) or {
@@ -208,6 +211,25 @@ def main(argv=None) -> int:
         # the reader went away (e.g. `pqrshear config --keys | head`): stop quietly
         _quiet_stdout()
         return 0
+
+
+def _parse(parser: argparse.ArgumentParser, argv: list) -> argparse.Namespace:
+    """``parser.parse_args(argv)``, with a misused argument reported by the subcommand's
+    parser (its usage, not the top-level one) and ``--set`` misuse explained."""
+    if argv and (argv[0] == "--set" or argv[0].startswith("--set=")):
+        parser.error("--set belongs after the command, e.g. "
+                     "pqrshear run CONFIG --set KEY=VALUE")
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        commands = next(a for a in parser._actions
+                        if isinstance(a, argparse._SubParsersAction)).choices
+        msg = f"unrecognized arguments: {' '.join(extra)}"
+        if any(e == "--set" or e.startswith("--set=") for e in extra):
+            msg += f" (pqrshear {args.command} takes no --set)"
+        elif "--set" in argv and not extra[0].startswith("-"):
+            msg += " (each override is one argument after its own --set: --set KEY=VALUE)"
+        commands[args.command].error(msg)
+    return args
 
 
 def _quiet_stdout() -> None:

@@ -431,6 +431,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         tables.append(expand_table(points))
     header = {
         "SEED": (config.seed, "root seed"),
+        "SKYUNIT": ("pix", "unit of the simulated stamps' sky coordinates"),
         "TASK": (task.index, "task number"),
         "PPT": (ppt, "pair p: spawn_key (p // PPT, p % PPT)"),
         "PAIR0": (task.first_pair, "first global pair id"),

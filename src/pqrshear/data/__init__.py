@@ -18,13 +18,35 @@ catalogs), :mod:`.prior_fit` (priors from deep catalogs), :mod:`.cli` (the ``mea
 ``fit-prior``, ``shear`` subcommands).
 """
 
-from .catalog_shear import CatalogTerms, read_terms, select_mask, shear_estimates, shear_report
-from .measure import measure_columns, measure_records
-from .meds import MEDSFile
-from .prior_fit import PriorFit, fit_lognormal, fit_prior_catalogs, fit_shape_sigma
-from .runner import MeasureReport, measure_file
-from .sources import StampRecord, StampSource, open_stamps
-from .stamps import StampFile, write_stamps
+#: public names and the module each comes from, imported on first use (``pqrshear --help``
+#: imports :mod:`.cli` and so this package, and must not load numba or astropy)
+_LAZY = {
+    "CatalogTerms": "catalog_shear", "read_terms": "catalog_shear",
+    "select_mask": "catalog_shear", "shear_estimates": "catalog_shear",
+    "shear_report": "catalog_shear",
+    "measure_columns": "measure", "measure_records": "measure",
+    "MEDSFile": "meds",
+    "PriorFit": "prior_fit", "fit_lognormal": "prior_fit", "fit_prior_catalogs": "prior_fit",
+    "fit_shape_sigma": "prior_fit",
+    "MeasureReport": "runner", "measure_file": "runner",
+    "StampRecord": "sources", "StampSource": "sources", "open_stamps": "sources",
+    "StampFile": "stamps", "write_stamps": "stamps",
+}
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY))
+
 
 __all__ = [
     "MEDSFile", "StampFile", "write_stamps", "open_stamps", "StampRecord", "StampSource",

@@ -29,7 +29,7 @@ from collections import Counter
 from .. import flags as F
 from ..errors import PqrshearError
 
-__all__ = ["add_data_commands", "main_measure", "main_fit_prior", "main_shear",
+__all__ = ["add_data_commands", "override_arg", "main_measure", "main_fit_prior", "main_shear",
            "cmd_measure", "cmd_fit_prior", "cmd_shear", "parse_flags"]
 
 
@@ -50,6 +50,16 @@ def parse_flags(text: str | None) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def override_arg(text: str) -> str:
+    """argparse type of ``--set``: ``KEY=VALUE`` with a key (the value is parsed later)."""
+    key, eq, _ = text.partition("=")
+    if not eq or not key.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not KEY=VALUE (e.g. --set sim.n_pairs=100; "
+            "`pqrshear config --keys` lists the keys)")
+    return text
+
+
 # --------------------------------------------------------------------------- arguments
 def _measure_args(p):
     p.add_argument("input", metavar="INPUT", help="MEDS file or pqrshear stamp file")
@@ -59,7 +69,7 @@ def _measure_args(p):
                    "default: the built-in defaults (configs/measure.yaml, --print-config), "
                    "whose priors are the paper's for unit pixels (they are in the "
                    "Jacobian's units: set them for your data)")
-    p.add_argument("--set", dest="overrides", action="append", default=[],
+    p.add_argument("--set", dest="overrides", action="append", default=[], type=override_arg,
                    metavar="KEY=VALUE", help="override a configuration key, repeatable")
     p.add_argument("--psf", metavar="FILE", help="MEDS: a FITS image used as the PSF of "
                    "every object (input.psf_file); needed when the file has no 'psf' HDU")

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import re
 import traceback
+from collections.abc import Callable
 
 import numpy as np
 
@@ -188,8 +189,12 @@ def _or(flags) -> int:
                                     initial=0))
 
 
-def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarray:
+def measure_records(cfg: MeasureConfig, records: list[StampRecord],
+                    on_object: Callable[[int], None] | None = None) -> np.ndarray:
     """Fit every record and return its catalog rows (never raises for a bad object).
+
+    ``on_object(n)``, when given, is called with the number of records done so far before
+    each record after the first (progress; it must not raise).
 
     Records without an observation keep their reader flags and message.  An object whose
     fit raises an unexpected exception is flagged ``EXCEPTION`` with the message.  A record
@@ -204,6 +209,8 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
     rows["expand"] = cfg.stencil_center
     samples = [(np.zeros(0), np.zeros(0), None, None)] * len(records)
     for i, (row, rec) in enumerate(zip(rows, records, strict=True)):
+        if on_object is not None and i:
+            on_object(i)
         row["id"], row["index"] = rec.id, rec.index
         row["flags"] = rec.flags
         row["message"] = _message(rec.message)
@@ -251,10 +258,27 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarra
     return rows
 
 
-def measure_chunk(cfg: MeasureConfig, chunk: int, records: list[StampRecord]):
-    """Worker entry point: ``("ok", (chunk, rows))`` or ``("error", text)``; never raises."""
+def measure_chunk(cfg: MeasureConfig, chunk: int, records: list[StampRecord],
+                  progress_file: str | None = None):
+    """Worker entry point: ``("ok", (chunk, rows))`` or ``("error", text)``; never raises.
+
+    ``progress_file``: a path where the number of objects done so far is written after
+    each object, for the calling process to show (best effort: a path this worker cannot
+    write, e.g. on a Dask worker without the shared disk, is ignored).
+    """
+    def report(n):
+        nonlocal progress_file
+        if progress_file is None:
+            return
+        try:
+            with open(progress_file, "w") as fh:
+                fh.write(str(n))
+        except OSError:
+            progress_file = None
+
     try:
-        return "ok", (chunk, measure_records(cfg, records))
+        return "ok", (chunk, measure_records(
+            cfg, records, on_object=report if progress_file else None))
     except Exception as exc:  # noqa: BLE001 - errors must cross processes as text
         return "error", f"{type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=20)
 
@@ -293,6 +317,8 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
         "PQRVERS": (__version__, "pqrshear version"),
         "INPUT": (input_name[-60:], "input file (base name)"),
         "INKIND": (source_identity["kind"], "input format"),
+        **({"SKYUNIT": (source_identity["sky_unit"], "unit of the Jacobians' sky coordinates")}
+           if source_identity.get("sky_unit") else {}),
         "NOBJ": (source_identity["n_objects"], "objects in the input"),
         "IDSHA": (source_identity["ids_sha256"], "sha256 of the input ids (16 hex)"),
         "CONTSHA": (source_identity.get("content_sha256", ""),

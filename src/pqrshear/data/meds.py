@@ -133,6 +133,9 @@ def _extent(starts, npix, used) -> int:
 class MEDSFile(StampSource):
     """A MEDS file opened for reading (see the module notes for what it must contain).
 
+    Its Jacobians are in arcsec per pixel (the MEDS convention), so catalogs of it carry
+    ``TUNIT = 'arcsec'`` on the centre and ``'arcsec2'`` on T.
+
     Parameters
     ----------
     path : path-like
@@ -158,6 +161,8 @@ class MEDSFile(StampSource):
     ...     obs_list = m.get_epochs(17)          # the single epochs, to fit jointly
     ...     rec = m.read(17, epochs="single")    # the same, as a record: flags, message
     """
+
+    sky_unit = "arcsec"
 
     kind = "meds"
 

@@ -43,6 +43,7 @@ from .._numba import compile_notice
 from ..config import MeasureConfig, load_measure_config
 from ..errors import InputFileError, OutputFileError, PqrshearValueError, RunError
 from ..io import read_catalog, read_header, write_catalog
+from ..io.atomic import TMP_MARK
 from ..io.columns import describe_columns
 from ..runtime import Progress, WorkDir, drive, make_executor
 from ..runtime.workdir import diff_keys
@@ -189,6 +190,25 @@ class PartsDir(WorkDir):
         self.remove_temporaries()
         return chunk_size
 
+    def progress_path(self, k: int) -> str:
+        """Where chunk ``k``'s worker writes how many objects it has done (a temporary:
+        removed with the chunk's result, or as a stale temporary on the next start)."""
+        return os.path.join(self.path, f"{TMP_MARK}progress-{int(k):06d}")
+
+    def progress(self, k: int) -> int:
+        """Objects of running chunk ``k`` done so far (0 when unknown)."""
+        try:
+            with open(self.progress_path(k)) as fh:
+                return int(fh.read() or 0)
+        except (OSError, ValueError):
+            return 0
+
+    def clear_progress(self, k: int) -> None:
+        try:
+            os.unlink(self.progress_path(k))
+        except OSError:
+            pass
+
     def _discard(self, note: str) -> None:
         for k in self.done():
             os.unlink(self.chunk_path(k))
@@ -296,6 +316,19 @@ def _chunks(n, size):
     return [(k, k * size, min(n, (k + 1) * size)) for k in range(-(-n // size))]
 
 
+class _InObjects:
+    """The driver's progress (one update per chunk) counted in the chunk's objects."""
+
+    def __init__(self, bar: Progress):
+        self.bar, self.size = bar, 1
+
+    def update(self, failed: bool = False) -> None:
+        self.bar.update(self.size, failed=failed)
+
+    def write(self, message: str) -> None:
+        self.bar.write(message)
+
+
 @dataclass
 class _Job:
     """One measurement request while it runs: what chunks need to be read and written."""
@@ -320,18 +353,30 @@ class _Job:
         cfg, parts = self.cfg, self.parts
         report.executor = executor.description
         show = cfg.run.progress if progress is None else progress
-        bar = Progress(len(todo), "chunks", self.size, enabled=show, stream=stream)
+        bounds = {k: (a, b) for k, a, b in todo}
+        # counted in objects: the workers report each object (parts.progress_path)
+        bar = Progress(sum(b - a for a, b in bounds.values()), "objects", 1, enabled=show,
+                       stream=stream)
+        in_objects = _InObjects(bar)
         notice = compile_notice()
         if notice and show:
             bar.write(notice)
-        bounds = {k: (a, b) for k, a, b in todo}
         columns = describe_columns(measure_columns())
+        running = set()
 
         def args():  # read lazily: only the chunks in flight are in memory
             for k, a, b in todo:
-                yield cfg, k, self.source.records(a, b, **self.opts)
+                running.add(k)
+                yield cfg, k, self.source.records(a, b, **self.opts), parts.progress_path(k)
+
+        def objects_running():
+            return sum(parts.progress(k) for k in list(running))
 
         def on_result(i, status, payload):
+            k = todo[i][0]
+            running.discard(k)
+            parts.clear_progress(k)
+            in_objects.size = bounds[k][1] - bounds[k][0]
             report.n_run += 1
             if status == "ok":
                 k, rows = payload
@@ -351,8 +396,8 @@ class _Job:
                 parts.failed[todo[i][0]] = payload[-8000:]
 
         try:
-            with executor, bar:
-                drive(executor, measure_chunk, args(), on_result=on_result, progress=bar,
+            with executor, bar, bar.watch(objects_running):
+                drive(executor, measure_chunk, args(), on_result=on_result, progress=in_objects,
                       checkpoint=self.write_manifest)
         except (RunError, InputFileError, KeyboardInterrupt):
             raise

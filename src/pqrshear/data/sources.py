@@ -347,6 +347,10 @@ class StampSource:
             self._hdul.close()
             raise
 
+    #: the unit of the Jacobians' sky coordinates as a FITS unit string (``arcsec``), or
+    #: None when the input does not say; catalogs then name the unit in words
+    sky_unit: str | None = None
+
     def extra_columns(self):
         """Scalar numeric columns of the input table to carry into catalogs (or None)."""
         return None
@@ -361,7 +365,7 @@ class StampSource:
             digest = hashlib.sha256(digest.encode()).hexdigest()[:16]
         return {"kind": self.kind, "n_objects": self.n_objects,
                 "ids_sha256": hashlib.sha256(ids.tobytes()).hexdigest()[:16],
-                "content_sha256": digest}
+                "content_sha256": digest, "sky_unit": self.sky_unit}
 
     def close(self) -> None:
         pass

@@ -138,6 +138,8 @@ class StampFile(StampSource):
                    if has_epochs else "has no 'EPOCHS' HDU, which version 2 needs"),
                 value=version)
         self.version, self.has_epochs = int(version), has_epochs
+        unit = self._hdul[0].header.get("SKYUNIT")
+        self.sky_unit = str(unit).strip() if unit else None
         shapes = {name: self._cube_shape(name, names) for name in ("IMAGE", "WEIGHT", "PSF")}
         n = shapes["IMAGE"][0]
         if shapes["WEIGHT"] != shapes["IMAGE"]:

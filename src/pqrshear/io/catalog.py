@@ -76,8 +76,12 @@ def catalog_bytes(rows: np.ndarray, header: dict | None = None,
         raise PqrshearValueError("rows must be a numpy structured array", value=type(rows))
     hdus = [fits.PrimaryHDU()]
     table = fits.BinTableHDU(data=rows, name=CATALOG_EXT)
+    sky = (header or {}).get("SKYUNIT")
+    sky = sky[0] if isinstance(sky, tuple) else sky
+    sky_units = {"sky": sky, "sky2": f"{sky}2"} if sky and _fits_unit(f"{sky}2") else {}
     for k, name in enumerate(rows.dtype.names, start=1):
         unit, doc = (columns or {}).get(name, ("", ""))
+        unit = sky_units.get(unit, unit)
         if unit and not _fits_unit(unit):  # e.g. "sky": said in the description instead
             doc, unit = f"{doc} [{_SKY_WORDS.get(unit, unit)}]".strip(), ""
         if unit:
@@ -105,7 +109,9 @@ def write_catalog(path, rows: np.ndarray, header: dict | None = None,
         One row per object; sub-array fields become multi-dimensional columns (TDIM).
     header : dict, optional
         Keywords (at most 8 characters) for the ``CATALOG`` header; a value may be a
-        ``(value, comment)`` tuple.
+        ``(value, comment)`` tuple.  ``SKYUNIT`` (a FITS unit such as ``arcsec`` or
+        ``pix``) is the unit of the sky coordinates: the columns in sky units then get it
+        (and its square) as ``TUNITn``; without it their unit is named in the description.
     extensions : dict of str to structured array, optional
         Further tables, by EXTNAME.
     columns : dict of str to (unit, description), optional
