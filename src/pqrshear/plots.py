@@ -22,7 +22,7 @@ from .estimate import quadratic_bias
 __all__ = ["load_summaries", "plot_campaigns", "figure1", "figure2", "quadratic_coefficient",
            "BANDS"]
 
-#: requirement bands on |Delta g / g|: (half-width, colour, label)
+#: requirement bands on ``|Delta g / g|``: (half-width, colour, label)
 BANDS = ((4e-3, "0.88", "current surveys (4e-3)"), (2e-3, "0.7", "planned surveys (2e-3)"))
 
 

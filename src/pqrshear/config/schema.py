@@ -5,7 +5,7 @@ and a validator ``check(key, value) -> value`` in their metadata (:func:`config_
 The validators raise :class:`~pqrshear.errors.ConfigError` naming the dotted key; the
 helpers below build a tree from nested dicts, flatten it back, hash it, list its keys and
 apply ``key=value`` overrides.  Nothing here knows a schema (:mod:`.sections`,
-:mod:`.campaign`, :mod:`.measure`).
+:mod:`pqrshear.config.campaign`, :mod:`pqrshear.config.measure`).
 
 A configuration file is data.  :func:`read_yaml` parses YAML with the safe loader (no
 ``!!python`` tags), refuses aliases (the "billion laughs" expansion), bounds nesting depth

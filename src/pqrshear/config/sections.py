@@ -5,8 +5,9 @@ One definition, one set of names, one set of defaults.  A few values only make s
 one command and say so in their documentation: the word ``sim`` in ``prior`` (a
 campaign's priors are the simulated population's distributions), ``truth`` for
 ``estimate.center`` (a campaign's stencil is centred on the true shear).  Each command's
-configuration (:mod:`.campaign`, :mod:`.measure`) adds its own section (``sim``,
-``input``) and its own unit of work to ``run``, and checks such values.
+configuration (:mod:`pqrshear.config.campaign`, :mod:`pqrshear.config.measure`) adds its
+own section (``sim``, ``input``) and its own unit of work to ``run``, and checks such
+values.
 """
 
 from __future__ import annotations

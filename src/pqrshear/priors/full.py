@@ -4,7 +4,7 @@ BA14's P, Q and R are derivatives in the shear of the prior of *all* the paramet
 the shear changes.  A shear ``s`` maps the intrinsic shape ``g0`` to the observed ``g``
 (:mod:`.shape`) and the second-moment matrix ``M0`` to ``A M0 A^T`` with ``det A = 1``:
 lensing keeps the area, so the determinant size ``T_det = 2 sqrt(det M)`` is the same
-before and after, while the trace ``T = <v^2> + <u^2>`` (the fitted size) is
+before and after, while the trace ``T = <v^2> + <u^2>`` (the fitted size) is::
 
     T = T_det f(|g|^2),    f(x) = (1 + x) / (1 - x).
 

@@ -1,7 +1,7 @@
 """Priors on the intrinsic shape ``g0`` and their shear derivatives P, Q, R (BA14).
 
 A shape prior ``P0(g0)`` on the unit disk of reduced-shear ellipticities induces, under a
-constant shear ``s``, the density of observed shapes
+constant shear ``s``, the density of observed shapes::
 
     P(g | s) = P0(g0) |d g0 / d g|,   g0 = (g - s) / (1 - conj(s) g),
     |d g0 / d g| = (1 - |s|^2)^2 / |1 - conj(s) g|^4,
