@@ -30,7 +30,7 @@ myst_enable_extensions = ["dollarmath"]
 myst_heading_anchors = 3
 
 autodoc_member_order = "bysource"
-autodoc_default_options = {"members": True, "show-inheritance": False}
+autodoc_default_options = {"members": True}
 numpydoc_show_class_members = False
 numpydoc_class_members_toctree = False
 numpydoc_validation_checks = set()
@@ -55,6 +55,43 @@ def _optional_topics(app, docname, source):
         here = [name for name in OPTIONAL_TOPICS
                 if os.path.exists(os.path.join(app.srcdir, f"{name}.md"))]
         source[0] = source[0].replace("OPTIONAL_TOPICS\n", "".join(f"{n}\n" for n in here))
+
+
+def _lookup(name: str):
+    """The object a dotted name ``package.module.Class.attr`` names, or raise LookupError."""
+    import importlib
+
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for attr in parts[i:]:
+            fields = getattr(obj, "__dataclass_fields__", {})
+            notes = getattr(obj, "__annotations__", {})
+            if hasattr(obj, attr):
+                obj = getattr(obj, attr)
+            elif attr in fields or attr in notes:  # a field without a class-level value
+                obj = None
+            else:
+                raise LookupError(name)
+        return obj
+    raise LookupError(name)
+
+
+def _exists(target: str, module: str | None, cls: str | None) -> bool:
+    """Whether the code has what a reference names (as Python would find it from the
+    docstring's module and class), documented in this reference or not."""
+    names = ([f"{module}.{cls}.{target}"] if module and cls else []) + (
+        [f"{module}.{target}"] if module else []) + [target]
+    for name in names:
+        try:
+            _lookup(name)
+            return True
+        except LookupError:
+            pass
+    return False
 
 
 def _canonical(target: str, module: str | None):
@@ -98,10 +135,11 @@ def _resolve_reexports(app, env, node, contnode):
         last = "." + target.split(".")[-1]
         found = {name for name, *_ in domain.get_objects() if name.endswith(last)}
         canonical = found.pop() if len(found) == 1 else None
-    if canonical is None:
-        return None
-    return domain.resolve_xref(env, node["refdoc"], app.builder, typ, canonical,
-                               node, contnode)
+    ref = None if canonical is None else domain.resolve_xref(
+        env, node["refdoc"], app.builder, typ, canonical, node, contnode)
+    if ref is None and _exists(target, node.get("py:module"), node.get("py:class")):
+        return contnode  # real, but not in the reference (e.g. a constant outside __all__)
+    return ref
 
 
 def setup(app):

@@ -1,12 +1,13 @@
-"""Generate the README's validation tables from the committed summaries.
+"""Generate the validation tables and quoted numbers of the docs from the committed summaries.
 
 Reads ``results/validation/*/summary.json`` (written by ``pqrshear summarize``, from the
-partial sums alone) and rewrites the part of README.md between the markers
-``<!-- validation:start -->`` and ``<!-- validation:end -->``, and every number quoted in
-the prose as ``<!--v:NAME-->value<!--/v-->`` (:data:`VALUES` names them).
+partial sums alone) and rewrites, in README.md and every page of ``docs/`` (:func:`pages`),
+the part between the markers ``<!-- validation:start -->`` and ``<!-- validation:end -->``
+(in ``docs/validation.md``), and every number quoted in the prose as
+``<!--v:NAME-->value<!--/v-->`` (:data:`VALUES` names them).
 
-    python scripts/validation_table.py           # rewrite README.md
-    python scripts/validation_table.py --check   # exit 1 if README.md is out of date
+    python scripts/validation_table.py           # rewrite README.md and docs/*.md
+    python scripts/validation_table.py --check   # exit 1 if one of them is out of date
 """
 
 from __future__ import annotations
@@ -27,7 +28,13 @@ import yaml
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "results", "validation")
 README = os.path.join(ROOT, "README.md")
+DOCS = os.path.join(ROOT, "docs")
 START, END = "<!-- validation:start -->", "<!-- validation:end -->"
+
+
+def pages() -> list[str]:
+    """The files whose tables and quoted values are generated: README.md and docs/**.md."""
+    return [README] + sorted(glob.glob(os.path.join(DOCS, "**", "*.md"), recursive=True))
 
 
 def load():
@@ -1557,24 +1564,39 @@ def fill_values(text, summaries) -> str:
     return _VALUE.sub(one, text)
 
 
+def generate(text, summaries) -> str:
+    """``text`` with its table block (if it has one) and its quoted values regenerated."""
+    if START in text:
+        i, j = text.index(START) + len(START), text.index(END)
+        text = text[:i] + "\n" + tables(summaries) + "\n" + text[j:]
+    return fill_values(text, summaries)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true")
     args = parser.parse_args(argv)
-    with open(README) as fh:
-        text = fh.read()
     summaries = load()
-    i, j = text.index(START) + len(START), text.index(END)
-    new = text[:i] + "\n" + tables(summaries) + "\n" + text[j:]
-    new = fill_values(new, summaries)
-    if args.check:
-        if new != text:
-            print("README.md validation tables are out of date: run "
-                  "python scripts/validation_table.py", file=sys.stderr)
-            return 1
-        return 0
-    with open(README, "w") as fh:
-        fh.write(new)
+    stale = []
+    blocks = 0
+    for path in pages():
+        with open(path) as fh:
+            text = fh.read()
+        blocks += START in text
+        new = generate(text, summaries)
+        if new == text:
+            continue
+        stale.append(os.path.relpath(path, ROOT))
+        if not args.check:
+            with open(path, "w") as fh:
+                fh.write(new)
+    if blocks != 1:
+        raise RuntimeError(f"{blocks} files hold the validation tables' markers {START!r}; "
+                           "one must (docs/validation.md)")
+    if args.check and stale:
+        print(f"{', '.join(stale)}: validation tables or values out of date: run "
+              "python scripts/validation_table.py", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -366,7 +366,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     task : Task
     measure : callable, optional
         ``measure(config, pair_id, rng) -> [ObjectMeasurement, ObjectMeasurement]``;
-        default from :func:`resolve_measure`.
+        default :func:`measure_pair`.
     config_hash : str, optional
         Science hash for the header (computed if not given).
 

@@ -207,7 +207,7 @@ class WorkDir:
         Returns
         -------
         set of int
-            The verified units; :attr:`notes` gets a line for each removed one.
+            The verified units; ``self.notes`` gets a line for each removed one.
         """
         good = set()
         for k in sorted(present):

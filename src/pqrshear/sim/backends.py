@@ -5,9 +5,9 @@ shear-invariant size ``T_round = 2 sqrt(det C)`` (the ``T`` of the round galaxy 
 area), its total flux and its centre ``(v, u)``, and render it convolved with the round
 Gaussian PSF, as flux per pixel on the run's stamp.
 
-Sizes.  The population's ``T`` (:attr:`SimSpec.T_mean`) is the trace of the *intrinsic*
-covariance of the mixture model, ``T = T_round / sqrt(1 - |e0|^2)``; a shear keeps the
-area, so ``T_round`` is unchanged by it and the sheared mixture has trace
+Sizes.  The population's ``T`` (:attr:`~pqrshear.sim.spec.SimSpec.T_mean`) is the trace
+of the *intrinsic* covariance of the mixture model, ``T = T_round / sqrt(1 - |e0|^2)``; a
+shear keeps the area, so ``T_round`` is unchanged by it and the sheared mixture has trace
 ``T_round / sqrt(1 - |e|^2)``.  GalSim's ``shear()`` keeps the area too, so the GalSim
 galaxy is the round profile with half-light radius ``r50 = sqrt(T_round / (T/r50^2))``,
 using the round mixture's ``T/r50^2`` (:data:`~pqrshear.gmix.models.T_OVER_R50_SQ`; for the
