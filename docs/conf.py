@@ -7,6 +7,7 @@ Markdown (MyST); the API reference is generated from the numpydoc docstrings (au
 """
 
 import os
+import re
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -54,7 +55,11 @@ def _optional_topics(app, docname, source):
     if docname == "index":
         here = [name for name in OPTIONAL_TOPICS
                 if os.path.exists(os.path.join(app.srcdir, f"{name}.md"))]
-        source[0] = source[0].replace("OPTIONAL_TOPICS\n", "".join(f"{n}\n" for n in here))
+        if here:
+            source[0] = source[0].replace("OPTIONAL_TOPICS\n", "".join(f"{n}\n" for n in here))
+        else:  # no such page yet: no empty "Topics" caption either
+            source[0] = re.sub(r"```\{toctree\}\n(:[^\n]*\n)*\nOPTIONAL_TOPICS\n```\n", "",
+                               source[0]).replace("OPTIONAL_TOPICS\n", "")
 
 
 def _lookup(name: str):
@@ -144,4 +149,6 @@ def _resolve_reexports(app, env, node, contnode):
 
 def setup(app):
     app.connect("source-read", _optional_topics)
+    # index.md's toctree depends on which optional pages exist: read it on every build
+    app.connect("env-get-outdated", lambda app, env, added, changed, removed: ["index"])
     app.connect("missing-reference", _resolve_reexports)

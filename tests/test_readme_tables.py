@@ -14,6 +14,16 @@ import validation_table  # noqa: E402
 VALIDATION = os.path.join(validation_table.DOCS, "validation.md")
 
 
+@pytest.fixture(autouse=True)
+def _summaries_read_once(monkeypatch, _committed_summaries):
+    monkeypatch.setattr(validation_table, "load", lambda: _committed_summaries)
+
+
+@pytest.fixture(scope="module")
+def _committed_summaries():
+    return validation_table.load()
+
+
 def test_validation_tables_and_values_are_current():
     assert validation_table.main(["--check"]) == 0
 
