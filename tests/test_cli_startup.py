@@ -115,3 +115,19 @@ def test_measure_chunk_reports_each_object(tmp_path):
     # a worker that cannot write its progress file still measures
     status, _ = measure_chunk(cfg, 0, records, str(tmp_path / "no" / "such" / "dir"))
     assert status == "ok"
+
+
+def test_measure_says_what_it_runs_and_quiet_silences_it(tmp_path, capsys):
+    from helpers import meds_hdus
+    from pqrshear.data.cli import main_measure
+
+    meds_hdus(n=2).writeto(tmp_path / "m.fits")
+    fast = ["--set", "fit.isample.n_samples=200", "--set", "prior.T_mean=null",
+            "--set", "prior.flux_mean=null", "--set", "input.epochs=coadd", "--workers", "1"]
+    assert main_measure([str(tmp_path / "m.fits"), "--out", str(tmp_path / "a.fits")]
+                        + fast) == 0
+    err = capsys.readouterr().err
+    assert "measuring 2 objects in 1 chunk on serial" in err and "2/2 objects" in err
+    assert main_measure([str(tmp_path / "m.fits"), "--out", str(tmp_path / "b.fits"),
+                         "--quiet"] + fast) == 0
+    assert capsys.readouterr() == ("", "")

@@ -201,7 +201,7 @@ def _measure(args) -> int:
         check_output_path(args.out, [args.input, args.config], overwrite=True)
     report = measure_file(args.input, args.out, cfg, workers=args.workers,
                           scheduler=args.scheduler,
-                          progress=False if args.no_progress else None,
+                          progress=False if (args.no_progress or args.quiet) else None,
                           max_chunks=args.max_chunks, overwrite=args.overwrite,
                           keep_parts=args.keep_parts)
     for note in report.notes:

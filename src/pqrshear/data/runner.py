@@ -358,6 +358,9 @@ class _Job:
         bar = Progress(sum(b - a for a, b in bounds.values()), "objects", 1, enabled=show,
                        stream=stream)
         in_objects = _InObjects(bar)
+        if show:
+            bar.write(f"measuring {bar.total} objects in {len(todo)} "
+                      f"chunk{'s' if len(todo) != 1 else ''} on {executor.description}")
         notice = compile_notice()
         if notice and show:
             bar.write(notice)
