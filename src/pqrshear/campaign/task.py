@@ -366,7 +366,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     task : Task
     measure : callable, optional
         ``measure(config, pair_id, rng) -> [ObjectMeasurement, ObjectMeasurement]``;
-        default from :func:`resolve_measure`.
+        default :func:`measure_pair`.
     config_hash : str, optional
         Science hash for the header (computed if not given).
 
@@ -431,6 +431,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         tables.append(expand_table(points))
     header = {
         "SEED": (config.seed, "root seed"),
+        "SKYUNIT": ("pix", "unit of the simulated stamps' sky coordinates"),
         "TASK": (task.index, "task number"),
         "PPT": (ppt, "pair p: spawn_key (p // PPT, p % PPT)"),
         "PAIR0": (task.first_pair, "first global pair id"),
