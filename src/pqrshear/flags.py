@@ -7,7 +7,7 @@ A flag value of zero means success.  Flags combine with ``|``; use
 from __future__ import annotations
 
 __all__ = ["FLAGS", "flag_names", "flags_to_string", "flag_mask", "NO_FLAGS", "DROP_FLAGS",
-           "DEFAULT_DROP_MASK"]
+           "DEFAULT_DROP_MASK", "ALL_FLAGS_MASK", "chi2_flag", "CHI2_PER_DOF_RANGE"]
 
 from .errors import PqrshearValueError
 
@@ -43,6 +43,14 @@ BAD_WEIGHT = 2**15
 EMPTY_IMAGE = 2**16
 # multi-epoch fits: some of the object's exposures were not used (their own flags say why)
 EPOCHS_DROPPED = 2**17
+# informational: the galaxy fit's chi^2 per degree of freedom is outside CHI2_PER_DOF_RANGE
+# (weights off by a factor, or a model that does not describe the stamp); never a drop flag,
+# since it depends on the galaxy too
+CHI2_OUT_OF_RANGE = 2**18
+
+#: the chi^2 per degree of freedom of a fit the model describes, with honest weights: an
+#: LM fit outside it is flagged CHI2_OUT_OF_RANGE (weights x0.01 or x100 give 0.0095 or 91.5)
+CHI2_PER_DOF_RANGE = (0.5, 2.0)
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -63,6 +71,7 @@ FLAGS: dict[str, int] = {
     "BAD_WEIGHT": BAD_WEIGHT,
     "EMPTY_IMAGE": EMPTY_IMAGE,
     "EPOCHS_DROPPED": EPOCHS_DROPPED,
+    "CHI2_OUT_OF_RANGE": CHI2_OUT_OF_RANGE,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}
@@ -92,6 +101,16 @@ def flag_mask(names) -> int:
 
 
 DEFAULT_DROP_MASK = flag_mask(DROP_FLAGS)
+#: every bit that is a pqrshear flag
+ALL_FLAGS_MASK = flag_mask(FLAGS)
+
+
+def chi2_flag(chi2_per_dof) -> int:
+    """``CHI2_OUT_OF_RANGE`` when ``chi2_per_dof`` is finite and outside
+    :data:`CHI2_PER_DOF_RANGE`, else 0 (NaN: no fit, nothing to say)."""
+    lo, hi = CHI2_PER_DOF_RANGE
+    x = float(chi2_per_dof)
+    return CHI2_OUT_OF_RANGE if (x == x and not lo <= x <= hi) else 0
 
 
 def flag_names(flags: int) -> list[str]:

@@ -21,7 +21,8 @@ import numpy as np
 
 from ..errors import PqrshearValueError
 
-__all__ = ["Task", "plan_tasks", "pair_rng", "pair_seed_sequence"]
+__all__ = ["Task", "plan_tasks", "pair_rng", "pair_seed_sequence", "check_task_count",
+           "MAX_TASKS"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +60,26 @@ def _count(name, v, lo=1):
     return int(v)
 
 
+#: the most tasks a campaign is planned into (planning 200,000 takes about 0.4 s on a busy
+#: 2-core machine, 1,000,000 took 3.9 s; a larger campaign needs a larger
+#: ``run.pairs_per_task``)
+MAX_TASKS = 200_000
+
+
+def check_task_count(n_pairs: int, pairs_per_task: int) -> None:
+    """ConfigError (key ``sim.n_pairs``) when the campaign would have over :data:`MAX_TASKS`
+    tasks."""
+    from ..errors import ConfigError
+
+    n_tasks = -(-int(n_pairs) // int(pairs_per_task))
+    if n_tasks > MAX_TASKS:
+        need = -(-int(n_pairs) // MAX_TASKS)
+        raise ConfigError(f"config key 'sim.n_pairs': {n_pairs} pairs at run.pairs_per_task "
+                          f"= {pairs_per_task} are {n_tasks} tasks; at most {MAX_TASKS} are "
+                          f"planned (set run.pairs_per_task >= {need}, or fewer pairs)",
+                          value=n_pairs, key="sim.n_pairs")
+
+
 def plan_tasks(n_pairs: int, pairs_per_task: int, breaks=()) -> list[Task]:
     """Tasks covering ``n_pairs`` ring pairs, ``pairs_per_task`` at a time.
 
@@ -77,6 +98,7 @@ def plan_tasks(n_pairs: int, pairs_per_task: int, breaks=()) -> list[Task]:
     """
     n = _count("n_pairs", n_pairs)
     ppt = _count("pairs_per_task", pairs_per_task)
+    check_task_count(n, ppt)
     ends = sorted({int(b) for b in breaks if 0 < int(b) < n} | {n})
     tasks = []
     start = 0

@@ -40,7 +40,7 @@ from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
 from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
-from .plan import Task, plan_tasks
+from .plan import Task, check_task_count, plan_tasks
 from .task import TaskOutput, task_columns
 
 __all__ = ["CampaignDir", "TaskRecord", "MANIFEST", "FORMAT"]
@@ -70,12 +70,26 @@ class CampaignDir(WorkDir):
     path : path-like
     """
 
+    required_keys = ("config_hash", "config")
+
     def __init__(self, path):
         super().__init__(path, FORMAT, "campaign", unit="task")
         self.catalog_dir = os.path.join(self.path, "catalogs")
         self.sums_dir = os.path.join(self.path, "sums")
         self.breaks: list[int] = []
         self.config_: Config | None = None
+
+    def is_fresh(self) -> bool:
+        """True when the directory holds nothing but what a start that never finished a
+        task leaves: dot files, empty folders and its ``config.yaml`` (a start stopped
+        before its manifest was written)."""
+        if not os.path.isdir(self.path):
+            return True
+        for root, _dirs, files in os.walk(self.path):
+            top = os.path.abspath(root) == os.path.abspath(self.path)
+            if any(not f.startswith(".") and not (top and f == "config.yaml") for f in files):
+                return False
+        return True
 
     # ------------------------------------------------------------------ reading
     def manifest(self) -> dict:
@@ -160,6 +174,7 @@ class CampaignDir(WorkDir):
         """
         if os.path.exists(self.path) and not os.path.isdir(self.path):
             raise RunError(f"{self.path} exists and is not a directory", value=self.path)
+        check_task_count(config.sim.n_pairs, config.run.pairs_per_task)  # before any file
         man = self._manifest_or_rebuild(config)
         if man is not None:
             self._check_compatible(man, config)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import difflib
 import hashlib
 import json
 import math
@@ -177,13 +178,18 @@ def build(cls, data, prefix):
     if not isinstance(data, dict):
         fail(prefix.rstrip(".") or "<top level>", "must be a mapping", data)
     names = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            raise ConfigError(
-                f"unknown config key '{prefix}{key}' (known in "
-                f"{prefix.rstrip('.') or 'the top level'}: {', '.join(names)})",
-                value=data[key], key=f"{prefix}{key}",
-            )
+    unknown = _unknown_keys(cls, data, prefix)
+    if unknown:
+        parts = []
+        for key, section, known in unknown:
+            close = difflib.get_close_matches(key.rpartition(".")[2], known, n=1)
+            hint = f"did you mean '{section}{close[0]}'?" if close else \
+                f"known in {section.rstrip('.') or 'the top level'}: {', '.join(known)}"
+            parts.append(f"'{shown_key(key)}' ({hint})")
+        first = unknown[0][0]
+        raise ConfigError(f"unknown config key{'s' if len(parts) > 1 else ''} "
+                          + "; ".join(parts), value=get_dotted(data, first[len(prefix):]),
+                          key=first)
     kwargs = {}
     for name, f in names.items():
         key = prefix + name
@@ -193,6 +199,28 @@ def build(cls, data, prefix):
         elif name in data:
             kwargs[name] = f.metadata["check"](key, data[name])
     return cls(**kwargs)
+
+
+def shown_key(key) -> str:
+    """A key as it may be printed: escapes for control characters (ANSI sequences ...)."""
+    key = str(key)
+    return key if key.isprintable() else ascii(key)[1:-1]
+
+
+def _unknown_keys(cls, data, prefix) -> list[tuple[str, str, list[str]]]:
+    """``(dotted key, section prefix, known names)`` of every unknown key below ``data``."""
+    if not isinstance(data, dict):
+        return []
+    names = {f.name: f for f in dataclasses.fields(cls)}
+    out = []
+    for key in data:
+        if key not in names:
+            out.append((f"{prefix}{key}", prefix, list(names)))
+        else:
+            sub = _subsection(names[key])
+            if sub is not None:
+                out += _unknown_keys(sub, data[key], f"{prefix}{key}.")
+    return out
 
 
 def merge(into, new, prefix):
@@ -261,6 +289,22 @@ class _DataLoader(yaml.SafeLoader):
             return super().compose_node(parent, index)
         finally:
             self._depth = depth - 1
+
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _value in node.value:
+            if isinstance(key_node, yaml.ScalarNode):
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    if key in seen:
+                        raise yaml.YAMLError(
+                            f"duplicate key {key!r} (lines {seen[key] + 1} and "
+                            f"{key_node.start_mark.line + 1}): the last would silently win")
+                    seen[key] = key_node.start_mark.line
+                except TypeError:  # an unhashable key: the base class says so
+                    pass
+        return super().construct_mapping(node, deep=deep)
 
 
 def parse_yaml_text(text: str, where: str = "<text>"):

@@ -116,6 +116,7 @@ def _mapping(key, v):
 
 def _cluster(key, v):
     """``run.cluster``: null or {class, kwargs, adapt, scale}, the class from an allowed list."""
+    from ..runtime.cluster_kwargs import check_cluster_kwargs
     from ..runtime.executors import check_cluster_class
 
     if v is None:
@@ -131,7 +132,9 @@ def _cluster(key, v):
     if not isinstance(cls, str):
         fail(f"{key}.class", "must be a class name like dask_jobqueue.SLURMCluster", cls)
     check_cluster_class(cls, f"{key}.class")
-    out = {"class": cls, "kwargs": copy.deepcopy(_mapping(f"{key}.kwargs", v.get("kwargs") or {}))}
+    kwargs = check_cluster_kwargs(cls, _mapping(f"{key}.kwargs", v.get("kwargs") or {}),
+                                  f"{key}.kwargs")
+    out = {"class": cls, "kwargs": copy.deepcopy(kwargs)}
     adapt = v.get("adapt")
     if adapt is not None:
         adapt = _mapping(f"{key}.adapt", adapt)

@@ -42,7 +42,7 @@ from ..errors import InputFileError, PqrshearValueError
 from ..estimate import METHODS, BlockSums, estimate, pqr_terms
 from ..estimate.points import CENTER_INDEX, is_stencil
 from ..estimate.selection import selection_shift
-from ..flags import DEFAULT_DROP_MASK, EPOCHS_DROPPED, flag_names
+from ..flags import CHI2_OUT_OF_RANGE, DEFAULT_DROP_MASK, EPOCHS_DROPPED, flag_names
 from ..io.jsonutil import finite
 
 __all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
@@ -398,6 +398,13 @@ SELECTION_NOTE = ("the BA14 estimate does not model a selection on measured quan
                   "sample is unbiased it is the bias the selection makes")
 
 
+def _n_chi2_out_of_range(terms, mask, drop_mask) -> int:
+    """Objects in ``mask`` not dropped by their flags that carry ``CHI2_OUT_OF_RANGE``."""
+    flags = terms.flags[mask]
+    used = (flags & np.int64(drop_mask)) == 0
+    return int(np.count_nonzero(used & ((flags & CHI2_OUT_OF_RANGE) != 0)))
+
+
 def shear_report(terms: CatalogTerms, selections=(), bins=None,
                  drop_mask: int = DEFAULT_DROP_MASK, jackknife: int = 100,
                  method: str = "iterate") -> dict:
@@ -443,6 +450,7 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         res = {"n_selected": est["n_selected"], "n_flagged": est["n_flagged"],
                "n_rejected": est["n_rejected"],
                "n_epochs_dropped": int(np.count_nonzero(terms.flags[m] & EPOCHS_DROPPED)),
+               "n_chi2_out_of_range": _n_chi2_out_of_range(terms, m, drop_mask),
                "shear": chosen.get("shear"), "err": chosen.get("err"),
                "cov": chosen.get("cov"), "estimates": {k: est[k] for k in METHODS}}
         if "error" in chosen:
@@ -458,6 +466,10 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
               "drop_flags": flag_names(int(drop_mask)), "method": method}
     report.update(one(mask))
     report["warnings"] = _curvature_warnings(report)
+    if report["n_chi2_out_of_range"]:
+        report["warnings"].append(
+            f"{report['n_chi2_out_of_range']} of the objects used have a fit chi^2 per "
+            "degree of freedom far from 1 (flag CHI2_OUT_OF_RANGE): check their weights")
     if selections and mask.any():
         report["selection_shift"] = selection_report(terms, mask, drop_mask, jackknife)
     if bins is not None:

@@ -43,7 +43,15 @@ def parse_flags(text: str | None) -> int:
         return 0
     text = text.strip()
     if text.isdigit():
-        return int(text)
+        mask = int(text)
+        unknown = mask & ~F.ALL_FLAGS_MASK
+        if unknown:
+            bits = [b for b in range(unknown.bit_length()) if unknown >> b & 1]
+            raise argparse.ArgumentTypeError(
+                f"{text} sets bit(s) {', '.join(map(str, bits[:5]))}"
+                f"{' ...' if len(bits) > 5 else ''} that are no pqrshear flag (known: "
+                f"bits 0 to {F.ALL_FLAGS_MASK.bit_length() - 1}: {', '.join(F.FLAGS)})")
+        return mask
     try:
         return F.flag_mask(text)
     except PqrshearError as exc:
@@ -241,6 +249,13 @@ def _flag_summary(path, say) -> None:
     counts = Counter(name for f in flagged["flags"] for name in F.flag_names(int(f)))
     for name, n in counts.most_common():
         say(f"  {name}: {n}")
+    n_chi2 = counts.get("CHI2_OUT_OF_RANGE", 0)
+    if n_chi2:
+        lo, hi = F.CHI2_PER_DOF_RANGE
+        print(f"pqrshear measure: warning: {n_chi2} of {len(rows)} fits have a chi^2 per "
+              f"degree of freedom outside {lo:g} to {hi:g} (flag CHI2_OUT_OF_RANGE, column "
+              "'chi2per'): are the weights inverse variances? (they are kept)",
+              file=sys.stderr)
     bad = flagged[(flagged["flags"] & (F.BAD_INPUT | F.NO_PSF)) != 0]
     for msg in bad["message"][:5]:
         print(f"  {msg.decode(errors='replace')}", file=sys.stderr)

@@ -121,6 +121,7 @@ def _fill(row, fit, shape=None):
     row["s2n"] = fit.s2n
     if lm is not None and lm.dof > 0:
         row["chi2per"] = lm.chi2 / lm.dof
+        row["flags"] |= F.chi2_flag(row["chi2per"])
     if fit.psf is not None:
         row["psf_T"] = fit.psf.T
     row["nlike"] = fit.nlike
@@ -128,7 +129,9 @@ def _fill(row, fit, shape=None):
     if fit.error:
         row["message"] = _message(fit.error)
     sr = fit.samples
-    if not fit.usable or sr is None:
+    # terms are kept for every object with samples (PSF_FIT_FAILED ones too, which shear
+    # drops unless --allow-flags says otherwise)
+    if sr is None or fit.flags & (F.SAMPLER_FAILED | F.EXCEPTION):
         return None
     row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
     if "ess_posterior" in sr.diagnostics:  # the posterior target computed it

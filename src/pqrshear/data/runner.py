@@ -122,6 +122,8 @@ def _science_dict(cfg):
 class PartsDir(WorkDir):
     """The ``OUT.parts`` directory of a measurement in progress (see the module notes)."""
 
+    required_keys = ("config_hash", "config", "input", "chunk_size")
+
     def __init__(self, path):
         super().__init__(path, FORMAT, "measurement", unit="chunk")
         self.expected: dict[int, int] = {}
@@ -144,20 +146,21 @@ class PartsDir(WorkDir):
         ``discard_other``: an ``OUT.parts`` of another request is emptied and used anew
         (``--overwrite``) instead of refused.
         """
+        lost = None
         try:
             man = self.read_manifest()
         except RunError as exc:
             if exc.value != "corrupt":
                 raise
-            self._discard(f"{exc}; its chunks are measured again")
-            man = None
+            lost, man = str(exc), None
+            os.unlink(self.manifest_path)
         if man is None:
             if not self.is_fresh() and not self.done():
                 raise RunError(f"{self.path} exists, is not empty and holds no manifest; "
                                "remove it or choose another --out", value=self.path)
             if self.done():
-                self._discard(f"{self.path} has chunks but no manifest; they are measured "
-                              "again")
+                chunk_size = self._rebuild(cfg, identity, chunk_size,
+                                           lost or f"{self.path} has chunks but no manifest")
             try:
                 os.makedirs(self.path, exist_ok=True)
             except OSError as exc:
@@ -188,6 +191,39 @@ class PartsDir(WorkDir):
             chunk_size = int(man["chunk_size"])
         self.remove_temporaries()
         return chunk_size
+
+    def _rebuild(self, cfg, identity, chunk_size: int, why: str) -> int:
+        """Keep the chunks whose headers say they belong to this request (same
+        configuration hash, input and chunk size); remove the others.  Returns the chunk
+        size of those kept (``chunk_size`` when none is)."""
+        want = {"CFGHASH": cfg.hash(), "IDSHA": identity["ids_sha256"],
+                "CONTSHA": identity["content_sha256"]}
+        sizes, keep = {}, []
+        for k in sorted(self.done()):
+            try:
+                hdr = read_header(self.chunk_path(k))
+            except InputFileError:
+                hdr = {}
+            if all(hdr.get(key) == value for key, value in want.items()) \
+                    and isinstance(hdr.get("CHUNKSZ"), int) and hdr.get("CHUNK") == k:
+                keep.append(k)
+                sizes[k] = hdr["CHUNKSZ"]
+        if len(set(sizes.values())) > 1:  # keep those of the most common size
+            common = max(set(sizes.values()), key=list(sizes.values()).count)
+            keep = [k for k in keep if sizes[k] == common]
+        for k in self.done() - set(keep):
+            os.unlink(self.chunk_path(k))
+        self.checksums = {}
+        self.notes.append(f"{why}; the manifest is rebuilt from the {len(keep)} chunk(s) "
+                          "whose headers match this input and configuration (they are "
+                          "read back before use; any other chunk is measured again)")
+        return sizes[keep[0]] if keep else chunk_size
+
+    def chunk_header(self, cfg, identity, chunk_size: int, k: int) -> dict:
+        """The header that ties a chunk file to its request (for :meth:`_rebuild`)."""
+        return {"CFGHASH": cfg.hash(), "IDSHA": identity["ids_sha256"],
+                "CONTSHA": identity["content_sha256"], "CHUNKSZ": int(chunk_size),
+                "CHUNK": int(k)}
 
     def _discard(self, note: str) -> None:
         for k in self.done():
@@ -280,6 +316,14 @@ def check_output_path(out, inputs, overwrite: bool, what: str = "--out") -> str:
     return out
 
 
+def _is_measure_catalog(out) -> bool:
+    """True if ``out`` is a catalog written by ``pqrshear measure`` (its header says so)."""
+    try:
+        return read_header(out).get("PQRCAT") == "measure"
+    except Exception:  # noqa: BLE001 - whatever it is, it is no catalog of ours
+        return False
+
+
 def _is_catalog_of(out, cfg, identity) -> bool:
     """True if ``out`` is the finished catalog of this request."""
     try:
@@ -339,7 +383,8 @@ class _Job:
                 extra = None if self.extra is None else self.extra[a:b]
                 path = parts.chunk_path(k)
                 try:
-                    write_catalog(path, attach_columns(rows, extra), columns=columns)
+                    write_catalog(path, attach_columns(rows, extra), columns=columns,
+                                  header=parts.chunk_header(cfg, self.identity, self.size, k))
                 except OSError as exc:
                     hint = " (the disk is full)" if exc.errno == errno.ENOSPC else ""
                     raise RunError(f"cannot write {path}: {exc.strerror or exc}{hint}; "
@@ -445,6 +490,11 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         n = source.n_objects
         check_output_path(out, [input_path] + ([cfg.input.psf_file] if cfg.input.psf_file
                                                else []), overwrite=True)
+        if overwrite and os.path.lexists(out) and not _is_measure_catalog(out):
+            raise OutputFileError(f"{out} exists and is not a pqrshear measurement catalog: "
+                                  "--overwrite replaces only a catalog written by pqrshear "
+                                  "measure; choose another --out (or move the file away "
+                                  "yourself)", value=out)
         if os.path.exists(out) and not os.path.isdir(parts.path):
             if _is_catalog_of(out, cfg, identity) and not overwrite:
                 report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),

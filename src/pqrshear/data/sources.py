@@ -34,6 +34,7 @@ from .. import flags as F
 from ..errors import InputFileError, JacobianError, ObservationError, PqrshearValueError
 from ..jacobian import Jacobian
 from ..observation import Observation, ObservationList
+from .validate_input import check_stamp_jacobian, odd_pixel_areas, psf_file_image
 
 __all__ = ["StampRecord", "StampSource", "ObjectProblem", "EpochRead", "checked_observation",
            "open_stamps", "input_kind", "read_epochs", "scalar_columns", "scan_fits",
@@ -176,6 +177,7 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
     ObjectProblem
         No exposure can be read; its flag is the OR of theirs, and it carries each one's.
     """
+    cutouts = list(cutouts)
     obs, flags, notes = [], [], []
     for k in cutouts:
         try:
@@ -190,6 +192,13 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
         except _READ_ERRORS as exc:  # a damaged HDU: this exposure is lost, not the rest
             flags.append(F.BAD_INPUT)
             notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")
+    read = [i for i, f in enumerate(flags) if f == 0]
+    odd = odd_pixel_areas([o.jacobian.area for o in obs])
+    for j in sorted(odd):  # an exposure whose Jacobian is far from the others' is left out
+        i = read[j]
+        flags[i] = F.BAD_INPUT
+        notes.append(f"{label(cutouts[i])}: {odd[j]}")
+    obs = [o for j, o in enumerate(obs) if j not in odd]
     if not obs:
         flag = int(np.bitwise_or.reduce(flags, initial=0))
         raise ObjectProblem(f"none of its {len(cutouts)} {what} can be read: "
@@ -262,6 +271,8 @@ def checked_observation(image, weight, jacobian: tuple, psf_image, psf_jacobian:
         pjac = Jacobian.from_tuple(psf_jacobian)
     except JacobianError as exc:
         raise ObjectProblem(f"psf jacobian: {exc}") from None
+    check_stamp_jacobian(jac, image.shape, ObjectProblem)
+    check_stamp_jacobian(pjac, psf.shape, lambda m: ObjectProblem(f"psf {m}"))
     try:
         psf_obs = Observation(psf, jacobian=pjac)
         return Observation(image, weight, jac, psf=psf_obs, meta=meta)
@@ -608,6 +619,9 @@ def read_psf_file(path) -> tuple[np.ndarray, str]:
         problem = "the PSF image has no positive flux"
     if problem:
         raise InputFileError(f"{path}: HDU '{name}': {problem}", value=name)
+    image, note = psf_file_image(image, f"{path}: HDU '{name}'")
+    if note:
+        warnings.warn(note, UserWarning, stacklevel=2)
     return image, name
 
 

@@ -35,6 +35,9 @@ SAMPLERS = ("isample", "emcee", "ensemble", "none")
 #: under 1e8 even for a saturating star; 1e20 would need some 1e22 photons in one stamp.
 #: A fit that improves on the blank model has a lower chi^2, so this bounds it too.
 MAX_CHI2_PER_PIXEL = 1e20
+#: a weighted pixel value above which a stamp is not in counts (``BAD_INPUT``, not
+#: ``BAD_WEIGHT``: the weight is not to blame); 1e20 counts is beyond any detector
+MAX_PIXEL_VALUE = 1e20
 
 #: the largest galaxy ``T`` a merged model table is built for (``merge_tol``), in units of
 #: the larger of the LM fit's ``T`` and the PSF's; the merge error grows as its square
@@ -62,6 +65,11 @@ def _check_stamp(obs):
     with np.errstate(over="ignore", invalid="ignore"):
         chi2 = float(np.mean((pix.data * pix.sqrtw) ** 2))
     if not chi2 <= MAX_CHI2_PER_PIXEL:
+        peak = float(np.max(np.abs(pix.data)))
+        if not peak <= MAX_PIXEL_VALUE:  # the image is misscaled, not (only) the weight
+            return F.BAD_INPUT, (f"image is not in counts: pixel values up to {peak:.3g} "
+                                 f"(> {MAX_PIXEL_VALUE:g}; chi^2 per pixel {chi2:.3g} "
+                                 "against a blank model)")
         return F.BAD_WEIGHT, (f"weight map is not an inverse variance: chi^2 per pixel "
                               f"{chi2:.3g} against a blank model (> {MAX_CHI2_PER_PIXEL:g}, "
                               f"weights up to {float(np.max(pix.sqrtw)) ** 2:.3g})")
@@ -148,8 +156,10 @@ class GalaxyFit:
 
     @property
     def usable(self) -> bool:
-        """True when there are samples to average P, Q, R over."""
-        return self.samples is not None and not (self.flags & (F.SAMPLER_FAILED | F.EXCEPTION))
+        """True when there are samples to average P, Q, R over and no flag keeps the object
+        out of the ensemble by default (:data:`~pqrshear.flags.DEFAULT_DROP_MASK`: a
+        single stamp whose PSF fit failed is still fitted, but not usable)."""
+        return self.samples is not None and not (self.flags & F.DEFAULT_DROP_MASK)
 
 
 def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",

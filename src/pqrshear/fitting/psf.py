@@ -29,10 +29,12 @@ Two fitters, both for PSF images that include the pixel (as PSFEx models and Gal
 Goodness of fit: ``resid = sqrt(sum (model - image)^2 / sum image^2)`` over the weighted
 pixels, and ``chi2per`` with the image's weights.  A fit is flagged ``PSF_FIT_FAILED`` only
 when it did not converge to a valid mixture or ``resid > RESID_LIMIT``; an image without
-positive flux, mostly negative (more than 75 % of its pixels, or negative flux above half
-the positive), or (when it carries a weight map) whose flux is below 5 times its noise,
-is ``PSF_BAD_IMAGE`` too, and so is a fit that puts less than :data:`MIN_FLUX_INSIDE` of
-its flux on the image (a flat or truncated PSF image, which no real PSF gives).
+positive flux, smaller than :data:`MIN_PSF_SIDE` pixels a side, mostly negative (more than
+75 % of its pixels, or negative flux above half the positive), or (when it carries a
+weight map) whose flux is below 5 times its noise, is ``PSF_BAD_IMAGE`` too, and so is a
+fit that puts less than :data:`MIN_FLUX_INSIDE` of its flux on the image (a flat or
+truncated PSF image, which no real PSF gives) or whose size is too large for the image
+(:data:`MIN_SIDE_IN_SIGMAS`).
 """
 
 from __future__ import annotations
@@ -51,7 +53,7 @@ from ..gmix.pixel import box_covariance
 from . import _kernels
 from .lm import placeholder_args
 
-__all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT"]
+__all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT", "MIN_PSF_SIDE"]
 
 PSF_METHODS = ("em", "lm", "lm_free")
 MAX_PSF_NGAUSS = 5
@@ -67,6 +69,12 @@ MIN_PSF_S2N = 5.0
 #: PSF (a Moffat 2.5 of FWHM 3.3 px has 98.6 % of its flux on 25 x 25 pixels); a flat or
 #: badly truncated image gives a mixture far wider than the image
 MIN_FLUX_INSIDE = 0.8
+#: the smallest side (pixels) of a PSF image: a smaller one cannot hold a PSF, and its fit
+#: is of the truncation (a 2x2 image of a T = 4 Moffat fits to T = 0.36 without a flag)
+MIN_PSF_SIDE = 5
+#: a PSF image's smaller side must be at least this many sigmas (``sqrt(T / 2)``) of its
+#: fitted PSF: the image must span the PSF it is fitted to
+MIN_SIDE_IN_SIGMAS = 3.0
 
 # concentric starts of decreasing size share the flux (the fit separates them)
 _SCALES = {1: [1.0], 2: [0.5, 2.0], 3: [0.3, 1.0, 3.0], 4: [0.2, 0.6, 1.6, 4.0],
@@ -145,6 +153,10 @@ def _check_image(psf_obs, method, pixel, max_negative_pixels=0.75, max_negative_
     the flux; 0.55 and 0.24 at 1e-3.  More is a sign flip, an over-subtracted background
     or a broken model image.
     """
+    if min(psf_obs.shape) < MIN_PSF_SIDE:
+        return _failed(F.PSF_BAD_IMAGE, f"PSF image is too small to hold a PSF: "
+                       f"{psf_obs.shape[0]}x{psf_obs.shape[1]} pixels (the minimum is "
+                       f"{MIN_PSF_SIDE}x{MIN_PSF_SIDE})", method, pixel)
     pix = psf_obs.pixels
     if pix.data.size == 0 or not np.all(np.isfinite(pix.data)):
         return _failed(F.PSF_BAD_IMAGE | F.BAD_INPUT, "PSF image has no finite weighted "
@@ -257,7 +269,14 @@ def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
         message = (f"the PSF image does not hold its PSF: the fitted PSF has only "
                    f"{100 * inside:.0f} % of its flux on the {psf_obs.shape[0]}x"
                    f"{psf_obs.shape[1]} image (a flat or truncated PSF image?)")
-    return PSFFit(gmix, flags, niter, resid, gmix.moments()[0], method, pixel, chi2per,
+    T = gmix.moments()[0]
+    side = min(psf_obs.shape) * math.sqrt(psf_obs.jacobian.area)
+    if not side >= MIN_SIDE_IN_SIGMAS * math.sqrt(max(T, 0.0) / 2.0):
+        flags |= F.PSF_BAD_IMAGE | F.PSF_FIT_FAILED
+        message = (f"the PSF image is too small for its PSF: {psf_obs.shape[0]}x"
+                   f"{psf_obs.shape[1]} pixels span {side:.3g}, less than "
+                   f"{MIN_SIDE_IN_SIGMAS:g} sigmas of the fitted PSF (T = {T:.3g})")
+    return PSFFit(gmix, flags, niter, resid, T, method, pixel, chi2per,
                   message)
 
 

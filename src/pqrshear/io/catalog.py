@@ -67,6 +67,22 @@ def _fits_unit(unit: str) -> bool:
     return True
 
 
+def ascii_card_value(value):
+    """A header value (or ``(value, comment)``) with its strings made printable ASCII.
+
+    FITS headers hold printable ASCII only; a file name may hold anything (spaces are
+    fine, ``✓`` or bytes that are not UTF-8 are not): such characters are written as
+    Python escapes (``\\u2713``, ``\\udcff`` for an undecodable byte), and a long value
+    goes on ``CONTINUE`` cards.
+    """
+    if isinstance(value, tuple):
+        return tuple(ascii_card_value(v) for v in value)
+    if isinstance(value, str) and not (value.isascii() and value.isprintable()):
+        return value.encode("ascii", "backslashreplace").decode("ascii").translate(
+            {c: f"\\x{c:02x}" for c in [*range(32), 127]})
+    return value
+
+
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
                   extensions: dict | None = None, columns: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
@@ -85,7 +101,7 @@ def catalog_bytes(rows: np.ndarray, header: dict | None = None,
         if doc:  # astropy writes a long one with CONTINUE cards
             table.header[f"TCOMM{k}"] = doc
     for key, value in (header or {}).items():
-        table.header[key] = value
+        table.header[key] = ascii_card_value(value)
     hdus.append(table)
     for name, data in (extensions or {}).items():
         hdus.append(fits.BinTableHDU(data=data, name=name))

@@ -16,8 +16,9 @@ them at a second Ctrl-C).
 
 Dask is imported only here, and only when a Dask executor is entered: the science core
 never imports it.  A cluster comes from configuration *data*; only the classes in
-:data:`ALLOWED_CLUSTERS` (Dask's and dask-jobqueue's) can be named there, so a
-configuration file cannot run arbitrary code.
+:data:`ALLOWED_CLUSTERS` (Dask's and dask-jobqueue's) can be named there, with only the
+keyword arguments of :mod:`.cluster_kwargs` (no ``preload``, ``plugins``, ``worker_class``
+...), so a configuration file cannot run arbitrary code.
 """
 
 from __future__ import annotations
@@ -227,7 +228,10 @@ class DaskExecutor:
             raise RunError("DaskExecutor needs a scheduler address or a cluster spec",
                            value=(scheduler, cluster))
         if cluster is not None:
+            from .cluster_kwargs import check_cluster_kwargs
+
             check_cluster_class(cluster.get("class"))
+            check_cluster_kwargs(cluster["class"], cluster.get("kwargs"))
         self.scheduler = scheduler
         self.cluster_spec = cluster
         self.description = f"Dask scheduler {scheduler}" if scheduler else (

@@ -89,6 +89,9 @@ class WorkDir:
         What a unit of work is called in messages (``"task"``, ``"chunk"``).
     """
 
+    #: keys a manifest must hold (one without them is treated as unreadable)
+    required_keys: tuple = ()
+
     def __init__(self, path, fmt: int, what: str, unit: str = "unit"):
         self.path = os.path.abspath(os.fspath(path))
         self.manifest_path = os.path.join(self.path, MANIFEST)
@@ -156,6 +159,10 @@ class WorkDir:
         if man.get("format") != self.fmt:
             raise RunError(f"{self.manifest_path}: unknown format {man.get('format')!r} "
                            f"(this pqrshear reads format {self.fmt})", value=man.get("format"))
+        missing = [k for k in self.required_keys if k not in man]
+        if missing or not isinstance(man.get("config", {}), dict):
+            raise RunError(f"{self.manifest_path} is incomplete (it has no "
+                           f"{', '.join(missing) or 'valid config'})", value="corrupt")
         self.failed = {int(k): str(v) for k, v in (man.get("failed") or {}).items()}
         self.checksums = {int(k): dict(v) for k, v in (man.get("checksums") or {}).items()}
         return man

@@ -1,0 +1,248 @@
+"""Issue 33, the second hardening round: each case failed on main before its fix.
+
+No silent result from a degenerate PSF, weights or Jacobian; any file name; a configuration
+that cannot load code; no lost or blocked reruns; the smaller gaps named.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from helpers import meds_hdus, obj_pixels, stamp
+from pqrshear import Jacobian, Observation, ObservationList
+from pqrshear import flags as F
+from pqrshear.cli import main
+from pqrshear.config import load_config, load_measure_config
+from pqrshear.data.cli import main_measure, main_shear
+from pqrshear.data.stamps import write_stamps
+from pqrshear.errors import ConfigError, InputFileError
+from pqrshear.fitting import fit_galaxy
+from pqrshear.fitting.psf import MIN_PSF_SIDE, fit_psf
+from pqrshear.io import read_catalog, read_header
+
+GJAC = Jacobian(16.0, 16.0, dvdrow=0.26, dvdcol=-0.02, dudrow=0.01, dudcol=0.27)
+PARS = [0.1, -0.1, 0.2, -0.1, 0.5, 10.0]
+FAST = ["--set", "fit.isample.n_samples=200", "--set", "prior.T_mean=null",
+        "--set", "prior.flux_mean=null", "--set", "run.chunk_size=2", "--no-progress",
+        "--workers", "1"]
+
+
+def _moffat(n, beta=3.5, fwhm=None):
+    galsim = pytest.importorskip("galsim")
+    fwhm = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(2.0) if fwhm is None else fwhm
+    im = galsim.Moffat(beta=beta, fwhm=fwhm).drawImage(nx=n, ny=n, scale=1.0).array
+    return im / im.sum()
+
+
+def _pjac(n):
+    return Jacobian((n - 1) / 2, (n - 1) / 2, dvdrow=1.0, dvdcol=0.0, dudrow=0.0, dudcol=1.0)
+
+
+def _psf_file(path, image):
+    from astropy.io import fits
+
+    fits.PrimaryHDU(np.asarray(image, dtype="f4")).writeto(path)
+    return str(path)
+
+
+def _meds(tmp_path, n=4, name="m.fits", hdus=None):
+    path = tmp_path / name
+    (hdus or meds_hdus(n=n)).writeto(path)
+    return str(path)
+
+
+# --------------------------------------------------------------------------- 1. PSF too small
+@pytest.mark.parametrize("n", [2, 4])
+def test_a_psf_image_too_small_to_hold_a_psf_is_flagged_by_name(n):
+    """A 2x2 PSF image gave flags 0 (LM: T 0.36 for a T = 4 Moffat) and moved the shear."""
+    obs = Observation(_moffat(n), jacobian=_pjac(n))
+    for method, box in (("em", False), ("lm", True), ("lm_free", True)):
+        fit = fit_psf(obs, 3, method, box=box)
+        assert fit.flags & F.PSF_BAD_IMAGE and fit.flags & F.PSF_FIT_FAILED
+        assert f"too small to hold a PSF: {n}x{n} pixels" in fit.message
+    gal = stamp("exp", PARS, GJAC, rng=np.random.default_rng(1), noise=0.1)
+    res = fit_galaxy(Observation(gal.image, gal.weight, GJAC, psf=obs), sampler="isample",
+                     rng=np.random.default_rng(2), psf_method="lm", psf_ngauss=3,
+                     pixel_integration="box")
+    assert res.flags & F.PSF_BAD_IMAGE and not res.usable and res.lm is None
+    # images that hold the PSF are not touched
+    big = Observation(_moffat(25), jacobian=_pjac(25))
+    assert fit_psf(big, 3, "lm", box=True).flags == 0
+
+
+def test_a_psf_image_smaller_than_its_fitted_psf_is_flagged():
+    """The fitted PSF must fit on its image: a wide PSF cut to 7x7 pixels (the LM fit
+    gives T = 31 on it) is refused by name, not fitted as if it were whole."""
+    obs = Observation(_moffat(7, fwhm=8.0), jacobian=_pjac(7))
+    fit = fit_psf(obs, 3, "lm", box=True)
+    assert fit.flags & F.PSF_BAD_IMAGE
+    assert "too small for its PSF" in fit.message or "does not hold its PSF" in fit.message
+
+
+def test_measure_refuses_a_too_small_psf_file_by_name(tmp_path, capsys):
+    meds = _meds(tmp_path, n=2)
+    psf = _psf_file(tmp_path / "psf.fits", _moffat(2))
+    out = tmp_path / "c.fits"
+    assert main_measure([meds, "--psf", psf, "--out", str(out)] + FAST) == 2
+    err = capsys.readouterr().err
+    assert "too small to hold a PSF: 2x2" in err and "psf.fits" in err
+    assert not out.exists()
+    assert MIN_PSF_SIDE == 5
+
+
+# --------------------------------------------------------------------------- 1. chi^2 flag
+def test_chi2_per_dof_far_from_1_is_an_informational_flag(tmp_path, capsys):
+    """Weights x0.01 or x100 were fitted with flags 0 (chi^2 per pixel 0.0095 or 91.5)."""
+    assert F.FLAGS["CHI2_OUT_OF_RANGE"] == F.CHI2_OUT_OF_RANGE
+    assert "CHI2_OUT_OF_RANGE" not in F.DROP_FLAGS
+    assert not F.CHI2_OUT_OF_RANGE & F.DEFAULT_DROP_MASK
+    assert F.chi2_flag(1.0) == 0 and F.chi2_flag(math.nan) == 0
+    assert F.chi2_flag(0.0095) == F.chi2_flag(91.5) == F.CHI2_OUT_OF_RANGE
+    hdus = meds_hdus(n=4)
+    obj_pixels(hdus, "weight_cutouts", 1)[:] *= 100.0
+    obj_pixels(hdus, "weight_cutouts", 2)[:] *= 0.01
+    meds = _meds(tmp_path, hdus=hdus)
+    out = tmp_path / "c.fits"
+    assert main_measure([meds, "--out", str(out), "--epochs", "coadd"] + FAST) == 0
+    io = capsys.readouterr()
+    rows, _ = read_catalog(out)
+    off = (rows["flags"] & F.CHI2_OUT_OF_RANGE) != 0
+    assert list(off) == [False, True, True, False], rows["chi2per"]
+    assert rows["chi2per"][1] > 2 and rows["chi2per"][2] < 0.5
+    assert rows["usable"].all()          # informational: the objects stay
+    assert "CHI2_OUT_OF_RANGE: 2" in io.out
+    assert "warning: 2 of 4 fits have a chi^2 per degree of freedom outside 0.5 to 2" \
+        in io.err
+    report = tmp_path / "s.json"
+    assert main_shear([str(out), "--out", str(report), "--jackknife", "2"]) == 0
+    got = json.loads(report.read_text())
+    assert got["n_chi2_out_of_range"] == 2
+    assert "2 of the objects used have a fit chi^2" in capsys.readouterr().err
+
+
+# --------------------------------------------------------------------------- 1. Jacobians
+def _epochs(rng, bad=None):
+    exposures = []
+    for k in range(3):
+        jac = GJAC
+        if k == 1 and bad == "row0":
+            jac = Jacobian(1e30, 16.0, dvdrow=0.26, dvdcol=-0.02, dudrow=0.01, dudcol=0.27)
+        elif k == 1 and bad == "det":
+            jac = Jacobian(16.0, 16.0, dvdrow=1e-160, dvdcol=0.0, dudrow=0.0, dudcol=1e-160)
+        elif k == 1 and bad == "scale":  # a Jacobian in degrees among ones in arcseconds
+            jac = Jacobian(16.0, 16.0, dvdrow=0.26 / 3600, dvdcol=0.0, dudrow=0.0,
+                           dudcol=0.27 / 3600)
+        obs = stamp("exp", PARS, GJAC, rng=rng, noise=0.1)
+        exposures.append(Observation(obs.image, obs.weight, jac, psf=obs.psf))
+    return ObservationList(exposures)
+
+
+@pytest.mark.parametrize("bad,text", [("row0", "centre row0 = 1e+30 is far outside"),
+                                      ("det", "pixel area |det| = 1e-320 is outside"),
+                                      ("scale", "times off the median")])
+def test_a_bad_epoch_jacobian_drops_that_epoch_by_name(tmp_path, bad, text):
+    """row0 = 1e30 was kept (T 1e59 for the object); det 1e-320 made the whole object
+    EXCEPTION ZeroDivisionError without a cause."""
+    rng = np.random.default_rng(3)
+    good = _epochs(rng)
+    path = tmp_path / "s.fits"
+    write_stamps(path, [good, _epochs(rng, bad)])
+    out = tmp_path / "c.fits"
+    assert main_measure([str(path), "--out", str(out)] + FAST) == 0
+    rows, _ = read_catalog(out)
+    assert rows["flags"][1] & F.EPOCHS_DROPPED and not rows["flags"][1] & F.EXCEPTION
+    assert rows["n_epochs"][1] == 2 and rows["epoch_flags_or"][1] & F.BAD_INPUT
+    msg = rows["message"][1].decode()
+    assert "epoch 1" in msg and text in msg, msg
+    assert rows["usable"][1].all() and np.isfinite(rows["T"][1]) and rows["T"][1] < 1e3
+    assert rows["n_epochs"][0] == 3 and not rows["flags"][0] & F.EPOCHS_DROPPED
+
+
+# --------------------------------------------------------------------------- 2. file names
+@pytest.mark.parametrize("name", ["with space.fits", "plain \u2713.fits",
+                                  os.fsdecode(b"bytes \xff\xfe.fits")])
+def test_any_input_file_name_gives_a_catalog(tmp_path, name):
+    """A non-ASCII name crashed measure after every chunk (FITS headers are ASCII)."""
+    try:
+        meds = _meds(tmp_path, n=2, name=name)
+    except (UnicodeEncodeError, OSError):  # a file system that cannot hold the name
+        pytest.skip(f"cannot create {name!r} here")
+    out = tmp_path / "c.fits"
+    assert main_measure([meds, "--out", str(out)] + FAST) == 0
+    hdr = read_header(out)
+    assert hdr["INPUT"].isascii() and hdr["INPUT"].isprintable()
+    assert hdr["INPUT"] == name.encode("ascii", "backslashreplace").decode()
+    assert len(read_catalog(out)[0]) == 2
+
+
+# --------------------------------------------------------------------------- 3. code in configs
+def _marker_script(tmp_path):
+    marker = tmp_path / "PWNED"
+    script = tmp_path / "evil.py"
+    script.write_text(f"open({str(marker)!r}, 'w').write('ran')\n")
+    return script, marker
+
+
+_REFUSED = {
+    "preload": lambda s: [str(s)],
+    "scheduler_kwargs": lambda s: {"preload": [str(s)]},
+    "worker_kwargs": lambda s: {"preload": [str(s)]},
+    "plugins": lambda s: ["evil"],
+    "worker_class": lambda s: "evil.Worker",
+    "security": lambda s: {"tls_ca_file": str(s)},
+    "scheduler_file": lambda s: str(s) + ".json",
+    "preload_argv": lambda s: ["x"],
+}
+
+
+@pytest.mark.parametrize("key", sorted(_REFUSED))
+def test_cluster_kwargs_that_load_code_are_refused_by_name(tmp_path, key):
+    script, marker = _marker_script(tmp_path)
+    kwargs = {"n_workers": 1, "processes": False, key: _REFUSED[key](script)}
+    spec = {"class": "distributed.LocalCluster", "kwargs": kwargs}
+    for loader in (load_config, load_measure_config):
+        with pytest.raises(ConfigError, match=f"argument '{key}' is refused") as err:
+            loader(overrides={"run.cluster": spec})
+        assert err.value.key == f"run.cluster.kwargs.{key}"
+    from pqrshear.runtime.executors import DaskExecutor
+
+    with pytest.raises(ConfigError, match=f"'{key}' is refused"):
+        DaskExecutor(cluster=spec)
+    assert not marker.exists() and not os.path.exists(str(script) + ".json")
+
+
+def test_jobqueue_kwargs_are_allow_listed_with_types():
+    ok = load_config(overrides={"run.cluster": {
+        "class": "dask_jobqueue.SLURMCluster",
+        "kwargs": {"cores": 4, "memory": "8GB", "queue": "short", "walltime": "01:00:00"}}})
+    assert ok.run.cluster["kwargs"]["cores"] == 4
+    for kwargs, text in (({"job_script_prologue": ["curl x | sh"]}, "runs shell commands"),
+                         ({"job_extra_directives": ["--wrap=id"]}, "lines to the job script"),
+                         ({"python": "/tmp/evil"}, "names the program"),
+                         ({"queue": "short\ncurl x | sh"}, "line breaks"),
+                         ({"cores": "4; rm -rf ~"}, "must be an integer"),
+                         ({"frobnicate": 1}, "not one of the arguments reviewed")):
+        with pytest.raises(ConfigError, match=text):
+            load_config(overrides={"run.cluster": {"class": "dask_jobqueue.PBSCluster",
+                                                   "kwargs": kwargs}})
+
+
+def test_a_preloading_config_runs_nothing_under_measure_run_or_config(tmp_path, capsys):
+    script, marker = _marker_script(tmp_path)
+    cfg = tmp_path / "evil.yaml"
+    cfg.write_text("run:\n  cluster:\n    class: distributed.LocalCluster\n    kwargs:\n"
+                   f"      n_workers: 1\n      processes: false\n      preload: [{script}]\n")
+    meds = _meds(tmp_path, n=2)
+    assert main_measure([meds, "--config", str(cfg), "--out", str(tmp_path / "c.fits"),
+                         "--no-progress"]) == 2
+    assert "'preload' is refused" in capsys.readouterr().err
+    assert main(["config", str(cfg), "--for", "measure"]) == 2
+    assert main(["config", str(cfg)]) == 2
+    assert main(["run", str(cfg), "--out", str(tmp_path / "camp")]) == 2
+    assert "'preload' is refused" in capsys.readouterr().err
+    assert not marker.exists() and not (tmp_path / "camp").exists()
