@@ -340,6 +340,14 @@ def _wait_for(pred, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
+def _scheduler_address(path):
+    """The address in a Dask scheduler file, or None while it is missing or incomplete."""
+    try:
+        return json.loads(path.read_text()).get("address")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def test_dask_cli_scheduler_and_workers_bit_identical(reference, tmp_path):
     pytest.importorskip("distributed")
     dask_cli = shutil.which("dask")
@@ -358,8 +366,9 @@ def test_dask_cli_scheduler_and_workers_bit_identical(reference, tmp_path):
             [dask_cli, "worker", "--scheduler-file", str(sched_file), "--nworkers", "2",
              "--nthreads", "1", "--no-dashboard", "--host", "127.0.0.1"], env=env,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
-        _wait_for(lambda: json.loads(sched_file.read_text()).get("address"), 30, "address")
-        address = json.loads(sched_file.read_text())["address"]
+        # the scheduler writes the file in place: it may be empty or half written
+        _wait_for(lambda: _scheduler_address(sched_file), 30, "address")
+        address = _scheduler_address(sched_file)
         import distributed
 
         with distributed.Client(address, timeout="30s") as client:
@@ -426,9 +435,9 @@ def test_resume_after_sigkill_no_task_twice(reference, tmp_path):
                PQR_TEST_LOG=str(log), PQR_TEST_SLEEP="0.2", PQR_TEST_TAG="first")
     proc = subprocess.Popen(args, env=env, cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
-    sums = out / "sums"
     try:
-        _wait_for(lambda: sums.is_dir() and len(os.listdir(sums)) >= 2, 90, "two tasks")
+        # finished tasks only: a sums file being written is a temporary (.NAME.tmp-PID-N)
+        _wait_for(lambda: len(CampaignDir(out).done_indices()) >= 2, 90, "two tasks")
     finally:
         os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool, like a lost node
         proc.wait()

@@ -246,3 +246,252 @@ def test_a_preloading_config_runs_nothing_under_measure_run_or_config(tmp_path, 
     assert main(["run", str(cfg), "--out", str(tmp_path / "camp")]) == 2
     assert "'preload' is refused" in capsys.readouterr().err
     assert not marker.exists() and not (tmp_path / "camp").exists()
+
+
+# --------------------------------------------------------------------------- 4. data loss
+def test_overwrite_replaces_only_a_measure_catalog(tmp_path, capsys):
+    meds = _meds(tmp_path, n=2)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("my notes\n")
+    assert main_measure([meds, "--out", str(notes), "--overwrite"] + FAST) == 2
+    err = capsys.readouterr().err
+    assert f"{notes} exists and is not a pqrshear measurement catalog" in err
+    assert notes.read_text() == "my notes\n" and not (tmp_path / "notes.txt.parts").exists()
+    out = tmp_path / "c.fits"  # a catalog of measure is replaced
+    assert main_measure([meds, "--out", str(out)] + FAST) == 0
+    assert main_measure([meds, "--out", str(out), "--overwrite", "--set", "seed=9"]
+                        + FAST) == 0
+    assert read_header(out)["SEED"] == 9
+
+
+def test_a_garbage_parts_manifest_is_rebuilt_from_the_chunks(tmp_path, capsys):
+    meds = _meds(tmp_path, n=4)
+    whole = tmp_path / "whole.fits"
+    assert main_measure([meds, "--out", str(whole)] + FAST) == 0
+    for garbage in (b'{"format": 1, "config_ha', b"\x00\xff garbage", b'{"format": 1}'):
+        out = tmp_path / "c.fits"
+        assert main_measure([meds, "--out", str(out), "--max-chunks", "1"] + FAST) == 0
+        manifest = tmp_path / "c.fits.parts" / "manifest.json"
+        manifest.write_bytes(garbage)
+        capsys.readouterr()
+        assert main_measure([meds, "--out", str(out)] + FAST) == 0, capsys.readouterr().err
+        io = capsys.readouterr()
+        assert "rebuilt from the 1 chunk(s)" in io.out and "1 already done" in io.out
+        assert "remove it" not in io.err
+        a, b = read_catalog(out)[0], read_catalog(whole)[0]
+        assert a.tobytes() == b.tobytes()
+        out.unlink()
+
+
+def test_an_incomplete_campaign_manifest_is_not_another_configuration(tmp_path, capsys):
+    camp = tmp_path / "camp"
+    camp.mkdir()
+    (camp / "manifest.json").write_text('{"format": 1}')
+    assert main(["run", "--out", str(camp), "--set", "sim.n_pairs=2"]) == 2
+    err = capsys.readouterr().err
+    assert "different configuration" not in err
+    assert "manifest.json is incomplete" in err and "cannot be rebuilt" in err
+
+
+def test_a_campaign_too_large_to_plan_is_refused_at_once(tmp_path, capsys):
+    import time
+
+    out = tmp_path / "big"
+    t0 = time.monotonic()
+    assert main(["run", "--out", str(out), "--set", "sim.n_pairs=5000000000"]) == 2
+    assert time.monotonic() - t0 < 20
+    err = capsys.readouterr().err
+    assert "sim.n_pairs" in err and "run.pairs_per_task >=" in err
+    assert not out.exists()
+
+
+def test_a_start_that_never_finished_a_task_is_treated_as_new(tmp_path):
+    from pqrshear.campaign import CampaignDir, run_campaign
+
+    out = tmp_path / "c"
+    (out / "catalogs").mkdir(parents=True)
+    (out / "sums").mkdir()
+    (out / ".lock").write_text("")
+    (out / "config.yaml").write_text("seed: 1\n")     # a start stopped before its manifest
+    cfg = load_config(overrides={"sim.n_pairs": 4, "run.pairs_per_task": 2,
+                                 "fit.isample.n_samples": 100})
+    from helpers import fake_measure
+
+    report = run_campaign(cfg, out, measure=fake_measure)
+    assert report.complete and CampaignDir(out).done_indices() == {0, 1}
+
+
+# --------------------------------------------------------------------------- 5. smaller gaps
+def test_a_huge_psf_file_is_cropped_to_its_flux(tmp_path):
+    from pqrshear.data.sources import read_psf_file
+    from pqrshear.data.validate_input import MAX_PSF_SIDE
+
+    path = _psf_file(tmp_path / "psf.fits", _moffat(401))
+    with pytest.warns(UserWarning, match="401x401 PSF image is cropped about its centre"):
+        image, _ = read_psf_file(path)
+    assert image.shape[0] == image.shape[1] <= MAX_PSF_SIDE and image.shape[0] % 2 == 1
+    assert image.sum() / _moffat(401).sum() > 0.98
+    # the crop is centred: the peak stays in the middle
+    assert np.unravel_index(np.argmax(image), image.shape) == (image.shape[0] // 2,) * 2
+    small = _psf_file(tmp_path / "small.fits", _moffat(25))
+    assert read_psf_file(small)[0].shape == (25, 25)
+    with pytest.raises(InputFileError, match="too small to hold a PSF: 3x3"):
+        read_psf_file(_psf_file(tmp_path / "tiny.fits", _moffat(3)))
+
+
+def _deep_catalog(path, n=300, T=None, seed=4, T_scale=1.0):
+    from pqrshear.io import write_catalog
+
+    rng = np.random.default_rng(seed)
+    rows = np.zeros(n, dtype=[("g1", "f8"), ("g2", "f8"), ("T", "f8"), ("flux", "f8"),
+                              ("flags", "i8"), ("s2n", "f8")])
+    g = rng.normal(0, 0.25, (n, 2))
+    g = g[np.hypot(g[:, 0], g[:, 1]) < 0.9][:n]
+    rows = rows[:len(g)]
+    rows["g1"], rows["g2"] = g[:, 0], g[:, 1]
+    rows["T"] = T_scale * rng.lognormal(1.0, 0.3, len(g)) if T is None else T
+    rows["flux"] = rng.lognormal(4.0, 0.3, len(g))
+    rows["s2n"] = 100.0
+    write_catalog(path, rows)
+    return str(path)
+
+
+def test_fit_prior_writes_only_priors_measure_can_use(tmp_path, capsys):
+    from pqrshear.data.cli import main_fit_prior
+
+    ok = _deep_catalog(tmp_path / "ok.fits")
+    out = tmp_path / "p.yaml"
+    assert main_fit_prior([ok, "--out", str(out)]) == 0
+    load_measure_config(out)
+    for kw, name in (({"T_scale": 1e300}, "huge.fits"), ({"T_scale": 1e-300}, "tiny.fits")):
+        cat = _deep_catalog(tmp_path / name, **kw)
+        bad = tmp_path / f"{name}.yaml"
+        assert main_fit_prior([cat, "--out", str(bad), "--size", "area"]) == 2
+        assert "the fitted prior is degenerate and is not written" in capsys.readouterr().err
+        assert not bad.exists()
+    # measure refuses what fit-prior refuses, by the same rule
+    with pytest.raises(ConfigError, match="prior.T_mean"):
+        load_measure_config(overrides={"prior.T_mean": 1e308})
+
+
+@pytest.mark.parametrize("argv,text", [
+    (["--min-objects", "0"], "--min-objects must be >= 1"),
+    (["--min-objects", "-5"], "--min-objects must be >= 1"),
+    (["--ext", "99"], "no HDU named '99'"),
+    (["--allow-flags", "99999999999999999999"], "that are no pqrshear flag"),
+])
+def test_fit_prior_refuses_bad_options_by_name(tmp_path, capsys, argv, text):
+    from pqrshear.data.cli import main_fit_prior
+
+    cat = _deep_catalog(tmp_path / "ok.fits")
+    assert main_fit_prior([cat, "--out", str(tmp_path / "p.yaml")] + argv) == 2
+    assert text in capsys.readouterr().err
+    assert not (tmp_path / "p.yaml").exists()
+
+
+def test_bad_numbers_are_refused_by_name(tmp_path, capsys):
+    meds = _meds(tmp_path, n=2)
+    assert main_measure([meds, "--out", str(tmp_path / "c.fits"), "--workers", "100000"]) == 2
+    assert "--workers 100000 is more than" in capsys.readouterr().err
+    assert main(["run", "--out", str(tmp_path / "r"), "--workers", "100000"]) == 2
+    assert "--workers 100000 is more than" in capsys.readouterr().err
+    assert main_shear([meds, "--allow-flags", "99999999999999999999"]) == 2
+    assert "that are no pqrshear flag" in capsys.readouterr().err
+    with pytest.raises(ConfigError, match="sim.T_scatter") as err:
+        load_config(overrides=["sim.T_scatter=1e308"])
+    assert err.value.key == "sim.T_scatter"
+    with pytest.raises(ConfigError, match="run.n_workers"):
+        load_config(overrides=["run.n_workers=100000"])
+    assert not (tmp_path / "c.fits").exists() and not (tmp_path / "r").exists()
+
+
+def test_duplicate_yaml_keys_and_object_ids_are_refused(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("sim:\n  s2n: 10\n  model: exp\n  s2n: 20\n")
+    with pytest.raises(ConfigError, match="duplicate key 's2n' \\(lines 2 and 4\\)"):
+        load_config(cfg)
+    hdus = meds_hdus(n=4)
+    hdus["object_data"].data["id"][2] = hdus["object_data"].data["id"][0]
+    path = _meds(tmp_path, hdus=hdus)
+    from pqrshear.data.sources import open_stamps
+
+    with pytest.raises(InputFileError, match="duplicate ids.*id 100 in rows 0, 2"):
+        open_stamps(path)
+    rng = np.random.default_rng(0)
+    obs = [stamp("exp", PARS, GJAC, rng=rng, noise=0.1) for _ in range(2)]
+    write_stamps(tmp_path / "s.fits", obs, ids=[7, 7])
+    with pytest.raises(InputFileError, match="duplicate ids"):
+        open_stamps(tmp_path / "s.fits")
+
+
+def test_unknown_config_keys_all_at_once_with_suggestions_and_escaped():
+    with pytest.raises(ConfigError) as err:
+        load_config(overrides={"sim.s2m": 10, "fit.samplr": "isample",
+                               "\x1b[2J\x1b[31mred": 1})
+    text = str(err.value)
+    assert "'sim.s2m' (did you mean 'sim.s2n'?)" in text
+    assert "'fit.samplr' (did you mean 'fit.sampler'?)" in text
+    assert "\x1b" not in text and "\\x1b[2J\\x1b[31mred" in text
+    assert err.value.key == "sim.s2m"
+
+
+def test_measure_quiet_prints_no_progress(tmp_path, capfd):
+    meds = _meds(tmp_path, n=4)
+    args = [meds, "--out", str(tmp_path / "c.fits"), "--quiet", "--workers", "1",
+            "--set", "fit.isample.n_samples=200", "--set", "run.chunk_size=2",
+            "--set", "run.progress=true"]
+    assert main_measure(args) == 0
+    io = capfd.readouterr()
+    assert io.out == "" and "chunks" not in io.err and "%" not in io.err, io
+
+
+def test_absurd_flux_is_not_blamed_on_the_weight():
+    gal = stamp("exp", PARS, GJAC, rng=np.random.default_rng(1), noise=0.1)
+    obs = Observation(gal.image * 1e30, gal.weight, GJAC, psf=gal.psf)
+    res = fit_galaxy(obs, sampler="isample", rng=np.random.default_rng(2))
+    assert res.flags == F.BAD_INPUT and "image is not in counts" in res.error
+    assert "weight" not in res.error.split("(")[0] and not res.usable
+    heavy = Observation(gal.image, gal.weight * 1e30, GJAC, psf=gal.psf)
+    assert fit_galaxy(heavy, sampler="isample", rng=np.random.default_rng(2)).flags \
+        == F.BAD_WEIGHT
+
+
+def test_a_failed_psf_fit_is_never_usable():
+    """One stamp whose PSF fit is flagged is still fitted (as always), but not usable."""
+    psf = Observation(_moffat(25, beta=2.5), jacobian=_pjac(25))
+    gal = stamp("exp", PARS, GJAC, rng=np.random.default_rng(1), noise=0.1)
+    res = fit_galaxy(Observation(gal.image, gal.weight, GJAC, psf=psf), sampler="isample",
+                     rng=np.random.default_rng(2), psf_ngauss=1)
+    assert res.flags & F.PSF_FIT_FAILED and res.samples is not None
+    assert not res.usable
+
+
+_SIGINT_SCRIPT = """
+import os, signal, sys, time
+from pqrshear.runtime.executors import ProcessExecutor
+
+def work(x):
+    time.sleep(2)
+    return x
+
+if __name__ == "__main__":
+    try:
+        with ProcessExecutor(2) as ex:
+            handles = [ex.submit(work, i) for i in range(2)]
+            time.sleep(0.3)                 # the workers are still importing
+            os.killpg(0, signal.SIGINT)     # Ctrl-C reaches the whole process group
+            time.sleep(10)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+"""
+
+
+def test_ctrl_c_while_the_pool_starts_prints_no_worker_tracebacks(tmp_path):
+    import subprocess
+    import sys
+
+    script = tmp_path / "probe.py"
+    script.write_text(_SIGINT_SCRIPT)
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       start_new_session=True, timeout=120)
+    assert p.stderr.splitlines() == ["interrupted"], p.stderr[-2000:]

@@ -45,7 +45,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a configuration key (YAML value), repeatable")
     r.add_argument("--scheduler", help="address of a running Dask scheduler")
-    r.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    r.add_argument("--workers", type=_worker_count, help="local worker processes (1: this process)")
     r.add_argument("--measure", metavar="MODULE:FUNCTION",
                    help="a measure function of your own for every ring pair (see "
                    "pqrshear.campaign.task)")
@@ -78,6 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--for", dest="command_for", choices=("run", "measure"), default="run",
                    help="which command's configuration CONFIG is (default run)")
     return p
+
+
+def _worker_count(text: str) -> int:
+    from .data.cli import worker_count
+
+    return worker_count(text)
 
 
 def _err(msg: str) -> None:

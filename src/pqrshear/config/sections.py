@@ -156,12 +156,22 @@ def _cluster(key, v):
     return out
 
 
+#: the range of a prior parameter: the log-normal priors square their mean and width,
+#: which overflows above 1.3e154 (T_mean 1e308 made every object EXCEPTION) and
+#: underflows below 1e-154 (a width of 0)
+MIN_PRIOR_VALUE, MAX_PRIOR_VALUE = 1e-100, 1e100
+
+
 def _prior_value(positive=True, optional=True):
     """A number, null (no prior) or ``sim`` (campaigns: the population's)."""
     def check(key, v):
         if v == FROM_SIM:
             return v
-        return check_float(key, v, positive=positive, optional=optional)
+        x = check_float(key, v, positive=positive, optional=optional,
+                        maximum=MAX_PRIOR_VALUE)
+        if x is not None and positive and x < MIN_PRIOR_VALUE:
+            fail(key, f"must be >= {MIN_PRIOR_VALUE:g} (smaller values underflow)", v)
+        return x
     return check
 
 
@@ -368,7 +378,7 @@ class RunSection:
 
     n_workers: int | None = config_field(
         None, "local worker processes; null: all usable cores; 1: this process",
-        lambda k, v: None if v is None else check_int(k, v, 1, 100000))
+        lambda k, v: None if v is None else check_int(k, v, 1, 1024))
     scheduler: str | None = config_field(None, "address of a running Dask scheduler, e.g. "
                                          "tcp://host:8786", check_opt_str)
     cluster: dict | None = config_field(

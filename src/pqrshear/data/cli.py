@@ -58,6 +58,39 @@ def parse_flags(text: str | None) -> int:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def positive_int(option: str):
+    """An argparse type: an integer >= 1, refused naming ``option``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} needs an integer, got {text!r}") \
+                from None
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"{option} must be >= 1, got {n}")
+        return n
+    return parse
+
+
+#: the most local worker processes asked for, in units of the usable cores
+MAX_WORKERS_PER_CORE = 4
+
+
+def worker_count(text: str) -> int:
+    """An argparse type for ``--workers``: 1 to :data:`MAX_WORKERS_PER_CORE` times the usable
+    cores (at least 64); more starts one process per task and only slows the run."""
+    from ..runtime.executors import default_workers
+
+    n = positive_int("--workers")(text)
+    most = max(64, MAX_WORKERS_PER_CORE * default_workers())
+    if n > most:
+        raise argparse.ArgumentTypeError(
+            f"--workers {n} is more than {most} ({MAX_WORKERS_PER_CORE} per usable core, "
+            f"{default_workers()} here): more processes only slow the run; for a cluster "
+            "use --scheduler or run.cluster")
+    return n
+
+
 # --------------------------------------------------------------------------- arguments
 def _measure_args(p):
     p.add_argument("input", metavar="INPUT", help="MEDS file or pqrshear stamp file")
@@ -75,7 +108,8 @@ def _measure_args(p):
                    help="MEDS cutouts fitted (input.epochs): coadd (cutout input.cutout, 0: "
                    "the coadd), single (cutouts 1..ncutout-1 jointly), all (every cutout "
                    "jointly); default auto: single when the file has epochs, else coadd")
-    p.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    p.add_argument("--workers", type=worker_count, help="local worker processes (1: this "
+                   "process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler")
     p.add_argument("--max-chunks", type=int, help="run at most this many chunks now")
     p.add_argument("--overwrite", action="store_true",
@@ -102,8 +136,8 @@ def _fit_prior_args(p):
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--min-s2n", type=float, help="keep objects with s2n >= this")
     _selection_args(p)
-    p.add_argument("--ext", default="CATALOG", help="table HDU (default CATALOG, else the "
-                   "first table)")
+    p.add_argument("--ext", default=None, help="table HDU (default CATALOG, else the "
+                   "first table); a name given must exist")
     p.add_argument("--g-cols", default="g1,g2", help="shape columns (default g1,g2)")
     p.add_argument("--T-col", default="T", help="size column (default T)")
     p.add_argument("--flux-col", default="flux", help="flux column (default flux)")
@@ -113,7 +147,7 @@ def _fit_prior_args(p):
                    help="size variable of the T prior: area (the trace is independent of "
                    "the shape) or det (the determinant size is); default: the one less "
                    "correlated with |g|^2 in the data")
-    p.add_argument("--min-objects", type=int, default=None,
+    p.add_argument("--min-objects", type=positive_int("--min-objects"), default=None,
                    help="objects needed after the cuts (default 200)")
 
 
@@ -199,7 +233,7 @@ def _measure(args) -> int:
         check_output_path(args.out, [args.input, args.config], overwrite=True)
     report = measure_file(args.input, args.out, cfg, workers=args.workers,
                           scheduler=args.scheduler,
-                          progress=False if args.no_progress else None,
+                          progress=False if args.no_progress or args.quiet else None,
                           max_chunks=args.max_chunks, overwrite=args.overwrite,
                           keep_parts=args.keep_parts)
     for note in report.notes:
@@ -299,6 +333,7 @@ def _fit_prior(args) -> int:
                                 else {"min_objects": args.min_objects}))
     for text in fit.warnings:
         print(f"pqrshear fit-prior: {text}", file=sys.stderr)
+    fit.check_usable()
     _write_or_print(fit.to_yaml(), args.out, args.catalogs, args.overwrite)
     return 0
 

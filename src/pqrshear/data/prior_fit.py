@@ -216,6 +216,22 @@ class PriorFit:
         return {"T_mean": self.T_err[0], "T_sd": self.T_err[1], "flux_mean": self.flux_err[0],
                 "flux_sd": self.flux_err[1], "shape_sigma": self.shape_sigma_err}
 
+    def check_usable(self) -> None:
+        """Raise :class:`~pqrshear.errors.PqrshearValueError` when ``measure`` would refuse
+        this prior (the same validation: :meth:`MeasureConfig.from_dict`) or could not
+        evaluate it (a zero width, an overflowing mean)."""
+        from ..config import MeasureConfig
+        from ..errors import ConfigError
+
+        try:
+            cfg = MeasureConfig.from_dict({"prior": self.to_dict()})
+            cfg.joint_prior()
+        except (ConfigError, PqrshearValueError, ArithmeticError) as exc:
+            raise PqrshearValueError(f"the fitted prior is degenerate and is not written: "
+                                     f"{exc} (the objects kept have no spread in that "
+                                     "quantity, or absurd values: check the cuts)",
+                                     value=self.to_dict()) from None
+
     def to_yaml(self) -> str:
         """A YAML snippet for ``pqrshear measure --config`` (provenance as comments)."""
         head = [
@@ -242,7 +258,7 @@ class PriorFit:
 
 
 def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
-                       allow_flags: int = 0, ext: str = "CATALOG", g_cols=("g1", "g2"),
+                       allow_flags: int = 0, ext: str | None = None, g_cols=("g1", "g2"),
                        T_col: str = "T", flux_col: str = "flux", flags_col: str = "flags",
                        s2n_col: str = "s2n", size: str | None = None,
                        min_objects: int = MIN_OBJECTS) -> PriorFit:
@@ -259,8 +275,9 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
         Keep ``s2n_col >= min_s2n``.
     allow_flags : int
         Flag bits that do not exclude an object (a missing ``flags_col`` excludes none).
-    ext : str
-        Table HDU (falls back to the first table when absent).
+    ext : str, optional
+        Table HDU; it must exist and be a table.  Default: ``CATALOG``, else the first
+        table.
     g_cols, T_col, flux_col, flags_col, s2n_col : str
         Column names.
     size : {"area", "det"}, optional
@@ -278,6 +295,10 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     """
     from astropy.io import fits
 
+    if isinstance(min_objects, bool) or not isinstance(min_objects, (int, np.integer)) \
+            or min_objects < 1:
+        raise PqrshearValueError(f"min_objects (--min-objects) must be an integer >= 1; got "
+                                 f"{min_objects!r}", value=min_objects)
     paths = list(paths)
     if not paths:
         raise PqrshearValueError("no catalogs to fit a prior to", value=paths)
@@ -297,7 +318,16 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
                 tables = [h for h in hdul if not h.is_image]
                 if not tables:
                     raise InputFileError(f"{path}: no table HDU", value=path)
-                hdu = hdul[ext] if ext.upper() in names else tables[0]
+                if ext is None:
+                    hdu = hdul["CATALOG"] if "CATALOG" in names else tables[0]
+                elif ext.upper() not in names:
+                    raise InputFileError(f"{path}: no HDU named {ext!r} (--ext; HDUs: "
+                                         f"{', '.join(names)})", value=ext)
+                else:
+                    hdu = hdul[ext]
+                    if hdu.is_image:
+                        raise InputFileError(f"{path}: HDU {ext!r} (--ext) is an image, "
+                                             "not a table", value=ext)
                 have = {n.lower(): n for n in hdu.columns.names}
                 missing = [c for c in need if c.lower() not in have]
                 if missing:

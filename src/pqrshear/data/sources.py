@@ -535,7 +535,8 @@ def object_ids(table, column: str, path, hdu: str) -> np.ndarray:
     ------
     InputFileError
         A string, boolean or other non-numeric column, a vector column, non-integral or
-        non-finite values, or values outside the int64 range; names file, HDU and column.
+        non-finite values, values outside the int64 range, or an id given twice; names
+        file, HDU and column.
     """
     values = np.asarray(table[column])
     where = f"{path}: HDU '{hdu}' column '{column}'"
@@ -565,7 +566,16 @@ def object_ids(table, column: str, path, hdu: str) -> np.ndarray:
     lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
     if n and (values.max() > hi or values.min() < lo):
         raise InputFileError(f"{where} holds ids outside the int64 range", value=column)
-    return values.astype(np.int64)
+    ids = values.astype(np.int64)
+    uniq, counts = np.unique(ids, return_counts=True)
+    if uniq.size != ids.size:
+        dup = int(uniq[np.argmax(counts > 1)])
+        rows = np.flatnonzero(ids == dup)
+        raise InputFileError(f"{where} holds duplicate ids: {int(np.sum(counts > 1))} id(s) "
+                             f"occur more than once (first: id {dup} in rows "
+                             f"{', '.join(map(str, rows[:5]))}); each object needs its own "
+                             "id (they key resumes and the catalog rows)", value=dup)
+    return ids
 
 
 def read_psf_file(path) -> tuple[np.ndarray, str]:

@@ -104,6 +104,26 @@ def _ignore_sigint():  # pragma: no cover - runs in the workers
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+class _children_ignore_sigint:
+    """Ignore SIGINT while the pool starts workers (it does so in ``submit``), so that
+    they inherit it ignored: an ignored signal survives ``exec``, a handler does not, and
+    a Ctrl-C while a worker is still importing (before its initializer runs) would
+    otherwise print a traceback per worker (about 116 lines).  The calling process
+    handles Ctrl-C as soon as ``submit`` returns (a few milliseconds)."""
+
+    def __enter__(self):
+        try:
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: signals are not ours to change
+            self.old = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
+
+
 class ProcessExecutor:
     """A local pool of ``n_workers`` processes (``spawn``: no inherited state).
 
@@ -146,7 +166,8 @@ class ProcessExecutor:
 
         for _ in range(2):
             try:
-                return self._pool.submit(fn, *args)
+                with _children_ignore_sigint():
+                    return self._pool.submit(fn, *args)
             except BrokenProcessPool as exc:
                 if self._restarts >= self.MAX_RESTARTS:
                     key = object()
