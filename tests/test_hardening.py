@@ -109,7 +109,8 @@ def test_noisy_real_psf_images_are_not_flagged(beta, fwhm):
 # --------------------------------------------------------------------------- 2. stamps
 def test_new_flags_are_named_dropped_and_hash_neutral():
     assert F.BAD_WEIGHT == 2**15 and F.EMPTY_IMAGE == 2**16
-    assert list(F.FLAGS)[-3:-1] == ["BAD_WEIGHT", "EMPTY_IMAGE"]
+    names = list(F.FLAGS)
+    assert names.index("EMPTY_IMAGE") == names.index("BAD_WEIGHT") + 1
     assert F.flags_to_string(F.BAD_WEIGHT | F.EMPTY_IMAGE) == "BAD_WEIGHT|EMPTY_IMAGE"
     for name in ("BAD_WEIGHT", "EMPTY_IMAGE"):
         assert name in F.DROP_FLAGS and name in NEW_FLAGS

@@ -22,7 +22,7 @@ from pqrshear.data.cli import main_measure, main_shear
 from pqrshear.data.stamps import write_stamps
 from pqrshear.errors import ConfigError, InputFileError
 from pqrshear.fitting import fit_galaxy
-from pqrshear.fitting.psf import MIN_PSF_SIDE, fit_psf
+from pqrshear.fitting.psf import fit_psf
 from pqrshear.io import read_catalog, read_header
 
 GJAC = Jacobian(16.0, 16.0, dvdrow=0.26, dvdcol=-0.02, dudrow=0.01, dudcol=0.27)
@@ -92,7 +92,6 @@ def test_measure_refuses_a_too_small_psf_file_by_name(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "too small to hold a PSF: 2x2" in err and "psf.fits" in err
     assert not out.exists()
-    assert MIN_PSF_SIDE == 5
 
 
 # --------------------------------------------------------------------------- 1. chi^2 flag

@@ -70,7 +70,7 @@ class CampaignDir(WorkDir):
     path : path-like
     """
 
-    required_keys = ("config_hash", "config")
+    required_keys = ("config",)
 
     def __init__(self, path):
         super().__init__(path, FORMAT, "campaign", unit="task")

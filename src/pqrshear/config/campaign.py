@@ -109,8 +109,7 @@ class SimSection:
     T_mean: float = config_field(
         4.0, "mean of the log-normal T = <x^2>+<y^2> (pixels^2); 4 gives post-PSF FWHM "
         "about 1.2 x PSF FWHM", lambda k, v: check_float(k, v, positive=True))
-    T_scatter: float = config_field(0.3, "fractional scatter (sd/mean) of T (at most 10: "
-                                    "a log-normal sigma of 2.1)",
+    T_scatter: float = config_field(0.3, "fractional scatter (sd/mean) of T",
                                     lambda k, v: check_float(k, v, minimum=0.0, maximum=10.0))
     flux_mean: float = config_field(100.0, "mean of the log-normal flux",
                                     lambda k, v: check_float(k, v, positive=True))

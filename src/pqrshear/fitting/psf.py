@@ -271,7 +271,8 @@ def _finish(psf_obs, gm, flags, niter, method, pixel, message=""):
                    f"{psf_obs.shape[1]} image (a flat or truncated PSF image?)")
     T = gmix.moments()[0]
     side = min(psf_obs.shape) * math.sqrt(psf_obs.jacobian.area)
-    if not side >= MIN_SIDE_IN_SIGMAS * math.sqrt(max(T, 0.0) / 2.0):
+    if not flags & F.PSF_BAD_IMAGE and not side >= MIN_SIDE_IN_SIGMAS * math.sqrt(
+            max(T, 0.0) / 2.0):
         flags |= F.PSF_BAD_IMAGE | F.PSF_FIT_FAILED
         message = (f"the PSF image is too small for its PSF: {psf_obs.shape[0]}x"
                    f"{psf_obs.shape[1]} pixels span {side:.3g}, less than "
