@@ -76,8 +76,10 @@ def test_a_psf_image_too_small_to_hold_a_psf_is_flagged_by_name(n):
 
 
 def test_a_psf_image_smaller_than_its_fitted_psf_is_flagged():
-    """The fitted PSF must fit on its image: a wide PSF cut to 7x7 pixels (the LM fit
-    gives T = 31 on it) is refused by name, not fitted as if it were whole."""
+    """The fitted PSF must fit on its image: a wide PSF cut to 7x7 pixels is refused by
+    name, not fitted as if it were whole.  A guard, not a case from the issue: main's
+    ``MIN_FLUX_INSIDE`` already catches this one (for a Gaussian fit the 3-sigma side rule
+    is the weaker; it adds a bound on the fitted T, which broad wings inflate)."""
     obs = Observation(_moffat(7, fwhm=8.0), jacobian=_pjac(7))
     fit = fit_psf(obs, 3, "lm", box=True)
     assert fit.flags & F.PSF_BAD_IMAGE
