@@ -496,3 +496,20 @@ def test_ctrl_c_while_the_pool_starts_prints_no_worker_tracebacks(tmp_path):
     p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
                        start_new_session=True, timeout=120)
     assert p.stderr.splitlines() == ["interrupted"], p.stderr[-2000:]
+
+
+@pytest.mark.parametrize("name", ["deep \u2713.fits", os.fsdecode(b"deep \xff.fits")])
+def test_fit_prior_with_any_catalog_name(tmp_path, name):
+    """fit-prior names its catalogs in the YAML it writes: a name that is not UTF-8
+    crashed it (UnicodeEncodeError)."""
+    from pqrshear.data.cli import main_fit_prior
+
+    try:
+        cat = _deep_catalog(tmp_path / name)
+    except (UnicodeEncodeError, OSError):
+        pytest.skip(f"cannot create {name!r} here")
+    out = tmp_path / "p.yaml"
+    assert main_fit_prior([cat, "--out", str(out)]) == 0
+    text = out.read_text(encoding="utf-8")
+    assert "# catalogs: deep " in text
+    load_measure_config(out)

@@ -44,6 +44,7 @@ import numpy as np
 import yaml
 
 from ..errors import InputFileError, PqrshearValueError
+from ..io.catalog import printable_name
 from ..priors import BAPrior
 
 __all__ = ["PriorFit", "fit_shape_sigma", "fit_lognormal", "fit_lognormal_errors",
@@ -236,7 +237,8 @@ class PriorFit:
         """A YAML snippet for ``pqrshear measure --config`` (provenance as comments)."""
         head = [
             "# pqrshear fit-prior: priors from deep-field maximum-likelihood fits",
-            f"# catalogs: {', '.join(os.path.basename(s) for s in self.sources)}",
+            "# catalogs: " + ", ".join(printable_name(os.path.basename(s))
+                                       for s in self.sources),
             f"# rows: {self.n_total} read, {self.n_used} after cuts "
             f"({'; '.join(self.cuts) or 'none'})",
             f"# shape_sigma = {self.shape_sigma:.5f} +- {self.shape_sigma_err:.5f} from "

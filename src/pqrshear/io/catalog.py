@@ -83,6 +83,16 @@ def ascii_card_value(value):
     return value
 
 
+def printable_name(name: str) -> str:
+    """A file name as text that any UTF-8 stream can hold: undecodable bytes (surrogates)
+    and control characters as Python escapes, other characters kept."""
+    if name.isprintable() and not any("\ud800" <= c <= "\udfff" for c in name):
+        return name
+    return "".join(c if c.isprintable() and not "\ud800" <= c <= "\udfff"
+                   else c.encode("ascii", "backslashreplace").decode("ascii")
+                   if ord(c) > 127 else f"\\x{ord(c):02x}" for c in name)
+
+
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
                   extensions: dict | None = None, columns: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
