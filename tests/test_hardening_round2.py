@@ -513,3 +513,19 @@ def test_fit_prior_with_any_catalog_name(tmp_path, name):
     text = out.read_text(encoding="utf-8")
     assert "# catalogs: deep " in text
     load_measure_config(out)
+
+
+def test_measure_prints_any_output_name(tmp_path):
+    """The summary names the catalog: a name with bytes that are not UTF-8 raised
+    UnicodeEncodeError on a UTF-8 terminal after the catalog was written."""
+    import subprocess
+    import sys
+
+    meds = _meds(tmp_path, n=2)
+    out = os.path.join(str(tmp_path), os.fsdecode(b"out \xfe.fits"))
+    env = dict(os.environ, PYTHONIOENCODING="utf-8", LC_ALL="C.UTF-8")
+    p = subprocess.run([sys.executable, "-m", "pqrshear.cli", "measure", meds, "--out", out]
+                       + FAST, capture_output=True, env=env, timeout=600)
+    assert p.returncode == 0, p.stderr.decode(errors="replace")[-2000:]
+    assert b"Traceback" not in p.stderr and b"out \\udcfe.fits" in p.stdout
+    assert os.path.exists(out)

@@ -199,6 +199,9 @@ def main(argv=None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
+    from .data.cli import printable_output
+
+    printable_output()
     handler = getattr(args, "handler", None) or {
         "run": _cmd_run, "summarize": _cmd_summarize, "plot": _cmd_plot,
         "config": _cmd_config}[args.command]

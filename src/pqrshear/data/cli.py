@@ -194,7 +194,19 @@ def add_data_commands(subparsers) -> None:
 
 
 # --------------------------------------------------------------------------- handlers
+def printable_output() -> None:
+    """Let stdout print any file name: undecodable bytes of a name (surrogates) are
+    written as escapes instead of raising UnicodeEncodeError after the work is done."""
+    reconfigure = getattr(sys.stdout, "reconfigure", None)
+    if callable(reconfigure):
+        try:
+            reconfigure(errors="backslashreplace")
+        except (ValueError, OSError):  # pragma: no cover - a stream that cannot change
+            pass
+
+
 def _guard(fn, args) -> int:
+    printable_output()
     try:
         return fn(args)
     except PqrshearError as exc:
