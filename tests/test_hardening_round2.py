@@ -323,7 +323,7 @@ def test_a_start_that_never_finished_a_task_is_treated_as_new(tmp_path):
 
 
 # --------------------------------------------------------------------------- 5. smaller gaps
-def test_a_huge_psf_file_is_cropped_to_its_flux(tmp_path):
+def test_a_huge_psf_file_is_cropped_to_its_flux(tmp_path, capsys):
     from pqrshear.data.sources import read_psf_file
     from pqrshear.data.validate_input import MAX_PSF_SIDE
 
@@ -334,6 +334,11 @@ def test_a_huge_psf_file_is_cropped_to_its_flux(tmp_path):
     assert image.sum() / _moffat(401).sum() > 0.98
     # the crop is centred: the peak stays in the middle
     assert np.unravel_index(np.argmax(image), image.shape) == (image.shape[0] // 2,) * 2
+    meds = _meds(tmp_path, n=2)
+    assert main_measure([meds, "--psf", path, "--out", str(tmp_path / "c.fits")] + FAST) == 0
+    err = capsys.readouterr().err
+    assert "pqrshear measure: warning:" in err and "is cropped about its centre" in err
+    assert "UserWarning" not in err
     small = _psf_file(tmp_path / "small.fits", _moffat(25))
     assert read_psf_file(small)[0].shape == (25, 25)
     with pytest.raises(InputFileError, match="too small to hold a PSF: 3x3"):

@@ -243,11 +243,17 @@ def _measure(args) -> int:
         from .runner import check_output_path
 
         check_output_path(args.out, [args.input, args.config], overwrite=True)
-    report = measure_file(args.input, args.out, cfg, workers=args.workers,
-                          scheduler=args.scheduler,
-                          progress=False if args.no_progress or args.quiet else None,
-                          max_chunks=args.max_chunks, overwrite=args.overwrite,
-                          keep_parts=args.keep_parts)
+    with warnings.catch_warnings(record=True) as caught:  # printed as ours, not Python's
+        warnings.simplefilter("always", UserWarning)
+        try:
+            report = measure_file(args.input, args.out, cfg, workers=args.workers,
+                                  scheduler=args.scheduler,
+                                  progress=False if args.no_progress or args.quiet else None,
+                                  max_chunks=args.max_chunks, overwrite=args.overwrite,
+                                  keep_parts=args.keep_parts)
+        finally:
+            for w in caught:
+                print(f"pqrshear measure: warning: {w.message}", file=sys.stderr)
     for note in report.notes:
         say(note)
     say(f"{report.n_objects} objects in {report.n_chunks} chunks: {report.n_skipped} already "
