@@ -11,7 +11,9 @@ others.
 Pixel rules (:func:`checked_observation`): image pixels that are not finite but have zero
 weight are set to zero (they are masked anyway); a non-finite pixel with positive weight, a
 non-finite or negative weight, an all-zero weight map, a singular or non-finite Jacobian, a
-PSF image with non-finite pixels or without positive flux make the object ``BAD_INPUT``.
+PSF image with non-finite pixels or without positive flux make the object ``BAD_INPUT``, and
+so do a Jacobian with an absurd pixel area or a centre far outside its stamp, and (among
+an object's exposures) a pixel area far from the others' (:mod:`.validate_input`).
 
 File rules, checked from the headers before any data are read (:func:`scan_fits`,
 :func:`declared_shape`): an HDU whose declared data run past the end of the file (a file cut
