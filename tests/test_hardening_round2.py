@@ -318,7 +318,9 @@ def test_a_start_that_never_finished_a_task_is_treated_as_new(tmp_path):
                                  "fit.isample.n_samples": 100})
     from helpers import fake_measure
 
-    report = run_campaign(cfg, out, measure=fake_measure)
+    from pqrshear.runtime import SerialExecutor
+
+    report = run_campaign(cfg, out, measure=fake_measure, executor=SerialExecutor())
     assert report.complete and CampaignDir(out).done_indices() == {0, 1}
 
 
@@ -477,7 +479,7 @@ import os, signal, sys, time
 from pqrshear.runtime.executors import ProcessExecutor
 
 def work(x):
-    time.sleep(2)
+    time.sleep(0.5)
     return x
 
 if __name__ == "__main__":
