@@ -317,7 +317,6 @@ def test_a_start_that_never_finished_a_task_is_treated_as_new(tmp_path):
     cfg = load_config(overrides={"sim.n_pairs": 4, "run.pairs_per_task": 2,
                                  "fit.isample.n_samples": 100})
     from helpers import fake_measure
-
     from pqrshear.runtime import SerialExecutor
 
     report = run_campaign(cfg, out, measure=fake_measure, executor=SerialExecutor())
