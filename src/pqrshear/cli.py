@@ -47,7 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
                    type=override_arg, help="override a configuration key (YAML value), "
                    "repeatable")
     r.add_argument("--scheduler", help="address of a running Dask scheduler")
-    r.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    r.add_argument("--workers", type=_worker_count, help="local worker processes (1: this process)")
     r.add_argument("--measure", metavar="MODULE:FUNCTION",
                    help="a measure function of your own for every ring pair (see "
                    "pqrshear.campaign.task)")
@@ -86,6 +86,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--for", dest="command_for", choices=("run", "measure"), default="run",
                    help="which command's configuration CONFIG is (default run)")
     return p
+
+
+def _worker_count(text: str) -> int:
+    from .data.cli import worker_count
+
+    return worker_count(text)
 
 
 def _err(msg: str) -> None:
@@ -223,6 +229,9 @@ def main(argv=None) -> int:
         args = _parse(parser, argv)
     except SystemExit as exc:  # argparse: --help, --version (0) or a usage error (2)
         return int(exc.code or 0)
+    from .data.cli import printable_output
+
+    printable_output()
     handler = getattr(args, "handler", None) or {
         "run": _cmd_run, "summarize": _cmd_summarize, "pack": _cmd_pack, "plot": _cmd_plot,
         "config": _cmd_config}[args.command]

@@ -117,6 +117,7 @@ def _mapping(key, v):
 
 def _cluster(key, v):
     """``run.cluster``: null or {class, kwargs, adapt, scale}, the class from an allowed list."""
+    from ..runtime.cluster_kwargs import check_cluster_kwargs
     from ..runtime.executors import check_cluster_class
 
     if v is None:
@@ -132,7 +133,9 @@ def _cluster(key, v):
     if not isinstance(cls, str):
         fail(f"{key}.class", "must be a class name like dask_jobqueue.SLURMCluster", cls)
     check_cluster_class(cls, f"{key}.class")
-    out = {"class": cls, "kwargs": copy.deepcopy(_mapping(f"{key}.kwargs", v.get("kwargs") or {}))}
+    kwargs = check_cluster_kwargs(cls, _mapping(f"{key}.kwargs", v.get("kwargs") or {}),
+                                  f"{key}.kwargs")
+    out = {"class": cls, "kwargs": copy.deepcopy(kwargs)}
     adapt = v.get("adapt")
     if adapt is not None:
         adapt = _mapping(f"{key}.adapt", adapt)
@@ -154,12 +157,22 @@ def _cluster(key, v):
     return out
 
 
+#: the range of a prior parameter: the log-normal priors square their mean and width,
+#: which overflows above 1.3e154 (T_mean 1e308 made every object EXCEPTION) and
+#: underflows below 1e-154 (a width of 0)
+MIN_PRIOR_VALUE, MAX_PRIOR_VALUE = 1e-100, 1e100
+
+
 def _prior_value(positive=True, optional=True):
     """A number, null (no prior) or ``sim`` (campaigns: the population's)."""
     def check(key, v):
         if v == FROM_SIM:
             return v
-        return check_float(key, v, positive=positive, optional=optional)
+        x = check_float(key, v, positive=positive, optional=optional,
+                        maximum=MAX_PRIOR_VALUE)
+        if x is not None and positive and x < MIN_PRIOR_VALUE:
+            fail(key, f"must be >= {MIN_PRIOR_VALUE:g} (smaller values underflow)", v)
+        return x
     return check
 
 
@@ -366,7 +379,7 @@ class RunSection:
 
     n_workers: int | None = config_field(
         None, "local worker processes; null: all usable cores; 1: this process",
-        lambda k, v: None if v is None else check_int(k, v, 1, 100000))
+        lambda k, v: None if v is None else check_int(k, v, 1, 1024))
     scheduler: str | None = config_field(None, "address of a running Dask scheduler, e.g. "
                                          "tcp://host:8786", check_opt_str)
     cluster: dict | None = config_field(

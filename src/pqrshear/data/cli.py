@@ -43,7 +43,15 @@ def parse_flags(text: str | None) -> int:
         return 0
     text = text.strip()
     if text.isdigit():
-        return int(text)
+        mask = int(text)
+        unknown = mask & ~F.ALL_FLAGS_MASK
+        if unknown:
+            bits = [b for b in range(unknown.bit_length()) if unknown >> b & 1]
+            raise argparse.ArgumentTypeError(
+                f"{text} sets bit(s) {', '.join(map(str, bits[:5]))}"
+                f"{' ...' if len(bits) > 5 else ''} that are no pqrshear flag (known: "
+                f"bits 0 to {F.ALL_FLAGS_MASK.bit_length() - 1}: {', '.join(F.FLAGS)})")
+        return mask
     try:
         return F.flag_mask(text)
     except PqrshearError as exc:
@@ -58,6 +66,39 @@ def override_arg(text: str) -> str:
             f"{text!r} is not KEY=VALUE (e.g. --set sim.n_pairs=100; "
             "`pqrshear config --keys` lists the keys)")
     return text
+
+
+def positive_int(option: str):
+    """An argparse type: an integer >= 1, refused naming ``option``."""
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} needs an integer, got {text!r}") \
+                from None
+        if n < 1:
+            raise argparse.ArgumentTypeError(f"{option} must be >= 1, got {n}")
+        return n
+    return parse
+
+
+#: the most local worker processes asked for, in units of the usable cores
+MAX_WORKERS_PER_CORE = 4
+
+
+def worker_count(text: str) -> int:
+    """An argparse type for ``--workers``: 1 to :data:`MAX_WORKERS_PER_CORE` times the usable
+    cores (at least 64); more starts one process per task and only slows the run."""
+    from ..runtime.executors import default_workers
+
+    n = positive_int("--workers")(text)
+    most = max(64, MAX_WORKERS_PER_CORE * default_workers())
+    if n > most:
+        raise argparse.ArgumentTypeError(
+            f"--workers {n} is more than {most} ({MAX_WORKERS_PER_CORE} per usable core, "
+            f"{default_workers()} here): more processes only slow the run; for a cluster "
+            "use --scheduler or run.cluster")
+    return n
 
 
 # --------------------------------------------------------------------------- arguments
@@ -77,7 +118,8 @@ def _measure_args(p):
                    help="MEDS cutouts fitted (input.epochs): coadd (cutout input.cutout, 0: "
                    "the coadd), single (cutouts 1..ncutout-1 jointly), all (every cutout "
                    "jointly); default auto: single when the file has epochs, else coadd")
-    p.add_argument("--workers", type=int, help="local worker processes (1: this process)")
+    p.add_argument("--workers", type=worker_count, help="local worker processes (1: this "
+                   "process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler")
     p.add_argument("--max-chunks", type=int, help="run at most this many chunks now")
     p.add_argument("--overwrite", action="store_true",
@@ -104,8 +146,8 @@ def _fit_prior_args(p):
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     p.add_argument("--min-s2n", type=float, help="keep objects with s2n >= this")
     _selection_args(p)
-    p.add_argument("--ext", default="CATALOG", help="table HDU (default CATALOG, else the "
-                   "first table)")
+    p.add_argument("--ext", default=None, help="table HDU (default CATALOG, else the "
+                   "first table); a name given must exist")
     p.add_argument("--g-cols", default="g1,g2", help="shape columns (default g1,g2)")
     p.add_argument("--T-col", default="T", help="size column (default T)")
     p.add_argument("--flux-col", default="flux", help="flux column (default flux)")
@@ -115,7 +157,7 @@ def _fit_prior_args(p):
                    help="size variable of the T prior: area (the trace is independent of "
                    "the shape) or det (the determinant size is); default: the one less "
                    "correlated with |g|^2 in the data")
-    p.add_argument("--min-objects", type=int, default=None,
+    p.add_argument("--min-objects", type=positive_int("--min-objects"), default=None,
                    help="objects needed after the cuts (default 200)")
 
 
@@ -162,7 +204,19 @@ def add_data_commands(subparsers) -> None:
 
 
 # --------------------------------------------------------------------------- handlers
+def printable_output() -> None:
+    """Let stdout print any file name: undecodable bytes of a name (surrogates) are
+    written as escapes instead of raising UnicodeEncodeError after the work is done."""
+    reconfigure = getattr(sys.stdout, "reconfigure", None)
+    if callable(reconfigure):
+        try:
+            reconfigure(errors="backslashreplace")
+        except (ValueError, OSError):  # pragma: no cover - a stream that cannot change
+            pass
+
+
 def _guard(fn, args) -> int:
+    printable_output()
     try:
         return fn(args)
     except PqrshearError as exc:
@@ -199,11 +253,17 @@ def _measure(args) -> int:
         from .runner import check_output_path
 
         check_output_path(args.out, [args.input, args.config], overwrite=True)
-    report = measure_file(args.input, args.out, cfg, workers=args.workers,
-                          scheduler=args.scheduler,
-                          progress=False if (args.no_progress or args.quiet) else None,
-                          max_chunks=args.max_chunks, overwrite=args.overwrite,
-                          keep_parts=args.keep_parts)
+    with warnings.catch_warnings(record=True) as caught:  # printed as ours, not Python's
+        warnings.simplefilter("always", UserWarning)
+        try:
+            report = measure_file(args.input, args.out, cfg, workers=args.workers,
+                                  scheduler=args.scheduler,
+                                  progress=False if args.no_progress or args.quiet else None,
+                                  max_chunks=args.max_chunks, overwrite=args.overwrite,
+                                  keep_parts=args.keep_parts)
+        finally:
+            for w in caught:
+                print(f"pqrshear measure: warning: {w.message}", file=sys.stderr)
     for note in report.notes:
         say(note)
     say(f"{report.n_objects} objects in {report.n_chunks} chunks: {report.n_skipped} already "
@@ -251,6 +311,13 @@ def _flag_summary(path, say) -> None:
     counts = Counter(name for f in flagged["flags"] for name in F.flag_names(int(f)))
     for name, n in counts.most_common():
         say(f"  {name}: {n}")
+    n_chi2 = counts.get("CHI2_OUT_OF_RANGE", 0)
+    if n_chi2:
+        lo, hi = F.CHI2_PER_DOF_RANGE
+        print(f"pqrshear measure: warning: {n_chi2} of {len(rows)} fits have a chi^2 per "
+              f"degree of freedom outside {lo:g} to {hi:g} (flag CHI2_OUT_OF_RANGE, column "
+              "'chi2per'): are the weights inverse variances? (they are kept)",
+              file=sys.stderr)
     bad = flagged[(flagged["flags"] & (F.BAD_INPUT | F.NO_PSF)) != 0]
     for msg in bad["message"][:5]:
         print(f"  {msg.decode(errors='replace')}", file=sys.stderr)
@@ -294,6 +361,7 @@ def _fit_prior(args) -> int:
                                 else {"min_objects": args.min_objects}))
     for text in fit.warnings:
         print(f"pqrshear fit-prior: {text}", file=sys.stderr)
+    fit.check_usable()
     _write_or_print(fit.to_yaml(), args.out, args.catalogs, args.overwrite)
     return 0
 

@@ -11,7 +11,9 @@ others.
 Pixel rules (:func:`checked_observation`): image pixels that are not finite but have zero
 weight are set to zero (they are masked anyway); a non-finite pixel with positive weight, a
 non-finite or negative weight, an all-zero weight map, a singular or non-finite Jacobian, a
-PSF image with non-finite pixels or without positive flux make the object ``BAD_INPUT``.
+PSF image with non-finite pixels or without positive flux make the object ``BAD_INPUT``, and
+so do a Jacobian with an absurd pixel area or a centre far outside its stamp, and (among
+an object's exposures) a pixel area far from the others' (:mod:`.validate_input`).
 
 File rules, checked from the headers before any data are read (:func:`scan_fits`,
 :func:`declared_shape`): an HDU whose declared data run past the end of the file (a file cut
@@ -34,6 +36,7 @@ from .. import flags as F
 from ..errors import InputFileError, JacobianError, ObservationError, PqrshearValueError
 from ..jacobian import Jacobian
 from ..observation import Observation, ObservationList
+from .validate_input import check_stamp_jacobian, odd_pixel_areas, psf_file_image
 
 __all__ = ["StampRecord", "StampSource", "ObjectProblem", "EpochRead", "checked_observation",
            "open_stamps", "input_kind", "read_epochs", "scalar_columns", "scan_fits",
@@ -176,6 +179,7 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
     ObjectProblem
         No exposure can be read; its flag is the OR of theirs, and it carries each one's.
     """
+    cutouts = list(cutouts)
     obs, flags, notes = [], [], []
     for k in cutouts:
         try:
@@ -190,6 +194,13 @@ def read_epochs(read_one, cutouts, meta: dict, what: str = "cutouts",
         except _READ_ERRORS as exc:  # a damaged HDU: this exposure is lost, not the rest
             flags.append(F.BAD_INPUT)
             notes.append(f"{label(k)}: cannot be read ({type(exc).__name__}: {exc})")
+    read = [i for i, f in enumerate(flags) if f == 0]
+    odd = odd_pixel_areas([o.jacobian.area for o in obs])
+    for j in sorted(odd):  # an exposure whose Jacobian is far from the others' is left out
+        i = read[j]
+        flags[i] = F.BAD_INPUT
+        notes.append(f"{label(cutouts[i])}: {odd[j]}")
+    obs = [o for j, o in enumerate(obs) if j not in odd]
     if not obs:
         flag = int(np.bitwise_or.reduce(flags, initial=0))
         raise ObjectProblem(f"none of its {len(cutouts)} {what} can be read: "
@@ -262,6 +273,8 @@ def checked_observation(image, weight, jacobian: tuple, psf_image, psf_jacobian:
         pjac = Jacobian.from_tuple(psf_jacobian)
     except JacobianError as exc:
         raise ObjectProblem(f"psf jacobian: {exc}") from None
+    check_stamp_jacobian(jac, image.shape, ObjectProblem)
+    check_stamp_jacobian(pjac, psf.shape, lambda m: ObjectProblem(f"psf {m}"))
     try:
         psf_obs = Observation(psf, jacobian=pjac)
         return Observation(image, weight, jac, psf=psf_obs, meta=meta)
@@ -528,7 +541,8 @@ def object_ids(table, column: str, path, hdu: str) -> np.ndarray:
     ------
     InputFileError
         A string, boolean or other non-numeric column, a vector column, non-integral or
-        non-finite values, or values outside the int64 range; names file, HDU and column.
+        non-finite values, values outside the int64 range, or an id given twice; names
+        file, HDU and column.
     """
     values = np.asarray(table[column])
     where = f"{path}: HDU '{hdu}' column '{column}'"
@@ -558,7 +572,16 @@ def object_ids(table, column: str, path, hdu: str) -> np.ndarray:
     lo, hi = np.iinfo(np.int64).min, np.iinfo(np.int64).max
     if n and (values.max() > hi or values.min() < lo):
         raise InputFileError(f"{where} holds ids outside the int64 range", value=column)
-    return values.astype(np.int64)
+    ids = values.astype(np.int64)
+    uniq, counts = np.unique(ids, return_counts=True)
+    if uniq.size != ids.size:
+        dup = int(uniq[np.argmax(counts > 1)])
+        rows = np.flatnonzero(ids == dup)
+        raise InputFileError(f"{where} holds duplicate ids: {int(np.sum(counts > 1))} id(s) "
+                             f"occur more than once (first: id {dup} in rows "
+                             f"{', '.join(map(str, rows[:5]))}); each object needs its own "
+                             "id (they key resumes and the catalog rows)", value=dup)
+    return ids
 
 
 def read_psf_file(path) -> tuple[np.ndarray, str]:
@@ -612,6 +635,9 @@ def read_psf_file(path) -> tuple[np.ndarray, str]:
         problem = "the PSF image has no positive flux"
     if problem:
         raise InputFileError(f"{path}: HDU '{name}': {problem}", value=name)
+    image, note = psf_file_image(image, f"{path}: HDU '{name}'")
+    if note:
+        warnings.warn(note, UserWarning, stacklevel=2)
     return image, name
 
 

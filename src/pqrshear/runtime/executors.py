@@ -16,8 +16,9 @@ them at a second Ctrl-C).
 
 Dask is imported only here, and only when a Dask executor is entered: the science core
 never imports it.  A cluster comes from configuration *data*; only the classes in
-:data:`ALLOWED_CLUSTERS` (Dask's and dask-jobqueue's) can be named there, so a
-configuration file cannot run arbitrary code.
+:data:`ALLOWED_CLUSTERS` (Dask's and dask-jobqueue's) can be named there, with only the
+keyword arguments of :mod:`.cluster_kwargs` (no ``preload``, ``plugins``, ``worker_class``
+...), so a configuration file cannot run arbitrary code.
 """
 
 from __future__ import annotations
@@ -103,6 +104,26 @@ def _ignore_sigint():  # pragma: no cover - runs in the workers
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
+class _children_ignore_sigint:
+    """Ignore SIGINT while the pool starts workers (it does so in ``submit``), so that
+    they inherit it ignored: an ignored signal survives ``exec``, a handler does not, and
+    a Ctrl-C while a worker is still importing (before its initializer runs) would
+    otherwise print a traceback per worker (about 116 lines).  The calling process
+    handles Ctrl-C as soon as ``submit`` returns (a few milliseconds)."""
+
+    def __enter__(self):
+        try:
+            self.old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread: signals are not ours to change
+            self.old = None
+        return self
+
+    def __exit__(self, *exc):
+        if self.old is not None:
+            signal.signal(signal.SIGINT, self.old)
+        return False
+
+
 class ProcessExecutor:
     """A local pool of ``n_workers`` processes (``spawn``: no inherited state).
 
@@ -145,7 +166,8 @@ class ProcessExecutor:
 
         for _ in range(2):
             try:
-                return self._pool.submit(fn, *args)
+                with _children_ignore_sigint():
+                    return self._pool.submit(fn, *args)
             except BrokenProcessPool as exc:
                 if self._restarts >= self.MAX_RESTARTS:
                     key = object()
@@ -227,7 +249,10 @@ class DaskExecutor:
             raise RunError("DaskExecutor needs a scheduler address or a cluster spec",
                            value=(scheduler, cluster))
         if cluster is not None:
+            from .cluster_kwargs import check_cluster_kwargs
+
             check_cluster_class(cluster.get("class"))
+            check_cluster_kwargs(cluster["class"], cluster.get("kwargs"))
         self.scheduler = scheduler
         self.cluster_spec = cluster
         self.description = f"Dask scheduler {scheduler}" if scheduler else (
