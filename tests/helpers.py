@@ -15,6 +15,7 @@ from astropy.io import fits
 
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear.campaign import ObjectMeasurement
+from pqrshear.methods import MethodResult
 from pqrshear.flags import EXCEPTION, LOW_ESS
 from pqrshear.priors import BAPrior
 from pqrshear.shapes import shear_shape
@@ -172,11 +173,13 @@ def fake_measure(config, pair_id, rng):
             g1, g2 = (float(x) for x in shear_shape(a1, a2, s1, s2))
             o1, o2 = g1 + sig * obs_noise[0], g2 + sig * obs_noise[1]
             x1, x2 = o1 + sig * samp_noise[0], o2 + sig * samp_noise[1]
+            values = dict(zip(("v", "u", "g1", "g2", "T", "flux"), (0, 0, o1, o2, 4, 100.0),
+                              strict=True))
+            values.update(s2n=config.sim.s2n, nlike=N_SAMPLES, n_samples=N_SAMPLES)
             out.append(ObjectMeasurement(
                 truth={"g01": a1, "g02": a2, "g1": g1, "g2": g2, "T": 4.0, "flux": 100.0},
-                flags=0, g1=np.clip(x1, -0.99, 0.99), g2=np.clip(x2, -0.99, 0.99),
-                pars=np.array([0, 0, o1, o2, 4, 100.0]), s2n=config.sim.s2n,
-                nlike=N_SAMPLES))
+                result=MethodResult(flags=0, values=values, samples=(
+                    np.clip(x1, -0.99, 0.99), np.clip(x2, -0.99, 0.99), None, None))))
     return out
 
 

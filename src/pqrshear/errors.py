@@ -16,6 +16,7 @@ __all__ = [
     "ObservationError",
     "MissingPSFError",
     "ModelError",
+    "UnknownChoiceError",
     "PriorError",
     "ConfigError",
     "FitError",
@@ -71,6 +72,33 @@ class MissingPSFError(ObservationError):
 
 class ModelError(PqrshearValueError):
     """Unknown model name or a parameter vector of the wrong size or range."""
+
+
+class UnknownChoiceError(PqrshearValueError):
+    """A name that is not in its registry (a galaxy model, PSF profile or fit, sampler,
+    pixel integration, measurement method); ``.known`` lists the registered names."""
+
+    def __init__(self, message: str, value: object = None, known: tuple = ()):
+        PqrshearError.__init__(self, message, value)
+        self.args = (message, value, known)
+        self.known = tuple(known)
+
+
+def check_name(kind: str, value, known) -> None:
+    """Raise :class:`UnknownChoiceError` unless ``value`` is one of ``known``.
+
+    Parameters
+    ----------
+    kind : str
+        What the name chooses, for the message (e.g. ``"sampler"``).
+    value : object
+        The name given (a bool never matches, even where 0 or 1 would).
+    known : sequence
+        The registry's names.
+    """
+    if isinstance(value, bool) or value not in tuple(known):
+        raise UnknownChoiceError(f"unknown {kind} {value!r} (known: "
+                                 f"{', '.join(map(str, known))})", value=value, known=known)
 
 
 class PriorError(PqrshearValueError):

@@ -41,7 +41,7 @@ from ..io import atomic_write_json, atomic_write_text, write_catalog
 from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
 from .plan import Task, plan_tasks
-from .task import TaskOutput, task_columns
+from .task import TaskOutput
 
 __all__ = ["CampaignDir", "TaskRecord", "MANIFEST", "FORMAT"]
 
@@ -293,9 +293,8 @@ class CampaignDir(WorkDir):
             ext["EXPANDM"] = out.expand_table_minus
         if out.config_table is not None:
             ext["CONFIG"] = out.config_table
-        n_points = out.expand_table.shape[0]
         write_catalog(self.catalog_path(out.task), out.rows, out.header, ext,
-                      columns=describe_columns(task_columns(n_points)))
+                      columns=describe_columns(out.columns or []))
         record = {
             "format": FORMAT,
             "task": out.task.index,

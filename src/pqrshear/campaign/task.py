@@ -1,18 +1,20 @@
 """One task: measure its ring pairs, compute P, Q, R at every expansion point, sum them.
 
 The science of a task is a *measure function* ``measure(config, pair_id, rng)`` that
-simulates one ring pair and fits both members, returning two :class:`ObjectMeasurement`
-(member 0, then the member rotated by 90 degrees).  :func:`measure_pair` is the built-in
-one and the only place that touches :mod:`pqrshear.sim` and :mod:`pqrshear.fitting`;
-any other function with that signature can be injected from Python
-(``run_campaign(..., measure=f)``) or the command line (``--measure module:function``),
-never from a configuration file, e.g. a fast fake in tests.
+simulates one ring pair and measures both members, returning two
+:class:`ObjectMeasurement` (member 0, then the member rotated by 90 degrees).
+:func:`measure_pair` is the built-in one and the only place that touches
+:mod:`pqrshear.sim`: it measures each member with the configuration's measurement method
+(:mod:`pqrshear.methods`, key ``method``; ``"fit"``: the model fit).  Any other function
+with that signature can be injected from Python (``run_campaign(..., measure=f)``) or the
+command line (``--measure module:function``), never from a configuration file, e.g. a
+fast fake in tests.
 
-Everything after the measurement is shared: per-object P, Q, R of the BA14 prior at the
-ten expansion shears of :mod:`pqrshear.estimate.points`
-(:func:`~pqrshear.estimate.pergalaxy.terms_at_points`), one catalog row per object (the
-columns of :mod:`pqrshear.io.columns`), and the task's
-:class:`~pqrshear.estimate.BlockSums`.
+Everything after the measurement is shared with ``pqrshear measure``
+(:mod:`pqrshear.methods.rows`): per-object P, Q, R of the BA14 prior at the ten expansion
+shears of :mod:`pqrshear.estimate.points`, one catalog row per object (the campaign's
+pair and truth columns, then those of every catalog) and one header builder; then the
+task's :class:`~pqrshear.estimate.BlockSums`.
 No row holds a time or a host name, so equal seeds give equal rows on any executor;
 timing travels separately (:attr:`TaskOutput.timing`).
 """
@@ -24,36 +26,33 @@ import math
 import socket
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from .. import __version__
 from ..config import Config
-from ..config.sections import FROM_SIM
 from ..errors import ConfigError, RunError
 from ..estimate import BlockSums
-from ..estimate.pergalaxy import terms_at_points
-from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
-from ..flags import flag_mask
-from ..io.columns import (
-    PAR_NAMES,
-    Column,
-    ba14_columns,
-    catalog_dtype,
-    epoch_columns,
-    fit_columns,
+from ..estimate.points import CENTER_INDEX, N_POINTS, expand_table, expansion_points
+from ..io.columns import Column
+from ..methods import MethodResult, make_method
+from ..methods.fit import fit_values
+from ..methods.rows import (
+    catalog_columns,
+    catalog_header,
+    empty_rows,
+    fill_terms,
+    header_number,
+    rejected,
+    write_result,
 )
 from ..runtime.executors import error_text
 from .plan import Task, pair_rng
 
 __all__ = [
-    "TRUTH_KEYS",
     "ObjectMeasurement",
     "from_fit_result",
-    "truth_of",
     "measure_pair",
-    "sim_spec",
     "population_prior",
     "import_measure",
     "task_columns",
@@ -66,62 +65,59 @@ __all__ = [
 #: g02), sheared shape (g1, g2), T of the sheared model (what a fit estimates), the
 #: population's intrinsic T0, flux, matched S/N of the image and its noise sigma
 TRUTH_KEYS = ("v", "u", "g01", "g02", "g1", "g2", "T", "T0", "flux", "s2n", "noise")
-N_PARS = 6
 
 
 @dataclass
 class ObjectMeasurement:
-    """What a measure function reports for one object.
+    """What a measure function reports for one object: its truth and its method's result.
 
     Attributes
     ----------
     truth : dict
         Simulation truth, keys from :data:`TRUTH_KEYS` (missing keys are stored as NaN).
-    flags : int
-        Fit flags (:mod:`pqrshear.flags`); one of ``estimate.drop_flags`` (by default the
-        failures: no PSF, sampler failed, exception) drops the object's pair, others are
-        recorded only.
-    g1, g2 : ndarray, shape (n,)
-        Shape samples of the likelihood (times the non-shape priors).
-    weights : ndarray, shape (n,) or None
-        Non-negative sample weights (importance sampling); None for equal weights.
-    T : ndarray, shape (n,) or None
-        Samples of the fitted size; needed when the size enters P, Q, R
-        (``prior.size`` area or det).
-    pars, pars_err : ndarray, shape (6,)
-        Best-fit ``v, u, g1, g2, T, flux`` and errors (NaN if unknown).
-    s2n, ess : float
-        Measured S/N and effective sample size.
-    nlike : int
-        Likelihood evaluations.
-    chi2per, psf_T : float
-        Pixel chi^2 per degree of freedom of the fit, T of the fitted PSF (NaN if unknown).
-    n_epochs, epoch_flags_or : int
-        Exposures the fit used, and the OR of the flags of those it left out.
-    bulge_fraction : float
-        The fitted bulge fraction of a ``bdf`` fit (NaN otherwise).
+    result : MethodResult
+        What the method measured (:mod:`pqrshear.methods`): flags (one of
+        ``estimate.drop_flags``, by default the failures, drops the object's pair), its
+        columns, and its samples or terms.
     """
 
     truth: dict
-    flags: int
-    g1: np.ndarray
-    g2: np.ndarray
-    weights: np.ndarray | None = None
-    T: np.ndarray | None = None
-    pars: np.ndarray = field(default_factory=lambda: np.full(N_PARS, np.nan))
-    pars_err: np.ndarray = field(default_factory=lambda: np.full(N_PARS, np.nan))
-    s2n: float = math.nan
-    ess: float = math.nan
-    nlike: int = 0
-    chi2per: float = math.nan
-    psf_T: float = math.nan
-    n_epochs: int = 1
-    epoch_flags_or: int = 0
-    bulge_fraction: float = math.nan
+    result: MethodResult
+
+    @property
+    def flags(self) -> int:
+        return self.result.flags
+
+    @flags.setter
+    def flags(self, value: int) -> None:
+        self.result.flags = int(value)
+
+    def _sample(self, k):
+        s = self.result.samples
+        return np.zeros(0) if s is None and k < 2 else (None if s is None else s[k])
+
+    g1 = property(lambda self: self._sample(0), doc="shape samples g1 (empty: none)")
+    g2 = property(lambda self: self._sample(1), doc="shape samples g2 (empty: none)")
+    weights = property(lambda self: self._sample(2), doc="sample weights (None: equal)")
+    T = property(lambda self: self._sample(3), doc="size samples (None: none)")
+    n_epochs = property(lambda self: self.result.n_epochs)
+
+    @property
+    def epoch_flags_or(self) -> int:
+        ef = self.result.epoch_flags
+        return 0 if ef is None else int(np.bitwise_or.reduce(np.asarray(ef, np.int64),
+                                                              initial=0))
+
+    def __getattr__(self, name):  # the method's own values: nlike, ess, s2n ...
+        values = self.__dict__.get("result")
+        if values is not None and name in values.values:
+            return values.values[name]
+        raise AttributeError(name)
 
 
 def from_fit_result(truth: dict, result) -> ObjectMeasurement:
-    """Convert a fit result to a measurement.
+    """The measurement of a :class:`~pqrshear.fitting.GalaxyFit` (what the model-fit
+    method reports, :func:`pqrshear.methods.fit.fit_values`), with its truth columns.
 
     Parameters
     ----------
@@ -133,34 +129,29 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
         ``.ess``), an array ``(n, 6)`` (then ``result.weights``, ``result.ess``), or None
         (no samples: the object is rejected).  Samples are ordered ``v, u, g1, g2, T, flux``.
     """
+    from types import SimpleNamespace
+
     samples = getattr(result, "samples", None)
-    holder = result
-    if samples is not None and hasattr(samples, "samples"):  # a SampleResult
-        holder, samples = samples, samples.samples
-    if samples is None:
-        g1 = g2 = T = np.zeros(0)
-        weights = None
-    else:
-        samples = np.asarray(samples, dtype=np.float64)
-        g1, g2, T = samples[:, 2].copy(), samples[:, 3].copy(), samples[:, 4].copy()
-        weights = getattr(holder, "weights", None)
-    lm = getattr(result, "lm", None)
-    psf = getattr(result, "psf", None)
-    return ObjectMeasurement(
-        truth=dict(truth), flags=int(result.flags), g1=g1, g2=g2, T=T,
-        weights=None if weights is None else np.asarray(weights, dtype=np.float64),
-        pars=np.asarray(getattr(result, "pars", np.full(N_PARS, np.nan)), dtype=np.float64),
-        pars_err=np.asarray(getattr(result, "pars_err", np.full(N_PARS, np.nan)), np.float64),
-        s2n=float(getattr(result, "s2n", math.nan)),
-        ess=float(getattr(holder, "ess", math.nan)) if samples is not None else math.nan,
-        nlike=int(getattr(result, "nlike", 0)),
-        chi2per=(lm.chi2 / lm.dof if lm is not None and lm.dof > 0 else math.nan),
-        psf_T=(float(psf.T) if psf is not None else math.nan),
+    if samples is not None and not hasattr(samples, "samples"):  # a bare array
+        samples = SimpleNamespace(samples=np.asarray(samples, dtype=np.float64),
+                                  weights=getattr(result, "weights", None),
+                                  ess=getattr(result, "ess", math.nan), diagnostics={})
+    nan6 = np.full(6, np.nan)
+    fit = SimpleNamespace(
+        flags=int(result.flags), samples=samples, lm=getattr(result, "lm", None),
+        psf=getattr(result, "psf", None), error=getattr(result, "error", ""),
+        pars=np.asarray(getattr(result, "pars", nan6), np.float64),
+        pars_err=np.asarray(getattr(result, "pars_err", nan6), np.float64),
+        s2n=getattr(result, "s2n", math.nan), nlike=getattr(result, "nlike", 0),
+        bulge_fraction=getattr(result, "bulge_fraction", math.nan))
+    x = None if samples is None else np.asarray(samples.samples, dtype=np.float64)
+    w = None if samples is None or samples.weights is None else \
+        np.asarray(samples.weights, dtype=np.float64)
+    return ObjectMeasurement(dict(truth), MethodResult(
+        flags=int(result.flags), message=fit.error or "", values=fit_values(fit),
+        samples=None if x is None else (x[:, 2].copy(), x[:, 3].copy(), w, x[:, 4].copy()),
         n_epochs=int(getattr(result, "n_epochs", 1)),
-        epoch_flags_or=int(np.bitwise_or.reduce(getattr(result, "unused_epoch_flags", [0]),
-                                                initial=0)),
-        bulge_fraction=float(getattr(result, "bulge_fraction", math.nan)),
-    )
+        epoch_flags=getattr(result, "unused_epoch_flags", None)))
 
 
 def truth_of(truth) -> dict:
@@ -187,35 +178,29 @@ def sim_spec(config: Config):
 
 def population_prior(config: Config):
     """The fit's priors: ``prior.*``, where ``sim`` takes the simulated population's
-    distribution (the paper: the priors equal the true distributions)."""
-    from ..priors import JointPrior
-
-    s, p = config.sim, config.prior
-
-    def value(key, sim_value):
-        v = getattr(p, key)
-        return sim_value if v == FROM_SIM else v
-
-    return JointPrior.from_numbers(
-        value("cen_sigma", s.cen_sigma), value("T_mean", s.T_mean),
-        value("T_sd", s.T_scatter * s.T_mean), value("flux_mean", s.flux_mean),
-        value("flux_sd", s.flux_sd), config.shape_sigma, config.size_variable)
+    distribution (:meth:`pqrshear.config.Config.joint_prior`)."""
+    return config.joint_prior()
 
 
-def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
-    """Simulate one ring pair and fit both members: the adapter to ``sim`` and ``fitting``.
+def half_points(config: Config, sign: float = 1.0) -> np.ndarray:
+    """The expansion points of the ``+shear`` half (``sign`` 1) or the ``-shear`` half."""
+    center = np.asarray(config.stencil_center, dtype=np.float64)
+    return expansion_points(sign * center, config.estimate.stencil_step)
 
-    The only code that calls :func:`pqrshear.sim.simulate_pair` and
-    :func:`pqrshear.fitting.fit_galaxy`: the pair of :func:`sim_spec`, each member fitted
-    with ``fit.model`` (default ``sim.model``), the priors of :func:`population_prior`,
-    ``fit.sampler`` with its settings, ``fit.psf_ngauss``
-    Gaussians for the PSF image and ``fit.pixel_integration`` for the pixel response.
-    Failures of a fit are flags (``fit_galaxy`` never raises for a bad galaxy); an
-    exception fails the task.
+
+def measure_pair(config: Config, pair_id: int, rng: np.random.Generator, method=None):
+    """Simulate one ring pair and measure both members: the adapter to ``sim`` and the
+    measurement method.
+
+    The only code that calls :func:`pqrshear.sim.simulate_sheared_pairs`: the pair of
+    :func:`sim_spec`, each member measured by the configuration's method
+    (:func:`pqrshear.methods.make_method`; ``"fit"``: ``fit.model`` fitted with the priors
+    of :func:`population_prior` and the settings of ``fit``) at its half's expansion
+    points.  Failures of a measurement are flags; an exception fails the task.
 
     With ``sim.paired_shear`` the pair is rendered under ``+shear`` and ``-shear``
     (:func:`pqrshear.sim.simulate_sheared_pairs`: the same galaxies and noise) and the
-    second half is fitted with the same random numbers as the first, so that the
+    second half is measured with the same random numbers as the first, so that the
     sampling noise is common to both halves too; the first half is exactly what a
     campaign without ``paired_shear`` measures.
 
@@ -225,7 +210,9 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
     pair_id : int
         Global pair id (unused: the stream carries the identity).
     rng : numpy.random.Generator
-        The pair's stream; the simulation and then both fits draw from it in order.
+        The pair's stream; the simulation and then both measurements draw from it in order.
+    method : MeasurementMethod, optional
+        Default: the configuration's.
 
     Returns
     -------
@@ -233,25 +220,21 @@ def measure_pair(config: Config, pair_id: int, rng: np.random.Generator):
         Two (member 0, member 1), or four with ``paired_shear`` (``+shear``, then
         ``-shear``).
     """
-    from ..fitting import fit_galaxy
     from ..sim import simulate_sheared_pairs
 
+    method = make_method(config) if method is None else method
     spec = sim_spec(config)
-    prior = population_prior(config)
-    kw = config.fit.sampler_kw()
     shears = [tuple(config.sim.shear)]
     if config.sim.paired_shear:
         shears.append((-config.sim.shear[0], -config.sim.shear[1]))
     pairs = simulate_sheared_pairs(spec, rng, shears)
     state = rng.bit_generator.state
     out = []
-    for pair in pairs:
-        rng.bit_generator.state = state  # the same fit draws for both halves
+    for sign, pair in zip((1.0, -1.0), pairs, strict=False):
+        rng.bit_generator.state = state  # the same measurement draws for both halves
+        points = half_points(config, sign)
         for obs, truth in zip(pair.obs, pair.truth, strict=True):
-            result = fit_galaxy(obs, model=config.fit_model, prior=prior,
-                                sampler=config.fit.sampler, rng=rng,
-                                sampler_kw=kw, **config.fit.galaxy_kw())
-            out.append(from_fit_result(truth_of(truth), result))
+            out.append(ObjectMeasurement(truth_of(truth), method.measure(obs, points, rng)))
     return out
 
 
@@ -307,17 +290,22 @@ _TRUTH_UNITS = {"v": "sky", "u": "sky", "T": "sky2", "T0": "sky2", "flux": "coun
                 "noise": "count"}
 
 
-def task_columns(n_points: int) -> list[Column]:
-    """The columns of a campaign catalog (``E = n_points`` expansion shears)."""
+def id_columns() -> list[Column]:
+    """A campaign catalog's own columns: which pair, member and task, and the truth."""
     cols = [Column("id", "i8", doc="object id: 2 pair_id + member"),
             Column("pair_id", "i8", doc="global ring-pair id"),
             Column("member", "i2", doc="0: the drawn galaxy, 1: rotated by 90 degrees"),
             Column("shear_sign", "i2", doc="+1: sheared by sim.shear; -1: by -sim.shear "
                                            "(paired_shear)"),
             Column("task", "i4", doc="task that measured the object")]
-    cols += [Column(f"true_{k}", "f8", unit=_TRUTH_UNITS.get(k, ""), doc=_TRUTH_DOCS[k])
-             for k in TRUTH_KEYS]
-    return cols + fit_columns() + epoch_columns() + ba14_columns(n_points)
+    return cols + [Column(f"true_{k}", "f8", unit=_TRUTH_UNITS.get(k, ""), doc=_TRUTH_DOCS[k])
+                   for k in TRUTH_KEYS]
+
+
+def task_columns(method, n_points: int = N_POINTS) -> list[Column]:
+    """The columns of a campaign catalog of ``method`` (``E = n_points`` expansion shears):
+    :func:`id_columns`, then those of every catalog (:mod:`pqrshear.methods.rows`)."""
+    return catalog_columns(id_columns(), method, n_points)
 
 
 @dataclass
@@ -340,6 +328,8 @@ class TaskOutput:
         Name and shear of every expansion point.
     timing : dict
         ``cpu_s`` (thread CPU seconds), ``wall_s``, ``host``: kept out of the catalog.
+    columns : list of Column
+        The catalog's columns (:func:`task_columns`: units and descriptions).
     config_table : numpy structured array
         One row, column ``json``: the science configuration (:meth:`Config.science_json`,
         whose hash is the header's ``CFGHASH``), stored as the catalog's ``CONFIG`` table.
@@ -354,6 +344,7 @@ class TaskOutput:
     config_table: np.ndarray | None = None
     sums_minus: BlockSums | None = None
     expand_table_minus: np.ndarray | None = None
+    columns: list | None = None
 
 
 def run_task(config: Config, task: Task, measure: Callable | None = None,
@@ -366,7 +357,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     task : Task
     measure : callable, optional
         ``measure(config, pair_id, rng) -> [ObjectMeasurement, ObjectMeasurement]``;
-        default from :func:`resolve_measure`.
+        default :func:`measure_pair` with the configuration's method.
     config_hash : str, optional
         Science hash for the header (computed if not given).
 
@@ -380,24 +371,57 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         The measure function failed or returned something else than two measurements.
     """
     t_cpu, t_wall = time.thread_time(), time.perf_counter()
-    fn = measure_pair if measure is None else measure
-    if not callable(fn):
-        raise RunError("measure must be callable", value=fn)
-    ppt = config.run.pairs_per_task
+    method = make_method(config)
+    if measure is None:
+        def measure(c, pid, rng):
+            return measure_pair(c, pid, rng, method)
+    if not callable(measure):
+        raise RunError("measure must be callable", value=measure)
+    objs = _measure_task(config, task, measure)
     halves = 2 if config.sim.paired_shear else 1
-    per_pair = 2 * halves
+    rows = _task_rows(config, task, method, objs, halves)
+    results = [o.result for o in objs]
+    est = config.estimate
+    out = rejected(rows, results, est.drop_flags)
+    sums, tables = [], []
+    for h_sign in (1.0, -1.0)[:halves]:
+        sel = np.flatnonzero(rows["shear_sign"] == h_sign)
+        points = half_points(config, h_sign)
+        sub = rows[sel]
+        fill_terms(sub, [results[i] for i in sel], config.joint_prior().full, points,
+                   est.correction, est.n_groups)
+        rows[sel] = sub
+        sums.append(BlockSums.from_terms(points, sub["qp"], sub["curv"], sub["usable"],
+                                         sub["flags"], sub["pair_id"] - task.first_pair,
+                                         est.blocks_per_task, out[sel]))
+        tables.append(expand_table(points))
+    header = task_header(config, task, method, config_hash or config.hash())
+    timing = {"cpu_s": time.thread_time() - t_cpu, "wall_s": time.perf_counter() - t_wall,
+              "host": socket.gethostname()}
+    text = config.science_json().encode()
+    cfg_table = np.array([(text,)], dtype=[("json", f"S{len(text)}")])
+    return TaskOutput(task, rows, sums[0], header, tables[0], timing, cfg_table,
+                      sums[1] if halves == 2 else None, tables[1] if halves == 2 else None,
+                      task_columns(method, N_POINTS))
+
+
+def _measure_task(config: Config, task: Task, measure: Callable) -> list:
+    per_pair = 4 if config.sim.paired_shear else 2
+    ppt = config.run.pairs_per_task
     objs: list[ObjectMeasurement] = []
     for pid in task.pair_ids:
-        got = fn(config, int(pid), pair_rng(config.seed, ppt, int(pid)))
+        got = measure(config, int(pid), pair_rng(config.seed, ppt, int(pid)))
         if len(got) != per_pair or not all(isinstance(o, ObjectMeasurement) for o in got):
             raise RunError(f"measure function returned {type(got).__name__} for pair "
                            f"{pid}; expected {per_pair} ObjectMeasurement", value=int(pid))
         objs.extend(got)
-    est = config.estimate
-    center = np.asarray(config.stencil_center, dtype=np.float64)
-    prior = population_prior(config).full
-    n = len(objs)
-    rows = np.zeros(n, dtype=catalog_dtype(task_columns(N_POINTS)))
+    return objs
+
+
+def _task_rows(config: Config, task: Task, method, objs, halves: int) -> np.ndarray:
+    """The rows of a task's objects: identification, truth and the method's results."""
+    per_pair = 2 * halves
+    rows = empty_rows(task_columns(method, N_POINTS), len(objs))
     pair_ids = np.repeat(task.pair_ids, per_pair)
     member = np.tile(np.array([0, 1], dtype=np.int16), task.n_pairs * halves)
     sign = np.tile(np.repeat(np.array([1, -1][:halves], dtype=np.int16), 2), task.n_pairs)
@@ -405,60 +429,27 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
     rows["shear_sign"], rows["task"] = sign, task.index
     for key in TRUTH_KEYS:
         rows[f"true_{key}"] = [float(o.truth.get(key, math.nan)) for o in objs]
-    rows["flags"] = [int(o.flags) for o in objs]
-    for name, attr in (("", "pars"), ("_err", "pars_err")):
-        values = np.stack([np.broadcast_to(np.asarray(getattr(o, attr), np.float64),
-                                           (N_PARS,)) for o in objs])
-        for k, p in enumerate(PAR_NAMES):
-            rows[p + name] = values[:, k]
-    for key in ("s2n", "ess", "nlike", "chi2per", "psf_T", "n_epochs", "epoch_flags_or",
-                "bulge_fraction"):
-        rows[key] = [getattr(o, key) for o in objs]
-    rows["n_samples"] = [np.size(o.g1) for o in objs]
-    rejected = ((rows["flags"] & flag_mask(est.drop_flags)) != 0) | (rows["n_samples"] == 0)
-    sums, tables = [], []
-    for h_sign in (1.0, -1.0)[:halves]:
-        sel = np.flatnonzero(sign == h_sign)
-        points = expansion_points(h_sign * center, est.stencil_step)
-        P, Q, R, qp, curv, usable = terms_at_points(
-            prior, [(objs[i].g1, objs[i].g2, objs[i].weights, objs[i].T) for i in sel], points,
-            est.correction, est.n_groups)
-        rows["P"][sel], rows["Q"][sel], rows["R"][sel] = P, Q, R
-        rows["qp"][sel], rows["curv"][sel], rows["usable"][sel] = qp, curv, usable
-        sums.append(BlockSums.from_terms(points, qp, curv, usable, rows["flags"][sel],
-                                         pair_ids[sel] - task.first_pair, est.blocks_per_task,
-                                         rejected[sel]))
-        tables.append(expand_table(points))
-    header = {
-        "SEED": (config.seed, "root seed"),
+    for row, o in zip(rows, objs, strict=True):
+        write_result(row, o.result, method.name)
+    return rows
+
+
+def task_header(config: Config, task: Task, method, config_hash: str) -> dict:
+    """A campaign catalog's header: the keys of every catalog
+    (:func:`pqrshear.methods.rows.catalog_header`) and the campaign's own."""
+    own = {
         "TASK": (task.index, "task number"),
-        "PPT": (ppt, "pair p: spawn_key (p // PPT, p % PPT)"),
+        "PPT": (config.run.pairs_per_task, "pair p: spawn_key (p // PPT, p % PPT)"),
         "PAIR0": (task.first_pair, "first global pair id"),
         "NPAIRS": (task.n_pairs, "ring pairs in this task"),
-        "CFGHASH": (config_hash or config.hash(), "science hash of the configuration"),
-        "MODEL": (config.sim.model, "simulated profile"),
-        "FITMODEL": (config.fit_model, "fitted model"),
-        "SAMPLER": (config.fit.sampler, "likelihood sampler"),
-        "S2N": (str(config.sim.s2n) if math.isinf(config.sim.s2n) else config.sim.s2n,
-                "matched S/N of the mean galaxy"),
+        "SIMMODEL": (config.sim.model, "simulated galaxy profile"),
+        "S2N": (header_number(config.sim.s2n), "matched S/N of the mean galaxy"),
         "SHEAR1": (config.sim.shear[0], "true shear g1"),
         "SHEAR2": (config.sim.shear[1], "true shear g2"),
-        "EXPZERO": (ZERO_INDEX, "P,Q,R index expanded about zero"),
         "EXPTRUTH": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
-        "EXPCEN": (CENTER_INDEX, "P,Q,R index expanded about the stencil centre"),
-        "SHSIGMA": (config.shape_sigma, "sigma of the BA14 shape prior"),
-        "SIZEVAR": (config.size_variable, "what the T prior describes in P, Q, R"),
         "PAIRED": (bool(config.sim.paired_shear), "pairs rendered under +shear and -shear"),
-        "STEP": (est.stencil_step, "stencil spacing of the expansion points"),
-        "CORRECT": (str(est.correction), "per-galaxy ratio-bias correction"),
-        "PQRVERS": (__version__, "pqrshear version"),
     }
-    timing = {"cpu_s": time.thread_time() - t_cpu, "wall_s": time.perf_counter() - t_wall,
-              "host": socket.gethostname()}
-    text = config.science_json().encode()
-    cfg_table = np.array([(text,)], dtype=[("json", f"S{len(text)}")])
-    return TaskOutput(task, rows, sums[0], header, tables[0], timing, cfg_table,
-                      sums[1] if halves == 2 else None, tables[1] if halves == 2 else None)
+    return catalog_header("campaign", config, method, config_hash, own)
 
 
 def execute_task(config: Config, task: Task, measure: Callable | None = None,

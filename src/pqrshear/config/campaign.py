@@ -34,6 +34,7 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from ..sim.spec import BACKENDS, PSF_PROFILES, SIM_MODELS, SIZE_UNDER_SHEAR
 from .compat import hash_form
 from .schema import (
     ConfigTree,
@@ -49,23 +50,19 @@ from .schema import (
 from .sections import (
     FROM_SIM,
     MAX_OBJECTS,
-    MODELS,
     TRUTH,
     EstimateSection,
     FitSection,
     PriorSection,
     RunSection,
     check_correction_sampler,
+    method_field,
     section,
 )
 
 __all__ = ["Config", "SimSection", "CampaignRun", "DEFAULT_CAMPAIGN", "EXECUTOR_KEYS",
            "load_config", "config_from_dict", "stored_config", "apply_overrides",
            "describe_defaults"]
-
-BACKENDS = ("mixture", "galsim")
-#: the simulated profiles: the fitted models and a bulge + disk
-SIM_MODELS = (*MODELS, "bd")
 
 #: keys that cannot change a catalog row; left out of the science hash
 EXECUTOR_KEYS = ("sim.n_pairs", "run.n_workers", "run.scheduler", "run.cluster", "run.progress")
@@ -128,7 +125,7 @@ class SimSection:
         "sim.backend galsim); drawn with its pixel and given to the fit only as an image; "
         "PSFs with wings need fit.psf_fit lm and fit.psf_ngauss 3 (one EM Gaussian is "
         "flagged as a poor PSF fit)",
-        lambda k, v: check_choice(k, v, ("gauss", "moffat", "kolmogorov")))
+        lambda k, v: check_choice(k, v, PSF_PROFILES))
     psf_beta: float = config_field(3.5, "Moffat index beta of sim.psf moffat",
                                    lambda k, v: check_float(k, v, minimum=1.1))
     psf_shape: tuple = config_field((0.0, 0.0), "reduced-shear ellipticity [g1, g2] of the "
@@ -172,7 +169,7 @@ class SimSection:
     size_under_shear: str = config_field(
         "T", "T: the drawn T is the sheared galaxy's trace, the fitted parameter (the "
         "paper's); area: the shear keeps the area, as lensing does",
-        lambda k, v: check_choice(k, v, ("T", "area")))
+        lambda k, v: check_choice(k, v, SIZE_UNDER_SHEAR))
     paired_shear: bool = config_field(
         False, "render every pair twice, sheared by +shear and by -shear (the same galaxies "
         "and noise) and estimate m from (s(+) - s(-)) / 2: the scatter common to both "
@@ -202,6 +199,7 @@ class Config(ConfigTree):
 
     seed: int = config_field(314159, "root seed; task k uses SeedSequence(seed, "
                              "spawn_key=(k,))", lambda k, v: check_int(k, v, 0, 2**63 - 1))
+    method: str = method_field()
     sim: SimSection = section(SimSection, "simulation")
     fit: FitSection = section(FitSection, "fitting")
     prior: PriorSection = section(PriorSection, "priors")
@@ -230,6 +228,23 @@ class Config(ConfigTree):
         """What the T prior describes (``prior.size``, ``sim``: ``sim.size_under_shear``)."""
         v = self.prior.size
         return self.sim.size_under_shear if v == FROM_SIM else v
+
+    def joint_prior(self):
+        """The fit's priors (:class:`~pqrshear.priors.JointPrior`): ``prior.*``, where
+        ``sim`` takes the simulated population's distribution (the paper: the priors equal
+        the true distributions)."""
+        from ..priors import JointPrior
+
+        s, p = self.sim, self.prior
+
+        def value(key, sim_value):
+            v = getattr(p, key)
+            return sim_value if v == FROM_SIM else v
+
+        return JointPrior.from_numbers(
+            value("cen_sigma", s.cen_sigma), value("T_mean", s.T_mean),
+            value("T_sd", s.T_scatter * s.T_mean), value("flux_mean", s.flux_mean),
+            value("flux_sd", s.flux_sd), self.shape_sigma, self.size_variable)
 
     def warnings(self) -> list[str]:
         """Settings that will make a run useless, said before it starts (not errors: a

@@ -52,6 +52,7 @@ HASH_NEUTRAL: dict[str, object] = {
     "fit.isample.boundary_width": None,
     "fit.merge_tol": None,
     "fit.isample.target": "likelihood",
+    "method": "fit",
 }
 
 #: flags added after campaigns were committed (left out of ``estimate.drop_flags`` in the

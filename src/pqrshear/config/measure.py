@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from ..methods.registry import DEFAULT_METHOD
 from .schema import (
     ConfigTree,
     check_bool,
@@ -48,6 +49,7 @@ from .sections import (
     PriorSection,
     RunSection,
     check_correction_sampler,
+    method_field,
     section,
 )
 
@@ -114,10 +116,13 @@ class MeasureConfig(ConfigTree):
         # the cutout-0 fit of every measurement before input.epochs existed: hash-neutral
         if d.get("input", {}).get("epochs") == "coadd":
             d["input"].pop("epochs")
+        if d.get("method") == DEFAULT_METHOD:  # measurements before the key: the model fit
+            d.pop("method")
         return d
 
     seed: int = config_field(314159, "root seed; object k uses SeedSequence(seed, "
                              "spawn_key=(k,))", lambda k, v: check_int(k, v, 0, 2**63 - 1))
+    method: str = method_field()
     fit: FitSection = section(FitSection, "fitting")
     prior: PriorSection = section(PriorSection, "priors")
     estimate: EstimateSection = section(EstimateSection, "P, Q, R expansion")
@@ -136,6 +141,11 @@ class MeasureConfig(ConfigTree):
     @property
     def shape_sigma(self) -> float:
         return float(self.prior.shape_sigma)
+
+    @property
+    def size_variable(self) -> str:
+        """What the T prior describes (``prior.size``)."""
+        return self.prior.size
 
     def joint_prior(self):
         """The :class:`~pqrshear.priors.JointPrior` of the fits (shape slot: the BA prior)."""

@@ -14,8 +14,15 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 
+from ..fitting.options import NO_SAMPLER, FitOptions
+from ..fitting.options import SAMPLERS as FIT_SAMPLERS
+from ..fitting.psf import MAX_PSF_NGAUSS, PSF_METHODS
+from ..fitting.samplers import TARGETS
+from ..fitting.stages import BDF
 from ..flags import DROP_FLAGS, FLAGS
+from ..gmix.models import MODELS as MODEL_TABLES
 from ..gmix.pixel import PIXEL_INTEGRATIONS
+from ..methods.registry import DEFAULT_METHOD, method_names
 from ..priors.full import SIZE_VARIABLES
 from .schema import (
     check_bool,
@@ -30,13 +37,14 @@ from .schema import (
 )
 
 __all__ = ["FitSection", "IsampleSection", "PriorSection", "EstimateSection", "RunSection",
-           "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section",
+           "MODELS", "SAMPLERS", "EXPANSIONS", "CORRECTIONS", "section", "method_field",
            "check_correction_sampler"]
 
-MODELS = ("exp", "dev", "gauss")
+#: the galaxy models of the mixture tables (:data:`pqrshear.gmix.models.MODELS`)
+MODELS = tuple(MODEL_TABLES)
 #: the fitted models: the mixtures, the bulge + disk with its bulge fraction fitted
 #: (``bdf``), and ``bd:F`` with a fixed one (:func:`pqrshear.gmix.models.model_table`)
-FIT_MODELS = (*MODELS, "bdf")
+FIT_MODELS = (*MODELS, BDF)
 
 
 def _fit_model(key, value):
@@ -55,7 +63,9 @@ def _fit_model(key, value):
               "[0, 1])", value)
 
 
-SAMPLERS = ("isample", "emcee", "ensemble")
+#: the samplers a configuration may name: those of :mod:`pqrshear.fitting.options` that
+#: give samples (P, Q, R need them)
+SAMPLERS = tuple(s for s in FIT_SAMPLERS if s != NO_SAMPLER)
 #: the estimate reported as the result: about zero, about the stencil centre, iterated
 EXPANSIONS = ("zero", "center", "iterate")
 CORRECTIONS = (None, "jackknife", "delta")
@@ -65,6 +75,18 @@ FROM_SIM = "sim"
 TRUTH = "truth"
 #: the largest number of objects a run may hold (the planning and the catalogs must fit)
 MAX_OBJECTS = 10**10
+
+
+def _method(key, v):
+    return check_choice(key, v, method_names())
+
+
+def method_field():
+    """The top-level ``method`` key: the measurement method, by registry name."""
+    return config_field(
+        DEFAULT_METHOD, "measurement method, by its name in pqrshear.methods (fit: the "
+        "model fit of sections fit and prior; a method registered in-process with "
+        "pqrshear.methods.register_method runs with run.n_workers 1)", _method)
 
 
 def section(cls, doc):
@@ -206,7 +228,7 @@ class IsampleSection:
         "with the first as cover; converged "
         "terms and a fifth of the variance at dev S/N 10: README, Validation, dev at S/N "
         "10) or likelihood (times the non-shape priors only, the campaigns committed "
-        "before this key)", _choice(("likelihood", "posterior")))
+        "before this key)", _choice(TARGETS))
 
 
 @dataclass(frozen=True)
@@ -227,14 +249,14 @@ class FitSection:
                               _int(1, 10**6))
     a: float = config_field(2.0, "ensemble/emcee: stretch-move scale a", _float(minimum=1.0))
     psf_ngauss: int = config_field(1, "Gaussians fitted to each PSF image, 1 to 5 (1 in "
-                                   "the paper)", _int(1, 5))
+                                   "the paper)", _int(1, MAX_PSF_NGAUSS))
     psf_fit: str = config_field(
         "em", "how the PSF image is fitted (pqrshear.fitting.psf): em (free Gaussians by "
         "expectation-maximisation, the moments of the pixelised image; the paper's), lm "
         "(co-elliptical Gaussians by Levenberg-Marquardt; with pixel_integration box the PSF "
         "is fitted without its pixel, exact for any number of components) or lm_free (free "
         "Gaussians by Levenberg-Marquardt, the same way)",
-        _choice(("em", "lm", "lm_free")))
+        _choice(PSF_METHODS))
     psf_maxiter: int | None = config_field(
         None, "iterations of the PSF fit at most; null: 2000 (em), 200 (lm, lm_free)",
         lambda k, v: None if v is None else check_int(k, v, 1, 10**6))
@@ -257,6 +279,15 @@ class FitSection:
         "paper's galaxies); null or 0: the model's own table (campaigns before this key)",
         _merge_tol)
     isample: IsampleSection = section(IsampleSection, "importance-sampler settings")
+
+    def options(self) -> FitOptions:
+        """The :class:`~pqrshear.fitting.FitOptions` of this section (``fit_galaxy``'s
+        ``options``)."""
+        return FitOptions(sampler=self.sampler, sampler_kw=self.sampler_kw(),
+                          psf_ngauss=self.psf_ngauss, psf_method=self.psf_fit,
+                          psf_maxiter=self.psf_maxiter, psf_tol=self.psf_tol,
+                          pixel_integration=self.pixel_integration,
+                          merge_tol=self.merge_tol)
 
     def psf_kw(self) -> dict:
         """Keyword arguments of the PSF fit for :func:`~pqrshear.fitting.fit_galaxy`."""

@@ -33,20 +33,21 @@ import traceback
 
 import numpy as np
 
-from .. import __version__
 from .. import flags as F
 from ..config import MeasureConfig
 from ..errors import PqrshearValueError
-from ..estimate.pergalaxy import terms_at_points
-from ..estimate.points import CENTER_INDEX, N_POINTS, ZERO_INDEX, expand_table, expansion_points
-from ..io.columns import (
-    PAR_NAMES,
-    Column,
-    ba14_columns,
-    catalog_dtype,
-    epoch_columns,
-    fit_columns,
+from ..estimate.points import expand_table, expansion_points
+from ..io.columns import Column
+from ..methods import make_method
+from ..methods.rows import (
+    MESSAGE_LEN,
+    catalog_columns,
+    empty_rows,
+    fill_terms,
+    message_bytes,
+    write_result,
 )
+from ..methods.rows import catalog_header as common_header
 from ..observation import ObservationList
 from .sources import StampRecord
 
@@ -54,36 +55,37 @@ __all__ = ["MESSAGE_LEN", "measure_columns", "rows_dtype", "measure_points", "ob
            "measure_records", "measure_chunk", "catalog_header", "expand_table",
            "attach_columns"]
 
-MESSAGE_LEN = 320
+
+def id_columns() -> list[Column]:
+    """A measurement catalog's own columns: the input's id and the position in it."""
+    return [Column("id", "i8", doc="object id from the input"),
+            Column("index", "i8", doc="position in the input (keys the object's stream)")]
 
 
-def measure_columns() -> list[Column]:
+def _config(cfg: MeasureConfig | None) -> MeasureConfig:
+    from ..config import load_measure_config
+
+    return load_measure_config() if cfg is None else cfg
+
+
+def measure_columns(cfg: MeasureConfig | None = None, method=None) -> list[Column]:
     """The columns of a measurement catalog (before any columns carried from the input).
 
-    ``id``, ``index`` (position in the input), ``message`` (why it is flagged, naming
-    object and problem), the fit's columns (:func:`pqrshear.io.columns.fit_columns`),
-    ``expand (2,)`` (the stencil centre ``s0``) and the BA14 terms at the ``E = 10``
-    expansion points (module notes).
+    ``id``, ``index`` (position in the input), then the columns of every catalog
+    (:func:`pqrshear.methods.rows.object_columns`: ``flags``, ``message``, the method's
+    own, the exposures used, ``expand (2,)`` and the BA14 terms at the ``E = 10``
+    expansion points; module notes).  ``cfg`` selects the method (None: the defaults').
     """
-    cols = [Column("id", "i8", doc="object id from the input"),
-            Column("index", "i8", doc="position in the input (keys the object's stream)")]
-    fit = fit_columns()
-    cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
-                              doc="why the object is flagged (object and problem)")] + fit[1:]
-    cols += epoch_columns()
-    cols.append(Column("ess_shape", "f8", doc="effective number of samples of the weights "
-                       "times the shape prior at zero shear, what P, Q, R rest on (with "
-                       "prior.size area or det they carry a size factor too; with "
-                       "fit.isample.target posterior, LOW_ESS is set on it; NaN: no "
-                       "samples)"))
-    cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
-                                                 "points"))
-    return cols + ba14_columns(N_POINTS)
+    cfg = _config(cfg)
+    method = make_method(cfg) if method is None else method
+    return catalog_columns(id_columns(), method, len(measure_points(cfg)))
 
 
-def rows_dtype() -> np.dtype:
+def rows_dtype(cfg: MeasureConfig | None = None) -> np.dtype:
     """The numpy dtype of :func:`measure_columns`."""
-    return catalog_dtype(measure_columns())
+    from ..io.columns import catalog_dtype
+
+    return catalog_dtype(measure_columns(cfg))
 
 
 def measure_points(cfg: MeasureConfig) -> np.ndarray:
@@ -94,52 +96,6 @@ def measure_points(cfg: MeasureConfig) -> np.ndarray:
 def object_rng(seed: int, index: int) -> np.random.Generator:
     """The generator of input object ``index``: ``SeedSequence(seed, spawn_key=(index,))``."""
     return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(int(index),)))
-
-
-def _message(text: str) -> bytes:
-    b = text.encode("utf-8", "replace")
-    return b if len(b) <= MESSAGE_LEN else b[: MESSAGE_LEN - 3] + b"..."
-
-
-def _empty_rows(records) -> np.ndarray:
-    rows = np.zeros(len(records), dtype=rows_dtype())
-    for name in rows.dtype.names:
-        if rows.dtype[name].base.kind == "f":
-            rows[name] = np.nan
-    rows["usable"] = False
-    return rows
-
-
-def _fill(row, fit, shape=None):
-    """The fit's columns of ``row`` (``ess_shape`` with the shape prior ``shape``); returns
-    the samples ``(g1, g2, weights, T)`` or None."""
-    lm = fit.lm
-    row["flags"] |= int(fit.flags)
-    pars, errs = fit.pars, fit.pars_err
-    for k, p in enumerate(PAR_NAMES):
-        row[p], row[f"{p}_err"] = pars[k], errs[k]
-    row["s2n"] = fit.s2n
-    if lm is not None and lm.dof > 0:
-        row["chi2per"] = lm.chi2 / lm.dof
-    if fit.psf is not None:
-        row["psf_T"] = fit.psf.T
-    row["nlike"] = fit.nlike
-    row["bulge_fraction"] = fit.bulge_fraction
-    if fit.error:
-        row["message"] = _message(fit.error)
-    sr = fit.samples
-    if not fit.usable or sr is None:
-        return None
-    row["ess"], row["n_samples"] = sr.ess, sr.samples.shape[0]
-    if "ess_posterior" in sr.diagnostics:  # the posterior target computed it
-        row["ess_shape"] = sr.diagnostics["ess_posterior"]
-    elif shape is not None:
-        from ..fitting import effective_sample_size
-
-        row["ess_shape"] = effective_sample_size(
-            sr.weights * shape.density(sr.samples[:, 2], sr.samples[:, 3]))
-    return sr.samples[:, 2], sr.samples[:, 3], sr.weights, sr.samples[:, 4]
-
 
 
 def _fit_input(obs):
@@ -189,66 +145,71 @@ def _or(flags) -> int:
 
 
 def measure_records(cfg: MeasureConfig, records: list[StampRecord]) -> np.ndarray:
-    """Fit every record and return its catalog rows (never raises for a bad object).
+    """Measure every record with the configuration's method and return its catalog rows
+    (never raises for a bad object).
 
     Records without an observation keep their reader flags and message.  An object whose
-    fit raises an unexpected exception is flagged ``EXCEPTION`` with the message.  A record
-    of several epochs (an ObservationList) is fitted jointly; ``n_epochs`` and
+    measurement raises an unexpected exception is flagged ``EXCEPTION`` with the message.
+    A record of several epochs (an ObservationList) is measured jointly; ``n_epochs`` and
     ``epoch_flags_or`` say which epochs were used (module notes).
     """
-    from ..fitting import fit_galaxy
-
-    prior = cfg.joint_prior()
+    method = make_method(cfg)
     points = measure_points(cfg)
-    rows = _empty_rows(records)
-    rows["expand"] = cfg.stencil_center
-    samples = [(np.zeros(0), np.zeros(0), None, None)] * len(records)
-    for i, (row, rec) in enumerate(zip(rows, records, strict=True)):
-        row["id"], row["index"] = rec.id, rec.index
-        row["flags"] = rec.flags
-        row["message"] = _message(rec.message)
-        epoch_flags = np.array(rec.epoch_flags, dtype=np.int64)
-        row["n_epochs"] = 0
-        row["epoch_flags_or"] = _or(epoch_flags)
-        if rec.obs is None:
-            continue
-        multi = isinstance(rec.obs, ObservationList)
-        try:
-            obs = _fit_input(rec.obs)
-            fit = fit_galaxy(obs, model=cfg.fit_model, prior=prior,
-                             sampler=cfg.fit.sampler, rng=object_rng(cfg.seed, rec.index),
-                             sampler_kw=cfg.fit.sampler_kw(), **cfg.fit.galaxy_kw())
-            read = epoch_flags == 0
-            fitted = fit.unused_epoch_flags
-            epoch_flags[read] = fitted
-            row["n_epochs"] = fit.n_epochs
-            row["epoch_flags_or"] = _or(epoch_flags)
-            got = _fill(row, fit, prior.shape)
-            if got is not None:
-                samples[i] = got
-            if multi:
-                used = [int(k) for k in np.asarray(rec.cutouts)[read]]
-                error = _name_cutouts(fit.error or "", used, rec.epoch_name)
-                note = rec.message
-                if fitted.any():
-                    note, error = _fit_note(rec, used, fitted, error)
-                if note or error:
-                    row["message"] = _message("; ".join(t for t in (error, note) if t))
-                if epoch_flags.any():
-                    if row["n_epochs"] > 0:
-                        row["flags"] |= F.EPOCHS_DROPPED
-                    else:  # no epoch usable: the object carries what was wrong with each
-                        row["flags"] |= row["epoch_flags_or"]
-        except Exception as exc:  # noqa: BLE001 - one object must not stop the others
-            row["flags"] |= F.EXCEPTION
-            row["message"] = _message(f"object {rec.index} (id {rec.id}): "
-                                      f"{type(exc).__name__}: {exc}")
-        if row["flags"] and not row["message"]:
-            row["message"] = _message(F.flags_to_string(int(row["flags"])))
+    rows = empty_rows(measure_columns(cfg, method), len(records))
+    results = [_measure_record(row, rec, method, cfg, points)
+               for row, rec in zip(rows, records, strict=True)]
     est = cfg.estimate
-    rows["P"], rows["Q"], rows["R"], rows["qp"], rows["curv"], rows["usable"] = \
-        terms_at_points(prior.full, samples, points, est.correction, est.n_groups)
+    fill_terms(rows, results, cfg.joint_prior().full, points, est.correction, est.n_groups)
     return rows
+
+
+def _measure_record(row, rec: StampRecord, method, cfg: MeasureConfig, points):
+    """Fill one record's row; its method's result (None: not measured)."""
+    row["id"], row["index"] = rec.id, rec.index
+    row["flags"] = rec.flags
+    row["message"] = message_bytes(rec.message)
+    epoch_flags = np.array(rec.epoch_flags, dtype=np.int64)
+    row["n_epochs"] = 0
+    row["epoch_flags_or"] = _or(epoch_flags)
+    result = None
+    if rec.obs is not None:
+        try:
+            result = method.measure(_fit_input(rec.obs), points,
+                                    object_rng(cfg.seed, rec.index))
+            write_result(row, result, method.name)
+            _merge_epochs(row, rec, result, epoch_flags)
+        except Exception as exc:  # noqa: BLE001 - one object must not stop the others
+            result = None
+            row["flags"] |= F.EXCEPTION
+            row["message"] = message_bytes(f"object {rec.index} (id {rec.id}): "
+                                           f"{type(exc).__name__}: {exc}")
+    if row["flags"] and not row["message"]:
+        row["message"] = message_bytes(F.flags_to_string(int(row["flags"])))
+    return result
+
+
+def _merge_epochs(row, rec: StampRecord, result, epoch_flags) -> None:
+    """The reader's epoch flags with those the method left out; for several epochs, the
+    message names the cutouts of the file and the object is flagged (module notes)."""
+    read = epoch_flags == 0
+    fitted = (np.zeros(int(read.sum()), dtype=np.int64) if result.epoch_flags is None
+              else np.asarray(result.epoch_flags, dtype=np.int64))
+    epoch_flags[read] = fitted
+    row["epoch_flags_or"] = _or(epoch_flags)
+    if not isinstance(rec.obs, ObservationList):
+        return
+    used = [int(k) for k in np.asarray(rec.cutouts)[read]]
+    error = _name_cutouts(result.message or "", used, rec.epoch_name)
+    note = rec.message
+    if fitted.any():
+        note, error = _fit_note(rec, used, fitted, error)
+    if note or error:
+        row["message"] = message_bytes("; ".join(t for t in (error, note) if t))
+    if epoch_flags.any():
+        if row["n_epochs"] > 0:
+            row["flags"] |= F.EPOCHS_DROPPED
+        else:  # no epoch usable: the object carries what was wrong with each
+            row["flags"] |= row["epoch_flags_or"]
 
 
 def measure_chunk(cfg: MeasureConfig, chunk: int, records: list[StampRecord]):
@@ -283,14 +244,12 @@ def attach_columns(rows: np.ndarray, extra: np.ndarray | None) -> np.ndarray:
 
 def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
                    epochs: str = "coadd") -> dict:
-    """Header keywords of a measurement catalog (provenance; nothing time-dependent).
+    """Header keywords of a measurement catalog (provenance; nothing time-dependent): the
+    keys of every catalog (:func:`pqrshear.methods.rows.catalog_header`) and the input's.
 
     ``epochs`` is the resolved ``input.epochs`` (:func:`~pqrshear.data.runner.resolve_epochs`).
     """
-    est = cfg.estimate
-    return {
-        "PQRCAT": ("measure", "pqrshear measurement catalog"),
-        "PQRVERS": (__version__, "pqrshear version"),
+    own = {
         "INPUT": (input_name[-60:], "input file (base name)"),
         "INKIND": (source_identity["kind"], "input format"),
         "NOBJ": (source_identity["n_objects"], "objects in the input"),
@@ -299,18 +258,6 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
                     "sha256 of the input contents (sampled)"),
         "EPOCHS": (epochs, "MEDS cutouts fitted: coadd, single (1..), all"),
         "CUTOUT": (cfg.input.cutout, "MEDS cutout index fitted with EPOCHS coadd"),
-        "SEED": (cfg.seed, "object k: SeedSequence(SEED, spawn_key=(k,))"),
-        "CFGHASH": (cfg.hash(), "config science hash, epochs resolved"),
-        "MODEL": (cfg.fit_model, "fitted model"),
-        "SAMPLER": (cfg.fit.sampler, "likelihood sampler"),
-        "SHSIGMA": (cfg.shape_sigma, "sigma of the BA14 shape prior"),
-        "SIZEVAR": (cfg.prior.size, "what the T prior describes in P, Q, R"),
-        "EXPAND1": (cfg.stencil_center[0], "stencil centre s0, component 1"),
-        "EXPAND2": (cfg.stencil_center[1], "stencil centre s0, component 2"),
-        "METHOD": (est.expand, "estimate pqrshear shear reports by default"),
-        "STEP": (est.stencil_step, "stencil spacing of the expansion points"),
-        "EXPZERO": (ZERO_INDEX, "P,Q,R index expanded about zero"),
-        "EXPCEN": (CENTER_INDEX, "P,Q,R index expanded about s0"),
-        "DROPMASK": (F.flag_mask(est.drop_flags), "flags that keep an object out"),
-        "CORRECT": (str(est.correction), "per-galaxy ratio-bias correction"),
+        "STREAMS": ("object k: SeedSequence(SEED, spawn_key=(k,))", "random streams"),
     }
+    return common_header("measure", cfg, make_method(cfg), cfg.hash(), own)

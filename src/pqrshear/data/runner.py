@@ -325,7 +325,7 @@ class _Job:
         if notice and show:
             bar.write(notice)
         bounds = {k: (a, b) for k, a, b in todo}
-        columns = describe_columns(measure_columns())
+        columns = describe_columns(measure_columns(cfg))
 
         def args():  # read lazily: only the chunks in flight are in memory
             for k, a, b in todo:
@@ -366,7 +366,7 @@ class _Job:
         """Assemble the chunks into the catalog ``out`` (atomically); return its rows."""
         cfg = self.cfg
         rows = _assemble(self.parts, chunks) if chunks else attach_columns(
-            np.zeros(0, dtype=rows_dtype()), self.extra)
+            np.zeros(0, dtype=rows_dtype(cfg)), self.extra)
         header = catalog_header(cfg, self.identity, os.path.basename(self.input_path),
                                 epochs=self.epochs)
         text = yaml.safe_dump(_science_dict(cfg), sort_keys=False).encode()
@@ -374,7 +374,7 @@ class _Job:
         try:
             write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
                                               "CONFIG": cfg_table},
-                          columns=describe_columns(measure_columns()))
+                          columns=describe_columns(measure_columns(cfg)))
         except OSError as exc:
             raise OutputFileError(f"cannot write {out}: {exc.strerror or exc}; the measured "
                                   f"chunks are kept in {self.parts.path}, run the same "

@@ -1,20 +1,21 @@
-"""Fitting: PSF mixtures, maximum-likelihood galaxy fits, likelihood sampling."""
+"""Fitting: PSF mixtures, maximum-likelihood galaxy fits, likelihood sampling.
 
-from .galaxy import SAMPLERS, GalaxyFit, fit_galaxy, sampler_table
+:func:`fit_galaxy` composes the stages of :mod:`.stages` with the settings of one
+:class:`FitOptions` (``FitOptions()``: ``pqrshear measure``'s; ``FitOptions.paper()``:
+the paper's).
+"""
+
+from .galaxy import GalaxyFit, fit_galaxy, sampler_table
 from .lm import LMFit, fit_lm, guess_pars
+from .options import SAMPLERS, FitOptions
 from .posterior import LogPosterior
 from .proposals import effective_sample_size
-from .psf import PSFFit, fit_psf
-from .samplers import (
-                       SampleResult,
-                       safe_start,
-                       sample_emcee,
-                       sample_ensemble,
-                       sample_importance,
-                       start_walkers,
-)
+from .psf import PSF_METHODS, PSFFit, fit_psf
+from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
+from .stages import fit_exposure_psfs, fit_max_likelihood, sample_likelihood
 
-__all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "LMFit", "fit_lm", "guess_pars",
-           "LogPosterior", "PSFFit", "fit_psf", "SampleResult", "sample_emcee",
-           "sample_importance", "start_walkers", "sample_ensemble", "safe_start",
+__all__ = ["GalaxyFit", "fit_galaxy", "FitOptions", "sampler_table", "SAMPLERS",
+           "PSF_METHODS", "LMFit", "fit_lm", "guess_pars", "LogPosterior", "PSFFit",
+           "fit_psf", "SampleResult", "sample_emcee", "sample_importance", "sample_ensemble",
+           "sample_likelihood", "fit_exposure_psfs", "fit_max_likelihood",
            "effective_sample_size"]

@@ -1,4 +1,9 @@
-"""One entry point per galaxy: PSF fit, LM fit, likelihood sampling, with failures as flags."""
+"""One entry point per galaxy: PSF fit, LM fit, likelihood sampling, with failures as flags.
+
+:func:`fit_galaxy` composes the stages of :mod:`.stages` (the PSF of every exposure,
+the maximum likelihood, the samples) with the settings of one
+:class:`~pqrshear.fitting.options.FitOptions`.
+"""
 
 from __future__ import annotations
 
@@ -8,33 +13,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
-from ..errors import ModelError, PqrshearError, PqrshearValueError
-from ..flags import flags_to_string
+from ..errors import PqrshearValueError
 from ..gmix.likelihood import Likelihood
-from ..gmix.models import bulge_disk_name, merge_narrow, model_table
-from ..gmix.pixel import PIXEL_INTEGRATIONS, prepare_psf
+from ..gmix.models import merge_narrow, model_table
 from ..observation import ObservationList
-from .lm import LMFit, fit_lm
+from .lm import LMFit
+from .options import NO_SAMPLER, SAMPLERS, FitOptions
 from .posterior import LogPosterior
-from .psf import PSFFit, fit_psf
-from .samplers import (
-    SampleResult,
-    check_target,
-    sample_emcee,
-    sample_ensemble,
-    sample_importance,
+from .psf import PSFFit
+from .samplers import SampleResult, check_target
+from .stages import (
+    BDF,
+    BULGE_FRACTION_TOL,
+    CAUGHT,
+    MAX_CHI2_PER_PIXEL,
+    fit_exposure_psfs,
+    fit_max_likelihood,
+    sample_likelihood,
 )
 
 __all__ = ["GalaxyFit", "fit_galaxy", "sampler_table", "SAMPLERS", "MAX_CHI2_PER_PIXEL",
-           "MERGE_T_FACTOR"]
-
-SAMPLERS = ("isample", "emcee", "ensemble", "none")
-
-#: chi^2 per weighted pixel of a blank model above which the weight map is taken to be no
-#: inverse variance (``BAD_WEIGHT``).  An honest weight map gives ``1 + (S/N)^2 / npix``,
-#: under 1e8 even for a saturating star; 1e20 would need some 1e22 photons in one stamp.
-#: A fit that improves on the blank model has a lower chi^2, so this bounds it too.
-MAX_CHI2_PER_PIXEL = 1e20
+           "MERGE_T_FACTOR", "BDF", "BULGE_FRACTION_TOL"]
 
 #: the largest galaxy ``T`` a merged model table is built for (``merge_tol``), in units of
 #: the larger of the LM fit's ``T`` and the PSF's; the merge error grows as its square
@@ -43,29 +42,9 @@ MERGE_T_FACTOR = 4.0
 
 _NAN6 = np.full(6, np.nan)
 
-#: exceptions turned into the EXCEPTION flag (of the object, or of one exposure)
-_CAUGHT = (PqrshearError, ValueError, RuntimeError, np.linalg.LinAlgError,
-           FloatingPointError)
-
-
-def _check_stamp(obs):
-    """``(flag, message)`` for a galaxy stamp no fit can use, or None.
-
-    ``EMPTY_IMAGE``: every weighted pixel is zero.  ``BAD_WEIGHT``: the weighted pixels'
-    chi^2 per pixel against a blank model exceeds :data:`MAX_CHI2_PER_PIXEL` (or is not
-    finite).  Both are decided from the pixels alone, before any fit.
-    """
-    pix = obs.pixels
-    if not np.any(pix.data):
-        return F.EMPTY_IMAGE, (f"image is zero on all {pix.npix} weighted pixels: nothing "
-                               "to fit")
-    with np.errstate(over="ignore", invalid="ignore"):
-        chi2 = float(np.mean((pix.data * pix.sqrtw) ** 2))
-    if not chi2 <= MAX_CHI2_PER_PIXEL:
-        return F.BAD_WEIGHT, (f"weight map is not an inverse variance: chi^2 per pixel "
-                              f"{chi2:.3g} against a blank model (> {MAX_CHI2_PER_PIXEL:g}, "
-                              f"weights up to {float(np.max(pix.sqrtw)) ** 2:.3g})")
-    return None
+#: fit_galaxy's keywords that FitOptions holds (None: not given)
+_OPTION_KEYWORDS = ("sampler", "psf_ngauss", "pixel_integration", "lm_kw", "sampler_kw",
+                    "psf_method", "psf_maxiter", "psf_tol", "merge_tol")
 
 
 @dataclass
@@ -152,12 +131,13 @@ class GalaxyFit:
         return self.samples is not None and not (self.flags & (F.SAMPLER_FAILED | F.EXCEPTION))
 
 
-def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
-               rng: np.random.Generator | None = None, psf_ngauss: int = 1,
-               psf_gmix=None, pixel_integration: int = 0, lm_kw: dict | None = None,
-               sampler_kw: dict | None = None, psf_method: str = "em",
-               psf_maxiter: int | None = None, psf_tol: float | None = None,
-               merge_tol: float | None = None) -> GalaxyFit:
+def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str | None = None,
+               rng: np.random.Generator | None = None, psf_ngauss: int | None = None,
+               psf_gmix=None, pixel_integration: int | str | None = None,
+               lm_kw: dict | None = None, sampler_kw: dict | None = None,
+               psf_method: str | None = None, psf_maxiter: int | None = None,
+               psf_tol: float | None = None, merge_tol: float | None = None, *,
+               options: FitOptions | None = None) -> GalaxyFit:
     """Measure one galaxy: fit the PSF image, find the maximum likelihood, sample.
 
     Parameters
@@ -177,46 +157,28 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         Non-shape priors used in LM and in sampling (the shape prior is never in the
         likelihood samples' weights; the importance sampler's ``target="posterior"``
         aims its proposals with it).
-    sampler : {"isample", "emcee", "ensemble", "none"}
-        ``"isample"``: importance sampling from a Student-t around the LM point (fast);
-        ``"emcee"``: the paper's affine-invariant MCMC with emcee; ``"ensemble"``: the
-        same MCMC compiled (same moves and settings, several times faster);
-        ``"none"``: LM only.
     rng : numpy.random.Generator
         Required for the samplers (the only source of randomness).
-    psf_ngauss : int
-        Gaussians in the PSF fit, 1 to 5 (1 in the paper).
-    psf_method : {"em", "lm", "lm_free"}
-        The PSF fit (:func:`~pqrshear.fitting.psf.fit_psf`); with an LM fit and
-        ``pixel_integration="box"`` the PSF is fitted without its pixel and the box is
-        applied to the galaxy model, exactly for any number of components.
-    psf_maxiter, psf_tol : optional
-        Limits of the PSF fit (None: its defaults).
     psf_gmix : GMix or sequence of GMix, optional
         A PSF mixture (one per exposure) to use instead of fitting the PSF images; like
         a fitted one, it is taken to include the pixel response (an LM fit made with
         ``box=True`` does not: use its image through ``psf_method`` instead, or add
         :func:`~pqrshear.gmix.pixel.box_covariance` to its covariances).
-    pixel_integration : {0, 2, 3, "box"}
-        0 (the paper): models are evaluated at pixel centres and the PSF fit stands in
-        for the pixel.  ``"box"``: every convolved Gaussian gets the rest of the pixel's
-        box from its cumulants (:mod:`pqrshear.gmix.pixel`), which removes the pixel
-        approximation's bias at little extra cost.  2 or 3: the box is built into the PSF
-        as 4 or 9 copies of each component (the same correction, several times slower;
-        ``benchmarks/bench_pixel.py``).
-    lm_kw, sampler_kw : dict, optional
-        Extra arguments of :func:`~pqrshear.fitting.lm.fit_lm` and of the sampler
-        (the importance sampler also gets ``prior``, for its ``target="posterior"``).
-    merge_tol : float, optional
-        Sample with the model's narrowest Gaussians merged into one where the PSF hides
-        them (:func:`~pqrshear.gmix.models.merge_narrow`, with ``size`` the largest ``T``
-        considered, :data:`MERGE_T_FACTOR` times the larger of the LM fit's and the
-        PSF's, over the PSF's smallest variance): the same flux and ``T``, fewer
-        Gaussians in every likelihood evaluation of the sampler.  The LM fit keeps the
-        model's own table, so its result and the first proposal are those without the
-        merge (later proposals and MCMC steps depend on the likelihood, so they may
-        differ slightly).  None or 0 (the default here; ``fit.merge_tol`` of campaigns
-        and ``measure`` defaults to 1e-4): no merge.
+    options : FitOptions, optional
+        The fit's settings as one object: ``FitOptions()`` is what ``pqrshear measure``
+        uses by default, ``FitOptions.paper()`` the paper's.  Without it the settings are
+        the paper's, changed by the keywords below (which may not be given with it).
+    sampler, sampler_kw, psf_ngauss, psf_method, psf_maxiter, psf_tol, \
+pixel_integration, merge_tol, lm_kw : optional
+        The fields of :class:`~pqrshear.fitting.options.FitOptions`, on top of
+        :meth:`FitOptions.paper` (one EM Gaussian for the PSF, models at pixel centres,
+        no merge, the importance sampler at its defaults).  ``sampler``: ``"isample"``
+        (importance sampling from a Student-t around the LM point), ``"emcee"`` (the
+        paper's affine-invariant MCMC with emcee), ``"ensemble"`` (the same compiled) or
+        ``"none"`` (LM only).  ``pixel_integration``: 0 (the paper: models at pixel
+        centres), ``"box"`` (the box's cumulants on every convolved Gaussian), 2 or 3
+        (4 or 9 copies of each PSF component).  ``merge_tol``: sample with the model's
+        narrowest Gaussians merged where the PSF hides them (:func:`sampler_table`).
 
     Returns
     -------
@@ -229,115 +191,80 @@ def fit_galaxy(obs, model: str = "exp", prior=None, sampler: str = "isample",
         at all: ``error`` says why, and the galaxy has no samples.  Programming errors (an
         unknown sampler name, a missing ``rng``) do raise.
     """
-    if sampler not in SAMPLERS:
-        raise PqrshearValueError(f"sampler must be one of {SAMPLERS}, got {sampler!r}",
-                                 value=sampler)
-    if pixel_integration not in PIXEL_INTEGRATIONS:
-        raise PqrshearValueError(f"pixel_integration must be one of {PIXEL_INTEGRATIONS}, "
-                         f"got {pixel_integration!r}")
-    if sampler != "none" and rng is None:
-        raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
-                                 value=rng)
-    if "prior" in (sampler_kw or {}):
-        raise PqrshearValueError("sampler_kw must not hold 'prior': the samplers get "
-                                 "fit_galaxy's prior", value=sorted(sampler_kw))
-    if sampler == "isample":  # checked here: errors inside the fit become flags
-        check_target((sampler_kw or {}).get("target", "likelihood"), prior)
+    given = {k: v for k, v in zip(_OPTION_KEYWORDS, (
+        sampler, psf_ngauss, pixel_integration, lm_kw, sampler_kw, psf_method, psf_maxiter,
+        psf_tol, merge_tol), strict=True) if v is not None}
+    opts = _resolve_options(options, given)
+    _check_call(opts, prior, rng)
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
-    if isinstance(psf_gmix, (list, tuple, np.ndarray)):
-        if len(psf_gmix) != len(exposures):
-            raise PqrshearValueError(f"{len(psf_gmix)} PSF mixtures for {len(exposures)} "
-                                     "exposures", value=len(psf_gmix))
-        given = list(psf_gmix)
-    else:
-        given = [psf_gmix] * len(exposures)
-    lm_kw = dict(lm_kw or {})
-    sampler_kw = dict(sampler_kw or {})
+    psfs_given = _given_psfs(psf_gmix, len(exposures))
     result = GalaxyFit(flags=0, model=model,
                        epoch_flags=np.zeros(len(exposures), dtype=np.int64))
     t0 = time.perf_counter()
-    psf_kw = dict(ngauss=psf_ngauss, method=psf_method, maxiter=psf_maxiter, tol=psf_tol,
-                  box=psf_method != "em" and pixel_integration == "box")
     try:
-        used, psfs, box = [], [], False
-        for i, (exposure, gm) in enumerate(zip(exposures, given, strict=True)):
-            if multi:  # an exception in one exposure's PSF fit drops that exposure
-                try:
-                    epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
-                except _CAUGHT as err:
-                    epoch = _Epoch(flags=F.EXCEPTION, error=f"{type(err).__name__}: {err}")
-            else:
-                epoch = _prepare_epoch(exposure, gm, pixel_integration, psf_kw)
-            result.epoch_flags[i] = epoch.flags
-            result.psfs.append(epoch.psf)
-            if multi:
-                if epoch.flags == 0:
-                    used.append(i)
-                    psfs.append(epoch.gmix)
-                    box = epoch.box
-                elif not result.error:
-                    result.error = f"exposure {i}: {epoch.error or flags_to_string(epoch.flags)}"
-            else:  # one stamp: fit what a flagged PSF fit still gives, as always
-                result.flags |= epoch.flags
-                result.error = epoch.error
-                if epoch.gmix is not None:
-                    used, psfs, box = [exposure], [epoch.gmix], epoch.box
-        result.psf = next((p for p, f in zip(result.psfs, result.epoch_flags, strict=False)
-                           if p is not None and (f == 0 or not multi)), None)
-        if multi:
-            if not used:
-                result.flags |= int(np.bitwise_or.reduce(result.epoch_flags))
-            elif len(used) < len(exposures):
-                result.flags |= F.EPOCHS_DROPPED
-        result.n_epochs = len(used)
-        t1 = time.perf_counter()
-        result.seconds["psf"] = t1 - t0
-        if not used:
-            return result
-        fit_obs = used[0] if not multi else obs.subset(used)
-        if multi:
-            result.bands = fit_obs.band_names
-        fit_psf_gmix = psfs[0] if not multi else psfs
-        # maximum likelihood
-        fit_model = model
-        if model == BDF:
-            result.bulge_fraction, result.lm = _fit_bulge_fraction(
-                fit_obs, fit_psf_gmix, prior, box, lm_kw)
-            fit_model = bulge_disk_name(result.bulge_fraction)
-        else:
-            result.lm = fit_lm(fit_obs, fit_psf_gmix, model=model, prior=prior, rng=rng,
-                               box=box, **lm_kw)
-        result.flags |= result.lm.flags
-        t2 = time.perf_counter()
-        result.seconds["lm"] = t2 - t1
-        if sampler == "none" or not np.all(np.isfinite(result.lm.pars)):
-            return result
-        # sampling
-        table = sampler_table(fit_model, result.lm.pars[4], psfs, merge_tol)
-        result.model_ngauss = table.shape[1]
-        logpost = LogPosterior(Likelihood(fit_model, fit_obs, fit_psf_gmix, box=box,
-                                          table=table), prior)
-        if sampler == "emcee":
-            result.samples = sample_emcee(logpost, result.lm.pars, result.lm.cov, rng,
-                                          **sampler_kw)
-        elif sampler == "ensemble":
-            result.samples = sample_ensemble(logpost, result.lm.pars, result.lm.cov, rng,
-                                             **sampler_kw)
-        else:
-            result.samples = sample_importance(logpost, result.lm.pars, result.lm.cov, rng,
-                                               prior=prior, **sampler_kw)
-        result.flags |= result.samples.flags
-        result.seconds["sample"] = time.perf_counter() - t2
-    except _CAUGHT as err:
+        stage = fit_exposure_psfs(result, exposures, psfs_given, opts, multi)
+        result.seconds["psf"] = time.perf_counter() - t0
+        if stage.used:
+            _fit_and_sample(result, obs, stage, multi, model, prior, rng, opts)
+    except CAUGHT as err:
         result.flags |= F.EXCEPTION
         result.error = f"{type(err).__name__}: {err}"
     return result
 
 
-#: the fitted-bulge-fraction model, and how closely its fraction is found
-BDF = "bdf"
-BULGE_FRACTION_TOL = 2e-3
+def _fit_and_sample(result, obs, stage, multi, model, prior, rng, opts) -> None:
+    """The LM and sampling stages on the exposures the PSF stage kept."""
+    t1 = time.perf_counter()
+    fit_obs = stage.used[0] if not multi else obs.subset(stage.used)
+    if multi:
+        result.bands = fit_obs.band_names
+    psf = stage.gmix[0] if not multi else stage.gmix
+    result.bulge_fraction, result.lm, fit_model = fit_max_likelihood(
+        fit_obs, psf, model, prior, rng, stage.box, dict(opts.lm_kw))
+    result.flags |= result.lm.flags
+    t2 = time.perf_counter()
+    result.seconds["lm"] = t2 - t1
+    if opts.sampler == NO_SAMPLER or not np.all(np.isfinite(result.lm.pars)):
+        return
+    table = sampler_table(fit_model, result.lm.pars[4], stage.gmix, opts.merge_tol)
+    result.model_ngauss = table.shape[1]
+    logpost = LogPosterior(Likelihood(fit_model, fit_obs, psf, box=stage.box, table=table),
+                           prior)
+    result.samples = sample_likelihood(opts.sampler, logpost, result.lm, rng, prior,
+                                       opts.sampler_kw)
+    result.flags |= result.samples.flags
+    result.seconds["sample"] = time.perf_counter() - t2
+
+
+def _resolve_options(options, given: dict) -> FitOptions:
+    if options is None:
+        base = FitOptions.paper()
+        return base.replace(**given) if given else base
+    if not isinstance(options, FitOptions):
+        raise PqrshearValueError("options must be a FitOptions", value=options)
+    if given:
+        raise PqrshearValueError(f"give options= or the keywords {sorted(given)}, not both "
+                                 "(options.replace(...) changes a field)", value=sorted(given))
+    return options
+
+
+def _check_call(opts: FitOptions, prior, rng) -> None:
+    """Programming errors, raised before any fit (errors inside it become flags)."""
+    if opts.sampler != NO_SAMPLER and rng is None:
+        raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
+                                 value=rng)
+    if opts.sampler == "isample":
+        check_target(opts.sampler_kw.get("target", "likelihood"), prior)
+
+
+def _given_psfs(psf_gmix, n: int) -> list:
+    if isinstance(psf_gmix, (list, tuple, np.ndarray)):
+        if len(psf_gmix) != n:
+            raise PqrshearValueError(f"{len(psf_gmix)} PSF mixtures for {n} exposures",
+                                     value=len(psf_gmix))
+        return list(psf_gmix)
+    return [psf_gmix] * n
 
 
 def sampler_table(model: str, T_lm: float, psfs, merge_tol: float | None) -> np.ndarray:
@@ -380,66 +307,3 @@ def _smallest_variance(psf) -> float:
     irr, irc, icc = psf.data[:, 3], psf.data[:, 4], psf.data[:, 5]
     half = 0.5 * (irr + icc)
     return float(np.min(half - np.sqrt(0.25 * (irr - icc) ** 2 + irc**2)))
-
-
-def _fit_bulge_fraction(obs, psf, prior, box, lm_kw):
-    """``(F, LMFit)``: the bulge fraction whose LM fit has the least pixel chi^2 (bounded
-    Brent search over [0, 1]) and that fit, whose ``nfev`` counts every try."""
-    from scipy.optimize import minimize_scalar
-
-    fits = {}
-
-    def chi2(f):
-        lm = fit_lm(obs, psf, model=bulge_disk_name(f), prior=prior, box=box, **lm_kw)
-        fits[f] = lm
-        return lm.chi2 if np.isfinite(lm.chi2) else np.inf
-
-    minimize_scalar(chi2, bounds=(0.0, 1.0), method="bounded",
-                    options={"xatol": BULGE_FRACTION_TOL})
-    for edge in (0.0, 1.0):  # the bounded search never tries the ends themselves
-        chi2(edge)
-    f = min(fits, key=lambda k: (fits[k].chi2 if np.isfinite(fits[k].chi2) else np.inf))
-    lm = fits[f]
-    lm.nfev = int(sum(x.nfev for x in fits.values()))
-    return f, lm
-
-
-@dataclass
-class _Epoch:
-    flags: int = 0
-    error: str = ""
-    psf: PSFFit | None = None
-    gmix: object = None
-    box: bool = False
-
-
-def _prepare_epoch(obs, psf_gmix, pixel_integration, psf_kw) -> _Epoch:
-    """Check one exposure's stamp, fit its PSF image (unless ``psf_gmix`` is given) and
-    prepare the mixture for the pixel integration; problems become the epoch's flags."""
-    epoch = _Epoch()
-    bad = _check_stamp(obs)
-    if bad is not None:
-        epoch.flags, epoch.error = bad
-        return epoch
-    if psf_gmix is None:
-        if not obs.has_psf:
-            epoch.flags = F.NO_PSF
-            epoch.error = "the observation has no PSF image to fit"
-            return epoch
-        epoch.psf = fit_psf(obs.psf, **psf_kw)
-        epoch.flags |= epoch.psf.flags
-        if epoch.psf.flags:
-            epoch.error = epoch.psf.message
-        if epoch.psf.gmix is None:
-            return epoch
-        psf_gmix = epoch.psf.gmix
-    try:
-        has_pixel = epoch.psf.pixel if epoch.psf is not None else True
-        epoch.gmix, epoch.box = prepare_psf(
-            psf_gmix, obs.jacobian, pixel_integration,
-            psf_jacobian=obs.psf.jacobian if obs.has_psf else None, has_pixel=has_pixel)
-    except ModelError as err:
-        epoch.flags |= F.PSF_FIT_FAILED
-        epoch.error = str(err)
-        epoch.gmix = None
-    return epoch
