@@ -5,6 +5,11 @@
 # root seed; task k uses SeedSequence(seed, spawn_key=(k,))
 seed: 314159
 
+# measurement method, by its name in pqrshear.methods (fit: the model fit of sections fit
+# and prior; a method registered in-process with pqrshear.methods.register_method runs
+# with run.n_workers 1)
+method: fit
+
 sim:
   # galaxy profile: exp (Sersic n=1), dev (n=4), gauss, or bd (bulge + disk; fit.model
   # must then be named)

@@ -5,6 +5,11 @@
 # root seed; object k uses SeedSequence(seed, spawn_key=(k,))
 seed: 314159
 
+# measurement method, by its name in pqrshear.methods (fit: the model fit of sections fit
+# and prior; a method registered in-process with pqrshear.methods.register_method runs
+# with run.n_workers 1)
+method: fit
+
 fit:
   # galaxy model fitted: exp, dev, gauss, bdf (bulge + disk, the bulge fraction fitted) or
   # bd:F (bulge fraction F); null: the simulated model (sim.model) in campaigns (the paper

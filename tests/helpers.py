@@ -15,8 +15,8 @@ from astropy.io import fits
 
 from pqrshear import GMix, Jacobian, Observation
 from pqrshear.campaign import ObjectMeasurement
-from pqrshear.methods import MethodResult
 from pqrshear.flags import EXCEPTION, LOW_ESS
+from pqrshear.methods import MethodResult
 from pqrshear.priors import BAPrior
 from pqrshear.shapes import shear_shape
 

@@ -58,7 +58,7 @@ def _adapters(rel, mod, names):
 def _private(rel, mod, names):
     own = _package(rel)
     target = mod.split(".")[1] if mod.startswith("pqrshear.") and mod.count(".") >= 1 else ""
-    if target and target != own and not rel.endswith("_kernels.py"):
+    if target and target != own:
         bad = [n for n in names if n.startswith("_") and n != "__version__"]
         if bad:
             return f"imports private {', '.join(bad)} from {mod}"

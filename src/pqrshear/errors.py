@@ -17,6 +17,7 @@ __all__ = [
     "MissingPSFError",
     "ModelError",
     "UnknownChoiceError",
+    "UnknownModelError",
     "PriorError",
     "ConfigError",
     "FitError",
@@ -82,6 +83,10 @@ class UnknownChoiceError(PqrshearValueError):
         PqrshearError.__init__(self, message, value)
         self.args = (message, value, known)
         self.known = tuple(known)
+
+
+class UnknownModelError(ModelError, UnknownChoiceError):
+    """A galaxy-model name that is neither a mixture table nor ``bd:F``."""
 
 
 def check_name(kind: str, value, known) -> None:

@@ -9,7 +9,8 @@ Typical use::
 An adapter: it reads, writes and orchestrates, and leaves the science to
 :mod:`pqrshear.sim`, :mod:`pqrshear.fitting` and :mod:`pqrshear.estimate`, and the
 execution to :mod:`pqrshear.runtime`.  Modules: :mod:`.plan` (tasks and seeds),
-:mod:`.task` (one task: simulate, fit, per-object terms, partial sums), :mod:`.store`
+:mod:`.task` (one task: simulate, measure with the configuration's method of
+:mod:`pqrshear.methods`, per-object terms, partial sums), :mod:`.store`
 (directory, manifest, resume), :mod:`.runner`, :mod:`.summary`, :mod:`.paired` (paired
 comparison of two campaigns on the same galaxies).
 """
@@ -20,7 +21,6 @@ from .runner import RunReport, run_campaign
 from .store import CampaignDir
 from .summary import TIMING_KEYS, format_summary, summarize
 from .task import (
-    TRUTH_KEYS,
     ObjectMeasurement,
     TaskOutput,
     from_fit_result,
@@ -28,13 +28,12 @@ from .task import (
     measure_pair,
     population_prior,
     run_task,
-    sim_spec,
 )
 
 __all__ = [
     "Task", "plan_tasks", "pair_rng",
-    "ObjectMeasurement", "from_fit_result", "measure_pair", "sim_spec", "population_prior",
-    "import_measure", "run_task", "TaskOutput", "TRUTH_KEYS",
+    "ObjectMeasurement", "from_fit_result", "measure_pair", "population_prior",
+    "import_measure", "run_task", "TaskOutput",
     "CampaignDir", "RunReport", "run_campaign", "summarize", "format_summary", "TIMING_KEYS",
     "compare_campaigns",
     "opposite_shears",

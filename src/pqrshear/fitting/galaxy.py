@@ -195,7 +195,7 @@ pixel_integration, merge_tol, lm_kw : optional
         sampler, psf_ngauss, pixel_integration, lm_kw, sampler_kw, psf_method, psf_maxiter,
         psf_tol, merge_tol), strict=True) if v is not None}
     opts = _resolve_options(options, given)
-    _check_call(opts, prior, rng)
+    _check_call(model, opts, prior, rng)
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
     psfs_given = _given_psfs(psf_gmix, len(exposures))
@@ -249,8 +249,10 @@ def _resolve_options(options, given: dict) -> FitOptions:
     return options
 
 
-def _check_call(opts: FitOptions, prior, rng) -> None:
+def _check_call(model, opts: FitOptions, prior, rng) -> None:
     """Programming errors, raised before any fit (errors inside it become flags)."""
+    if model != BDF:
+        model_table(model)  # UnknownModelError (or ModelError for a bad bd:F)
     if opts.sampler != NO_SAMPLER and rng is None:
         raise PqrshearValueError("fit_galaxy needs rng=numpy.random.Generator for sampling",
                                  value=rng)

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from ..errors import PqrshearValueError, check_name
 from ..gmix.pixel import PIXEL_INTEGRATIONS
 from .psf import MAX_PSF_NGAUSS, PSF_METHODS
-from .samplers import TARGETS
+from .samplers import TARGETS, check_target
 
 __all__ = ["FitOptions", "SAMPLERS", "NO_SAMPLER"]
 
@@ -86,8 +86,9 @@ class FitOptions:
         if "prior" in self.sampler_kw:
             raise PqrshearValueError("sampler_kw must not hold 'prior': the samplers get "
                                      "the fit's prior", value=sorted(self.sampler_kw))
-        if self.sampler == "isample" and "target" in self.sampler_kw:
-            check_name("importance-sampler target", self.sampler_kw["target"], TARGETS)
+        target = self.sampler_kw.get("target")
+        if self.sampler == "isample" and target is not None and target not in TARGETS:
+            check_target(target, None)  # UnknownChoiceError
         n = self.psf_ngauss
         if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= MAX_PSF_NGAUSS:
             raise PqrshearValueError(f"psf_ngauss must be an integer 1 to {MAX_PSF_NGAUSS}, "

@@ -44,7 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import flags as F
-from ..errors import PqrshearValueError
+from ..errors import PqrshearValueError, check_name
 from ..gmix import GMix
 from ..gmix.likelihood import pixel_layout
 from ..gmix.pixel import box_covariance
@@ -211,9 +211,7 @@ def fit_psf(psf_obs, ngauss: int = 1, method: str = "em", maxiter: int | None = 
             or ngauss not in range(1, MAX_PSF_NGAUSS + 1)):
         raise PqrshearValueError(f"ngauss must be 1 to {MAX_PSF_NGAUSS}, got {ngauss}",
                                  value=ngauss)
-    if method not in PSF_METHODS:
-        raise PqrshearValueError(f"PSF fit method must be one of {PSF_METHODS}, got "
-                                 f"{method!r}", value=method)
+    check_name("PSF fit", method, PSF_METHODS)
     if box and method == "em":
         raise PqrshearValueError("box=True needs the LM PSF fit (EM fits the pixelised "
                                  "moments)", value=method)

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import flags as F
-from ..errors import FitError, PqrshearValueError
+from ..errors import FitError, PqrshearValueError, UnknownChoiceError
 from .proposals import (
     _DefensiveProposal,
     _draw_and_evaluate,
@@ -27,8 +27,7 @@ from .proposals import (
     effective_sample_size,
 )
 
-__all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance",
-           "start_walkers", "safe_start"]
+__all__ = ["SampleResult", "sample_emcee", "sample_ensemble", "sample_importance"]
 
 
 @dataclass
@@ -251,9 +250,9 @@ TARGETS = ("likelihood", "posterior")
 def check_target(target, prior) -> None:
     """Raise :class:`~pqrshear.errors.PqrshearValueError` unless ``target`` is one of
     :data:`TARGETS` and, for ``"posterior"``, ``prior`` has a shape prior."""
-    if target not in TARGETS:
-        raise PqrshearValueError(f"target must be one of {TARGETS}, got {target!r}",
-                                 value=target)
+    if isinstance(target, bool) or target not in TARGETS:
+        raise UnknownChoiceError(f"target must be one of {TARGETS}, got {target!r}",
+                                 value=target, known=TARGETS)
     if target == "posterior" and getattr(prior, "shape", None) is None:
         raise PqrshearValueError("the importance sampler's target 'posterior' needs "
                                  "prior=JointPrior with a shape prior "

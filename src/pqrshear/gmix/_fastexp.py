@@ -59,7 +59,8 @@ _INV_TAPER = 1.0 / (CHI2_MAX - CHI2_TAPER_START)
 
 
 @intrinsic
-def _int64_bits_as_float64(typingctx, x):
+def int64_bits_as_float64(typingctx, x):
+    """The float64 whose bits are those of the int64 ``x`` (a cast, no arithmetic)."""
     sig = types.float64(types.int64)
 
     def codegen(context, builder, signature, args):
@@ -91,7 +92,7 @@ def exp_neg(x):
     r = (y - (t - _ROUND)) * LN2
     p = _C0 + r * (_C1 + r * (_C2 + r * (_C3 + r * (_C4 + r * (_C5 + r * _C6)))))
     # t's bits are those of _ROUND plus n; shifted by 52 only n + 1023 survives
-    return p * _int64_bits_as_float64((_float64_bits_as_int64(t) + 1023) << 52)
+    return p * int64_bits_as_float64((_float64_bits_as_int64(t) + 1023) << 52)
 
 
 @njit(inline="always", fastmath={"contract"})

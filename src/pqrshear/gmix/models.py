@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ModelError
+from ..errors import ModelError, UnknownModelError
 
 __all__ = ["MODELS", "model_table", "bulge_disk_table", "bulge_disk_name", "BULGE_R50_RATIO",
            "T_OVER_R50_SQ", "NPARS", "merge_narrow", "merge_error"]
@@ -95,9 +95,9 @@ def model_table(model: str) -> np.ndarray:
     try:
         return MODELS[model]
     except (KeyError, TypeError):
-        raise ModelError(
+        raise UnknownModelError(
             f"unknown model {model!r}; choose one of {sorted(MODELS)} or 'bd:F' (a bulge "
-            "fraction F)", model
+            "fraction F)", model, known=tuple(MODELS)
         ) from None
 
 

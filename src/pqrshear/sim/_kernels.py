@@ -29,7 +29,7 @@ import numpy as np
 from .._numba import njit
 
 # the bit cast only (no arithmetic): this exp is otherwise independent of the fitter's
-from ..gmix._fastexp import _int64_bits_as_float64 as _bits_to_float64
+from ..gmix._fastexp import int64_bits_as_float64 as _bits_to_float64
 
 TWO_PI = 2.0 * math.pi
 CHI2_CLAMP = 1400.0  # exp_neg needs -700 < x

@@ -45,10 +45,15 @@ import math
 
 import numpy as np
 
+from ..errors import check_name
 from ..gmix import GMix
-from ..gmix.models import BULGE_R50_RATIO, T_OVER_R50_SQ, bulge_disk_name
+from ..gmix.models import BULGE_R50_RATIO, T_OVER_R50_SQ, bulge_disk_name, model_table
 from ..shapes import g_to_e
 from ._kernels import render_subpixel
+from .spec import PSF_PROFILES, SIM_MODELS
+
+#: the bulge + disk of SimSpec.model, drawn from its two profiles
+BULGE_DISK = "bd"
 
 __all__ = ["GALSIM_GSPARAMS", "MixtureBackend", "GalSimBackend", "get_backend",
            "fwhm_ratio"]
@@ -98,8 +103,8 @@ class MixtureBackend:
         self.jacobian = jacobian
         self.nsub = int(nsub)
         kind, _, psf_shape = psf
-        if kind != "gauss":
-            raise ValueError(f"the mixture backend renders Gaussian PSFs only, not {kind!r}")
+        check_name("PSF profile of the mixture backend", kind, ("gauss",))
+        model_table(self.model)  # an unknown model is named here, not at the first draw
         self.psf_gmix = (GMix.gaussian(psf_T) if tuple(psf_shape) == (0.0, 0.0) else
                          GMix.from_model("gauss", (0.0, 0.0, *psf_shape, psf_T, 1.0)))
         self._jac = jacobian.asarray()
@@ -153,6 +158,7 @@ class GalSimBackend:
         import galsim
 
         self.bulge_fraction = float(bulge_fraction)
+        check_name("galaxy model of the GalSim backend", model, SIM_MODELS)
 
         self._galsim = galsim
         self.model = model
@@ -160,13 +166,8 @@ class GalSimBackend:
         self.jacobian = jacobian
         self.gsparams = galsim.GSParams(**GALSIM_GSPARAMS)
         kind, beta, psf_shape = psf
-        fwhm = 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(0.5 * psf_T)
-        if kind == "gauss":
-            prof = galsim.Gaussian(sigma=math.sqrt(0.5 * psf_T), gsparams=self.gsparams)
-        elif kind == "moffat":
-            prof = galsim.Moffat(beta=float(beta), fwhm=fwhm, gsparams=self.gsparams)
-        else:
-            prof = galsim.Kolmogorov(fwhm=fwhm, gsparams=self.gsparams)
+        check_name("PSF profile", kind, tuple(_GALSIM_PSFS))
+        prof = _GALSIM_PSFS[kind](galsim, psf_T, float(beta), self.gsparams)
         if tuple(psf_shape) != (0.0, 0.0):
             prof = prof.shear(g1=float(psf_shape[0]), g2=float(psf_shape[1]))
         self.psf_profile = prof
@@ -175,7 +176,7 @@ class GalSimBackend:
     def galaxy_profile(self, g1, g2, T_round, flux):
         """The (pre-PSF, centred) GalSim profile of the galaxy."""
         galsim = self._galsim
-        if self.model == "bd":
+        if self.model == BULGE_DISK:
             # T = f_b T_bulge + (1 - f_b) T_disk, the bulge's r50 half the disk's
             fb = self.bulge_fraction
             r50 = math.sqrt(T_round / (fb * BULGE_R50_RATIO**2 * _T_OVER_R50_SQ["dev"]
@@ -187,15 +188,7 @@ class GalSimBackend:
                                                   flux=fb * flux, gsparams=self.gsparams))
             prof = galsim.Add(parts, gsparams=self.gsparams)
             return prof.shear(g1=float(g1), g2=float(g2))
-        r50 = math.sqrt(T_round / _T_OVER_R50_SQ[self.model])
-        if self.model == "gauss":
-            prof = galsim.Gaussian(sigma=math.sqrt(0.5 * T_round), flux=flux,
-                                   gsparams=self.gsparams)
-        elif self.model == "exp":
-            prof = galsim.Exponential(half_light_radius=r50, flux=flux, gsparams=self.gsparams)
-        else:
-            prof = galsim.DeVaucouleurs(half_light_radius=r50, flux=flux,
-                                        gsparams=self.gsparams)
+        prof = _GALSIM_GALAXIES[self.model](galsim, T_round, flux, self.gsparams)
         return prof.shear(g1=float(g1), g2=float(g2))
 
     def _draw(self, prof, v=0.0, u=0.0) -> np.ndarray:
@@ -220,6 +213,38 @@ class GalSimBackend:
         """Noise-free PSF image (pixel-convolved), normalised to unit sum."""
         image = self._draw(self.psf_profile)
         return image / image.sum()
+
+
+def _fwhm(psf_T: float) -> float:
+    return 2.0 * math.sqrt(2.0 * math.log(2.0)) * math.sqrt(0.5 * psf_T)
+
+
+#: GalSim PSF profile of each SimSpec.psf: ``f(galsim, psf_T, beta, gsparams)``, all of
+#: the FWHM of the Gaussian of ``T = psf_T``
+_GALSIM_PSFS = {
+    "gauss": lambda gs, T, beta, gsp: gs.Gaussian(sigma=math.sqrt(0.5 * T), gsparams=gsp),
+    "moffat": lambda gs, T, beta, gsp: gs.Moffat(beta=beta, fwhm=_fwhm(T), gsparams=gsp),
+    "kolmogorov": lambda gs, T, beta, gsp: gs.Kolmogorov(fwhm=_fwhm(T), gsparams=gsp),
+}
+
+
+def _r50(model, T_round):
+    return math.sqrt(T_round / _T_OVER_R50_SQ[model])
+
+
+#: GalSim profile of each single-profile SimSpec.model: ``f(galsim, T_round, flux,
+#: gsparams)``, round and centred
+_GALSIM_GALAXIES = {
+    "gauss": lambda gs, T, flux, gsp: gs.Gaussian(sigma=math.sqrt(0.5 * T), flux=flux,
+                                                  gsparams=gsp),
+    "exp": lambda gs, T, flux, gsp: gs.Exponential(half_light_radius=_r50("exp", T),
+                                                   flux=flux, gsparams=gsp),
+    "dev": lambda gs, T, flux, gsp: gs.DeVaucouleurs(half_light_radius=_r50("dev", T),
+                                                     flux=flux, gsparams=gsp),
+}
+if (set(_GALSIM_PSFS) != set(PSF_PROFILES)
+        or set(_GALSIM_GALAXIES) | {BULGE_DISK} != set(SIM_MODELS)):  # pragma: no cover
+    raise ImportError("sim.backends: the GalSim profiles and sim.spec's lists differ")
 
 
 @functools.lru_cache(maxsize=32)
