@@ -305,17 +305,17 @@ def test_several_bands_share_the_shape_and_fit_a_flux_each(rng):
 
 
 def test_an_exception_in_one_exposure_drops_only_that_exposure(rng, monkeypatch):
-    import pqrshear.fitting.galaxy as galaxy
+    import pqrshear.fitting.stages as stages  # the PSF stage of fit_galaxy
 
     exposures = _epochs(3, noise=0.05, rng=rng)
-    real = galaxy.fit_psf
+    real = stages.fit_psf
 
     def flaky(psf_obs, **kw):
         if psf_obs is exposures[1].psf:
             raise np.linalg.LinAlgError("Singular matrix")
         return real(psf_obs, **kw)
 
-    monkeypatch.setattr(galaxy, "fit_psf", flaky)
+    monkeypatch.setattr(stages, "fit_psf", flaky)
     fit = fit_galaxy(ObservationList(exposures), rng=rng, pixel_integration="box",
                      psf_method="lm")
     assert list(fit.epoch_flags) == [0, F.EXCEPTION, 0]
