@@ -197,6 +197,7 @@ def test_config_key_and_hash():
     # today's default target is not the neutral likelihood: it stays in the hash
     assert d["fit"]["isample"]["target"] == "posterior"
     d.pop("prior")
+    d.pop("method")  # the model fit, hash-neutral like the keys above
     d["run"]["measure"] = None
     import hashlib
 

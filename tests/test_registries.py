@@ -119,7 +119,7 @@ def test_samplers(obs):
 
 
 def test_pixel_integrations(obs):
-    with pytest.raises(UnknownChoiceError, match="unknown pixel integration 1"):
+    with pytest.raises(UnknownChoiceError, match="unknown pixel_integration 1"):
         FitOptions(pixel_integration=1)
     with pytest.raises(UnknownChoiceError):
         fit_galaxy(obs, rng=np.random.default_rng(1), pixel_integration=True)

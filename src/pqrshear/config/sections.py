@@ -14,6 +14,8 @@ from __future__ import annotations
 import copy
 from dataclasses import dataclass, field
 
+from ..estimate.ensemble import METHODS as ESTIMATES
+from ..estimate.pergalaxy import CORRECTIONS
 from ..fitting.options import NO_SAMPLER, FitOptions
 from ..fitting.options import SAMPLERS as FIT_SAMPLERS
 from ..fitting.psf import MAX_PSF_NGAUSS, PSF_METHODS
@@ -67,8 +69,7 @@ def _fit_model(key, value):
 #: give samples (P, Q, R need them)
 SAMPLERS = tuple(s for s in FIT_SAMPLERS if s != NO_SAMPLER)
 #: the estimate reported as the result: about zero, about the stencil centre, iterated
-EXPANSIONS = ("zero", "center", "iterate")
-CORRECTIONS = (None, "jackknife", "delta")
+EXPANSIONS = ESTIMATES
 #: the value of a ``prior`` key that takes the simulated population's (campaigns)
 FROM_SIM = "sim"
 #: the value of ``estimate.center`` that takes the true shear (campaigns)

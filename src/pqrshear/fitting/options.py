@@ -79,7 +79,7 @@ class FitOptions:
     def __post_init__(self):
         check_name("sampler", self.sampler, SAMPLERS)
         check_name("PSF fit", self.psf_method, PSF_METHODS)
-        check_name("pixel integration", self.pixel_integration, PIXEL_INTEGRATIONS)
+        check_name("pixel_integration", self.pixel_integration, PIXEL_INTEGRATIONS)
         if not isinstance(self.sampler_kw, dict) or not isinstance(self.lm_kw, dict):
             raise PqrshearValueError("sampler_kw and lm_kw must be dicts",
                                      value=(self.sampler_kw, self.lm_kw))
