@@ -4,15 +4,16 @@ catalog rows.
 Every object of an input file gets one catalog row (:func:`measure_columns`), in input order,
 flagged or not.  It is measured by the method the configuration names (key ``method``,
 :mod:`pqrshear.methods`; ``fit``: the model fit) and written through the schema every
-catalog shares (:mod:`pqrshear.methods.rows`).  Object ``k`` (its position in the file) draws its random numbers from
-``SeedSequence(seed, spawn_key=(k,))``, so a row depends on neither the chunking, the
-executor, nor the order in which chunks run: a resumed measurement equals an uninterrupted
-one, byte for byte.
+catalog shares (:mod:`pqrshear.methods.rows`).  Object ``k`` (its position in the file)
+draws its random numbers from ``SeedSequence(seed, spawn_key=(k,))``, so a row depends on
+neither the chunking, the executor, nor the order in which chunks run: a resumed
+measurement equals an uninterrupted one, byte for byte.
 
 P, Q, R are stored at ``E = 10`` expansion shears, the layout of campaign catalogs
 (:func:`pqrshear.estimate.expansion_points`): index 0 is zero, indices 1..9 the 3x3 stencil
-``s0 + h (i, j)``, ``i, j in (-1, 0, 1)``, with index 5 (:data:`~pqrshear.estimate.points.CENTER_INDEX`) the expansion
-shear ``s0`` itself (``estimate.center``, spacing ``h = estimate.stencil_step``).  Beside
+``s0 + h (i, j)``, ``i, j in (-1, 0, 1)``, with index 5
+(:data:`~pqrshear.estimate.points.CENTER_INDEX`) the expansion shear ``s0`` itself
+(``estimate.center``, spacing ``h = estimate.stencil_step``).  Beside
 ``P (E,)``, ``Q (E, 2)``, ``R (E, 2, 2)`` the rows hold the terms ``qp = Q/P`` and
 ``curv = QQ^T/P^2 - R/P`` (bias-corrected when ``estimate.correction`` is set, and then not
 recomputable from P, Q, R) and ``usable (E,)``.  :mod:`pqrshear.data.catalog_shear` needs
