@@ -4,6 +4,56 @@ the LM fit.
 
 Both return a :class:`SampleResult`: samples of ``(v, u, g1, g2, T, flux)`` from the
 likelihood times the non-shape priors (never the shape prior), with weights.
+
+The order of the samples. The importance samples are drawn component by component (the
+Student-t part, then the defensive part). With ``shuffle`` (the default) they are returned
+in a random order, so that any contiguous group of them is a random subsample: the
+per-galaxy jackknife correction of P, Q, R (:func:`~pqrshear.estimate.galaxy_pqr`,
+``correction="jackknife"``) deletes contiguous groups, and groups that differ in kind
+bias it (README, Validation: "The order of the importance samples"). ``shuffle=False``
+keeps the order drawn, as in the campaigns committed before this option.
+
+The boundary. When the LM shape sits at the boundary (``|g| > 0.9``), its covariance says
+nothing about the posterior in g: it is degenerate (g1 and g2 correlated by +-1) and
+correlated with the flux, and the first proposal built from it reached a median effective
+sample size of 137 out of 1000 on dev galaxies at S/N 10 flagged ``LM_AT_BOUNDS``, so that
+99 % of them needed the second proposal. With ``boundary_width`` (the default) the
+proposal's g block is replaced by an isotropic width ``boundary_width`` (before the
+proposal's ``scale``: 0.36 for the defaults), uncorrelated with the other parameters
+(their block, from the LM fit, is kept): there the first proposal reached a median of 349
+and 29 % needed the second, with the same final effective sample size (``python
+benchmarks/bench_fit.py --worst 200``). ``None`` keeps the LM covariance, as in the
+campaigns committed before this option.
+
+The posterior target. ``target="posterior"`` of :func:`sample_importance` aims the
+proposals at where P, Q and R get their weight: the likelihood times the priors *with* the
+shape prior (``prior.shape``; the samples and their weights still describe the likelihood
+times the non-shape priors, as BA14 needs). At low S/N the two differ most: on dev
+galaxies at S/N 10 whose LM fit sits at the boundary, often with several times the prior's
+size, the posterior lies at small ``|g|`` and the prior's size, where the LM proposal puts
+almost nothing; there the effective sample size of the weights times the shape prior had a
+median of 92 of 1000 and was below 20 for 4 % of them (``benchmarks/bench_target.py``).
+Half the samples come from the first proposal above, mixed (a fraction
+:data:`~pqrshear.fitting.proposals.PRIOR_FRACTION`) with the priors themselves where the
+LM fit is at the boundary or its shape errors exceed 0.5 (when the priors are proper and
+the object has one band); the other half from a mixture: a Student-t at the first set's
+mean and covariance weighted by the shape prior, shrunk by
+:data:`~pqrshear.fitting.proposals.PRIOR_SHRINK` effective samples toward the first
+proposal's variances capped at the priors', with the defensive fraction ``defensive``, and
+the first proposal itself (a fraction :data:`~pqrshear.fitting.proposals.SECOND_COVER`, so
+that a t too narrow cannot give a few samples all the weight). Where the LM fit is at the
+boundary or its shape errors exceed 0.5 (a choice made from the fit, before any sample), a
+pilot set of :data:`~pqrshear.fitting.proposals.PILOT_FRACTION` of ``n_samples`` is drawn
+from the first proposal and never kept; if its effective sample size times the shape prior
+is below :data:`~pqrshear.fitting.proposals.POOR_FIRST` of its size (the LM covariance far
+from the posterior), the first proposal is replaced by a Student-t at the pilot's weighted
+moments (at most ``max_iter - 1`` pilots). The set that decides is never kept: a set kept
+or dropped on its own weights is biased, since the sets kept lack the large weights that
+make the effective sample size small. The sets kept are each weighted by their own
+proposal (``L p / q1`` and ``L p / q2``: weighting the first set by a mixture that
+includes ``q2``, built from it, biases the weights at order 1/n); ``min_ess_frac`` is not
+used.
+README, Validation, "dev at S/N 10".
 """
 
 from __future__ import annotations
@@ -278,57 +328,12 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
     rebuilt once from the weighted mean and covariance of the samples and a fresh set is
     drawn (``max_iter = 2`` proposals at most).
 
-    The samples are drawn component by component (the Student-t part, then the defensive
-    part).  With ``shuffle`` (the default) they are returned in a random order, so that
-    any contiguous group of them is a random subsample: the per-galaxy jackknife
-    correction of P, Q, R (:func:`~pqrshear.estimate.galaxy_pqr`, ``correction=
-    "jackknife"``) deletes contiguous groups, and groups that differ in kind bias it (README,
-    Validation: "The order of the importance samples").  ``shuffle=False`` keeps the order
-    drawn, as in the campaigns committed before this option.
+    ``shuffle`` (the default): the samples in a random order (module notes).
 
-    When the LM shape sits at the boundary (``|g| > 0.9``), its covariance says nothing
-    about the posterior in g: it is degenerate (g1 and g2 correlated by +-1) and
-    correlated with the flux, and the first proposal built from it reached a median
-    effective sample size of 137 out of 1000 on dev galaxies at S/N 10 flagged
-    ``LM_AT_BOUNDS``, so that 99 % of them needed the second proposal.  With
-    ``boundary_width`` (the default) the proposal's g block is replaced by an isotropic
-    width ``boundary_width`` (before the proposal's ``scale``: 0.36 for the defaults),
-    uncorrelated with the other parameters (their block, from the LM fit, is kept): there
-    the first
-    proposal reached a median of 349 and 29 % needed the second, with the same final
-    effective sample size (``python benchmarks/bench_fit.py --worst 200``).  ``None`` keeps the LM
-    covariance, as in the campaigns committed before this option.
-
-    ``target="posterior"`` aims the proposals at where P, Q and R get their weight: the
-    likelihood times the priors *with* the shape prior (``prior.shape``; the samples and
-    their weights still describe the likelihood times the non-shape priors, as BA14 needs).
-    At low S/N the two differ most: on dev galaxies at S/N 10 whose LM fit sits at the
-    boundary, often with several times the prior's size, the posterior lies at small ``|g|``
-    and the prior's size, where the LM proposal puts almost nothing; there the effective
-    sample size of the weights times the shape prior had a median of 92 of 1000 and was
-    below 20 for 4 % of them (``benchmarks/bench_target.py``).  Half the samples come from
-    the first proposal above, mixed (a fraction
-    :data:`~pqrshear.fitting.proposals.PRIOR_FRACTION`) with the priors themselves where the
-    LM fit is at the boundary or its shape errors exceed 0.5 (when the priors are proper and
-    the object has one band); the other half from a mixture: a Student-t at the first set's
-    mean and covariance weighted by the shape prior, shrunk by
-    :data:`~pqrshear.fitting.proposals.PRIOR_SHRINK` effective samples toward the first
-    proposal's variances capped at the priors', with the defensive fraction ``defensive``,
-    and the first proposal itself (a fraction
-    :data:`~pqrshear.fitting.proposals.SECOND_COVER`, so that a t too narrow cannot give a
-    few samples all the weight).  Where the LM fit is at the boundary or its shape errors
-    exceed 0.5 (a choice made from the fit, before any sample), a pilot set of
-    :data:`~pqrshear.fitting.proposals.PILOT_FRACTION` of ``n_samples`` is drawn from the
-    first proposal and never kept; if its effective sample size times the shape prior is
-    below :data:`~pqrshear.fitting.proposals.POOR_FIRST` of its size (the LM covariance
-    far from the posterior), the first proposal is replaced by a Student-t at the pilot's
-    weighted moments (at most ``max_iter - 1`` pilots).  The set that decides is never
-    kept: a set kept or dropped on its own weights is biased, since the sets kept lack
-    the large weights that make the effective sample size small.  The sets kept are each
-    weighted by their own proposal (``L p / q1`` and ``L p / q2``: weighting the first
-    set by a mixture that includes ``q2``, built from it, biases the weights at order
-    1/n); ``min_ess_frac`` is not used.
-    README, Validation, "dev at S/N 10".
+    ``boundary_width``: the proposal's g block where the LM shape sits at the boundary
+    (module notes, "The boundary"); ``None`` keeps the LM covariance, as in the campaigns
+    committed before this option.  ``target="posterior"`` aims the proposals at where P,
+    Q and R get their weight (module notes, "The posterior target").
     ``"likelihood"`` (the default here, since it needs no prior; the configuration's
     default, ``fit.isample.target``, is ``"posterior"``): the proposals aim at the
     likelihood times the non-shape priors, as in the campaigns committed before the
@@ -356,27 +361,10 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         are counted in ``diagnostics["n_nan"]``, over every set drawn (pilots and sets
         drawn again included), and flag the result ``NONFINITE``.
     """
-    if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
-        raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
-                                 f"{boundary_width!r}", value=boundary_width)
-    check_target(target, prior)
-    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
-        raise PqrshearValueError(f"max_iter must be an integer >= 1, got {max_iter!r}",
-                                 value=max_iter)
-    if target == "posterior" and n_samples < 2:
-        raise PqrshearValueError(f"target='posterior' needs n_samples >= 2 (two sets), got "
-                                 f"{n_samples!r}", value=n_samples)
+    _check_importance_args(boundary_width, target, prior, max_iter, n_samples)
     center = np.asarray(center, dtype=float)
-    g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
-    at_edge = np.hypot(center[2], center[3]) > MAX_START_G
-    broad = not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH) or at_edge
-    alpha = defensive_broad if broad else defensive
-    prop_center, prop_cov = safe_start(center, cov)
-    if boundary_width is not None and at_edge:
-        prop_cov[2:4, :] = 0.0
-        prop_cov[:, 2:4] = 0.0
-        prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
-    prop_cov = prop_cov * scale**2
+    prop_center, prop_cov, alpha, broad = _first_proposal(
+        center, cov, scale, defensive, defensive_broad, boundary_width)
     # NaN log posteriors at valid points, in every set drawn (pilots and redrawn sets too)
     n_nan = [0]
 
@@ -394,11 +382,53 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         return _importance_result(x, w, effective_sample_size(w), nlike, low_ess, shuffle,
                                   rng, history, df, scale, alpha, ess_posterior=history[-1],
                                   n_nan=n_nan[0])
+    got = _sample_likelihood_target(counted, prop_center, prop_cov, alpha, rng, n_samples, df,
+                                    scale, min_ess_frac, max_iter)
+    x, w, ess, nlike, history = got
+    if x is None:  # every proposal gave zero weight
+        return _failed(center.size, nlike, history, n_nan[0])
+    return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
+                              alpha, n_nan=n_nan[0])
+
+
+def _check_importance_args(boundary_width, target, prior, max_iter, n_samples) -> None:
+    if boundary_width is not None and not 0.0 < boundary_width <= 1.0:
+        raise PqrshearValueError(f"boundary_width must be in (0, 1] or None, got "
+                                 f"{boundary_width!r}", value=boundary_width)
+    check_target(target, prior)
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise PqrshearValueError(f"max_iter must be an integer >= 1, got {max_iter!r}",
+                                 value=max_iter)
+    if target == "posterior" and n_samples < 2:
+        raise PqrshearValueError(f"target='posterior' needs n_samples >= 2 (two sets), got "
+                                 f"{n_samples!r}", value=n_samples)
+
+
+def _first_proposal(center, cov, scale, defensive, defensive_broad, boundary_width):
+    """``(centre, covariance, defensive weight, broad)`` of the first proposal (module
+    notes of :func:`sample_importance`: the LM fit made safe, the boundary's g block)."""
+    g_err = np.sqrt(np.abs(np.diag(cov))[2:4]) if cov is not None else np.full(2, np.inf)
+    at_edge = np.hypot(center[2], center[3]) > MAX_START_G
+    broad = not np.all(np.isfinite(g_err)) or np.any(g_err > MAX_G_WIDTH) or at_edge
+    alpha = defensive_broad if broad else defensive
+    prop_center, prop_cov = safe_start(center, cov)
+    if boundary_width is not None and at_edge:
+        prop_cov[2:4, :] = 0.0
+        prop_cov[:, 2:4] = 0.0
+        prop_cov[2, 2] = prop_cov[3, 3] = boundary_width**2
+    return prop_center, prop_cov * scale**2, alpha, broad
+
+
+def _sample_likelihood_target(logpost, prop_center, prop_cov, alpha, rng, n_samples, df,
+                              scale, min_ess_frac, max_iter):
+    """Up to ``max_iter`` proposals, each refitted to the last one's weighted samples until
+    the ESS reaches ``min_ess_frac * n_samples``: ``(x, w, ess, nlike, history)``, ``x``
+    None when every proposal gave zero weight."""
     nlike = 0
     history = []
     for it in range(max_iter):
         proposal = _DefensiveProposal(prop_center, prop_cov, df, alpha)
-        x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, counted)
+        x, lp, n_ok = _draw_and_evaluate(proposal, n_samples, rng, logpost)
         nlike += n_ok
         w = _normalised_weights(lp - proposal.log_density(x))
         if not w.sum() > 0:
@@ -407,13 +437,10 @@ def sample_importance(logpost, center, cov, rng: np.random.Generator, n_samples:
         ess = effective_sample_size(w)
         history.append(ess)
         if ess >= min_ess_frac * n_samples or it == max_iter - 1:
-            break
+            return x, w, ess, nlike, history
         prop_center, prop_cov = _weighted_moments(x, w)
         prop_cov = prop_cov * scale**2
-    else:  # every proposal gave zero weight
-        return _failed(center.size, nlike, history, n_nan[0])
-    return _importance_result(x, w, ess, nlike, low_ess, shuffle, rng, history, df, scale,
-                              alpha, n_nan=n_nan[0])
+    return None, None, 0.0, nlike, history
 
 
 def _nan_flag(n_nan) -> int:
