@@ -26,7 +26,7 @@ from ..flags import flag_mask
 from ..io.columns import Column, ba14_columns, catalog_dtype, epoch_columns
 
 __all__ = ["MESSAGE_LEN", "object_columns", "catalog_columns", "empty_rows", "write_result",
-           "fill_terms", "catalog_header", "message_bytes"]
+           "fill_terms", "rejected", "catalog_header", "message_bytes", "header_number"]
 
 #: bytes of the ``message`` column
 MESSAGE_LEN = 320
