@@ -52,7 +52,7 @@ from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
 from .packed import PACK_FILE, PackedSums
 from .plan import Task, check_task_count, plan_tasks
-from .task import TaskOutput, task_columns
+from .task import TaskOutput
 
 __all__ = ["CampaignDir", "TaskRecord", "MANIFEST", "FORMAT"]
 
@@ -408,9 +408,8 @@ class CampaignDir(WorkDir):
             ext["EXPANDM"] = out.expand_table_minus
         if out.config_table is not None:
             ext["CONFIG"] = out.config_table
-        n_points = out.expand_table.shape[0]
         write_catalog(self.catalog_path(out.task), out.rows, out.header, ext,
-                      columns=describe_columns(task_columns(n_points)))
+                      columns=describe_columns(out.columns or []))
         record = {
             "format": FORMAT,
             "task": out.task.index,
