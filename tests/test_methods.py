@@ -40,6 +40,8 @@ def _stamps(cfg, path):
     pair = simulate_sheared_pairs(sim_spec(cfg), pair_rng(cfg.seed, 1, 0),
                                   [tuple(cfg.sim.shear)])[0]
     write_stamps(path, list(pair.obs))
+    with fits.open(path, mode="update") as hdul:  # the campaign's stamps are in pixels
+        hdul[0].header["SKYUNIT"] = "pix"
     return path
 
 

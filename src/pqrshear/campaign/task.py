@@ -438,7 +438,7 @@ def task_header(config: Config, task: Task, method, config_hash: str) -> dict:
     """A campaign catalog's header: the keys of every catalog
     (:func:`pqrshear.methods.rows.catalog_header`) and the campaign's own."""
     own = {
-        "SKYUNIT": ("pix", "unit of the simulated stamps' sky coordinates"),
+        "SKYUNIT": ("pix", "unit of the Jacobians' sky coordinates"),
         "TASK": (task.index, "task number"),
         "PPT": (config.run.pairs_per_task, "pair p: spawn_key (p // PPT, p % PPT)"),
         "PAIR0": (task.first_pair, "first global pair id"),
