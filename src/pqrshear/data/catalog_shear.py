@@ -41,8 +41,10 @@ import numpy as np
 from ..errors import InputFileError, PqrshearValueError
 from ..estimate import METHODS, BlockSums, estimate, pqr_terms
 from ..estimate.points import CENTER_INDEX, is_stencil
-from ..estimate.selection import selection_shift
+from ..estimate.selection import selection_shift, shift_from_blocks
 from ..flags import DEFAULT_DROP_MASK, EPOCHS_DROPPED, flag_names
+from ..io.catalog import CatalogFile
+from ..io.columns import unpack_sym
 from ..io.jsonutil import finite
 
 __all__ = ["CatalogTerms", "read_terms", "parse_select", "parse_bin", "select_mask",
@@ -98,63 +100,148 @@ class CatalogTerms:
         return int(self.flags.size)
 
 
-def _read_one(path, columns, pair_col):
-    from astropy.io import fits
+@dataclass
+class CatalogMeta:
+    """What a catalog's headers say: rows, expansion points, stencil, prior width."""
 
+    path: str
+    n_rows: int
+    points: np.ndarray
+    step: float | None
+    center: int
+    sigma: float | None
+    method: str | None
+    idsha: str | None
+
+
+def open_catalog(path, columns=(), pair_col: str | None = None):
+    """Open a catalog for :func:`read_chunk`: ``(CatalogFile, CatalogMeta, names)``.
+
+    ``names`` maps the lower-case names of the columns asked for (and of the BA14 terms)
+    to the file's spelling.  Both storage layouts are read (:mod:`pqrshear.io.columns`).
+
+    Raises
+    ------
+    InputFileError
+        Unreadable file, no ``CATALOG`` or ``EXPAND`` table, or a missing column.
+    """
     path = os.fspath(path)
+    cat = CatalogFile(path)
     try:
-        hdul = fits.open(path, memmap=True)
-    except (OSError, ValueError) as exc:
-        raise InputFileError(f"{path}: cannot read FITS catalog ({exc})", value=path) from None
-    with hdul:
-        names = {h.name.upper() for h in hdul}
-        for ext in ("CATALOG", "EXPAND"):
-            if ext not in names:
-                raise InputFileError(f"{path}: no '{ext}' HDU; not a pqrshear catalog",
-                                     value=ext)
-        hdr = hdul["CATALOG"].header
-        data = hdul["CATALOG"].data
-        have = {n.lower(): n for n in data.columns.names}
-        need = ["flags", "P", "Q", "R", "usable"] + list(columns) \
-            + ([pair_col] if pair_col else [])
+        if "EXPAND" not in cat.hdul:
+            raise InputFileError(f"{path}: no 'EXPAND' HDU; not a pqrshear catalog",
+                                 value="EXPAND")
+        hdr = cat.header
+        have = {n.lower(): n for n in cat.columns}
+        terms = ["qp", "curv"] if "qp" in have and "curv" in have else ["P", "Q", "R"]
+        need = ["flags", "usable"] + terms + list(columns) + ([pair_col] if pair_col else [])
         missing = [c for c in need if c.lower() not in have]
         if missing:
             raise InputFileError(f"{path}: HDU 'CATALOG' has no column(s) "
                                  f"{', '.join(missing)}", value=missing)
-
-        def col(name):
-            a = np.asarray(data[have[name.lower()]])
-            return a.astype(a.dtype.newbyteorder("="))
-
-        exp = hdul["EXPAND"].data
+        exp = cat.hdul["EXPAND"].data
         points = np.column_stack([np.asarray(exp["s1"], float), np.asarray(exp["s2"], float)])
-        n = len(data)
-        e = points.shape[0]
-        if "qp" in have and "curv" in have:
-            qp, curv = col("qp").reshape(n, e, 2), col("curv").reshape(n, e, 2, 2)
-            usable = col("usable").reshape(n, e).astype(bool)
-        else:
-            qp, curv, usable = pqr_terms(col("P").reshape(-1), col("Q").reshape(-1, 2),
-                                         col("R").reshape(-1, 2, 2))
-            qp, curv = qp.reshape(n, e, 2), curv.reshape(n, e, 2, 2)
-            usable = usable.reshape(n, e) & col("usable").reshape(n, e).astype(bool)
-        cols = {}
-        for c in columns:
-            a = col(c)
-            if a.ndim != 1:
-                raise PqrshearValueError(f"{path}: column {c!r} has shape {a.shape[1:]} per "
-                                         "row; only scalar columns can select or bin", c)
-            cols[c] = a.astype(np.float64) if a.dtype.kind in "biuf" else a
-        meta = {"step": hdr.get("STEP"), "center": hdr.get("EXPCEN", hdr.get("EXPTRUTH",
-                                                                             CENTER_INDEX)),
-                "sigma": hdr.get("SHSIGMA"), "method": hdr.get("METHOD"),
-                "idsha": hdr.get("IDSHA")}
-        pairs = col(pair_col).astype(np.int64) if pair_col else None
-        return points, qp, curv, usable, col("flags").astype(np.int64), cols, pairs, meta
+        meta = CatalogMeta(path, cat.n_rows, points, hdr.get("STEP"),
+                           int(hdr.get("EXPCEN", hdr.get("EXPTRUTH", CENTER_INDEX))),
+                           hdr.get("SHSIGMA"), hdr.get("METHOD"), hdr.get("IDSHA"))
+    except Exception:
+        cat.close()
+        raise
+    return cat, meta, {c.lower(): have[c.lower()] for c in need}
+
+
+def read_chunk(cat, meta: CatalogMeta, names: dict, start: int, stop: int, columns=(),
+               pair_col: str | None = None) -> dict:
+    """The BA14 terms and asked-for columns of rows ``start .. stop-1`` of a catalog.
+
+    Returns
+    -------
+    dict
+        ``qp (n, E, 2)``, ``curv (n, E, 2, 2)`` (float64), ``usable (n, E)`` (the stored
+        flag, and finite terms), ``flags (n,)`` int64, ``columns`` (dict of the scalar
+        columns asked for, numbers as float64) and ``pairs`` (int64 or None).
+    """
+    n, e = max(0, min(stop, meta.n_rows) - start), meta.points.shape[0]
+    raw = cat.read(start, start + n, list(dict.fromkeys(names.values())))
+
+    def col(name):
+        return raw[names[name.lower()]]
+
+    def sym(a, lead):
+        a = np.asarray(a, dtype=np.float64)
+        return (unpack_sym(a) if a.shape[-1] == 3 and a.ndim == 3 else a).reshape(
+            lead + (2, 2))
+
+    if "qp" in names:
+        qp = col("qp").astype(np.float64).reshape(n, e, 2)
+        curv = sym(col("curv"), (n, e))
+        usable = col("usable").reshape(n, e).astype(bool)
+    else:
+        qp, curv, usable = pqr_terms(col("P").astype(np.float64).reshape(-1),
+                                     col("Q").astype(np.float64).reshape(-1, 2),
+                                     sym(col("R"), (n * e,)))
+        qp, curv = qp.reshape(n, e, 2), curv.reshape(n, e, 2, 2)
+        usable = usable.reshape(n, e) & col("usable").reshape(n, e).astype(bool)
+    with np.errstate(invalid="ignore"):
+        usable &= np.isfinite(qp).all(axis=-1) & np.isfinite(curv).all(axis=(-2, -1))
+    cols = {}
+    for c in columns:
+        a = col(c)
+        if a.ndim != 1:
+            raise PqrshearValueError(f"{meta.path}: column {c!r} has shape {a.shape[1:]} "
+                                     "per row; only scalar columns can select or bin", c)
+        cols[c] = a.astype(np.float64) if a.dtype.kind in "biuf" else a
+    pairs = col(pair_col).astype(np.int64) if pair_col else None
+    return {"qp": qp, "curv": curv, "usable": usable,
+            "flags": col("flags").astype(np.int64), "columns": cols, "pairs": pairs}
+
+
+def _read_one(path, columns, pair_col):
+    cat, meta, names = open_catalog(path, columns, pair_col)
+    with cat:
+        return meta, read_chunk(cat, meta, names, 0, meta.n_rows, columns, pair_col)
+
+
+def check_paths(paths) -> list:
+    """The paths as strings; PqrshearValueError for none or for a file given twice."""
+    paths = [os.fspath(p) for p in paths]
+    if not paths:
+        raise PqrshearValueError("no catalogs given", value=paths)
+    for i, a in enumerate(paths):
+        for b in paths[:i]:
+            if os.path.abspath(a) == os.path.abspath(b) or (
+                    os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)):
+                raise PqrshearValueError(f"{a} is given twice: its objects would count "
+                                         "twice", value=a)
+    return paths
+
+
+def check_compatible(metas) -> None:
+    """Catalogs whose sums can be added: the same expansion points, step and prior width
+    (PqrshearValueError naming two files otherwise); a warning for two catalogs of the same
+    input objects; InputFileError without ``STEP``."""
+    seen = {}
+    for m in metas:
+        if m.idsha and m.idsha in seen:
+            warnings.warn(f"{m.path} and {seen[m.idsha]} are catalogs of the same input "
+                          "objects (header IDSHA): objects in both count twice", stacklevel=3)
+        seen.setdefault(m.idsha, m.path)
+    m0 = metas[0]
+    for m in metas[1:]:
+        for what, a, b in (("expansion points", m0.points.tolist(), m.points.tolist()),
+                           ("stencil step", m0.step, m.step),
+                           ("shape-prior sigma", m0.sigma, m.sigma)):
+            if a != b and not (what == "shape-prior sigma" and None in (a, b)):
+                raise PqrshearValueError(f"{m0.path} and {m.path} differ in {what} ({a} vs "
+                                         f"{b}); their sums cannot be combined", (a, b))
+    if m0.step is None:
+        raise InputFileError(f"{m0.path}: header keyword STEP (stencil spacing) missing",
+                             value="STEP")
 
 
 def read_terms(paths, columns=(), pair_col: str | None = None) -> CatalogTerms:
-    """Read and concatenate the BA14 terms of catalogs.
+    """Read and concatenate the BA14 terms of catalogs (in memory; see
+    :mod:`pqrshear.data.shear_stream` for bounded memory).
 
     Parameters
     ----------
@@ -172,53 +259,30 @@ def read_terms(paths, columns=(), pair_col: str | None = None) -> CatalogTerms:
         Catalogs with different expansion points, stencil steps or shape-prior widths
         (their sums cannot be added), naming the two files.
     """
-    paths = [os.fspath(p) for p in paths]
-    if not paths:
-        raise PqrshearValueError("no catalogs given", value=paths)
-    for i, a in enumerate(paths):
-        for b in paths[:i]:
-            if os.path.abspath(a) == os.path.abspath(b) or (
-                    os.path.exists(a) and os.path.exists(b) and os.path.samefile(a, b)):
-                raise PqrshearValueError(f"{a} is given twice: its objects would count "
-                                         "twice", value=a)
+    paths = check_paths(paths)
     columns = list(dict.fromkeys(columns))
     parts = [_read_one(p, columns, pair_col) for p in paths]
-    seen = {}
-    for path, part in zip(paths, parts, strict=True):
-        ids = part[7].get("idsha")
-        if ids and ids in seen:
-            warnings.warn(f"{path} and {seen[ids]} are catalogs of the same input objects "
-                          "(header IDSHA): objects in both count twice", stacklevel=2)
-        seen.setdefault(ids, path)
-    p0, m0 = parts[0][0], parts[0][7]
-    for path, part in zip(paths[1:], parts[1:], strict=True):
-        pts, meta = part[0], part[7]
-        for what, a, b in (("expansion points", p0.tolist(), pts.tolist()),
-                           ("stencil step", m0["step"], meta["step"]),
-                           ("shape-prior sigma", m0["sigma"], meta["sigma"])):
-            if a != b and not (what == "shape-prior sigma" and None in (a, b)):
-                raise PqrshearValueError(f"{paths[0]} and {path} differ in {what} ({a} vs "
-                                         f"{b}); their sums cannot be combined", (a, b))
-    step = m0["step"]
-    if step is None:
-        raise InputFileError(f"{paths[0]}: header keyword STEP (stencil spacing) missing",
-                             value="STEP")
-    n_rows = [len(part[4]) for part in parts]
+    check_compatible([m for m, _ in parts])
+    m0 = parts[0][0]
+    n_rows = [m.n_rows for m, _ in parts]
     offsets = np.concatenate([[0], np.cumsum(n_rows)])
     if pair_col:
-        keys = np.concatenate([np.column_stack([np.full(len(part[6]), k), part[6]])
-                               for k, part in enumerate(parts)])
+        keys = np.concatenate([np.column_stack([np.full(len(c["pairs"]), k), c["pairs"]])
+                               for k, (_, c) in enumerate(parts)])
         groups = np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1) \
             if len(keys) else np.zeros(0, np.int64)
     else:
         groups = np.arange(offsets[-1], dtype=np.int64)
-    cols = {c: np.concatenate([part[5][c] for part in parts]) for c in columns}
+
+    def cat(key):
+        return np.concatenate([c[key] for _, c in parts])
+
+    cols = {c: np.concatenate([part["columns"][c] for _, part in parts]) for c in columns}
     return CatalogTerms(
-        paths, n_rows, p0, float(step), int(m0["center"]),
-        None if m0["sigma"] is None else float(m0["sigma"]),
-        np.concatenate([part[1] for part in parts]), np.concatenate([part[2] for part in parts]),
-        np.concatenate([part[3] for part in parts]), np.concatenate([part[4] for part in parts]),
-        groups.astype(np.int64), cols, m0.get("method"))
+        paths, n_rows, m0.points, float(m0.step), int(m0.center),
+        None if m0.sigma is None else float(m0.sigma),
+        cat("qp"), cat("curv"), cat("usable"), cat("flags"), groups.astype(np.int64), cols,
+        m0.method)
 
 
 def _number(text, default, what):
@@ -262,6 +326,47 @@ def select_mask(terms: CatalogTerms, selections) -> np.ndarray:
         with np.errstate(invalid="ignore"):
             mask &= (x >= lo) & (x <= hi)
     return mask
+
+
+@dataclass
+class SubsetSums:
+    """The additive sums of one subset of objects (the selection, or one bin).
+
+    Attributes
+    ----------
+    blocks : BlockSums or None
+        The BA14 sums in the jackknife blocks of the subset's groups (None: no object).
+    n_selected, n_flagged, n_rejected, n_epochs_dropped : int
+    shift_blocks : list of ndarray or None
+        :func:`~pqrshear.estimate.selection.selection_blocks` of the subset against all
+        objects (None when not asked for).
+    n_all, n_kept : int
+        Usable objects of all and of the subset, at the stencil centre (selection shift).
+    """
+
+    blocks: BlockSums | None
+    n_selected: int = 0
+    n_flagged: int = 0
+    n_rejected: int = 0
+    n_epochs_dropped: int = 0
+    shift_blocks: list | None = None
+    n_all: int = 0
+    n_kept: int = 0
+
+    def __add__(self, other):
+        if not isinstance(other, SubsetSums):
+            return NotImplemented
+
+        def add(a, b):
+            return b if a is None else a if b is None else a + b
+
+        shift = None if self.shift_blocks is None and other.shift_blocks is None else [
+            add(x, y) for x, y in zip(self.shift_blocks or [None] * 4,
+                                      other.shift_blocks or [None] * 4, strict=True)]
+        return SubsetSums(add(self.blocks, other.blocks),
+                          *(getattr(self, k) + getattr(other, k) for k in (
+                              "n_selected", "n_flagged", "n_rejected", "n_epochs_dropped")),
+                          shift, self.n_all + other.n_all, self.n_kept + other.n_kept)
 
 
 def _blocks(terms, mask, drop_mask, n_blocks):
@@ -317,20 +422,27 @@ def shear_estimates(terms: CatalogTerms, mask=None, drop_mask: int = DEFAULT_DRO
         ``error`` instead.
     """
     mask = np.ones(terms.n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
-    out = {"n_selected": int(mask.sum()),
-           "n_flagged": int(np.count_nonzero(terms.flags[mask])),
-           "n_rejected": 0}
-    if not mask.any():
+    sums = SubsetSums(None, int(mask.sum()), int(np.count_nonzero(terms.flags[mask])))
+    if mask.any():
+        _check_stencil(terms)
+        sums.blocks, rejected = _blocks(terms, mask, drop_mask, jackknife)
+        sums.n_rejected = int(rejected.sum())
+    return estimates_from_sums(sums, terms.step, terms.center_index, jackknife)
+
+
+def estimates_from_sums(sums: SubsetSums, step: float, center_index: int,
+                        jackknife: int) -> dict:
+    """The result of :func:`shear_estimates` from a subset's sums (in memory or streamed)."""
+    out = {"n_selected": sums.n_selected, "n_flagged": sums.n_flagged,
+           "n_rejected": sums.n_rejected}
+    if sums.blocks is None or sums.n_selected == 0:
         for method in METHODS:
             out[method] = {"method": method, "error": "no usable objects", "n_used": 0}
         return out
-    _check_stencil(terms)
-    blocks, rejected = _blocks(terms, mask, drop_mask, jackknife)
-    out["n_rejected"] = int(rejected.sum())
     for method in METHODS:
         try:
-            est = estimate(blocks, method, terms.step, max_groups=jackknife,
-                           center_index=terms.center_index)
+            est = estimate(sums.blocks, method, step, max_groups=jackknife,
+                           center_index=center_index)
         except PqrshearValueError:
             out[method] = {"method": method, "error": "no usable objects", "n_used": 0}
             continue
@@ -343,6 +455,8 @@ def shear_estimates(terms: CatalogTerms, mask=None, drop_mask: int = DEFAULT_DRO
 
 
 def _check_stencil(terms):
+    """PqrshearValueError unless the points (of ``terms``: anything with ``points``,
+    ``center_index``, ``step``) are the 3x3 stencil."""
     if not is_stencil(terms.points, terms.center_index, terms.step):
         raise PqrshearValueError("the catalogs' expansion points are not the 3x3 stencil of "
                                  f"step {terms.step} about point {terms.center_index}",
@@ -386,6 +500,19 @@ def selection_report(terms: CatalogTerms, mask, drop_mask: int = DEFAULT_DROP_MA
                               jackknife)
     except PqrshearValueError as exc:
         return {"error": str(exc)}
+    return _shift_result(res)
+
+
+def selection_from_sums(sums: SubsetSums) -> dict:
+    """:func:`selection_report` from a subset's sums."""
+    try:
+        res = shift_from_blocks(sums.shift_blocks, sums.n_all, sums.n_kept)
+    except PqrshearValueError as exc:
+        return {"error": str(exc)}
+    return _shift_result(res)
+
+
+def _shift_result(res) -> dict:
     err = [finite(math.sqrt(v)) if v >= 0 else None for v in np.diag(res["cov"])]
     return {"shift": [finite(x) for x in res["shift"]], "err": err,
             "n_all": res["n_all"], "n_kept": res["n_kept"], "n_groups": res["n_groups"],
@@ -428,6 +555,31 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         quantity is a selection, and where the true shear is the same in every bin the
         shift is its bias).
     """
+    method = check_report_args(method, jackknife)
+    mask = select_mask(terms, selections)
+    masks = [mask]
+    if bins is not None:
+        x = terms.columns[bins[0]]
+        for lo, hi in zip(bins[1][:-1], bins[1][1:], strict=True):
+            with np.errstate(invalid="ignore"):
+                masks.append(mask & (x >= lo) & (x < hi))
+    parts = []
+    for i, m in enumerate(masks):
+        # a bin on a measured quantity is a selection like --select, measured the same
+        # way (against all objects, before --select)
+        shift = selection_report(terms, m, drop_mask, jackknife) \
+            if m.any() and (i or selections) else None
+        parts.append((shear_estimates(terms, m, drop_mask, jackknife),
+                      int(np.count_nonzero(terms.flags[m] & EPOCHS_DROPPED)), shift))
+    info = {"catalogs": terms.paths, "n_rows": terms.n_rows,
+            "stencil": {"center": terms.points[terms.center_index].tolist(),
+                        "step": terms.step},
+            "shape_sigma": terms.shape_sigma}
+    return assemble_report(info, selections, bins, drop_mask, method, parts)
+
+
+def check_report_args(method: str, jackknife) -> str:
+    """The method's canonical name; PqrshearValueError for a bad method or jackknife."""
     method = METHOD_ALIASES.get(method, method)
     if method not in METHODS:
         raise PqrshearValueError(f"method must be one of {METHODS}; got {method!r}", method)
@@ -435,43 +587,43 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
             or jackknife < 2:
         raise PqrshearValueError(f"jackknife must be an integer >= 2 (groups left out in "
                                  f"turn); got {jackknife!r}", value=jackknife)
-    mask = select_mask(terms, selections)
+    return method
 
-    def one(m):
-        est = shear_estimates(terms, m, drop_mask, jackknife)
+
+def assemble_report(info: dict, selections, bins, drop_mask: int, method: str,
+                    parts) -> dict:
+    """The report of :func:`shear_report` from its pieces (in memory or streamed).
+
+    ``info`` holds ``catalogs``, ``n_rows``, ``stencil``, ``shape_sigma``; ``parts`` one
+    ``(estimates, n_epochs_dropped, selection_shift or None)`` for the selection, then
+    one per bin.
+    """
+    def one(est, n_epochs_dropped):
         chosen = est[method]
         res = {"n_selected": est["n_selected"], "n_flagged": est["n_flagged"],
-               "n_rejected": est["n_rejected"],
-               "n_epochs_dropped": int(np.count_nonzero(terms.flags[m] & EPOCHS_DROPPED)),
+               "n_rejected": est["n_rejected"], "n_epochs_dropped": n_epochs_dropped,
                "shear": chosen.get("shear"), "err": chosen.get("err"),
                "cov": chosen.get("cov"), "estimates": {k: est[k] for k in METHODS}}
         if "error" in chosen:
             res["error"] = chosen["error"]
         return res
 
-    report = {"catalogs": terms.paths, "n_rows": terms.n_rows,
-              "stencil": {"center": terms.points[terms.center_index].tolist(),
-                          "step": terms.step},
-              "shape_sigma": terms.shape_sigma,
-              "selection": [{"column": c, "min": finite(lo), "max": finite(hi)}
-                            for c, lo, hi in selections],
-              "drop_flags": flag_names(int(drop_mask)), "method": method}
-    report.update(one(mask))
+    report = dict(info)
+    report.update({"selection": [{"column": c, "min": finite(lo), "max": finite(hi)}
+                                 for c, lo, hi in selections],
+                   "drop_flags": flag_names(int(drop_mask)), "method": method})
+    est, n_ep, shift = parts[0]
+    report.update(one(est, n_ep))
     report["warnings"] = _curvature_warnings(report)
-    if selections and mask.any():
-        report["selection_shift"] = selection_report(terms, mask, drop_mask, jackknife)
+    if selections and shift is not None:
+        report["selection_shift"] = shift
     if bins is not None:
         col, edges = bins
-        x = terms.columns[col]
         rows = []
-        for lo, hi in zip(edges[:-1], edges[1:], strict=True):
-            with np.errstate(invalid="ignore"):
-                in_bin = mask & (x >= lo) & (x < hi)
-            r = {"lo": finite(lo), "hi": finite(hi), **one(in_bin)}
-            # a bin on a measured quantity is a selection like --select, measured the same
-            # way (against all objects, before --select)
-            if in_bin.any():
-                r["selection_shift"] = selection_report(terms, in_bin, drop_mask, jackknife)
+        for lo, hi, (est, n_ep, shift) in zip(edges[:-1], edges[1:], parts[1:], strict=True):
+            r = {"lo": finite(lo), "hi": finite(hi), **one(est, n_ep)}
+            if shift is not None:
+                r["selection_shift"] = shift
             rows.append(r)
         report["bins"] = {"column": col, "edges": [finite(e) for e in edges], "results": rows}
     return report

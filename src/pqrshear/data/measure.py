@@ -68,16 +68,18 @@ def measure_columns() -> list[Column]:
     cols = [Column("id", "i8", doc="object id from the input"),
             Column("index", "i8", doc="position in the input (keys the object's stream)")]
     fit = fit_columns()
+    # on disk, the messages of the rows that have one go to the MESSAGES table
     cols += fit[:1] + [Column("message", f"S{MESSAGE_LEN}",
-                              doc="why the object is flagged (object and problem)")] + fit[1:]
+                              doc="why the object is flagged (object and problem)",
+                              store="hdu:MESSAGES")] + fit[1:]
     cols += epoch_columns()
-    cols.append(Column("ess_shape", "f8", doc="effective number of samples of the weights "
+    cols.append(Column("ess_shape", "f8", store="f4", doc="effective number of samples of the weights "
                        "times the shape prior at zero shear, what P, Q, R rest on (with "
                        "prior.size area or det they carry a size factor too; with "
                        "fit.isample.target posterior, LOW_ESS is set on it; NaN: no "
                        "samples)"))
     cols.append(Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
-                                                 "points"))
+                                                 "points", store="header:EXPAND1,EXPAND2"))
     return cols + ba14_columns(N_POINTS)
 
 

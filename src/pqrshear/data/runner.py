@@ -43,7 +43,7 @@ from .._numba import compile_notice
 from ..config import MeasureConfig, load_measure_config
 from ..errors import InputFileError, OutputFileError, PqrshearValueError, RunError
 from ..io import read_catalog, read_header, write_catalog
-from ..io.columns import describe_columns
+from ..io.columns import describe_columns, storage_spec
 from ..runtime import Progress, WorkDir, drive, make_executor
 from ..runtime.workdir import diff_keys
 from .measure import (
@@ -374,7 +374,8 @@ class _Job:
         try:
             write_catalog(out, rows, header, {"EXPAND": expand_table(measure_points(cfg)),
                                               "CONFIG": cfg_table},
-                          columns=describe_columns(measure_columns()))
+                          columns=describe_columns(measure_columns()),
+                          storage=storage_spec(measure_columns()))
         except OSError as exc:
             raise OutputFileError(f"cannot write {out}: {exc.strerror or exc}; the measured "
                                   f"chunks are kept in {self.parts.path}, run the same "

@@ -19,7 +19,8 @@ from .linalg import solve2
 from .resample import jackknife_cov
 from .sums import group_starts
 
-__all__ = ["selection_shift"]
+__all__ = ["selection_shift", "selection_blocks", "selection_block_of",
+           "selection_n_blocks", "shift_from_blocks"]
 
 
 def selection_shift(qp, curv, usable, keep, groups=None, n_groups: int = 100) -> dict:
@@ -72,19 +73,44 @@ def selection_shift(qp, curv, usable, keep, groups=None, n_groups: int = 100) ->
     else:
         rank = np.unique(np.asarray(groups), return_inverse=True)[1].reshape(-1)
     n_units = int(rank.max()) + 1
+    blocks = selection_blocks(qp, curv, usable, kept, selection_block_of(rank, n_units,
+                                                                         n_groups),
+                              selection_n_blocks(n_units, n_groups))
+    return shift_from_blocks(blocks, int(usable.sum()), int(kept.sum()))
+
+
+def selection_n_blocks(n_units: int, n_groups: int) -> int:
+    """Jackknife blocks of :func:`selection_shift` for ``n_units`` units."""
+    return int(group_starts(n_units, min(n_groups, n_units)).size)
+
+
+def selection_block_of(rank, n_units: int, n_groups: int) -> np.ndarray:
+    """The jackknife block of units of rank ``rank`` (of ``n_units``): contiguous blocks
+    as :func:`~pqrshear.estimate.sums.group_starts` makes them."""
+    starts = group_starts(n_units, min(n_groups, n_units))
+    return np.searchsorted(starts, np.asarray(rank, dtype=np.int64), side="right") - 1
+
+
+def selection_blocks(qp, curv, usable, kept, block, n_blocks: int):
+    """Per-block sums of all usable objects and of the kept ones: ``(s_all, c_all, s_kept,
+    c_kept)``, shapes (B, 2), (B, 2, 2), (B, 2), (B, 2, 2); additive over parts of the
+    objects given the same blocks."""
     qp0 = np.where(usable[:, None], qp, 0.0)
     cv0 = np.where(usable[:, None, None], curv, 0.0)
-    # per-unit sums for all objects and for the kept ones
-    s_all = np.zeros((n_units, 2))
-    c_all = np.zeros((n_units, 2, 2))
-    np.add.at(s_all, rank, qp0)
-    np.add.at(c_all, rank, cv0)
-    s_kept = np.zeros((n_units, 2))
-    c_kept = np.zeros((n_units, 2, 2))
-    np.add.at(s_kept, rank, np.where(kept[:, None], qp0, 0.0))
-    np.add.at(c_kept, rank, np.where(kept[:, None, None], cv0, 0.0))
-    starts = group_starts(n_units, min(n_groups, n_units))
-    blocks = [np.add.reduceat(a, starts, axis=0) for a in (s_all, c_all, s_kept, c_kept)]
+    out = [np.zeros((n_blocks, 2)), np.zeros((n_blocks, 2, 2)), np.zeros((n_blocks, 2)),
+           np.zeros((n_blocks, 2, 2))]
+    np.add.at(out[0], block, qp0)
+    np.add.at(out[1], block, cv0)
+    np.add.at(out[2], block, np.where(kept[:, None], qp0, 0.0))
+    np.add.at(out[3], block, np.where(kept[:, None, None], cv0, 0.0))
+    return out
+
+
+def shift_from_blocks(blocks, n_all: int, n_kept: int) -> dict:
+    """The shift and its jackknife from :func:`selection_blocks` (see
+    :func:`selection_shift`)."""
+    if n_kept == 0:
+        raise PqrshearValueError("the selection keeps no usable object", value=0)
     tot = [b.sum(axis=0) for b in blocks]
 
     def shift(sa, ca, sk, ck):
@@ -96,8 +122,8 @@ def selection_shift(qp, curv, usable, keep, groups=None, n_groups: int = 100) ->
         # a replicate without kept objects (a small selection inside one group): leaving
         # it out, as jackknife_cov does with singular replicates, would understate the
         # error, so there is none
-        return {"shift": value, "cov": np.full((2, 2), np.nan), "n_all": int(usable.sum()),
-                "n_kept": int(kept.sum()), "n_groups": 0}
+        return {"shift": value, "cov": np.full((2, 2), np.nan), "n_all": int(n_all),
+                "n_kept": int(n_kept), "n_groups": 0}
     cov, k = jackknife_cov(reps)
-    return {"shift": value, "cov": cov, "n_all": int(usable.sum()), "n_kept": int(kept.sum()),
+    return {"shift": value, "cov": cov, "n_all": int(n_all), "n_kept": int(n_kept),
             "n_groups": k}

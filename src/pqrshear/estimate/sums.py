@@ -291,18 +291,42 @@ class BlockSums:
         rejected : array_like of bool, shape (n,), optional
             Objects that drop their group at every point; default ``flags != 0``.
         """
+        pair = np.asarray(pair_index, dtype=np.int64)
+        n_pairs = int(pair.max()) + 1 if pair.size else 0
+        nb = max(1, min(int(n_blocks), n_pairs))
+        return cls.accumulate(points, qp, curv, usable, flags, pair,
+                              block_of(pair, n_pairs, nb), nb, rejected)
+
+    @classmethod
+    def accumulate(cls, points, qp, curv, usable, flags, pair_index, block, n_blocks,
+                   rejected=None) -> BlockSums:
+        """Sum per-object terms into given blocks: the core of :meth:`from_terms`.
+
+        Parts of one ensemble cut at group boundaries (chunks of a catalog, catalogs) sum
+        with ``+`` to the sums of the whole when every part is given the blocks the whole
+        would give its objects.
+
+        Parameters
+        ----------
+        points, qp, curv, usable, flags, rejected :
+            As :meth:`from_terms`.
+        pair_index : array_like of int, shape (n,)
+            Group of each object (any integer key; a group is kept or dropped whole).
+        block : array_like of int, shape (n,)
+            Block of each object, ``0 .. n_blocks-1`` (a group lies in one block).
+        n_blocks : int
+        """
         points = np.asarray(points, dtype=np.float64)
         qp = np.asarray(qp, dtype=np.float64)
         curv = np.asarray(curv, dtype=np.float64)
         usable = np.asarray(usable, dtype=bool)
         flags = np.asarray(flags)
         pair = np.asarray(pair_index, dtype=np.int64)
+        block = np.asarray(block, dtype=np.int64)
         n, e = usable.shape
         if qp.shape != (n, e, 2) or curv.shape != (n, e, 2, 2) or points.shape != (e, 2):
             raise PqrshearValueError("inconsistent term shapes", value=(qp.shape, curv.shape))
-        n_pairs = int(pair.max()) + 1 if n else 0
-        nb = max(1, min(int(n_blocks), n_pairs))
-        block = block_of(pair, n_pairs, nb)
+        nb = int(n_blocks)
         ok_fit = ~(flags != 0 if rejected is None else np.asarray(rejected, dtype=bool))
         out_qp = np.zeros((nb, e, 2))
         out_curv = np.zeros((nb, e, 2, 2))
@@ -318,12 +342,28 @@ class BlockSums:
             np.add.at(out_curv[:, k], kb, curv[keep, k])
             n_used[:, k] = np.bincount(kb, minlength=nb)
             n_unusable[:, k] = np.bincount(block[ok_fit & ~ok], minlength=nb)
+        first = np.ones(n, dtype=bool)
+        if n:  # one count per group (a group lies in one block)
+            order = np.argsort(pair, kind="stable")
+            first[order[1:]] = pair[order[1:]] != pair[order[:-1]]
         return cls(
             points, out_qp, out_curv, n_used, n_unusable,
             np.bincount(block, minlength=nb), np.bincount(block[flags != 0], minlength=nb),
             np.bincount(block[~ok_fit], minlength=nb),
-            np.bincount(block_of(np.unique(pair), n_pairs, nb), minlength=nb),
+            np.bincount(block[first], minlength=nb),
         )
+
+    def __add__(self, other):
+        """Sums of two parts of one ensemble in the same blocks (see :meth:`accumulate`)."""
+        if not isinstance(other, BlockSums):
+            return NotImplemented
+        if not np.array_equal(self.points, other.points) or self.n_blocks != other.n_blocks:
+            raise PqrshearValueError("cannot add partial sums at different expansion points "
+                                     "or in different blocks",
+                                     value=(self.n_blocks, other.n_blocks))
+        return BlockSums(self.points, *(getattr(self, a) + getattr(other, a) for a in (
+            "sum_qp", "sum_curv", "n_used", "n_unusable", "n_objects", "n_flagged",
+            "n_rejected", "n_pairs")))
 
     @classmethod
     def concat(cls, parts) -> BlockSums:

@@ -6,7 +6,7 @@ from .atomic import (
     atomic_write_text,
     remove_stale_temporaries,
 )
-from .catalog import catalog_bytes, read_catalog, read_header, write_catalog
+from .catalog import CatalogFile, catalog_bytes, read_catalog, read_header, write_catalog
 
 __all__ = [
     "atomic_write_bytes",
@@ -14,6 +14,7 @@ __all__ = [
     "atomic_write_text",
     "remove_stale_temporaries",
     "catalog_bytes",
+    "CatalogFile",
     "write_catalog",
     "read_catalog",
     "read_header",

@@ -16,8 +16,9 @@ import numpy as np
 
 from ..errors import InputFileError, PqrshearValueError
 from .atomic import atomic_write_bytes
+from .columns import LAYOUT, pack_sym, unpack_sym
 
-__all__ = ["write_catalog", "read_catalog", "read_header", "catalog_bytes"]
+__all__ = ["write_catalog", "read_catalog", "read_header", "catalog_bytes", "CatalogFile"]
 
 CATALOG_EXT = "CATALOG"
 
@@ -67,13 +68,128 @@ def _fits_unit(unit: str) -> bool:
     return True
 
 
+def _value(v):
+    return v[0] if isinstance(v, tuple) else v
+
+
+def _derivable_qr(rows, header) -> bool:
+    """Q and R follow from P, qp, curv: no ratio-bias correction was applied."""
+    names = set(rows.dtype.names)
+    return {"P", "Q", "R", "qp", "curv"} <= names and \
+        str(_value(header.get("CORRECT", ""))) == "None"
+
+
+def to_storage(rows: np.ndarray, header: dict, extensions: dict, storage: dict):
+    """Rows, header and extensions in storage layout 2 (:mod:`pqrshear.io.columns`).
+
+    ``storage`` maps names to ``(type on disk, sym)``; a type ``hdu:NAME`` moves the
+    non-empty values to table ``NAME`` (columns ``row``, the column), ``header:K1,K2``
+    leaves out a column whose every row equals those header keywords.
+    """
+    header, extensions = dict(header), dict(extensions)
+    fields, values, packed, derived = [], {}, [], []
+    for name in rows.dtype.names:
+        col = rows[name]
+        kind, sym = storage.get(name, ("", False))
+        if kind.startswith("hdu:"):
+            text = col.astype(bytes)
+            has = np.flatnonzero(np.char.str_len(text) > 0)
+            width = max(1, int(np.char.str_len(text[has]).max()) if has.size else 1)
+            table = np.zeros(has.size, dtype=[("row", "i8"), (name, f"S{width}")])
+            table["row"], table[name] = has, text[has]
+            extensions[kind[4:]] = table
+            derived.append(name)
+            continue
+        if kind.startswith("header:"):
+            keys = kind[7:].split(",")
+            if all(k in header for k in keys):
+                want = np.array([float(_value(header[k])) for k in keys])
+                if np.array_equal(col.reshape(len(col), -1),
+                                  np.broadcast_to(want, (len(col), want.size))):
+                    derived.append(name)
+                    continue
+            kind = ""
+        if name in ("Q", "R") and _derivable_qr(rows, header):
+            derived.append(name)
+            continue
+        if sym:
+            col = pack_sym(col)
+            packed.append(name)
+        if kind:
+            col = col.astype(kind)
+        fields.append((name, col.dtype, col.shape[1:]))
+        values[name] = col
+    out = np.zeros(len(rows), dtype=fields)
+    for name, col in values.items():
+        out[name] = col
+    header["PQRLAYOU"] = (LAYOUT, "storage layout (docs/survey_scale.md)")
+    if packed:
+        header["PQRSYM"] = (",".join(packed), "symmetric 2x2 columns stored as 11,12,22")
+    if derived:
+        header["PQRDERIV"] = (",".join(derived), "columns rebuilt by the reader")
+    return out, header, extensions
+
+
+def from_storage(rows: np.ndarray, header, hdul) -> np.ndarray:
+    """The in-memory rows of a table in storage layout 2 (inverse of :func:`to_storage`;
+    float32 columns stay float32)."""
+    packed = [n for n in str(header.get("PQRSYM", "")).split(",") if n]
+    derived = [n for n in str(header.get("PQRDERIV", "")).split(",") if n]
+    cols = {n: rows[n] for n in rows.dtype.names}
+    for n in packed:
+        cols[n] = unpack_sym(cols[n])
+    n = len(rows)
+    for name in derived:
+        if name in ("Q", "R"):
+            P = cols["P"].astype(np.float64)
+            qp = cols["qp"].astype(np.float64)
+            if name == "Q":
+                cols[name] = (P[..., None] * qp).astype(cols["qp"].dtype)
+            else:
+                cv = unpack_sym(cols["curv"]) if cols["curv"].shape[-1] == 3 \
+                    else cols["curv"]
+                cols[name] = (P[..., None, None] * (qp[..., :, None] * qp[..., None, :]
+                                                     - cv)).astype(cols["qp"].dtype)
+        elif name == "expand":
+            cols[name] = np.broadcast_to(
+                np.array([float(header["EXPAND1"]), float(header["EXPAND2"])]), (n, 2))
+        elif name == "message":
+            cols[name] = np.zeros(n, dtype=f"S{MESSAGE_WIDTH}")
+            if "MESSAGES" in hdul:
+                table = _table_rows(hdul["MESSAGES"].data)
+                cols[name][table["row"]] = table[name]
+    order = list(rows.dtype.names)
+    for name, before, after in _REBUILT_AT:
+        if name in derived:
+            if after in order:
+                order.insert(order.index(after) + 1, name)
+            elif before in order:
+                order.insert(order.index(before), name)
+            else:
+                order.append(name)
+    out = np.empty(n, dtype=[(nm, cols[nm].dtype, cols[nm].shape[1:]) for nm in order])
+    for nm in order:
+        out[nm] = cols[nm]
+    return out
+
+
+#: the width of ``message`` in memory (:data:`pqrshear.data.measure.MESSAGE_LEN`)
+MESSAGE_WIDTH = 320
+#: where rebuilt columns go back: (name, before, after), in this order
+_REBUILT_AT = (("message", None, "flags"), ("expand", "P", None), ("Q", None, "P"),
+               ("R", None, "Q"))
+
+
 def catalog_bytes(rows: np.ndarray, header: dict | None = None,
-                  extensions: dict | None = None, columns: dict | None = None) -> bytes:
+                  extensions: dict | None = None, columns: dict | None = None,
+                  storage: dict | None = None) -> bytes:
     """The FITS file for ``rows`` as bytes (see :func:`write_catalog`)."""
     from astropy.io import fits
 
     if not isinstance(rows, np.ndarray) or rows.dtype.names is None:
         raise PqrshearValueError("rows must be a numpy structured array", value=type(rows))
+    if storage is not None:
+        rows, header, extensions = to_storage(rows, header or {}, extensions or {}, storage)
     hdus = [fits.PrimaryHDU()]
     table = fits.BinTableHDU(data=rows, name=CATALOG_EXT)
     for k, name in enumerate(rows.dtype.names, start=1):
@@ -95,7 +211,8 @@ def catalog_bytes(rows: np.ndarray, header: dict | None = None,
 
 
 def write_catalog(path, rows: np.ndarray, header: dict | None = None,
-                  extensions: dict | None = None, columns: dict | None = None) -> None:
+                  extensions: dict | None = None, columns: dict | None = None,
+                  storage: dict | None = None) -> None:
     """Write a catalog atomically (temporary file, then ``os.replace``).
 
     Parameters
@@ -110,8 +227,13 @@ def write_catalog(path, rows: np.ndarray, header: dict | None = None,
         Further tables, by EXTNAME.
     columns : dict of str to (unit, description), optional
         Written as ``TUNITn`` and ``TCOMMn`` (:func:`pqrshear.io.columns.describe_columns`).
+    storage : dict, optional
+        :func:`pqrshear.io.columns.storage_spec`: write storage layout 2 (compact types,
+        symmetric terms packed, derivable columns left out, messages in their own table);
+        :func:`read_catalog` rebuilds the rows.  Without it the rows are written as they
+        are.
     """
-    atomic_write_bytes(path, catalog_bytes(rows, header, extensions, columns))
+    atomic_write_bytes(path, catalog_bytes(rows, header, extensions, columns, storage))
 
 
 def read_catalog(path, ext: str = CATALOG_EXT):
@@ -144,6 +266,8 @@ def read_catalog(path, ext: str = CATALOG_EXT):
                 raise InputFileError(f"{path}: no HDU named {ext!r}", value=path)
             hdu = hdul[ext]
             rows = _table_rows(hdu.data)
+            if int(hdu.header.get("PQRLAYOU", 1)) >= 2:
+                rows = from_storage(rows, hdu.header, hdul)
             header = {k: v for k, v in hdu.header.items() if not _structural(k)}
     except InputFileError:
         raise
@@ -170,3 +294,97 @@ _STRUCT = ("XTENSION", "BITPIX", "NAXIS", "PCOUNT", "GCOUNT", "TFIELDS", "EXTNAM
 def _structural(key: str) -> bool:
     return key in _STRUCT or key.startswith(("NAXIS", "TTYPE", "TFORM", "TDIM", "TNULL",
                                              "TUNIT", "TCOMM"))
+
+
+class CatalogFile:
+    """Row ranges of a FITS binary table read straight from the file, in bounded memory.
+
+    Opening reads the headers only (astropy); :meth:`read` seeks to a row range and reads
+    those rows with one ``numpy.fromfile``, so memory follows the range asked for, never
+    the file (a memory map would count every page touched as resident).
+
+    Parameters
+    ----------
+    path : path-like
+    ext : str
+        EXTNAME of the table (default ``CATALOG``).
+
+    Attributes
+    ----------
+    path : str
+    n_rows : int
+    header : astropy Header of the table
+    columns : dict of str to (numpy dtype, shape)
+        The table's columns as :meth:`read` returns them (logical columns as ``bool``).
+    hdul : HDUList
+        The open file (headers; other tables can be read through it); closed by
+        :meth:`close` or on leaving a ``with`` block.
+    """
+
+    def __init__(self, path, ext: str = CATALOG_EXT):
+        from astropy.io import fits
+
+        self.path = os.fspath(path)
+        try:
+            self.hdul = fits.open(self.path, memmap=True)
+        except (OSError, ValueError) as exc:
+            raise InputFileError(f"{self.path}: cannot read FITS catalog ({exc})",
+                                 value=self.path) from None
+        try:
+            if ext not in self.hdul:
+                raise InputFileError(f"{self.path}: no '{ext}' HDU; not a pqrshear catalog",
+                                     value=ext)
+            hdu = self.hdul[ext]
+            self.header = hdu.header
+            self.n_rows = int(hdu.header["NAXIS2"])
+            self._offset = int(hdu.fileinfo()["datLoc"])
+            self._raw = np.asarray(hdu.data).dtype if self.n_rows else \
+                hdu.columns.dtype
+            self._logical = {c.name for c in hdu.columns if str(c.format).endswith("L")}
+        except InputFileError:
+            self.close()
+            raise
+        except (OSError, ValueError, TypeError, KeyError) as exc:
+            self.close()
+            raise InputFileError(f"{self.path}: cannot read FITS catalog ({exc})",
+                                 value=self.path) from None
+        self.columns = {}
+        for name in self._raw.names:
+            dt, shape = self._raw[name].base, self._raw[name].shape
+            self.columns[name] = (np.dtype(bool) if name in self._logical
+                                  else dt.newbyteorder("="), shape)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+    def close(self) -> None:
+        self.hdul.close()
+
+    def read(self, start: int, stop: int, names=None) -> dict:
+        """Columns ``names`` (default all) of rows ``start .. stop-1``, native order.
+
+        Returns
+        -------
+        dict of str to ndarray
+            Logical columns decoded to ``bool`` (FITS stores ``T``/``F`` bytes).
+        """
+        start, stop = max(0, int(start)), min(int(stop), self.n_rows)
+        count = max(0, stop - start)
+        with open(self.path, "rb") as f:
+            f.seek(self._offset + start * self._raw.itemsize)
+            raw = np.fromfile(f, dtype=self._raw, count=count)
+        if raw.shape[0] != count:
+            raise InputFileError(f"{self.path}: truncated table ({raw.shape[0]} of {count} "
+                                 f"rows from row {start})", value=self.path)
+        out = {}
+        for name in self._raw.names if names is None else names:
+            col = raw[name]
+            if name in self._logical:
+                out[name] = col == ord("T")
+            else:
+                out[name] = col.astype(col.dtype.newbyteorder("="))
+        return out
