@@ -16,6 +16,7 @@ import numpy as np
 
 from ..errors import RunError
 from ..estimate import BlockSums, combine_estimates, estimate, m_and_c
+from ..estimate.bias import opposite_shear_bias
 from .store import CampaignDir
 
 __all__ = ["compare_campaigns", "opposite_shears"]
@@ -148,23 +149,18 @@ def opposite_shears(dir_plus, dir_minus, ref_plus=None, ref_minus=None,
     if (ref_plus is None) != (ref_minus is None):
         raise RunError("give both ref_plus and ref_minus, or neither", value=None)
     ests, true, common = _paired_estimates(dirs, expand, max_groups, opposite=True)
-    nz = true != 0.0
-    if not nz.any():
+    if not (true != 0.0).any():
         raise RunError("opposite shears need a non-zero shear", value=tuple(true))
-    safe = np.where(nz, true, 1.0)
-
-    def m_of(sp, sm):  # 0 where g = 0 (NaN would spoil the jackknife's covariance)
-        return np.where(nz, (sp - sm) / (2.0 * safe) - 1.0, 0.0)
-
     out = {"n_tasks": len(common), "n_pairs": sum(n for _, n in common)}
     for tag, (ep, em) in (("", ests[:2]), ("_ref", ests[2:4]))[:len(ests) // 2]:
-        mm = combine_estimates([ep, em], m_of)
-        cc = combine_estimates([ep, em], lambda sp, sm: 0.5 * (sp + sm))
-        out[f"m{tag}"] = np.where(nz, mm["value"], np.nan)
-        out[f"m{tag}_err"] = np.where(nz, np.sqrt(np.abs(np.diag(mm["cov"]))), np.nan)
-        out[f"c{tag}"] = cc["value"]
-        out[f"c{tag}_err"] = np.sqrt(np.diag(cc["cov"]))
-        out["n_groups"] = mm["n_groups"]
+        res = opposite_shear_bias(ep, em, true)
+        m_of = res["m_fn"]
+        for key in ("m", "m_err", "c", "c_err"):
+            name = key.replace("m", f"m{tag}", 1) if key.startswith("m") else \
+                key.replace("c", f"c{tag}", 1)
+            out[name] = res[key]
+        out["n_groups"] = res["n_groups"]
+    nz = true != 0.0
     if len(ests) == 4:
         k = int(np.flatnonzero(nz)[0])
         d = combine_estimates(ests, lambda a, b, c, d: m_of(a, b) - m_of(c, d))

@@ -130,6 +130,20 @@ def _shear_args(p):
                    "--select acts on single objects")
     p.add_argument("--out", help="JSON file to write (default: print)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    p.add_argument("--paired", action="store_true",
+                   help="two catalogs PLUS MINUS of the same objects sheared by +g and -g: "
+                   "print m and c with jackknife errors (needs --true-shear)")
+    p.add_argument("--true-shear", type=_true_shear, metavar="G1[,G2]",
+                   help="the +g of --paired (G2 default 0)")
+    p.add_argument("--in-memory", action="store_true",
+                   help="read every catalog whole instead of in chunks (for --pair-col ids "
+                   "out of order; the same numbers otherwise)")
+    p.add_argument("--workers", type=int, help="local processes reading the catalogs "
+                   "(default 1: this process)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (its workers "
+                   "must read the catalogs' paths)")
+    p.add_argument("--chunk-rows", type=int, default=None,
+                   help="rows read at a time (default 65536; memory is about 1 kB a row)")
 
 
 def add_data_commands(subparsers) -> None:
@@ -298,6 +312,48 @@ def _jackknife_groups(text: str) -> int:
     return n
 
 
+def _true_shear(text: str):
+    try:
+        values = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not G1 or G1,G2: {text!r}") from None
+    if len(values) not in (1, 2):
+        raise argparse.ArgumentTypeError(f"not G1 or G1,G2: {text!r}")
+    return (values + [0.0])[:2]
+
+
+def _fmt(x, fmt) -> str:
+    return "n/a" if x is None else format(x, fmt)
+
+
+def shear_summary(report: dict) -> str:
+    """The one line ``pqrshear shear`` prints beside its JSON."""
+    if "error" in report:
+        return (f"pqrshear shear: no shear ({report['error']}); {report['n_selected']} "
+                "selected")
+    est = report["estimates"][report["method"]]
+    s, e = report["shear"], report["err"] or [None, None]
+    return (f"pqrshear shear: g1 = {_fmt(s[0], '+.6f')} +- {_fmt(e[0], '.6f')}, "
+            f"g2 = {_fmt(s[1], '+.6f')} +- {_fmt(e[1], '.6f')} ({report['method']}; "
+            f"{est['n_used']} objects used of {report['n_selected']} selected, "
+            f"{est['n_groups']} jackknife groups)")
+
+
+def paired_summary(res: dict) -> str:
+    """The line ``pqrshear shear --paired`` prints: m and c with jackknife errors."""
+    parts = []
+    for k in range(2):
+        if res["m"][k] is not None:
+            parts.append(f"m{k + 1} = {_fmt(res['m'][k], '+.3e')} +- "
+                         f"{_fmt(res['m_err'][k], '.3e')}")
+    for k in range(2):
+        parts.append(f"c{k + 1} = {_fmt(res['c'][k], '+.3e')} +- "
+                     f"{_fmt(res['c_err'][k], '.3e')}")
+    return (f"pqrshear shear --paired: {', '.join(parts)} (true shear "
+            f"{res['true_shear'][0]:g},{res['true_shear'][1]:g}; {res['method']}; "
+            f"{min(res['n_used'])} objects used; {res['n_groups']} jackknife groups)")
+
+
 def cmd_shear(args) -> int:
     """Ensemble BA14 shear, with jackknife covariance, from one or more catalogs."""
     return _guard(_shear, args)
@@ -305,6 +361,7 @@ def cmd_shear(args) -> int:
 
 def _shear(args) -> int:
     from .catalog_shear import parse_bin, parse_select, read_terms, shear_report
+    from .shear_stream import stream_report
 
     if args.out:  # refuse a bad --out before reading anything
         from .runner import check_output_path
@@ -313,15 +370,27 @@ def _shear(args) -> int:
     selections = [parse_select(s) for s in args.select]
     bins = parse_bin(args.bin) if args.bin else None
     columns = [c for c, _, _ in selections] + ([bins[0]] if bins else [])
+    drop_mask = int(args.drop_flags) & ~int(args.allow_flags)
+    stream = {"workers": args.workers, "scheduler": args.scheduler}
+    if args.chunk_rows:
+        stream["chunk_rows"] = args.chunk_rows
+    if args.paired:
+        return _shear_paired(args, selections, bins, drop_mask, stream)
+    if args.true_shear is not None:
+        raise argparse.ArgumentTypeError("--true-shear goes with --paired")
     with warnings.catch_warnings(record=True) as caught:  # printed as ours, not Python's
         warnings.simplefilter("always", UserWarning)
-        terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
+        if args.in_memory:
+            terms = read_terms(args.catalogs, columns=columns, pair_col=args.pair_col)
+            report = shear_report(terms, selections, bins, drop_mask=drop_mask,
+                                  jackknife=args.jackknife,
+                                  method=args.method or terms.method or "iterate")
+        else:
+            report = stream_report(args.catalogs, selections, bins, drop_mask=drop_mask,
+                                   jackknife=args.jackknife, method=args.method,
+                                   pair_col=args.pair_col, **stream)
     for w in caught:
         print(f"pqrshear shear: warning: {w.message}", file=sys.stderr)
-    method = args.method or terms.method or "iterate"
-    report = shear_report(terms, selections, bins,
-                          drop_mask=int(args.drop_flags) & ~int(args.allow_flags),
-                          jackknife=args.jackknife, method=method)
     _write_or_print(json.dumps(report, indent=1) + "\n", args.out, args.catalogs,
                     args.overwrite)
     for text in report.get("warnings", []):
@@ -343,10 +412,32 @@ def _shear(args) -> int:
         print(f"pqrshear shear: --bin {bins['column']} selects like --select; each bin's "
               "shift relative to all objects is its selection_shift in the JSON (a bias "
               "where the true shear is the same in every bin)", file=sys.stderr)
+    print(shear_summary(report), file=sys.stderr)
     if "error" in report:
         _err(f"no usable object: {report['error']} ({report['n_selected']} selected, "
              f"{report['n_rejected']} rejected by their flags; see the JSON for details)")
         return 1
+    return 0
+
+
+def _shear_paired(args, selections, bins, drop_mask, stream) -> int:
+    from .shear_stream import paired_report
+
+    if len(args.catalogs) != 2:
+        raise argparse.ArgumentTypeError(f"--paired needs two catalogs PLUS MINUS; got "
+                                         f"{len(args.catalogs)}")
+    if args.true_shear is None:
+        raise argparse.ArgumentTypeError("--paired needs --true-shear G1[,G2] (the +g)")
+    if selections or bins or args.in_memory:
+        raise argparse.ArgumentTypeError("--paired takes neither --select, --bin nor "
+                                         "--in-memory (a cut on measured quantities would "
+                                         "select different objects under +g and -g)")
+    res = paired_report(args.catalogs[0], args.catalogs[1], args.true_shear,
+                        drop_mask=drop_mask, jackknife=args.jackknife, method=args.method,
+                        pair_col=args.pair_col, **stream)
+    _write_or_print(json.dumps(res, indent=1) + "\n", args.out, args.catalogs,
+                    args.overwrite)
+    print(paired_summary(res), file=sys.stderr)
     return 0
 
 

@@ -30,10 +30,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import PqrshearValueError, RunError
-from ..estimate import BlockSums
+from ..estimate import BlockSums, estimate
+from ..estimate.bias import opposite_shear_bias
 from ..estimate.selection import selection_block_of, selection_blocks, selection_n_blocks
 from ..estimate.sums import block_of
 from ..flags import DEFAULT_DROP_MASK, EPOCHS_DROPPED
+from ..io.jsonutil import finite
 from ..runtime.driver import drive
 from ..runtime.executors import DaskExecutor, ProcessExecutor, SerialExecutor, error_text
 from .catalog_shear import (
@@ -49,7 +51,7 @@ from .catalog_shear import (
     selection_from_sums,
 )
 
-__all__ = ["stream_report", "CHUNK_ROWS", "UNIT_ROWS"]
+__all__ = ["stream_report", "stream_sums", "paired_report", "CHUNK_ROWS", "UNIT_ROWS"]
 
 #: rows read at a time (about 30 MB of float64 terms)
 CHUNK_ROWS = 1 << 16
@@ -245,6 +247,68 @@ def _run(executor, fn, tasks) -> list:
     return results
 
 
+def stream_sums(paths, selections=(), bins=None, drop_mask: int = DEFAULT_DROP_MASK,
+                jackknife: int = 100, pair_col: str | None = None,
+                workers: int | None = None, scheduler: str | None = None,
+                chunk_rows: int = CHUNK_ROWS, unit_rows: int = UNIT_ROWS):
+    """The streamed sums of catalogs: ``(metas, sums, shift_subsets, n_units)``.
+
+    ``sums`` holds one :class:`~pqrshear.data.catalog_shear.SubsetSums` for the selection
+    and one per bin; ``shift_subsets`` which of them carry a selection shift; ``n_units``
+    the tasks run.  Parameters as :func:`stream_report`.
+    """
+    paths = check_paths(paths)
+    if isinstance(jackknife, bool) or not isinstance(jackknife, (int, np.integer)) \
+            or jackknife < 2:
+        check_report_args("iterate", jackknife)
+    columns = list(dict.fromkeys([c for c, _, _ in selections]
+                                 + ([bins[0]] if bins is not None else [])))
+    metas, units = [], []
+    for p in paths:
+        cat, meta, names = open_catalog(p, columns, pair_col)
+        with cat:
+            metas.append(meta)
+            bounds = _cut(cat, meta, names, pair_col, 0, meta.n_rows, int(unit_rows))
+            units += [(p, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+    check_compatible(metas)
+    n_sub = 1 + (0 if bins is None else len(bins[1]) - 1)
+    common = (columns, pair_col, list(selections), bins, int(chunk_rows))
+    with _executor(workers, scheduler) as ex:
+        if selections or bins is not None or pair_col:
+            counts = _run(ex, count_unit, [u + common for u in units])
+        else:
+            counts = [{"groups": np.full(n_sub, b - a), "all": b - a, "first": None,
+                       "last": None} for _, a, b in units]
+        if pair_col:
+            for (p, _, _), (q, _, _), c0, c1 in zip(units[:-1], units[1:], counts[:-1],
+                                                    counts[1:], strict=True):
+                if p == q and None not in (c0["last"], c1["first"]) \
+                        and c1["first"] <= c0["last"]:
+                    raise PqrshearValueError(
+                        f"{p}: the ids of --pair-col {pair_col!r} decrease between row "
+                        "ranges; sort the catalog by that column, or use --in-memory",
+                        value=pair_col)
+        per_unit = np.array([c["groups"] for c in counts], dtype=np.int64).reshape(-1, n_sub)
+        totals = per_unit.sum(axis=0)
+        offsets = np.concatenate([np.zeros((1, n_sub), np.int64),
+                                  np.cumsum(per_unit, axis=0)[:-1]])
+        all_counts = np.array([c["all"] for c in counts], dtype=np.int64)
+        all_offsets = np.concatenate([[0], np.cumsum(all_counts)[:-1]])
+        n_units = int(all_counts.sum())
+        n_blocks = [max(1, min(int(jackknife), int(t))) for t in totals]
+        shift_subsets = [bool(i or selections) and totals[i] > 0 for i in range(n_sub)]
+        if totals.any():
+            _check_stencil(_Stencil(metas[0]))
+        tasks = [u + common + (int(drop_mask), offsets[i].tolist(), totals.tolist(),
+                               n_blocks, int(all_offsets[i]), n_units, int(jackknife),
+                               shift_subsets)
+                 for i, u in enumerate(units)]
+        parts = _run(ex, sum_unit, tasks)
+    sums = [sum((p[s] for p in parts[1:]), parts[0][s]) if parts else SubsetSums(None)
+            for s in range(n_sub)]
+    return metas, sums, shift_subsets, len(units)
+
+
 def stream_report(paths, selections=(), bins=None, drop_mask: int = DEFAULT_DROP_MASK,
                   jackknife: int = 100, method: str | None = None,
                   pair_col: str | None = None, workers: int | None = None,
@@ -273,65 +337,67 @@ def stream_report(paths, selections=(), bins=None, drop_mask: int = DEFAULT_DROP
     dict
         The report, with ``streamed``: chunk and unit sizes, units run.
     """
-    paths = check_paths(paths)
-    columns = list(dict.fromkeys([c for c, _, _ in selections]
-                                 + ([bins[0]] if bins is not None else [])))
-    metas, units = [], []
-    for p in paths:
-        cat, meta, names = open_catalog(p, columns, pair_col)
-        with cat:
-            metas.append(meta)
-            bounds = _cut(cat, meta, names, pair_col, 0, meta.n_rows, int(unit_rows))
-            units += [(p, a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
-    check_compatible(metas)
+    if method is not None:
+        check_report_args(method, jackknife)
+    metas, sums, shift_subsets, n_tasks = stream_sums(
+        paths, selections, bins, drop_mask, jackknife, pair_col, workers, scheduler,
+        chunk_rows, unit_rows)
     m0 = metas[0]
     method = check_report_args(method or m0.method or "iterate", jackknife)
-    n_sub = 1 + (0 if bins is None else len(bins[1]) - 1)
-    common = (columns, pair_col, list(selections), bins, int(chunk_rows))
-    with _executor(workers, scheduler) as ex:
-        if selections or bins is not None or pair_col:
-            counts = _run(ex, count_unit, [u + common for u in units])
-        else:
-            counts = [{"groups": np.full(n_sub, b - a), "all": b - a, "first": None,
-                       "last": None} for _, a, b in units]
-        if pair_col:
-            for (p, _, _), (q, _, _), c0, c1 in zip(units[:-1], units[1:], counts[:-1],
-                                                    counts[1:], strict=True):
-                if p == q and None not in (c0["last"], c1["first"]) \
-                        and c1["first"] <= c0["last"]:
-                    raise PqrshearValueError(
-                        f"{p}: the ids of --pair-col {pair_col!r} decrease between row "
-                        "ranges; sort the catalog by that column, or use --in-memory",
-                        value=pair_col)
-        per_unit = np.array([c["groups"] for c in counts], dtype=np.int64).reshape(-1, n_sub)
-        totals = per_unit.sum(axis=0)
-        offsets = np.concatenate([np.zeros((1, n_sub), np.int64),
-                                  np.cumsum(per_unit, axis=0)[:-1]])
-        all_counts = np.array([c["all"] for c in counts], dtype=np.int64)
-        all_offsets = np.concatenate([[0], np.cumsum(all_counts)[:-1]])
-        n_units = int(all_counts.sum())
-        n_blocks = [max(1, min(int(jackknife), int(t))) for t in totals]
-        shift_subsets = [bool(i or selections) and totals[i] > 0 for i in range(n_sub)]
-        if totals.any():
-            _check_stencil(_Stencil(m0))
-        tasks = [u + common + (int(drop_mask), offsets[i].tolist(), totals.tolist(),
-                               n_blocks, int(all_offsets[i]), n_units, int(jackknife),
-                               shift_subsets)
-                 for i, u in enumerate(units)]
-        parts = _run(ex, sum_unit, tasks)
-    sums = [sum((p[s] for p in parts[1:]), parts[0][s]) if parts else SubsetSums(None)
-            for s in range(n_sub)]
     pieces = [(estimates_from_sums(sm, float(m0.step), m0.center, jackknife),
                sm.n_epochs_dropped,
                selection_from_sums(sm) if shift_subsets[i] else None)
               for i, sm in enumerate(sums)]
-    info = {"catalogs": paths, "n_rows": [m.n_rows for m in metas],
+    info = {"catalogs": [m.path for m in metas], "n_rows": [m.n_rows for m in metas],
             "stencil": {"center": m0.points[m0.center].tolist(), "step": float(m0.step)},
             "shape_sigma": None if m0.sigma is None else float(m0.sigma)}
     report = assemble_report(info, selections, bins, drop_mask, method, pieces)
     report["streamed"] = {"chunk_rows": int(chunk_rows), "unit_rows": int(unit_rows),
-                          "units": len(units)}
+                          "units": n_tasks}
     return report
+
+
+def paired_report(plus, minus, true_shear, drop_mask: int = DEFAULT_DROP_MASK,
+                  jackknife: int = 100, method: str | None = None,
+                  pair_col: str | None = None, **stream) -> dict:
+    """m and c from catalogs of the same objects sheared by ``+g`` and ``-g``.
+
+    ``m = (s(+g) - s(-g)) / 2g - 1`` where ``g != 0`` and ``c = (s(+g) + s(-g)) / 2``,
+    with a jackknife leaving the same block out of both
+    (:func:`~pqrshear.estimate.bias.opposite_shear_bias`).  The two catalogs must hold
+    the same objects in the same order (the same blocks); ``stream`` goes to
+    :func:`stream_sums`.
+
+    Returns
+    -------
+    dict
+        ``m``, ``m_err``, ``c``, ``c_err`` (lists, None where undefined), ``n_groups``,
+        ``true_shear``, ``method`` and the two estimates ``plus``, ``minus``.
+    """
+    true = np.broadcast_to(np.asarray(true_shear, dtype=np.float64), (2,)).copy() \
+        if np.ndim(true_shear) else np.array([float(true_shear), 0.0])
+    got = [stream_sums([p], (), None, drop_mask, jackknife, pair_col, **stream)
+           for p in (plus, minus)]
+    (mp,), (mm,) = got[0][0], got[1][0]
+    bp, bm = got[0][1][0].blocks, got[1][1][0].blocks
+    if bp is None or bm is None or mp.n_rows != mm.n_rows \
+            or not np.array_equal(bp.n_objects, bm.n_objects):
+        raise PqrshearValueError(f"{plus} and {minus} are not catalogs of the same objects "
+                                 f"({mp.n_rows} and {mm.n_rows} rows): --paired needs the "
+                                 "+g and -g measurements of one set of objects, in order",
+                                 value=(mp.n_rows, mm.n_rows))
+    method = check_report_args(method or mp.method or "iterate", jackknife)
+    ests = [estimate(b, method, float(m.step), max_groups=jackknife,
+                     center_index=m.center) for b, m in ((bp, mp), (bm, mm))]
+    res = opposite_shear_bias(ests[0], ests[1], true)
+    return {"catalogs": [mp.path, mm.path], "method": method,
+            "true_shear": true.tolist(),
+            **{k: [finite(x) for x in np.asarray(res[k], dtype=float)]
+               for k in ("m", "m_err", "c", "c_err")},
+            "n_groups": int(res["n_groups"]),
+            "n_used": [int(e["n_used"]) for e in ests],
+            "plus": [finite(x) for x in ests[0]["shear"]],
+            "minus": [finite(x) for x in ests[1]["shear"]]}
 
 
 class _Stencil:

@@ -203,3 +203,43 @@ def quadratic_bias(g, dm, err=None, quartic: bool = False) -> dict:
     if quartic:
         out.update(b=float(coef[1]), b_err=float(np.sqrt(cov[1, 1])))
     return out
+
+
+def opposite_shear_bias(est_plus: dict, est_minus: dict, shear_true) -> dict:
+    """m and c from estimates of the same objects under ``+g`` and ``-g``.
+
+    ``m = (s(+g) - s(-g)) / 2g - 1`` on the components where ``g != 0`` and
+    ``c = (s(+g) + s(-g)) / 2``, with a jackknife leaving the same block out of both
+    (:func:`~pqrshear.estimate.ensemble.combine_estimates`).
+
+    Parameters
+    ----------
+    est_plus, est_minus : dict
+        Estimates (:func:`~pqrshear.estimate.ensemble.estimate`) made on the same blocks.
+    shear_true : array_like, shape (2,)
+        ``g``, with some component non-zero.
+
+    Returns
+    -------
+    dict
+        ``m``, ``m_err`` (NaN where ``g = 0``), ``c``, ``c_err`` (each (2,)), ``n_groups``,
+        and ``m_fn``: the function of the two shears that gives ``m`` (0 where ``g = 0``),
+        for further combinations.
+    """
+    from .ensemble import combine_estimates
+
+    true = _pair(shear_true, "shear_true")
+    nz = true != 0.0
+    if not nz.any():
+        raise PqrshearValueError("opposite shears need a non-zero shear", value=tuple(true))
+    safe = np.where(nz, true, 1.0)
+
+    def m_of(sp, sm):  # 0 where g = 0 (NaN would spoil the jackknife's covariance)
+        return np.where(nz, (sp - sm) / (2.0 * safe) - 1.0, 0.0)
+
+    mm = combine_estimates([est_plus, est_minus], m_of)
+    cc = combine_estimates([est_plus, est_minus], lambda sp, sm: 0.5 * (sp + sm))
+    return {"m": np.where(nz, mm["value"], np.nan),
+            "m_err": np.where(nz, np.sqrt(np.abs(np.diag(mm["cov"]))), np.nan),
+            "c": cc["value"], "c_err": np.sqrt(np.diag(cc["cov"])),
+            "n_groups": mm["n_groups"], "m_fn": m_of}
