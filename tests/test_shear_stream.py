@@ -67,6 +67,7 @@ def test_stream_equals_in_memory(cats, pair_col):
     _close(plain, shear_report(terms, jackknife=20, method="center"))
 
 
+@pytest.mark.slow
 def test_stream_processes(cats):
     want = stream_report(cats, [("s2n", 20.0, None or np.inf)], jackknife=10,
                          pair_col="pair", chunk_rows=300, unit_rows=500)

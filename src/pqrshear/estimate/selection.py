@@ -17,7 +17,7 @@ import numpy as np
 from ..errors import PqrshearValueError
 from .linalg import solve2
 from .resample import jackknife_cov
-from .sums import group_starts
+from .sums import block_sum, group_starts
 
 __all__ = ["selection_shift", "selection_blocks", "selection_block_of",
            "selection_n_blocks", "shift_from_blocks"]
@@ -97,13 +97,9 @@ def selection_blocks(qp, curv, usable, kept, block, n_blocks: int):
     objects given the same blocks."""
     qp0 = np.where(usable[:, None], qp, 0.0)
     cv0 = np.where(usable[:, None, None], curv, 0.0)
-    out = [np.zeros((n_blocks, 2)), np.zeros((n_blocks, 2, 2)), np.zeros((n_blocks, 2)),
-           np.zeros((n_blocks, 2, 2))]
-    np.add.at(out[0], block, qp0)
-    np.add.at(out[1], block, cv0)
-    np.add.at(out[2], block, np.where(kept[:, None], qp0, 0.0))
-    np.add.at(out[3], block, np.where(kept[:, None, None], cv0, 0.0))
-    return out
+    return [block_sum(qp0, block, n_blocks), block_sum(cv0, block, n_blocks),
+            block_sum(np.where(kept[:, None], qp0, 0.0), block, n_blocks),
+            block_sum(np.where(kept[:, None, None], cv0, 0.0), block, n_blocks)]
 
 
 def shift_from_blocks(blocks, n_all: int, n_kept: int) -> dict:

@@ -26,11 +26,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import PqrshearValueError
+from ._kernels import block_sum_rows
 from .linalg import inv2, solve2
 from .pergalaxy import GalaxyPQR, _as_expand
 from .points import ZERO_INDEX
 
-__all__ = ["keep_mask", "group_starts", "block_of", "PQRSums", "BlockSums", "ensemble_sums"]
+__all__ = ["keep_mask", "group_starts", "block_of", "block_sum", "PQRSums", "BlockSums",
+           "ensemble_sums"]
 
 
 def keep_mask(usable, pair_ids=None):
@@ -234,6 +236,25 @@ def block_of(rank, n_ranks: int, n_blocks: int) -> np.ndarray:
     return np.asarray(rank, dtype=np.int64) * int(n_blocks) // max(int(n_ranks), 1)
 
 
+def block_sum(values, block, n_blocks: int) -> np.ndarray:
+    """``out[b] = sum of values[i]`` over the rows with ``block[i] == b``, shape
+    ``(n_blocks,) + values.shape[1:]``.
+
+    Rows are added in order, from zero, as ``np.add.at`` adds them (so the sums are the
+    same to the bit), by a compiled loop (:func:`._kernels.block_sum_rows`).
+    """
+    values = np.asarray(values, dtype=np.float64)
+    block = np.ascontiguousarray(block, dtype=np.int64)
+    nb = int(n_blocks)
+    flat = np.ascontiguousarray(values.reshape(values.shape[0], -1))
+    out = np.zeros((nb, flat.shape[1]))
+    if block.size:
+        if block.min() < 0 or block.max() >= nb:
+            raise PqrshearValueError(f"block indices must be in 0..{nb - 1}", value=nb)
+        block_sum_rows(flat, block, out)
+    return out.reshape((nb,) + values.shape[1:])
+
+
 @dataclass
 class BlockSums:
     """BA14 partial sums per block of groups (ring pairs), at every expansion point.
@@ -334,14 +355,16 @@ class BlockSums:
         n_unusable = np.zeros((nb, e), dtype=np.int64)
         # the stencil points share one kept set, so that the fit sees one ensemble
         on_stencil = np.all(usable[:, 1:], axis=1) if e > 1 else usable[:, 0]
-        for k in range(e):
-            ok = usable[:, k] if k == ZERO_INDEX else on_stencil
+        for ks, ok in ((slice(ZERO_INDEX, ZERO_INDEX + 1), usable[:, ZERO_INDEX]),
+                       (slice(1, e), on_stencil)):
+            if ks.start >= ks.stop:
+                continue
             keep = keep_mask(ok_fit & ok, pair)
             kb = block[keep]
-            np.add.at(out_qp[:, k], kb, qp[keep, k])
-            np.add.at(out_curv[:, k], kb, curv[keep, k])
-            n_used[:, k] = np.bincount(kb, minlength=nb)
-            n_unusable[:, k] = np.bincount(block[ok_fit & ~ok], minlength=nb)
+            out_qp[:, ks] = block_sum(qp[keep, ks], kb, nb)
+            out_curv[:, ks] = block_sum(curv[keep, ks], kb, nb)
+            n_used[:, ks] = np.bincount(kb, minlength=nb)[:, None]
+            n_unusable[:, ks] = np.bincount(block[ok_fit & ~ok], minlength=nb)[:, None]
         first = np.ones(n, dtype=bool)
         if n:  # one count per group (a group lies in one block)
             order = np.argsort(pair, kind="stable")
