@@ -3,10 +3,12 @@
 Shear: a catalog of ``N`` rows in storage layout 2 (``docs/survey_scale.md``) is written
 from a block of 4,096 objects (shape-only toy: ring pairs from the BA prior, sheared by
 (0.02, 0), noise 0.1 in g, 100 samples each; their P, Q, R at the 10 expansion points)
-repeated, with an ``s2n`` column.  Each run is a fresh Python process timing
+repeated, with an ``s2n`` column.  Each run is a fresh Python process (imports done before the clock starts) timing
 :func:`pqrshear.data.shear_stream.stream_report` (with ``--select s2n:10:`` and
 ``--bin s2n:0,30,60,1000``: the count pass and the sums pass) and printing its peak
-resident memory (``ru_maxrss`` of the process and, with workers, of its largest child).
+resident memory (``ru_maxrss`` of the process and, with workers, of its largest child),
+with its CPU seconds (process and workers): rows per CPU-second does not depend on how
+busy a shared machine is, rows per wall-second does.
 ``--in-memory`` adds the in-memory path (``read_terms`` + ``shear_report``) at the sizes
 given to it, for comparison.
 
@@ -46,6 +48,9 @@ import json, resource, sys, time
 t0 = time.perf_counter()
 args = json.loads(sys.argv[1])
 import numpy as np
+import pqrshear.data.shear_stream  # noqa: F401 - imports (and numba) before the clock
+ru0 = resource.getrusage(resource.RUSAGE_SELF)
+args["cpu0"] = ru0.ru_utime + ru0.ru_stime
 from pqrshear.data.shear_stream import stream_report
 from pqrshear.data import read_terms, shear_report
 sel, bins = [("s2n", 10.0, np.inf)], ("s2n", np.array([0.0, 30.0, 60.0, 1000.0]))
@@ -56,9 +61,10 @@ else:
     rep = stream_report([args["path"]], sel, bins, workers=args["workers"],
                         unit_rows=args["unit_rows"])
 t2 = time.perf_counter()
-kb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-kc = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-print(json.dumps({"wall": t2 - t1, "import": t1 - t0, "maxrss_mb": kb / 1024,
+ru, rc = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+kb, kc = ru.ru_maxrss, rc.ru_maxrss
+cpu = ru.ru_utime + ru.ru_stime + rc.ru_utime + rc.ru_stime - args["cpu0"]
+print(json.dumps({"wall": t2 - t1, "import": t1 - t0, "maxrss_mb": kb / 1024, "cpu": cpu,
                   "child_maxrss_mb": kc / 1024, "shear": rep["shear"], "err": rep["err"],
                   "n_used": rep["estimates"][rep["method"]]["n_used"]}))
 """
@@ -92,8 +98,7 @@ def _child(code, payload):
 
 def base_block(rng):
     """Storage-layout rows of :data:`BLOCK` toy objects, with header and extensions."""
-    from pqrshear.data.measure import catalog_header, expand_table, measure_columns, \
-        rows_dtype
+    from pqrshear.data.measure import expand_table, measure_columns, rows_dtype
     from pqrshear.estimate import expansion_points, galaxy_pqr
     from pqrshear.priors import BAPrior
 
@@ -125,7 +130,6 @@ def base_block(rng):
             gal.usable
     header = {"STEP": 0.02, "EXPCEN": 5, "SHSIGMA": 0.3, "CORRECT": "None",
               "EXPAND1": 0.02, "EXPAND2": 0.0, "METHOD": "iterate"}
-    del catalog_header
     return rows, header, {"EXPAND": expand_table(points)}, measure_columns()
 
 
@@ -185,7 +189,8 @@ def bench_shear(args, folder):
                      file_gb=size / 1e9)
             results.append(r)
             print(f"| {n:.0e} | {r['path']} | {wk} | {r['wall']:.2f} | "
-                  f"{n / r['wall']:.3g} | {r['maxrss_mb']:.0f} | "
+                  f"{n / r['wall']:.3g} | {r['cpu']:.2f} | {n / r['cpu']:.3g} | "
+                  f"{r['maxrss_mb']:.0f} | "
                   f"{r['child_maxrss_mb']:.0f} | {r['shear'][0]:+.5f} +- {r['err'][0]:.5f} |",
                   flush=True)
         os.unlink(path)
@@ -233,9 +238,9 @@ def main(argv=None):
     out = {}
     try:
         if not args.skip_shear:
-            print("| rows | path | workers | wall s | rows/s | peak MB | child peak MB | "
-                  "g1 |")
-            print("|---|---|---|---|---|---|---|---|")
+            print("| rows | path | workers | wall s | rows/s | CPU s | rows/CPU s | peak MB | "
+                  "child peak MB | g1 |")
+            print("|---|---|---|---|---|---|---|---|---|---|")
             t0 = time.perf_counter()
             out["shear"] = bench_shear(args, folder)
             print(f"(shear benchmark {time.perf_counter() - t0:.0f} s in all)")

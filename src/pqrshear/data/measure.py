@@ -73,7 +73,8 @@ def measure_columns() -> list[Column]:
                               doc="why the object is flagged (object and problem)",
                               store="hdu:MESSAGES")] + fit[1:]
     cols += epoch_columns()
-    cols.append(Column("ess_shape", "f8", store="f4", doc="effective number of samples of the weights "
+    cols.append(Column("ess_shape", "f8", store="f4",
+                       doc="effective number of samples of the weights "
                        "times the shape prior at zero shear, what P, Q, R rest on (with "
                        "prior.size area or det they carry a size factor too; with "
                        "fit.isample.target posterior, LOW_ESS is set on it; NaN: no "
