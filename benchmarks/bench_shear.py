@@ -3,12 +3,12 @@
 Shear: a catalog of ``N`` rows in storage layout 2 (``docs/survey_scale.md``) is written
 from a block of 4,096 objects (shape-only toy: ring pairs from the BA prior, sheared by
 (0.02, 0), noise 0.1 in g, 100 samples each; their P, Q, R at the 10 expansion points)
-repeated, with an ``s2n`` column.  Each run is a fresh Python process (imports done
+repeated, with an ``s2n`` column. Each run is a fresh Python process (imports done
 before the clock starts) timing :func:`pqrshear.data.shear_stream.stream_report` (with
 ``--select s2n:10:`` and ``--bin s2n:0,30,60,1000``: the count pass and the sums pass)
-and printing its peak resident memory (``ru_maxrss`` of the process and, with workers, of its largest child),
-with its CPU seconds (process and workers): rows per CPU-second does not depend on how
-busy a shared machine is, rows per wall-second does.
+and printing its peak resident memory (``ru_maxrss`` of the process and, with workers,
+of its largest child), with its CPU seconds (process and workers): rows per CPU-second
+does not depend on how busy a shared machine is, rows per wall-second does.
 ``--in-memory`` adds the in-memory path (``read_terms`` + ``shear_report``) at the sizes
 given to it, for comparison.
 
