@@ -157,8 +157,8 @@ def read_chunk(cat, meta: CatalogMeta, names: dict, start: int, stop: int, colum
     Returns
     -------
     dict
-        ``qp (n, E, 2)``, ``curv (n, E, 2, 2)`` (float64), ``usable (n, E)`` (the stored
-        flag, and finite terms), ``flags (n,)`` int64, ``columns`` (dict of the scalar
+        ``qp (n, E, 2)``, ``curv (n, E, 2, 2)`` (float64), ``usable (n, E)`` (as
+        stored), ``flags (n,)`` int64, ``columns`` (dict of the scalar
         columns asked for, numbers as float64) and ``pairs`` (int64 or None).
     """
     n, e = max(0, min(stop, meta.n_rows) - start), meta.points.shape[0]
@@ -182,8 +182,6 @@ def read_chunk(cat, meta: CatalogMeta, names: dict, start: int, stop: int, colum
                                      sym(col("R"), (n * e,)))
         qp, curv = qp.reshape(n, e, 2), curv.reshape(n, e, 2, 2)
         usable = usable.reshape(n, e) & col("usable").reshape(n, e).astype(bool)
-    with np.errstate(invalid="ignore"):
-        usable &= np.isfinite(qp).all(axis=-1) & np.isfinite(curv).all(axis=(-2, -1))
     cols = {}
     for c in columns:
         a = col(c)

@@ -116,7 +116,11 @@ def to_storage(rows: np.ndarray, header: dict, extensions: dict, storage: dict):
             col = pack_sym(col)
             packed.append(name)
         if kind:
-            col = col.astype(kind)
+            stored = col.astype(kind)
+            if stored.dtype.kind == "f" and col.dtype.kind == "f" and \
+                    np.any(np.isfinite(col) & ~np.isfinite(stored)):
+                stored = col  # out of float32's range: this file keeps the column whole
+            col = stored
         fields.append((name, col.dtype, col.shape[1:]))
         values[name] = col
     out = np.zeros(len(rows), dtype=fields)
@@ -338,9 +342,19 @@ class CatalogFile:
             self.header = hdu.header
             self.n_rows = int(hdu.header["NAXIS2"])
             self._offset = int(hdu.fileinfo()["datLoc"])
-            self._raw = np.asarray(hdu.data).dtype if self.n_rows else \
-                hdu.columns.dtype
+            # from the header only: touching hdu.data would make astropy copy the whole
+            # table out of its memory map when the file is closed
             self._logical = {c.name for c in hdu.columns if str(c.format).endswith("L")}
+            self._raw = np.dtype([(name, hdu.columns.dtype[name].base.newbyteorder(">"),
+                                   hdu.columns.dtype[name].shape)
+                                  for name in hdu.columns.dtype.names])
+            if self._raw.itemsize != int(hdu.header["NAXIS1"]):
+                raise InputFileError(f"{self.path}: table {ext!r} has columns this reader "
+                                     "does not know (variable-length?)", value=self.path)
+            self._scaled = {c.name: (c.bscale if c.bscale is not None else 1,
+                                     c.bzero if c.bzero is not None else 0)
+                            for c in hdu.columns
+                            if c.bscale not in (None, 1) or c.bzero not in (None, 0)}
         except InputFileError:
             self.close()
             raise
@@ -385,6 +399,9 @@ class CatalogFile:
             col = raw[name]
             if name in self._logical:
                 out[name] = col == ord("T")
+            elif name in self._scaled:  # TSCAL / TZERO (unsigned integers, mostly)
+                scale, zero = self._scaled[name]
+                out[name] = col * scale + zero
             else:
                 out[name] = col.astype(col.dtype.newbyteorder("="))
         return out
