@@ -38,7 +38,7 @@ from ..config.schema import read_yaml
 from ..errors import ConfigError, PqrshearValueError, RunError
 from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
-from ..io.columns import describe_columns, storage_spec
+from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
 from .plan import Task, plan_tasks
 from .task import TaskOutput, task_columns
@@ -295,8 +295,7 @@ class CampaignDir(WorkDir):
             ext["CONFIG"] = out.config_table
         n_points = out.expand_table.shape[0]
         write_catalog(self.catalog_path(out.task), out.rows, out.header, ext,
-                      columns=describe_columns(task_columns(n_points)),
-                      storage=storage_spec(task_columns(n_points)))
+                      columns=describe_columns(task_columns(n_points)))
         record = {
             "format": FORMAT,
             "task": out.task.index,
