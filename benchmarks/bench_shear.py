@@ -77,8 +77,9 @@ t0 = time.perf_counter()
 rc = main_measure([a["stamps"], "--out", a["out"], "--workers", "1", "--no-progress",
                    "--quiet", "--overwrite"])
 t1 = time.perf_counter()
-print(json.dumps({"rc": rc, "wall": t1 - t0,
-                  "maxrss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+ru = resource.getrusage(resource.RUSAGE_SELF)
+print(json.dumps({"rc": rc, "wall": t1 - t0, "cpu": ru.ru_utime + ru.ru_stime,
+                  "maxrss_mb": ru.ru_maxrss / 1024}))
 """
 
 
@@ -208,7 +209,8 @@ def bench_measure(args, folder):
                  ids=np.arange(args.n))
     r = _child(_CHILD_MEASURE, {"stamps": stamps, "out": os.path.join(folder, "m.fits")})
     print(f"measure: {args.n} stamps, 1 worker: {r['wall']:.1f} s wall, "
-          f"{1e3 * r['wall'] / args.n:.1f} ms per object, peak {r['maxrss_mb']:.0f} MB "
+          f"{1e3 * r['wall'] / args.n:.1f} ms per object ({1e3 * r['cpu'] / args.n:.1f} ms "
+          f"CPU, imports and compilation included), peak {r['maxrss_mb']:.0f} MB "
           f"(rc {r['rc']})")
     return r
 
