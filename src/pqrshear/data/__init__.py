@@ -17,8 +17,8 @@ An adapter: it reads, writes and orchestrates, and leaves the science to
 :mod:`.meds`, :mod:`.stamps` (reader and writer), :mod:`.measure` (per-object fits and
 catalog rows), :mod:`.runner` (chunks, resume), :mod:`.catalog_shear` (the shear of
 catalogs), :mod:`.shear_stream` (the same in bounded memory, over processes or Dask),
-:mod:`.prior_fit` (priors from deep catalogs), :mod:`.cli` (the ``measure``, ``fit-
-prior``, ``shear`` subcommands).
+:mod:`.prior_fit` (priors from deep catalogs), :mod:`.cli` (the ``measure``,
+``fit-prior``, ``shear`` subcommands).
 """
 
 from .catalog_shear import CatalogTerms, read_terms, select_mask, shear_estimates, shear_report
