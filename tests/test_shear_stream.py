@@ -84,3 +84,15 @@ def test_stream_refuses_decreasing_groups(tmp_path):
                      extra={"pair": (np.arange(len(rows)) // 2)[::-1].copy()})
     with pytest.raises(PqrshearValueError, match="decrease"):
         stream_report([path], pair_col="pair", chunk_rows=8)
+
+
+@pytest.mark.slow
+def test_stream_dask(cats):
+    distributed = pytest.importorskip("distributed")
+    want = stream_report(cats, [("s2n", 20.0, np.inf)], jackknife=10, pair_col="pair",
+                         chunk_rows=300, unit_rows=500)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        got = stream_report(cats, [("s2n", 20.0, np.inf)], jackknife=10, pair_col="pair",
+                            chunk_rows=300, unit_rows=500, scheduler=cluster.scheduler_address)
+    _close(got, want, tol=0.0)
