@@ -25,10 +25,11 @@ from .base import MethodResult
 __all__ = ["ModelFitMethod", "fit_values", "ESS_SHAPE"]
 
 #: the column of the samples' effective number with the shape prior
-ESS_SHAPE = Column("ess_shape", "f8", doc="effective number of samples of the weights times "
-                   "the shape prior at zero shear, what P, Q, R rest on (with prior.size area "
-                   "or det they carry a size factor too; with fit.isample.target posterior, "
-                   "LOW_ESS is set on it; NaN: no samples)")
+ESS_SHAPE = Column("ess_shape", "f8", store="f4",
+                   doc="effective number of samples of the weights times the shape prior "
+                   "at zero shear, what P, Q, R rest on (with prior.size area or det they "
+                   "carry a size factor too; with fit.isample.target posterior, LOW_ESS is "
+                   "set on it; NaN: no samples)")
 
 
 def _check_model(model) -> None:

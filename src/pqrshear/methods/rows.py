@@ -37,11 +37,14 @@ _NO_SAMPLES = (np.zeros(0), np.zeros(0), None, None)
 def object_columns(method, n_points: int) -> list[Column]:
     """The columns every object's row has after the command's identification columns."""
     return ([Column("flags", "i4", doc="flags, bits of pqrshear.flags (0: clean)"),
+             # on disk (storage layout 2), the messages of the rows that have one go to
+             # the MESSAGES table
              Column("message", f"S{MESSAGE_LEN}",
-                    doc="why the object is flagged (object and problem)")]
+                    doc="why the object is flagged (object and problem)",
+                    store="hdu:MESSAGES")]
             + list(method.columns()) + epoch_columns()
             + [Column("expand", "f8", (2,), doc="the stencil centre s0 of the expansion "
-                                                "points")]
+                                                "points", store="header:EXPAND1,EXPAND2")]
             + ba14_columns(n_points))
 
 
