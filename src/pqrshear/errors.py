@@ -23,6 +23,8 @@ __all__ = [
     "CampaignError",
     "InputFileError",
     "OutputFileError",
+    "MomentsError",
+    "TemplateError",
 ]
 
 
@@ -106,3 +108,12 @@ class InputFileError(PqrshearError, OSError):
 class OutputFileError(PqrshearError, OSError):
     """An output cannot be written where asked (it would replace an input or an existing
     file, or the place is not writable); the message names the path."""
+
+
+class MomentsError(PqrshearValueError):
+    """Fourier-moment settings that cannot be used (weight sigma, N, limits)."""
+
+
+class TemplateError(PqrshearValueError):
+    """A template set that cannot serve a measurement: too few templates, or settings and
+    expansion points that differ from the measurement's."""

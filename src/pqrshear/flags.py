@@ -43,6 +43,13 @@ BAD_WEIGHT = 2**15
 EMPTY_IMAGE = 2**16
 # multi-epoch fits: some of the object's exposures were not used (their own flags say why)
 EPOCHS_DROPPED = 2**17
+# Fourier moments (pqrshear.moments): the PSF transform is too small inside the weight's
+# support; too many zero-weight pixels for the stationary moment covariance; the centroid
+# moments could not be brought to zero; fewer templates than asked for near the target
+MOMENTS_PSF_SMALL = 2**18
+MOMENTS_MASKED = 2**19
+MOMENTS_NO_CENTRE = 2**20
+FEW_TEMPLATES = 2**21
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -63,6 +70,10 @@ FLAGS: dict[str, int] = {
     "BAD_WEIGHT": BAD_WEIGHT,
     "EMPTY_IMAGE": EMPTY_IMAGE,
     "EPOCHS_DROPPED": EPOCHS_DROPPED,
+    "MOMENTS_PSF_SMALL": MOMENTS_PSF_SMALL,
+    "MOMENTS_MASKED": MOMENTS_MASKED,
+    "MOMENTS_NO_CENTRE": MOMENTS_NO_CENTRE,
+    "FEW_TEMPLATES": FEW_TEMPLATES,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}
@@ -74,7 +85,8 @@ _NAME_OF = {v: k for k, v in FLAGS.items()}
 #: reaches), so dropping them cannot bias the shear; flags that do depend on it
 #: (``LM_AT_BOUNDS``, ``LOW_ESS`` ...) are recorded and counted, and the object stays.
 DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION",
-              "PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE")
+              "PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE", "MOMENTS_PSF_SMALL",
+              "MOMENTS_MASKED")
 
 
 def flag_mask(names) -> int:

@@ -1,0 +1,76 @@
+"""Compiled template sums of the Fourier-moment method (see :mod:`pqrshear.moments.pqr`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numba import njit
+
+
+@njit
+def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
+    """Add each candidate template's Gaussian likelihood and its shear derivatives.
+
+    Parameters
+    ----------
+    target : (4,) even moments of the target
+    cinv : (4, 4) inverse noise covariance
+    norm : float, ``1 / ((2 pi)^2 sqrt(det C) n_templates)``
+    m : (n, E, 6) template moments; dm (n, E, 6, 2); d2m (n, E, 6, 2, 2)
+    cand : (n_cand,) int64 template indices
+    P (E,), Q (E, 2), R (E, 2, 2) : outputs, zeroed here
+
+    For ``L = N(M - m(g); C)``: ``dL = L u.dm``, ``d2L = L [(u.dm_i)(u.dm_j)
+    - dm_i^T C^-1 dm_j + u.d2m_ij]`` with ``u = C^-1 (M - m)``.
+    """
+    E = m.shape[1]
+    P[:] = 0.0
+    Q[:] = 0.0
+    R[:] = 0.0
+    d = np.empty(4)
+    u = np.empty(4)
+    cd = np.empty((4, 2))
+    for c in range(cand.shape[0]):
+        t = cand[c]
+        for e in range(E):
+            for a in range(4):
+                d[a] = target[a] - m[t, e, a]
+            chi2 = 0.0
+            for a in range(4):
+                s = 0.0
+                for b in range(4):
+                    s += cinv[a, b] * d[b]
+                u[a] = s
+                chi2 += s * d[a]
+            L = norm * math.exp(-0.5 * chi2)
+            if L == 0.0:
+                continue
+            for i in range(2):
+                for a in range(4):
+                    s = 0.0
+                    for b in range(4):
+                        s += cinv[a, b] * dm[t, e, b, i]
+                    cd[a, i] = s
+            a0 = 0.0
+            a1 = 0.0
+            for a in range(4):
+                a0 += u[a] * dm[t, e, a, 0]
+                a1 += u[a] * dm[t, e, a, 1]
+            P[e] += L
+            Q[e, 0] += L * a0
+            Q[e, 1] += L * a1
+            for i in range(2):
+                ai = a0 if i == 0 else a1
+                for j in range(i, 2):
+                    aj = a0 if j == 0 else a1
+                    b = 0.0
+                    cc = 0.0
+                    for a in range(4):
+                        b += dm[t, e, a, i] * cd[a, j]
+                        cc += u[a] * d2m[t, e, a, i, j]
+                    v = L * (ai * aj - b + cc)
+                    R[e, i, j] += v
+                    if j != i:
+                        R[e, j, i] += v

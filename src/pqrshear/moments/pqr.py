@@ -1,0 +1,89 @@
+"""P, Q, R of a target's moments: the template average of their Gaussian likelihood.
+
+For a target with even moments ``M`` and noise covariance ``C`` (4x4), at expansion shear
+``g_e``,
+
+    P(M | g) = 1/n sum_t N(M - m_t(g); C),       N(d; C) = exp(-d^T C^-1 d / 2)
+                                                          / ((2 pi)^2 sqrt(det C))
+
+with ``m_t(g)`` template ``t``'s even moments sheared by ``g`` and centred there (its odd
+moments zero: the centroid condition, whose density over the template's translations
+integrates to one, see ``docs/moments.md``); Q and R are its gradient and Hessian in
+``g`` from the templates' derivatives.  ``P`` integrates to one over ``M`` (less the
+mass of the sigma cut).  Only templates within ``sigma_cut`` of the target, in the metric
+of ``C^-1``, at some expansion point enter the sum; a k-d tree over all (template, point)
+moments, whitened by a reference covariance, finds them with one query per target.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..errors import TemplateError
+from ._kernels import template_sum
+from .templates import TemplateSet
+
+__all__ = ["TemplateSampler"]
+
+
+class TemplateSampler:
+    """A template set ready for P, Q, R sums (a k-d tree over its whitened moments).
+
+    Parameters
+    ----------
+    templates : TemplateSet
+    ref_cov : ndarray (4, 4)
+        Covariance that whitens the tree (the typical target's); any target covariance
+        is handled exactly, the query radius grows with its largest eigenvalue relative
+        to this one.
+    sigma_cut : float
+        Templates farther than this (in units of the target's noise, at every expansion
+        point) are left out.
+    """
+
+    def __init__(self, templates: TemplateSet, ref_cov, sigma_cut: float = 6.0):
+        if not sigma_cut > 0:
+            raise TemplateError(f"sigma_cut must be positive, got {sigma_cut}", sigma_cut)
+        self.templates = templates
+        self.sigma_cut = float(sigma_cut)
+        ref_cov = np.asarray(ref_cov, dtype=np.float64)
+        self._chol = np.linalg.cholesky(ref_cov)
+        self._ref_inv = np.linalg.inv(ref_cov)
+        self._m = np.ascontiguousarray(templates.m)
+        self._dm = np.ascontiguousarray(templates.dm)
+        self._d2m = np.ascontiguousarray(templates.d2m)
+        n, E = self._m.shape[:2]
+        self._E = E
+        white = np.linalg.solve(self._chol, self._m[..., :4].reshape(-1, 4).T).T
+        self._tree = cKDTree(white)
+
+    def candidates(self, target, cov) -> np.ndarray:
+        """Indices of the templates within the cut of ``target`` at some expansion point."""
+        # chi2_ref <= chi2 * lambda_max(C_ref^-1 C): a radius that misses no template
+        lam = float(np.max(np.linalg.eigvals(self._ref_inv @ cov).real))
+        radius = self.sigma_cut * np.sqrt(max(lam, 1e-300))
+        w = np.linalg.solve(self._chol, np.asarray(target, dtype=np.float64))
+        hits = self._tree.query_ball_point(w, radius, return_sorted=False)
+        if not hits:
+            return np.zeros(0, dtype=np.int64)
+        return np.unique(np.asarray(hits, dtype=np.int64) // self._E)
+
+    def pqr(self, target, cov, cand=None):
+        """P (E,), Q (E, 2), R (E, 2, 2) of even moments ``target`` with covariance ``cov``,
+        and the number of templates summed."""
+        target = np.ascontiguousarray(target, dtype=np.float64)
+        cov = np.asarray(cov, dtype=np.float64)
+        if cand is None:
+            cand = self.candidates(target, cov)
+        E = self._E
+        P, Q, R = np.zeros(E), np.zeros((E, 2)), np.zeros((E, 2, 2))
+        sign, logdet = np.linalg.slogdet(cov)
+        if sign <= 0:
+            raise TemplateError("the target's moment covariance is not positive definite",
+                                cov)
+        norm = np.exp(-0.5 * logdet) / ((2.0 * np.pi) ** 2 * len(self.templates))
+        cinv = np.ascontiguousarray(np.linalg.inv(cov))
+        template_sum(target, cinv, norm, self._m, self._dm, self._d2m,
+                     np.ascontiguousarray(cand, dtype=np.int64), P, Q, R)
+        return P, Q, R, int(len(cand))

@@ -1,0 +1,358 @@
+"""Templates: noiseless galaxies' moments and their shear derivatives at expansion points.
+
+Lensing's area-preserving shear with reduced shear ``g`` maps the surface brightness to
+``f_g(x) = f(A^-1 x)``, ``A = (1 - |g|^2)^-1/2 [[1 + g1, g2], [g2, 1 - g1]]`` (GalSim's
+``Shear.getMatrix()``, acting on ``(u, v)``).  Its transform is ``I(A k)`` (``A`` is
+symmetric) and, changing variables (``det A = 1``),
+
+    M_a(g) = c sum_grid Phi_a(B k) I(k),   Phi_a = W F_a,   B = A^-1,
+
+so the shear moves into the filter: the first and second derivatives in ``(g1, g2)`` are
+further weighted sums of the same deconvolved transform (:func:`sheared_filters`).  The
+derivatives are taken at a fixed position of the unsheared template (the shear acts about
+its centre at the expansion point): at each expansion point ``g_e`` the template is first
+shifted so that its sheared odd moments vanish there.
+
+A :class:`TemplateSet` keeps, for every template and expansion point, the six moments,
+their gradient and Hessian in ``g``, and the shift that centres it; it is tied to its
+weight (sigma, N) and its expansion points.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import InputFileError, OutputFileError, TemplateError
+from ..observation import Observation
+from .moments import KSigmaWeight, centroid_jacobian, deconvolved_transform
+
+__all__ = ["TemplateSet", "sheared_filters", "template_moments", "template_from_kdata",
+           "MIN_TEMPLATES"]
+
+#: fewest templates a set may have by default (see docs/moments.md)
+MIN_TEMPLATES = 200
+
+
+def _shear_matrices(g1, g2):
+    """``B = A^-1`` and its first and second derivatives in ``(g1, g2)``."""
+    gsq = g1 * g1 + g2 * g2
+    if not gsq < 1.0:
+        raise TemplateError(f"expansion shear must have |g| < 1, got ({g1}, {g2})", (g1, g2))
+    gam = 1.0 / np.sqrt(1.0 - gsq)
+    gvec = np.array([g1, g2])
+    dgam = gvec * gam ** 3
+    d2gam = np.eye(2) * gam ** 3 + 3.0 * np.outer(gvec, gvec) * gam ** 5
+    M0 = np.array([[1.0 - g1, -g2], [-g2, 1.0 + g1]])
+    dM0 = np.array([[[-1.0, 0.0], [0.0, 1.0]], [[0.0, -1.0], [-1.0, 0.0]]])
+    B = gam * M0
+    dB = np.stack([dgam[i] * M0 + gam * dM0[i] for i in range(2)])
+    d2B = np.empty((2, 2, 2, 2))
+    for i in range(2):
+        for j in range(2):
+            d2B[i, j] = d2gam[i, j] * M0 + dgam[i] * dM0[j] + dgam[j] * dM0[i]
+    return B, dB, d2B
+
+
+def sheared_filters(ku, kv, weight: KSigmaWeight, g=(0.0, 0.0)):
+    """``Phi_a(B(g) k)`` and its first and second derivatives in ``g``.
+
+    Returns
+    -------
+    phi : ndarray (6, n)
+        The filters of ``M_F, M_R, M_+, M_x, M_X, M_Y`` (the odd ones without ``i``).
+    dphi : ndarray (6, 2, n)
+    d2phi : ndarray (6, 2, 2, n)
+    """
+    B, dB, d2B = _shear_matrices(float(g[0]), float(g[1]))
+    k = np.stack([ku, kv])                          # (2, n)
+    q = B @ k
+    dq = np.einsum("iab,bn->ian", dB, k)            # (2, 2, n): derivative i, component a
+    d2q = np.einsum("ijab,bn->ijan", d2B, k)
+    qu, qv = q
+    s = qu * qu + qv * qv
+    a = weight.sigma ** 2 / (2.0 * weight.N)
+    N = weight.N
+    base = np.clip(1.0 - a * s, 0.0, None)
+    W = base ** N
+    W1 = -N * a * base ** (N - 1)
+    W2 = N * (N - 1) * a * a * base ** (N - 2)
+    n = qu.size
+    zero, one = np.zeros(n), np.ones(n)
+    # polynomial factors, their gradients (2, n) and Hessians (2, 2)
+    P = np.stack([one, s, qu * qu - qv * qv, 2.0 * qu * qv, qu, qv])
+    gP = np.stack([np.stack([zero, zero]), 2.0 * q, np.stack([2.0 * qu, -2.0 * qv]),
+                   np.stack([2.0 * qv, 2.0 * qu]), np.stack([one, zero]),
+                   np.stack([zero, one])])                               # (6, 2, n)
+    HP = np.zeros((6, 2, 2))
+    HP[1] = 2.0 * np.eye(2)
+    HP[2] = np.diag([2.0, -2.0])
+    HP[3] = np.array([[0.0, 2.0], [2.0, 0.0]])
+    phi = W * P
+    grad = 2.0 * W1 * q[None] * P[:, None] + W * gP                      # (6, 2, n)
+    hess = (4.0 * W2 * P)[:, None, None] * q[None, :, None] * q[None, None, :]
+    hess = hess + (2.0 * W1 * P)[:, None, None] * np.eye(2)[None, :, :, None]
+    qg = q[None, :, None] * gP[:, None, :]                               # (6, a, b, n)
+    hess = hess + 2.0 * W1 * (qg + np.swapaxes(qg, 1, 2))
+    hess = hess + W * HP[:, :, :, None]
+    dphi = np.einsum("xan,ian->xin", grad, dq)
+    d2phi = (np.einsum("ian,xabn,jbn->xijn", dq, hess, dq)
+             + np.einsum("xan,ijan->xijn", grad, d2q))
+    return phi, dphi, d2phi
+
+
+def _filters_at(kd, weight, g):
+    key = ("sheared", weight.sigma, weight.N, float(g[0]), float(g[1]))
+    out = kd.extra.get(key)
+    if out is None:
+        out = kd.extra[key] = sheared_filters(kd.ku, kd.kv, weight, g)
+    return out
+
+
+def template_moments(kd, weight: KSigmaWeight, g=(0.0, 0.0), shift=(0.0, 0.0),
+                     derivatives: bool = True):
+    """Moments of the template sheared by ``g`` and their ``g``-derivatives.
+
+    ``shift`` moves the *unsheared* template's origin (phase ``exp(i k.shift)``); the shear
+    acts about that origin.
+
+    Returns
+    -------
+    m (6,), dm (6, 2), d2m (6, 2, 2)
+        (``dm, d2m`` are None without ``derivatives``.)
+    """
+    Ik = kd.I * np.exp(1j * (kd.ku * shift[0] + kd.kv * shift[1]))
+    phi, dphi, d2phi = _filters_at(kd, weight, g)
+    if not derivatives:
+        m = np.empty(6)
+        m[:4] = kd.c * (phi[:4] @ Ik.real)
+        m[4:] = -kd.c * (phi[4:] @ Ik.imag)
+        return m, None, None
+    part = np.concatenate([np.repeat(Ik.real[None], 4, 0), np.repeat(-Ik.imag[None], 2, 0)])
+    m = kd.c * np.einsum("xn,xn->x", phi, part)
+    dm = kd.c * np.einsum("xin,xn->xi", dphi, part)
+    d2m = kd.c * np.einsum("xijn,xn->xij", d2phi, part)
+    return m, dm, d2m
+
+
+def _centre_template(kd, weight, g, max_iter=30, tol=1e-12):
+    """The unsheared shift ``y`` that puts the template's odd moments at ``g`` to zero."""
+    B, _, _ = _shear_matrices(float(g[0]), float(g[1]))
+    x0 = np.zeros(2)   # shift of the sheared image
+    scale = 1.0 / weight.kmax
+    for _ in range(max_iter):
+        y = B @ x0
+        m, _, _ = template_moments(kd, weight, g, y, derivatives=False)
+        jac = centroid_jacobian(m[:4])
+        step = np.linalg.solve(jac, m[4:])
+        x0 = x0 - step
+        if np.hypot(*step) < tol * scale:
+            return B @ x0, True
+    return B @ x0, False
+
+
+def template_from_kdata(kd, weight: KSigmaWeight, points):
+    """Moments, derivatives and centring shift of one template at every expansion point.
+
+    Returns
+    -------
+    m (E, 6), dm (E, 6, 2), d2m (E, 6, 2, 2), shift (E, 2), ok (bool)
+    """
+    points = np.asarray(points, dtype=np.float64)
+    E = len(points)
+    m = np.empty((E, 6))
+    dm = np.empty((E, 6, 2))
+    d2m = np.empty((E, 6, 2, 2))
+    shift = np.empty((E, 2))
+    ok = True
+    for e, g in enumerate(points):
+        y, conv = _centre_template(kd, weight, g)
+        ok &= conv
+        m[e], dm[e], d2m[e] = template_moments(kd, weight, g, y)
+        shift[e] = y
+    return m, dm, d2m, shift, ok
+
+
+def _radius_factor(points) -> float:
+    gmax = float(np.max(np.hypot(points[:, 0], points[:, 1]))) if len(points) else 0.0
+    # the largest stretch of B^-1 = A: (1 + |g|) / sqrt(1 - |g|^2), plus a grid cell
+    return (1.0 + gmax) / np.sqrt(1.0 - gmax * gmax) * 1.02
+
+
+@dataclass
+class TemplateSet:
+    """Noiseless templates' moments and their shear derivatives at expansion points.
+
+    Attributes
+    ----------
+    weight : KSigmaWeight
+        The weight they were measured with (a target must use the same).
+    points : ndarray (E, 2)
+        Expansion shears.
+    m : ndarray (n, E, 6)
+        ``M_F, M_R, M_+, M_x, M_X, M_Y`` of each template sheared by each point, centred
+        there (``M_X = M_Y = 0``).
+    dm : ndarray (n, E, 6, 2)
+        Their gradient in ``(g1, g2)``.
+    d2m : ndarray (n, E, 6, 2, 2)
+        Their Hessian.
+    shift : ndarray (n, E, 2)
+        The shift of the unsheared template that centres it at each point.
+    """
+
+    weight: KSigmaWeight
+    points: np.ndarray
+    m: np.ndarray
+    dm: np.ndarray
+    d2m: np.ndarray
+    shift: np.ndarray
+
+    def __post_init__(self):
+        self.points = np.asarray(self.points, dtype=np.float64)
+        n, E = self.m.shape[:2]
+        shapes = {"m": (n, E, 6), "dm": (n, E, 6, 2), "d2m": (n, E, 6, 2, 2),
+                  "shift": (n, E, 2)}
+        for name, shape in shapes.items():
+            if getattr(self, name).shape != shape:
+                raise TemplateError(f"TemplateSet.{name} must have shape {shape}, got "
+                                    f"{getattr(self, name).shape}", name)
+        if self.points.shape != (E, 2):
+            raise TemplateError(f"TemplateSet.points must have shape ({E}, 2), got "
+                                f"{self.points.shape}", self.points.shape)
+
+    def __len__(self) -> int:
+        return self.m.shape[0]
+
+    @property
+    def centroid_jacobian(self) -> np.ndarray:
+        """``d(M_X, M_Y) / d(shift)`` of each template at each point, (n, E, 2, 2): the
+        density of the centroid condition per unit area of translation."""
+        mr, mp, mx = self.m[..., 1], self.m[..., 2], self.m[..., 3]
+        out = np.empty(self.m.shape[:2] + (2, 2))
+        out[..., 0, 0] = -0.5 * (mr + mp)
+        out[..., 0, 1] = out[..., 1, 0] = -0.5 * mx
+        out[..., 1, 1] = -0.5 * (mr - mp)
+        return out
+
+    def require(self, n_min: int = MIN_TEMPLATES) -> TemplateSet:
+        """Self, or :class:`TemplateError` when it has fewer than ``n_min`` templates."""
+        if len(self) < n_min:
+            raise TemplateError(f"the template set has {len(self)} templates; at least "
+                                f"{n_min} are needed (build more from the deep sample)",
+                                len(self))
+        return self
+
+    def check_compatible(self, weight: KSigmaWeight, points) -> None:
+        """:class:`TemplateError` unless ``weight`` and ``points`` are the set's own."""
+        if (weight.sigma, weight.N) != (self.weight.sigma, self.weight.N):
+            raise TemplateError(f"the templates were measured with weight sigma "
+                                f"{self.weight.sigma}, N {self.weight.N}; the targets use "
+                                f"sigma {weight.sigma}, N {weight.N}", weight)
+        points = np.asarray(points, dtype=np.float64)
+        if points.shape != self.points.shape or not np.allclose(points, self.points,
+                                                                rtol=0, atol=1e-12):
+            raise TemplateError("the templates were built at other expansion points "
+                                f"({self.points.tolist()}) than asked for "
+                                f"({points.tolist()}); rebuild them at these", points)
+
+    # building -----------------------------------------------------------------------
+    @classmethod
+    def from_observations(cls, observations, weight: KSigmaWeight, points,
+                          n_min: int = MIN_TEMPLATES) -> TemplateSet:
+        """Templates from noiseless (or deep) stamps with their PSFs.
+
+        Stamps with flags from :func:`~pqrshear.moments.deconvolved_transform` or whose
+        centring fails are refused with their index and reason.
+        """
+        points = np.asarray(points, dtype=np.float64)
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise TemplateError(f"points must have shape (E, 2), got {points.shape}", points)
+        rf = _radius_factor(points)
+        rows, cache, grids = [], {}, {}
+        for i, obs in enumerate(observations):
+            kd = deconvolved_transform(obs, weight, radius_factor=rf, psf_cache=cache)
+            # stamps on one grid share their (sheared) filters
+            gkey = (obs.shape, obs.jacobian.astuple()[2:])
+            kd.extra = grids.setdefault(gkey, kd.extra)
+            if kd.flags:
+                raise TemplateError(f"template {i} cannot be used: {kd.message}", i)
+            m, dm, d2m, shift, ok = template_from_kdata(kd, weight, points)
+            if not ok:
+                raise TemplateError(f"template {i}: its centroid moments could not be "
+                                    "brought to zero", i)
+            rows.append((m, dm, d2m, shift))
+        if not rows:
+            raise TemplateError(f"no templates given; at least {n_min} are needed", 0)
+        out = cls(weight, points, *(np.stack([r[k] for r in rows]) for k in range(4)))
+        return out.require(n_min)
+
+    @classmethod
+    def from_galsim(cls, profiles, psf, weight: KSigmaWeight, points, scale: float = 1.0,
+                    stamp_size: int = 48, n_min: int = MIN_TEMPLATES,
+                    gsparams=None) -> TemplateSet:
+        """Templates drawn noiselessly by GalSim: each profile convolved with ``psf``,
+        drawn with its pixel on a ``stamp_size`` stamp of pixel ``scale``; the PSF image
+        is drawn with its pixel too."""
+        observations = list(galsim_observations(profiles, psf, scale, stamp_size, gsparams))
+        return cls.from_observations(observations, weight, points, n_min=n_min)
+
+    # files ------------------------------------------------------------------------------
+    def write(self, path, overwrite: bool = False) -> None:
+        """Write to a FITS file (refuses to replace an existing one unless ``overwrite``)."""
+        from astropy.io import fits
+
+        path = os.fspath(path)
+        if os.path.exists(path) and not overwrite:
+            raise OutputFileError(f"{path} exists; pass overwrite=True to replace it", path)
+        hdr = fits.Header()
+        hdr["PQRKIND"] = ("moment-templates", "pqrshear Fourier-moment template set")
+        hdr["WSIGMA"] = (self.weight.sigma, "k-sigma weight sigma (sky units)")
+        hdr["WN"] = (self.weight.N, "k-sigma weight power N")
+        hdr["NTEMPL"] = (len(self), "number of templates")
+        hdus = [fits.PrimaryHDU(header=hdr)]
+        for name in ("points", "m", "dm", "d2m", "shift"):
+            hdus.append(fits.ImageHDU(np.ascontiguousarray(getattr(self, name)),
+                                      name=name.upper()))
+        tmp = f"{path}.tmp-{os.getpid()}"
+        fits.HDUList(hdus).writeto(tmp, overwrite=True)
+        os.replace(tmp, path)
+
+    @classmethod
+    def read(cls, path) -> TemplateSet:
+        """Read a set written by :meth:`write`."""
+        from astropy.io import fits
+
+        path = os.fspath(path)
+        try:
+            with fits.open(path) as hdul:
+                hdr = hdul[0].header
+                if hdr.get("PQRKIND") != "moment-templates":
+                    raise InputFileError(f"{path} is not a pqrshear moment-template file "
+                                         "(no PQRKIND = moment-templates)", path)
+                arrays = {n: np.array(hdul[n.upper()].data, dtype=np.float64)
+                          for n in ("points", "m", "dm", "d2m", "shift")}
+                weight = KSigmaWeight(sigma=float(hdr["WSIGMA"]), N=int(hdr["WN"]))
+        except (OSError, KeyError) as exc:
+            if isinstance(exc, InputFileError):
+                raise
+            raise InputFileError(f"cannot read the template set {path}: {exc}", path) from exc
+        return cls(weight, arrays["points"], arrays["m"], arrays["dm"], arrays["d2m"],
+                   arrays["shift"])
+
+
+def galsim_observations(profiles, psf, scale, stamp_size, gsparams=None):
+    """Noiseless :class:`Observation` of each GalSim profile convolved with ``psf``."""
+    import galsim
+
+    psf_img = psf.drawImage(nx=stamp_size, ny=stamp_size, scale=scale).array
+    jac_kw = dict(scale=scale)
+    from ..jacobian import Jacobian
+
+    jac = Jacobian.centred((stamp_size, stamp_size), **jac_kw)
+    psf_obs = Observation(psf_img, jacobian=jac)
+    for prof in profiles:
+        obj = galsim.Convolve([prof, psf], gsparams=gsparams)
+        img = obj.drawImage(nx=stamp_size, ny=stamp_size, scale=scale).array
+        yield Observation(img, jacobian=jac, psf=psf_obs)
