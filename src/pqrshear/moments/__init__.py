@@ -7,12 +7,22 @@ turns a target's moments into P, Q, R at the expansion points (:mod:`.pqr`);
 derivations: ``docs/moments.md`` and the docstring of :mod:`.moments`.
 """
 
-from .moments import (EVEN_NAMES, MOMENT_NAMES, ODD_NAMES, KData, KSigmaWeight, Moments,
-                      centre_shift, deconvolved_transform, measure_moments, moment_covariance,
-                      moments_of)
-from .templates import MIN_TEMPLATES, TemplateSet, sheared_filters, template_moments
-from .pqr import TemplateSampler
 from .method import MomentMethod
+from .moments import (
+                      EVEN_NAMES,
+                      MOMENT_NAMES,
+                      ODD_NAMES,
+                      KData,
+                      KSigmaWeight,
+                      Moments,
+                      centre_shift,
+                      deconvolved_transform,
+                      measure_moments,
+                      moment_covariance,
+                      moments_of,
+)
+from .pqr import TemplateSampler
+from .templates import MIN_TEMPLATES, TemplateSet, sheared_filters, template_moments
 
 __all__ = ["EVEN_NAMES", "MOMENT_NAMES", "ODD_NAMES", "KData", "KSigmaWeight", "Moments",
            "centre_shift", "deconvolved_transform", "measure_moments", "moment_covariance",

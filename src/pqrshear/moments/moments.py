@@ -74,7 +74,7 @@ class KSigmaWeight:
 
     sigma: float = 2.0
     N: int = 4
-    max_deconv: float = 100.0
+    max_deconv: float = 5.0
     max_masked: float = 0.02
 
     def __post_init__(self):

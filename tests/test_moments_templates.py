@@ -1,0 +1,209 @@
+"""Templates' shear derivatives, P(M|g) and its normalisation, the template set, the method."""
+
+import numpy as np
+import pytest
+
+from pqrshear import Jacobian, Observation, flags
+from pqrshear.errors import InputFileError, OutputFileError, TemplateError
+from pqrshear.moments import (
+    KSigmaWeight,
+    MomentMethod,
+    TemplateSampler,
+    TemplateSet,
+    deconvolved_transform,
+    measure_moments,
+    moments_of,
+    template_moments,
+)
+
+galsim = pytest.importorskip("galsim")
+
+GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
+                      xvalue_accuracy=1e-8, maximum_fft_size=16384)
+WEIGHT = KSigmaWeight(sigma=2.5, N=8)
+JAC = Jacobian(row0=23.5, col0=23.5, dudcol=0.78, dudrow=0.12, dvdcol=-0.05, dvdrow=0.81)
+PSF = galsim.Moffat(beta=3.5, fwhm=2.4, gsparams=GSP)
+
+
+def _obs(gal, jac=JAC, n=48):
+    wcs = jac.to_galsim()
+    img = galsim.Convolve([gal, PSF], gsparams=GSP).drawImage(nx=n, ny=n, wcs=wcs).array
+    pimg = PSF.drawImage(nx=n, ny=n, wcs=wcs).array
+    return Observation(img, jacobian=jac, psf=Observation(pimg, jacobian=jac))
+
+
+def _population(rng, n, offset=False):
+    out = []
+    for _ in range(n):
+        g = rng.normal(0.0, 0.2, 2)
+        g *= min(1.0, 0.7 / np.hypot(*g))
+        gal = galsim.Exponential(half_light_radius=rng.uniform(1.0, 2.0),
+                                 flux=rng.lognormal(0.0, 0.3), gsparams=GSP)
+        gal = gal.shear(g1=g[0], g2=g[1])
+        if offset:
+            gal = gal.shift(*rng.normal(0.0, 0.3, 2))
+        out.append(gal)
+    return out
+
+
+def test_shear_derivatives_match_finite_differences_of_galsim_images():
+    """Analytic d/dg and d2/dg2 of all six moments against 5-point finite differences
+    (h = 0.02) of GalSim-sheared images, about a fixed origin, through a skewed WCS.
+
+    First derivatives: relative error < 1e-4 (measured 5e-6: the 4th-order stencil leaves
+    ~h^4, rendering errors / h).  Second derivatives: < 1e-3 (measured 2e-4, GalSim's
+    rendering errors of ~1e-8 of M_F divided by h^2).  With N = 4 on this 48-pixel stamp
+    the same first-derivative comparison gives 1.8e-3: the aliasing of the weight's kink
+    (docs/moments.md), which N = 8 brings to 5e-7."""
+    gal = (galsim.Exponential(half_light_radius=1.5, gsparams=GSP)
+           .shear(g1=0.2, g2=-0.1).shift(0.3, -0.2))
+    kd = deconvolved_transform(_obs(gal), WEIGHT, radius_factor=1.1)
+    m0, dm, d2m = template_moments(kd, WEIGHT)
+    np.testing.assert_allclose(m0, moments_of(deconvolved_transform(_obs(gal), WEIGHT), WEIGHT),
+                               rtol=0, atol=1e-12 * m0[0])
+
+    def moments(g1, g2):
+        return moments_of(deconvolved_transform(_obs(gal.shear(g1=g1, g2=g2)), WEIGHT), WEIGHT)
+
+    h = 0.02
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        f = [moments(*(s * e)) for s in (-2, -1, 1, 2)]
+        fd = (f[0] - 8 * f[1] + 8 * f[2] - f[3]) / (12 * h)
+        fd2 = (-f[0] + 16 * f[1] - 30 * m0 + 16 * f[2] - f[3]) / (12 * h * h)
+        assert np.abs(fd - dm[:, i]).max() < 1e-4 * np.abs(dm[:, i]).max()
+        assert np.abs(fd2 - d2m[:, i, i]).max() < 1e-3 * np.abs(d2m[:, i, i]).max()
+    # the mixed derivative from the four diagonal points
+    f = {(a, b): moments(a * h, b * h) for a in (-1, 1) for b in (-1, 1)}
+    fd12 = (f[1, 1] - f[1, -1] - f[-1, 1] + f[-1, -1]) / (4 * h * h)
+    # second-order stencil: error ~h^2 d4m ~ 1e-3 of d2m
+    assert np.abs(fd12 - d2m[:, 0, 1]).max() < 3e-3 * np.abs(d2m[:, 0, 1]).max()
+    np.testing.assert_allclose(d2m[:, 0, 1], d2m[:, 1, 0])
+
+
+def test_templates_are_centred_at_each_point():
+    rng = np.random.default_rng(5)
+    points = np.array([[0.0, 0.0], [0.05, -0.03]])
+    ts = TemplateSet.from_observations([_obs(g) for g in _population(rng, 3, offset=True)],
+                                       WEIGHT, points, n_min=3)
+    np.testing.assert_allclose(ts.m[..., 4:], 0.0, atol=1e-12 * ts.m[..., 0].max())
+    jac = ts.centroid_jacobian
+    assert np.all(np.linalg.det(jac) > 0) and np.all(jac[..., 0, 0] < 0)
+
+
+@pytest.fixture(scope="module")
+def template_set():
+    """60 symmetric exp templates (centred, so that centring does not move with g) at
+    zero and four points 1e-3 away."""
+    rng = np.random.default_rng(11)
+    h = 1e-3
+    points = np.array([[0.0, 0.0], [h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]])
+    obs = [_obs(g) for g in _population(rng, 60)]
+    return TemplateSet.from_observations(obs, WEIGHT, points, n_min=50), obs
+
+
+def _target_cov(ts, obs, snr=20.0):
+    """The covariance of a stamp with noise for matched S/N ~ snr of a template."""
+    img = obs.image
+    sigma_n = np.sqrt((img ** 2).sum()) / snr
+    weight = np.full(img.shape, 1.0 / sigma_n ** 2)
+    noisy = Observation(img, weight=weight, jacobian=obs.jacobian, psf=obs.psf)
+    return measure_moments(noisy, WEIGHT).cov_even
+
+
+def test_q_and_r_are_the_derivatives_of_p(template_set):
+    """Q, R at zero against central differences of P, Q over points 1e-3 away (each point's
+    templates sheared exactly): relative error ~h^2 ~ 1e-6, allowed 1e-4."""
+    ts, obs = template_set
+    cov = _target_cov(ts, obs[0])
+    sampler = TemplateSampler(ts, cov, sigma_cut=8.0)
+    h = ts.points[1, 0]
+    rng = np.random.default_rng(2)
+    for t in (0, 7, 21):
+        target = ts.m[t, 0, :4] + rng.multivariate_normal(np.zeros(4), cov)
+        P, Q, R, n_used = sampler.pqr(target, cov)
+        assert n_used >= 1 and np.all(P > 0)
+        q_fd = np.array([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)])
+        print("Q/P", Q[0] / P[0], "rel err", np.abs(Q[0] - q_fd).max() / np.abs(Q[0]).max())
+        np.testing.assert_allclose(Q[0], q_fd, rtol=1e-4, atol=1e-4 * np.abs(Q[0]).max())
+        r_fd = np.array([(Q[1] - Q[2]) / (2 * h), (Q[3] - Q[4]) / (2 * h)])
+        scale = np.abs(R[0]).max()
+        np.testing.assert_allclose(R[0], r_fd, rtol=0, atol=1e-4 * scale)
+
+
+def test_p_integrates_to_one_over_the_moments(template_set):
+    """Monte Carlo integral of P(M|g) over the four even moments, importance-sampled from
+    the templates' moments broadened by 2C (the proposal q is known exactly).
+
+    Expected: 1 less the mass the sigma cut drops (chi^2_4 > 36: 1.2e-7), within the
+    Monte Carlo error (4 standard errors)."""
+    ts, obs = template_set
+    cov = _target_cov(ts, obs[0], snr=10.0)
+    sampler = TemplateSampler(ts, cov, sigma_cut=6.0)
+    rng = np.random.default_rng(7)
+    nmc = 4000
+    prop_cov = 2.0 * cov
+    pick = rng.integers(0, len(ts), nmc)
+    draws = ts.m[pick, 0, :4] + rng.multivariate_normal(np.zeros(4), prop_cov, nmc)
+    inv = np.linalg.inv(prop_cov)
+    norm = 1.0 / ((2 * np.pi) ** 2 * np.sqrt(np.linalg.det(prop_cov)))
+    ratios = np.empty(nmc)
+    for i, x in enumerate(draws):
+        d = x[None, :] - ts.m[:, 0, :4]
+        q = norm * np.mean(np.exp(-0.5 * np.einsum("ta,ab,tb->t", d, inv, d)))
+        ratios[i] = sampler.pqr(x, cov)[0][0] / q
+    mean, err = ratios.mean(), ratios.std() / np.sqrt(nmc)
+    print(f"MC integral of P: {mean:.4f} +- {err:.4f}")
+    assert abs(mean - 1.0) < 4.0 * err, (mean, err)
+    assert err < 0.02
+
+
+def test_template_set_refuses_too_few_and_round_trips(tmp_path, template_set):
+    ts, obs = template_set
+    with pytest.raises(TemplateError, match="at least 100 are needed"):
+        ts.require(100)
+    with pytest.raises(TemplateError, match="at least 200 are needed"):
+        TemplateSet.from_observations(obs[:2], WEIGHT, ts.points)
+    path = tmp_path / "templates.fits"
+    ts.write(path)
+    with pytest.raises(OutputFileError, match="exists"):
+        ts.write(path)
+    back = TemplateSet.read(path)
+    for name in ("points", "m", "dm", "d2m", "shift"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(ts, name))
+    assert (back.weight.sigma, back.weight.N) == (WEIGHT.sigma, WEIGHT.N)
+    (tmp_path / "other.fits").write_bytes(b"not fits")
+    with pytest.raises(InputFileError):
+        TemplateSet.read(tmp_path / "other.fits")
+    with pytest.raises(TemplateError, match="other expansion points"):
+        ts.check_compatible(WEIGHT, ts.points + 0.01)
+    with pytest.raises(TemplateError, match="sigma"):
+        ts.check_compatible(KSigmaWeight(sigma=3.0, N=8), ts.points)
+
+
+def test_moment_method_measures_and_flags(template_set):
+    ts, obs = template_set
+    method = MomentMethod(ts, min_templates=50)
+    assert method.name == "moments"
+    rng = np.random.default_rng(4)
+    img = obs[3].image
+    sigma_n = np.sqrt((img ** 2).sum()) / 30.0
+    weight = np.full(img.shape, 1.0 / sigma_n ** 2)
+    noisy = Observation(img + rng.normal(0, sigma_n, img.shape), weight=weight,
+                        jacobian=obs[3].jacobian, psf=obs[3].psf)
+    res = method.measure(noisy, ts.points, rng)
+    assert res.flags == 0, res.message
+    P, Q, R = res.terms
+    assert P.shape == (5,) and Q.shape == (5, 2) and R.shape == (5, 2, 2) and np.all(P > 0)
+    assert set(res.values) == {c.name for c in method.columns()}
+    assert 1 <= res.values["n_templates"] <= len(ts)
+    weight = weight.copy()
+    weight[:12] = 0.0
+    masked = Observation(noisy.image, weight=weight, jacobian=noisy.jacobian, psf=noisy.psf)
+    res = method.measure(masked, ts.points, rng)
+    assert res.flags & flags.MOMENTS_MASKED and res.terms is None
+    with pytest.raises(TemplateError):
+        method.measure(noisy, ts.points[:3], rng)
+    with pytest.raises(TemplateError, match="at least 500"):
+        MomentMethod(ts, min_templates=500)
