@@ -74,3 +74,60 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
                     R[e, i, j] += v
                     if j != i:
                         R[e, j, i] += v
+
+
+@njit
+def shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, out):
+    """The six moments about origin ``(s0, s1)``: ``c Re sum filt I exp(i k.s)`` (even) and
+    ``-c sum filt Im(I exp(i k.s))`` (odd)."""
+    for a in range(6):
+        out[a] = 0.0
+    for n in range(ku.shape[0]):
+        ph = ku[n] * s0 + kv[n] * s1
+        cp = math.cos(ph)
+        sp = math.sin(ph)
+        re = Ire[n] * cp - Iim[n] * sp
+        im = Ire[n] * sp + Iim[n] * cp
+        for a in range(4):
+            out[a] += filt[a, n] * re
+        out[4] -= filt[4, n] * im
+        out[5] -= filt[5, n] * im
+    for a in range(6):
+        out[a] *= c
+
+
+@njit
+def newton_centre(ku, kv, Ire, Iim, filt, c, start, max_iter, tol, max_shift, shift, m):
+    """Newton steps on the origin until the odd moments vanish; returns 1 when converged
+    with a positive-definite ``-d(M_X, M_Y)/d(shift)`` inside ``max_shift``, else 0.
+    ``shift`` and ``m`` (6,) receive the last origin and the moments there."""
+    s0 = start[0]
+    s1 = start[1]
+    for _ in range(max_iter):
+        shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+        # J = -1/2 [[R + P, X], [X, R - P]]
+        j00 = -0.5 * (m[1] + m[2])
+        j01 = -0.5 * m[3]
+        j11 = -0.5 * (m[1] - m[2])
+        det = j00 * j11 - j01 * j01
+        if not (det > 0.0 and j00 < 0.0):
+            shift[0] = s0
+            shift[1] = s1
+            return 0
+        d0 = (j11 * m[4] - j01 * m[5]) / det
+        d1 = (-j01 * m[4] + j00 * m[5]) / det
+        s0 -= d0
+        s1 -= d1
+        if not (math.isfinite(s0) and math.isfinite(s1)) or math.hypot(s0, s1) > max_shift:
+            shift[0] = s0
+            shift[1] = s1
+            return 0
+        if math.hypot(d0, d1) < tol:
+            shift[0] = s0
+            shift[1] = s1
+            shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+            return 1
+    shift[0] = s0
+    shift[1] = s1
+    shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+    return 0

@@ -44,6 +44,7 @@ import numpy as np
 from .. import flags as F
 from ..errors import MomentsError, ObservationError
 from ..jacobian import Jacobian
+from ._kernels import newton_centre
 
 __all__ = ["KSigmaWeight", "Moments", "KData", "EVEN_NAMES", "ODD_NAMES", "MOMENT_NAMES",
            "deconvolved_transform", "measure_moments", "moments_of", "moment_covariance",
@@ -63,7 +64,9 @@ class KSigmaWeight:
     sigma : float
         Scale in sky units (one value per survey, of the order of the galaxies' size).
     N : int
-        Power (>= 3 so that the sheared weight has two continuous derivatives).
+        Power (>= 3 so that the sheared weight has two continuous derivatives).  Default 8:
+        N = 4 (the literature's) aliases its edge into 1.8e-3 of the shear derivatives on a
+        48-pixel stamp, N = 8 into 5e-7 (``scripts/moments_aliasing.py``).
     max_deconv : float
         A stamp is flagged ``MOMENTS_PSF_SMALL`` when ``W(k) T(0) / |T(k)|`` exceeds this
         anywhere in the support (the PSF transform is too small where the weight is not).
@@ -73,7 +76,7 @@ class KSigmaWeight:
     """
 
     sigma: float = 2.0
-    N: int = 4
+    N: int = 8
     max_deconv: float = 5.0
     max_masked: float = 0.02
 
@@ -237,16 +240,26 @@ def deconvolved_transform(obs, weight: KSigmaWeight, radius_factor: float = 1.0,
     inside = ku * ku + kv * kv < (radius_factor * kmax) ** 2
     D = np.fft.fft2(obs.image)[np.ix_(keep_r, keep_c)]
     D = D * np.exp(1j * (kr[:, None] * jac.row0 + kc[None, :] * jac.col0))
-    key = (id(psf), nrow, ncol, radius_factor, kmax)
-    T = psf_cache.get(key) if psf_cache is not None else None
+    # keyed by the PSF object (kept in the entry, so that its id cannot be reused) and grid
+    key = (id(psf), nrow, ncol, radius_factor, kmax, jac.astuple()[2:])
+    entry = psf_cache.get(key) if psf_cache is not None else None
+    T = entry[1] if entry is not None and entry[0] is psf else None
     if T is None:
         total = float(psf.image.sum())
         if not total > 0:
             raise ObservationError(f"the PSF image sums to {total}: it cannot be normalised",
                                    total)
-        T = _psf_transform(psf.image, psf.jacobian, kr, kc) / total
+        if psf.shape == obs.shape:
+            # same grid: an FFT, moved to the PSF's origin
+            T = np.fft.fft2(psf.image)[np.ix_(keep_r, keep_c)]
+            T = T * np.exp(1j * (kr[:, None] * psf.jacobian.row0
+                                 + kc[None, :] * psf.jacobian.col0)) / total
+        else:
+            T = _psf_transform(psf.image, psf.jacobian, kr, kc) / total
         if psf_cache is not None:
-            psf_cache[key] = T
+            if len(psf_cache) > 64:
+                psf_cache.clear()
+            psf_cache[key] = (psf, T)
     ku, kv, D, T = ku[inside], kv[inside], D[inside], T[inside]
     absT = np.abs(T)
     W = weight(ku * ku + kv * kv)
@@ -317,7 +330,7 @@ def centroid_jacobian(even) -> np.ndarray:
 
 def centre_shift(kd: KData, weight: KSigmaWeight, start=(0.0, 0.0), max_iter: int = 20,
                  tol: float = 1e-10, max_shift: float | None = None):
-    """Newton steps on the origin until ``M_X = M_Y = 0``.
+    """Newton steps on the origin until ``M_X = M_Y = 0`` (compiled: ``_kernels``).
 
     Returns
     -------
@@ -325,24 +338,16 @@ def centre_shift(kd: KData, weight: KSigmaWeight, start=(0.0, 0.0), max_iter: in
     moments : ndarray (6,)
         At ``shift``.
     ok : bool
-        Converged, with a positive-definite centroid Jacobian, within ``max_shift``.
+        Converged (step below ``tol / kmax``), with a positive-definite
+        ``-d(M_X, M_Y)/d(shift)``, within ``max_shift``.
     """
-    x0 = np.array(start, dtype=np.float64)
-    scale = 1.0 / weight.kmax
-    lim = np.inf if max_shift is None else max_shift
-    for _ in range(max_iter):
-        m = moments_of(kd, weight, x0)
-        jac = centroid_jacobian(m[:4])
-        det = jac[0, 0] * jac[1, 1] - jac[0, 1] ** 2
-        if not (det > 0 and jac[0, 0] < 0):
-            return x0, m, False
-        step = np.linalg.solve(jac, m[4:])
-        x0 = x0 - step
-        if not np.all(np.isfinite(x0)) or np.hypot(*x0) > lim:
-            return x0, m, False
-        if np.hypot(*step) < tol * scale:
-            return x0, moments_of(kd, weight, x0), True
-    return x0, moments_of(kd, weight, x0), False
+    filt = _cached_filters(kd, weight)
+    shift, m = np.empty(2), np.empty(6)
+    ok = newton_centre(kd.ku, kd.kv, np.ascontiguousarray(kd.I.real),
+                       np.ascontiguousarray(kd.I.imag), filt, kd.c,
+                       np.asarray(start, dtype=np.float64), max_iter, tol / weight.kmax,
+                       np.inf if max_shift is None else float(max_shift), shift, m)
+    return shift, m, bool(ok)
 
 
 def measure_moments(obs, weight: KSigmaWeight, psf_cache: dict | None = None,

@@ -1,0 +1,237 @@
+"""First validation of the Fourier-moment method on GalSim ring pairs with paired shear.
+
+Exponential galaxies (half-light radius log-normal, mean 1.6 px, 30 % scatter; flux
+log-normal, 30 % scatter; shapes |g| from a Gaussian of 0.2 per component, capped at 0.7;
+uniform sub-pixel centres), a Moffat PSF (beta 3.5, FWHM 3 px) drawn with its pixel, a
+random WCS per pair (scale 1 +- 3 %, any rotation, 2 % skew), 48x48 stamps.  Ring pairs
+(the second member turned by 90 degrees) are sheared by (+0.02, 0) and by (-0.02, 0) with
+the same galaxies and the same noise, so that noise cancels in
+``m = (g+ - g-) / (2 * 0.02) - 1`` and ``c = (g+ + g-) / 2``.  Templates: an independent,
+noiseless draw of the same population, each in four orientations (0, 45, 90, 135 deg).
+Each run is expanded about its true shear (points zero, +0.02, -0.02).  Errors: a
+delete-a-group jackknife over ring pairs (100 groups), both runs together.
+
+Run::
+
+    PYTHONPATH=src python scripts/validate_moments.py --snr 30 --pairs 2000 --templates 2000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import galsim
+import numpy as np
+
+from pqrshear import Jacobian, Observation
+from pqrshear.estimate import pqr_terms
+from pqrshear.flags import flags_to_string
+from pqrshear.moments import KSigmaWeight, MomentMethod, TemplateSet, measure_moments
+
+GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
+                      xvalue_accuracy=1e-8, maximum_fft_size=16384)
+STAMP = 48
+SHEAR = 0.02
+HLR_MEAN, HLR_SCATTER = 1.6, 0.3
+FLUX_MEAN, FLUX_SCATTER = 1.0, 0.3
+PSF = galsim.Moffat(beta=3.5, fwhm=3.0, gsparams=GSP)
+
+
+def _lognormal(rng, mean, frac, size=None):
+    s2 = np.log(1.0 + frac ** 2)
+    return rng.lognormal(np.log(mean) - 0.5 * s2, np.sqrt(s2), size)
+
+
+def draw_galaxy(rng):
+    """(hlr, flux, g1, g2) of one galaxy of the population."""
+    g = rng.normal(0.0, 0.2, 2)
+    g *= min(1.0, 0.7 / np.hypot(*g))
+    return _lognormal(rng, HLR_MEAN, HLR_SCATTER), _lognormal(rng, FLUX_MEAN, FLUX_SCATTER), \
+        g[0], g[1]
+
+
+def profile(hlr, flux, g1, g2):
+    return galsim.Exponential(half_light_radius=hlr, flux=flux, gsparams=GSP).shear(
+        g1=g1, g2=g2)
+
+
+def random_jacobian(rng):
+    scale = 1.0 + rng.normal(0.0, 0.03)
+    theta = rng.uniform(0.0, np.pi)
+    c, s = np.cos(theta), np.sin(theta)
+    skew = np.array([[1.0 + 0.02, 0.0], [0.0, 1.0 - 0.02]])
+    m = scale * np.array([[c, -s], [s, c]]) @ skew   # (u, v) from (col, row)
+    half = (STAMP - 1) / 2.0
+    return Jacobian(row0=half, col0=half, dudcol=m[0, 0], dudrow=m[0, 1], dvdcol=m[1, 0],
+                    dvdrow=m[1, 1])
+
+
+def render(prof, jac, offset=(0.0, 0.0)):
+    wcs = jac.to_galsim()
+    return galsim.Convolve([prof, PSF], gsparams=GSP).drawImage(
+        nx=STAMP, ny=STAMP, wcs=wcs, offset=offset).array
+
+
+def psf_observation(jac):
+    return Observation(PSF.drawImage(nx=STAMP, ny=STAMP, wcs=jac.to_galsim()).array,
+                       jacobian=jac)
+
+
+def noise_sigma(snr):
+    """Pixel noise for matched S/N ``snr`` of the mean, round galaxy (unit WCS)."""
+    img = render(profile(HLR_MEAN, FLUX_MEAN, 0.0, 0.0), Jacobian.centred((STAMP, STAMP)))
+    return float(np.sqrt((img ** 2).sum()) / snr)
+
+
+def build_templates(n, weight, points, rng):
+    jac = Jacobian.centred((STAMP, STAMP))
+    pobs = psf_observation(jac)
+    obs = []
+    for _ in range(n):
+        hlr, flux, g1, g2 = draw_galaxy(rng)
+        g = complex(g1, g2)
+        for quarter in range(4):   # rotations by 45 deg: g -> i^k g
+            gr = g * 1j ** quarter
+            obs.append(Observation(render(profile(hlr, flux, gr.real, gr.imag), jac),
+                                   jacobian=jac, psf=pobs))
+    return TemplateSet.from_observations(obs, weight, points, n_min=1)
+
+
+def run(args):
+    rng = np.random.default_rng(args.seed)
+    weight = KSigmaWeight(sigma=args.sigma, N=args.N)
+    points = np.array([[0.0, 0.0], [SHEAR, 0.0], [-SHEAR, 0.0]])
+    t0 = time.perf_counter()
+    if args.template_file and os.path.exists(args.template_file):
+        templates = TemplateSet.read(args.template_file)
+        templates.check_compatible(weight, points)
+    else:
+        templates = build_templates(args.templates, weight, points,
+                                    np.random.default_rng(args.seed + 1))
+        if args.template_file:
+            templates.write(args.template_file)
+    t_templates = time.perf_counter() - t0
+    method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
+    sigma_n = noise_sigma(args.snr)
+    # compile (or load) the kernels before anything is timed
+    jac = Jacobian.centred((STAMP, STAMP))
+    method.measure(Observation(render(profile(HLR_MEAN, FLUX_MEAN, 0.0, 0.0), jac),
+                               weight=np.full((STAMP, STAMP), 1.0 / sigma_n ** 2),
+                               jacobian=jac, psf=psf_observation(jac)), points)
+    n_obj = 2 * args.pairs
+    P = np.zeros((2, n_obj, 3))
+    Q = np.zeros((2, n_obj, 3, 2))
+    R = np.zeros((2, n_obj, 3, 2, 2))
+    n_used = np.zeros((2, n_obj), dtype=np.int64)
+    flags = np.zeros((2, n_obj), dtype=np.int64)
+    t_mom = t_all = 0.0
+    t_wall = time.perf_counter()
+    for p in range(args.pairs):
+        hlr, flux, g1, g2 = draw_galaxy(rng)
+        jac = random_jacobian(rng)
+        pobs = psf_observation(jac)
+        offset = rng.uniform(-0.5, 0.5, 2)
+        noises = [rng.normal(0.0, sigma_n, (STAMP, STAMP)) for _ in range(2)]
+        weight_map = np.full((STAMP, STAMP), 1.0 / sigma_n ** 2)
+        for member, (a, b) in enumerate(((g1, g2), (-g1, -g2))):
+            for run_i, sgn in enumerate((1.0, -1.0)):
+                prof = profile(hlr, flux, a, b).shear(g1=sgn * SHEAR, g2=0.0)
+                obs = Observation(render(prof, jac, offset) + noises[member], weight=weight_map,
+                                  jacobian=jac, psf=pobs)
+                i = 2 * p + member
+                if p < args.timed:
+                    # CPU time (the machine is shared): the moments alone, then the whole
+                    # measurement; the template sum is the difference
+                    ta = time.process_time()
+                    measure_moments(obs, weight, psf_cache=method._psf_cache)
+                    tb = time.process_time()
+                    res = method.measure(obs, points)
+                    tc = time.process_time()
+                    t_mom += tb - ta
+                    t_all += tc - tb
+                else:
+                    res = method.measure(obs, points)
+                flags[run_i, i] = res.flags
+                n_used[run_i, i] = res.values["n_templates"]
+                if res.terms is not None:
+                    P[run_i, i], Q[run_i, i], R[run_i, i] = res.terms
+    t_wall = time.perf_counter() - t_wall
+    out = summarise(P, Q, R, args.pairs)
+    n_timed = 4 * min(args.timed, args.pairs)
+    names = {}
+    for f in flags.ravel():
+        if f:
+            names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
+    out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
+               sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
+               n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
+                                                                                       10)),
+               n_used_p90=float(np.percentile(n_used, 90)),
+               cpu_ms_moments=1e3 * t_mom / n_timed,
+               cpu_ms_measure=1e3 * t_all / n_timed,
+               cpu_ms_template_sum=1e3 * (t_all - t_mom) / n_timed,
+               wall_s=t_wall, template_build_s=t_templates, flags=names)
+    return out
+
+
+def summarise(P, Q, R, n_pairs, n_groups=100):
+    """m, c with a jackknife over ring pairs, both shear runs together."""
+    sqp = np.zeros((2, n_pairs, 2))
+    scurv = np.zeros((2, n_pairs, 2, 2))
+    keep = np.ones(n_pairs, dtype=bool)
+    for run_i, idx in enumerate((1, 2)):
+        # a pair enters when both members have P > 0 in both runs (flags are recorded)
+        qp, curv, usable = pqr_terms(P[run_i, :, idx], Q[run_i, :, idx], R[run_i, :, idx])
+        keep &= usable.reshape(n_pairs, 2).all(axis=1)
+        sqp[run_i] = np.nan_to_num(qp).reshape(n_pairs, 2, 2).sum(axis=1)
+        scurv[run_i] = np.nan_to_num(curv).reshape(n_pairs, 2, 2, 2).sum(axis=1)
+    sqp, scurv = sqp[:, keep], scurv[:, keep]
+    s0 = np.array([[SHEAR, 0.0], [-SHEAR, 0.0]])
+    groups = np.array_split(np.arange(sqp.shape[1]), n_groups)
+    gq = np.stack([sqp[:, g].sum(axis=1) for g in groups], axis=1)     # (2, G, 2)
+    gc = np.stack([scurv[:, g].sum(axis=1) for g in groups], axis=1)   # (2, G, 2, 2)
+
+    def stats(tq, tc):
+        est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
+        m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
+        c1 = 0.5 * (est[0, 0] + est[1, 0])
+        c2 = 0.5 * (est[0, 1] + est[1, 1])
+        return np.array([m, c1, c2])
+
+    tq, tc = gq.sum(axis=1), gc.sum(axis=1)
+    full = stats(tq, tc)
+    reps = np.array([stats(tq - gq[:, k], tc - gc[:, k]) for k in range(n_groups)])
+    err = np.sqrt((n_groups - 1) / n_groups * ((reps - reps.mean(0)) ** 2).sum(0))
+    return {"m": full[0], "m_err": err[0], "c1": full[1], "c1_err": err[1], "c2": full[2],
+            "c2_err": err[2], "pairs_kept": int(keep.sum())}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--snr", type=float, default=30.0)
+    ap.add_argument("--pairs", type=int, default=2000)
+    ap.add_argument("--templates", type=int, default=1000,
+                    help="drawn galaxies (each in 4 orientations)")
+    ap.add_argument("--sigma", type=float, default=2.5)
+    ap.add_argument("--N", type=int, default=8)
+    ap.add_argument("--sigma-cut", type=float, default=6.0)
+    ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--template-file", default=None,
+                    help="read the templates from this file if it exists, else write them")
+    ap.add_argument("--timed", type=int, default=100, help="pairs whose CPU time is measured")
+    ap.add_argument("--out", default=None, help="write the summary as JSON here")
+    args = ap.parse_args(argv)
+    out = run(args)
+    text = json.dumps(out, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as fh:
+            fh.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
