@@ -207,3 +207,20 @@ def test_moment_method_measures_and_flags(template_set):
         method.measure(noisy, ts.points[:3], rng)
     with pytest.raises(TemplateError, match="at least 500"):
         MomentMethod(ts, min_templates=500)
+    # a PSF on another Jacobian is a flag, not an exception
+    other = Observation(noisy.psf.image, jacobian=Jacobian.centred(noisy.shape, 0.5))
+    res = method.measure(Observation(noisy.image, weight=noisy.weight, jacobian=noisy.jacobian,
+                                     psf=other), ts.points, rng)
+    assert res.flags & flags.PSF_BAD_IMAGE and "share the Jacobian" in res.message
+
+
+def test_moment_method_from_config(tmp_path, template_set):
+    ts, _ = template_set
+    path = tmp_path / "t.fits"
+    ts.write(path)
+    method = MomentMethod.from_config({"templates": str(path), "sigma_cut": 5.0,
+                                       "min_templates": 50})
+    assert method.sigma_cut == 5.0 and len(method.templates) == len(ts)
+    assert method.header()["MNTEMPL"][0] == len(ts)
+    with pytest.raises(TemplateError, match="unknown moments setting"):
+        MomentMethod.from_config({"templates": ts, "sigmacut": 5.0})

@@ -14,7 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from .. import flags as F
-from ..errors import TemplateError
+from ..errors import ObservationError, TemplateError
 from ..io.columns import Column
 from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
@@ -33,6 +33,8 @@ except ImportError:  # pragma: no cover - until the seam branch is merged
         values: dict = field(default_factory=dict)
         samples: tuple | None = None
         terms: tuple | None = None
+        n_epochs: int = 1
+        epoch_flags: np.ndarray | None = None
 
 __all__ = ["MomentMethod", "MethodResult"]
 
@@ -75,6 +77,33 @@ class MomentMethod:
         self._sampler = None
         self._psf_cache: dict = {}
 
+    @classmethod
+    def from_config(cls, config) -> MomentMethod:
+        """Build from a mapping: ``templates`` (a TemplateSet or the path of a file written by
+        :meth:`TemplateSet.write`), and optionally ``sigma_cut``, ``min_templates``,
+        ``min_used``, ``max_deconv``, ``max_masked`` (the weight's sigma and N are the
+        templates')."""
+        config = dict(config)
+        known = {"templates", "sigma_cut", "min_templates", "min_used", "max_deconv",
+                 "max_masked"}
+        unknown = sorted(set(config) - known)
+        if unknown:
+            raise TemplateError(f"unknown moments setting(s) {unknown}; known: "
+                                f"{sorted(known)}", unknown)
+        if "templates" not in config:
+            raise TemplateError("the moments method needs 'templates' (a template file)",
+                                None)
+        templates = config["templates"]
+        if not isinstance(templates, TemplateSet):
+            templates = TemplateSet.read(templates)
+        tw = templates.weight
+        weight = KSigmaWeight(sigma=tw.sigma, N=tw.N,
+                              max_deconv=config.get("max_deconv", tw.max_deconv),
+                              max_masked=config.get("max_masked", tw.max_masked))
+        return cls(templates, weight, sigma_cut=config.get("sigma_cut", 6.0),
+                   min_templates=config.get("min_templates", MIN_TEMPLATES),
+                   min_used=config.get("min_used", 5))
+
     def columns(self) -> list[Column]:
         return [
             Column("moments", "f8", (6,), doc="Fourier moments M_F, M_R, M_+, M_x, M_X, M_Y "
@@ -113,12 +142,15 @@ class MomentMethod:
         if not hasattr(obs, "image"):   # an ObservationList
             if len(obs) != 1:
                 return MethodResult(F.BAD_INPUT, "the moment method measures one exposure; "
-                                    f"got {len(obs)}", self._values())
+                                    f"got {len(obs)}", self._values(), n_epochs=0)
             obs = obs[0]
         if not obs.has_psf:
             return MethodResult(F.NO_PSF, "the moment method needs the PSF image",
                                 self._values())
-        mom = measure_moments(obs, self.weight, psf_cache=self._psf_cache)
+        try:
+            mom = measure_moments(obs, self.weight, psf_cache=self._psf_cache)
+        except ObservationError as exc:   # the PSF cannot be used with this stamp
+            return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values())
         if mom.flags & _FATAL:
             return MethodResult(mom.flags, mom.message, self._values(mom))
         if self._sampler is None:
