@@ -7,8 +7,13 @@ random WCS per pair (scale 1 +- 3 %, any rotation, 2 % skew), 48x48 stamps.  Rin
 (the second member turned by 90 degrees) are sheared by (+0.02, 0) and by (-0.02, 0) with
 the same galaxies and the same noise, so that noise cancels in
 ``m = (g+ - g-) / (2 * 0.02) - 1`` and ``c = (g+ + g-) / 2``.  Templates: an independent,
-noiseless draw of the same population, each in four orientations (0, 45, 90, 135 deg).
-Each run is expanded about its true shear (points zero, +0.02, -0.02).  Errors: a
+noiseless draw of the same population, each rendered at unit flux in four orientations
+(0, 45, 90, 135 deg), then given ``--flux-copies`` fluxes drawn from the flux
+distribution (exact: the moments are linear in the flux, which is independent of shape
+and size here).
+Each run is expanded about its true shear (points zero, +0.02, -0.02).  The terms carry
+the delta-method correction for the finite template set (``MomentMethod``'s default); the
+summary's ``uncorrected`` entry gives m and c without it, on the same objects.  Errors: a
 delete-a-group jackknife over ring pairs (100 groups), both runs together.
 
 Run::
@@ -87,17 +92,32 @@ def noise_sigma(snr):
 
 
 def build_templates(n, weight, points, rng):
+    """Templates of ``n`` drawn galaxies, each rendered at unit flux in four orientations."""
     jac = Jacobian.centred((STAMP, STAMP))
     pobs = psf_observation(jac)
     obs = []
     for _ in range(n):
-        hlr, flux, g1, g2 = draw_galaxy(rng)
+        hlr, _flux, g1, g2 = draw_galaxy(rng)
         g = complex(g1, g2)
         for quarter in range(4):   # rotations by 45 deg: g -> i^k g
             gr = g * 1j ** quarter
-            obs.append(Observation(render(profile(hlr, flux, gr.real, gr.imag), jac),
+            obs.append(Observation(render(profile(hlr, 1.0, gr.real, gr.imag), jac),
                                    jacobian=jac, psf=pobs))
     return TemplateSet.from_observations(obs, weight, points, n_min=1)
+
+
+def with_fluxes(templates, n_flux, rng):
+    """Each unit-flux template at ``n_flux`` fluxes drawn from the population's flux
+    distribution (flux is independent of shape and size in this population, and every
+    moment and derivative is linear in the flux, so each copy is an exact template)."""
+    n = len(templates)
+    f = _lognormal(rng, FLUX_MEAN, FLUX_SCATTER, (n_flux, n)).reshape(-1)
+    rep = np.tile(np.arange(n), n_flux)
+    return TemplateSet(templates.weight, templates.points,
+                       templates.m[rep] * f[:, None, None],
+                       templates.dm[rep] * f[:, None, None, None],
+                       templates.d2m[rep] * f[:, None, None, None, None],
+                       templates.shift[rep])
 
 
 def run(args):
@@ -109,10 +129,13 @@ def run(args):
         templates = TemplateSet.read(args.template_file)
         templates.check_compatible(weight, points)
     else:
+        tseed = args.seed + 1 if args.template_seed is None else args.template_seed
         templates = build_templates(args.templates, weight, points,
-                                    np.random.default_rng(args.seed + 1))
+                                    np.random.default_rng(tseed))
         if args.template_file:
             templates.write(args.template_file)
+    fseed = args.seed + 2 if args.template_seed is None else args.template_seed + 1
+    templates = with_fluxes(templates, args.flux_copies, np.random.default_rng(fseed))
     t_templates = time.perf_counter() - t0
     method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
     sigma_n = noise_sigma(args.snr)
@@ -125,6 +148,7 @@ def run(args):
     P = np.zeros((2, n_obj, 3))
     Q = np.zeros((2, n_obj, 3, 2))
     R = np.zeros((2, n_obj, 3, 2, 2))
+    Qr, Rr = np.zeros_like(Q), np.zeros_like(R)
     n_used = np.zeros((2, n_obj), dtype=np.int64)
     flags = np.zeros((2, n_obj), dtype=np.int64)
     t_mom = t_all = 0.0
@@ -158,14 +182,21 @@ def run(args):
                 n_used[run_i, i] = res.values["n_templates"]
                 if res.terms is not None:
                     P[run_i, i], Q[run_i, i], R[run_i, i] = res.terms
+                    # the same sum without the finite-template correction
+                    raw = method._sampler.pqr(res.values["moments"][:4],
+                                              res.values["moments_cov"], correction=None)
+                    Qr[run_i, i], Rr[run_i, i] = raw[1], raw[2]
     t_wall = time.perf_counter() - t_wall
     out = summarise(P, Q, R, args.pairs)
+    out["uncorrected"] = summarise(P, Qr, Rr, args.pairs)
+    out["correction"] = method.correction
     n_timed = 4 * min(args.timed, args.pairs)
     names = {}
     for f in flags.ravel():
         if f:
             names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
     out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
+               flux_copies=args.flux_copies,
                sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
                n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
                                                                                        10)),
@@ -219,6 +250,10 @@ def main(argv=None):
     ap.add_argument("--N", type=int, default=8)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--template-seed", type=int, default=None,
+                    help="seed of the template draw (default: seed + 1)")
+    ap.add_argument("--flux-copies", type=int, default=1,
+                    help="fluxes drawn for each unit-flux template")
     ap.add_argument("--template-file", default=None,
                     help="read the templates from this file if it exists, else write them")
     ap.add_argument("--timed", type=int, default=100, help="pairs whose CPU time is measured")

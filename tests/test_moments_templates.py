@@ -122,7 +122,7 @@ def test_q_and_r_are_the_derivatives_of_p(template_set):
     rng = np.random.default_rng(2)
     for t in (0, 7, 21):
         target = ts.m[t, 0, :4] + rng.multivariate_normal(np.zeros(4), cov)
-        P, Q, R, n_used = sampler.pqr(target, cov)
+        P, Q, R, n_used = sampler.pqr(target, cov, correction=None)
         assert n_used >= 1 and np.all(P > 0)
         q_fd = np.array([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)])
         print("Q/P", Q[0] / P[0], "rel err", np.abs(Q[0] - q_fd).max() / np.abs(Q[0]).max())
@@ -224,3 +224,34 @@ def test_moment_method_from_config(tmp_path, template_set):
     assert method.header()["MNTEMPL"][0] == len(ts)
     with pytest.raises(TemplateError, match="unknown moments setting"):
         MomentMethod.from_config({"templates": ts, "sigmacut": 5.0})
+
+
+def test_delta_correction_is_the_estimators_delta_method(template_set):
+    """The sum-form correction equals pqrshear.estimate's delta method applied to the
+    per-template terms (computed here in numpy, one target, every point)."""
+    from pqrshear.estimate.pergalaxy import _delta_terms, pqr_terms
+
+    ts, obs = template_set
+    cov = _target_cov(ts, obs[0], snr=15.0)
+    sampler = TemplateSampler(ts, cov, sigma_cut=50.0)   # every template
+    target = ts.m[5, 0, :4] + np.random.default_rng(9).multivariate_normal(np.zeros(4), cov)
+    P, Qc, Rc, n_used, (P0, Q0, R0) = sampler.pqr(target, cov, return_raw=True)
+    assert n_used == len(ts)
+    qp_c, curv_c, _ = pqr_terms(P, Qc, Rc)
+    cinv = np.linalg.inv(cov)
+    for e in range(len(ts.points)):
+        d = target - ts.m[:, e, :4]
+        u = d @ cinv
+        L = np.exp(-0.5 * np.einsum("ta,ta->t", u, d))
+        a = np.einsum("ta,tai->ti", u, ts.dm[:, e, :4])
+        b = np.einsum("tai,ab,tbj->tij", ts.dm[:, e, :4], cinv, ts.dm[:, e, :4])
+        c = np.einsum("ta,taij->tij", u, ts.d2m[:, e, :4])
+        p = L[None]
+        q = (L[:, None] * a)[None]
+        r = (L[:, None, None] * (a[:, :, None] * a[:, None, :] - b + c))[None]
+        qp, curv, _ = pqr_terms(p.sum(1), q.sum(1), r.sum(1))
+        rp = r.sum(1) / p.sum(1)[:, None, None]
+        want_qp, want_curv = _delta_terms(p, q, r, None, p.sum(1), qp, curv, rp)
+        np.testing.assert_allclose(qp_c[e], want_qp[0], rtol=1e-8)
+        np.testing.assert_allclose(curv_c[e], want_curv[0], rtol=1e-8)
+        np.testing.assert_allclose(Q0[e] / P0[e], qp[0], rtol=1e-10)

@@ -10,7 +10,7 @@ from .._numba import njit
 
 
 @njit
-def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
+def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
     """Add each candidate template's Gaussian likelihood and its shear derivatives.
 
     Parameters
@@ -21,6 +21,8 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
     m : (n, E, 6) template moments; dm (n, E, 6, 2); d2m (n, E, 6, 2, 2)
     cand : (n_cand,) int64 template indices
     P (E,), Q (E, 2), R (E, 2, 2) : outputs, zeroed here
+    S (E, 9) : output, the second-moment sums of the per-template terms ``p, q, r`` that the
+        delta-method correction needs: ``p^2, p q (2), q q^T (00, 01, 11), p r (00, 01, 11)``
 
     For ``L = N(M - m(g); C)``: ``dL = L u.dm``, ``d2L = L [(u.dm_i)(u.dm_j)
     - dm_i^T C^-1 dm_j + u.d2m_ij]`` with ``u = C^-1 (M - m)``.
@@ -29,6 +31,7 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
     P[:] = 0.0
     Q[:] = 0.0
     R[:] = 0.0
+    S[:] = 0.0
     d = np.empty(4)
     u = np.empty(4)
     cd = np.empty((4, 2))
@@ -58,9 +61,18 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
             for a in range(4):
                 a0 += u[a] * dm[t, e, a, 0]
                 a1 += u[a] * dm[t, e, a, 1]
+            q0 = L * a0
+            q1 = L * a1
             P[e] += L
-            Q[e, 0] += L * a0
-            Q[e, 1] += L * a1
+            Q[e, 0] += q0
+            Q[e, 1] += q1
+            S[e, 0] += L * L
+            S[e, 1] += L * q0
+            S[e, 2] += L * q1
+            S[e, 3] += q0 * q0
+            S[e, 4] += q0 * q1
+            S[e, 5] += q1 * q1
+            k = 6
             for i in range(2):
                 ai = a0 if i == 0 else a1
                 for j in range(i, 2):
@@ -74,6 +86,8 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R):
                     R[e, i, j] += v
                     if j != i:
                         R[e, j, i] += v
+                    S[e, k] += L * v
+                    k += 1
 
 
 @njit

@@ -58,13 +58,16 @@ class MomentMethod:
         The set must have at least this many templates.
     min_used : int
         A target that sums fewer templates is flagged ``FEW_TEMPLATES`` (kept).
+    correction : {"delta", None}
+        Remove the first-order bias of the ratios Q/P and QQ^T/P^2 - R/P that a finite
+        template set leaves (:func:`~pqrshear.moments.pqr.delta_corrected`).
     """
 
     name: ClassVar[str] = "moments"
 
     def __init__(self, templates: TemplateSet, weight: KSigmaWeight | None = None,
                  sigma_cut: float = 6.0, min_templates: int = MIN_TEMPLATES,
-                 min_used: int = 5):
+                 min_used: int = 5, correction: str | None = "delta"):
         if not isinstance(templates, TemplateSet):
             raise TemplateError(f"templates must be a TemplateSet, got "
                                 f"{type(templates).__name__}", templates)
@@ -74,6 +77,10 @@ class MomentMethod:
         templates.check_compatible(self.weight, templates.points)
         self.sigma_cut = float(sigma_cut)
         self.min_used = int(min_used)
+        if correction not in (None, "delta"):
+            raise TemplateError(f"correction must be None or 'delta', got {correction!r}",
+                                correction)
+        self.correction = correction
         self._sampler = None
         self._psf_cache: dict = {}
 
@@ -85,7 +92,7 @@ class MomentMethod:
         templates')."""
         config = dict(config)
         known = {"templates", "sigma_cut", "min_templates", "min_used", "max_deconv",
-                 "max_masked"}
+                 "max_masked", "correction"}
         unknown = sorted(set(config) - known)
         if unknown:
             raise TemplateError(f"unknown moments setting(s) {unknown}; known: "
@@ -102,7 +109,8 @@ class MomentMethod:
                               max_masked=config.get("max_masked", tw.max_masked))
         return cls(templates, weight, sigma_cut=config.get("sigma_cut", 6.0),
                    min_templates=config.get("min_templates", MIN_TEMPLATES),
-                   min_used=config.get("min_used", 5))
+                   min_used=config.get("min_used", 5),
+                   correction=config.get("correction", "delta"))
 
     def columns(self) -> list[Column]:
         return [
@@ -121,7 +129,8 @@ class MomentMethod:
         return {"MWSIGMA": (self.weight.sigma, "moments: k-sigma weight sigma (sky)"),
                 "MWN": (self.weight.N, "moments: k-sigma weight power N"),
                 "MSIGCUT": (self.sigma_cut, "moments: template sigma cut"),
-                "MNTEMPL": (len(self.templates), "moments: templates in the set")}
+                "MNTEMPL": (len(self.templates), "moments: templates in the set"),
+                "MCORR": (str(self.correction), "moments: template ratio-bias correction")}
 
     def _values(self, mom=None, n_used=0):
         nan = np.nan
@@ -155,7 +164,8 @@ class MomentMethod:
             return MethodResult(mom.flags, mom.message, self._values(mom))
         if self._sampler is None:
             self._sampler = TemplateSampler(self.templates, mom.cov_even, self.sigma_cut)
-        P, Q, R, n_used = self._sampler.pqr(mom.even, mom.cov_even)
+        P, Q, R, n_used = self._sampler.pqr(mom.even, mom.cov_even,
+                                            correction=self.correction)
         flags, msgs = mom.flags, [mom.message] if mom.message else []
         if n_used < self.min_used:
             flags |= F.FEW_TEMPLATES

@@ -69,15 +69,26 @@ class TemplateSampler:
             return np.zeros(0, dtype=np.int64)
         return np.unique(np.asarray(hits, dtype=np.int64) // self._E)
 
-    def pqr(self, target, cov, cand=None):
+    def pqr(self, target, cov, cand=None, correction: str | None = "delta",
+            return_raw: bool = False):
         """P (E,), Q (E, 2), R (E, 2, 2) of even moments ``target`` with covariance ``cov``,
-        and the number of templates summed."""
+        and the number of templates summed.
+
+        With ``correction="delta"`` the returned Q and R are those whose ratios
+        ``Q/P`` and ``QQ^T/P^2 - R/P`` are the plain ones less their first-order bias from
+        the finite template set (module notes); ``P`` is the plain template average.
+        ``return_raw`` also returns the uncorrected ``(P, Q, R)``.
+        """
+        if correction not in (None, "delta"):
+            raise TemplateError(f"correction must be None or 'delta', got {correction!r}",
+                                correction)
         target = np.ascontiguousarray(target, dtype=np.float64)
         cov = np.asarray(cov, dtype=np.float64)
         if cand is None:
             cand = self.candidates(target, cov)
         E = self._E
         P, Q, R = np.zeros(E), np.zeros((E, 2)), np.zeros((E, 2, 2))
+        S = np.zeros((E, 9))
         sign, logdet = np.linalg.slogdet(cov)
         if sign <= 0:
             raise TemplateError("the target's moment covariance is not positive definite",
@@ -85,5 +96,44 @@ class TemplateSampler:
         norm = np.exp(-0.5 * logdet) / ((2.0 * np.pi) ** 2 * len(self.templates))
         cinv = np.ascontiguousarray(np.linalg.inv(cov))
         template_sum(target, cinv, norm, self._m, self._dm, self._d2m,
-                     np.ascontiguousarray(cand, dtype=np.int64), P, Q, R)
-        return P, Q, R, int(len(cand))
+                     np.ascontiguousarray(cand, dtype=np.int64), P, Q, R, S)
+        n_used = int(len(cand))
+        if correction is None:
+            return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())
+        Qc, Rc = delta_corrected(P, Q, R, S)
+        return (P, Qc, Rc, n_used) + (((P, Q, R),) if return_raw else ())
+
+
+def delta_corrected(P, Q, R, S):
+    """Q and R whose ratios carry the delta-method correction for finite templates.
+
+    ``Q/P`` is a self-normalised mean over i.i.d. templates (weights ``p_t``); to first
+    order in ``1/n`` its bias is ``b = sum p_t^2 (Q/P) / P_s^2 - sum p_t q_t / P_s^2``
+    (``P_s = sum p_t``), that of ``R/P`` is ``b_R`` alike, and ``curv = (Q/P)(Q/P)^T - R/P``
+    is biased by ``b a^T + a b^T + Cov(Q/P) - b_R`` (as in
+    :mod:`pqrshear.estimate.pergalaxy`, ``_delta_terms``).  Returns ``Q' = P qp_c`` and
+    ``R' = P (qp_c qp_c^T - curv_c)``, so that the ensemble's ratios are the corrected ones.
+    Where ``P = 0`` the plain terms are returned.
+    """
+    E = P.shape[0]
+    Qc, Rc = Q.copy(), R.copy()
+    for e in range(E):
+        if not P[e] > 0:
+            continue
+        # normalise by the (unnormalised) sum; S holds sums of unnormalised products
+        ps = P[e]
+        qp = Q[e] / ps
+        rp = R[e] / ps
+        upp = S[e, 0] / ps ** 2
+        upq = S[e, 1:3] / ps ** 2
+        uqq = np.array([[S[e, 3], S[e, 4]], [S[e, 4], S[e, 5]]]) / ps ** 2
+        upr = np.array([[S[e, 6], S[e, 7]], [S[e, 7], S[e, 8]]]) / ps ** 2
+        b = qp * upp - upq
+        b_r = rp * upp - upr
+        cov = uqq - np.outer(qp, upq) - np.outer(upq, qp) + np.outer(qp, qp) * upp
+        qp_c = qp - b
+        curv = np.outer(qp, qp) - rp
+        curv_c = curv - (np.outer(b, qp) + np.outer(qp, b) + cov - b_r)
+        Qc[e] = ps * qp_c
+        Rc[e] = ps * (np.outer(qp_c, qp_c) - curv_c)
+    return Qc, Rc
