@@ -156,8 +156,10 @@ def run(args):
     for p in range(args.pairs):
         hlr, flux, g1, g2 = draw_galaxy(rng)
         jac = random_jacobian(rng)
-        pobs = psf_observation(jac)
         offset = rng.uniform(-0.5, 0.5, 2)
+        if args.plain:   # the templates' own set-up: unit WCS, no offset
+            jac, offset = Jacobian.centred((STAMP, STAMP)), np.zeros(2)
+        pobs = psf_observation(jac)
         noises = [rng.normal(0.0, sigma_n, (STAMP, STAMP)) for _ in range(2)]
         weight_map = np.full((STAMP, STAMP), 1.0 / sigma_n ** 2)
         for member, (a, b) in enumerate(((g1, g2), (-g1, -g2))):
@@ -196,7 +198,7 @@ def run(args):
         if f:
             names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
     out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
-               flux_copies=args.flux_copies,
+               flux_copies=args.flux_copies, plain=args.plain,
                sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
                n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
                                                                                        10)),
@@ -250,6 +252,8 @@ def main(argv=None):
     ap.add_argument("--N", type=int, default=8)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--seed", type=int, default=2026)
+    ap.add_argument("--plain", action="store_true",
+                    help="targets on the templates' unit WCS, centred (a diagnostic)")
     ap.add_argument("--template-seed", type=int, default=None,
                     help="seed of the template draw (default: seed + 1)")
     ap.add_argument("--flux-copies", type=int, default=1,
