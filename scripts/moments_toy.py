@@ -17,8 +17,18 @@ import argparse
 import json
 
 import numpy as np
-from validate_moments import (HLR_MEAN, STAMP, FLUX_MEAN, Observation, noise_sigma,
-                              profile, psf_observation, render, summarise, with_fluxes)
+from validate_moments import (
+    FLUX_MEAN,
+    HLR_MEAN,
+    STAMP,
+    Observation,
+    noise_sigma,
+    profile,
+    psf_observation,
+    render,
+    summarise,
+    with_fluxes,
+)
 
 from pqrshear import Jacobian
 from pqrshear.moments import KSigmaWeight, TemplateSampler, TemplateSet, measure_moments
