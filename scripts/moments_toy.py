@@ -41,18 +41,21 @@ def main(argv=None):
     ap.add_argument("--snr", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=3)
     ap.add_argument("--correction", default="delta")
+    ap.add_argument("--flux-copies", type=int, default=1)
+    ap.add_argument("--sigma-cut", type=float, default=6.0)
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     tgt = with_fluxes(TemplateSet.read(args.targets), 1, np.random.default_rng(args.seed + 1))
     fseed = args.seed + 1 if args.templates == args.targets else args.seed + 2
-    tpl = with_fluxes(TemplateSet.read(args.templates), 1, np.random.default_rng(fseed))
+    tpl = with_fluxes(TemplateSet.read(args.templates), args.flux_copies,
+                      np.random.default_rng(fseed))
     w = KSigmaWeight(tpl.weight.sigma, tpl.weight.N)
     jac = Jacobian.centred((STAMP, STAMP))
     sig = noise_sigma(args.snr)
     cov = measure_moments(Observation(render(profile(HLR_MEAN, FLUX_MEAN, 0, 0), jac),
                                       weight=np.full((STAMP, STAMP), 1 / sig ** 2),
                                       jacobian=jac, psf=psf_observation(jac)), w).cov_even
-    sampler = TemplateSampler(tpl, cov, 6.0)
+    sampler = TemplateSampler(tpl, cov, args.sigma_cut)
     n = len(tgt)
     # pairs: (4j, 4j + 2) and (4j + 1, 4j + 3)
     order = np.arange(n).reshape(-1, 4)[:, [0, 2, 1, 3]].reshape(-1)
