@@ -109,7 +109,9 @@ def test_noisy_real_psf_images_are_not_flagged(beta, fwhm):
 # --------------------------------------------------------------------------- 2. stamps
 def test_new_flags_are_named_dropped_and_hash_neutral():
     assert F.BAD_WEIGHT == 2**15 and F.EMPTY_IMAGE == 2**16
-    assert list(F.FLAGS)[-3:-1] == ["BAD_WEIGHT", "EMPTY_IMAGE"]
+    names = list(F.FLAGS)
+    at = names.index("BAD_WEIGHT")
+    assert names[at:at + 3] == ["BAD_WEIGHT", "EMPTY_IMAGE", "EPOCHS_DROPPED"]
     assert F.flags_to_string(F.BAD_WEIGHT | F.EMPTY_IMAGE) == "BAD_WEIGHT|EMPTY_IMAGE"
     for name in ("BAD_WEIGHT", "EMPTY_IMAGE"):
         assert name in F.DROP_FLAGS and name in NEW_FLAGS

@@ -85,8 +85,7 @@ _NAME_OF = {v: k for k, v in FLAGS.items()}
 #: reaches), so dropping them cannot bias the shear; flags that do depend on it
 #: (``LM_AT_BOUNDS``, ``LOW_ESS`` ...) are recorded and counted, and the object stays.
 DROP_FLAGS = ("BAD_INPUT", "NO_PSF", "PSF_FIT_FAILED", "SAMPLER_FAILED", "EXCEPTION",
-              "PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE", "MOMENTS_PSF_SMALL",
-              "MOMENTS_MASKED")
+              "PSF_BAD_IMAGE", "BAD_WEIGHT", "EMPTY_IMAGE")
 
 
 def flag_mask(names) -> int:
