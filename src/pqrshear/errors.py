@@ -26,6 +26,8 @@ __all__ = [
     "PackError",
     "InputFileError",
     "OutputFileError",
+    "MomentsError",
+    "TemplateError",
 ]
 
 
@@ -145,3 +147,12 @@ class InputFileError(PqrshearError, OSError):
 class OutputFileError(PqrshearError, OSError):
     """An output cannot be written where asked (it would replace an input or an existing
     file, or the place is not writable); the message names the path."""
+
+
+class MomentsError(PqrshearValueError):
+    """Fourier-moment settings that cannot be used (weight sigma, N, limits)."""
+
+
+class TemplateError(PqrshearValueError):
+    """A template set that cannot serve a measurement: too few templates, or settings and
+    expansion points that differ from the measurement's."""

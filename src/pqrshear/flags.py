@@ -52,6 +52,14 @@ CHI2_OUT_OF_RANGE = 2**18
 #: LM fit outside it is flagged CHI2_OUT_OF_RANGE (weights x0.01 or x100 give 0.0095 or 91.5)
 CHI2_PER_DOF_RANGE = (0.5, 2.0)
 
+# Fourier moments (pqrshear.moments): the PSF transform is too small inside the weight's
+# support; too many zero-weight pixels for the stationary moment covariance; the centroid
+# moments could not be brought to zero; fewer templates than asked for near the target
+MOMENTS_PSF_SMALL = 2**19
+MOMENTS_MASKED = 2**20
+MOMENTS_NO_CENTRE = 2**21
+FEW_TEMPLATES = 2**22
+
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
     "NO_PSF": NO_PSF,
@@ -72,6 +80,10 @@ FLAGS: dict[str, int] = {
     "EMPTY_IMAGE": EMPTY_IMAGE,
     "EPOCHS_DROPPED": EPOCHS_DROPPED,
     "CHI2_OUT_OF_RANGE": CHI2_OUT_OF_RANGE,
+    "MOMENTS_PSF_SMALL": MOMENTS_PSF_SMALL,
+    "MOMENTS_MASKED": MOMENTS_MASKED,
+    "MOMENTS_NO_CENTRE": MOMENTS_NO_CENTRE,
+    "FEW_TEMPLATES": FEW_TEMPLATES,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}

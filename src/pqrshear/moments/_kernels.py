@@ -1,0 +1,147 @@
+"""Compiled template sums of the Fourier-moment method (see :mod:`pqrshear.moments.pqr`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._numba import njit
+
+
+@njit
+def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
+    """Add each candidate template's Gaussian likelihood and its shear derivatives.
+
+    Parameters
+    ----------
+    target : (4,) even moments of the target
+    cinv : (4, 4) inverse noise covariance
+    norm : float, ``1 / ((2 pi)^2 sqrt(det C) n_templates)``
+    m : (n, E, 6) template moments; dm (n, E, 6, 2); d2m (n, E, 6, 2, 2)
+    cand : (n_cand,) int64 template indices
+    P (E,), Q (E, 2), R (E, 2, 2) : outputs, zeroed here
+    S (E, 9) : output, the second-moment sums of the per-template terms ``p, q, r`` that the
+        delta-method correction needs: ``p^2, p q (2), q q^T (00, 01, 11), p r (00, 01, 11)``
+
+    For ``L = N(M - m(g); C)``: ``dL = L u.dm``, ``d2L = L [(u.dm_i)(u.dm_j)
+    - dm_i^T C^-1 dm_j + u.d2m_ij]`` with ``u = C^-1 (M - m)``.
+    """
+    E = m.shape[1]
+    P[:] = 0.0
+    Q[:] = 0.0
+    R[:] = 0.0
+    S[:] = 0.0
+    d = np.empty(4)
+    u = np.empty(4)
+    cd = np.empty((4, 2))
+    for c in range(cand.shape[0]):
+        t = cand[c]
+        for e in range(E):
+            for a in range(4):
+                d[a] = target[a] - m[t, e, a]
+            chi2 = 0.0
+            for a in range(4):
+                s = 0.0
+                for b in range(4):
+                    s += cinv[a, b] * d[b]
+                u[a] = s
+                chi2 += s * d[a]
+            L = norm * math.exp(-0.5 * chi2)
+            if L == 0.0:
+                continue
+            for i in range(2):
+                for a in range(4):
+                    s = 0.0
+                    for b in range(4):
+                        s += cinv[a, b] * dm[t, e, b, i]
+                    cd[a, i] = s
+            a0 = 0.0
+            a1 = 0.0
+            for a in range(4):
+                a0 += u[a] * dm[t, e, a, 0]
+                a1 += u[a] * dm[t, e, a, 1]
+            q0 = L * a0
+            q1 = L * a1
+            P[e] += L
+            Q[e, 0] += q0
+            Q[e, 1] += q1
+            S[e, 0] += L * L
+            S[e, 1] += L * q0
+            S[e, 2] += L * q1
+            S[e, 3] += q0 * q0
+            S[e, 4] += q0 * q1
+            S[e, 5] += q1 * q1
+            k = 6
+            for i in range(2):
+                ai = a0 if i == 0 else a1
+                for j in range(i, 2):
+                    aj = a0 if j == 0 else a1
+                    b = 0.0
+                    cc = 0.0
+                    for a in range(4):
+                        b += dm[t, e, a, i] * cd[a, j]
+                        cc += u[a] * d2m[t, e, a, i, j]
+                    v = L * (ai * aj - b + cc)
+                    R[e, i, j] += v
+                    if j != i:
+                        R[e, j, i] += v
+                    S[e, k] += L * v
+                    k += 1
+
+
+@njit
+def shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, out):
+    """The six moments about origin ``(s0, s1)``: ``c Re sum filt I exp(i k.s)`` (even) and
+    ``-c sum filt Im(I exp(i k.s))`` (odd)."""
+    for a in range(6):
+        out[a] = 0.0
+    for n in range(ku.shape[0]):
+        ph = ku[n] * s0 + kv[n] * s1
+        cp = math.cos(ph)
+        sp = math.sin(ph)
+        re = Ire[n] * cp - Iim[n] * sp
+        im = Ire[n] * sp + Iim[n] * cp
+        for a in range(4):
+            out[a] += filt[a, n] * re
+        out[4] -= filt[4, n] * im
+        out[5] -= filt[5, n] * im
+    for a in range(6):
+        out[a] *= c
+
+
+@njit
+def newton_centre(ku, kv, Ire, Iim, filt, c, start, max_iter, tol, max_shift, shift, m):
+    """Newton steps on the origin until the odd moments vanish; returns 1 when converged
+    with a positive-definite ``-d(M_X, M_Y)/d(shift)`` inside ``max_shift``, else 0.
+    ``shift`` and ``m`` (6,) receive the last origin and the moments there."""
+    s0 = start[0]
+    s1 = start[1]
+    for _ in range(max_iter):
+        shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+        # J = -1/2 [[R + P, X], [X, R - P]]
+        j00 = -0.5 * (m[1] + m[2])
+        j01 = -0.5 * m[3]
+        j11 = -0.5 * (m[1] - m[2])
+        det = j00 * j11 - j01 * j01
+        if not (det > 0.0 and j00 < 0.0):
+            shift[0] = s0
+            shift[1] = s1
+            return 0
+        d0 = (j11 * m[4] - j01 * m[5]) / det
+        d1 = (-j01 * m[4] + j00 * m[5]) / det
+        s0 -= d0
+        s1 -= d1
+        if not (math.isfinite(s0) and math.isfinite(s1)) or math.hypot(s0, s1) > max_shift:
+            shift[0] = s0
+            shift[1] = s1
+            return 0
+        if math.hypot(d0, d1) < tol:
+            shift[0] = s0
+            shift[1] = s1
+            shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+            return 1
+    shift[0] = s0
+    shift[1] = s1
+    shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
+    return 0
