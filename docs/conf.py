@@ -7,7 +7,6 @@ Markdown (MyST); the API reference is generated from the numpydoc docstrings (au
 """
 
 import os
-import re
 import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -44,23 +43,6 @@ nitpick_ignore_regex = [
                r"(\..*)?"),
     (r"py:.*", r"(collections|concurrent|multiprocessing|os|pathlib|typing|io)(\..*)?"),
 ]
-
-# Pages that other branches add: listed in the toctree where they exist, so that the
-# build has no warning either way (index.md has the placeholder OPTIONAL_TOPICS).
-OPTIONAL_TOPICS = ["measurement_seam", "moments", "survey_scale", "results_layout",
-                   "hardening"]
-
-
-def _optional_topics(app, docname, source):
-    if docname == "index":
-        here = [name for name in OPTIONAL_TOPICS
-                if os.path.exists(os.path.join(app.srcdir, f"{name}.md"))]
-        if here:
-            source[0] = source[0].replace("OPTIONAL_TOPICS\n", "".join(f"{n}\n" for n in here))
-        else:  # no such page yet: no empty "Topics" caption either
-            source[0] = re.sub(r"```\{toctree\}\n(:[^\n]*\n)*\nOPTIONAL_TOPICS\n```\n", "",
-                               source[0]).replace("OPTIONAL_TOPICS\n", "")
-
 
 def _lookup(name: str):
     """The object a dotted name ``package.module.Class.attr`` names, or raise LookupError."""
@@ -148,7 +130,6 @@ def _resolve_reexports(app, env, node, contnode):
 
 
 def setup(app):
-    app.connect("source-read", _optional_topics)
     # index.md's toctree depends on which optional pages exist: read it on every build
     app.connect("env-get-outdated", lambda app, env, added, changed, removed: ["index"])
     app.connect("missing-reference", _resolve_reexports)

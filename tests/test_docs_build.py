@@ -35,14 +35,12 @@ def test_the_docs_build_without_a_warning(tmp_path):
     assert "fit_galaxy" in api and "Parameters" in api  # generated from the docstrings
 
 
-def _small_site(tmp_path, page_text, topics=()):
+def _small_site(tmp_path, page_text):
     src = tmp_path / "src"
     src.mkdir()
     shutil.copy(os.path.join(DOCS, "conf.py"), src / "conf.py")
-    (src / "index.md").write_text("# Test\n\n```{toctree}\npage\nOPTIONAL_TOPICS\n```\n")
+    (src / "index.md").write_text("# Test\n\n```{toctree}\npage\n```\n")
     (src / "page.md").write_text(page_text)
-    for name in topics:
-        (src / f"{name}.md").write_text(f"# {name}\n\nA page of another branch.\n")
     return src
 
 
@@ -52,11 +50,3 @@ def test_a_broken_reference_fails_the_build(tmp_path):
     done = _build(src, tmp_path / "out")
     assert done.returncode != 0
     assert "nowhere.md" in done.stderr and "no_such_function" in done.stderr
-
-
-def test_the_other_branches_pages_are_listed_where_they_exist(tmp_path):
-    src = _small_site(tmp_path, "# Page\n\n{py:func}`pqrshear.fit_galaxy` re-exported.\n",
-                      topics=("moments", "hardening"))
-    done = _build(src, tmp_path / "out")   # a page in no toctree would be a warning
-    assert done.returncode == 0 and not done.stderr.strip(), done.stderr
-    assert (tmp_path / "out" / "html" / "moments.html").is_file()

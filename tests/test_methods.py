@@ -16,6 +16,7 @@ from pqrshear.config import config_from_dict, load_measure_config
 from pqrshear.data import measure_file, write_stamps
 from pqrshear.data.measure import id_columns as measure_id_columns
 from pqrshear.errors import ConfigError, PqrshearValueError, UnknownChoiceError
+from pqrshear.io import read_catalog
 from pqrshear.io.columns import Column
 from pqrshear.methods import METHODS, MethodResult, make_method, register_method
 from pqrshear.methods.rows import catalog_header
@@ -46,11 +47,16 @@ def _stamps(cfg, path):
 
 
 def _columns(path):
+    """The columns as read (names and per-row shapes, whatever the storage layout), the
+    on-disk descriptions by name, the header and the rows."""
+    rows = read_catalog(path)[0]
     with fits.open(path) as hdul:
         hdu = hdul["CATALOG"] if "CATALOG" in hdul else hdul[1]
-        cols = [(c.name, c.format, hdu.header.get(f"TCOMM{i + 1}", ""))
-                for i, c in enumerate(hdu.columns)]
-        return cols, dict(hdu.header), np.asarray(hdu.data)
+        # storage layout 2 names the packing of a symmetric 2x2 in the description
+        docs = {c.name: hdu.header.get(f"TCOMM{i + 1}", "").removesuffix(" (11, 12, 22)")
+                for i, c in enumerate(hdu.columns)}
+        cols = [(n, rows.dtype[n].shape) for n in rows.dtype.names]
+        return cols, docs, dict(hdu.header), rows
 
 
 def test_campaign_and_measure_rows_share_columns_header_and_meaning(tmp_path):
@@ -62,10 +68,13 @@ def test_campaign_and_measure_rows_share_columns_header_and_meaning(tmp_path):
                                           "run.progress": False})
     meas = str(tmp_path / "m.fits")
     measure_file(_stamps(cfg, str(tmp_path / "s.fits")), meas, mcfg, workers=1)
-    c_cols, c_hdr, c_rows = _columns(camp)
-    m_cols, m_hdr, m_rows = _columns(meas)
+    c_cols, c_docs, c_hdr, c_rows = _columns(camp)
+    m_cols, m_docs, m_hdr, m_rows = _columns(meas)
     n_c, n_m = len(campaign_id_columns()), len(measure_id_columns())
-    assert c_cols[n_c:] == m_cols[n_m:]  # names, formats and descriptions
+    assert c_cols[n_c:] == m_cols[n_m:]  # names and shapes, as read
+    own = {c.name for c in campaign_id_columns()} | {c.name for c in measure_id_columns()}
+    for name in set(c_docs) & set(m_docs) - own:  # and one description each
+        assert c_docs[name] == m_docs[name], name
     assert "ess_shape" in [c[0] for c in c_cols]
     # every key both headers hold has one meaning (its comment) in both
     common = set(c_hdr) & set(m_hdr) - {"XTENSION", "BITPIX", "NAXIS", "NAXIS1", "NAXIS2",
@@ -83,7 +92,9 @@ def test_campaign_and_measure_rows_share_columns_header_and_meaning(tmp_path):
     # the same objects: the deterministic part of the fit (no random numbers) agrees
     for col in ("flags", "v", "u", "g1", "g2", "T", "flux", "s2n", "chi2per", "psf_T",
                 "n_samples", "n_epochs"):
-        np.testing.assert_array_equal(c_rows[col], m_rows[col], err_msg=col)
+        # measure catalogs store some columns as float32 (storage layout 2)
+        np.testing.assert_array_equal(c_rows[col].astype(m_rows[col].dtype), m_rows[col],
+                                      err_msg=col)
     assert np.all(np.isfinite(c_rows["ess_shape"])) and np.all(np.isfinite(m_rows["ess_shape"]))
     np.testing.assert_array_equal(c_rows["expand"], m_rows["expand"])
 
@@ -137,7 +148,7 @@ def test_a_second_method_runs_through_run_and_measure(tmp_path, toy):
                    "run: {pairs_per_task: 2, n_workers: 1, progress: false}\n")
     out = tmp_path / "camp"
     assert main(["run", str(cfg), "--out", str(out), "--quiet"]) == 0
-    cols, hdr, rows = _columns(CampaignDir(str(out)).catalog_path(1))
+    cols, _, hdr, rows = _columns(CampaignDir(str(out)).catalog_path(1))
     assert hdr["MEASMETH"] == "toy" and hdr["TOYSPRD"] == 0.05
     names = [c[0] for c in cols]
     assert "toy_T" in names and "s2n" not in names  # the method's own columns only
@@ -147,7 +158,7 @@ def test_a_second_method_runs_through_run_and_measure(tmp_path, toy):
     cat = tmp_path / "m.fits"
     assert main(["measure", stamps, "--out", str(cat), "--set", "method=toy",
                  "--workers", "1", "--no-progress", "--quiet"]) == 0
-    cols, hdr, rows = _columns(str(cat))
+    cols, _, hdr, rows = _columns(str(cat))
     assert hdr["MEASMETH"] == "toy" and "toy_T" in [c[0] for c in cols]
     assert rows["usable"].all() and len(rows) == 2
 

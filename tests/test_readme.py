@@ -30,8 +30,7 @@ def test_the_readme_quickstart_is_the_example_file():
 def test_the_readme_links_to_files_that_exist():
     links = re.findall(r"\]\(([^)#]+)\)", _readme())
     assert links, "the README links to its docs"
-    optional = {"docs/moments.md"}  # written on another branch (issue 32's lead merges it)
-    missing = [p for p in links if not p.startswith("http") and p not in optional
+    missing = [p for p in links if not p.startswith("http")
                and not os.path.exists(os.path.join(ROOT, p))]
     assert not missing, missing
 

@@ -219,8 +219,9 @@ class PriorFit:
 
     def check_usable(self) -> None:
         """Raise :class:`~pqrshear.errors.PqrshearValueError` when ``measure`` would refuse
-        this prior (the same validation: :meth:`MeasureConfig.from_dict`) or could not
-        evaluate it (a zero width, an overflowing mean)."""
+        this prior (the same validation:
+        :meth:`pqrshear.config.MeasureConfig.from_dict`) or could not evaluate it (a zero
+        width, an overflowing mean)."""
         from ..config import MeasureConfig
         from ..errors import ConfigError
 

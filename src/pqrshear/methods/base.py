@@ -2,8 +2,9 @@
 
 A *measurement method* turns one object's observations into a :class:`MethodResult`: its
 flags and message, its own catalog columns (``values``) and either likelihood samples of
-the shape, from which the shared estimator (:func:`pqrshear.estimate.pergalaxy.
-terms_at_points`, with the ratio-bias correction) makes P, Q, R at the expansion points,
+the shape, from which the shared estimator
+(:func:`~pqrshear.estimate.pergalaxy.terms_at_points`, with the ratio-bias correction)
+makes P, Q, R at the expansion points,
 or the terms P, Q, R themselves.  Campaign tasks and ``pqrshear measure`` call every
 method the same way, :meth:`MeasurementMethod.measure`, and write its rows through one
 catalog schema (:mod:`.rows`); neither asks which method it has.
