@@ -281,7 +281,9 @@ def test_epochs_configuration_is_checked_and_resolved(meds, tmp_path):
     auto = load_measure_config()
     assert auto.input.epochs == "auto"
     with open_stamps(meds["path"]) as src:
-        assert resolve_epochs(auto, src) == "single"
+        # one object has only a coadd: auto decides per object (test_auto_epochs_...)
+        assert resolve_epochs(auto, src) == "auto"
+        assert resolve_epochs(auto.replace({"input.epochs": "single"}), src) == "single"
         assert resolve_epochs(auto.replace({"input.cutout": 3}), src) == "coadd"
         assert resolve_epochs(auto.replace({"input.epochs": "all"}), src) == "all"
         obs = [src.read(i).obs for i in range(2)]
@@ -312,7 +314,8 @@ def measured(meds):
     said = io.StringIO()
     with contextlib.redirect_stdout(said):
         rc = main_measure([str(meds["path"]), "--out", str(out), "--config",
-                           str(meds["config"]), "--workers", "2", "--no-progress"])
+                           str(meds["config"]), "--epochs", "single", "--workers", "2",
+                           "--no-progress"])
     assert rc == 0, said.getvalue()
     return {"catalog": out, "stdout": said.getvalue()}
 
@@ -324,6 +327,7 @@ def test_single_epochs_are_fitted_jointly_and_broken_ones_flagged(meds, measured
     ncut = meds["truth"]["ncutout"]
     assert len(rows) == n and hdr["EPOCHS"] == "single"
     assert np.array_equal(rows["id"], 5000 + np.arange(n))
+    assert set(rows["epochs_used"].tolist()) == {b"single"}
     broken = np.array([break_of(i) is not None for i in range(n)])
     pairs = np.arange(2 * N_PAIRS)
     clean = pairs[~broken[pairs]]
@@ -399,6 +403,78 @@ def test_all_and_coadd_choose_other_cutouts(meds, tmp_path):
 
 
 # --------------------------------------------------------------------------- stamp files
+#: objects of the small mixed file that keep only their coadd (ncutout set to 1)
+COADD_ONLY = (2, 3, 8)
+
+
+@pytest.fixture(scope="module")
+def mixed(tmp_path_factory):
+    """10 objects (4 pairs and 2 more), three of which have only a coadd, as in a tile
+    where most objects lack single epochs."""
+    d = tmp_path_factory.mktemp("mixed")
+    path = d / "mixed.meds.fits"
+    truth = write_meds(path, np.random.default_rng(5), n_pairs=4)
+    with fits.open(path, mode="update") as h:
+        h["object_data"].data["ncutout"][list(COADD_ONLY)] = 1
+    ncut = truth["ncutout"].copy()
+    ncut[list(COADD_ONLY)] = 1
+    return {"path": path, "ncut": ncut, "dir": d}
+
+
+@needs_core
+def test_auto_epochs_are_decided_per_object(meds, mixed):
+    """``auto`` on a file where some objects have only a coadd: every object is measured,
+    on its single epochs where it has them, else its coadd, and ``epochs_used`` says
+    which; each row is the row ``single`` or ``coadd`` gives that object."""
+    from pqrshear.data.measure import measure_records
+    from pqrshear.data.runner import resolve_epochs
+
+    ncut, n = mixed["ncut"], len(mixed["ncut"])
+    coadd_only = np.isin(np.arange(n), COADD_ONLY)
+    out = mixed["dir"] / "auto.cat.fits"
+    said = io.StringIO()
+    with contextlib.redirect_stdout(said):
+        rc = main_measure([str(mixed["path"]), "--out", str(out), "--config",
+                           str(meds["config"]), "--workers", "1", "--no-progress"])
+    assert rc == 0, said.getvalue()
+    assert "epochs: auto" in said.getvalue()
+    assert "3 object(s) without single epochs measured on their coadd" in said.getvalue()
+    rows, hdr = read_rows(out)
+    assert hdr["EPOCHS"] == "auto" and len(rows) == n
+    good = ncut > 0      # the last object of write_meds has no cutout at all
+    assert good.sum() == n - 1 and "1 object(s) have no cutouts" in said.getvalue()
+    assert np.array_equal(rows["epochs_used"][good],
+                          np.where(coadd_only, b"coadd", b"single")[good])
+    # every good object measured: none is flagged out of the shear
+    assert not (rows["flags"][good] & F.DEFAULT_DROP_MASK).any(), rows["message"]
+    assert np.all(rows["n_samples"][good] > 0) and rows["usable"][good].all()
+    assert rows["flags"][~good].tolist() == [F.BAD_INPUT]
+    assert b"has no cutouts" in rows["message"][~good][0]
+    # the coadd alone, or every single epoch but those dropped (named, EPOCHS_DROPPED)
+    dropped = (rows["flags"] & F.EPOCHS_DROPPED) != 0
+    assert not dropped[coadd_only].any() and dropped.sum() < 3
+    expect = np.where(coadd_only, 1, ncut - 1)
+    assert np.array_equal(rows["n_epochs"][good & ~dropped], expect[good & ~dropped])
+    assert np.all((rows["n_epochs"] < expect)[dropped])
+    # single and coadd as before: single flags a coadd-only object, coadd reads cutout 0
+    cfg = load_measure_config(meds["config"])
+    with MEDSFile(mixed["path"]) as m:
+        assert resolve_epochs(cfg, m) == "auto"
+        assert resolve_epochs(cfg.replace({"input.epochs": "single"}), m) == "single"
+        assert resolve_epochs(cfg.replace({"input.epochs": "coadd"}), m) == "coadd"
+        assert [m.object_epochs(i) for i in (0, 2)] == ["single", "coadd"]
+        assert m.read(2, epochs="auto").cutouts == (0,)
+        single = m.read(2, epochs="single")
+        assert single.flags == F.BAD_INPUT and "no single-epoch cutout" in single.message
+        auto = measure_records(cfg, [m.read(i, epochs="auto") for i in (0, 2)])
+        each = measure_records(cfg, [m.read(0, epochs="single"), m.read(2)])
+        assert measure_records(cfg, [single])["epochs_used"].tolist() == [b"single"]
+    assert auto["epochs_used"].tolist() == [b"single", b"coadd"]
+    assert each["epochs_used"].tolist() == [b"single", b"coadd"]
+    for col in ("flags", "n_epochs", "T", "s2n", "P", "Q", "R"):
+        np.testing.assert_array_equal(auto[col], each[col], err_msg=col)
+
+
 def _epoch_records(meds, n=12):
     with MEDSFile(meds["path"]) as m:
         return m.records(0, n, epochs="single")
@@ -526,8 +602,12 @@ def test_stamp_file_of_epochs_measures_as_the_meds_file(meds, tmp_path):
         a, b = rows[name], ref[name]
         if name == "message":
             continue
+        if name == "epochs_used":       # every stamp of the file; cutouts 1.. of the MEDS
+            assert set(a.tolist()) == {b"all"} and set(b.tolist()) == {b"single"}
+            continue
         if name == "epoch_flags_or":
             a, b = a[~read_dropped], b[~read_dropped]
         if name == "flags":             # EPOCHS_DROPPED: only what the reader dropped
             a, b = a, b & ~np.where(read_dropped, F.EPOCHS_DROPPED, 0)
+        b = b.astype(a.dtype)           # measure catalogs store some columns as float32
         assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name

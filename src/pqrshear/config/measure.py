@@ -56,7 +56,7 @@ from .sections import (
 __all__ = ["MeasureConfig", "InputSection", "MeasureRun", "MEASURE_PROFILE", "EPOCHS",
            "load_measure_config", "measure_config_from_dict", "describe_measure_keys"]
 
-#: the values of ``input.epochs`` (``auto`` is resolved per file:
+#: the values of ``input.epochs`` (``auto`` is resolved per file and object:
 #: :func:`pqrshear.data.runner.resolve_epochs`)
 EPOCHS = ("auto", "coadd", "single", "all")
 
@@ -81,8 +81,8 @@ class InputSection:
         "auto", "MEDS: which cutouts of an object are fitted: coadd (the one cutout "
         "input.cutout, 0: the coadd), single (the single epochs, cutouts 1..ncutout-1, "
         "jointly), all (every cutout jointly: counts the photons twice where the coadd is "
-        "made of the exposures); auto: single when some object of the file has epochs "
-        "(ncutout > 1) and input.cutout is 0, else coadd",
+        "made of the exposures); auto (input.cutout 0): per object, its single epochs "
+        "where it has them (ncutout > 1), else its coadd (catalog column epochs_used)",
         lambda k, v: check_choice(k, v, EPOCHS))
     cutout: int = config_field(0, "MEDS cutout index fitted with input.epochs coadd (0: the "
                                "coadd)", lambda k, v: check_int(k, v, 0, 10**6))

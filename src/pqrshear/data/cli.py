@@ -117,7 +117,8 @@ def _measure_args(p):
     p.add_argument("--epochs", choices=("auto", "coadd", "single", "all"),
                    help="MEDS cutouts fitted (input.epochs): coadd (cutout input.cutout, 0: "
                    "the coadd), single (cutouts 1..ncutout-1 jointly), all (every cutout "
-                   "jointly); default auto: single when the file has epochs, else coadd")
+                   "jointly); default auto: per object, its single epochs where it has "
+                   "them, else its coadd (column epochs_used)")
     p.add_argument("--workers", type=worker_count, help="local worker processes (1: this "
                    "process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler")
@@ -300,16 +301,21 @@ def _measure(args) -> int:
 
 
 _EPOCHS_WHAT = {"coadd": "one cutout per object", "single": "the single epochs "
-                 "(cutouts 1..ncutout-1) fitted jointly", "all": "every cutout fitted jointly"}
+                 "(cutouts 1..ncutout-1) fitted jointly", "all": "every cutout fitted jointly",
+                 "auto": "per object: its single epochs fitted jointly where it has them, "
+                         "else its coadd; column 'epochs_used'"}
 
 
 def _epochs_line(report) -> str:
     text = f"epochs: {report.epochs} ({_EPOCHS_WHAT[report.epochs]})"
     if report.n_without_epochs:
-        kind = {"single": "no single-epoch cutout", "all": "no cutouts",
+        kind = {"single": "no single-epoch cutout", "all": "no cutouts", "auto": "no cutouts",
                 "coadd": "no such cutout"}[report.epochs]
         text += (f"; {report.n_without_epochs} object(s) have {kind}: flagged BAD_INPUT "
                  "(column 'message')")
+    if report.n_coadd_only:
+        text += (f"; {report.n_coadd_only} object(s) without single epochs measured on "
+                 "their coadd")
     if report.n_epochs_dropped:
         text += (f"; {report.n_epochs_dropped} object(s) measured with epochs dropped "
                  "(EPOCHS_DROPPED; column 'epoch_flags_or' says why)")

@@ -19,7 +19,8 @@ P, Q, R are stored at ``E = 10`` expansion shears, the layout of campaign catalo
 recomputable from P, Q, R) and ``usable (E,)``.  :mod:`pqrshear.data.catalog_shear` needs
 only these.
 
-Multi-epoch objects (MEDS with ``input.epochs`` ``single`` or ``all``): the cutouts read
+Multi-epoch objects (MEDS with ``input.epochs`` ``single`` or ``all``, or ``auto`` for an
+object with single epochs; column ``epochs_used`` says what was read): the cutouts read
 are fitted jointly (:func:`~pqrshear.fitting.fit_galaxy` of an
 :class:`~pqrshear.observation.ObservationList`; a list of one is fitted as its one
 Observation).  ``n_epochs`` is the number of cutouts the fit used and ``epoch_flags_or``
@@ -62,9 +63,13 @@ __all__ = ["MESSAGE_LEN", "measure_columns", "rows_dtype", "measure_points", "ob
 
 
 def id_columns() -> list[Column]:
-    """A measurement catalog's own columns: the input's id and the position in it."""
+    """A measurement catalog's own columns: the input's id, the position in it, and what
+    was read of the object (``epochs_used``: coadd, single or all; with ``input.epochs``
+    ``auto`` it is decided per object)."""
     return [Column("id", "i8", doc="object id from the input"),
-            Column("index", "i8", doc="position in the input (keys the object's stream)")]
+            Column("index", "i8", doc="position in the input (keys the object's stream)"),
+            Column("epochs_used", "S6", doc="cutouts read: coadd (one stamp or cutout), "
+                                            "single (MEDS cutouts 1..), all")]
 
 
 def _config(cfg: MeasureConfig | None) -> MeasureConfig:
@@ -178,6 +183,7 @@ def measure_records(cfg: MeasureConfig, records: list[StampRecord],
 def _measure_record(row, rec: StampRecord, method, cfg: MeasureConfig, points):
     """Fill one record's row; its method's result (None: not measured)."""
     row["id"], row["index"] = rec.id, rec.index
+    row["epochs_used"] = rec.epochs.encode()
     row["flags"] = rec.flags
     row["message"] = message_bytes(rec.message)
     epoch_flags = np.array(rec.epoch_flags, dtype=np.int64)
@@ -287,7 +293,7 @@ def catalog_header(cfg: MeasureConfig, source_identity: dict, input_name: str,
         "IDSHA": (source_identity["ids_sha256"], "sha256 of the input ids (16 hex)"),
         "CONTSHA": (source_identity.get("content_sha256", ""),
                     "sha256 of the input contents (sampled)"),
-        "EPOCHS": (epochs, "MEDS cutouts fitted: coadd, single (1..), all"),
+        "EPOCHS": (epochs, "MEDS cutouts fitted: coadd, single, all, auto"),
         "CUTOUT": (cfg.input.cutout, "MEDS cutout index fitted with EPOCHS coadd"),
         "STREAMS": ("object k: SeedSequence(SEED, spawn_key=(k,))", "random streams"),
     }

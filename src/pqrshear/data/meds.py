@@ -49,7 +49,10 @@ Epochs (:data:`EPOCH_MODES`, ``read(i, epochs=...)``, :meth:`MEDSFile.get_epochs
 ``"coadd"`` reads the one cutout ``cutout`` (0, the coadd, by default) as an
 :class:`~pqrshear.observation.Observation`; ``"single"`` reads cutouts ``1 .. ncutout - 1``
 and ``"all"`` every cutout, as an :class:`~pqrshear.observation.ObservationList` to be
-fitted jointly.  Each cutout is checked on its own, with its own Jacobian, PSF and
+fitted jointly; ``"auto"`` decides per object (:meth:`MEDSFile.object_epochs`): the
+single epochs of an object that has them (``ncutout > 1``), the coadd of one that has only
+that.  The record says which (:attr:`~pqrshear.data.sources.StampRecord.epochs`).
+Each cutout is checked on its own, with its own Jacobian, PSF and
 neighbour mask: one that cannot be read (all-zero weight, no PSF, a bad PSF size ...) is
 left out, its flag in the record's ``epoch_flags`` and its problem in the message, and the
 others are read.  An object with no cutout of the kind asked for (``"single"`` with
@@ -83,8 +86,9 @@ from .sources import (
 __all__ = ["MEDSFile", "REQUIRED_HDUS", "REQUIRED_COLUMNS", "PSF_COLUMNS", "UNUSED_PIXELS",
            "EPOCH_MODES"]
 
-#: which cutouts of an object are read: the one cutout (coadd), cutouts 1.. (single), all
-EPOCH_MODES = ("coadd", "single", "all")
+#: which cutouts of an object are read: the one cutout (coadd), cutouts 1.. (single), all,
+#: or per object single where it has them, else its coadd (auto)
+EPOCH_MODES = ("coadd", "single", "all", "auto")
 
 #: the HDUs a MEDS file needs ('psf' unless a PSF file is given)
 REQUIRED_HDUS = ("object_data", "image_cutouts", "weight_cutouts", "psf")
@@ -306,13 +310,23 @@ class MEDSFile(StampSource):
         """The cutouts of object ``iobj`` that ``epochs`` reads (:data:`EPOCH_MODES`).
 
         ``"single"``: ``1 .. ncutout - 1``; ``"all"``: ``0 .. ncutout - 1``; ``"coadd"``:
-        ``(0,)``.  Empty when the object has none of that kind.
+        ``(0,)``; ``"auto"``: those of :meth:`object_epochs`.  Empty when the object has
+        none of that kind.
         """
-        _check_epochs(epochs)
+        epochs = self.object_epochs(iobj, epochs)
         if epochs == "coadd":
             return (0,)
         ncut = int(self.ncutouts()[iobj])
         return tuple(range(1 if epochs == "single" else 0, max(ncut, 0)))
+
+    def object_epochs(self, iobj: int, epochs: str = "auto") -> str:
+        """What ``epochs`` reads of object ``iobj``: ``"auto"`` is ``"single"`` for an
+        object with single-epoch cutouts (``ncutout > 1``), else ``"coadd"``; the other
+        modes are themselves."""
+        _check_epochs(epochs)
+        if epochs != "auto":
+            return epochs
+        return "single" if int(self.ncutouts()[iobj]) > 1 else "coadd"
 
     def _psf_shape(self, iobj, icut):
         if self._has("psf_row_size") and self._has("psf_col_size"):
@@ -412,13 +426,14 @@ class MEDSFile(StampSource):
         index : int
         cutout : int
             The cutout read with ``epochs="coadd"`` (0: the coadd).
-        epochs : {"coadd", "single", "all"}
+        epochs : {"coadd", "single", "all", "auto"}
             One cutout (an Observation), or the single epochs / every cutout (an
-            ObservationList; module notes).
+            ObservationList); ``"auto"``: per object (module notes).
 
         Returns
         -------
         StampRecord
+            Its ``epochs`` says what was read (``"auto"`` resolved for this object).
 
         Raises
         ------
@@ -432,6 +447,8 @@ class MEDSFile(StampSource):
                                      f"epochs={epochs!r} reads "
                                      f"{'cutouts 1..' if epochs == 'single' else 'every '}"
                                      "cutout", value=cutout)
+        if epochs == "auto" and 0 <= int(index) < self.n_objects:
+            epochs = self.object_epochs(int(index), epochs)
         return super().read(index, cutout=int(cutout), epochs=epochs)
 
     def _read(self, index, cutout: int = 0, epochs: str = "coadd"):

@@ -90,10 +90,14 @@ class MeasureReport:
         chunk redone after a failed check ...).
     wall_s : float
     epochs : str
-        The cutouts fitted (``input.epochs`` resolved for this input: coadd, single, all).
+        The cutouts fitted (``input.epochs`` resolved for this input: coadd, single, all;
+        auto: per object, single where it has them, else its coadd).
     n_without_epochs : int
         Objects with no cutout of that kind (``single``: ``ncutout <= 1``), each flagged
         ``BAD_INPUT`` with a message saying so.
+    n_coadd_only : int
+        With ``epochs`` ``auto``: the objects measured on their coadd, having no
+        single-epoch cutout (column ``epochs_used``).
     n_epochs_dropped : int or None
         Objects measured with some of their epochs left out (flag ``EPOCHS_DROPPED``;
         when complete).
@@ -114,6 +118,7 @@ class MeasureReport:
     epochs: str = "coadd"
     n_without_epochs: int = 0
     n_epochs_dropped: int | None = None
+    n_coadd_only: int = 0
 
 
 def _science_dict(cfg):
@@ -548,7 +553,8 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
             if _is_catalog_of(out, cfg, identity) and not overwrite:
                 report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
                                        complete=True, epochs=epochs,
-                                       n_without_epochs=_without_epochs(source, cfg, epochs))
+                                       n_without_epochs=_without_epochs(source, cfg, epochs),
+                               n_coadd_only=_coadd_only(source, epochs))
                 report.notes.append(f"{out} is already complete; nothing to do")
                 report.wall_s = time.perf_counter() - t0
                 return report
@@ -564,7 +570,8 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         job = _Job(cfg, source, read_opts, parts, identity, input_path, size, len(chunks),
                    source.extra_columns(), epochs)
         report = MeasureReport(out, n, len(chunks), epochs=epochs,
-                               n_without_epochs=_without_epochs(source, cfg, epochs))
+                               n_without_epochs=_without_epochs(source, cfg, epochs),
+                               n_coadd_only=_coadd_only(source, epochs))
         if size != cfg.run.chunk_size:
             report.notes.append(f"resuming with the chunk size {size} of {parts.path} "
                                 f"(run.chunk_size = {cfg.run.chunk_size} ignored)")
@@ -599,8 +606,11 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
 def resolve_epochs(cfg: MeasureConfig, source) -> str:
     """The cutouts a measurement of ``source`` fits: ``"coadd"``, ``"single"`` or ``"all"``.
 
-    ``input.epochs: auto`` becomes ``single`` for a MEDS file in which some object has
-    epochs (``ncutout > 1``), unless ``input.cutout`` names one cutout; else ``coadd``.
+    ``input.epochs: auto`` on a MEDS file becomes ``single`` when every object with a
+    cutout has single epochs (``ncutout > 1``), ``coadd`` when none has (or
+    ``input.cutout`` names one cutout), and stays ``auto`` when the file holds both kinds:
+    each object is then read as its single epochs where it has them, else as its coadd
+    (:meth:`~pqrshear.data.meds.MEDSFile.object_epochs`; catalog column ``epochs_used``).
     A stamp file of version 1 holds one stamp per object: ``coadd``; one with an
     ``EPOCHS`` table (version 2) has every stamp of an object fitted jointly: ``all``.
 
@@ -631,7 +641,17 @@ def resolve_epochs(cfg: MeasureConfig, source) -> str:
         return mode
     if cfg.input.cutout != 0:
         return "coadd"
-    return "single" if np.any(source.ncutouts() > 1) else "coadd"
+    ncut = source.ncutouts()
+    if not np.any(ncut > 1):
+        return "coadd"
+    return "auto" if np.any(ncut == 1) else "single"
+
+
+def _coadd_only(source, epochs) -> int:
+    """With ``epochs`` ``auto``: the objects read as their coadd (``ncutout == 1``)."""
+    if epochs != "auto":
+        return 0
+    return int(np.count_nonzero(source.ncutouts() == 1))
 
 
 def _without_epochs(source, cfg, epochs) -> int:
@@ -639,7 +659,8 @@ def _without_epochs(source, cfg, epochs) -> int:
     if not hasattr(source, "ncutouts"):
         return 0
     meds = getattr(source, "kind", None) == "meds"
-    need = {"coadd": cfg.input.cutout + 1 if meds else 1, "single": 2, "all": 1}[epochs]
+    need = {"coadd": cfg.input.cutout + 1 if meds else 1, "single": 2, "all": 1,
+            "auto": 1}[epochs]
     return int(np.count_nonzero(source.ncutouts() < need))
 
 

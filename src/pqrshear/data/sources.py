@@ -119,6 +119,9 @@ class StampRecord:
     epoch_name : str
         What one entry of ``cutouts`` is called in messages (``"cutout"``; ``"epoch"`` in
         stamp files).
+    epochs : str
+        What was read of the object: ``"coadd"`` (one stamp, or one MEDS cutout),
+        ``"single"`` (MEDS cutouts 1..) or ``"all"`` (every cutout or epoch).
     """
 
     index: int
@@ -129,6 +132,7 @@ class StampRecord:
     cutouts: tuple = (0,)
     epoch_flags: np.ndarray | None = None
     epoch_name: str = "cutout"
+    epochs: str = "coadd"
 
     def __post_init__(self):
         if self.epoch_flags is None:
@@ -311,23 +315,27 @@ class StampSource:
                                      value=index)
         oid = int(self.ids[index])
         cutouts = (int(kw.get("cutout", 0)),)
+        epochs = kw.get("epochs") or ("all" if getattr(self, "has_epochs", False)
+                                      else "coadd")
         try:
             obs = self._read(index, **kw)
         except ObjectProblem as exc:
             if exc.cutouts is not None:
                 return StampRecord(index, oid, None, exc.flag, f"{self._where(index)}: "
-                                   f"{exc.message}", exc.cutouts, exc.epoch_flags)
+                                   f"{exc.message}", exc.cutouts, exc.epoch_flags,
+                                   epochs=epochs)
             return StampRecord(index, oid, None, exc.flag, f"{self._where(index)}: "
-                               f"{exc.message}", cutouts)
+                               f"{exc.message}", cutouts, epochs=epochs)
         except (OSError, ValueError, TypeError, IndexError, KeyError) as exc:
             # e.g. a damaged compressed HDU: this object is lost, the others are not
             return StampRecord(index, oid, None, F.BAD_INPUT, f"{self._where(index)}: cannot "
-                               f"be read ({type(exc).__name__}: {exc})", cutouts)
+                               f"be read ({type(exc).__name__}: {exc})", cutouts,
+                               epochs=epochs)
         if isinstance(obs, EpochRead):
             note = f"{self._where(index)}: {obs.message}" if obs.message else ""
             return StampRecord(index, oid, obs.obs, 0, note, obs.cutouts, obs.epoch_flags,
-                               obs.name)
-        return StampRecord(index, oid, obs, cutouts=cutouts)
+                               obs.name, epochs)
+        return StampRecord(index, oid, obs, cutouts=cutouts, epochs=epochs)
 
     def records(self, start: int, stop: int, **kw) -> list[StampRecord]:
         """Records of objects ``start .. stop - 1``."""
