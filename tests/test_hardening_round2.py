@@ -446,7 +446,9 @@ def test_measure_quiet_prints_no_progress(tmp_path, capfd):
     meds = _meds(tmp_path, n=4)
     args = [meds, "--out", str(tmp_path / "c.fits"), "--quiet", "--workers", "1",
             "--set", "fit.isample.n_samples=200", "--set", "run.chunk_size=2",
-            "--set", "run.progress=true"]
+            "--set", "run.progress=true",
+            # arcsec pixels: the built-in unit-pixel T prior is refused (test_prior_units)
+            "--set", "prior.T_mean=null"]
     assert main_measure(args) == 0
     io = capfd.readouterr()
     assert io.out == "" and "chunks" not in io.err and "%" not in io.err, io

@@ -41,7 +41,7 @@ import yaml
 from .. import flags as F
 from .._numba import compile_notice
 from ..config import MeasureConfig, load_measure_config
-from ..errors import InputFileError, OutputFileError, PqrshearValueError, RunError
+from ..errors import ConfigError, InputFileError, OutputFileError, PqrshearValueError, RunError
 from ..io import read_catalog, read_header, write_catalog
 from ..io.atomic import TMP_MARK
 from ..io.columns import describe_columns, storage_spec
@@ -56,6 +56,7 @@ from .measure import (
     measure_points,
     rows_dtype,
 )
+from .prior_units import prior_units_problem
 from .sources import input_kind, open_stamps
 
 __all__ = ["MeasureReport", "measure_file", "PartsDir", "check_output_path",
@@ -540,6 +541,11 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         epochs = resolve_epochs(cfg, source)
         if cfg.input.epochs != epochs:  # auto: hashed as what it resolves to
             cfg = cfg.replace({"input.epochs": epochs})
+        read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
+        problem = prior_units_problem(cfg, source, read_opts)
+        if problem:
+            raise ConfigError(f"{os.path.basename(input_path)}: {problem}",
+                              value=cfg.prior.T_mean, key="prior.T_mean")
         identity = source.identity()
         n = source.n_objects
         check_output_path(out, [input_path] + ([cfg.input.psf_file] if cfg.input.psf_file
@@ -566,7 +572,6 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
         size = parts.prepare(cfg, identity, cfg.run.chunk_size, discard_other=overwrite)
         chunks = _chunks(n, size)
-        read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
         job = _Job(cfg, source, read_opts, parts, identity, input_path, size, len(chunks),
                    source.extra_columns(), epochs)
         report = MeasureReport(out, n, len(chunks), epochs=epochs,
