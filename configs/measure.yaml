@@ -140,8 +140,8 @@ input:
   # MEDS: which cutouts of an object are fitted: coadd (the one cutout input.cutout, 0:
   # the coadd), single (the single epochs, cutouts 1..ncutout-1, jointly), all (every
   # cutout jointly: counts the photons twice where the coadd is made of the exposures);
-  # auto: single when some object of the file has epochs (ncutout > 1) and input.cutout is
-  # 0, else coadd
+  # auto (input.cutout 0): per object, its single epochs where it has them (ncutout > 1),
+  # else its coadd (catalog column epochs_used)
   epochs: auto
   # MEDS cutout index fitted with input.epochs coadd (0: the coadd)
   cutout: 0
