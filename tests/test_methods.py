@@ -199,3 +199,10 @@ def test_unknown_method_is_a_named_error():
         assert cerr.value.key == "method"
         with pytest.raises(ConfigError):
             load_measure_config(overrides=bad)
+
+
+def test_the_catalog_reader_rebuilds_messages_at_the_schemas_width():
+    from pqrshear.io.catalog import MESSAGE_WIDTH
+    from pqrshear.methods.rows import MESSAGE_LEN
+
+    assert MESSAGE_WIDTH == MESSAGE_LEN

@@ -530,4 +530,8 @@ def test_stamp_file_of_epochs_measures_as_the_meds_file(meds, tmp_path):
             a, b = a[~read_dropped], b[~read_dropped]
         if name == "flags":             # EPOCHS_DROPPED: only what the reader dropped
             a, b = a, b & ~np.where(read_dropped, F.EPOCHS_DROPPED, 0)
+        if a.dtype != b.dtype:  # stored as float32 in the catalog (storage layout 2)
+            scale = float(np.nanmax(np.abs(b), initial=0.0))
+            assert np.allclose(a, b, rtol=1e-6, atol=1e-6 * scale, equal_nan=True), name
+            continue
         assert np.array_equal(a, b, equal_nan=a.dtype.kind == "f"), name

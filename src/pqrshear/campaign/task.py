@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import flags as F
 from ..config import Config
 from ..errors import ConfigError, RunError
 from ..estimate import BlockSums
@@ -147,8 +148,10 @@ def from_fit_result(truth: dict, result) -> ObjectMeasurement:
     x = None if samples is None else np.asarray(samples.samples, dtype=np.float64)
     w = None if samples is None or samples.weights is None else \
         np.asarray(samples.weights, dtype=np.float64)
+    values = fit_values(fit)
     return ObjectMeasurement(dict(truth), MethodResult(
-        flags=int(result.flags), message=fit.error or "", values=fit_values(fit),
+        flags=int(result.flags) | F.chi2_flag(values["chi2per"]), message=fit.error or "",
+        values=values,
         samples=None if x is None else (x[:, 2].copy(), x[:, 3].copy(), w, x[:, 4].copy()),
         n_epochs=int(getattr(result, "n_epochs", 1)),
         epoch_flags=getattr(result, "unused_epoch_flags", None)))

@@ -552,8 +552,9 @@ def shear_report(terms: CatalogTerms, selections=(), bins=None,
         JSON-ready: ``catalogs``, ``n_rows``, ``stencil``, ``selection``, ``drop_flags``,
         ``method``, ``n_selected``, ``n_flagged``, ``n_rejected``, ``n_epochs_dropped``
         (selected objects measured with some of their epochs left out, flag
-        ``EPOCHS_DROPPED``: they enter), ``shear``, ``err``, ``cov``, ``estimates`` (all
-        three); with
+        ``EPOCHS_DROPPED``: they enter), ``n_chi2_out_of_range`` (selected objects not
+        dropped that carry ``CHI2_OUT_OF_RANGE``; a warning says so), ``shear``, ``err``,
+        ``cov``, ``estimates`` (all three); with
         ``selections``, ``selection_shift`` (:func:`selection_report`); with ``bins``,
         ``bins`` (a list of results, one per bin, with ``lo``, ``hi`` and, for a bin with
         objects, the bin's own ``selection_shift`` against all objects: a bin on a measured

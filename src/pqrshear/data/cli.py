@@ -190,11 +190,11 @@ def _shear_args(p):
     p.add_argument("--in-memory", action="store_true",
                    help="read every catalog whole instead of in chunks (for --pair-col ids "
                    "out of order; the same numbers otherwise)")
-    p.add_argument("--workers", type=int, help="local processes reading the catalogs "
+    p.add_argument("--workers", type=worker_count, help="local processes reading the catalogs "
                    "(default 1: this process)")
     p.add_argument("--scheduler", help="address of a running Dask scheduler (its workers "
                    "must read the catalogs' paths)")
-    p.add_argument("--chunk-rows", type=int, default=None,
+    p.add_argument("--chunk-rows", type=positive_int("--chunk-rows"), default=None,
                    help="rows read at a time (default 65536; memory is about 1 kB a row)")
 
 

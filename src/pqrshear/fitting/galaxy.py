@@ -186,12 +186,13 @@ pixel_integration, merge_tol, lm_kw : optional
     -------
     GalaxyFit
         Never raises for a bad galaxy: problems become flags (``EMPTY_IMAGE``,
-        ``BAD_WEIGHT``, ``NO_PSF``, ``PSF_FIT_FAILED``, ``LM_*``, ``LOW_*``,
+        ``BAD_WEIGHT``, ``BAD_INPUT``, ``NO_PSF``, ``PSF_FIT_FAILED``, ``LM_*``, ``LOW_*``,
         ``SAMPLER_FAILED``, ``EXCEPTION``).  A stamp that is zero on every weighted pixel
         (``EMPTY_IMAGE``) or whose weights give a chi^2 per pixel above
-        :data:`MAX_CHI2_PER_PIXEL` against a blank model (``BAD_WEIGHT``) is not fitted
-        at all: ``error`` says why, and the galaxy has no samples.  Programming errors (an
-        unknown sampler name, a missing ``rng``) do raise.
+        :data:`MAX_CHI2_PER_PIXEL` against a blank model (``BAD_WEIGHT``, or ``BAD_INPUT``
+        where its pixel values exceed :data:`~pqrshear.fitting.stages.MAX_PIXEL_VALUE`) is
+        not fitted at all: ``error`` says why, and the galaxy has no samples.  Programming
+        errors (an unknown sampler name, a missing ``rng``) do raise.
     """
     given = {k: v for k, v in zip(_OPTION_KEYWORDS, (
         sampler, psf_ngauss, pixel_integration, lm_kw, sampler_kw, psf_method, psf_maxiter,

@@ -23,7 +23,8 @@ from .psf import PSFFit, fit_psf
 from .samplers import SampleResult, sample_emcee, sample_ensemble, sample_importance
 
 __all__ = ["PSFStage", "fit_exposure_psfs", "fit_max_likelihood", "sample_likelihood",
-           "SAMPLER_FUNCTIONS", "MAX_CHI2_PER_PIXEL", "BDF", "BULGE_FRACTION_TOL"]
+           "SAMPLER_FUNCTIONS", "MAX_CHI2_PER_PIXEL", "MAX_PIXEL_VALUE", "BDF",
+           "BULGE_FRACTION_TOL", "check_stamp"]
 
 #: chi^2 per weighted pixel of a blank model above which the weight map is taken to be no
 #: inverse variance (``BAD_WEIGHT``).  An honest weight map gives ``1 + (S/N)^2 / npix``,
@@ -49,7 +50,9 @@ def check_stamp(obs):
 
     ``EMPTY_IMAGE``: every weighted pixel is zero.  ``BAD_WEIGHT``: the weighted pixels'
     chi^2 per pixel against a blank model exceeds :data:`MAX_CHI2_PER_PIXEL` (or is not
-    finite).  Both are decided from the pixels alone, before any fit.
+    finite), unless a weighted pixel exceeds :data:`MAX_PIXEL_VALUE`: then ``BAD_INPUT``
+    (the image is misscaled, not the weight).  All are decided from the pixels alone,
+    before any fit.
     """
     pix = obs.pixels
     if not np.any(pix.data):

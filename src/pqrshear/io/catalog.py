@@ -203,7 +203,8 @@ def from_storage(rows: np.ndarray, header, hdul) -> np.ndarray:
     return out
 
 
-#: the width of ``message`` in memory (:data:`pqrshear.data.measure.MESSAGE_LEN`)
+#: the width of ``message`` in memory (:data:`pqrshear.methods.rows.MESSAGE_LEN`; not
+#: imported, since :mod:`pqrshear.methods` imports this package)
 MESSAGE_WIDTH = 320
 #: where rebuilt columns go back: (name, before, after), in this order
 _REBUILT_AT = (("message", None, "flags"), ("expand", "P", None), ("Q", None, "P"),

@@ -101,9 +101,14 @@ class ModelFitMethod:
                             n_epochs=int(fit.n_epochs), epoch_flags=fit.unused_epoch_flags)
 
 
+#: a fit with these flags has no samples to average P, Q, R over (a failed sampler leaves a
+#: placeholder sample of zero weight)
+_NO_SAMPLES = F.SAMPLER_FAILED | F.EXCEPTION
+
+
 def _samples(fit):
     sr = fit.samples
-    if sr is None:
+    if sr is None or fit.flags & _NO_SAMPLES:
         return None
     x = np.asarray(sr.samples, dtype=np.float64)
     w = None if sr.weights is None else np.asarray(sr.weights, dtype=np.float64)
@@ -116,7 +121,8 @@ def fit_values(fit, shape=None) -> dict:
     ``ess_shape`` is the posterior target's own (``ess_posterior``) where it computed
     one, else that of the weights times the ``shape`` prior's density (NaN without one).
     """
-    lm, sr, psf = fit.lm, fit.samples, fit.psf
+    lm, psf = fit.lm, fit.psf
+    sr = None if fit.flags & _NO_SAMPLES else fit.samples
     values = {p: v for p, v in zip(PAR_NAMES, fit.pars, strict=True)}
     values.update({f"{p}_err": v for p, v in zip(PAR_NAMES, fit.pars_err, strict=True)})
     values.update(

@@ -1,4 +1,5 @@
-"""The Fourier-moment measurement method (registry name ``"moments"``).
+"""The Fourier-moment measurement method (``name = "moments"``; not yet in the method
+registry: it needs a template set, which no configuration section describes yet).
 
 It measures a stamp's moments (:func:`~pqrshear.moments.measure_moments`) and turns them
 into P, Q, R at the expansion points with a template set

@@ -19,7 +19,7 @@ The weight is the k-sigma weight ``W(k) = (1 - k^2 sigma^2 / (2 N))^N`` for
 ``k^2 < 2 N / sigma^2`` (zero beyond) and the moments are
 
     M_a = int d^2k / (2 pi)^2  W(k) F_a(k) I(k)
-        = c sum_grid W F_a I,   c = 1 / (nrow ncol |det J|)
+        = c sum_grid W F_a I,   c = 1 / (nrow ncol abs(det J))
 
 with ``F = 1, k^2, ku^2 - kv^2, 2 ku kv`` (even: ``M_F, M_R, M_+, M_x``) and
 ``F = i ku, i kv`` (odd: ``M_X, M_Y``).  A source at ``x0`` has ``M_X ~ +x0_u``.  Measuring
