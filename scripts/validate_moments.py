@@ -91,19 +91,26 @@ def noise_sigma(snr):
     return float(np.sqrt((img ** 2).sum()) / snr)
 
 
-def build_templates(n, weight, points, rng):
-    """Templates of ``n`` drawn galaxies, each rendered at unit flux in four orientations."""
+def build_templates(n, weight, points, rng, n_rot=None, parity=False):
+    """Templates of ``n`` drawn galaxies at unit flux: each rendered in four orientations
+    (0, 45, 90, 135 deg) or, with ``n_rot``, rendered once and given the ``n_rot`` turns
+    by ``180 / n_rot`` deg (and the parity flips) analytically
+    (``TemplateSet.from_observations(n_rot=, parity=)``).  The same galaxies either way."""
     jac = Jacobian.centred((STAMP, STAMP))
     pobs = psf_observation(jac)
     obs = []
+    quarters = range(4) if n_rot is None else range(1)
     for _ in range(n):
         hlr, _flux, g1, g2 = draw_galaxy(rng)
         g = complex(g1, g2)
-        for quarter in range(4):   # rotations by 45 deg: g -> i^k g
+        for quarter in quarters:   # rotations by 45 deg: g -> i^k g
             gr = g * 1j ** quarter
             obs.append(Observation(render(profile(hlr, 1.0, gr.real, gr.imag), jac),
                                    jacobian=jac, psf=pobs))
-    return TemplateSet.from_observations(obs, weight, points, n_min=1)
+    if n_rot is None:
+        return TemplateSet.from_observations(obs, weight, points, n_min=1)
+    return TemplateSet.from_observations(obs, weight, points, n_min=1, n_rot=n_rot,
+                                         parity=parity)
 
 
 def with_fluxes(templates, n_flux, rng):
@@ -131,9 +138,12 @@ def run(args):
     else:
         tseed = args.seed + 1 if args.template_seed is None else args.template_seed
         templates = build_templates(args.templates, weight, points,
-                                    np.random.default_rng(tseed))
+                                    np.random.default_rng(tseed), args.rotations, args.parity)
         if args.template_file:
             templates.write(args.template_file)
+    if args.build_only:
+        return {"templates": len(templates), "template_build_s": time.perf_counter() - t0,
+                "rotations": args.rotations, "parity": args.parity}
     fseed = args.seed + 2 if args.template_seed is None else args.template_seed + 1
     templates = with_fluxes(templates, args.flux_copies, np.random.default_rng(fseed))
     t_templates = time.perf_counter() - t0
@@ -199,6 +209,7 @@ def run(args):
             names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
     out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
                flux_copies=args.flux_copies, plain=args.plain,
+               rotations=args.rotations, parity=args.parity,
                sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
                n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
                                                                                        10)),
@@ -258,6 +269,13 @@ def main(argv=None):
                     help="seed of the template draw (default: seed + 1)")
     ap.add_argument("--flux-copies", type=int, default=1,
                     help="fluxes drawn for each unit-flux template")
+    ap.add_argument("--rotations", type=int, default=None,
+                    help="render each template once and add this many turns analytically "
+                         "(default: four rendered orientations)")
+    ap.add_argument("--parity", action="store_true",
+                    help="with --rotations: also each turn's parity flip")
+    ap.add_argument("--build-only", action="store_true",
+                    help="build (and write) the templates, then stop")
     ap.add_argument("--template-file", default=None,
                     help="read the templates from this file if it exists, else write them")
     ap.add_argument("--timed", type=int, default=100, help="pairs whose CPU time is measured")

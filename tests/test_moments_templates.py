@@ -13,6 +13,7 @@ from pqrshear.moments import (
     deconvolved_transform,
     measure_moments,
     moments_of,
+    orientations,
     template_moments,
 )
 
@@ -255,3 +256,66 @@ def test_delta_correction_is_the_estimators_delta_method(template_set):
         np.testing.assert_allclose(qp_c[e], want_qp[0], rtol=1e-8)
         np.testing.assert_allclose(curv_c[e], want_curv[0], rtol=1e-8)
         np.testing.assert_allclose(Q0[e] / P0[e], qp[0], rtol=1e-10)
+
+
+def _asymmetric_galaxy():
+    """An offset, sheared disk plus an offset blob: no rotation or parity symmetry."""
+    return (galsim.Exponential(half_light_radius=1.5, gsparams=GSP)
+            .shear(g1=0.2, g2=-0.1).shift(0.3, -0.2)
+            + galsim.Gaussian(sigma=0.8, flux=0.3, gsparams=GSP).shift(-0.9, 0.5))
+
+
+def test_rotated_templates_match_galsim_rotated_images():
+    """Each analytic copy (turns by 0, 60, 120 deg, each with and without the parity flip
+    v -> -v) against the template built from the GalSim-turned (and flipped) image, at an
+    unsheared and a sheared expansion point, through a skewed WCS.
+
+    All moments, first and second derivatives agree to < 1e-6 of each array's largest
+    entry (measured on this 96-pixel stamp: m 1e-8, dm 1.6e-7, d2m 4.2e-7); shifts to
+    1e-6 px.  On a 48-pixel stamp the same comparison gives dm 3.5e-6, d2m 2.2e-5: the two
+    renderings sample the weight on different k-grids (the aliasing of docs/moments.md),
+    which N = 12 or a larger stamp reduce; the transformation itself is exact."""
+    gal = _asymmetric_galaxy()
+    points = np.array([[0.0, 0.0], [0.03, -0.02]])
+    n = 96
+    ts = TemplateSet.from_observations([_obs(gal, n=n)], WEIGHT, points, n_min=6, n_rot=3,
+                                       parity=True)
+    assert len(ts) == 6
+    for k, o in enumerate(orientations(3, parity=True)):
+        turned = gal.transform(1.0, 0.0, 0.0, -1.0) if o.parity else gal
+        turned = turned.rotate(o.theta * galsim.radians)
+        direct = TemplateSet.from_observations([_obs(turned, n=n)], WEIGHT, points, n_min=1)
+        for name in ("m", "dm", "d2m"):
+            got, want = getattr(ts, name)[k], getattr(direct, name)[0]
+            err = np.abs(got - want).max() / np.abs(want).max()
+            assert err < 1e-6, (o, name, err)
+        np.testing.assert_allclose(ts.shift[k], direct.shift[0], rtol=0, atol=1e-6)
+    # the copies are not all the same (the test could not pass with an identity map)
+    assert np.abs(ts.m[1, 0, 2:4] - ts.m[0, 0, 2:4]).max() > 0.1 * np.abs(ts.m[0, 0, 2:4]).max()
+
+
+def test_rotated_set_is_isotropic_and_stored_rotations_agree():
+    """The spin-2 moments of the copies average to zero at g = 0, their responses
+    d(M+, Mx)/d(g1, g2) average to a multiple of the identity; with_rotations on stored
+    moments equals the built copies where the points map onto themselves, and refuses
+    otherwise."""
+    gal = _asymmetric_galaxy()
+    points = np.array([[0.0, 0.0], [0.02, 0.0], [-0.02, 0.0]])
+    base = TemplateSet.from_observations([_obs(gal)], WEIGHT, points, n_min=1)
+    built = TemplateSet.from_observations([_obs(gal)], WEIGHT, points, n_min=1, n_rot=2,
+                                          parity=True)
+    stored = base.with_rotations(2, parity=True)
+    for name in ("m", "dm", "d2m", "shift"):
+        np.testing.assert_allclose(getattr(stored, name), getattr(built, name), rtol=0,
+                                   atol=1e-12 * np.abs(getattr(built, name)).max())
+    with pytest.raises(TemplateError, match="does not hold"):
+        base.with_rotations(4)
+    iso = TemplateSet.from_observations([_obs(gal)], WEIGHT, points[:1], n_min=1, n_rot=4,
+                                        parity=True)
+    scale = np.abs(iso.m[:, 0, 2:4]).max()
+    assert np.abs(iso.m[:, 0, 2:4].mean(0)).max() < 1e-12 * scale
+    resp = iso.dm[:, 0, 2:4].mean(0)
+    assert abs(resp[0, 1]) < 1e-12 * abs(resp[0, 0]) and abs(resp[1, 0]) < 1e-12 * abs(resp[0, 0])
+    np.testing.assert_allclose(resp[0, 0], resp[1, 1], rtol=1e-12)
+    with pytest.raises(TemplateError, match="positive integer"):
+        orientations(0)

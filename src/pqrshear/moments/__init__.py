@@ -22,9 +22,18 @@ from .moments import (
                       moments_of,
 )
 from .pqr import TemplateSampler
-from .templates import MIN_TEMPLATES, TemplateSet, sheared_filters, template_moments
+from .templates import (
+    MIN_TEMPLATES,
+    Orientation,
+    TemplateSet,
+    orient_template,
+    orientations,
+    sheared_filters,
+    template_moments,
+)
 
 __all__ = ["EVEN_NAMES", "MOMENT_NAMES", "ODD_NAMES", "KData", "KSigmaWeight", "Moments",
            "centre_shift", "deconvolved_transform", "measure_moments", "moment_covariance",
            "moments_of", "MIN_TEMPLATES", "TemplateSet", "sheared_filters",
-           "template_moments", "TemplateSampler", "MomentMethod"]
+           "template_moments", "TemplateSampler", "MomentMethod", "Orientation",
+           "orientations", "orient_template"]

@@ -30,7 +30,7 @@ from ..observation import Observation
 from .moments import KSigmaWeight, centroid_jacobian, deconvolved_transform
 
 __all__ = ["TemplateSet", "sheared_filters", "template_moments", "template_from_kdata",
-           "MIN_TEMPLATES"]
+           "MIN_TEMPLATES", "Orientation", "orientations", "orient_template"]
 
 #: fewest templates a set may have by default (see docs/moments.md)
 MIN_TEMPLATES = 200
@@ -175,6 +175,71 @@ def template_from_kdata(kd, weight: KSigmaWeight, points):
     return m, dm, d2m, shift, ok
 
 
+@dataclass(frozen=True)
+class Orientation:
+    """A copy of a template turned by ``theta`` (counter-clockwise in ``(u, v)``), after a
+    parity flip ``v -> -v`` when ``parity``: the copy is ``f(P^p R^-1 x)``.
+
+    Sheared by ``g`` the copy is the orientation of the template sheared by
+    ``g' = L g`` (:attr:`shear_map`); its moments are ``T m(g')`` (:attr:`moment_map`), its
+    derivatives ``T dm L`` and ``L^T T d2m L``, its centring shift ``R P^p y'``
+    (:attr:`shift_map`); docs/moments.md derives them.
+    """
+
+    theta: float
+    parity: bool = False
+
+    @staticmethod
+    def _rot(angle):
+        c, s = np.cos(angle), np.sin(angle)
+        return np.array([[c, -s], [s, c]])
+
+    @property
+    def _flip(self):
+        return np.diag([1.0, -1.0]) if self.parity else np.eye(2)
+
+    @property
+    def shear_map(self) -> np.ndarray:
+        """``L`` (2, 2): the template's shear ``g' = L g`` behind the copy's shear ``g``."""
+        return self._flip @ self._rot(-2.0 * self.theta)
+
+    @property
+    def moment_map(self) -> np.ndarray:
+        """``T`` (6, 6) on ``M_F, M_R, M_+, M_x, M_X, M_Y``: spin 0, 2 and 1 turned by
+        0, 2 theta and theta, after ``M_x, M_Y -> -M_x, -M_Y`` for the parity flip."""
+        T = np.eye(6)
+        T[2:4, 2:4] = self._rot(2.0 * self.theta) @ self._flip
+        T[4:6, 4:6] = self._rot(self.theta) @ self._flip
+        return T
+
+    @property
+    def shift_map(self) -> np.ndarray:
+        """``R P^p`` (2, 2): the copy's centring shift from the template's."""
+        return self._rot(self.theta) @ self._flip
+
+
+def orientations(n_rot: int = 1, parity: bool = False) -> list[Orientation]:
+    """``n_rot`` turns by ``pi j / n_rot`` (a turn by pi leaves the even moments alone),
+    each also parity-flipped when ``parity``."""
+    if int(n_rot) != n_rot or n_rot < 1:
+        raise TemplateError(f"n_rot must be a positive integer, got {n_rot}", n_rot)
+    return [Orientation(np.pi * j / n_rot, p) for p in ((False, True) if parity else (False,))
+            for j in range(int(n_rot))]
+
+
+def orient_template(orientation: Orientation, m, dm, d2m, shift):
+    """The copy's moments, derivatives and shift at ``g`` from the template's at ``L g``.
+
+    Arrays carry the template's quantities with any leading axes: ``m (..., 6)``,
+    ``dm (..., 6, 2)``, ``d2m (..., 6, 2, 2)``, ``shift (..., 2)``.
+    """
+    T, L, S = orientation.moment_map, orientation.shear_map, orientation.shift_map
+    return (np.einsum("ab,...b->...a", T, m),
+            np.einsum("ab,...bj,ji->...ai", T, dm, L),
+            np.einsum("ab,...bjk,ji,kl->...ail", T, d2m, L, L),
+            np.einsum("ab,...b->...a", S, shift))
+
+
 def _radius_factor(points) -> float:
     gmax = float(np.max(np.hypot(points[:, 0], points[:, 1]))) if len(points) else 0.0
     # the largest stretch of B^-1 = A: (1 + |g|) / sqrt(1 - |g|^2), plus a grid cell
@@ -260,16 +325,26 @@ class TemplateSet:
     # building -----------------------------------------------------------------------
     @classmethod
     def from_observations(cls, observations, weight: KSigmaWeight, points,
-                          n_min: int = MIN_TEMPLATES) -> TemplateSet:
+                          n_min: int = MIN_TEMPLATES, n_rot: int = 1,
+                          parity: bool = False) -> TemplateSet:
         """Templates from noiseless (or deep) stamps with their PSFs.
+
+        With ``n_rot > 1`` or ``parity`` each stamp gives the copies of
+        :func:`orientations` (``n_rot * (1 + parity)`` templates, consecutive), computed
+        exactly from its transform: each copy's moments at the expansion points are the
+        template's at the mapped points, turned (:func:`orient_template`).  The set is
+        then isotropic to the order ``n_rot`` allows (BFD's rotated templates).  ``n_min``
+        counts all copies.
 
         Stamps with flags from :func:`~pqrshear.moments.deconvolved_transform` or whose
         centring fails are refused with their index and reason.
         """
+        copies = orientations(n_rot, parity)
         points = np.asarray(points, dtype=np.float64)
         if points.ndim != 2 or points.shape[1] != 2:
             raise TemplateError(f"points must have shape (E, 2), got {points.shape}", points)
-        rf = _radius_factor(points)
+        maps = [points @ o.shear_map.T for o in copies]
+        rf = _radius_factor(np.concatenate(maps))
         rows, cache, grids = [], {}, {}
         for i, obs in enumerate(observations):
             kd = deconvolved_transform(obs, weight, radius_factor=rf, psf_cache=cache)
@@ -278,11 +353,12 @@ class TemplateSet:
             kd.extra = grids.setdefault(gkey, kd.extra)
             if kd.flags:
                 raise TemplateError(f"template {i} cannot be used: {kd.message}", i)
-            m, dm, d2m, shift, ok = template_from_kdata(kd, weight, points)
-            if not ok:
-                raise TemplateError(f"template {i}: its centroid moments could not be "
-                                    "brought to zero", i)
-            rows.append((m, dm, d2m, shift))
+            for o, pts in zip(copies, maps, strict=True):
+                m, dm, d2m, shift, ok = template_from_kdata(kd, weight, pts)
+                if not ok:
+                    raise TemplateError(f"template {i}: its centroid moments could not be "
+                                        "brought to zero", i)
+                rows.append(orient_template(o, m, dm, d2m, shift))
         if not rows:
             raise TemplateError(f"no templates given; at least {n_min} are needed", 0)
         out = cls(weight, points, *(np.stack([r[k] for r in rows]) for k in range(4)))
@@ -291,12 +367,44 @@ class TemplateSet:
     @classmethod
     def from_galsim(cls, profiles, psf, weight: KSigmaWeight, points, scale: float = 1.0,
                     stamp_size: int = 48, n_min: int = MIN_TEMPLATES,
-                    gsparams=None) -> TemplateSet:
+                    gsparams=None, n_rot: int = 1, parity: bool = False) -> TemplateSet:
         """Templates drawn noiselessly by GalSim: each profile convolved with ``psf``,
         drawn with its pixel on a ``stamp_size`` stamp of pixel ``scale``; the PSF image
-        is drawn with its pixel too."""
+        is drawn with its pixel too.  ``n_rot``, ``parity``: as in
+        :meth:`from_observations`."""
         observations = list(galsim_observations(profiles, psf, scale, stamp_size, gsparams))
-        return cls.from_observations(observations, weight, points, n_min=n_min)
+        return cls.from_observations(observations, weight, points, n_min=n_min,
+                                     n_rot=n_rot, parity=parity)
+
+    def with_rotations(self, n_rot: int, parity: bool = False) -> TemplateSet:
+        """The set with every template's :func:`orientations` (copies consecutive), from the
+        stored moments alone.
+
+        Exact only where each copy's mapped points ``L g_e`` are expansion points of the
+        set (for example ``n_rot = 2`` and the parity flip with points on the g1 axis);
+        otherwise :class:`TemplateError`: build with
+        ``from_observations(..., n_rot=, parity=)``, which evaluates the mapped points.
+        """
+        copies = orientations(n_rot, parity)
+        parts = []
+        for o in copies:
+            mapped = self.points @ o.shear_map.T
+            dist = np.abs(mapped[:, None, :] - self.points[None, :, :]).max(axis=2)
+            idx = dist.argmin(axis=1)
+            if not np.all(dist[np.arange(len(idx)), idx] < 1e-12):
+                raise TemplateError(
+                    f"a turn by {np.degrees(o.theta):.4g} deg"
+                    f"{' with parity' if o.parity else ''} maps the expansion points "
+                    f"{self.points.tolist()} to {mapped.tolist()}, which the set does not "
+                    "hold; build the rotations with from_observations(n_rot=..., "
+                    "parity=...)", (n_rot, parity))
+            parts.append(orient_template(o, self.m[:, idx], self.dm[:, idx],
+                                         self.d2m[:, idx], self.shift[:, idx]))
+        # template-major: copies of one template consecutive
+        stack = [np.stack([p[k] for p in parts], axis=1) for k in range(4)]
+        n = len(self) * len(copies)
+        return TemplateSet(self.weight, self.points,
+                           *(a.reshape((n,) + a.shape[2:]) for a in stack))
 
     # files ------------------------------------------------------------------------------
     def write(self, path, overwrite: bool = False) -> None:
