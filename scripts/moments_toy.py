@@ -43,6 +43,8 @@ def main(argv=None):
     ap.add_argument("--correction", default="delta")
     ap.add_argument("--flux-copies", type=int, default=1)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
+    ap.add_argument("--save-terms", default=None,
+                    help="write P, Q, R to this .npz, for scripts/moments_paired.py")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(args.seed)
     tgt = with_fluxes(TemplateSet.read(args.targets), 1, np.random.default_rng(args.seed + 1))
@@ -64,11 +66,17 @@ def main(argv=None):
     P = np.zeros((2, n, 3))
     Q = np.zeros((2, n, 3, 2))
     R = np.zeros((2, n, 3, 2, 2))
+    Qr, Rr = np.zeros_like(Q), np.zeros_like(R)
     for run_i, idx in enumerate((1, 2)):
         for k, t in enumerate(order):
-            p, q, r, _ = sampler.pqr(tgt.m[t, idx, :4] + noise[k], cov, correction=corr)
+            p, q, r, _, raw = sampler.pqr(tgt.m[t, idx, :4] + noise[k], cov,
+                                          correction=corr, return_raw=True)
             P[run_i, k], Q[run_i, k], R[run_i, k] = p, q, r
-    print(json.dumps(dict(summarise(P, Q, R, n // 2), snr=args.snr, correction=str(corr),
+            Qr[run_i, k], Rr[run_i, k] = raw[1], raw[2]
+    if args.save_terms:
+        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr)
+    print(json.dumps(dict(summarise(P, Q, R, n // 2),
+                          uncorrected=summarise(P, Qr, Rr, n // 2), snr=args.snr, correction=str(corr),
                           targets=n, templates=len(tpl)), indent=1))
 
 

@@ -199,6 +199,8 @@ def run(args):
                                               res.values["moments_cov"], correction=None)
                     Qr[run_i, i], Rr[run_i, i] = raw[1], raw[2]
     t_wall = time.perf_counter() - t_wall
+    if args.save_terms:
+        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr)
     out = summarise(P, Q, R, args.pairs)
     out["uncorrected"] = summarise(P, Qr, Rr, args.pairs)
     out["correction"] = method.correction
@@ -221,34 +223,51 @@ def run(args):
     return out
 
 
-def summarise(P, Q, R, n_pairs, n_groups=100):
-    """m, c with a jackknife over ring pairs, both shear runs together."""
+def pair_sums(P, Q, R, n_pairs):
+    """Per ring pair and run, the sums of Q/P and of the curvature, and which pairs are
+    usable (both members P > 0 in both runs; flags are recorded)."""
     sqp = np.zeros((2, n_pairs, 2))
     scurv = np.zeros((2, n_pairs, 2, 2))
     keep = np.ones(n_pairs, dtype=bool)
     for run_i, idx in enumerate((1, 2)):
-        # a pair enters when both members have P > 0 in both runs (flags are recorded)
         qp, curv, usable = pqr_terms(P[run_i, :, idx], Q[run_i, :, idx], R[run_i, :, idx])
         keep &= usable.reshape(n_pairs, 2).all(axis=1)
         sqp[run_i] = np.nan_to_num(qp).reshape(n_pairs, 2, 2).sum(axis=1)
         scurv[run_i] = np.nan_to_num(curv).reshape(n_pairs, 2, 2, 2).sum(axis=1)
-    sqp, scurv = sqp[:, keep], scurv[:, keep]
+    return sqp, scurv, keep
+
+
+def shear_stats(tq, tc):
+    """(m, c1, c2) from the total Q/P (2, 2) and curvature (2, 2, 2) of the two runs."""
     s0 = np.array([[SHEAR, 0.0], [-SHEAR, 0.0]])
-    groups = np.array_split(np.arange(sqp.shape[1]), n_groups)
-    gq = np.stack([sqp[:, g].sum(axis=1) for g in groups], axis=1)     # (2, G, 2)
-    gc = np.stack([scurv[:, g].sum(axis=1) for g in groups], axis=1)   # (2, G, 2, 2)
+    est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
+    m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
+    c1 = 0.5 * (est[0, 0] + est[1, 0])
+    c2 = 0.5 * (est[0, 1] + est[1, 1])
+    return np.array([m, c1, c2])
 
-    def stats(tq, tc):
-        est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
-        m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
-        c1 = 0.5 * (est[0, 0] + est[1, 0])
-        c2 = 0.5 * (est[0, 1] + est[1, 1])
-        return np.array([m, c1, c2])
 
-    tq, tc = gq.sum(axis=1), gc.sum(axis=1)
-    full = stats(tq, tc)
-    reps = np.array([stats(tq - gq[:, k], tc - gc[:, k]) for k in range(n_groups)])
+def jackknife(sums, keep, n_groups=100, stat=None):
+    """Delete-a-group jackknife of ``stat`` (default: m, c1, c2 of the first set) over
+    the kept ring pairs; ``sums`` is a list of ``(sqp, scurv)`` of sets on the same
+    pairs.  Returns the full value and its error."""
+    stat = stat or (lambda t: shear_stats(*t[0]))
+    groups = np.array_split(np.flatnonzero(keep), n_groups)
+    gs = [(np.stack([q[:, g].sum(axis=1) for g in groups], axis=1),
+           np.stack([c[:, g].sum(axis=1) for g in groups], axis=1)) for q, c in sums]
+    tot = [(gq.sum(axis=1), gc.sum(axis=1)) for gq, gc in gs]
+    full = stat(tot)
+    reps = np.array([stat([(tq - gq[:, k], tc - gc[:, k])
+                           for (tq, tc), (gq, gc) in zip(tot, gs, strict=True)])
+                     for k in range(n_groups)])
     err = np.sqrt((n_groups - 1) / n_groups * ((reps - reps.mean(0)) ** 2).sum(0))
+    return full, err
+
+
+def summarise(P, Q, R, n_pairs, n_groups=100):
+    """m, c with a jackknife over ring pairs, both shear runs together."""
+    sqp, scurv, keep = pair_sums(P, Q, R, n_pairs)
+    full, err = jackknife([(sqp, scurv)], keep, n_groups)
     return {"m": full[0], "m_err": err[0], "c1": full[1], "c1_err": err[1], "c2": full[2],
             "c2_err": err[2], "pairs_kept": int(keep.sum())}
 
@@ -279,6 +298,9 @@ def main(argv=None):
     ap.add_argument("--template-file", default=None,
                     help="read the templates from this file if it exists, else write them")
     ap.add_argument("--timed", type=int, default=100, help="pairs whose CPU time is measured")
+    ap.add_argument("--save-terms", default=None,
+                    help="write P, Q, R (and the uncorrected Qr, Rr) to this .npz, for "
+                         "scripts/moments_paired.py")
     ap.add_argument("--out", default=None, help="write the summary as JSON here")
     args = ap.parse_args(argv)
     out = run(args)
