@@ -76,8 +76,8 @@ def main(argv=None):
     if args.save_terms:
         np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr)
     print(json.dumps(dict(summarise(P, Q, R, n // 2),
-                          uncorrected=summarise(P, Qr, Rr, n // 2), snr=args.snr, correction=str(corr),
-                          targets=n, templates=len(tpl)), indent=1))
+                          uncorrected=summarise(P, Qr, Rr, n // 2), snr=args.snr,
+                          correction=str(corr), targets=n, templates=len(tpl)), indent=1))
 
 
 if __name__ == "__main__":
