@@ -91,19 +91,26 @@ def noise_sigma(snr):
     return float(np.sqrt((img ** 2).sum()) / snr)
 
 
-def build_templates(n, weight, points, rng):
-    """Templates of ``n`` drawn galaxies, each rendered at unit flux in four orientations."""
+def build_templates(n, weight, points, rng, n_rot=None, parity=False):
+    """Templates of ``n`` drawn galaxies at unit flux: each rendered in four orientations
+    (0, 45, 90, 135 deg) or, with ``n_rot``, rendered once and given the ``n_rot`` turns
+    by ``180 / n_rot`` deg (and the parity flips) analytically
+    (``TemplateSet.from_observations(n_rot=, parity=)``).  The same galaxies either way."""
     jac = Jacobian.centred((STAMP, STAMP))
     pobs = psf_observation(jac)
     obs = []
+    quarters = range(4) if n_rot is None else range(1)
     for _ in range(n):
         hlr, _flux, g1, g2 = draw_galaxy(rng)
         g = complex(g1, g2)
-        for quarter in range(4):   # rotations by 45 deg: g -> i^k g
+        for quarter in quarters:   # rotations by 45 deg: g -> i^k g
             gr = g * 1j ** quarter
             obs.append(Observation(render(profile(hlr, 1.0, gr.real, gr.imag), jac),
                                    jacobian=jac, psf=pobs))
-    return TemplateSet.from_observations(obs, weight, points, n_min=1)
+    if n_rot is None:
+        return TemplateSet.from_observations(obs, weight, points, n_min=1)
+    return TemplateSet.from_observations(obs, weight, points, n_min=1, n_rot=n_rot,
+                                         parity=parity)
 
 
 def with_fluxes(templates, n_flux, rng):
@@ -131,9 +138,12 @@ def run(args):
     else:
         tseed = args.seed + 1 if args.template_seed is None else args.template_seed
         templates = build_templates(args.templates, weight, points,
-                                    np.random.default_rng(tseed))
+                                    np.random.default_rng(tseed), args.rotations, args.parity)
         if args.template_file:
             templates.write(args.template_file)
+    if args.build_only:
+        return {"templates": len(templates), "template_build_s": time.perf_counter() - t0,
+                "rotations": args.rotations, "parity": args.parity}
     fseed = args.seed + 2 if args.template_seed is None else args.template_seed + 1
     templates = with_fluxes(templates, args.flux_copies, np.random.default_rng(fseed))
     t_templates = time.perf_counter() - t0
@@ -189,6 +199,8 @@ def run(args):
                                               res.values["moments_cov"], correction=None)
                     Qr[run_i, i], Rr[run_i, i] = raw[1], raw[2]
     t_wall = time.perf_counter() - t_wall
+    if args.save_terms:
+        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr)
     out = summarise(P, Q, R, args.pairs)
     out["uncorrected"] = summarise(P, Qr, Rr, args.pairs)
     out["correction"] = method.correction
@@ -199,6 +211,7 @@ def run(args):
             names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
     out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
                flux_copies=args.flux_copies, plain=args.plain,
+               rotations=args.rotations, parity=args.parity,
                sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
                n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
                                                                                        10)),
@@ -210,34 +223,51 @@ def run(args):
     return out
 
 
-def summarise(P, Q, R, n_pairs, n_groups=100):
-    """m, c with a jackknife over ring pairs, both shear runs together."""
+def pair_sums(P, Q, R, n_pairs):
+    """Per ring pair and run, the sums of Q/P and of the curvature, and which pairs are
+    usable (both members P > 0 in both runs; flags are recorded)."""
     sqp = np.zeros((2, n_pairs, 2))
     scurv = np.zeros((2, n_pairs, 2, 2))
     keep = np.ones(n_pairs, dtype=bool)
     for run_i, idx in enumerate((1, 2)):
-        # a pair enters when both members have P > 0 in both runs (flags are recorded)
         qp, curv, usable = pqr_terms(P[run_i, :, idx], Q[run_i, :, idx], R[run_i, :, idx])
         keep &= usable.reshape(n_pairs, 2).all(axis=1)
         sqp[run_i] = np.nan_to_num(qp).reshape(n_pairs, 2, 2).sum(axis=1)
         scurv[run_i] = np.nan_to_num(curv).reshape(n_pairs, 2, 2, 2).sum(axis=1)
-    sqp, scurv = sqp[:, keep], scurv[:, keep]
+    return sqp, scurv, keep
+
+
+def shear_stats(tq, tc):
+    """(m, c1, c2) from the total Q/P (2, 2) and curvature (2, 2, 2) of the two runs."""
     s0 = np.array([[SHEAR, 0.0], [-SHEAR, 0.0]])
-    groups = np.array_split(np.arange(sqp.shape[1]), n_groups)
-    gq = np.stack([sqp[:, g].sum(axis=1) for g in groups], axis=1)     # (2, G, 2)
-    gc = np.stack([scurv[:, g].sum(axis=1) for g in groups], axis=1)   # (2, G, 2, 2)
+    est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
+    m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
+    c1 = 0.5 * (est[0, 0] + est[1, 0])
+    c2 = 0.5 * (est[0, 1] + est[1, 1])
+    return np.array([m, c1, c2])
 
-    def stats(tq, tc):
-        est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
-        m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
-        c1 = 0.5 * (est[0, 0] + est[1, 0])
-        c2 = 0.5 * (est[0, 1] + est[1, 1])
-        return np.array([m, c1, c2])
 
-    tq, tc = gq.sum(axis=1), gc.sum(axis=1)
-    full = stats(tq, tc)
-    reps = np.array([stats(tq - gq[:, k], tc - gc[:, k]) for k in range(n_groups)])
+def jackknife(sums, keep, n_groups=100, stat=None):
+    """Delete-a-group jackknife of ``stat`` (default: m, c1, c2 of the first set) over
+    the kept ring pairs; ``sums`` is a list of ``(sqp, scurv)`` of sets on the same
+    pairs.  Returns the full value and its error."""
+    stat = stat or (lambda t: shear_stats(*t[0]))
+    groups = np.array_split(np.flatnonzero(keep), n_groups)
+    gs = [(np.stack([q[:, g].sum(axis=1) for g in groups], axis=1),
+           np.stack([c[:, g].sum(axis=1) for g in groups], axis=1)) for q, c in sums]
+    tot = [(gq.sum(axis=1), gc.sum(axis=1)) for gq, gc in gs]
+    full = stat(tot)
+    reps = np.array([stat([(tq - gq[:, k], tc - gc[:, k])
+                           for (tq, tc), (gq, gc) in zip(tot, gs, strict=True)])
+                     for k in range(n_groups)])
     err = np.sqrt((n_groups - 1) / n_groups * ((reps - reps.mean(0)) ** 2).sum(0))
+    return full, err
+
+
+def summarise(P, Q, R, n_pairs, n_groups=100):
+    """m, c with a jackknife over ring pairs, both shear runs together."""
+    sqp, scurv, keep = pair_sums(P, Q, R, n_pairs)
+    full, err = jackknife([(sqp, scurv)], keep, n_groups)
     return {"m": full[0], "m_err": err[0], "c1": full[1], "c1_err": err[1], "c2": full[2],
             "c2_err": err[2], "pairs_kept": int(keep.sum())}
 
@@ -258,9 +288,19 @@ def main(argv=None):
                     help="seed of the template draw (default: seed + 1)")
     ap.add_argument("--flux-copies", type=int, default=1,
                     help="fluxes drawn for each unit-flux template")
+    ap.add_argument("--rotations", type=int, default=None,
+                    help="render each template once and add this many turns analytically "
+                         "(default: four rendered orientations)")
+    ap.add_argument("--parity", action="store_true",
+                    help="with --rotations: also each turn's parity flip")
+    ap.add_argument("--build-only", action="store_true",
+                    help="build (and write) the templates, then stop")
     ap.add_argument("--template-file", default=None,
                     help="read the templates from this file if it exists, else write them")
     ap.add_argument("--timed", type=int, default=100, help="pairs whose CPU time is measured")
+    ap.add_argument("--save-terms", default=None,
+                    help="write P, Q, R (and the uncorrected Qr, Rr) to this .npz, for "
+                         "scripts/moments_paired.py")
     ap.add_argument("--out", default=None, help="write the summary as JSON here")
     args = ap.parse_args(argv)
     out = run(args)
