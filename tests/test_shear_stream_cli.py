@@ -42,7 +42,8 @@ def test_layout2_round_trip_and_size(tmp_path):
     from astropy.io import fits
 
     w_old, w_new = (fits.getheader(p, "CATALOG")["NAXIS1"] for p in (old, new))
-    assert w_old == 1574 and w_new <= w_old // 2
+    # the baseline: 1,574 bytes per row before layout 2 (1,580 since epochs_used)
+    assert w_old in (1574, 1580) and w_new <= 1574 // 2
     back, hdr = read_catalog(new)
     assert back.dtype.names == rows.dtype.names and hdr["PQRLAYOU"] == 2
     assert back["message"][3] == b"object 3: no PSF" and back["message"][0] == b""

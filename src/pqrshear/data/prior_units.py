@@ -20,7 +20,7 @@ import math
 import numpy as np
 
 from ..config.measure import MEASURE_PROFILE, MeasureConfig
-from ..fitting.psf import _start_moments
+from ..fitting.psf import image_moments
 
 __all__ = ["prior_units_problem", "data_scales", "uses_default_T_prior", "MAX_SCALE_RATIO",
            "MAX_PSF_T_RATIO", "N_CHECKED"]
@@ -56,7 +56,7 @@ def data_scales(source, read_opts: dict | None = None, n: int = N_CHECKED):
         scales.append(obs.jacobian.scale)
         try:
             psf = obs.psf
-            T = _start_moments(psf.pixels, psf.jacobian.area)[3]
+            T = image_moments(psf.pixels, psf.jacobian.area)[3]
         except Exception:  # noqa: BLE001 - a PSF the fit will flag; not this check's job
             continue
         if math.isfinite(T) and T > 0:

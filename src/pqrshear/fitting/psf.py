@@ -53,7 +53,8 @@ from ..gmix.pixel import box_covariance
 from . import _kernels
 from .lm import placeholder_args
 
-__all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT", "MIN_PSF_SIDE"]
+__all__ = ["PSFFit", "fit_psf", "PSF_METHODS", "MAX_PSF_NGAUSS", "RESID_LIMIT", "MIN_PSF_SIDE",
+           "image_moments"]
 
 PSF_METHODS = ("em", "lm", "lm_free")
 MAX_PSF_NGAUSS = 5
@@ -128,8 +129,9 @@ def _failed(flags, message, method, pixel, niter=0):
                   math.nan, message)
 
 
-def _start_moments(pix, area):
-    """Flux, centre and size of the image from its positive pixels (a start only)."""
+def image_moments(pix, area):
+    """``(flux, v0, u0, T)`` of an image from its positive pixels (unweighted moments: a
+    start for a fit, or a rough size; ``T = 2 area`` when they give none)."""
     vals = np.clip(pix.data, 0.0, None)
     total = vals.sum()
     v0 = float(vals @ pix.v / total)
@@ -292,7 +294,7 @@ def _flux_inside(psf_obs, gmix, model, pixel) -> float:
 def _fit_em(psf_obs, ngauss, maxiter, tol):
     pix = psf_obs.pixels
     area = psf_obs.jacobian.area
-    total, v0, u0, T0 = _start_moments(pix, area)
+    total, v0, u0, T0 = image_moments(pix, area)
     gm = np.empty((ngauss, 6))
     for k in range(ngauss):
         Tk = T0 * _SCALES[ngauss][k]
@@ -319,7 +321,7 @@ def _fit_lm(psf_obs, ngauss, maxiter, tol, box):
     whose fluxes trade off, some negative), the fit with one Gaussian fewer is used."""
     pix = psf_obs.pixels
     area = psf_obs.jacobian.area
-    total, v0, u0, T0 = _start_moments(pix, area)
+    total, v0, u0, T0 = image_moments(pix, area)
     add = np.zeros(3)
     if box:
         add = box_covariance(psf_obs.jacobian)
