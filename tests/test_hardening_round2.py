@@ -325,7 +325,7 @@ def test_a_start_that_never_finished_a_task_is_treated_as_new(tmp_path):
 
 # --------------------------------------------------------------------------- 5. smaller gaps
 def test_a_huge_psf_file_is_cropped_to_its_flux(tmp_path, capsys):
-    from pqrshear.data.sources import read_psf_file
+    from pqrshear.data.psf_file import read_psf_file
     from pqrshear.data.validate_input import MAX_PSF_SIDE
 
     path = _psf_file(tmp_path / "psf.fits", _moffat(401))

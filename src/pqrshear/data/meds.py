@@ -28,7 +28,7 @@ What is required (HDU and column names as in the standard layout; case-insensiti
 
 A MEDS file without a ``psf`` HDU is valid MEDS (the PSFs may come from elsewhere): give
 ``psf_file``, a FITS image used as the PSF of every object and cutout
-(:func:`~pqrshear.data.sources.read_psf_file`: centred on its centre, with each cutout's
+(:func:`~pqrshear.data.psf_file.read_psf_file`: centred on its centre, with each cutout's
 Jacobian derivatives).  It replaces the ``psf`` HDU when there is one too, and the PSF
 columns are then not needed.  With no PSF anywhere, opening the file fails at once
 (:class:`~pqrshear.errors.InputFileError` saying to give a PSF file) rather than flagging
@@ -70,6 +70,7 @@ import numpy as np
 from .. import flags as F
 from ..errors import InputFileError, PqrshearValueError
 from ..observation import Observation, ObservationList
+from .psf_file import read_psf_file
 from .sources import (
     EpochRead,
     ObjectProblem,
@@ -79,7 +80,6 @@ from .sources import (
     hdu_data,
     object_ids,
     read_epochs,
-    read_psf_file,
     scalar_columns,
 )
 

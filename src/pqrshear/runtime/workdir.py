@@ -1,7 +1,7 @@
 """Resumable work directories: lock, manifest, and a done set that is verified, not trusted.
 
 A campaign directory (:class:`~pqrshear.campaign.store.CampaignDir`) and the ``OUT.parts``
-directory of a measurement (:class:`~pqrshear.data.runner.PartsDir`) are both a
+directory of a measurement (:class:`~pqrshear.data.parts.PartsDir`) are both a
 :class:`WorkDir`:
 
 * a ``.lock`` file taken with ``flock`` keeps a second run out;
