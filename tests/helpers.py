@@ -308,3 +308,10 @@ def assert_sums_rerun(new, committed, min_same=RERUN_MIN_SAME):
         same.append(diff <= RERUN_SAME)
     same = same[0] & same[1]
     assert same.mean() >= min_same, f"only blocks {np.flatnonzero(same)} agree"
+
+
+#: GalSim accuracy and the k-sigma weight the moment tests share (their transforms are
+#: compared with direct sums to 1e-4 and better)
+MOMENTS_GSPARAMS = dict(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
+                        xvalue_accuracy=1e-8, maximum_fft_size=16384)
+MOMENTS_WEIGHT = dict(sigma=2.5, N=8)

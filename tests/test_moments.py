@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from helpers import MOMENTS_GSPARAMS, MOMENTS_WEIGHT
 from pqrshear import Jacobian, Observation, flags
 from pqrshear.errors import MomentsError, ObservationError
 from pqrshear.moments import (
@@ -15,9 +16,8 @@ from pqrshear.moments import (
 
 galsim = pytest.importorskip("galsim")
 
-GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
-                      xvalue_accuracy=1e-8, maximum_fft_size=16384)
-WEIGHT = KSigmaWeight(sigma=2.5, N=8)
+GSP = galsim.GSParams(**MOMENTS_GSPARAMS)
+WEIGHT = KSigmaWeight(**MOMENTS_WEIGHT)
 # a WCS with rotation and skew, pixel area about 0.64
 JAC = dict(dudcol=0.78, dudrow=0.12, dvdcol=-0.05, dvdrow=0.81)
 

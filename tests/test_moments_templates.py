@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from helpers import MOMENTS_GSPARAMS, MOMENTS_WEIGHT
 from pqrshear import Jacobian, Observation, flags
 from pqrshear.errors import InputFileError, OutputFileError, TemplateError
 from pqrshear.moments import (
@@ -19,9 +20,8 @@ from pqrshear.moments import (
 
 galsim = pytest.importorskip("galsim")
 
-GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
-                      xvalue_accuracy=1e-8, maximum_fft_size=16384)
-WEIGHT = KSigmaWeight(sigma=2.5, N=8)
+GSP = galsim.GSParams(**MOMENTS_GSPARAMS)
+WEIGHT = KSigmaWeight(**MOMENTS_WEIGHT)
 JAC = Jacobian(row0=23.5, col0=23.5, dudcol=0.78, dudrow=0.12, dvdcol=-0.05, dvdrow=0.81)
 PSF = galsim.Moffat(beta=3.5, fwhm=2.4, gsparams=GSP)
 
