@@ -57,7 +57,8 @@ def main(argv=None):
     cov = measure_moments(Observation(render(profile(HLR_MEAN, FLUX_MEAN, 0, 0), jac),
                                       weight=np.full((STAMP, STAMP), 1 / sig ** 2),
                                       jacobian=jac, psf=psf_observation(jac)), w).cov_even
-    sampler = TemplateSampler(tpl, cov, args.sigma_cut)
+    # the toy's targets are template moments plus noise, with no centring: no centroid density
+    sampler = TemplateSampler(tpl, cov, args.sigma_cut, centroid_density=False)
     n = len(tgt)
     # pairs: (4j, 4j + 2) and (4j + 1, 4j + 3)
     order = np.arange(n).reshape(-1, 4)[:, [0, 2, 1, 3]].reshape(-1)

@@ -34,7 +34,13 @@ import numpy as np
 from pqrshear import Jacobian, Observation
 from pqrshear.estimate import pqr_terms
 from pqrshear.flags import flags_to_string
-from pqrshear.moments import KSigmaWeight, MomentMethod, TemplateSet, measure_moments
+from pqrshear.moments import (
+    KSigmaWeight,
+    MomentMethod,
+    TemplateSampler,
+    TemplateSet,
+    measure_moments,
+)
 
 GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
                       xvalue_accuracy=1e-8, maximum_fft_size=16384)
@@ -159,6 +165,11 @@ def run(args):
     Q = np.zeros((2, n_obj, 3, 2))
     R = np.zeros((2, n_obj, 3, 2, 2))
     Qr, Rr = np.zeros_like(Q), np.zeros_like(R)
+    # the same targets without the centroid density (1/D_t): the paired control
+    Pn, Qn, Rn = np.zeros_like(P), np.zeros_like(Q), np.zeros_like(R)
+    chol = method._sampler._chol
+    no_density = TemplateSampler(templates, chol @ chol.T, args.sigma_cut,
+                                 centroid_density=False)
     n_used = np.zeros((2, n_obj), dtype=np.int64)
     flags = np.zeros((2, n_obj), dtype=np.int64)
     t_mom = t_all = 0.0
@@ -198,11 +209,16 @@ def run(args):
                     raw = method._sampler.pqr(res.values["moments"][:4],
                                               res.values["moments_cov"], correction=None)
                     Qr[run_i, i], Rr[run_i, i] = raw[1], raw[2]
+                    Pn[run_i, i], Qn[run_i, i], Rn[run_i, i] = no_density.pqr(
+                        res.values["moments"][:4], res.values["moments_cov"])[:3]
     t_wall = time.perf_counter() - t_wall
     if args.save_terms:
-        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr)
+        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr, Pn=Pn, Qn=Qn, Rn=Rn)
     out = summarise(P, Q, R, args.pairs)
     out["uncorrected"] = summarise(P, Qr, Rr, args.pairs)
+    out["no_centroid_density"] = summarise(Pn, Qn, Rn, args.pairs)
+    out["centroid_density_minus_none"] = paired_difference((Pn, Qn, Rn), (P, Q, R),
+                                                           args.pairs)
     out["correction"] = method.correction
     n_timed = 4 * min(args.timed, args.pairs)
     names = {}
@@ -262,6 +278,19 @@ def jackknife(sums, keep, n_groups=100, stat=None):
                      for k in range(n_groups)])
     err = np.sqrt((n_groups - 1) / n_groups * ((reps - reps.mean(0)) ** 2).sum(0))
     return full, err
+
+
+def paired_difference(a, b, n_pairs, n_groups=100):
+    """m of ``b`` less m of ``a`` (each ``(P, Q, R)`` of the same targets), on the pairs
+    usable in both, with one jackknife."""
+    qa, ca, ka = pair_sums(*a, n_pairs)
+    qb, cb, kb = pair_sums(*b, n_pairs)
+
+    def stat(t):
+        return np.array([shear_stats(*t[1])[0] - shear_stats(*t[0])[0]])
+
+    full, err = jackknife([(qa, ca), (qb, cb)], ka & kb, n_groups, stat)
+    return {"dm": full[0], "dm_err": err[0], "pairs_kept": int((ka & kb).sum())}
 
 
 def summarise(P, Q, R, n_pairs, n_groups=100):

@@ -240,13 +240,14 @@ def test_delta_correction_is_the_estimators_delta_method(template_set):
     assert n_used == len(ts)
     qp_c, curv_c, _ = pqr_terms(P, Qc, Rc)
     cinv = np.linalg.inv(cov)
+    lw, dlw, d2lw = ts.centroid_log_density()
     for e in range(len(ts.points)):
         d = target - ts.m[:, e, :4]
         u = d @ cinv
-        L = np.exp(-0.5 * np.einsum("ta,ta->t", u, d))
-        a = np.einsum("ta,tai->ti", u, ts.dm[:, e, :4])
+        L = np.exp(-0.5 * np.einsum("ta,ta->t", u, d) + lw[:, e])
+        a = np.einsum("ta,tai->ti", u, ts.dm[:, e, :4]) + dlw[:, e]
         b = np.einsum("tai,ab,tbj->tij", ts.dm[:, e, :4], cinv, ts.dm[:, e, :4])
-        c = np.einsum("ta,taij->tij", u, ts.d2m[:, e, :4])
+        c = np.einsum("ta,taij->tij", u, ts.d2m[:, e, :4]) + d2lw[:, e]
         p = L[None]
         q = (L[:, None] * a)[None]
         r = (L[:, None, None] * (a[:, :, None] * a[:, None, :] - b + c))[None]

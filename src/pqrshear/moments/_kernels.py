@@ -10,7 +10,7 @@ from .._numba import njit
 
 
 @njit
-def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
+def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S):
     """Add each candidate template's Gaussian likelihood and its shear derivatives.
 
     Parameters
@@ -19,13 +19,15 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
     cinv : (4, 4) inverse noise covariance
     norm : float, ``1 / ((2 pi)^2 sqrt(det C) n_templates)``
     m : (n, E, 6) template moments; dm (n, E, 6, 2); d2m (n, E, 6, 2, 2)
+    lw : (n, E) log weight of each template at each point (the centroid density), and its
+        gradient dlw (n, E, 2) and Hessian d2lw (n, E, 2, 2) in ``g``
     cand : (n_cand,) int64 template indices
     P (E,), Q (E, 2), R (E, 2, 2) : outputs, zeroed here
     S (E, 9) : output, the second-moment sums of the per-template terms ``p, q, r`` that the
         delta-method correction needs: ``p^2, p q (2), q q^T (00, 01, 11), p r (00, 01, 11)``
 
-    For ``L = N(M - m(g); C)``: ``dL = L u.dm``, ``d2L = L [(u.dm_i)(u.dm_j)
-    - dm_i^T C^-1 dm_j + u.d2m_ij]`` with ``u = C^-1 (M - m)``.
+    For ``L = N(M - m(g); C) e^lw``: ``dL = L a``, ``a_i = u.dm_i + dlw_i``, ``d2L = L
+    [a_i a_j - dm_i^T C^-1 dm_j + u.d2m_ij + d2lw_ij]`` with ``u = C^-1 (M - m)``.
     """
     E = m.shape[1]
     P[:] = 0.0
@@ -47,7 +49,7 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
                     s += cinv[a, b] * d[b]
                 u[a] = s
                 chi2 += s * d[a]
-            L = norm * math.exp(-0.5 * chi2)
+            L = norm * math.exp(-0.5 * chi2 + lw[t, e])
             if L == 0.0:
                 continue
             for i in range(2):
@@ -56,8 +58,8 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
                     for b in range(4):
                         s += cinv[a, b] * dm[t, e, b, i]
                     cd[a, i] = s
-            a0 = 0.0
-            a1 = 0.0
+            a0 = dlw[t, e, 0]
+            a1 = dlw[t, e, 1]
             for a in range(4):
                 a0 += u[a] * dm[t, e, a, 0]
                 a1 += u[a] * dm[t, e, a, 1]
@@ -82,7 +84,7 @@ def template_sum(target, cinv, norm, m, dm, d2m, cand, P, Q, R, S):
                     for a in range(4):
                         b += dm[t, e, a, i] * cd[a, j]
                         cc += u[a] * d2m[t, e, a, i, j]
-                    v = L * (ai * aj - b + cc)
+                    v = L * (ai * aj - b + cc + d2lw[t, e, i, j])
                     R[e, i, j] += v
                     if j != i:
                         R[e, j, i] += v

@@ -7,10 +7,12 @@ For a target with even moments ``M`` and noise covariance ``C`` (4x4), at expans
                                                           / ((2 pi)^2 sqrt(det C))
 
 with ``m_t(g)`` template ``t``'s even moments sheared by ``g`` and centred there (its odd
-moments zero: the centroid condition, whose density over the template's translations
-integrates to one, see ``docs/moments.md``); Q and R are its gradient and Hessian in
-``g`` from the templates' derivatives.  ``P`` integrates to one over ``M`` (less the
-mass of the sigma cut).  Only templates within ``sigma_cut`` of the target, in the metric
+moments zero), times the centroid condition's density ``D(M) / D_t(g)``,
+``D = M_R^2 - M_+^2 - M_x^2`` (four times the determinant of the odd moments' Jacobian
+in translation: the target's is constant, the template's changes with shear; see
+``docs/moments.md``); Q and R are its gradient and Hessian in ``g`` from the templates'
+derivatives.  ``P`` integrates to one over ``M`` (less the mass of the sigma cut, to
+order ``1/(S/N)^2``).  Only templates within ``sigma_cut`` of the target, in the metric
 of ``C^-1``, at some expansion point enter the sum; a k-d tree over all (template, point)
 moments, whitened by a reference covariance, finds them with one query per target.
 """
@@ -40,9 +42,13 @@ class TemplateSampler:
     sigma_cut : float
         Templates farther than this (in units of the target's noise, at every expansion
         point) are left out.
+    centroid_density : bool
+        Weight each template by the density of the centroid condition, ``1 / D_t(g)``
+        (default; ``False`` drops it, a diagnostic that biases the shear).
     """
 
-    def __init__(self, templates: TemplateSet, ref_cov, sigma_cut: float = 6.0):
+    def __init__(self, templates: TemplateSet, ref_cov, sigma_cut: float = 6.0,
+                 centroid_density: bool = True):
         if not sigma_cut > 0:
             raise TemplateError(f"sigma_cut must be positive, got {sigma_cut}", sigma_cut)
         self.templates = templates
@@ -55,6 +61,14 @@ class TemplateSampler:
         self._d2m = np.ascontiguousarray(templates.d2m)
         n, E = self._m.shape[:2]
         self._E = E
+        self.centroid_density = bool(centroid_density)
+        if self.centroid_density:
+            lw, dlw, d2lw = templates.centroid_log_density()
+        else:
+            lw, dlw, d2lw = np.zeros((n, E)), np.zeros((n, E, 2)), np.zeros((n, E, 2, 2))
+        self._lw = np.ascontiguousarray(lw)
+        self._dlw = np.ascontiguousarray(dlw)
+        self._d2lw = np.ascontiguousarray(d2lw)
         white = np.linalg.solve(self._chol, self._m[..., :4].reshape(-1, 4).T).T
         self._tree = cKDTree(white)
 
@@ -94,9 +108,12 @@ class TemplateSampler:
             raise TemplateError("the target's moment covariance is not positive definite",
                                 cov)
         norm = np.exp(-0.5 * logdet) / ((2.0 * np.pi) ** 2 * len(self.templates))
+        if self.centroid_density:
+            # the target's own centroid Jacobian: the same for every template and shear
+            norm *= abs(target[1] ** 2 - target[2] ** 2 - target[3] ** 2)
         cinv = np.ascontiguousarray(np.linalg.inv(cov))
-        template_sum(target, cinv, norm, self._m, self._dm, self._d2m,
-                     np.ascontiguousarray(cand, dtype=np.int64), P, Q, R, S)
+        template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw, self._dlw,
+                     self._d2lw, np.ascontiguousarray(cand, dtype=np.int64), P, Q, R, S)
         n_used = int(len(cand))
         if correction is None:
             return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())

@@ -175,6 +175,26 @@ def template_from_kdata(kd, weight: KSigmaWeight, points):
     return m, dm, d2m, shift, ok
 
 
+def centroid_log_density(m, dm, d2m):
+    """``-ln D``, ``D = M_R^2 - M_+^2 - M_x^2``, with its shear gradient and Hessian, from
+    moments ``m (..., 6)`` and their derivatives ``dm (..., 6, 2)``, ``d2m (..., 6, 2, 2)``
+    (see :meth:`TemplateSet.centroid_log_density`)."""
+    sign = np.array([1.0, -1.0, -1.0])
+    e, de, d2e = m[..., 1:4], dm[..., 1:4, :], d2m[..., 1:4, :, :]
+    D = np.einsum("...a,a,...a->...", e, sign, e)
+    if not np.all(D > 0):
+        raise TemplateError("a template's centroid Jacobian is not positive definite "
+                            "(M_R^2 <= M_+^2 + M_x^2)", int(np.sum(~(D > 0))))
+    dD = 2.0 * np.einsum("...a,a,...ai->...i", e, sign, de)
+    d2D = 2.0 * (np.einsum("...ai,a,...aj->...ij", de, sign, de)
+                 + np.einsum("...a,a,...aij->...ij", e, sign, d2e))
+    lw = -np.log(D)
+    dlw = -dD / D[..., None]
+    d2lw = -d2D / D[..., None, None] + dD[..., :, None] * dD[..., None, :] / (
+        D[..., None, None] ** 2)
+    return lw, dlw, d2lw
+
+
 @dataclass(frozen=True)
 class Orientation:
     """A copy of a template turned by ``theta`` (counter-clockwise in ``(u, v)``), after a
@@ -300,6 +320,20 @@ class TemplateSet:
         out[..., 0, 1] = out[..., 1, 0] = -0.5 * mx
         out[..., 1, 1] = -0.5 * (mr - mp)
         return out
+
+    def centroid_log_density(self):
+        """``-ln D`` of each template at each point and its gradient and Hessian in ``g``.
+
+        ``D = M_R^2 - M_+^2 - M_x^2 = 4 det(d(M_X, M_Y)/d(shift))``: the template's
+        translations that satisfy the centroid condition within the odd moments' noise
+        cover an area ``1/|det|`` (``docs/moments.md``, Centroid condition), so each
+        template's likelihood carries the factor ``1/D``, which changes with shear.
+
+        Returns
+        -------
+        lw (n, E), dlw (n, E, 2), d2lw (n, E, 2, 2)
+        """
+        return centroid_log_density(self.m, self.dm, self.d2m)
 
     def require(self, n_min: int = MIN_TEMPLATES) -> TemplateSet:
         """Self, or :class:`TemplateError` when it has fewer than ``n_min`` templates."""
