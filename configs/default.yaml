@@ -213,6 +213,41 @@ estimate:
   # blocks are merged into at most this many jackknife groups
   max_jackknife_groups: 1000
 
+moments:
+  # the template set: auto (an independent, noiseless draw of the simulated population,
+  # rendered on the simulation's PSF and pixels and built once into DIR/templates.fits) or
+  # the path of a file written by pqrshear templates
+  templates: auto
+  # sigma of the k-sigma weight, in the simulation's pixels (the value of the validation
+  # runs of docs/moments.md)
+  sigma: 2.5
+  # power N of the k-sigma weight (N = 4 aliases the weight's edge into 1.8e-3 of the
+  # shear derivatives on 48-pixel stamps, N = 8 into 5e-7: docs/moments.md); must be the
+  # template file's
+  N: 8
+  # templates farther than this many sigma of the target's noise at every expansion point
+  # are not summed
+  sigma_cut: 6.0
+  # a template set with fewer templates is refused
+  min_templates: 200
+  # a target summing fewer templates is flagged FEW_TEMPLATES (kept)
+  min_used: 5
+  # a stamp is flagged MOMENTS_PSF_SMALL where W(k) T(0) / |T(k)| of its PSF transform T
+  # exceeds this inside the weight's support
+  max_deconv: 5.0
+  # a stamp with a larger fraction of zero-weight pixels is flagged MOMENTS_MASKED
+  max_masked: 0.02
+  # finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta (the delta
+  # method on the template sums) or null (plain)
+  correction: delta
+  # template galaxies drawn from the population (auto), each giving rotations x (1 +
+  # parity) templates
+  n_templates: 2500
+  # copies of each template galaxy turned by 180/rotations degrees (auto)
+  rotations: 4
+  # building: also each template's mirror image (v -> -v)
+  parity: false
+
 run:
   # local worker processes; null: all usable cores; 1: this process
   n_workers: null

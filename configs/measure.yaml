@@ -152,6 +152,43 @@ input:
   # 'psf' HDU; needed when it has none); null: the file's own PSFs
   psf_file: null
 
+moments:
+  # the template set: a FITS file written by pqrshear templates (campaigns: auto, a set
+  # drawn from the simulated population and built into the campaign directory); null: none
+  # (measure refuses method moments without it)
+  templates: null
+  # sigma of the k-sigma weight W(k) = (1 - k^2 sigma^2 / 2N)^N, in the sky units of the
+  # Jacobians (campaigns: pixels); null: the template file's (building templates needs a
+  # number)
+  sigma: null
+  # power N of the k-sigma weight (N = 4 aliases the weight's edge into 1.8e-3 of the
+  # shear derivatives on 48-pixel stamps, N = 8 into 5e-7: docs/moments.md); must be the
+  # template file's
+  N: 8
+  # templates farther than this many sigma of the target's noise at every expansion point
+  # are not summed
+  sigma_cut: 6.0
+  # a template set with fewer templates is refused
+  min_templates: 200
+  # a target summing fewer templates is flagged FEW_TEMPLATES (kept)
+  min_used: 5
+  # a stamp is flagged MOMENTS_PSF_SMALL where W(k) T(0) / |T(k)| of its PSF transform T
+  # exceeds this inside the weight's support
+  max_deconv: 5.0
+  # a stamp with a larger fraction of zero-weight pixels is flagged MOMENTS_MASKED
+  max_masked: 0.02
+  # finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta (the delta
+  # method on the template sums) or null (plain)
+  correction: delta
+  # building: galaxies (stamps) made into templates, each giving rotations x (1 + parity)
+  # templates; null: every usable stamp of the deep file
+  n_templates: null
+  # building: copies of each template turned by 180/rotations degrees, computed exactly
+  # from its transform (isotropises the set: docs/moments.md)
+  rotations: 1
+  # building: also each template's mirror image (v -> -v)
+  parity: false
+
 run:
   # local worker processes; null: all usable cores; 1: this process
   n_workers: null

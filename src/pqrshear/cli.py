@@ -1,5 +1,6 @@
 """The ``pqrshear`` command line: ``run``, ``summarize``, ``pack``, ``plot``, ``config``, and
-for real data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`).
+for real data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`) and
+``templates`` (:mod:`pqrshear.data.templates`).
 
 ``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
 is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
@@ -15,6 +16,7 @@ Examples::
     pqrshear pack runs/dev10                       # its sums files into runs/dev10/sums.npz
     pqrshear plot runs/fig2/* --out fig2.png       # writes fig2.png and fig2.pdf
     pqrshear config --keys run                     # every key, its default and meaning
+    pqrshear templates deep.fits --out t.fits --config m.yaml   # method moments' templates
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import sys
 
 from . import __version__
 from .data.cli import add_data_commands, override_arg
+from .data.templates import add_templates_command
 from .errors import PqrshearError
 
 __all__ = ["main", "build_parser"]
@@ -74,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "every run, e.g. truth,iterate (default: each run's estimate.expand)")
 
     add_data_commands(sub)  # measure, fit-prior, shear: real data (pqrshear.data.cli)
+    add_templates_command(sub)  # templates of method moments (pqrshear.data.templates)
 
     c = sub.add_parser("config", help="print the resolved configuration and its hash")
     c.add_argument("config", nargs="?", help="YAML configuration (default: the built-in "

@@ -14,6 +14,7 @@ from ..runtime import Progress, drive, make_executor
 from .plan import Task
 from .store import CampaignDir
 from .task import execute_task, sim_spec
+from .templates import campaign_method_context
 
 __all__ = ["RunReport", "run_campaign"]
 
@@ -116,6 +117,7 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
             report.wall_s = time.perf_counter() - t0
             return report
         chash = config.hash()
+        context = campaign_method_context(config, store.path, report.notes)
         ex = executor or make_executor(config.run, n_workers=n_workers, scheduler=scheduler)
         report.executor = ex.description
         show = config.run.progress if progress is None else progress
@@ -137,7 +139,7 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
                 store.record_failure(todo[i], payload)
 
         with ex, bar:
-            drive(ex, execute_task, ((config, t, measure, chash) for t in todo),
+            drive(ex, execute_task, ((config, t, measure, chash, context) for t in todo),
                   on_result=on_result, progress=bar, checkpoint=store.write_manifest)
         report.failures = dict(store.failed)
         report.wall_s = time.perf_counter() - t0

@@ -206,6 +206,8 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         "by_expand": by_expand,
         "expand_errors": errors,
     }
+    if cfg.method != "fit":  # (absent for the model fit: the summaries committed before)
+        out["method"] = cfg.method
     if paired:
         # the +shear half alone: the single-shear estimate on the same galaxies
         out["paired_shear"] = True
@@ -225,9 +227,11 @@ def _fmt(x, err=None):
 
 def format_summary(s: dict) -> str:
     """A short human-readable report of a summary dict."""
+    how = (f" (fit {s['fit_model']}), backend {s['backend']}, sampler {s['sampler']}"
+           if s.get("method", "fit") == "fit" else
+           f", backend {s['backend']}, method {s['method']}")
     lines = [
-        f"model {s['model']} (fit {s['fit_model']}), backend {s['backend']}, "
-        f"sampler {s['sampler']}, S/N {s['s2n']}, true shear {s['shear_true']}",
+        f"model {s['model']}{how}, S/N {s['s2n']}, true shear {s['shear_true']}",
         f"objects {s['n_objects']}: used {s['n_used']}, with fit flags {s['n_flagged']} "
         f"(rejected {s['n_rejected']}), P<=0 {s['n_unusable']}, dropped with partner "
         f"{s['n_dropped_partner']}; tasks "

@@ -351,7 +351,7 @@ class TaskOutput:
 
 
 def run_task(config: Config, task: Task, measure: Callable | None = None,
-             config_hash: str | None = None) -> TaskOutput:
+             config_hash: str | None = None, context: dict | None = None) -> TaskOutput:
     """Measure a task's pairs and build its catalog rows and partial sums.
 
     Parameters
@@ -363,6 +363,10 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         default :func:`measure_pair` with the configuration's method.
     config_hash : str, optional
         Science hash for the header (computed if not given).
+    context : dict, optional
+        What the campaign adds to the configuration to build its method
+        (:func:`pqrshear.methods.make_method`), e.g. ``templates``: the path of the template
+        set of ``method: moments`` (:func:`pqrshear.campaign.templates.campaign_method_context`).
 
     Returns
     -------
@@ -374,7 +378,7 @@ def run_task(config: Config, task: Task, measure: Callable | None = None,
         The measure function failed or returned something else than two measurements.
     """
     t_cpu, t_wall = time.thread_time(), time.perf_counter()
-    method = make_method(config)
+    method = make_method(config, **(context or {}))
     if measure is None:
         def measure(c, pid, rng):
             return measure_pair(c, pid, rng, method)
@@ -457,7 +461,7 @@ def task_header(config: Config, task: Task, method, config_hash: str) -> dict:
 
 
 def execute_task(config: Config, task: Task, measure: Callable | None = None,
-                 config_hash: str | None = None):
+                 config_hash: str | None = None, context: dict | None = None):
     """Run a task in a worker, turning any exception into text (errors must cross processes).
 
     Returns
@@ -466,7 +470,7 @@ def execute_task(config: Config, task: Task, measure: Callable | None = None,
         The error text holds the exception's type, message and traceback.
     """
     try:
-        return "ok", run_task(config, task, measure, config_hash)
+        return "ok", run_task(config, task, measure, config_hash, context)
     except Exception as exc:  # noqa: BLE001 - a failing task is recorded, the rest go on
         return "error", error_text(exc)
 

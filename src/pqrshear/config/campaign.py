@@ -36,6 +36,7 @@ from typing import Any
 
 from ..sim.spec import BACKENDS, PSF_PROFILES, SIM_MODELS, SIZE_UNDER_SHEAR
 from .compat import hash_form
+from .moments import AUTO, MOMENTS_METHOD, CampaignMoments
 from .schema import (
     ConfigTree,
     check_bool,
@@ -204,6 +205,8 @@ class Config(ConfigTree):
     fit: FitSection = section(FitSection, "fitting")
     prior: PriorSection = section(PriorSection, "priors")
     estimate: EstimateSection = section(EstimateSection, "shear estimate")
+    moments: CampaignMoments = section(CampaignMoments, "Fourier moments with templates "
+                                       "(method moments)")
     run: CampaignRun = section(CampaignRun, "execution")
 
     @property
@@ -250,7 +253,7 @@ class Config(ConfigTree):
         """Settings that will make a run useless, said before it starts (not errors: a
         run may want to show exactly that)."""
         out = []
-        if self.sim.psf != "gauss" and self.fit.psf_ngauss == 1:
+        if self.method == "fit" and self.sim.psf != "gauss" and self.fit.psf_ngauss == 1:
             out.append(f"sim.psf {self.sim.psf} with fit.psf_ngauss 1: one Gaussian cannot "
                        "fit a PSF with wings, so every object will be flagged PSF_FIT_FAILED "
                        "and rejected; measure's default is fit.psf_fit lm, fit.psf_ngauss 3 "
@@ -261,6 +264,8 @@ class Config(ConfigTree):
         d = self.science_dict() if science else self.to_dict()
         # the same science whether written as sim or as the value it takes
         d["prior"]["size"] = self.size_variable
+        if d.get("method") != MOMENTS_METHOD:  # the section changes nothing then
+            d.pop("moments", None)
         return hash_form(d)
 
     def _cross_check(self) -> Config:
@@ -275,7 +280,22 @@ class Config(ConfigTree):
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
         check_correction_sampler(self)
+        if self.method == MOMENTS_METHOD:
+            self._check_moments()
         return self
+
+    def _check_moments(self) -> None:
+        m = self.moments
+        if self.sim.n_epochs != 1:
+            fail("sim.n_epochs", "method moments measures one exposure per object; set "
+                 "sim.n_epochs: 1", self.sim.n_epochs)
+        if m.templates == AUTO:
+            if m.sigma is None:
+                fail("moments.sigma", "templates: auto builds the set and needs the "
+                     "weight's sigma (pixels)", None)
+            if m.n_templates is None:
+                fail("moments.n_templates", "templates: auto draws this many template "
+                     "galaxies from the population; give a number", None)
 
 
 def stored_config(data: dict) -> Config:

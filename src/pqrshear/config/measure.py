@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..methods.registry import DEFAULT_METHOD
+from .moments import MOMENTS_METHOD, MomentsSection
 from .schema import (
     ConfigTree,
     check_bool,
@@ -118,6 +119,8 @@ class MeasureConfig(ConfigTree):
             d["input"].pop("epochs")
         if d.get("method") == DEFAULT_METHOD:  # measurements before the key: the model fit
             d.pop("method")
+        if d.get("method") != MOMENTS_METHOD:  # the section changes nothing then
+            d.pop("moments", None)
         return d
 
     seed: int = config_field(314159, "root seed; object k uses SeedSequence(seed, "
@@ -127,6 +130,8 @@ class MeasureConfig(ConfigTree):
     prior: PriorSection = section(PriorSection, "priors")
     estimate: EstimateSection = section(EstimateSection, "P, Q, R expansion")
     input: InputSection = section(InputSection, "reading stamps")
+    moments: MomentsSection = section(MomentsSection, "Fourier moments with templates "
+                                      "(method moments)")
     run: MeasureRun = section(MeasureRun, "execution")
 
     @property
@@ -172,6 +177,10 @@ class MeasureConfig(ConfigTree):
                  "input.epochs: coadd)", self.input.cutout)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+        if self.method == MOMENTS_METHOD and self.moments.templates is None:
+            fail("moments.templates", "method moments needs a template set: build one from "
+                 "a deep MEDS or stamp file with `pqrshear templates DEEP --out FILE` and "
+                 "measure with --templates FILE (or moments.templates: FILE)", None)
         return self
 
 

@@ -114,6 +114,11 @@ def _measure_args(p):
                    metavar="KEY=VALUE", help="override a configuration key, repeatable")
     p.add_argument("--psf", metavar="FILE", help="MEDS: a FITS image used as the PSF of "
                    "every object (input.psf_file); needed when the file has no 'psf' HDU")
+    p.add_argument("--method", metavar="NAME", help="measurement method (key method): fit "
+                   "(the model fit, default) or moments (Fourier moments with templates; "
+                   "needs --templates)")
+    p.add_argument("--templates", metavar="FILE", help="method moments: the template set "
+                   "(moments.templates), written by pqrshear templates")
     p.add_argument("--epochs", choices=("auto", "coadd", "single", "all"),
                    help="MEDS cutouts fitted (input.epochs): coadd (cutout input.cutout, 0: "
                    "the coadd), single (cutouts 1..ncutout-1 jointly), all (every cutout "
@@ -254,7 +259,12 @@ def _measure(args) -> int:
     from ..config import load_measure_config
     from .runner import measure_file
 
-    cfg = load_measure_config(args.config, args.overrides)
+    overrides = list(args.overrides)
+    if getattr(args, "method", None):
+        overrides.append(f"method={json.dumps(args.method)}")
+    if getattr(args, "templates", None):
+        overrides.append(f"moments.templates={json.dumps(os.path.abspath(args.templates))}")
+    cfg = load_measure_config(args.config, overrides)
     if getattr(args, "psf", None):
         cfg = cfg.replace({"input.psf_file": os.path.abspath(args.psf)})
     if getattr(args, "epochs", None):
@@ -264,10 +274,11 @@ def _measure(args) -> int:
         print(cfg.to_yaml(), end="")
         return 0
     say = (lambda *a: None) if args.quiet else print
-    if args.config:  # the configuration file is an input too
+    inputs = [p for p in (args.config, cfg.moments.templates) if p]
+    if inputs:  # the configuration and template files are inputs too
         from .runner import check_output_path
 
-        check_output_path(args.out, [args.input, args.config], overwrite=True)
+        check_output_path(args.out, [args.input] + inputs, overwrite=True)
     with warnings.catch_warnings(record=True) as caught:  # printed as ours, not Python's
         warnings.simplefilter("always", UserWarning)
         try:

@@ -70,8 +70,8 @@ def _median(x) -> float:
 
 def prior_units_problem(cfg: MeasureConfig, source, read_opts: dict | None = None):
     """A one-line message when the built-in unit-pixel T prior meets data in other units,
-    else None (module notes)."""
-    if cfg.prior.T_mean is None or not uses_default_T_prior(cfg):
+    else None (module notes; a method other than the model fit uses no T prior)."""
+    if cfg.method != "fit" or cfg.prior.T_mean is None or not uses_default_T_prior(cfg):
         return None
     scale, psf_T, n = data_scales(source, read_opts)
     if n == 0:

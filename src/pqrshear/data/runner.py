@@ -43,6 +43,7 @@ from ..config import MeasureConfig, load_measure_config
 from ..errors import ConfigError, InputFileError, OutputFileError, PqrshearValueError, RunError
 from ..io import read_catalog, read_header, write_catalog
 from ..io.columns import describe_columns, storage_spec
+from ..methods import make_method
 from ..runtime import Progress, drive, make_executor
 from .measure import (
     attach_columns,
@@ -361,6 +362,7 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
         if cfg.input.epochs != epochs:  # auto: hashed as what it resolves to
             cfg = cfg.replace({"input.epochs": epochs})
         read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
+        make_method(cfg)  # the method's own checks (moments: its templates) before any file
         problem = prior_units_problem(cfg, source, read_opts)
         if problem:
             raise ConfigError(f"{os.path.basename(input_path)}: {problem}",

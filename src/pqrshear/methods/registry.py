@@ -1,6 +1,7 @@
 """The registry of measurement methods: name -> factory(config) -> MeasurementMethod.
 
-A configuration selects its method by name only (key ``method``, default ``"fit"``); the
+A configuration selects its method by name only (key ``method``, default ``"fit"``;
+``"moments"``: BA14's Fourier moments with templates, :mod:`pqrshear.moments`); the
 built-in methods are listed here with factories that import their module on first use,
 and a program (or a test) adds its own in-process with :func:`register_method`.  Process
 pools and Dask workers import pqrshear afresh: a method registered at run time is seen in
@@ -25,8 +26,15 @@ def _model_fit(config):
     return ModelFitMethod.from_config(config)
 
 
-#: registry name -> factory(config) -> MeasurementMethod
-METHODS: dict[str, Callable] = {"fit": _model_fit}
+def _moments(config, templates=None):
+    from ..moments.method import MomentMethod
+
+    return MomentMethod.from_config(config, templates=templates)
+
+
+#: registry name -> factory(config, **context) -> MeasurementMethod (context: what a
+#: command adds to the configuration, e.g. the template set a campaign built)
+METHODS: dict[str, Callable] = {"fit": _model_fit, "moments": _moments}
 
 
 def register_method(name: str, factory: Callable, replace: bool = False) -> None:
@@ -64,8 +72,11 @@ def method_names() -> tuple:
     return tuple(METHODS)
 
 
-def make_method(config, name: str | None = None):
+def make_method(config, name: str | None = None, **context):
     """The method a configuration selects (``config.method``, or ``name``), built for it.
+
+    ``context`` goes to the factory (only when given: a factory of one argument serves
+    every command that adds none), e.g. ``templates=`` for ``"moments"``.
 
     Raises
     ------
@@ -74,7 +85,7 @@ def make_method(config, name: str | None = None):
     """
     name = getattr(config, "method", DEFAULT_METHOD) if name is None else name
     check_name("measurement method", name, METHODS)
-    method = METHODS[name](config)
+    method = METHODS[name](config, **context) if context else METHODS[name](config)
     if getattr(method, "name", None) != name:
         raise PqrshearValueError(f"the factory of method {name!r} built a method named "
                                  f"{getattr(method, 'name', None)!r}", value=name)

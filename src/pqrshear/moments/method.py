@@ -1,14 +1,22 @@
-"""The Fourier-moment measurement method (``name = "moments"``; not yet in the method
-registry: it needs a template set, which no configuration section describes yet).
+"""The Fourier-moment measurement method (registry name ``"moments"``).
 
 It measures a stamp's moments (:func:`~pqrshear.moments.measure_moments`) and turns them
 into P, Q, R at the expansion points with a template set
 (:class:`~pqrshear.moments.pqr.TemplateSampler`); it returns them directly as the
 result's ``terms``.  The seam (``pqrshear.methods``) owns :class:`MethodResult`.
+
+A configuration selects it with ``method: moments`` and sets it up in its ``moments``
+section (:mod:`pqrshear.config.moments`); :meth:`MomentMethod.from_config` reads the
+template file once per process (:func:`load_templates`), so that process-pool and Dask
+workers share one copy per file instead of receiving it with every task.  A set built at
+more expansion points than a measurement asks for (a paired-shear campaign's two
+stencils) serves each request with the points asked for (:meth:`MomentMethod.measure`).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
 from typing import ClassVar
 
 import numpy as np
@@ -21,7 +29,83 @@ from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
 from .templates import MIN_TEMPLATES, TemplateSet
 
-__all__ = ["MomentMethod"]
+__all__ = ["MomentMethod", "config_points", "CORRECTIONS", "DEFAULT_SIGMA_CUT", "DEFAULT_MIN_USED",
+           "load_templates", "points_index", "templates_at"]
+
+#: the finite-template corrections of the ratios (None: plain)
+CORRECTIONS = ("delta", None)
+#: templates farther than this many sigma at every expansion point are not summed
+DEFAULT_SIGMA_CUT = 6.0
+#: a target summing fewer templates is flagged FEW_TEMPLATES
+DEFAULT_MIN_USED = 5
+
+_CACHE: dict = {}
+_CACHE_SIZE = 2
+
+
+def load_templates(path) -> TemplateSet:
+    """The template set of a file written by :meth:`TemplateSet.write`, read once per
+    process while the file is unchanged (same size and modification time).
+
+    Raises
+    ------
+    InputFileError
+        Missing or not a template file (names the file).
+    """
+    path = os.path.abspath(os.fspath(path))
+    try:
+        st = os.stat(path)
+        key = (path, st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    ts = _CACHE.get(key) if key is not None else None
+    if ts is None:
+        ts = TemplateSet.read(path)
+        if key is not None:
+            while len(_CACHE) >= _CACHE_SIZE:
+                _CACHE.pop(next(iter(_CACHE)))
+            _CACHE[key] = ts
+    return ts
+
+
+def points_index(templates: TemplateSet, points) -> np.ndarray:
+    """Where each of ``points`` is among the set's expansion points.
+
+    Raises
+    ------
+    TemplateError
+        A point the set does not hold (the set names its points and the request).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 2:
+        raise TemplateError(f"points must have shape (E, 2), got {points.shape}", points)
+    dist = np.abs(points[:, None, :] - templates.points[None, :, :]).max(axis=2)
+    idx = dist.argmin(axis=1) if len(templates.points) else np.zeros(len(points), int)
+    if not len(templates.points) or not np.all(dist[np.arange(len(points)), idx] < 1e-12):
+        raise TemplateError("the templates were built at other expansion points "
+                            f"({templates.points.tolist()}) than asked for "
+                            f"({points.tolist()}); rebuild them at these", points)
+    return idx
+
+
+def templates_at(templates: TemplateSet, points) -> TemplateSet:
+    """The set at ``points``, a selection of its own expansion points (itself when they
+    are all of them, in order)."""
+    idx = points_index(templates, points)
+    if len(idx) == len(templates.points) and np.array_equal(idx, np.arange(len(idx))):
+        return templates
+    return TemplateSet(templates.weight, templates.points[idx], templates.m[:, idx],
+                       templates.dm[:, idx], templates.d2m[:, idx], templates.shift[:, idx])
+
+
+def templates_digest(templates: TemplateSet) -> str:
+    """16 hex digits of the sha256 of a set's weight, points and moments (identifies the
+    set a catalog was measured with)."""
+    h = hashlib.sha256()
+    h.update(repr((templates.weight.sigma, templates.weight.N)).encode())
+    for a in (templates.points, templates.m, templates.dm, templates.d2m):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()[:16]
 
 #: flags after which the moments cannot be used (no terms are computed)
 _FATAL = F.BAD_INPUT | F.MOMENTS_PSF_SMALL | F.MOMENTS_MASKED | F.MOMENTS_NO_CENTRE
@@ -51,8 +135,8 @@ class MomentMethod:
     name: ClassVar[str] = "moments"
 
     def __init__(self, templates: TemplateSet, weight: KSigmaWeight | None = None,
-                 sigma_cut: float = 6.0, min_templates: int = MIN_TEMPLATES,
-                 min_used: int = 5, correction: str | None = "delta"):
+                 sigma_cut: float = DEFAULT_SIGMA_CUT, min_templates: int = MIN_TEMPLATES,
+                 min_used: int = DEFAULT_MIN_USED, correction: str | None = "delta"):
         if not isinstance(templates, TemplateSet):
             raise TemplateError(f"templates must be a TemplateSet, got "
                                 f"{type(templates).__name__}", templates)
@@ -60,21 +144,49 @@ class MomentMethod:
         self.templates = templates
         self.weight = templates.weight if weight is None else weight
         templates.check_compatible(self.weight, templates.points)
+        if not sigma_cut > 0:
+            raise TemplateError(f"sigma_cut must be positive, got {sigma_cut}", sigma_cut)
         self.sigma_cut = float(sigma_cut)
         self.min_used = int(min_used)
-        if correction not in (None, "delta"):
+        if correction not in CORRECTIONS:
             raise TemplateError(f"correction must be None or 'delta', got {correction!r}",
                                 correction)
         self.correction = correction
-        self._sampler = None
+        self._samplers: dict = {}
         self._psf_cache: dict = {}
 
     @classmethod
-    def from_config(cls, config) -> MomentMethod:
-        """Build from a mapping: ``templates`` (a TemplateSet or the path of a file written by
-        :meth:`TemplateSet.write`), and optionally ``sigma_cut``, ``min_templates``,
-        ``min_used``, ``max_deconv``, ``max_masked`` (the weight's sigma and N are the
-        templates')."""
+    def from_config(cls, config, templates=None) -> MomentMethod:
+        """Build from a campaign or measure configuration, or from a mapping.
+
+        Parameters
+        ----------
+        config : Config, MeasureConfig or mapping
+            A configuration: its ``moments`` section (:mod:`pqrshear.config.moments`).  A
+            mapping: ``templates`` (a TemplateSet or the path of a file written by
+            :meth:`TemplateSet.write`), and optionally ``sigma_cut``, ``min_templates``,
+            ``min_used``, ``max_deconv``, ``max_masked``, ``correction``.
+        templates : TemplateSet or path, optional
+            Instead of the configuration's ``moments.templates`` (a campaign passes the
+            set it built for ``templates: auto``).
+
+        The weight's sigma and N are the templates'; a configuration that names others is
+        refused.
+
+        Raises
+        ------
+        TemplateError
+            No template set, too few templates, or another weight than the set's.
+        """
+        if hasattr(config, "moments"):
+            method = cls._from_section(config.moments, templates)
+            try:
+                method.check_points(config_points(config))
+            except TemplateError as exc:
+                raise TemplateError(f"moments.templates "
+                                    f"{_name(templates or config.moments.templates)}: "
+                                    f"{exc.message}", exc.value) from None
+            return method
         config = dict(config)
         known = {"templates", "sigma_cut", "min_templates", "min_used", "max_deconv",
                  "max_masked", "correction"}
@@ -82,20 +194,48 @@ class MomentMethod:
         if unknown:
             raise TemplateError(f"unknown moments setting(s) {unknown}; known: "
                                 f"{sorted(known)}", unknown)
+        if templates is not None:
+            config["templates"] = templates
         if "templates" not in config:
             raise TemplateError("the moments method needs 'templates' (a template file)",
                                 None)
-        templates = config["templates"]
-        if not isinstance(templates, TemplateSet):
-            templates = TemplateSet.read(templates)
+        templates = _template_set(config["templates"])
         tw = templates.weight
         weight = KSigmaWeight(sigma=tw.sigma, N=tw.N,
                               max_deconv=config.get("max_deconv", tw.max_deconv),
                               max_masked=config.get("max_masked", tw.max_masked))
-        return cls(templates, weight, sigma_cut=config.get("sigma_cut", 6.0),
+        return cls(templates, weight, sigma_cut=config.get("sigma_cut", DEFAULT_SIGMA_CUT),
                    min_templates=config.get("min_templates", MIN_TEMPLATES),
-                   min_used=config.get("min_used", 5),
+                   min_used=config.get("min_used", DEFAULT_MIN_USED),
                    correction=config.get("correction", "delta"))
+
+    @classmethod
+    def _from_section(cls, section, templates=None) -> MomentMethod:
+        source = section.templates if templates is None else templates
+        if source is None or (isinstance(source, str) and source == "auto"):
+            raise TemplateError(
+                "method moments needs a template set: set moments.templates to a file "
+                "written by `pqrshear templates DEEP --out FILE` (measure: --templates "
+                "FILE)" + ("; 'auto' is built by pqrshear run into the campaign directory"
+                           if source == "auto" else ""), source)
+        ts = _template_set(source)
+        tw = ts.weight
+        for key, value, own in (("sigma", section.sigma, tw.sigma), ("N", section.N, tw.N)):
+            if value is not None and not np.isclose(float(value), float(own), rtol=1e-12,
+                                                    atol=0.0):
+                raise TemplateError(
+                    f"moments.{key} is {value:g} but the templates ({_name(source)}) were "
+                    f"built with {key} {own:g}: remove moments.{key} to use theirs, or "
+                    "build templates with this weight", value)
+        weight = KSigmaWeight(sigma=tw.sigma, N=tw.N, max_deconv=section.max_deconv,
+                              max_masked=section.max_masked)
+        return cls(ts, weight, sigma_cut=section.sigma_cut,
+                   min_templates=section.min_templates, min_used=section.min_used,
+                   correction=section.correction)
+
+    def check_points(self, points) -> None:
+        """:class:`TemplateError` unless the set holds every one of ``points``."""
+        points_index(self.templates, points)
 
     def columns(self) -> list[Column]:
         return [
@@ -115,7 +255,9 @@ class MomentMethod:
                 "MWN": (self.weight.N, "moments: k-sigma weight power N"),
                 "MSIGCUT": (self.sigma_cut, "moments: template sigma cut"),
                 "MNTEMPL": (len(self.templates), "moments: templates in the set"),
-                "MCORR": (str(self.correction), "moments: template ratio-bias correction")}
+                "MCORR": (str(self.correction), "moments: template ratio-bias correction"),
+                "MTMPLSHA": (_digest(self.templates), "moments: sha256 of the template set "
+                                                      "(16 hex)")}
 
     def _values(self, mom=None, n_used=0):
         nan = np.nan
@@ -127,12 +269,38 @@ class MomentMethod:
                 "moments_cov_odd": mom.cov_odd, "moments_shift": mom.shift,
                 "n_templates": int(n_used), "masked_fraction": mom.masked_fraction}
 
+    def _sampler(self, points, cov):
+        key = np.asarray(points, dtype=np.float64).tobytes()
+        sampler = self._samplers.get(key)
+        if sampler is None:
+            ts = templates_at(self.templates, points)
+            sampler = self._samplers[key] = TemplateSampler(ts, cov, self.sigma_cut)
+        return sampler
+
+    def _within_cut(self, sampler, target, cov) -> np.ndarray:
+        """The candidates of the k-d tree within ``sigma_cut`` of the target in its own
+        metric at some point: which templates are summed does not depend on the tree's
+        reference covariance (the first target's), so a row does not depend on which
+        objects a process measured before it."""
+        cand = sampler.candidates(target, cov)
+        if not len(cand):
+            return cand
+        d = target[None, None, :] - sampler.templates.m[cand, :, :4]
+        chi2 = np.einsum("nea,ab,neb->ne", d, np.linalg.inv(cov), d)
+        return cand[np.any(chi2 <= self.sigma_cut ** 2, axis=1)]
+
     def measure(self, obs, points, rng=None) -> MethodResult:
-        """Moments of ``obs`` and their P, Q, R at ``points`` (the templates' points).
+        """Moments of ``obs`` and their P, Q, R at ``points`` (some or all of the
+        templates' points).
 
         ``rng`` is not used (the method draws no random numbers).
+
+        Raises
+        ------
+        TemplateError
+            ``points`` the template set does not hold (a setting, not an object's problem).
         """
-        self.templates.check_compatible(self.weight, points)
+        points_index(self.templates, points)
         if not hasattr(obs, "image"):   # an ObservationList
             if len(obs) != 1:
                 return MethodResult(F.BAD_INPUT, "the moment method measures one exposure; "
@@ -147,10 +315,10 @@ class MomentMethod:
             return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values())
         if mom.flags & _FATAL:
             return MethodResult(mom.flags, mom.message, self._values(mom))
-        if self._sampler is None:
-            self._sampler = TemplateSampler(self.templates, mom.cov_even, self.sigma_cut)
-        P, Q, R, n_used = self._sampler.pqr(mom.even, mom.cov_even,
-                                            correction=self.correction)
+        sampler = self._sampler(points, mom.cov_even)
+        cand = self._within_cut(sampler, mom.even, mom.cov_even)
+        P, Q, R, n_used = sampler.pqr(mom.even, mom.cov_even, cand=cand,
+                                      correction=self.correction)
         flags, msgs = mom.flags, [mom.message] if mom.message else []
         if n_used < self.min_used:
             flags |= F.FEW_TEMPLATES
@@ -161,3 +329,36 @@ class MomentMethod:
             msgs.append("P = 0 at some expansion point: no template near the target")
         return MethodResult(flags, "; ".join(msgs), self._values(mom, n_used),
                             terms=(P, Q, R))
+
+
+def config_points(config) -> np.ndarray:
+    """Every expansion point a configuration measures at: a measurement's stencil, or a
+    campaign's (both halves with ``sim.paired_shear``:
+    :func:`pqrshear.campaign.templates.campaign_points`)."""
+    if hasattr(config, "sim"):
+        from ..campaign.templates import campaign_points
+
+        return campaign_points(config)
+    from ..estimate.points import expansion_points
+
+    return expansion_points(config.stencil_center, config.estimate.stencil_step)
+
+
+def _name(source) -> str:
+    return os.fspath(source) if isinstance(source, (str, os.PathLike)) else "the given set"
+
+
+def _template_set(source) -> TemplateSet:
+    return source if isinstance(source, TemplateSet) else load_templates(source)
+
+
+_DIGESTS: dict = {}
+
+
+def _digest(templates: TemplateSet) -> str:
+    got = _DIGESTS.get(id(templates))
+    if got is None or got[0] is not templates:
+        if len(_DIGESTS) >= 4:
+            _DIGESTS.clear()
+        got = _DIGESTS[id(templates)] = (templates, templates_digest(templates))
+    return got[1]
