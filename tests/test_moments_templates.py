@@ -204,8 +204,11 @@ def test_moment_method_measures_and_flags(template_set):
     masked = Observation(noisy.image, weight=weight, jacobian=noisy.jacobian, psf=noisy.psf)
     res = method.measure(masked, ts.points, rng)
     assert res.flags & flags.MOMENTS_MASKED and res.terms is None
-    with pytest.raises(TemplateError):
-        method.measure(noisy, ts.points[:3], rng)
+    with pytest.raises(TemplateError, match="other expansion points"):
+        method.measure(noisy, ts.points + 0.01, rng)
+    # some of the set's points (a paired-shear campaign's half): those points' terms
+    part = method.measure(noisy, ts.points[[3, 0]], rng)
+    np.testing.assert_allclose(part.terms[0], P[[3, 0]], rtol=1e-12)
     with pytest.raises(TemplateError, match="at least 500"):
         MomentMethod(ts, min_templates=500)
     # a PSF on another Jacobian is a flag, not an exception

@@ -265,6 +265,12 @@ def _measure(args) -> int:
     if getattr(args, "templates", None):
         overrides.append(f"moments.templates={json.dumps(os.path.abspath(args.templates))}")
     cfg = load_measure_config(args.config, overrides)
+    if getattr(args, "templates", None) and cfg.method != "moments":
+        from ..errors import ConfigError
+
+        raise ConfigError(f"--templates is the template set of method moments; the method is "
+                          f"{cfg.method!r} (add --method moments)", value=cfg.method,
+                          key="method")
     if getattr(args, "psf", None):
         cfg = cfg.replace({"input.psf_file": os.path.abspath(args.psf)})
     if getattr(args, "epochs", None):

@@ -36,7 +36,8 @@ def _args(p) -> None:
     from .cli import override_arg
 
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   type=override_arg, help="override a configuration key, repeatable (e.g. moments.sigma=0.6)")
+                   type=override_arg, help="override a configuration key, repeatable (e.g. "
+                   "moments.sigma=0.6)")
     p.add_argument("--rotations", type=int, metavar="N", help="turns of each stamp by "
                    "180/N degrees (moments.rotations)")
     p.add_argument("--parity", action="store_true", help="also each stamp's mirror image "
