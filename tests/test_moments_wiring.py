@@ -150,6 +150,12 @@ def test_campaign_builds_its_templates_once_resumes_and_summarizes(tmp_path):
         run_campaign(_campaign(moments={"n_templates": 310}), out)
     # what the tasks receive: the path of the set, not the set
     assert campaign_method_context(cfg, out) == {"templates": str(path)}
+    # the same set given as a file measures the same rows
+    given = run_campaign(_campaign(moments={"templates": str(path)}), tmp_path / "given")
+    assert given.complete and not (tmp_path / "given" / TEMPLATE_FILE).exists()
+    other, _ = read_catalog(tmp_path / "given" / "catalogs" / "task-000000.fits")
+    for name in ("P", "Q", "R", "n_templates", "moments"):
+        np.testing.assert_array_equal(rows[name], other[name])
 
 
 def test_a_template_file_from_other_settings_is_refused(tmp_path):
@@ -253,3 +259,8 @@ def test_measure_refuses_templates_of_another_weight_or_points(stamp_files, tmp_
     assert not os.path.exists(cat + ".parts")  # refused before anything was written
     assert main(["measure", targets, "--out", cat, "--templates", t, "--quiet"]) == 2
     assert "add --method moments" in capsys.readouterr().err
+    # a campaign given this set (built about zero shear, not about its truth) is refused
+    # before its directory exists
+    with pytest.raises(TemplateError, match="other expansion points"):
+        run_campaign(_campaign(moments={"templates": t}), tmp_path / "camp")
+    assert not (tmp_path / "camp").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import errno
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -14,7 +15,7 @@ from ..runtime import Progress, drive, make_executor
 from .plan import Task
 from .store import CampaignDir
 from .task import execute_task, sim_spec
-from .templates import campaign_method_context
+from .templates import campaign_method_context, check_given_templates
 
 __all__ = ["RunReport", "run_campaign"]
 
@@ -104,6 +105,7 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
     t0 = time.perf_counter()
     if measure is None:
         sim_spec(config)  # the simulation's own checks, before anything is written
+    check_given_templates(config)  # method moments with a template file: its checks
     store = CampaignDir(out)
     config = store.prepare(config, extend=extend)
     try:
@@ -117,10 +119,11 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
             report.wall_s = time.perf_counter() - t0
             return report
         chash = config.hash()
-        context = campaign_method_context(config, store.path, report.notes)
+        show = config.run.progress if progress is None else progress
+        context = campaign_method_context(config, store.path, report.notes,
+                                          say=_say(stream) if show else None)
         ex = executor or make_executor(config.run, n_workers=n_workers, scheduler=scheduler)
         report.executor = ex.description
-        show = config.run.progress if progress is None else progress
         bar = Progress(len(todo), "tasks", 2 * config.run.pairs_per_task, enabled=show,
                        stream=stream)
         notice = compile_notice()
@@ -146,6 +149,12 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
         return report
     finally:
         store.unlock()
+
+
+def _say(stream):
+    def say(text: str) -> None:
+        print(f"pqrshear: {text}", file=stream or sys.stderr, flush=True)
+    return say
 
 
 def _write_error(path, exc: OSError) -> str:

@@ -35,7 +35,7 @@ from ..observation import Observation
 
 __all__ = ["TEMPLATE_FILE", "TEMPLATE_SPAWN_KEY", "template_rng", "campaign_points",
            "population_observations", "build_campaign_templates", "build_key",
-           "campaign_method_context"]
+           "campaign_method_context", "check_given_templates"]
 
 #: the template set of a campaign with ``moments.templates: auto``, in its directory
 TEMPLATE_FILE = "templates.fits"
@@ -129,10 +129,21 @@ def build_campaign_templates(config: Config, path, overwrite: bool = False):
     return ts, report, time.perf_counter() - t0
 
 
-def campaign_method_context(config: Config, path, notes: list | None = None) -> dict:
+def check_given_templates(config: Config) -> None:
+    """With ``method: moments`` and a template file given (not ``auto``), its checks
+    (count, weight, points) before a campaign directory is touched."""
+    if config.method == MOMENTS_METHOD and config.moments.templates != AUTO:
+        from ..moments.method import MomentMethod
+
+        MomentMethod.from_config(config, templates=os.path.abspath(config.moments.templates))
+
+
+def campaign_method_context(config: Config, path, notes: list | None = None,
+                            say=None) -> dict:
     """What a campaign's tasks add to their configuration to build the method: for
     ``method: moments`` the template file (built here for ``templates: auto`` when the
-    directory ``path`` has none; checked against the configuration otherwise).
+    directory ``path`` has none; checked against the configuration otherwise).  ``notes``
+    gets a line on what was built, ``say(text)`` one before the build starts.
 
     Raises
     ------
@@ -158,6 +169,9 @@ def campaign_method_context(config: Config, path, notes: list | None = None) -> 
                                "run in a new directory (a template set is never rebuilt "
                                "over)", value=file)
         else:
+            if say is not None:
+                say(f"building the template set: {m.n_templates} galaxies x {m.rotations} "
+                    f"turns{' x 2 (parity)' if m.parity else ''} into {file}")
             _, report, secs = build_campaign_templates(config, file)
             if notes is not None:
                 notes.append(f"templates: {report.summary()} in {secs:.1f} s, written to "

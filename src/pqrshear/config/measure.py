@@ -177,6 +177,9 @@ class MeasureConfig(ConfigTree):
                  "input.epochs: coadd)", self.input.cutout)
         if self.run.scheduler is not None and self.run.cluster is not None:
             fail("run.cluster", "give run.scheduler or run.cluster, not both", "both set")
+        if self.method == MOMENTS_METHOD and self.input.epochs in ("single", "all"):
+            fail("input.epochs", "method moments measures one exposure per object (the "
+                 "coadd, input.cutout); set input.epochs: coadd or auto", self.input.epochs)
         if self.method == MOMENTS_METHOD and self.moments.templates is None:
             fail("moments.templates", "method moments needs a template set: build one from "
                  "a deep MEDS or stamp file with `pqrshear templates DEEP --out FILE` and "

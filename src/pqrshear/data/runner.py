@@ -434,7 +434,8 @@ def resolve_epochs(cfg: MeasureConfig, source) -> str:
 
     ``input.epochs: auto`` on a MEDS file becomes ``single`` when every object with a
     cutout has single epochs (``ncutout > 1``), ``coadd`` when none has (or
-    ``input.cutout`` names one cutout), and stays ``auto`` when the file holds both kinds:
+    ``input.cutout`` names one cutout, or the method is ``moments``, which measures one
+    exposure), and stays ``auto`` when the file holds both kinds:
     each object is then read as its single epochs where it has them, else as its coadd
     (:meth:`~pqrshear.data.meds.MEDSFile.object_epochs`; catalog column ``epochs_used``).
     A stamp file of version 1 holds one stamp per object: ``coadd``; one with an
@@ -465,7 +466,7 @@ def resolve_epochs(cfg: MeasureConfig, source) -> str:
         return "coadd"
     if mode != "auto":
         return mode
-    if cfg.input.cutout != 0:
+    if cfg.input.cutout != 0 or cfg.method == "moments":  # moments: one exposure
         return "coadd"
     ncut = source.ncutouts()
     if not np.any(ncut > 1):
