@@ -5,7 +5,8 @@ A method (:class:`MeasurementMethod`) turns an object's observations into a
 campaigns and ``pqrshear measure`` build the method their configuration names
 (:func:`make_method`, key ``method``), call :meth:`~MeasurementMethod.measure` for every
 object and write the rows through one schema (:mod:`.rows`).  Built in: ``"fit"``, the
-model fit (:class:`ModelFitMethod`).  ``docs/measurement_seam.md`` shows how to add one.
+model fit (:class:`ModelFitMethod`), and ``"moments"``, Fourier moments with templates
+(:class:`pqrshear.moments.MomentMethod`, imported on first use).  ``docs/measurement_seam.md`` shows how to add one.
 """
 
 from .base import MeasurementMethod, MethodResult

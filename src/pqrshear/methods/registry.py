@@ -32,7 +32,7 @@ def _moments(config, templates=None):
     return MomentMethod.from_config(config, templates=templates)
 
 
-#: registry name -> factory(config, **context) -> MeasurementMethod (context: what a
+#: registry name -> ``factory(config, **context) -> MeasurementMethod`` (context: what a
 #: command adds to the configuration, e.g. the template set a campaign built)
 METHODS: dict[str, Callable] = {"fit": _model_fit, "moments": _moments}
 
