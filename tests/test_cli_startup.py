@@ -32,7 +32,8 @@ def _modules_after(argv):
 
 
 @pytest.mark.parametrize("argv", [["--help"], ["--version"], ["measure", "--help"],
-                                  ["shear", "--help"], ["run", "--help"]])
+                                  ["shear", "--help"], ["run", "--help"],
+                                  ["templates", "--help"]])
 def test_help_and_version_import_no_numerical_stack(argv):
     rc, modules = _modules_after(argv)
     assert rc == 0

@@ -228,11 +228,46 @@ def test_templates_command_and_measure_with_moments(stamp_files, capsys):
     assert len(rows) == 20 and {"n_templates", "moments", "flags"} <= set(rows.dtype.names)
     assert np.all(np.isfinite(rows["moments"][rows["usable"][:, 0]]))
     _check_terms(rows, rtol=1e-5)
+    # a row does not depend on the chunking (which target a method instance saw first)
+    cat7 = str(d / "m7.fits")
+    assert main(["measure", targets, "--out", cat7, "--method", "moments", "--templates", t,
+                 "--workers", "1", "--quiet", "--set", "run.chunk_size=7"]) == 0
+    rows7, _ = read_catalog(cat7)
+    for name in ("P", "Q", "R", "n_templates", "flags"):
+        np.testing.assert_array_equal(rows[name], rows7[name], err_msg=name)
     out = str(d / "shear.json")
     assert main(["shear", cat, "--out", out]) == 0
     with open(out) as fh:
         result = json.load(fh)
     assert result["n_selected"] == 20 and np.all(np.isfinite(result["shear"]))
+
+
+def test_which_templates_are_summed_does_not_depend_on_the_first_target(stamp_files):
+    """The k-d tree is whitened by the first target's covariance; the templates summed
+    (those within the cut in the target's own metric) and so P, Q, R must not depend on
+    it: a method primed with a covariance of another shape gives the same terms."""
+    from pqrshear.data import open_stamps
+    from pqrshear.data.measure import measure_points
+
+    d, deep, targets = stamp_files
+    t = str(d / "t_cut.fits")
+    assert main(["templates", deep, "--out", t, "--set", "moments.sigma=2.5", "--quiet"]) == 0
+    cfg = load_measure_config(overrides={"method": "moments", "moments.templates": t})
+    points = measure_points(cfg)
+    with open_stamps(targets) as src:
+        obs = src.read(3).obs
+    plain, primed = make_method(cfg), make_method(cfg)
+    ref = plain.measure(obs, points)
+    cov = np.diag(np.diag(ref.values["moments_cov"])) * np.array([1.0, 30.0, 1.0, 1.0])
+    sampler = primed._sampler(points, cov)           # a tree whitened by another shape
+    got = primed.measure(obs, points)
+    even = ref.values["moments"][:4]
+    raw = sampler.candidates(even, ref.values["moments_cov"])
+    own = plain._sampler(points, None).candidates(even, ref.values["moments_cov"])
+    assert len(raw) != len(own)  # the trees' candidates differ ...
+    assert got.values["n_templates"] == ref.values["n_templates"]  # ... the sums do not
+    for a, b in zip(got.terms, ref.terms, strict=True):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_too_few_templates_are_refused_with_the_number(stamp_files, capsys):

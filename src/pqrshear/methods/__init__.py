@@ -6,7 +6,8 @@ campaigns and ``pqrshear measure`` build the method their configuration names
 (:func:`make_method`, key ``method``), call :meth:`~MeasurementMethod.measure` for every
 object and write the rows through one schema (:mod:`.rows`).  Built in: ``"fit"``, the
 model fit (:class:`ModelFitMethod`), and ``"moments"``, Fourier moments with templates
-(:class:`pqrshear.moments.MomentMethod`, imported on first use).  ``docs/measurement_seam.md`` shows how to add one.
+(:class:`pqrshear.moments.MomentMethod`, imported on first use).
+``docs/measurement_seam.md`` shows how to add one.
 """
 
 from .base import MeasurementMethod, MethodResult

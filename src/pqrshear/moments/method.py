@@ -25,12 +25,13 @@ from .. import flags as F
 from ..errors import ObservationError, TemplateError
 from ..io.columns import Column
 from ..methods.base import MethodResult
+from ._cut_kernels import within_cut
 from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
 from .templates import MIN_TEMPLATES, TemplateSet
 
 __all__ = ["MomentMethod", "config_points", "CORRECTIONS", "DEFAULT_SIGMA_CUT", "DEFAULT_MIN_USED",
-           "load_templates", "points_index", "templates_at"]
+           "load_templates", "points_index", "templates_at", "templates_digest"]
 
 #: the finite-template corrections of the ratios (None: plain)
 CORRECTIONS = ("delta", None)
@@ -107,6 +108,7 @@ def templates_digest(templates: TemplateSet) -> str:
         h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
     return h.hexdigest()[:16]
 
+
 #: flags after which the moments cannot be used (no terms are computed)
 _FATAL = F.BAD_INPUT | F.MOMENTS_PSF_SMALL | F.MOMENTS_MASKED | F.MOMENTS_NO_CENTRE
 
@@ -117,7 +119,8 @@ class MomentMethod:
     Parameters
     ----------
     templates : TemplateSet
-        Built at the measurement's expansion points with the same weight.
+        Built with the targets' weight at the measurement's expansion points (or more:
+        :meth:`measure` uses those it is asked for).
     weight : KSigmaWeight, optional
         The targets' weight; default the templates'.  Its sigma and N must be theirs
         (``max_deconv`` and ``max_masked`` may differ).
@@ -285,9 +288,12 @@ class MomentMethod:
         cand = sampler.candidates(target, cov)
         if not len(cand):
             return cand
-        d = target[None, None, :] - sampler.templates.m[cand, :, :4]
-        chi2 = np.einsum("nea,ab,neb->ne", d, np.linalg.inv(cov), d)
-        return cand[np.any(chi2 <= self.sigma_cut ** 2, axis=1)]
+        keep = np.empty(len(cand), dtype=np.int64)
+        n = within_cut(np.ascontiguousarray(target, dtype=np.float64),
+                       np.ascontiguousarray(np.linalg.inv(cov)),
+                       np.ascontiguousarray(sampler.templates.m), cand,
+                       float(self.sigma_cut) ** 2, keep)
+        return keep[:n]
 
     def measure(self, obs, points, rng=None) -> MethodResult:
         """Moments of ``obs`` and their P, Q, R at ``points`` (some or all of the
