@@ -39,7 +39,10 @@ from pqrshear.moments import (
     MomentMethod,
     TemplateSampler,
     TemplateSet,
+    centre_shift,
+    deconvolved_transform,
     measure_moments,
+    moments_of,
 )
 
 GSP = galsim.GSParams(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
@@ -97,6 +100,14 @@ def noise_sigma(snr):
     return float(np.sqrt((img ** 2).sum()) / snr)
 
 
+def moments_at_true_centre(clean, obs, weight):
+    """Even moments of ``obs`` about the centre of its noiseless image ``clean``."""
+    kd_clean = deconvolved_transform(Observation(clean, jacobian=obs.jacobian, psf=obs.psf),
+                                     weight)
+    shift, _, _ = centre_shift(kd_clean, weight)
+    return moments_of(deconvolved_transform(obs, weight), weight, shift)[:4]
+
+
 def build_templates(n, weight, points, rng, n_rot=None, parity=False):
     """Templates of ``n`` drawn galaxies at unit flux: each rendered in four orientations
     (0, 45, 90, 135 deg) or, with ``n_rot``, rendered once and given the ``n_rot`` turns
@@ -119,18 +130,29 @@ def build_templates(n, weight, points, rng, n_rot=None, parity=False):
                                          parity=parity)
 
 
-def with_fluxes(templates, n_flux, rng):
+def with_fluxes(templates, n_flux, rng, spread=1.0):
     """Each unit-flux template at ``n_flux`` fluxes drawn from the population's flux
     distribution (flux is independent of shape and size in this population, and every
-    moment and derivative is linear in the flux, so each copy is an exact template)."""
+    moment and derivative is linear in the flux, so each copy is an exact template).
+
+    With ``spread > 1`` the log-fluxes are drawn ``spread`` times wider than the
+    population's, and each copy carries the importance weight ``p(f) / q(f)``
+    (``TemplateSet.log_weight``): bright and faint targets then find more templates."""
     n = len(templates)
-    f = _lognormal(rng, FLUX_MEAN, FLUX_SCATTER, (n_flux, n)).reshape(-1)
+    s2 = np.log(1.0 + FLUX_SCATTER ** 2)
+    mu, sd = np.log(FLUX_MEAN) - 0.5 * s2, np.sqrt(s2)
+    lnf = rng.normal(mu, sd * spread, (n_flux, n)).reshape(-1)
+    # log p - log q of two normals in ln f (the Jacobians cancel)
+    log_w = (-0.5 * ((lnf - mu) / sd) ** 2 + 0.5 * ((lnf - mu) / (sd * spread)) ** 2
+             + np.log(spread))
+    f = np.exp(lnf)
     rep = np.tile(np.arange(n), n_flux)
     return TemplateSet(templates.weight, templates.points,
                        templates.m[rep] * f[:, None, None],
                        templates.dm[rep] * f[:, None, None, None],
                        templates.d2m[rep] * f[:, None, None, None, None],
-                       templates.shift[rep])
+                       templates.shift[rep],
+                       log_weight=templates.log_weight[rep] + log_w)
 
 
 def run(args):
@@ -151,7 +173,8 @@ def run(args):
         return {"templates": len(templates), "template_build_s": time.perf_counter() - t0,
                 "rotations": args.rotations, "parity": args.parity}
     fseed = args.seed + 2 if args.template_seed is None else args.template_seed + 1
-    templates = with_fluxes(templates, args.flux_copies, np.random.default_rng(fseed))
+    templates = with_fluxes(templates, args.flux_copies, np.random.default_rng(fseed),
+                            args.flux_spread)
     t_templates = time.perf_counter() - t0
     method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
     sigma_n = noise_sigma(args.snr)
@@ -167,6 +190,7 @@ def run(args):
     Qr, Rr = np.zeros_like(Q), np.zeros_like(R)
     # the same targets without the centroid density (1/D_t): the paired control
     Pn, Qn, Rn = np.zeros_like(P), np.zeros_like(Q), np.zeros_like(R)
+    Pt, Qt, Rt = np.zeros_like(P), np.zeros_like(Q), np.zeros_like(R)
     chol = method._sampler._chol
     no_density = TemplateSampler(templates, chol @ chol.T, args.sigma_cut,
                                  centroid_density=False)
@@ -186,7 +210,8 @@ def run(args):
         for member, (a, b) in enumerate(((g1, g2), (-g1, -g2))):
             for run_i, sgn in enumerate((1.0, -1.0)):
                 prof = profile(hlr, flux, a, b).shear(g1=sgn * SHEAR, g2=0.0)
-                obs = Observation(render(prof, jac, offset) + noises[member], weight=weight_map,
+                clean = render(prof, jac, offset)
+                obs = Observation(clean + noises[member], weight=weight_map,
                                   jacobian=jac, psf=pobs)
                 i = 2 * p + member
                 if p < args.timed:
@@ -211,14 +236,23 @@ def run(args):
                     Qr[run_i, i], Rr[run_i, i] = raw[1], raw[2]
                     Pn[run_i, i], Qn[run_i, i], Rn[run_i, i] = no_density.pqr(
                         res.values["moments"][:4], res.values["moments_cov"])[:3]
+                    # the control with no centring error: the noisy moments about the
+                    # noiseless image's centre are template moments plus Gaussian noise
+                    true_even = moments_at_true_centre(clean, obs, weight)
+                    Pt[run_i, i], Qt[run_i, i], Rt[run_i, i] = no_density.pqr(
+                        true_even, res.values["moments_cov"])[:3]
     t_wall = time.perf_counter() - t_wall
     if args.save_terms:
-        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr, Pn=Pn, Qn=Qn, Rn=Rn)
+        np.savez(args.save_terms, P=P, Q=Q, R=R, Qr=Qr, Rr=Rr, Pn=Pn, Qn=Qn, Rn=Rn,
+                 Pt=Pt, Qt=Qt, Rt=Rt)
     out = summarise(P, Q, R, args.pairs)
     out["uncorrected"] = summarise(P, Qr, Rr, args.pairs)
     out["no_centroid_density"] = summarise(Pn, Qn, Rn, args.pairs)
     out["centroid_density_minus_none"] = paired_difference((Pn, Qn, Rn), (P, Q, R),
                                                            args.pairs)
+    out["true_centre"] = summarise(Pt, Qt, Rt, args.pairs)
+    out["centred_minus_true_centre"] = paired_difference((Pt, Qt, Rt), (P, Q, R),
+                                                         args.pairs)
     out["correction"] = method.correction
     n_timed = 4 * min(args.timed, args.pairs)
     names = {}
@@ -226,7 +260,7 @@ def run(args):
         if f:
             names[flags_to_string(int(f))] = names.get(flags_to_string(int(f)), 0) + 1
     out.update(snr=args.snr, pairs=args.pairs, templates=len(templates),
-               flux_copies=args.flux_copies, plain=args.plain,
+               flux_copies=args.flux_copies, flux_spread=args.flux_spread, plain=args.plain,
                rotations=args.rotations, parity=args.parity,
                sigma=args.sigma, N=args.N, sigma_cut=args.sigma_cut, noise_sigma=sigma_n,
                n_used_median=float(np.median(n_used)), n_used_p10=float(np.percentile(n_used,
@@ -317,6 +351,9 @@ def main(argv=None):
                     help="seed of the template draw (default: seed + 1)")
     ap.add_argument("--flux-copies", type=int, default=1,
                     help="fluxes drawn for each unit-flux template")
+    ap.add_argument("--flux-spread", type=float, default=1.0,
+                    help="draw the templates' log-fluxes this many times wider than the "
+                         "population's, with importance weights")
     ap.add_argument("--rotations", type=int, default=None,
                     help="render each template once and add this many turns analytically "
                          "(default: four rendered orientations)")

@@ -3,10 +3,11 @@
 For a target with even moments ``M`` and noise covariance ``C`` (4x4), at expansion shear
 ``g_e``,
 
-    P(M | g) = 1/n sum_t N(M - m_t(g); C),       N(d; C) = exp(-d^T C^-1 d / 2)
+    P(M | g) = 1/n sum_t w_t N(M - m_t(g); C),       N(d; C) = exp(-d^T C^-1 d / 2)
                                                           / ((2 pi)^2 sqrt(det C))
 
-with ``m_t(g)`` template ``t``'s even moments sheared by ``g`` and centred there (its odd
+with ``w_t`` template ``t``'s population weight (mean one; 1 for an unweighted draw),
+``m_t(g)`` its even moments sheared by ``g`` and centred there (its odd
 moments zero), times the centroid condition's density ``D(M) / D_t(g)``,
 ``D = M_R^2 - M_+^2 - M_x^2`` (four times the determinant of the odd moments' Jacobian
 in translation: the target's is constant, the template's changes with shear; see
@@ -66,7 +67,8 @@ class TemplateSampler:
             lw, dlw, d2lw = templates.centroid_log_density()
         else:
             lw, dlw, d2lw = np.zeros((n, E)), np.zeros((n, E, 2)), np.zeros((n, E, 2, 2))
-        self._lw = np.ascontiguousarray(lw)
+        # each template's population weight (mean one) joins its log density
+        self._lw = np.ascontiguousarray(lw + templates.log_weight[:, None])
         self._dlw = np.ascontiguousarray(dlw)
         self._d2lw = np.ascontiguousarray(d2lw)
         white = np.linalg.solve(self._chol, self._m[..., :4].reshape(-1, 4).T).T

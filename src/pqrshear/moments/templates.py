@@ -285,6 +285,11 @@ class TemplateSet:
         Their Hessian.
     shift : ndarray (n, E, 2)
         The shift of the unsheared template that centres it at each point.
+    log_weight : ndarray (n,), optional
+        Log of each template's weight in the population (default: all equal).  A set drawn
+        from another distribution than the population's (for example fluxes spread
+        wider to cover bright targets) carries the importance weights ``p / q`` here;
+        stored normalised to a mean weight of one.
     """
 
     weight: KSigmaWeight
@@ -293,10 +298,20 @@ class TemplateSet:
     dm: np.ndarray
     d2m: np.ndarray
     shift: np.ndarray
+    log_weight: np.ndarray | None = None
 
     def __post_init__(self):
         self.points = np.asarray(self.points, dtype=np.float64)
         n, E = self.m.shape[:2]
+        lw = np.zeros(n) if self.log_weight is None else np.asarray(self.log_weight,
+                                                                    dtype=np.float64)
+        if lw.shape != (n,) or not np.all(np.isfinite(lw)):
+            raise TemplateError(f"TemplateSet.log_weight must be {n} finite numbers",
+                                lw.shape)
+        if n:
+            top = lw.max()
+            lw = lw - (top + np.log(np.mean(np.exp(lw - top))))
+        self.log_weight = lw
         shapes = {"m": (n, E, 6), "dm": (n, E, 6, 2), "d2m": (n, E, 6, 2, 2),
                   "shift": (n, E, 2)}
         for name, shape in shapes.items():
@@ -438,7 +453,8 @@ class TemplateSet:
         stack = [np.stack([p[k] for p in parts], axis=1) for k in range(4)]
         n = len(self) * len(copies)
         return TemplateSet(self.weight, self.points,
-                           *(a.reshape((n,) + a.shape[2:]) for a in stack))
+                           *(a.reshape((n,) + a.shape[2:]) for a in stack),
+                           log_weight=np.repeat(self.log_weight, len(copies)))
 
     # files ------------------------------------------------------------------------------
     def write(self, path, overwrite: bool = False) -> None:
@@ -454,7 +470,7 @@ class TemplateSet:
         hdr["WN"] = (self.weight.N, "k-sigma weight power N")
         hdr["NTEMPL"] = (len(self), "number of templates")
         hdus = [fits.PrimaryHDU(header=hdr)]
-        for name in ("points", "m", "dm", "d2m", "shift"):
+        for name in ("points", "m", "dm", "d2m", "shift", "log_weight"):
             hdus.append(fits.ImageHDU(np.ascontiguousarray(getattr(self, name)),
                                       name=name.upper()))
         tmp = f"{path}.tmp-{os.getpid()}"
@@ -475,13 +491,16 @@ class TemplateSet:
                                          "(no PQRKIND = moment-templates)", path)
                 arrays = {n: np.array(hdul[n.upper()].data, dtype=np.float64)
                           for n in ("points", "m", "dm", "d2m", "shift")}
+                # sets written before template weights existed are unweighted
+                arrays["log_weight"] = (np.array(hdul["LOG_WEIGHT"].data, dtype=np.float64)
+                                        if "LOG_WEIGHT" in hdul else None)
                 weight = KSigmaWeight(sigma=float(hdr["WSIGMA"]), N=int(hdr["WN"]))
         except (OSError, KeyError) as exc:
             if isinstance(exc, InputFileError):
                 raise
             raise InputFileError(f"cannot read the template set {path}: {exc}", path) from exc
         return cls(weight, arrays["points"], arrays["m"], arrays["dm"], arrays["d2m"],
-                   arrays["shift"])
+                   arrays["shift"], log_weight=arrays["log_weight"])
 
 
 def galsim_observations(profiles, psf, scale, stamp_size, gsparams=None):
