@@ -10,7 +10,7 @@ from .._numba import njit
 
 
 @njit
-def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S):
+def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, chi2_cut, P, Q, R, S):
     """Add each candidate template's Gaussian likelihood and its shear derivatives.
 
     Parameters
@@ -18,13 +18,17 @@ def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S
     target : (4,) even moments of the target
     cinv : (4, 4) inverse noise covariance
     norm : float, ``1 / ((2 pi)^2 sqrt(det C) n_templates)``
-    m : (n, E, 6) template moments; dm (n, E, 6, 2); d2m (n, E, 6, 2, 2)
+    m : (n, E, 4) template even moments; dm (n, E, 4, 2); d2m (n, E, 4, 2, 2)
     lw : (n, E) log weight of each template at each point (the centroid density), and its
         gradient dlw (n, E, 2) and Hessian d2lw (n, E, 2, 2) in ``g``
     cand : (n_cand,) int64 template indices
+    chi2_cut : float, a template counts as used when its chi^2 is below this at some point
+        (every candidate is summed at every point, so that the points agree)
     P (E,), Q (E, 2), R (E, 2, 2) : outputs, zeroed here
     S (E, 9) : output, the second-moment sums of the per-template terms ``p, q, r`` that the
         delta-method correction needs: ``p^2, p q (2), q q^T (00, 01, 11), p r (00, 01, 11)``
+
+    Returns the number of candidates used.
 
     For ``L = N(M - m(g); C) e^lw``: ``dL = L a``, ``a_i = u.dm_i + dlw_i``, ``d2L = L
     [a_i a_j - dm_i^T C^-1 dm_j + u.d2m_ij + d2lw_ij]`` with ``u = C^-1 (M - m)``.
@@ -37,8 +41,10 @@ def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S
     d = np.empty(4)
     u = np.empty(4)
     cd = np.empty((4, 2))
+    n_used = 0
     for c in range(cand.shape[0]):
         t = cand[c]
+        used = False
         for e in range(E):
             for a in range(4):
                 d[a] = target[a] - m[t, e, a]
@@ -49,6 +55,8 @@ def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S
                     s += cinv[a, b] * d[b]
                 u[a] = s
                 chi2 += s * d[a]
+            if chi2 < chi2_cut:
+                used = True
             L = norm * math.exp(-0.5 * chi2 + lw[t, e])
             if L == 0.0:
                 continue
@@ -90,6 +98,9 @@ def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, P, Q, R, S
                         R[e, j, i] += v
                     S[e, k] += L * v
                     k += 1
+        if used:
+            n_used += 1
+    return n_used
 
 
 @njit
@@ -147,3 +158,38 @@ def newton_centre(ku, kv, Ire, Iim, filt, c, start, max_iter, tol, max_shift, sh
     shift[1] = s1
     shifted_moments(ku, kv, Ire, Iim, filt, c, s0, s1, m)
     return 0
+
+
+@njit
+def delta_correct(P, Q, R, S, Qc, Rc):
+    """The delta-method correction of :func:`pqrshear.moments.pqr.delta_corrected`, point
+    by point (``Qc``, ``Rc`` are outputs; where ``P <= 0`` the plain terms are copied)."""
+    E = P.shape[0]
+    qp_c = np.empty(2)
+    for e in range(E):
+        ps = P[e]
+        if not ps > 0.0:
+            Qc[e] = Q[e]
+            Rc[e] = R[e]
+            continue
+        p2 = ps * ps
+        qp0, qp1 = Q[e, 0] / ps, Q[e, 1] / ps
+        upp = S[e, 0] / p2
+        upq0, upq1 = S[e, 1] / p2, S[e, 2] / p2
+        uqq = ((S[e, 3] / p2, S[e, 4] / p2), (S[e, 4] / p2, S[e, 5] / p2))
+        upr = ((S[e, 6] / p2, S[e, 7] / p2), (S[e, 7] / p2, S[e, 8] / p2))
+        qp = (qp0, qp1)
+        upq = (upq0, upq1)
+        b = (qp0 * upp - upq0, qp1 * upp - upq1)
+        qp_c[0] = qp0 - b[0]
+        qp_c[1] = qp1 - b[1]
+        for i in range(2):
+            Qc[e, i] = ps * qp_c[i]
+        for i in range(2):
+            for j in range(2):
+                rp = R[e, i, j] / ps
+                b_r = rp * upp - upr[i][j]
+                cov = uqq[i][j] - qp[i] * upq[j] - upq[i] * qp[j] + qp[i] * qp[j] * upp
+                curv = qp[i] * qp[j] - rp
+                curv_c = curv - (b[i] * qp[j] + qp[i] * b[j] + cov - b_r)
+                Rc[e, i, j] = ps * (qp_c[i] * qp_c[j] - curv_c)

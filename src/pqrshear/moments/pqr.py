@@ -24,7 +24,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import TemplateError
-from ._kernels import template_sum
+from ._kernels import delta_correct, template_sum
 from .templates import TemplateSet
 
 __all__ = ["TemplateSampler"]
@@ -57,9 +57,10 @@ class TemplateSampler:
         ref_cov = np.asarray(ref_cov, dtype=np.float64)
         self._chol = np.linalg.cholesky(ref_cov)
         self._ref_inv = np.linalg.inv(ref_cov)
-        self._m = np.ascontiguousarray(templates.m)
-        self._dm = np.ascontiguousarray(templates.dm)
-        self._d2m = np.ascontiguousarray(templates.d2m)
+        # the sum reads the even moments only: compact copies halve its memory traffic
+        self._m = np.ascontiguousarray(templates.m[..., :4])
+        self._dm = np.ascontiguousarray(templates.dm[..., :4, :])
+        self._d2m = np.ascontiguousarray(templates.d2m[..., :4, :, :])
         n, E = self._m.shape[:2]
         self._E = E
         self.centroid_density = bool(centroid_density)
@@ -71,19 +72,25 @@ class TemplateSampler:
         self._lw = np.ascontiguousarray(lw + templates.log_weight[:, None])
         self._dlw = np.ascontiguousarray(dlw)
         self._d2lw = np.ascontiguousarray(d2lw)
-        white = np.linalg.solve(self._chol, self._m[..., :4].reshape(-1, 4).T).T
-        self._tree = cKDTree(white)
+        # one tree node per template: the mean of its whitened moments over the points,
+        # the query radius widened by the farthest point of any template from its mean
+        white = np.linalg.solve(self._chol, self._m.reshape(-1, 4).T).T
+        white = white.reshape(n, E, 4)
+        centre = white.mean(axis=1)
+        self._spread = float(np.sqrt(((white - centre[:, None]) ** 2).sum(-1)).max()) \
+            if n else 0.0
+        self._tree = cKDTree(centre)
+        self._chol_inv = np.linalg.inv(self._chol)
 
     def candidates(self, target, cov) -> np.ndarray:
-        """Indices of the templates within the cut of ``target`` at some expansion point."""
+        """Indices of the templates that may lie within the cut of ``target`` at some
+        expansion point (a superset: the sum counts those that do)."""
         # chi2_ref <= chi2 * lambda_max(C_ref^-1 C): a radius that misses no template
-        lam = float(np.max(np.linalg.eigvals(self._ref_inv @ cov).real))
-        radius = self.sigma_cut * np.sqrt(max(lam, 1e-300))
-        w = np.linalg.solve(self._chol, np.asarray(target, dtype=np.float64))
+        lam = float(np.linalg.eigvalsh(self._chol_inv @ cov @ self._chol_inv.T)[-1])
+        radius = self.sigma_cut * np.sqrt(max(lam, 1e-300)) + self._spread
+        w = self._chol_inv @ np.asarray(target, dtype=np.float64)
         hits = self._tree.query_ball_point(w, radius, return_sorted=False)
-        if not hits:
-            return np.zeros(0, dtype=np.int64)
-        return np.unique(np.asarray(hits, dtype=np.int64) // self._E)
+        return np.asarray(hits, dtype=np.int64)
 
     def pqr(self, target, cov, cand=None, correction: str | None = "delta",
             return_raw: bool = False):
@@ -114,9 +121,9 @@ class TemplateSampler:
             # the target's own centroid Jacobian: the same for every template and shear
             norm *= abs(target[1] ** 2 - target[2] ** 2 - target[3] ** 2)
         cinv = np.ascontiguousarray(np.linalg.inv(cov))
-        template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw, self._dlw,
-                     self._d2lw, np.ascontiguousarray(cand, dtype=np.int64), P, Q, R, S)
-        n_used = int(len(cand))
+        n_used = template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw,
+                              self._dlw, self._d2lw, np.ascontiguousarray(cand, dtype=np.int64),
+                              self.sigma_cut ** 2, P, Q, R, S)
         if correction is None:
             return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())
         Qc, Rc = delta_corrected(P, Q, R, S)
@@ -134,25 +141,6 @@ def delta_corrected(P, Q, R, S):
     ``R' = P (qp_c qp_c^T - curv_c)``, so that the ensemble's ratios are the corrected ones.
     Where ``P = 0`` the plain terms are returned.
     """
-    E = P.shape[0]
-    Qc, Rc = Q.copy(), R.copy()
-    for e in range(E):
-        if not P[e] > 0:
-            continue
-        # normalise by the (unnormalised) sum; S holds sums of unnormalised products
-        ps = P[e]
-        qp = Q[e] / ps
-        rp = R[e] / ps
-        upp = S[e, 0] / ps ** 2
-        upq = S[e, 1:3] / ps ** 2
-        uqq = np.array([[S[e, 3], S[e, 4]], [S[e, 4], S[e, 5]]]) / ps ** 2
-        upr = np.array([[S[e, 6], S[e, 7]], [S[e, 7], S[e, 8]]]) / ps ** 2
-        b = qp * upp - upq
-        b_r = rp * upp - upr
-        cov = uqq - np.outer(qp, upq) - np.outer(upq, qp) + np.outer(qp, qp) * upp
-        qp_c = qp - b
-        curv = np.outer(qp, qp) - rp
-        curv_c = curv - (np.outer(b, qp) + np.outer(qp, b) + cov - b_r)
-        Qc[e] = ps * qp_c
-        Rc[e] = ps * (np.outer(qp_c, qp_c) - curv_c)
+    Qc, Rc = np.empty_like(Q), np.empty_like(R)
+    delta_correct(P, Q, R, S, Qc, Rc)
     return Qc, Rc

@@ -1,0 +1,218 @@
+"""A resumable validation run of the Fourier-moment method: validate_moments.py's set-up in
+chunks of ring pairs, each chunk's partial sums kept, so that a killed run loses nothing.
+
+Each chunk draws its pairs from its own stream (``default_rng([seed, chunk])``): the same
+seed gives the same numbers whatever the order or the number of processes.  A chunk is
+written (``OUT/chunk_NNNN.npz``) with, for each of its 10 groups of pairs, the sums of
+Q/P and of the curvature of both shear runs over the pairs usable in both, the count of
+pairs kept and of targets per flag; ``OUT/summary.json`` gives m and c with a jackknife
+over all groups.  With ``--controls`` each target is also summed without the centroid
+density and about its noiseless centre (the paired controls of ``docs/moments.md``).
+
+Run::
+
+    PYTHONPATH=src python scripts/moments_campaign.py OUT --snr 15 --chunks 40 \
+        --template-file /tmp/t625x16.fits [--controls] [--workers 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+from validate_moments import (
+    SHEAR,
+    STAMP,
+    draw_galaxy,
+    moments_at_true_centre,
+    noise_sigma,
+    pair_sums,
+    profile,
+    psf_observation,
+    random_jacobian,
+    render,
+    shear_stats,
+    with_fluxes,
+)
+
+from pqrshear import Jacobian, Observation
+from pqrshear.moments import KSigmaWeight, MomentMethod, TemplateSampler, TemplateSet
+
+GROUPS_PER_CHUNK = 10
+VARIANTS = ("main", "no_centroid_density", "true_centre")
+
+
+def _terms(n_obj):
+    return (np.zeros((2, n_obj, 3)), np.zeros((2, n_obj, 3, 2)),
+            np.zeros((2, n_obj, 3, 2, 2)))
+
+
+def measure_chunk(chunk, args, method, control, sigma_n, points):
+    """Per-group sums of one chunk of ``args.chunk_pairs`` ring pairs."""
+    rng = np.random.default_rng([args.seed, chunk])
+    n = args.chunk_pairs
+    terms = {v: _terms(2 * n) for v in (VARIANTS if args.controls else VARIANTS[:1])}
+    flags = np.zeros((2, 2 * n), dtype=np.int64)
+    n_used = np.zeros((2, 2 * n), dtype=np.int64)
+    weight = method.weight
+    t0 = time.process_time()
+    for p in range(n):
+        hlr, flux, g1, g2 = draw_galaxy(rng)
+        jac = random_jacobian(rng)
+        offset = rng.uniform(-0.5, 0.5, 2)
+        pobs = psf_observation(jac)
+        noises = [rng.normal(0.0, sigma_n, (STAMP, STAMP)) for _ in range(2)]
+        wmap = np.full((STAMP, STAMP), 1.0 / sigma_n ** 2)
+        for member, (a, b) in enumerate(((g1, g2), (-g1, -g2))):
+            for run_i, sgn in enumerate((1.0, -1.0)):
+                clean = render(profile(hlr, flux, a, b).shear(g1=sgn * SHEAR, g2=0.0), jac,
+                               offset)
+                obs = Observation(clean + noises[member], weight=wmap, jacobian=jac,
+                                  psf=pobs)
+                i = 2 * p + member
+                res = method.measure(obs, points)
+                flags[run_i, i] = res.flags
+                n_used[run_i, i] = res.values["n_templates"]
+                if res.terms is None:
+                    continue
+                for k, arr in enumerate(terms["main"]):
+                    arr[run_i, i] = res.terms[k]
+                if args.controls:
+                    even, cov = res.values["moments"][:4], res.values["moments_cov"]
+                    out = control.pqr(even, cov)
+                    for k, arr in enumerate(terms["no_centroid_density"]):
+                        arr[run_i, i] = out[k]
+                    out = control.pqr(moments_at_true_centre(clean, obs, weight), cov)
+                    for k, arr in enumerate(terms["true_centre"]):
+                        arr[run_i, i] = out[k]
+    cpu = time.process_time() - t0
+    groups = np.array_split(np.arange(n), GROUPS_PER_CHUNK)
+    save = {"cpu_s": cpu, "n_used": np.percentile(n_used, [10, 50, 90])}
+    fl, counts = np.unique(flags, return_counts=True)
+    save["flag_values"], save["flag_counts"] = fl, counts
+    sums = {v: pair_sums(P, Q, R, n) for v, (P, Q, R) in terms.items()}
+    # every variant on the pairs usable in all, so that their differences are paired
+    keep = np.logical_and.reduce([k for _, _, k in sums.values()])
+    for v, (sqp, scurv, _) in sums.items():
+        save[f"{v}_qp"] = np.stack([sqp[:, g][:, keep[g]].sum(axis=1) for g in groups])
+        save[f"{v}_curv"] = np.stack([scurv[:, g][:, keep[g]].sum(axis=1) for g in groups])
+        save[f"{v}_kept"] = np.array([keep[g].sum() for g in groups])
+    return save
+
+
+def jackknife(qp, curv, pair_stat=None):
+    """m, c1, c2 and their delete-one-group jackknife errors from group sums."""
+    stat = pair_stat or shear_stats
+    tq, tc = qp.sum(axis=0), curv.sum(axis=0)
+    full = stat(tq, tc)
+    reps = np.array([stat(tq - qp[k], tc - curv[k]) for k in range(len(qp))])
+    n = len(qp)
+    err = np.sqrt((n - 1) / n * ((reps - reps.mean(0)) ** 2).sum(0))
+    return full, err
+
+
+def summarise(out_dir, variants):
+    files = sorted(f for f in os.listdir(out_dir) if f.startswith("chunk_"))
+    data = [np.load(os.path.join(out_dir, f)) for f in files]
+    summary = {"chunks": len(files), "cpu_s": float(sum(d["cpu_s"] for d in data))}
+    for v in variants:
+        if f"{v}_qp" not in data[0]:
+            continue
+        qp = np.concatenate([d[f"{v}_qp"] for d in data])
+        curv = np.concatenate([d[f"{v}_curv"] for d in data])
+        full, err = jackknife(qp, curv)
+        summary[v] = {"m": full[0], "m_err": err[0], "c1": full[1], "c1_err": err[1],
+                      "c2": full[2], "c2_err": err[2],
+                      "pairs_kept": int(sum(d[f"{v}_kept"].sum() for d in data))}
+        if v != "main":
+            # paired: the same groups and pairs
+            mq = np.concatenate([d["main_qp"] for d in data])
+            mc = np.concatenate([d["main_curv"] for d in data])
+            both = np.concatenate([qp, mq], axis=1)
+            bothc = np.concatenate([curv, mc], axis=1)
+
+            def diff(tq, tc):
+                return np.array([shear_stats(tq[2:], tc[2:])[0] - shear_stats(tq[:2],
+                                                                              tc[:2])[0]])
+
+            d_full, d_err = jackknife(both, bothc, diff)
+            summary[v]["main_minus_this"] = d_full[0]
+            summary[v]["main_minus_this_err"] = d_err[0]
+    flags = {}
+    for d in data:
+        for f, c in zip(d["flag_values"], d["flag_counts"], strict=True):
+            flags[int(f)] = flags.get(int(f), 0) + int(c)
+    summary["flags"] = {str(k): v for k, v in sorted(flags.items())}
+    summary["n_templates_used_median"] = float(np.median([d["n_used"][1] for d in data]))
+    return summary
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("out")
+    ap.add_argument("--snr", type=float, default=15.0)
+    ap.add_argument("--chunks", type=int, default=10)
+    ap.add_argument("--chunk-pairs", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--template-file", required=True)
+    ap.add_argument("--sigma-cut", type=float, default=6.0)
+    ap.add_argument("--controls", action="store_true")
+    ap.add_argument("--flux-copies", type=int, default=1)
+    ap.add_argument("--flux-spread", type=float, default=1.0)
+    ap.add_argument("--flux-seed", type=int, default=9,
+                    help="seed of the templates' fluxes (validate_moments.py: seed + 2)")
+    args = ap.parse_args(argv)
+    os.makedirs(args.out, exist_ok=True)
+    meta = {k: v for k, v in vars(args).items() if k not in ("out", "chunks")}
+    meta_path = os.path.join(args.out, "run.json")
+    if os.path.exists(meta_path):
+        with open(meta_path) as fh:
+            old = json.load(fh)
+        if old != meta:
+            raise SystemExit(f"{args.out} holds a run with other settings: {old}")
+    else:
+        with open(meta_path, "w") as fh:
+            json.dump(meta, fh, indent=1)
+    # the file holds unit-flux templates (validate_moments.py --build-only); each copy
+    # gets a flux drawn from the population, as in validate_moments.py
+    templates = with_fluxes(TemplateSet.read(args.template_file), args.flux_copies,
+                            np.random.default_rng(args.flux_seed), args.flux_spread)
+    points = np.array([[0.0, 0.0], [SHEAR, 0.0], [-SHEAR, 0.0]])
+    templates.check_compatible(KSigmaWeight(templates.weight.sigma, templates.weight.N),
+                               points)
+    method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
+    sigma_n = noise_sigma(args.snr)
+    control = None
+    for chunk in range(args.chunks):
+        path = os.path.join(args.out, f"chunk_{chunk:04d}.npz")
+        if os.path.exists(path):
+            continue
+        if args.controls and control is None:
+            # the method's sampler is built on its first target; the control shares its
+            # reference covariance
+            jac = Jacobian.centred((STAMP, STAMP))
+            method.measure(Observation(render(profile(1.6, 1.0, 0.0, 0.0), jac),
+                                       weight=np.full((STAMP, STAMP), sigma_n ** -2),
+                                       jacobian=jac, psf=psf_observation(jac)), points)
+            chol = method._sampler._chol
+            control = TemplateSampler(templates, chol @ chol.T, args.sigma_cut,
+                                      centroid_density=False)
+        save = measure_chunk(chunk, args, method, control, sigma_n, points)
+        tmp = path + ".tmp.npz"
+        np.savez(tmp, **save)
+        os.replace(tmp, path)
+        print(f"chunk {chunk}: {save['cpu_s']:.0f} s", flush=True)
+    summary = summarise(args.out, VARIANTS)
+    summary.update(meta)
+    text = json.dumps(summary, indent=1)
+    with open(os.path.join(args.out, "summary.json"), "w") as fh:
+        fh.write(text + "\n")
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
