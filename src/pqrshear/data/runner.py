@@ -351,80 +351,130 @@ def measure_file(input_path, out, config: MeasureConfig | None = None, *, worker
     input_path = os.path.abspath(os.fspath(input_path))
     out = os.path.abspath(os.fspath(out))
     meds = input_kind(input_path) == "meds"
-    opts = {"psf_file": cfg.input.psf_file}
-    if meds:
-        opts["mask_neighbours"] = cfg.input.mask_neighbours
-    source = open_stamps(input_path, "meds" if meds else "stamps", **opts)
+    source = _open_source(cfg, input_path, meds)
     parts = PartsDir(out + ".parts")
     try:
-        epochs = resolve_epochs(cfg, source)
-        if cfg.input.epochs != epochs:  # auto: hashed as what it resolves to
-            cfg = cfg.replace({"input.epochs": epochs})
-        read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
-        problem = prior_units_problem(cfg, source, read_opts)
-        if problem:
-            raise ConfigError(f"{os.path.basename(input_path)}: {problem}",
-                              value=cfg.prior.T_mean, key="prior.T_mean")
+        cfg, epochs, read_opts = _resolve_input(cfg, source, input_path, meds)
         identity = source.identity()
         n = source.n_objects
-        check_output_path(out, [input_path] + ([cfg.input.psf_file] if cfg.input.psf_file
-                                               else []), overwrite=True)
-        if overwrite and os.path.lexists(out) and not _is_measure_catalog(out):
-            raise OutputFileError(f"{out} exists and is not a pqrshear measurement catalog: "
-                                  "--overwrite replaces only a catalog written by pqrshear "
-                                  "measure; choose another --out (or move the file away "
-                                  "yourself)", value=out)
-        if os.path.exists(out) and not os.path.isdir(parts.path):
-            if _is_catalog_of(out, cfg, identity) and not overwrite:
-                report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
-                                       complete=True, epochs=epochs,
-                                       n_without_epochs=_without_epochs(source, cfg, epochs),
-                               n_coadd_only=_coadd_only(source, epochs))
-                report.notes.append(f"{out} is already complete; nothing to do")
-                report.wall_s = time.perf_counter() - t0
-                return report
-            if not overwrite:
-                raise OutputFileError(f"{out} exists and is not the catalog of this input "
-                                      "and configuration; give --overwrite to replace it "
-                                      "(only once the new catalog is complete) or choose "
-                                      "another --out", value=out)
+        _check_out(out, cfg, input_path, overwrite)
+        if _is_complete(out, parts, cfg, identity, overwrite):
+            report = MeasureReport(out, n, len(_chunks(n, cfg.run.chunk_size)),
+                                   complete=True, **_epoch_counts(source, cfg, epochs),
+                                   notes=[f"{out} is already complete; nothing to do"],
+                                   wall_s=time.perf_counter() - t0)
+            return report
         os.makedirs(os.path.dirname(out) or ".", exist_ok=True)
         size = parts.prepare(cfg, identity, cfg.run.chunk_size, discard_other=overwrite)
         chunks = _chunks(n, size)
         job = _Job(cfg, source, read_opts, parts, identity, input_path, size, len(chunks),
                    source.extra_columns(), epochs)
-        report = MeasureReport(out, n, len(chunks), epochs=epochs,
-                               n_without_epochs=_without_epochs(source, cfg, epochs),
-                               n_coadd_only=_coadd_only(source, epochs))
-        if size != cfg.run.chunk_size:
-            report.notes.append(f"resuming with the chunk size {size} of {parts.path} "
-                                f"(run.chunk_size = {cfg.run.chunk_size} ignored)")
-        done = parts.verify(chunks)
-        report.notes.extend(parts.notes)
-        todo = [c for c in chunks if c[0] not in done]
-        report.n_skipped = len(chunks) - len(todo)
-        if max_chunks is not None:
-            todo = todo[: max(0, int(max_chunks))]
+        report = _new_report(job, out, chunks)
+        todo = _chunks_to_run(parts, chunks, report, max_chunks)
         job.write_manifest()
         if todo:
             job.run(todo, report, executor or make_executor(cfg.run, workers, scheduler),
                     progress, stream)
-        done = parts.done()
-        report.failures = {k: v for k, v in parts.failed.items() if k not in done}
-        if all(k in done for k, _, _ in chunks):
-            rows = job.finish(out, chunks)
-            report.complete = True
-            report.n_flagged = int(np.count_nonzero(rows["flags"]))
-            report.n_epochs_dropped = int(np.count_nonzero(
-                np.asarray(rows["flags"]) & F.EPOCHS_DROPPED))
-            report.notes.extend(prior_warnings(cfg, rows))
-            if not keep_parts:
-                parts.remove()
+        _finish(job, out, chunks, report, keep_parts)
         report.wall_s = time.perf_counter() - t0
         return report
     finally:
         parts.unlock()
         source.close()
+
+
+def _open_source(cfg: MeasureConfig, input_path: str, meds: bool):
+    """The stamp source of the input file, opened with the configuration's options."""
+    opts = {"psf_file": cfg.input.psf_file}
+    if meds:
+        opts["mask_neighbours"] = cfg.input.mask_neighbours
+    return open_stamps(input_path, "meds" if meds else "stamps", **opts)
+
+
+def _resolve_input(cfg: MeasureConfig, source, input_path: str, meds: bool):
+    """``(cfg, epochs, read_opts)``: ``input.epochs`` resolved (``auto`` is hashed as what
+    it resolves to) and the reading options; refuses a prior in the wrong units."""
+    epochs = resolve_epochs(cfg, source)
+    if cfg.input.epochs != epochs:
+        cfg = cfg.replace({"input.epochs": epochs})
+    read_opts = {"cutout": cfg.input.cutout, "epochs": epochs} if meds else {}
+    problem = prior_units_problem(cfg, source, read_opts)
+    if problem:
+        raise ConfigError(f"{os.path.basename(input_path)}: {problem}",
+                          value=cfg.prior.T_mean, key="prior.T_mean")
+    return cfg, epochs, read_opts
+
+
+def _check_out(out: str, cfg: MeasureConfig, input_path: str, overwrite: bool) -> None:
+    """Refuse an ``out`` that is an input, or (with ``overwrite``) a file that is not a
+    measurement catalog."""
+    check_output_path(out, [input_path] + ([cfg.input.psf_file] if cfg.input.psf_file
+                                           else []), overwrite=True)
+    if overwrite and os.path.lexists(out) and not _is_measure_catalog(out):
+        raise OutputFileError(f"{out} exists and is not a pqrshear measurement catalog: "
+                              "--overwrite replaces only a catalog written by pqrshear "
+                              "measure; choose another --out (or move the file away "
+                              "yourself)", value=out)
+
+
+def _is_complete(out: str, parts: PartsDir, cfg: MeasureConfig, identity,
+                 overwrite: bool) -> bool:
+    """Whether ``out`` is already this request's finished catalog (nothing to do); refuses
+    another file at ``out`` without ``overwrite``."""
+    if not os.path.exists(out) or os.path.isdir(parts.path):
+        return False
+    if _is_catalog_of(out, cfg, identity) and not overwrite:
+        return True
+    if not overwrite:
+        raise OutputFileError(f"{out} exists and is not the catalog of this input "
+                              "and configuration; give --overwrite to replace it "
+                              "(only once the new catalog is complete) or choose "
+                              "another --out", value=out)
+    return False
+
+
+def _epoch_counts(source, cfg: MeasureConfig, epochs: str) -> dict:
+    """The report's epoch fields: the resolved choice and the objects it leaves out."""
+    return {"epochs": epochs, "n_without_epochs": _without_epochs(source, cfg, epochs),
+            "n_coadd_only": _coadd_only(source, epochs)}
+
+
+def _new_report(job: _Job, out: str, chunks) -> MeasureReport:
+    """The report of a run about to start, noting a chunk size kept from an earlier run."""
+    cfg = job.cfg
+    report = MeasureReport(out, job.source.n_objects, len(chunks),
+                           **_epoch_counts(job.source, cfg, job.epochs))
+    if job.size != cfg.run.chunk_size:
+        report.notes.append(f"resuming with the chunk size {job.size} of {job.parts.path} "
+                            f"(run.chunk_size = {cfg.run.chunk_size} ignored)")
+    return report
+
+
+def _chunks_to_run(parts: PartsDir, chunks, report: MeasureReport, max_chunks):
+    """The chunks not verified done (at most ``max_chunks`` of them); counts the rest as
+    skipped in ``report``."""
+    done = parts.verify(chunks)
+    report.notes.extend(parts.notes)
+    todo = [c for c in chunks if c[0] not in done]
+    report.n_skipped = len(chunks) - len(todo)
+    if max_chunks is not None:
+        todo = todo[: max(0, int(max_chunks))]
+    return todo
+
+
+def _finish(job: _Job, out: str, chunks, report: MeasureReport, keep_parts: bool) -> None:
+    """Record the failures; when every chunk is done, write the catalog and its counts."""
+    done = job.parts.done()
+    report.failures = {k: v for k, v in job.parts.failed.items() if k not in done}
+    if all(k in done for k, _, _ in chunks):
+        rows = job.finish(out, chunks)
+        report.complete = True
+        report.n_flagged = int(np.count_nonzero(rows["flags"]))
+        report.n_epochs_dropped = int(np.count_nonzero(
+            np.asarray(rows["flags"]) & F.EPOCHS_DROPPED))
+        report.notes.extend(prior_warnings(job.cfg, rows))
+        if not keep_parts:
+            job.parts.remove()
 
 
 def resolve_epochs(cfg: MeasureConfig, source) -> str:
