@@ -94,3 +94,62 @@ def test_the_rules_can_fail():
     assert _private(os.path.join("data", "x.py"), "pqrshear.estimate.sums", ["_solve"])
     assert not _private(os.path.join("estimate", "x.py"), "pqrshear.estimate.sums", ["_x"])
     assert _science_core(os.path.join("fitting", "x.py"), "distributed", [])
+
+
+MAX_FUNCTION_LINES = 80
+
+# Functions allowed over MAX_FUNCTION_LINES for now, as "path/to/module.py:qualname".
+# Each entry is a debt to pay; the lead empties this list.
+LONG_FUNCTION_ALLOWED = {
+    # the Fourier-moment transform; the lead is splitting it (issue 29)
+    os.path.join("moments", "moments.py") + ":deconvolved_transform",
+}
+
+
+def _is_compiled(node):
+    """A function decorated with numba's njit / jit / vectorize (a compiled kernel)."""
+    for dec in node.decorator_list:
+        target = dec.func if isinstance(dec, ast.Call) else dec
+        name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
+        if name in ("njit", "jit", "vectorize", "guvectorize", "cfunc", "kernel"):
+            return True
+    return False
+
+
+def _functions(tree, prefix=""):
+    """(qualified name, node) of every function and method of a module, nested ones too."""
+    for node in ast.iter_child_nodes(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            yield prefix + node.name, node
+            yield from _functions(node, prefix + node.name + ".")
+        elif isinstance(node, ast.ClassDef):
+            yield from _functions(node, prefix + node.name + ".")
+
+
+def _long_functions(modules, limit=MAX_FUNCTION_LINES):
+    """'module:function (N lines)' of every non-compiled function over `limit` lines,
+    counted from its ``def`` to its last line, docstring included."""
+    out = []
+    for rel, tree in modules:
+        for qualname, node in _functions(tree):
+            n = node.end_lineno - node.lineno + 1
+            if n > limit and not _is_compiled(node):
+                out.append((f"{rel}:{qualname}", n))
+    return out
+
+
+def test_no_long_functions_outside_compiled_kernels():
+    long = _long_functions(_modules())
+    over = [f"{name} ({n} lines)" for name, n in long if name not in LONG_FUNCTION_ALLOWED]
+    assert over == []
+    # an allowed entry that is short again (or gone) leaves the list
+    stale = LONG_FUNCTION_ALLOWED - {name for name, _ in long}
+    assert stale == set()
+
+
+def test_the_length_rule_can_fail():
+    body = "\n".join(f"    x{i} = {i}" for i in range(81))
+    long = ast.parse(f"def f():\n{body}\n")
+    kernel = ast.parse(f"@njit(cache=True)\ndef f():\n{body}\n")
+    assert _long_functions([("m.py", long)]) == [("m.py:f", 82)]
+    assert _long_functions([("m.py", kernel)]) == []

@@ -118,12 +118,7 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
         chash = config.hash()
         ex = executor or make_executor(config.run, n_workers=n_workers, scheduler=scheduler)
         report.executor = ex.description
-        show = config.run.progress if progress is None else progress
-        bar = Progress(len(todo), "tasks", 2 * config.run.pairs_per_task, enabled=show,
-                       stream=stream)
-        notice = compile_notice()
-        if notice and show:
-            bar.write(notice)
+        bar = _task_progress(config, len(todo), progress, stream)
 
         def on_result(i, status, payload):
             report.n_run += 1
@@ -144,6 +139,18 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
         return report
     finally:
         store.unlock()
+
+
+def _task_progress(config: Config, n_tasks: int, progress: bool | None, stream) -> Progress:
+    """The tasks' progress bar (``run.progress`` unless ``progress`` says), opening with the
+    numba compile notice when there is one."""
+    show = config.run.progress if progress is None else progress
+    bar = Progress(n_tasks, "tasks", 2 * config.run.pairs_per_task, enabled=show,
+                   stream=stream)
+    notice = compile_notice()
+    if notice and show:
+        bar.write(notice)
+    return bar
 
 
 def _write_error(path, exc: OSError) -> str:

@@ -133,43 +133,14 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
 
     names = _names(cfg)
-    by_expand, single, errors = {}, {}, {}
-    for name, method in names.items():
-        try:
-            e = estimate(blocks, method, est.stencil_step, groups, est.tol, est.max_iter)
-            if paired:
-                e_minus = estimate(minus, method, est.stencil_step, groups, est.tol,
-                                   est.max_iter)
-                by_expand[name] = _paired_result(e, e_minus, true)
-                single[name] = _result(e, true)
-            else:
-                by_expand[name] = _result(e, true)
-        except PqrshearValueError as exc:
-            errors[name] = str(exc)
+    by_expand, single, errors = _estimates(cfg, names, blocks, minus, groups, true)
     main_name = {m: n for n, m in names.items()}[est.expand]
-    if main_name not in by_expand:
-        both = [blocks] + ([minus] if paired else [])
-        n_obj = int(sum(b.n_objects.sum() for b in both))
-        n_rej = int(sum(b.n_rejected.sum() for b in both))
-        n_flag = int(sum(b.n_flagged.sum() for b in both))
-        raise RunError(
-            f"{store.path}: no estimate with expand={main_name}: {errors.get(main_name)}; "
-            f"of {n_obj} objects {n_flag} have fit flags and {n_rej} were rejected (a flag "
-            f"of estimate.drop_flags, or no samples): the flag counts are in the task "
-            f"catalogs (catalogs/*.fits, column 'flags'); for PSFs with wings (sim.psf) "
-            f"fit the PSF with fit.psf_fit=lm and fit.psf_ngauss=3", value=main_name)
-    main = by_expand[main_name]
-    idx = ZERO_INDEX if est.expand == "zero" else CENTER_INDEX
     both = [blocks] + ([minus] if paired else [])
-    n_objects = int(sum(b.n_objects.sum() for b in both))
-    n_flagged = int(sum(b.n_flagged.sum() for b in both))
-    n_rejected = int(sum(b.n_rejected.sum() for b in both))
-    n_unusable = int(sum(b.n_unusable[:, idx].sum() for b in both))
-    n_used = main["n_used"]
-    cpu = float(sum(r.timing.get("cpu_s", 0.0) for r in records))
-    wall = float(sum(r.timing.get("wall_s", 0.0) for r in records))
-    failed = {int(k): v for k, v in man.get("failed", {}).items() if int(k) not in done}
-    s2n = cfg.sim.s2n
+    if main_name not in by_expand:
+        raise _no_estimate(store, both, main_name, errors)
+    main = by_expand[main_name]
+    counts = _object_counts(both, ZERO_INDEX if est.expand == "zero" else CENTER_INDEX,
+                            main["n_used"])
     out = {
         **{k: main[k] for k in ("shear", "shear_err", "shear_cov", "shear_err_formal")},
         "shear_true": _vec(true),
@@ -180,29 +151,10 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
         "converged": main["converged"],
         "extrapolated": main["extrapolated"],
         "jackknife_groups": main["jackknife_groups"],
-        "n_objects": n_objects,
-        "n_used": n_used,
-        "n_flagged": n_flagged,
-        "n_rejected": n_rejected,
-        "n_unusable": n_unusable,
-        "n_dropped": n_objects - n_used,
-        "n_dropped_partner": n_objects - n_used - n_rejected - n_unusable,
-        "n_pairs": int(blocks.n_pairs.sum()),
-        "n_tasks": len(tasks),
-        "n_tasks_done": len(done),
-        "n_tasks_failed": len(failed),
-        "complete": len(done) == len(tasks),
-        "s2n": "inf" if math.isinf(s2n) else s2n,
-        "model": cfg.sim.model,
-        "fit_model": cfg.fit_model,
-        "backend": cfg.sim.backend,
-        "sampler": cfg.fit.sampler,
-        "pixel_integration": cfg.fit.pixel_integration,
-        "seed": cfg.seed,
-        "config_hash": cfg.hash(),
-        "seconds_per_object": cpu / n_objects if n_objects else None,
-        "wall_seconds_per_object": wall / n_objects if n_objects else None,
-        "cpu_seconds": cpu,
+        **counts,
+        **_task_counts(blocks, len(tasks), done, man),
+        **_settings(cfg),
+        **_timing(records, counts["n_objects"]),
         "by_expand": by_expand,
         "expand_errors": errors,
     }
@@ -213,6 +165,84 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     if write:
         atomic_write_json(os.path.join(store.path, SUMMARY_FILE), out)
     return out
+
+
+def _estimates(cfg, names: dict, blocks: BlockSums, minus: BlockSums | None, groups: int,
+               true: np.ndarray):
+    """``(by_expand, single, errors)``: the estimate of every expansion named in ``names``
+    (with paired shears: from both halves, and from the +shear half alone in ``single``);
+    ``errors`` holds the text of those that could not be made."""
+    est = cfg.estimate
+    by_expand, single, errors = {}, {}, {}
+    for name, method in names.items():
+        try:
+            e = estimate(blocks, method, est.stencil_step, groups, est.tol, est.max_iter)
+            if minus is not None:
+                e_minus = estimate(minus, method, est.stencil_step, groups, est.tol,
+                                   est.max_iter)
+                by_expand[name] = _paired_result(e, e_minus, true)
+                single[name] = _result(e, true)
+            else:
+                by_expand[name] = _result(e, true)
+        except PqrshearValueError as exc:
+            errors[name] = str(exc)
+    return by_expand, single, errors
+
+
+def _no_estimate(store: CampaignDir, both: list, main_name: str, errors: dict) -> RunError:
+    """The error of a campaign without its main estimate, with the objects' flag counts."""
+    n_obj = int(sum(b.n_objects.sum() for b in both))
+    n_rej = int(sum(b.n_rejected.sum() for b in both))
+    n_flag = int(sum(b.n_flagged.sum() for b in both))
+    return RunError(
+        f"{store.path}: no estimate with expand={main_name}: {errors.get(main_name)}; "
+        f"of {n_obj} objects {n_flag} have fit flags and {n_rej} were rejected (a flag "
+        f"of estimate.drop_flags, or no samples): the flag counts are in the task "
+        f"catalogs (catalogs/*.fits, column 'flags'); for PSFs with wings (sim.psf) "
+        f"fit the PSF with fit.psf_fit=lm and fit.psf_ngauss=3", value=main_name)
+
+
+def _task_counts(blocks: BlockSums, n_tasks: int, done: list, man: dict) -> dict:
+    """Pairs and tasks: planned, done, failed (and not done since)."""
+    failed = {int(k): v for k, v in man.get("failed", {}).items() if int(k) not in done}
+    return {"n_pairs": int(blocks.n_pairs.sum()), "n_tasks": n_tasks,
+            "n_tasks_done": len(done), "n_tasks_failed": len(failed),
+            "complete": len(done) == n_tasks}
+
+
+def _settings(cfg) -> dict:
+    """The campaign's settings a summary names, and its science hash."""
+    s2n = cfg.sim.s2n
+    return {"s2n": "inf" if math.isinf(s2n) else s2n, "model": cfg.sim.model,
+            "fit_model": cfg.fit_model, "backend": cfg.sim.backend,
+            "sampler": cfg.fit.sampler, "pixel_integration": cfg.fit.pixel_integration,
+            "seed": cfg.seed, "config_hash": cfg.hash()}
+
+
+def _timing(records, n_objects: int) -> dict:
+    """Core-seconds and wall-seconds per object, and core-seconds in all."""
+    cpu = float(sum(r.timing.get("cpu_s", 0.0) for r in records))
+    wall = float(sum(r.timing.get("wall_s", 0.0) for r in records))
+    return {"seconds_per_object": cpu / n_objects if n_objects else None,
+            "wall_seconds_per_object": wall / n_objects if n_objects else None,
+            "cpu_seconds": cpu}
+
+
+def _object_counts(both: list, idx: int, n_used: int) -> dict:
+    """The summary's object counts over the halves ``both``, ``n_unusable`` at the
+    expansion point ``idx``; the keys in the summary's order."""
+    n_objects = int(sum(b.n_objects.sum() for b in both))
+    n_rejected = int(sum(b.n_rejected.sum() for b in both))
+    n_unusable = int(sum(b.n_unusable[:, idx].sum() for b in both))
+    return {
+        "n_objects": n_objects,
+        "n_used": n_used,
+        "n_flagged": int(sum(b.n_flagged.sum() for b in both)),
+        "n_rejected": n_rejected,
+        "n_unusable": n_unusable,
+        "n_dropped": n_objects - n_used,
+        "n_dropped_partner": n_objects - n_used - n_rejected - n_unusable,
+    }
 
 
 def _fmt(x, err=None):

@@ -296,8 +296,6 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     PqrshearValueError
         No catalogs, too few objects, or shapes that do not follow the BA14 form.
     """
-    from astropy.io import fits
-
     if isinstance(min_objects, bool) or not isinstance(min_objects, (int, np.integer)) \
             or min_objects < 1:
         raise PqrshearValueError(f"min_objects (--min-objects) must be an integer >= 1; got "
@@ -311,50 +309,15 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     need = list(dict.fromkeys(need))
     data = {c: [] for c in need}
     flags = []
-    sources = []
-    for path in paths:
-        path = os.fspath(path)
-        sources.append(path)
-        try:
-            with fits.open(path, memmap=True) as hdul:
-                names = [h.name.upper() for h in hdul]
-                tables = [h for h in hdul if not h.is_image]
-                if not tables:
-                    raise InputFileError(f"{path}: no table HDU", value=path)
-                if ext is None:
-                    hdu = hdul["CATALOG"] if "CATALOG" in names else tables[0]
-                elif ext.upper() not in names:
-                    raise InputFileError(f"{path}: no HDU named {ext!r} (--ext; HDUs: "
-                                         f"{', '.join(names)})", value=ext)
-                else:
-                    hdu = hdul[ext]
-                    if hdu.is_image:
-                        raise InputFileError(f"{path}: HDU {ext!r} (--ext) is an image, "
-                                             "not a table", value=ext)
-                have = {n.lower(): n for n in hdu.columns.names}
-                missing = [c for c in need if c.lower() not in have]
-                if missing:
-                    raise InputFileError(f"{path}: HDU '{hdu.name}' has no column(s) "
-                                         f"{', '.join(missing)}", value=missing)
-                for c in need:
-                    data[c].append(np.asarray(hdu.data[have[c.lower()]], dtype=np.float64))
-                n = len(hdu.data)
-                flags.append(np.asarray(hdu.data[have[flags_col.lower()]], dtype=np.int64)
-                             if flags_col.lower() in have else np.zeros(n, np.int64))
-        except InputFileError:
-            raise
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputFileError(f"{path}: cannot read catalog ({exc})", value=path) from None
+    sources = [os.fspath(path) for path in paths]
+    for path in sources:
+        columns, path_flags = _read_catalog(path, need, ext, flags_col)
+        for c in need:
+            data[c].append(columns[c])
+        flags.append(path_flags)
     cols = {c: np.concatenate(v) for c, v in data.items()}
     flags = np.concatenate(flags)
-    keep = (flags & ~np.int64(allow_flags)) == 0
-    cuts = [f"flags & ~{allow_flags} == 0"]
-    if min_s2n is not None:
-        keep &= cols[s2n_col] >= min_s2n
-        cuts.append(f"{s2n_col} >= {min_s2n:g}")
-    for c, lo, hi in selections:
-        keep &= (cols[c] >= lo) & (cols[c] <= hi)
-        cuts.append(f"{lo:g} <= {c} <= {hi:g}")
+    keep, cuts = _cuts(cols, flags, allow_flags, min_s2n, s2n_col, selections)
     n_keep = int(keep.sum())
     if n_keep < min_objects:
         raise PqrshearValueError(
@@ -365,6 +328,73 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
     if size not in (None, "area", "det"):
         raise PqrshearValueError(f"size must be area or det; got {size!r}", value=size)
     g1, g2, T = cols[g_cols[0]][keep], cols[g_cols[1]][keep], cols[T_col][keep]
+    size, T, corr, warnings = _size_variable(g1, g2, T, size)
+    sigma, sigma_err, n_shape = fit_shape_sigma(g1, g2)
+    T_mean, T_sd, n_T = fit_lognormal(T)
+    f_mean, f_sd, n_f = fit_lognormal(cols[flux_col][keep])
+    return PriorFit(T_mean, T_sd, f_mean, f_sd, sigma, sigma_err, int(flags.size),
+                    n_keep, n_shape, n_T, n_f, sources, cuts, size=size,
+                    T_err=fit_lognormal_errors(T),
+                    flux_err=fit_lognormal_errors(cols[flux_col][keep]), size_corr=corr,
+                    warnings=warnings)
+
+
+def _cuts(cols: dict, flags, allow_flags: int, min_s2n, s2n_col: str, selections):
+    """``(keep, cuts)``: the objects that pass the flag, S/N and column cuts, and the cuts
+    in words."""
+    keep = (flags & ~np.int64(allow_flags)) == 0
+    cuts = [f"flags & ~{allow_flags} == 0"]
+    if min_s2n is not None:
+        keep &= cols[s2n_col] >= min_s2n
+        cuts.append(f"{s2n_col} >= {min_s2n:g}")
+    for c, lo, hi in selections:
+        keep &= (cols[c] >= lo) & (cols[c] <= hi)
+        cuts.append(f"{lo:g} <= {c} <= {hi:g}")
+    return keep, cuts
+
+
+def _read_catalog(path: str, need: list, ext: str | None, flags_col: str):
+    """``({column: float64 values}, flags)`` of one catalog's table HDU (``ext``, else
+    ``CATALOG``, else the first table); no flags column: all zero."""
+    from astropy.io import fits
+
+    try:
+        with fits.open(path, memmap=True) as hdul:
+            names = [h.name.upper() for h in hdul]
+            tables = [h for h in hdul if not h.is_image]
+            if not tables:
+                raise InputFileError(f"{path}: no table HDU", value=path)
+            if ext is None:
+                hdu = hdul["CATALOG"] if "CATALOG" in names else tables[0]
+            elif ext.upper() not in names:
+                raise InputFileError(f"{path}: no HDU named {ext!r} (--ext; HDUs: "
+                                     f"{', '.join(names)})", value=ext)
+            else:
+                hdu = hdul[ext]
+                if hdu.is_image:
+                    raise InputFileError(f"{path}: HDU {ext!r} (--ext) is an image, "
+                                         "not a table", value=ext)
+            have = {n.lower(): n for n in hdu.columns.names}
+            missing = [c for c in need if c.lower() not in have]
+            if missing:
+                raise InputFileError(f"{path}: HDU '{hdu.name}' has no column(s) "
+                                     f"{', '.join(missing)}", value=missing)
+            columns = {c: np.asarray(hdu.data[have[c.lower()]], dtype=np.float64)
+                       for c in need}
+            n = len(hdu.data)
+            flags = (np.asarray(hdu.data[have[flags_col.lower()]], dtype=np.int64)
+                     if flags_col.lower() in have else np.zeros(n, np.int64))
+    except InputFileError:
+        raise
+    except (OSError, ValueError, KeyError) as exc:
+        raise InputFileError(f"{path}: cannot read catalog ({exc})", value=path) from None
+    return columns, flags
+
+
+def _size_variable(g1, g2, T, size: str | None):
+    """``(size, T, corr, warnings)``: the size variable (``size``, else the one less
+    correlated with the shape), T in it, the correlations, and a warning when neither
+    size is independent of the shape."""
     corr = size_correlations(g1, g2, T)
     warnings = []
     if size is None and not corr["independent"]:
@@ -379,11 +409,4 @@ def fit_prior_catalogs(paths, selections=(), min_s2n: float | None = None,
         G = np.minimum(g1 * g1 + g2 * g2, 1.0)
         with np.errstate(divide="ignore", invalid="ignore"):
             T = T * (1.0 - G) / (1.0 + G)
-    sigma, sigma_err, n_shape = fit_shape_sigma(g1, g2)
-    T_mean, T_sd, n_T = fit_lognormal(T)
-    f_mean, f_sd, n_f = fit_lognormal(cols[flux_col][keep])
-    return PriorFit(T_mean, T_sd, f_mean, f_sd, sigma, sigma_err, int(flags.size),
-                    n_keep, n_shape, n_T, n_f, sources, cuts, size=size,
-                    T_err=fit_lognormal_errors(T),
-                    flux_err=fit_lognormal_errors(cols[flux_col][keep]), size_corr=corr,
-                    warnings=warnings)
+    return size, T, corr, warnings

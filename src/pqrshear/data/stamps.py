@@ -335,38 +335,12 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     from astropy.io import fits
 
     entries = list(observations)
-    if not entries:
-        raise ObservationError("write_stamps needs at least one observation", value=0)
-    epochs = any(isinstance(e, ObservationList) for e in entries)
-    for i, e in enumerate(entries):
-        if isinstance(e, ObservationList) and e.n_bands > 1:
-            raise ObservationError(f"object {i} has exposures in {e.n_bands} bands "
-                                   f"{e.band_names}; the stamp format holds one band (write "
-                                   "one file per band)", value=e.band_names)
-    obs, owner = [], []
-    for i, e in enumerate(entries):
-        group = list(e) if isinstance(e, ObservationList) else [e]
-        obs += group
-        owner += [i] * len(group)
-    for k, o in enumerate(obs):
-        what = f"observation {k}" if not epochs else \
-            f"object {owner[k]}, exposure {k - owner.index(owner[k])}"
-        if not isinstance(o, Observation) or not o.has_psf:
-            raise ObservationError(f"{what} is not an Observation with a PSF", k)
-        if o.shape != obs[0].shape or o.psf.shape != obs[0].psf.shape:
-            raise ObservationError(f"{what}: stamp {o.shape} / PSF {o.psf.shape} "
-                                   f"differ from the first ({obs[0].shape} / "
-                                   f"{obs[0].psf.shape}); pad with zero weight", k)
+    obs, owner, epochs = _exposures(entries)
     path = os.fspath(path)
     if os.path.exists(path) and not overwrite:
         raise OutputFileError(f"{path} exists; pass overwrite=True to replace it", value=path)
     n = len(entries)
-    if ids is None:
-        metas = [e.meta.get("id") for e in entries]
-        ids = metas if all(m is not None for m in metas) else np.arange(n)
-    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
-    if ids.size != n:
-        raise ObservationError(f"ids has {ids.size} entries for {n} observations", ids.size)
+    ids = _object_ids(entries, ids)
     if shared_psf is None:
         p0 = obs[0].psf
         shared_psf = all(np.array_equal(o.psf.image, p0.image)
@@ -399,6 +373,47 @@ def write_stamps(path, observations, ids=None, columns=None, shared_psf: bool | 
     buf = io.BytesIO()
     hdus.writeto(buf, output_verify="exception")
     atomic_write_bytes(path, buf.getvalue())
+
+
+def _exposures(entries) -> tuple[list, list, bool]:
+    """``(observations, owner, epochs)``: every exposure of ``entries`` in order, the
+    entry each belongs to, and whether any entry is an ObservationList; refuses several
+    bands, a stamp without PSF and stamps (PSFs) of different shapes."""
+    if not entries:
+        raise ObservationError("write_stamps needs at least one observation", value=0)
+    epochs = any(isinstance(e, ObservationList) for e in entries)
+    for i, e in enumerate(entries):
+        if isinstance(e, ObservationList) and e.n_bands > 1:
+            raise ObservationError(f"object {i} has exposures in {e.n_bands} bands "
+                                   f"{e.band_names}; the stamp format holds one band (write "
+                                   "one file per band)", value=e.band_names)
+    obs, owner = [], []
+    for i, e in enumerate(entries):
+        group = list(e) if isinstance(e, ObservationList) else [e]
+        obs += group
+        owner += [i] * len(group)
+    for k, o in enumerate(obs):
+        what = f"observation {k}" if not epochs else \
+            f"object {owner[k]}, exposure {k - owner.index(owner[k])}"
+        if not isinstance(o, Observation) or not o.has_psf:
+            raise ObservationError(f"{what} is not an Observation with a PSF", k)
+        if o.shape != obs[0].shape or o.psf.shape != obs[0].psf.shape:
+            raise ObservationError(f"{what}: stamp {o.shape} / PSF {o.psf.shape} "
+                                   f"differ from the first ({obs[0].shape} / "
+                                   f"{obs[0].psf.shape}); pad with zero weight", k)
+    return obs, owner, epochs
+
+
+def _object_ids(entries, ids) -> np.ndarray:
+    """The objects' ids: ``ids``, else every entry's ``meta["id"]``, else ``0 .. n-1``."""
+    n = len(entries)
+    if ids is None:
+        metas = [e.meta.get("id") for e in entries]
+        ids = metas if all(m is not None for m in metas) else np.arange(n)
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if ids.size != n:
+        raise ObservationError(f"ids has {ids.size} entries for {n} observations", ids.size)
+    return ids
 
 
 def _records(table: dict) -> np.ndarray:

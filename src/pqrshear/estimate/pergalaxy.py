@@ -212,6 +212,33 @@ def galaxy_pqr(
     ShapeRangeError
         ``|expand| >= 1``.
     """
+    prior, g1, g2 = _check_samples(prior, g1, g2, correction)
+    s0 = _as_expand(expand)
+    w = _check_weights(weights, g1.shape)
+    p, q, r = _sample_pqr(prior, g1, g2, T, s0)  # (n_gal, n_samp), (..., 2), (..., 2, 2)
+    sums_p, sums_q, sums_r, wsum = _weighted_sums(p, q, r, w)
+    P = sums_p / wsum
+    Q = sums_q / wsum[:, None]
+    R = sums_r / wsum[:, None, None]
+    qp, curv, usable = _terms(P, Q, R)
+
+    if correction == "jackknife":
+        qp, curv, usable = _jackknife_terms(
+            p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups
+        )
+    elif correction == "delta":
+        qp, curv = _delta_terms(p, q, r, w, sums_p, qp, curv, R / np.where(
+            P > 0, P, np.nan)[:, None, None])
+        usable = usable & np.all(np.isfinite(qp), axis=-1) \
+            & np.all(np.isfinite(curv), axis=(-2, -1))
+        qp = np.where(usable[:, None], qp, np.nan)
+        curv = np.where(usable[:, None, None], curv, np.nan)
+    return GalaxyPQR(P, Q, R, qp, curv, usable, s0, correction)
+
+
+def _check_samples(prior, g1, g2, correction):
+    """``(prior, g1, g2)`` checked: the correction's name, the prior's type (a full prior
+    whose size is not in P, Q, R becomes its shape prior), samples as (n_gal, n_samples)."""
     if correction not in CORRECTIONS:
         raise PqrshearValueError(
             f"correction must be one of {CORRECTIONS}; got {correction!r}", correction
@@ -231,47 +258,29 @@ def galaxy_pqr(
             f"g1 and g2 must both have shape (n_gal, n_samples); got {g1.shape}, {g2.shape}",
             value=(g1.shape, g2.shape),
         )
-    n_gal, n_samp = g1.shape
-    if n_samp == 0:
+    if g1.shape[1] == 0:
         raise PqrshearValueError("each galaxy needs at least one sample", value=g1.shape)
-    s0 = _as_expand(expand)
-    w = _check_weights(weights, g1.shape)
+    return prior, g1, g2
 
+
+def _sample_pqr(prior, g1, g2, T, s0):
+    """The prior's p, q, r at every sample (with its T sample for a full prior)."""
     if isinstance(prior, FullPrior):
         if T is None:
             raise PqrshearValueError(f"the prior's size ({prior.variable!r}) enters P, Q, R: "
                                      "give the T samples", value=None)
         T = np.asarray(T, dtype=np.float64).reshape(g1.shape)
-        p, q, r = prior.pqr(g1, g2, T, s0[0], s0[1])
-    else:
-        p, q, r = prior.pqr(g1, g2, s0[0], s0[1])  # (n_gal, n_samp), (..., 2), (..., 2, 2)
-    if w is None:
-        sums_p = p.sum(axis=1)
-        sums_q = q.sum(axis=1)
-        sums_r = r.sum(axis=1)
-        wsum = np.full(n_gal, float(n_samp))
-    else:
-        sums_p = np.einsum("ij,ij->i", w, p)
-        sums_q = np.einsum("ij,ijk->ik", w, q)
-        sums_r = np.einsum("ij,ijkl->ikl", w, r)
-        wsum = w.sum(axis=1)
-    P = sums_p / wsum
-    Q = sums_q / wsum[:, None]
-    R = sums_r / wsum[:, None, None]
-    qp, curv, usable = _terms(P, Q, R)
+        return prior.pqr(g1, g2, T, s0[0], s0[1])
+    return prior.pqr(g1, g2, s0[0], s0[1])
 
-    if correction == "jackknife":
-        qp, curv, usable = _jackknife_terms(
-            p, q, r, w, sums_p, sums_q, sums_r, wsum, qp, curv, usable, n_groups
-        )
-    elif correction == "delta":
-        qp, curv = _delta_terms(p, q, r, w, sums_p, qp, curv, R / np.where(
-            P > 0, P, np.nan)[:, None, None])
-        usable = usable & np.all(np.isfinite(qp), axis=-1) \
-            & np.all(np.isfinite(curv), axis=(-2, -1))
-        qp = np.where(usable[:, None], qp, np.nan)
-        curv = np.where(usable[:, None, None], curv, np.nan)
-    return GalaxyPQR(P, Q, R, qp, curv, usable, s0, correction)
+
+def _weighted_sums(p, q, r, w):
+    """Each galaxy's (weighted) sums of p, q, r over its samples, and of the weights."""
+    if w is None:
+        n_gal, n_samp = p.shape
+        return p.sum(axis=1), q.sum(axis=1), r.sum(axis=1), np.full(n_gal, float(n_samp))
+    return (np.einsum("ij,ij->i", w, p), np.einsum("ij,ijk->ik", w, q),
+            np.einsum("ij,ijkl->ikl", w, r), w.sum(axis=1))
 
 
 def _check_weights(weights, shape):

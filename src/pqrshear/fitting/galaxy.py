@@ -202,8 +202,7 @@ pixel_integration, merge_tol, lm_kw : optional
     multi = isinstance(obs, ObservationList)
     exposures = list(obs) if multi else [obs]
     psfs_given = _given_psfs(psf_gmix, len(exposures))
-    result = GalaxyFit(flags=0, model=model,
-                       epoch_flags=np.zeros(len(exposures), dtype=np.int64))
+    result = GalaxyFit(flags=0, model=model, epoch_flags=np.zeros(len(exposures), np.int64))
     t0 = time.perf_counter()
     try:
         stage = fit_exposure_psfs(result, exposures, psfs_given, opts, multi)

@@ -223,6 +223,13 @@ def fit_lm(obs, psf, model: str = "exp", prior=None, guess=None,
             best = result
         if result["flags"] == 0:
             break
+    return _lm_fit(like, best, nfev, tries)
+
+
+def _lm_fit(like, best: dict, nfev: int, tries: int) -> LMFit:
+    """The :class:`LMFit` of the best try: its chi^2 and S/N where its parameters are
+    finite, a NaN covariance where it has none."""
+    npar = like.npars
     pars, cov, flags = best["pars"], best.get("cov"), best["flags"]
     if cov is None:
         cov = np.full((npar, npar), np.nan)

@@ -54,62 +54,89 @@ def drive(executor, fn: Callable, args: Iterable[tuple], *, on_result: Callable,
         stopped) and the checkpoint was written.
     """
     window = window or max(2, 2 * int(getattr(executor, "n_workers", None) or 1))
-    it = iter(enumerate(args))
-    pending: dict = {}
-    exhausted = False
-    interrupted = 0
-    finished = 0
-    last = time.monotonic()
-
-    def say(msg):
-        if progress is not None:
-            progress.write(msg)
-
+    loop = _Loop(executor, fn, args, on_result, progress, checkpoint, checkpoint_interval,
+                 window)
     try:
         while True:
             try:
-                while not exhausted and not interrupted and len(pending) < window:
-                    try:
-                        i, a = next(it)
-                    except StopIteration:
-                        exhausted = True
-                        break
-                    pending[executor.submit(fn, *a)] = i
-                if not pending:
+                loop.submit()
+                if not loop.pending:
                     break
-                for handle, result in executor.wait(list(pending), timeout=1.0):
-                    i = pending.pop(handle)
-                    status, payload = result
-                    on_result(i, status, payload)
-                    finished += 1
-                    if progress is not None:
-                        progress.update(failed=status != "ok")
-                    if status != "ok" and checkpoint is not None:
-                        checkpoint()
-                        last = time.monotonic()
-                now = time.monotonic()
-                if checkpoint is not None and now - last > checkpoint_interval:
-                    checkpoint()
-                    last = now
+                loop.collect()
             except KeyboardInterrupt:
-                interrupted += 1
-                if interrupted == 1:
-                    cancelled = executor.cancel(list(pending))
-                    for h in cancelled:
-                        pending.pop(h, None)
-                    if pending:
-                        say(f"interrupted: no new unit will start ({len(cancelled)} submitted "
-                            f"unit(s) cancelled); waiting for the {len(pending)} running to "
-                            "finish and keeping their results (Ctrl-C again to stop them "
-                            "now); run the same command again to resume")
-                else:
-                    say("stopping the running units now")
-                    executor.terminate()
-                    pending.clear()
+                if loop.interrupt():
                     break
     finally:
         if checkpoint is not None:
             checkpoint()
-    if interrupted:
+    if loop.interrupted:
         raise KeyboardInterrupt
-    return finished
+    return loop.finished
+
+
+class _Loop:
+    """The state of one :func:`drive` call: the units in flight, the interruptions, the
+    checkpoint clock."""
+
+    def __init__(self, executor, fn, args, on_result, progress, checkpoint,
+                 checkpoint_interval, window):
+        self.executor, self.fn, self.on_result = executor, fn, on_result
+        self.progress, self.checkpoint = progress, checkpoint
+        self.checkpoint_interval, self.window = checkpoint_interval, window
+        self.units = iter(enumerate(args))
+        self.pending: dict = {}
+        self.exhausted = False
+        self.interrupted = 0
+        self.finished = 0
+        self.last = time.monotonic()
+
+    def say(self, msg: str) -> None:
+        if self.progress is not None:
+            self.progress.write(msg)
+
+    def submit(self) -> None:
+        """Fill the window with new units (none after an interruption)."""
+        while not self.exhausted and not self.interrupted and len(self.pending) < self.window:
+            try:
+                i, a = next(self.units)
+            except StopIteration:
+                self.exhausted = True
+                break
+            self.pending[self.executor.submit(self.fn, *a)] = i
+
+    def collect(self) -> None:
+        """Hand over the units finished within a second; checkpoint after a failure and
+        every ``checkpoint_interval`` seconds."""
+        for handle, result in self.executor.wait(list(self.pending), timeout=1.0):
+            i = self.pending.pop(handle)
+            status, payload = result
+            self.on_result(i, status, payload)
+            self.finished += 1
+            if self.progress is not None:
+                self.progress.update(failed=status != "ok")
+            if status != "ok" and self.checkpoint is not None:
+                self.checkpoint()
+                self.last = time.monotonic()
+        now = time.monotonic()
+        if self.checkpoint is not None and now - self.last > self.checkpoint_interval:
+            self.checkpoint()
+            self.last = now
+
+    def interrupt(self) -> bool:
+        """After a Ctrl-C: the first cancels the queued units and lets the running ones
+        finish, the second stops them.  True when the loop must stop now."""
+        self.interrupted += 1
+        if self.interrupted == 1:
+            cancelled = self.executor.cancel(list(self.pending))
+            for h in cancelled:
+                self.pending.pop(h, None)
+            if self.pending:
+                self.say(f"interrupted: no new unit will start ({len(cancelled)} submitted "
+                         f"unit(s) cancelled); waiting for the {len(self.pending)} running "
+                         "to finish and keeping their results (Ctrl-C again to stop them "
+                         "now); run the same command again to resume")
+            return False
+        self.say("stopping the running units now")
+        self.executor.terminate()
+        self.pending.clear()
+        return True

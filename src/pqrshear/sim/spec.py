@@ -237,6 +237,15 @@ class SimSpec:
     stamp_nsigma: float = 5.0
 
     def __post_init__(self):
+        self._check_model()
+        self._check_population()
+        self._check_psf()
+        self._check_epochs_and_pixels()
+        self._check_imaging()
+        self._check_shear()
+
+    def _check_model(self) -> None:
+        """The galaxy model, the backend and the bulge fraction."""
         put = object.__setattr__
         if not isinstance(self.model, str) or self.model not in SIM_MODELS:
             raise ConfigError(f"unknown model {self.model!r}; choose one of {SIM_MODELS}",
@@ -253,6 +262,10 @@ class SimSpec:
         if self.backend == "galsim" and importlib.util.find_spec("galsim") is None:
             raise ConfigError("backend='galsim' needs the galsim package (pip install galsim)",
                               self.backend, key="backend")
+
+    def _check_population(self) -> None:
+        """The galaxy population's sizes, fluxes, centres and shapes."""
+        put = object.__setattr__
         put(self, "T_mean", _number(self.T_mean, "T_mean", positive=True))
         put(self, "T_scatter", _number(self.T_scatter, "T_scatter", nonneg=True))
         put(self, "flux_mean", _number(self.flux_mean, "flux_mean", positive=True))
@@ -260,6 +273,10 @@ class SimSpec:
         put(self, "cen_sigma", _number(self.cen_sigma, "cen_sigma", nonneg=True))
         put(self, "shape_sigma", _number(self.shape_sigma, "shape_sigma", positive=True))
         put(self, "psf_T", _number(self.psf_T, "psf_T", positive=True))
+
+    def _check_psf(self) -> None:
+        """The PSF profile, its Moffat index and its noise."""
+        put = object.__setattr__
         if self.psf not in PSF_PROFILES:
             raise ConfigError(f"psf must be one of {PSF_PROFILES}, got {self.psf!r}",
                               self.psf, key="psf")
@@ -271,6 +288,10 @@ class SimSpec:
             raise ConfigError(f"psf_beta must be > 1.1, got {self.psf_beta}", self.psf_beta,
                               key="psf_beta")
         put(self, "psf_noise", _number(self.psf_noise, "psf_noise", nonneg=True))
+
+    def _check_epochs_and_pixels(self) -> None:
+        """Exposures, their PSFs' scatter, the WCS and the mask."""
+        put = object.__setattr__
         put(self, "n_epochs", _integer(self.n_epochs, "n_epochs", 1))
         if self.n_epochs > MAX_EPOCHS:
             raise ConfigError(f"n_epochs must be <= {MAX_EPOCHS}, got {self.n_epochs}",
@@ -294,6 +315,10 @@ class SimSpec:
         if self.mask_fraction > MAX_MASK_FRACTION:
             raise ConfigError(f"mask_fraction must be <= {MAX_MASK_FRACTION}, got "
                               f"{self.mask_fraction}", self.mask_fraction, key="mask_fraction")
+
+    def _check_imaging(self) -> None:
+        """The PSF's shape, the S/N and the stamp's pixels."""
+        put = object.__setattr__
         try:
             p1, p2 = (float(x) for x in self.psf_shape)
         except (TypeError, ValueError):
@@ -309,6 +334,10 @@ class SimSpec:
         put(self, "nsub", _integer(self.nsub, "nsub", 1))
         if self.stamp_size is not None:
             put(self, "stamp_size", _integer(self.stamp_size, "stamp_size", 3))
+
+    def _check_shear(self) -> None:
+        """The size under shear, the noise cancellation and the shear."""
+        put = object.__setattr__
         if self.size_under_shear not in SIZE_UNDER_SHEAR:
             raise ConfigError(f"size_under_shear must be one of {SIZE_UNDER_SHEAR}, got "
                               f"{self.size_under_shear!r}", self.size_under_shear,
