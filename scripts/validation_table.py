@@ -22,8 +22,21 @@ import re
 import sys
 
 import numpy as np
-import validate  # scripts/, beside this one: the plan
 import yaml
+
+from pqrshear.validation import plan as validation_plan
+from pqrshear.validation.plan import BOX_ORDER, BOX_PAIRS, PIXEL_S2N, PSF_SHAPE, pairs_for_sigma
+from pqrshear.validation.tables import (
+    c2_about,
+    chi2_zero,
+    core_hours,
+    m_about,
+    pairs_ratio,
+    quadratic_coefficient,
+    sigmas,
+    two_shears,
+    weighted_mean,
+)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "results", "validation")
@@ -45,53 +58,13 @@ def load():
     return out
 
 
-def _m(s, expand="truth"):
-    e = s["by_expand"][expand]
-    return e["m"][0], e["m_err"][0]
-
-
-def _sigmas(s):
-    """m about the truth in units of its error."""
-    m, e = _m(s)
-    return f"{m / e:.1f}"
-
-
 def _fmt(v, err, scale=1e3):
     return f"{v * scale:+.2f} ± {err * scale:.2f}"
 
 
-def _hours(s):
-    return s["cpu_seconds"] / 3600.0
-
-
-def quadratic_coefficient(runs):
-    """Fit (m_zero - m_truth) = a g^2 over the Figure 1 runs; returns a, its error."""
-    g, d, e = [], [], []
-    for s in runs:
-        mz, ez = _m(s, "zero")
-        mt, _ = _m(s, "truth")
-        g.append(s["shear_true"][0])
-        d.append(mz - mt)
-        e.append(ez)
-    g, d, e = map(np.asarray, (g, d, e))
-    x = g**2
-    w = 1 / e**2
-    a = np.sum(w * x * d) / np.sum(w * x * x)
-    err = 1 / np.sqrt(np.sum(w * x * x))
-    chi2 = np.sum(w * (d - a * x) ** 2)
-    # with a quartic term: d = a4 g^2 + b4 g^4
-    design = np.column_stack([x, x * x]) * np.sqrt(w)[:, None]
-    cov = np.linalg.inv(design.T @ design)
-    coef = cov @ design.T @ (d * np.sqrt(w))
-    chi2_4 = np.sum(w * (d - coef[0] * x - coef[1] * x * x) ** 2)
-    quartic = (coef[0], np.sqrt(cov[0, 0]), coef[1], np.sqrt(cov[1, 1]), chi2_4)
-    return a, err, chi2, len(g) - 1, quartic
-
-
 #: the S/N of the Figure 2 points run with the box in the PSF (``fig2pix-*``), and the PSF
 #: shape of the GalSim rows: the plan's
-FIG2PIX_S2N = validate.PIXEL_S2N
-PSF_SHAPE = validate.PSF_SHAPE
+FIG2PIX_S2N = PIXEL_S2N
 #: isample (the Figure 2 point) against the compiled MCMC on the same galaxies
 ENSEMBLE_PAIR = ("fig2-dev-s0053", "diag-ensemble-dev-s0053")
 #: the 4000-sample diagnostic runs of dev (``diag-n4000-dev-sNNNN``)
@@ -148,19 +121,6 @@ def _pixel_partner(pix, s):
     return pix.get(f"fig2pix-{s['model']}-s{round(s['s2n']):04d}")
 
 
-def weighted_mean(values):
-    """Inverse-variance mean of ``(m, err)`` pairs: mean, error, chi^2, degrees of freedom."""
-    m, e = np.array(values).T
-    w = 1 / e**2
-    mean = np.sum(w * m) / np.sum(w)
-    return mean, 1 / np.sqrt(np.sum(w)), float(np.sum(w * (m - mean) ** 2)), len(m) - 1
-
-
-def chi2_zero(values):
-    """chi^2 of ``(m, err)`` pairs against zero."""
-    return float(sum((m / e) ** 2 for m, e in values))
-
-
 @functools.cache
 def _compare(a, b):
     """:func:`~pqrshear.campaign.compare_campaigns` of the runs ``a`` and ``b`` (names
@@ -176,7 +136,7 @@ def paired_rows(summaries):
 
 def _fig2_points(summaries, prefix, model, lo=23, hi=1000):
     """(m, err) about the truth of the runs ``PREFIX*`` of ``model`` with lo <= S/N <= hi."""
-    return [_m(t) for n, t in summaries.items() if n.startswith(prefix)
+    return [m_about(t) for n, t in summaries.items() if n.startswith(prefix)
             and t["model"] == model and lo <= float(t["s2n"]) <= hi]
 
 
@@ -185,7 +145,7 @@ def tables(summaries) -> str:
     fig1 = [s for n, s in summaries.items() if n.startswith("fig1-")]
     ctl = {n: s for n, s in summaries.items() if n.startswith("fig1ctl-")}
     pix = {n: s for n, s in summaries.items() if n.startswith(("fig1pix-", "fig2pix-"))}
-    total = sum(_hours(s) for s in summaries.values())
+    total = sum(core_hours(s) for s in summaries.values())
     if fig1:
         fig1.sort(key=lambda s: s["shear_true"][0])
         a, err, chi2, dof, (a4, ea4, b4, eb4, chi2_4) = quadratic_coefficient(fig1)
@@ -204,15 +164,16 @@ def tables(summaries) -> str:
         for s in fig1:
             g = s["shear_true"][0]
             key = f"fig1ctl-nsub1-exp-g{round(g * 100):03d}"
-            c = _fmt(*_m(ctl[key])) if key in ctl else ""
+            c = _fmt(*m_about(ctl[key])) if key in ctl else ""
             p = pix.get(f"fig1pix-exp-g{round(g * 100):03d}")
-            pt = _fmt(*_m(p)) if p else ""
-            pi = _fmt(*_m(p, "iterate")) if p else ""
+            pt = _fmt(*m_about(p)) if p else ""
+            pi = _fmt(*m_about(p, "iterate")) if p else ""
             pn = f"{p['n_pairs']:,}" if p else ""
             if p:
                 pix1.append(p)
-            lines.append(f"| {g:.2f} | {_fmt(*_m(s, 'zero'))} | {_fmt(*_m(s, 'truth'))} | "
-                         f"{_fmt(*_m(s, 'iterate'))} | {c} | {pt} | {pi} | {pn} |")
+            lines.append(f"| {g:.2f} | {_fmt(*m_about(s, 'zero'))} | "
+                         f"{_fmt(*m_about(s, 'truth'))} | "
+                         f"{_fmt(*m_about(s, 'iterate'))} | {c} | {pt} | {pi} | {pn} |")
         lines += ["", f"Expansion about zero: Delta g/g - (the same about the truth) = a g^2 "
                   f"with **a = {a:.3f} ± {err:.3f}** (chi^2 = {chi2:.1f} for {dof} degrees "
                   "of freedom; the paper: about 1.9).  With a quartic term, "
@@ -220,8 +181,8 @@ def tables(summaries) -> str:
                   f"(chi^2 = {chi2_4:.1f} for {dof - 1}).", ""]
         if pix1:
             pix1.sort(key=lambda s: s["shear_true"][0])
-            mean, emean, chi2m, dofm = weighted_mean([_m(s) for s in pix1])
-            mean_i, emean_i, chi2i, _ = weighted_mean([_m(s, "iterate") for s in pix1])
+            mean, emean, chi2m, dofm = weighted_mean([m_about(s) for s in pix1])
+            mean_i, emean_i, chi2i, _ = weighted_mean([m_about(s, "iterate") for s in pix1])
             a, err, chi2, dof, _ = quadratic_coefficient(pix1)
             lines += [f"With the box in the PSF, over the {len(pix1)} shears: mean m about "
                       f"the truth **{_fmt(mean, emean)}** (chi^2 = {chi2m:.1f} for {dofm}), "
@@ -239,11 +200,11 @@ def tables(summaries) -> str:
                   "|---|---|---|---|---|---|---|---|---|---|"]
         for s in fig2:
             p = _pixel_partner(pix, s)
-            extra = (f"{_fmt(*_m(p))} | {p['n_objects']} | {p['seconds_per_object']:.4f}"
+            extra = (f"{_fmt(*m_about(p))} | {p['n_objects']} | {p['seconds_per_object']:.4f}"
                      if p else " | | ")
-            lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*_m(s))} | "
-                         f"{_fmt(*_m(s, 'iterate'))} | {s['n_objects']} | "
-                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} | {extra} |")
+            lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(*m_about(s))} | "
+                         f"{_fmt(*m_about(s, 'iterate'))} | {s['n_objects']} | "
+                         f"{s['seconds_per_object']:.4f} | {core_hours(s):.2f} | {extra} |")
         lines += ["", "Summaries of the table (m about the truth; chi^2 against m = 0):", "",
                   "| model | fit | S/N | points | weighted mean m | chi^2 against 0 |",
                   "|---|---|---|---|---|---|"]
@@ -267,7 +228,7 @@ def tables(summaries) -> str:
                   "| model | S/N | pairs needed | core-hours |", "|---|---|---|---|"]
         total_need = 0.0
         for s in fig2:
-            pairs = s["n_pairs"] * (_m(s)[1] / 5e-4) ** 2
+            pairs = s["n_pairs"] * (m_about(s)[1] / 5e-4) ** 2
             hours = pairs * 2 * s["seconds_per_object"] / 3600
             total_need += hours
             lines.append(f"| {s['model']} | {s['s2n']:g} | {pairs:,.0f} | {hours:,.1f} |")
@@ -280,7 +241,7 @@ def tables(summaries) -> str:
             if r:
                 ratio[model] = float(np.median(r))
         if len(ratio) == 2:
-            total_pix = sum(t["n_pairs"] * (_m(t)[1] / 5e-4) ** 2 * 2 * t["seconds_per_object"]
+            total_pix = sum(t["n_pairs"] * (m_about(t)[1] / 5e-4) ** 2 * 2 * t["seconds_per_object"]
                             * ratio[t["model"]] / 3600 for t in fig2)
             lines += [f"With the box in the PSF, at the median ratio of the measured cost "
                       f"per object of `fig2pix-*` to `fig2-*` (exp {ratio['exp']:.2f}, dev "
@@ -301,8 +262,8 @@ def tables(summaries) -> str:
                   "core-hours |", "|---|---|---|---|---|---|---|---|"]
         for n, s in other.items():
             lines.append(f"| {n} | {s['backend']} | {s['sampler']} | {s['s2n']:g} | "
-                         f"{_fmt(*_m(s))} | {s['n_objects']} | "
-                         f"{s['seconds_per_object']:.4f} | {_hours(s):.2f} |")
+                         f"{_fmt(*m_about(s))} | {s['n_objects']} | "
+                         f"{s['seconds_per_object']:.4f} | {core_hours(s):.2f} |")
         lines.append("")
     paired = paired_rows(summaries)
     if paired:
@@ -316,11 +277,6 @@ def tables(summaries) -> str:
         lines.append("")
     lines.append(f"Total: {len(summaries)} runs, {total:.2f} core-hours.")
     return "\n".join(lines)
-
-
-def _c2(s, expand="truth"):
-    e = s["by_expand"][expand]
-    return e["c"][1], e["c_err"][1]
 
 
 def box_table(summaries) -> list:
@@ -338,21 +294,21 @@ def box_table(summaries) -> list:
     missing = []
     per_obj = {m: float(np.median([s["seconds_per_object"] for (mm, _), s in rows.items()
                                    if mm == m] or [np.nan])) for m in ("exp", "dev")}
-    for model, s2n in validate.BOX_ORDER:
-        planned = validate.BOX_PAIRS[(model, s2n)]
+    for model, s2n in BOX_ORDER:
+        planned = BOX_PAIRS[(model, s2n)]
         s = rows.get((model, s2n))
         done = s["n_pairs"] if s else 0
         cost = s["seconds_per_object"] if s else per_obj[model]
         left += max(planned - done, 0) * 2 * cost / 3600
         if done < planned:
             missing.append(f"{model} at S/N {s2n}")
-        m = _fmt(*_m(s)) if s else "not run"
+        m = _fmt(*m_about(s)) if s else "not run"
         lines.append(f"| {model} | {s2n} | {m} | {done:,} | {planned:,} | "
                      f"{cost:.4f} |")
-    pts = [_m(s) for s in rows.values()]
+    pts = [m_about(s) for s in rows.values()]
     mean, err, chi2, dof = weighted_mean(pts)
     chi2_0 = chi2_zero(pts)
-    past = sorted(k for k, s in rows.items() if s["n_pairs"] > validate.BOX_PAIRS[k])
+    past = sorted(k for k, s in rows.items() if s["n_pairs"] > BOX_PAIRS[k])
     if past:
         names = ", ".join(f"{m} at S/N {n}" for m, n in past)
         lines += ["", f"Run past the plan ({names}): grown with `--target-sigma` where the "
@@ -371,8 +327,8 @@ def _fig2_at_1e3(summaries, rows) -> list:
     post = summaries.get(TARGET[0])
     if post is None:
         return []
-    pts = {k: _m(s) for k, s in rows.items()}
-    pts[("dev", 10)] = _m(post)
+    pts = {k: m_about(s) for k, s in rows.items()}
+    pts[("dev", 10)] = m_about(post)
     over = sorted(((e, k) for k, (_, e) in pts.items() if e > 1e-3), reverse=True)
     worst_e, worst_k = max((e, k) for k, (_, e) in pts.items())
     mean, err, chi2, dof = weighted_mean(list(pts.values()))
@@ -403,8 +359,8 @@ def area_table(summaries) -> list:
              "| model | S/N | m, about the truth | m / sigma_m | c2 | objects | "
              "core-seconds per object |", "|---|---|---|---|---|---|---|"]
     for s in rows:
-        m, e = _m(s)
-        c, ce = _c2(s)
+        m, e = m_about(s)
+        c, ce = c2_about(s)
         lines.append(f"| {s['model']} | {s['s2n']:g} | {_fmt(m, e)} | {m / e:+.1f} | "
                      f"{_fmt(c, ce)} | {s['n_objects']} | {s['seconds_per_object']:.4f} |")
     lines += ["", "The shape-only prior on the same galaxies and samples is in the paired "
@@ -448,9 +404,9 @@ def psf_tables(summaries) -> list:
             cells = []
             for suffix in ("g002", "g008"):
                 s = rows.get(f"{stem}-{suffix}")
-                cells += [_fmt(*_m(s)), _fmt(*_c2(s))] if s else ["", ""]
+                cells += [_fmt(*m_about(s)), _fmt(*c2_about(s))] if s else ["", ""]
             s = rows.get(f"{stem}-s0050")
-            cells += [_fmt(*_m(s)), str(s["n_objects"])] if s else ["", ""]
+            cells += [_fmt(*m_about(s)), str(s["n_objects"])] if s else ["", ""]
             if any(cells):
                 lines.append(f"| {tag} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -465,15 +421,15 @@ def psf_tables(summaries) -> list:
             fit = n.split("-")[1]
             method, ngauss = fit.rstrip("0123456789"), fit.lstrip("abcdefghijklmnopqrstuvwxyz_")
             pixel = n.split("-")[2][3:]
-            lines.append(f"| {method} | {ngauss} | {pixel} | {_fmt(*_m(s))} | "
-                         f"{_fmt(*_c2(s))} | {s['seconds_per_object']:.4f} |")
+            lines.append(f"| {method} | {ngauss} | {pixel} | {_fmt(*m_about(s))} | "
+                         f"{_fmt(*c2_about(s))} | {s['seconds_per_object']:.4f} |")
         lines.append("")
     return lines
 
 
 def deep_prior(name):
     """The ``prior`` section fitted to the deep run ``name`` (``scripts/validate.py``)."""
-    return validate.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
+    return validation_plan.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
 
 
 @functools.cache
@@ -595,7 +551,7 @@ def paired_shear_table(summaries) -> list:
              "| run | noise | m, paired | m, single shear | sigma_m^2 x objects, paired | "
              "single |", "|---|---|---|---|---|---|"]
     for n, s in sorted(rows.items()):
-        mp, ep = _m(s)
+        mp, ep = m_about(s)
         single = s["single_shear"]["truth"]
         ms, es = single["m"][0], single["m_err"][0]
         noise = "independent" if "indep" in n else "noise-cancelled"
@@ -619,7 +575,7 @@ def _boundary():
 def _boundary_ratios(S):
     """(sigma_m^2 x objects, iso / lmcov; core-seconds per object, iso / lmcov)."""
     iso, lmcov = (S[n] for n in BOUNDARY)
-    return (_pairs_ratio(S, *BOUNDARY, count="n_objects"),
+    return (pairs_ratio(S, *BOUNDARY, count="n_objects"),
             iso["seconds_per_object"] / lmcov["seconds_per_object"])
 
 
@@ -639,7 +595,7 @@ def boundary_table(summaries) -> list:
              "|---|---|---|---|"]
     for n in BOUNDARY:
         s = summaries[n]
-        m, e = _m(s)
+        m, e = m_about(s)
         lines.append(f"| {n} | {_fmt(m, e)} | {e**2 * s['n_objects']:.3f} | "
                      f"{s['seconds_per_object']:.4f} |")
     var, cost = _boundary_ratios(summaries)
@@ -686,7 +642,7 @@ def merge_table(summaries) -> list:
     for c in cases:
         a, b = summaries[f"merge-exact-{c}"], summaries[f"merge-tol-{c}"]
         d = _merge(c)
-        lines.append(f"| {MERGE_CASES[c]} | {_fmt(*_m(a))} | {_fmt(*_m(b))} | "
+        lines.append(f"| {MERGE_CASES[c]} | {_fmt(*m_about(a))} | {_fmt(*m_about(b))} | "
                      f"{d['dm']:+.1e} ± {d['dm_err']:.1e} | {a['n_pairs']:,} | "
                      f"{a['seconds_per_object']:.4f} | {b['seconds_per_object']:.4f} |")
     lines.append("")
@@ -760,7 +716,7 @@ def target_table(summaries) -> list:
         setup = TARGET_SETUPS[pair]
         for name, s, m, e in (("posterior", post, d["m_a"], d["m_a_err"]),
                               ("likelihood", like, d["m_b"], d["m_b_err"])):
-            lines.append(f"| {setup} | {name} | {_fmt(m, e)} | {n:,} | {_fmt(*_m(s))} | "
+            lines.append(f"| {setup} | {name} | {_fmt(m, e)} | {n:,} | {_fmt(*m_about(s))} | "
                          f"{s['n_pairs']:,} | {s['seconds_per_object']:.4f} |")
         var, cost = _target_ratios(summaries, pair)
         notes.append(f"{setup}: paired, posterior - likelihood Delta m = "
@@ -840,14 +796,14 @@ def _target_real_line(S) -> list:
 def _target_plan(S, i):
     """'N pairs, H core-hours' for sigma_m = 1e-3 from run ``TARGET[i]``."""
     s = S[TARGET[i]]
-    pairs = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[i]), 1e-3)
+    pairs = pairs_for_sigma(os.path.join(RESULTS, TARGET[i]), 1e-3)
     return f"{pairs:,} pairs, {pairs * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
 
 
 def _target_reach(S):
     """Whether ``TARGET[0]`` on all its pairs is at sigma_m <= 1e-3, and what is left."""
     s = S[TARGET[0]]
-    m, e = _m(s)
+    m, e = m_about(s)
     whole = f"m = {_fmt(m, e)} on all its {s['n_pairs']:,} pairs"
     if e <= 1e-3:
         return f"and at sigma_m <= 1e-3: {whole}"
@@ -858,7 +814,7 @@ def _target_reach(S):
 def _target_left(S):
     """'N pairs, H core-hours' still to run for sigma_m = 1e-3 in ``TARGET[0]``."""
     s = S[TARGET[0]]
-    need = validate.pairs_for_sigma(os.path.join(RESULTS, TARGET[0]), 1e-3)
+    need = pairs_for_sigma(os.path.join(RESULTS, TARGET[0]), 1e-3)
     left = max(0, need - s["n_pairs"])
     return f"{left:,} pairs, {left * 2 * s['seconds_per_object'] / 3600:,.1f} core-hours"
 
@@ -887,24 +843,8 @@ def selection_table() -> list:
 def _leak(s, psf_g2=None):
     """c2 over the PSF's g2 (``sim.psf_shape`` of the ``psf-*`` rows), in per cent."""
     psf_g2 = PSF_SHAPE[1] if psf_g2 is None else psf_g2
-    c, e = _c2(s)
+    c, e = c2_about(s)
     return f"{c * 100 / psf_g2:+.2f} ± {e * 100 / abs(psf_g2):.2f} %"
-
-
-def _two_shears(summaries, stem):
-    """m and c1 from the g1 rows at shears 0.02 and 0.08 (``STEM-g002``, ``STEM-g008``):
-    a single shear along g1 cannot tell c1 from m, two can.  The errors are combined as
-    if independent; the two rows share their first pairs' galaxies (one seed), so they
-    are approximate."""
-    (ga, ma, ea), (gb, mb, eb) = [
-        (summaries[f"{stem}-{g}"]["shear_true"][0], *_m(summaries[f"{stem}-{g}"]))
-        for g in ("g002", "g008")]
-    da, db = ma * ga, mb * gb  # the measured g1 minus the truth
-    m = (db - da) / (gb - ga)
-    c = (da * gb - db * ga) / (gb - ga)
-    m_err = math.hypot(gb * eb, ga * ea) / (gb - ga)
-    c_err = math.hypot(gb * ga * ea, ga * gb * eb) / (gb - ga)
-    return (m, m_err), (c, c_err)
 
 
 def _paired(summaries, a, b):
@@ -923,13 +863,14 @@ def _max_paired(tags, a="psf-{t}-exp-{g}", b="psf-gauss-exp-{g}"):
 
 
 def _mean_of(summaries, prefix, expand="truth"):
-    pts = [_m(s, expand) for n, s in summaries.items() if n.startswith(prefix)]
+    pts = [m_about(s, expand) for n, s in summaries.items() if n.startswith(prefix)]
     mean, err, _, _ = weighted_mean(pts)
     return _fmt(mean, err)
 
 
 def _max_abs_sigma(summaries, prefix):
-    worst = max(abs(_m(s)[0] / _m(s)[1]) for n, s in summaries.items() if n.startswith(prefix))
+    worst = max(abs(m_about(s)[0] / m_about(s)[1]) for n, s in summaries.items()
+                if n.startswith(prefix))
     return f"{worst:.1f}"
 
 
@@ -950,13 +891,13 @@ VALUES = {
     "box_mean": lambda S: _mean_of(S, "fig2box-"),
     "sel_exp15_10": lambda S: _selection("area-exp-s0015", "10"),
     "sel_exp15_15": lambda S: _selection("area-exp-s0015", "15"),
-    "psf_moffat35_g008": lambda S: _fmt(*_m(S["psf-moffat35-exp-g008"])),
-    "psf_gauss_g008": lambda S: _fmt(*_m(S["psf-gauss-exp-g008"])),
-    "psf_gauss_c2": lambda S: _fmt(*_c2(S["psf-gauss-exp-g002"]), scale=1e5),
-    "psf_round_c2": lambda S: _fmt(*_c2(S["psf-gaussround-exp-g002"]), scale=1e5),
-    "psf_round_g002": lambda S: _fmt(*_m(S["psf-gaussround-exp-g002"])),
-    "psf_round_g008": lambda S: _fmt(*_m(S["psf-gaussround-exp-g008"])),
-    "gaussgal_c2": lambda S: _fmt(*_c2(S["psf-gauss-gaussgal-g002"]), scale=1e5),
+    "psf_moffat35_g008": lambda S: _fmt(*m_about(S["psf-moffat35-exp-g008"])),
+    "psf_gauss_g008": lambda S: _fmt(*m_about(S["psf-gauss-exp-g008"])),
+    "psf_gauss_c2": lambda S: _fmt(*c2_about(S["psf-gauss-exp-g002"]), scale=1e5),
+    "psf_round_c2": lambda S: _fmt(*c2_about(S["psf-gaussround-exp-g002"]), scale=1e5),
+    "psf_round_g002": lambda S: _fmt(*m_about(S["psf-gaussround-exp-g002"])),
+    "psf_round_g008": lambda S: _fmt(*m_about(S["psf-gaussround-exp-g008"])),
+    "gaussgal_c2": lambda S: _fmt(*c2_about(S["psf-gauss-gaussgal-g002"]), scale=1e5),
     "gaussgal_dm": lambda S: _paired(S, "psf-gauss-gaussgal-g002",
                                      "psf-gaussround-gaussgal-g002"),
     "psf_model_max": lambda S: _max_paired(("moffat35", "moffat45", "kolmogorov")),
@@ -968,58 +909,58 @@ VALUES = {
                                            "psf-moffat25-exp-g008"),
     "psf_ell_dm002": lambda S: _paired(S, "psf-gauss-exp-g002", "psf-gaussround-exp-g002"),
     "psf_ell_dm008": lambda S: _paired(S, "psf-gauss-exp-g008", "psf-gaussround-exp-g008"),
-    "psfmodel_lm3": lambda S: _fmt(*_m(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
-    "psfmodel_lm3_pix0": lambda S: _fmt(*_m(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
-    "psfmodel_lmfree3": lambda S: _fmt(*_m(S["psfmodel-lm_free3-pixbox-moffat35-exp-g002"])),
+    "psfmodel_lm3": lambda S: _fmt(*m_about(S["psfmodel-lm3-pixbox-moffat35-exp-g002"])),
+    "psfmodel_lm3_pix0": lambda S: _fmt(*m_about(S["psfmodel-lm3-pix0-moffat35-exp-g002"])),
+    "psfmodel_lmfree3": lambda S: _fmt(*m_about(S["psfmodel-lm_free3-pixbox-moffat35-exp-g002"])),
     "psfmodel_lmfree3_dm": lambda S: _paired(S, "psfmodel-lm_free3-pixbox-moffat35-exp-g002",
                                              "psfmodel-lm3-pixbox-moffat35-exp-g002"),
-    "psfmodel_em3": lambda S: _fmt(*_m(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
-    "bigstamp": lambda S: _fmt(*_m(S["bigstamp-moffat35-exp-s0200"])),
+    "psfmodel_em3": lambda S: _fmt(*m_about(S["psfmodel-em3-pix0-moffat35-exp-g002"])),
+    "bigstamp": lambda S: _fmt(*m_about(S["bigstamp-moffat35-exp-s0200"])),
     "bigstamp_dm": lambda S: _paired(S, "bigstamp-moffat35-exp-s0200",
                                      "bigstamp-ctl-moffat35-exp-s0200"),
-    "epochs_n4": lambda S: _fmt(*_m(S["epochs-n4-exp-s0015"])),
-    "epochs_n1": lambda S: _fmt(*_m(S["epochs-n1-exp-s0030"])),
+    "epochs_n4": lambda S: _fmt(*m_about(S["epochs-n4-exp-s0015"])),
+    "epochs_n1": lambda S: _fmt(*m_about(S["epochs-n1-exp-s0030"])),
     "epochs_dm": lambda S: _paired(S, "epochs-n4-exp-s0015", "epochs-n1-exp-s0030"),
-    "wcs_g002": lambda S: _fmt(*_m(S["wcs-moffat35-exp-g002"])),
-    "wcs_g008": lambda S: _fmt(*_m(S["wcs-moffat35-exp-g008"])),
+    "wcs_g002": lambda S: _fmt(*m_about(S["wcs-moffat35-exp-g002"])),
+    "wcs_g008": lambda S: _fmt(*m_about(S["wcs-moffat35-exp-g008"])),
     "wcs_dm002": lambda S: _paired(S, "wcs-moffat35-exp-g002", "psf-moffat35-exp-g002"),
     "wcs_dm008": lambda S: _paired(S, "wcs-moffat35-exp-g008", "psf-moffat35-exp-g008"),
-    "mask_g002": lambda S: _fmt(*_m(S["mask-moffat35-exp-g002"])),
-    "mask_g008": lambda S: _fmt(*_m(S["mask-moffat35-exp-g008"])),
+    "mask_g002": lambda S: _fmt(*m_about(S["mask-moffat35-exp-g002"])),
+    "mask_g008": lambda S: _fmt(*m_about(S["mask-moffat35-exp-g008"])),
     "mask_dm002": lambda S: _paired(S, "mask-moffat35-exp-g002", "wcs-moffat35-exp-g002"),
     "mask_dm008": lambda S: _paired(S, "mask-moffat35-exp-g008", "wcs-moffat35-exp-g008"),
     "mask_gaussgal_dm": lambda S: _paired(S, "mask-gauss-gaussgal-g008",
                                           "wcs-gauss-gaussgal-g008"),
-    "under_g002": lambda S: _fmt(*_m(S["undersampled-moffat35-exp-g002"])),
-    "under_g008": lambda S: _fmt(*_m(S["undersampled-moffat35-exp-g008"])),
+    "under_g002": lambda S: _fmt(*m_about(S["undersampled-moffat35-exp-g002"])),
+    "under_g008": lambda S: _fmt(*m_about(S["undersampled-moffat35-exp-g008"])),
     "under_dm002": lambda S: _paired(S, "undersampled-moffat35-exp-g002",
                                      "psf-moffat35-exp-g002"),
     "under_dm008": lambda S: _paired(S, "undersampled-moffat35-exp-g008",
                                      "psf-moffat35-exp-g008"),
-    "under_m": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35-exp")[0]),
-    "under_c1": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35-exp")[1], scale=1e5),
-    "under5_m": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[0]),
-    "under5_c1": lambda S: _fmt(*_two_shears(S, "undersampled-moffat35ng5-exp")[1],
+    "under_m": lambda S: _fmt(*two_shears(S, "undersampled-moffat35-exp")[0]),
+    "under_c1": lambda S: _fmt(*two_shears(S, "undersampled-moffat35-exp")[1], scale=1e5),
+    "under5_m": lambda S: _fmt(*two_shears(S, "undersampled-moffat35ng5-exp")[0]),
+    "under5_c1": lambda S: _fmt(*two_shears(S, "undersampled-moffat35ng5-exp")[1],
                                 scale=1e5),
-    "psf_moffat35_g002": lambda S: _fmt(*_m(S["psf-moffat35-exp-g002"])),
-    "bd_g002": lambda S: _fmt(*_m(S["bd-moffat35-exp-g002"])),
-    "bd_g008": lambda S: _fmt(*_m(S["bd-moffat35-exp-g008"])),
-    "bd_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[0]),
-    "bd_c1": lambda S: _fmt(*_two_shears(S, "bd-moffat35-exp")[1], scale=1e5),
-    "bd_c2": lambda S: _fmt(*_c2(S["bd-moffat35-exp-g002"]), scale=1e5),
+    "psf_moffat35_g002": lambda S: _fmt(*m_about(S["psf-moffat35-exp-g002"])),
+    "bd_g002": lambda S: _fmt(*m_about(S["bd-moffat35-exp-g002"])),
+    "bd_g008": lambda S: _fmt(*m_about(S["bd-moffat35-exp-g008"])),
+    "bd_m": lambda S: _fmt(*two_shears(S, "bd-moffat35-exp")[0]),
+    "bd_c1": lambda S: _fmt(*two_shears(S, "bd-moffat35-exp")[1], scale=1e5),
+    "bd_c2": lambda S: _fmt(*c2_about(S["bd-moffat35-exp-g002"]), scale=1e5),
     "bd_leak": lambda S: _leak(S["bd-moffat35-exp-g002"]),
-    "bd_dev_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-dev")[0]),
+    "bd_dev_m": lambda S: _fmt(*two_shears(S, "bd-moffat35-dev")[0]),
     "bd_dev_leak": lambda S: _leak(S["bd-moffat35-dev-g002"]),
-    "bd10_m": lambda S: _fmt(*_two_shears(S, "bd10-moffat35-exp")[0]),
+    "bd10_m": lambda S: _fmt(*two_shears(S, "bd10-moffat35-exp")[0]),
     "bd10_leak": lambda S: _leak(S["bd10-moffat35-exp-g002"]),
-    "bdf_g002": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g002"])),
-    "bdf_g008": lambda S: _fmt(*_m(S["bd-moffat35-bdf-g008"])),
-    "bdf_m": lambda S: _fmt(*_two_shears(S, "bd-moffat35-bdf")[0]),
+    "bdf_g002": lambda S: _fmt(*m_about(S["bd-moffat35-bdf-g002"])),
+    "bdf_g008": lambda S: _fmt(*m_about(S["bd-moffat35-bdf-g008"])),
+    "bdf_m": lambda S: _fmt(*two_shears(S, "bd-moffat35-bdf")[0]),
     "bdf_leak": lambda S: _leak(S["bd-moffat35-bdf-g002"]),
     "bdf_cost": lambda S: (f"{S['bd-moffat35-bdf-g002']['seconds_per_object']:.3f} against "
                            f"{S['bd-moffat35-exp-g002']['seconds_per_object']:.3f}"),
-    "bd_exp_s50": lambda S: _fmt(*_m(S["bd-moffat35-exp-s0050"])),
-    "bd_bdf_s50": lambda S: _fmt(*_m(S["bd-moffat35-bdf-s0050"])),
+    "bd_exp_s50": lambda S: _fmt(*m_about(S["bd-moffat35-exp-s0050"])),
+    "bd_bdf_s50": lambda S: _fmt(*m_about(S["bd-moffat35-bdf-s0050"])),
     "bd_s50_dm": lambda S: _paired(S, "bd-moffat35-bdf-s0050", "bd-moffat35-exp-s0050"),
     "expbdf_dm002": lambda S: _paired(S, "exp-moffat35-bdf-g002", "psf-moffat35-exp-g002"),
     "expbdf_dm008": lambda S: _paired(S, "exp-moffat35-bdf-g008", "psf-moffat35-exp-g008"),
@@ -1027,29 +968,29 @@ VALUES = {
     "deep_exp_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-exp')['shape_sigma']:.3f}",
     "deep_bdf_T": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['T_mean']:.2f}",
     "deep_bdf_sigma": lambda S: f"{deep_prior('deep-bdreal-moffat35-bdf')['shape_sigma']:.3f}",
-    "box_exp15": lambda S: _fmt(*_m(S["fig2box-exp-s0015"])),
-    "box_dev15": lambda S: _fmt(*_m(S["fig2box-dev-s0015"])),
-    "box_exp15_sig": lambda S: _sigmas(S["fig2box-exp-s0015"]),
-    "box_dev15_sig": lambda S: _sigmas(S["fig2box-dev-s0015"]),
-    "box_dev10": lambda S: _fmt(*_m(S["fig2box-dev-s0010"])),
-    "box_dev10_sig": lambda S: _sigmas(S["fig2box-dev-s0010"]),
+    "box_exp15": lambda S: _fmt(*m_about(S["fig2box-exp-s0015"])),
+    "box_dev15": lambda S: _fmt(*m_about(S["fig2box-dev-s0015"])),
+    "box_exp15_sig": lambda S: sigmas(S["fig2box-exp-s0015"]),
+    "box_dev15_sig": lambda S: sigmas(S["fig2box-dev-s0015"]),
+    "box_dev10": lambda S: _fmt(*m_about(S["fig2box-dev-s0010"])),
+    "box_dev10_sig": lambda S: sigmas(S["fig2box-dev-s0010"]),
     "box_dev10_pairs": lambda S: f"{S['fig2box-dev-s0010']['n_pairs']:,}",
-    "bdreal_exp": lambda S: _fmt(*_m(S["bdreal-moffat35-exp-g002"])),
-    "bdreal_bdf": lambda S: _fmt(*_m(S["bdreal-moffat35-bdf-g002"])),
+    "bdreal_exp": lambda S: _fmt(*m_about(S["bdreal-moffat35-exp-g002"])),
+    "bdreal_bdf": lambda S: _fmt(*m_about(S["bdreal-moffat35-bdf-g002"])),
     "bdreal_dm": lambda S: _paired(S, "bdreal-moffat35-bdf-g002", "bdreal-moffat35-exp-g002"),
     "bdreal_leak_exp": lambda S: _leak(S["bdreal-moffat35-exp-g002"]),
     "bdreal_leak_bdf": lambda S: _leak(S["bdreal-moffat35-bdf-g002"]),
     "bd_dm002": lambda S: _paired(S, "bd-moffat35-exp-g002", "psf-moffat35-exp-g002"),
-    "under5_g002": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g002"])),
-    "under5_g008": lambda S: _fmt(*_m(S["undersampled-moffat35ng5-exp-g008"])),
+    "under5_g002": lambda S: _fmt(*m_about(S["undersampled-moffat35ng5-exp-g002"])),
+    "under5_g008": lambda S: _fmt(*m_about(S["undersampled-moffat35ng5-exp-g008"])),
     "under5_dm002": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g002",
                                       "undersampled-moffat35-exp-g002"),
     "under5_dm008": lambda S: _paired(S, "undersampled-moffat35ng5-exp-g008",
                                       "undersampled-moffat35-exp-g008"),
-    "wcs_c2": lambda S: _fmt(*_c2(S["wcs-moffat35-exp-g002"]), scale=1e5),
-    "epochs_gs_n4": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n4-exp-s0050"])),
-    "epochs_gs_n1": lambda S: _fmt(*_m(S["epochs-galsim-moffat35-n1-exp-s0100"])),
-    "epochs_gs_c2": lambda S: _fmt(*_c2(S["epochs-galsim-moffat35-n4-exp-s0050"]), scale=1e3),
+    "wcs_c2": lambda S: _fmt(*c2_about(S["wcs-moffat35-exp-g002"]), scale=1e5),
+    "epochs_gs_n4": lambda S: _fmt(*m_about(S["epochs-galsim-moffat35-n4-exp-s0050"])),
+    "epochs_gs_n1": lambda S: _fmt(*m_about(S["epochs-galsim-moffat35-n1-exp-s0100"])),
+    "epochs_gs_c2": lambda S: _fmt(*c2_about(S["epochs-galsim-moffat35-n4-exp-s0050"]), scale=1e3),
     "epochs_gs_dm": lambda S: _paired(S, "epochs-galsim-moffat35-n4-exp-s0050",
                                       "epochs-galsim-moffat35-n1-exp-s0100"),
     "psf_moffat25_dm002": lambda S: _paired(S, "psf-moffat25-exp-g002", "psf-gauss-exp-g002"),
@@ -1110,7 +1051,7 @@ def _order_shift(model, s2n):
 def _order_fixed(S, model, s2n):
     """The committed ``fig2box`` m less the measured shift of the order (errors added in
     quadrature)."""
-    m, e = _m(S[f"fig2box-{model}-s{s2n:04d}"])
+    m, e = m_about(S[f"fig2box-{model}-s{s2n:04d}"])
     d, ed = _order_shift(model, s2n)
     return m - d, math.hypot(e, ed)
 
@@ -1136,7 +1077,7 @@ def order_table(summaries) -> list:
         ratio = 0.5 * (r["jackknife_shuffled"]["m_pool_err"]
                        + r["jackknife_shuffled"]["m_subsets_err"]) / r["plain"]["m_pool_err"]
         lines.append(f"| {m} | {s} | {r['n_pairs']:,} | {_fmt(*_order_shift(m, s))} | "
-                     f"{_fmt(*_m(summaries[f'fig2box-{m}-s{s:04d}']))} | "
+                     f"{_fmt(*m_about(summaries[f'fig2box-{m}-s{s:04d}']))} | "
                      f"{_fmt(*_order_fixed(summaries, m, s))} | "
                      f"{_fmt(d['both'], d['both_err'])} | {ratio:.2f} |")
     return lines + [""]
@@ -1207,7 +1148,7 @@ def _fig2_dev10_order():
     r = ratio_bias.report(os.path.join(RATIO_BIAS, "fig2-dev-s0010-pool1000-split1"))
     d = r["jackknife-jackknife_shuffled"]
     with open(os.path.join(RESULTS, "fig2-dev-s0010", "summary.json")) as fh:
-        m, e = _m(json.load(fh))
+        m, e = m_about(json.load(fh))
     return (d["both"], d["both_err"]), (m - d["both"], math.hypot(e, d["both_err"]))
 
 
@@ -1242,7 +1183,7 @@ def _fixed_points(S):
             if (model, s2n) in ORDER_POINTS and ratio_bias_report(model, s2n, 1000, 1):
                 pts.append(_order_fixed(S, model, s2n))
             else:
-                pts.append(_m(summ))
+                pts.append(m_about(summ))
     return pts
 
 
@@ -1341,12 +1282,12 @@ def _target_values(prefix, pair) -> dict:
 #: exp at S/N 15 with today's settings on galaxies of another seed
 RESEED_EXP15 = "target-posterior-exp-s0015-seed1901"
 VALUES.update({
-    "reseed_exp15_m": lambda S: _fmt(*_m(S[RESEED_EXP15])),
+    "reseed_exp15_m": lambda S: _fmt(*m_about(S[RESEED_EXP15])),
     "reseed_exp15_pairs": lambda S: f"{S[RESEED_EXP15]['n_pairs']:,}",
-    "reseed_exp15_sig": lambda S: _sigmas(S[RESEED_EXP15]),
+    "reseed_exp15_sig": lambda S: sigmas(S[RESEED_EXP15]),
     # the two exp runs at S/N 15 with today's settings (independent galaxies): together
     "exp15_today_mean": lambda S: _fmt(*weighted_mean(
-        [_m(S[n]) for n in (TARGET_EXP15[0], RESEED_EXP15)])[:2]),
+        [m_about(S[n]) for n in (TARGET_EXP15[0], RESEED_EXP15)])[:2]),
     "exp15_today_pairs": lambda S: "{:,}".format(
         sum(S[n]["n_pairs"] for n in (TARGET_EXP15[0], RESEED_EXP15))),
 })
@@ -1363,7 +1304,7 @@ VALUES.update({
     "corr10_b_plain_third": lambda S: _rb10(4, "plain", "b", 1.0 / 3.0),
     "corr10_delta_shift250": lambda S: _rb10(4, "plain-delta", "subsets", -1.0),
     "corr10_jk_shift": lambda S: _rb10(1, "plain-jackknife_shuffled", "both", -1.0),
-    "fig2_dev10_m": lambda S: _fmt(*_m(S["fig2-dev-s0010"])),
+    "fig2_dev10_m": lambda S: _fmt(*m_about(S["fig2-dev-s0010"])),
     "order_fig2_dev10": lambda S: _fmt(*_fig2_dev10_order()[0]),
     "fig2_dev10_fixed": lambda S: _fmt(*_fig2_dev10_order()[1]),
     "corr10_jk_minus_delta": lambda S: _rb10(1, "jackknife_shuffled-delta", "both"),
@@ -1390,8 +1331,8 @@ def _fig1pix(S):
 def _fig1pix_err(S, pick):
     """The smallest or largest (``pick``) error of m among ``fig1pix-*``, its shear and
     pairs."""
-    s = pick(_fig1pix(S), key=lambda s: _m(s)[1])
-    return f"{_m(s)[1] * 1e3:.2f} (g = {s['shear_true'][0]:g}, {s['n_pairs']:,} pairs)"
+    s = pick(_fig1pix(S), key=lambda s: m_about(s)[1])
+    return f"{m_about(s)[1] * 1e3:.2f} (g = {s['shear_true'][0]:g}, {s['n_pairs']:,} pairs)"
 
 
 def _pix_shifts(S, lo, hi):
@@ -1433,12 +1374,12 @@ def _fig2pix_values():
         "fig1pix_n": lambda S: str(len(_fig1pix(S))),
         "fig1pix_mean": lambda S: _mean_of(S, "fig1pix-"),
         "fig1pix_chi2": lambda S: "{2:.1f} for {3}".format(
-            *weighted_mean([_m(s) for s in _fig1pix(S)])),
-        "fig1pix_max_m": lambda S: f"{max(abs(_m(s)[0]) for s in _fig1pix(S)) * 1e3:.2f}",
+            *weighted_mean([m_about(s) for s in _fig1pix(S)])),
+        "fig1pix_max_m": lambda S: f"{max(abs(m_about(s)[0]) for s in _fig1pix(S)) * 1e3:.2f}",
         "fig1pix_err_lo": lambda S: _fig1pix_err(S, min),
         "fig1pix_err_hi": lambda S: _fig1pix_err(S, max),
         "fig1ctl_max_sigma": lambda S: _max_abs_sigma(S, "fig1ctl-"),
-        "fig1ctl_err": lambda S: _span([_m(s)[1] for n, s in S.items()
+        "fig1ctl_err": lambda S: _span([m_about(s)[1] for n, s in S.items()
                                         if n.startswith("fig1ctl-")], ".2f"),
         "fig2_dev_mean5": lambda S: _fmt(*weighted_mean(
             _fig2_points(S, "fig2-", "dev", 23, 123))[:2]),
@@ -1482,7 +1423,7 @@ def _fig2pix_values():
         out[f"pix_dev{s}_first"] = lambda S, a=pix, b=ref: _fmt(_compare(a, b)["m_a"],
                                                                 _compare(a, b)["m_a_err"])
         out[f"pix_dev{s}_all_n"] = lambda S, a=pix: f"{S[a]['n_pairs']:,}"
-        out[f"pix_dev{s}_all"] = lambda S, a=pix: _fmt(*_m(S[a]))
+        out[f"pix_dev{s}_all"] = lambda S, a=pix: _fmt(*m_about(S[a]))
     for s in N4000_S2N:
         out[f"n4000_dm_{s}"] = lambda S, s=s: _fmt_dm(_n4000(s))
         out[f"n4000_pairs_{s}"] = lambda S, s=s: f"{_n4000(s)['n_pairs']:,}"
@@ -1496,22 +1437,16 @@ def _psf_g1_leak(S, shear=None):
     """The elliptical Gaussian PSF's leakage measured in c2 (``psf-gauss-exp-g002``), carried
     over to the PSF's g1: c1 in units of 1e-5, or c1 / ``shear`` (what one shear along g1
     shows as m) in units of 1e-3."""
-    c, e = _c2(S["psf-gauss-exp-g002"])
+    c, e = c2_about(S["psf-gauss-exp-g002"])
     ratio = PSF_SHAPE[0] / PSF_SHAPE[1]
     if shear is None:
         return _fmt(c * ratio, e * abs(ratio), scale=1e5)
     return _fmt(c * ratio / shear, e * abs(ratio) / shear)
 
 
-def _pairs_ratio(S, a, b, count="n_pairs"):
-    """sigma_m^2 x ``count`` (pairs or objects) of run ``a`` over run ``b``'s: how many
-    times the pairs ``a`` needs for ``b``'s sigma_m."""
-    return (_m(S[a])[1] ** 2 * S[a][count]) / (_m(S[b])[1] ** 2 * S[b][count])
-
-
 def _box_plan(model, s2n):
     """The pairs ``validate.py``'s plan gives ``fig2box-MODEL-sNNNN``."""
-    return validate.BOX_PAIRS[(model, s2n)]
+    return BOX_PAIRS[(model, s2n)]
 
 
 def _sig_dm(d):
@@ -1525,7 +1460,7 @@ VALUES.update({
     "psf_gauss_c1": lambda S: _psf_g1_leak(S),
     "psf_ell_exp002": lambda S: _psf_g1_leak(S, 0.02),
     "psf_ell_exp008": lambda S: _psf_g1_leak(S, 0.08),
-    "fig2_exp10_m": lambda S: _fmt(*_m(S["fig2-exp-s0010"])),
+    "fig2_exp10_m": lambda S: _fmt(*m_about(S["fig2-exp-s0010"])),
     "boundary_sig": lambda S: _sig_dm(_boundary()),
     # the share of the two runs' variance that the pairing removes, and the pairs that a
     # paired error of 1e-3 would take, in units of the pairs run
@@ -1539,14 +1474,14 @@ VALUES.update({
     "merge_dev10_pairs": lambda S: f"{_merge('dev-s0010')['n_pairs']:,}",
     "merge_dev10_sig": lambda S: _sig_dm(_merge("dev-s0010")),
     "merge_dev10_tasks": lambda S: str(_merge("dev-s0010")["n_tasks"]),
-    "nc_exp35": lambda S: _fmt(*_m(S["fig2-exp-s0035"])),
-    "nc_indep35": lambda S: _fmt(*_m(S["noisecancel-exp-s0035-independent"])),
-    "nc_pairs_ratio": lambda S: "{:.0f}".format(_pairs_ratio(
+    "nc_exp35": lambda S: _fmt(*m_about(S["fig2-exp-s0035"])),
+    "nc_indep35": lambda S: _fmt(*m_about(S["noisecancel-exp-s0035-independent"])),
+    "nc_pairs_ratio": lambda S: "{:.0f}".format(pairs_ratio(
         S, "noisecancel-exp-s0035-independent", "fig2-exp-s0035")),
-    "modelbias_exp": lambda S: _fmt(*_m(S["modelbias-exp-s1000"])),
-    "modelbias_dev": lambda S: _fmt(*_m(S["modelbias-dev-s1000"]), scale=1e2),
-    "modelbiaspix_exp": lambda S: _fmt(*_m(S["modelbiaspix-exp-s1000"])),
-    "modelbiaspix_dev": lambda S: _fmt(*_m(S["modelbiaspix-dev-s1000"]), scale=1e2),
+    "modelbias_exp": lambda S: _fmt(*m_about(S["modelbias-exp-s1000"])),
+    "modelbias_dev": lambda S: _fmt(*m_about(S["modelbias-dev-s1000"]), scale=1e2),
+    "modelbiaspix_exp": lambda S: _fmt(*m_about(S["modelbiaspix-exp-s1000"])),
+    "modelbiaspix_dev": lambda S: _fmt(*m_about(S["modelbiaspix-dev-s1000"]), scale=1e2),
 })
 
 

@@ -30,9 +30,10 @@ is never removed or rewritten by a run).
 Rules for an existing directory: the science hash (:meth:`~pqrshear.config.Config.hash`)
 must match, else the run is refused naming the keys that differ; a larger ``sim.n_pairs``
 extends the campaign only when asked (``extend``: the size was given explicitly),
-keeping every finished task (:mod:`.plan`); otherwise the campaign is resumed at its own
-size.  A lock keeps two runs out of one directory.  A manifest that cannot be read is
-rebuilt from ``config.yaml`` and the sums files when they agree with the request.
+keeping every finished task (:mod:`pqrshear.campaign.plan`); otherwise the campaign is
+resumed at its own size.  A lock keeps two runs out of one directory.  A manifest that
+cannot be read is rebuilt from ``config.yaml`` and the sums files when they agree with
+the request.
 """
 
 from __future__ import annotations
