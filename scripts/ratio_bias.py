@@ -151,7 +151,7 @@ def report(out: str) -> dict:
     again in a second random order, also ``both``, their mean (the order's effect
     averaged over two shuffles).
     """
-    from pqrshear.estimate import PQRSums
+    from pqrshear.estimate import PQRSums, jackknife_cov
 
     with open(os.path.join(out, CONFIG_NAME)) as fh:
         meta = json.load(fh)
@@ -191,7 +191,7 @@ def report(out: str) -> dict:
 
     value = stat(total)
     jk = np.array([stat(total - parts[:, i]) for i in range(n)])
-    err = np.sqrt((n - 1) / n * np.sum((jk - jk.mean(axis=0)) ** 2, axis=0))
+    err = np.sqrt(np.diag(jackknife_cov(jk)[0]))
     res = {"n_pairs": sum(c["n_pairs"] for c in chunks), "n_chunks": n,
            "pool": meta["pool"], "split": meta["split"],
            "nlike": sum(c["nlike"] for c in chunks)}

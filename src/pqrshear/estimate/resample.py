@@ -28,13 +28,13 @@ def jackknife_cov(replicates):
 
     Parameters
     ----------
-    replicates : array_like, shape (K, 2)
-        Estimates with one group left out each; non-finite rows (a replicate whose sums
-        were singular) are left out.
+    replicates : array_like, shape (K, d)
+        Estimates (a shear: ``d = 2``) with one group left out each; non-finite rows (a
+        replicate whose sums were singular) are left out.
 
     Returns
     -------
-    cov : ndarray, shape (2, 2)
+    cov : ndarray, shape (d, d)
         NaN when fewer than two replicates are finite.
     k : int
         Replicates used.
@@ -43,7 +43,7 @@ def jackknife_cov(replicates):
     reps = reps[np.all(np.isfinite(reps), axis=1)]
     k = reps.shape[0]
     if k < 2:
-        return np.full((2, 2), np.nan), k
+        return np.full((reps.shape[1],) * 2, np.nan), k
     dev = reps - reps.mean(axis=0)
     return (k - 1.0) / k * (dev.T @ dev), k
 
