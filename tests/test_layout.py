@@ -1,5 +1,6 @@
 """The package layout keeps its promises: adapters do not import each other, nobody uses
-another package's private names, the science core never imports the run layer or Dask."""
+another package's private names, the science core never imports the run layer or Dask;
+and no function but a compiled kernel is over 80 lines."""
 
 import ast
 import os
@@ -106,12 +107,16 @@ LONG_FUNCTION_ALLOWED = {
 }
 
 
+#: numba's decorators: what they decorate is compiled (a kernel, exempt from the length)
+COMPILING = ("njit", "jit", "vectorize", "guvectorize", "cfunc", "intrinsic")
+
+
 def _is_compiled(node):
-    """A function decorated with numba's njit / jit / vectorize (a compiled kernel)."""
+    """A function decorated with one of numba's :data:`COMPILING` decorators."""
     for dec in node.decorator_list:
         target = dec.func if isinstance(dec, ast.Call) else dec
         name = target.attr if isinstance(target, ast.Attribute) else getattr(target, "id", "")
-        if name in ("njit", "jit", "vectorize", "guvectorize", "cfunc", "kernel"):
+        if name in COMPILING:
             return True
     return False
 
@@ -127,8 +132,8 @@ def _functions(tree, prefix=""):
 
 
 def _long_functions(modules, limit=MAX_FUNCTION_LINES):
-    """'module:function (N lines)' of every non-compiled function over `limit` lines,
-    counted from its ``def`` to its last line, docstring included."""
+    """``("module.py:qualname", lines)`` of every non-compiled function over ``limit``
+    lines, counted from its ``def`` to its last line, docstring included."""
     out = []
     for rel, tree in modules:
         for qualname, node in _functions(tree):
