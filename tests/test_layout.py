@@ -101,10 +101,7 @@ MAX_FUNCTION_LINES = 80
 
 # Functions allowed over MAX_FUNCTION_LINES for now, as "path/to/module.py:qualname".
 # Each entry is a debt to pay; the lead empties this list.
-LONG_FUNCTION_ALLOWED = {
-    # the Fourier-moment transform; the lead is splitting it (issue 29)
-    os.path.join("moments", "moments.py") + ":deconvolved_transform",
-}
+LONG_FUNCTION_ALLOWED: set = set()
 
 
 #: numba's decorators: what they decorate is compiled (a kernel, exempt from the length)

@@ -183,6 +183,48 @@ def _psf_transform(psf_image, psf_jac, kr, kc):
     return er @ psf_image @ ec.T
 
 
+def _psf_on_grid(psf, shape, kr, kc, keep_r, keep_c, key, psf_cache):
+    """The PSF image's unit-sum transform about its origin on the stamp's sub-grid."""
+    entry = psf_cache.get(key) if psf_cache is not None else None
+    if entry is not None and entry[0] is psf:
+        return entry[1]
+    total = float(psf.image.sum())
+    if not total > 0:
+        raise ObservationError(f"the PSF image sums to {total}: it cannot be normalised",
+                               total)
+    if psf.shape == shape:
+        # same grid: an FFT, moved to the PSF's origin
+        T = np.fft.fft2(psf.image)[np.ix_(keep_r, keep_c)]
+        T = T * np.exp(1j * (kr[:, None] * psf.jacobian.row0
+                             + kc[None, :] * psf.jacobian.col0)) / total
+    else:
+        T = _psf_transform(psf.image, psf.jacobian, kr, kc) / total
+    if psf_cache is not None:
+        if len(psf_cache) > 64:
+            psf_cache.clear()
+        psf_cache[key] = (psf, T)
+    return T
+
+
+def _quality(weight: KSigmaWeight, W, absT, pixel_weight):
+    """Flags and messages of a small PSF transform and of masking; the masked fraction
+    and the mean noise variance of the unmasked pixels."""
+    flags, msgs = 0, []
+    with np.errstate(divide="ignore"):
+        amp = np.where(W > 0, W / absT, 0.0)
+    if not np.all(np.isfinite(amp)) or amp.max(initial=0.0) > weight.max_deconv:
+        flags |= F.MOMENTS_PSF_SMALL
+        msgs.append(f"the PSF transform is too small inside the weight's support: "
+                    f"max W T(0)/|T| = {amp.max(initial=np.inf):.3g} > {weight.max_deconv:g}")
+    masked = float(np.mean(pixel_weight <= 0))
+    if masked > weight.max_masked:
+        flags |= F.MOMENTS_MASKED
+        msgs.append(f"{100 * masked:.2f} % of the pixels are masked (zero weight), more than "
+                    f"{100 * weight.max_masked:.2f} %: the stationary covariance is not valid")
+    noise_var = float(np.mean(1.0 / pixel_weight[pixel_weight > 0]))
+    return flags, msgs, masked, noise_var
+
+
 def deconvolved_transform(obs, weight: KSigmaWeight, radius_factor: float = 1.0,
                           psf_cache: dict | None = None) -> KData:
     """The stamp's transform divided by its PSF's, on the grid inside ``radius_factor kmax``.
@@ -242,40 +284,13 @@ def deconvolved_transform(obs, weight: KSigmaWeight, radius_factor: float = 1.0,
     D = D * np.exp(1j * (kr[:, None] * jac.row0 + kc[None, :] * jac.col0))
     # keyed by the PSF object (kept in the entry, so that its id cannot be reused) and grid
     key = (id(psf), nrow, ncol, radius_factor, kmax, jac.astuple()[2:])
-    entry = psf_cache.get(key) if psf_cache is not None else None
-    T = entry[1] if entry is not None and entry[0] is psf else None
-    if T is None:
-        total = float(psf.image.sum())
-        if not total > 0:
-            raise ObservationError(f"the PSF image sums to {total}: it cannot be normalised",
-                                   total)
-        if psf.shape == obs.shape:
-            # same grid: an FFT, moved to the PSF's origin
-            T = np.fft.fft2(psf.image)[np.ix_(keep_r, keep_c)]
-            T = T * np.exp(1j * (kr[:, None] * psf.jacobian.row0
-                                 + kc[None, :] * psf.jacobian.col0)) / total
-        else:
-            T = _psf_transform(psf.image, psf.jacobian, kr, kc) / total
-        if psf_cache is not None:
-            if len(psf_cache) > 64:
-                psf_cache.clear()
-            psf_cache[key] = (psf, T)
+    T = _psf_on_grid(psf, obs.shape, kr, kc, keep_r, keep_c, key, psf_cache)
     ku, kv, D, T = ku[inside], kv[inside], D[inside], T[inside]
     absT = np.abs(T)
-    W = weight(ku * ku + kv * kv)
-    with np.errstate(divide="ignore"):
-        amp = np.where(W > 0, W / absT, 0.0)
-    if not np.all(np.isfinite(amp)) or amp.max(initial=0.0) > weight.max_deconv:
-        flags |= F.MOMENTS_PSF_SMALL
-        msgs.append(f"the PSF transform is too small inside the weight's support: "
-                    f"max W T(0)/|T| = {amp.max(initial=np.inf):.3g} > {weight.max_deconv:g}")
-    w = obs.weight
-    masked = float(np.mean(w <= 0))
-    if masked > weight.max_masked:
-        flags |= F.MOMENTS_MASKED
-        msgs.append(f"{100 * masked:.2f} % of the pixels are masked (zero weight), more than "
-                    f"{100 * weight.max_masked:.2f} %: the stationary covariance is not valid")
-    noise_var = float(np.mean(1.0 / w[w > 0]))
+    more_flags, more_msgs, masked, noise_var = _quality(weight, weight(ku * ku + kv * kv),
+                                                        absT, obs.weight)
+    flags |= more_flags
+    msgs += more_msgs
     with np.errstate(divide="ignore", invalid="ignore"):
         I = np.where(absT > 0, D / T, 0.0)
         inv_T2 = np.where(absT > 0, 1.0 / (absT * absT), np.inf)
