@@ -1,6 +1,8 @@
 """The ``pqrshear`` command line: ``run``, ``summarize``, ``pack``, ``plot``, ``config``, and
 for real data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`) and
-``templates`` (:mod:`pqrshear.data.templates`).
+``templates``: the template set of ``method: moments`` from a deep file
+(:mod:`pqrshear.data.templates`) or a campaign's population
+(:mod:`pqrshear.campaign.templates`).
 
 ``main(argv) -> int`` is the whole interface (``pqrshear = "pqrshear.cli:main"``), so it
 is tested without a subprocess.  Exit status: 0 success, 1 some tasks failed, 2 a bad
@@ -27,7 +29,6 @@ import sys
 
 from . import __version__
 from .data.cli import add_data_commands, override_arg
-from .data.templates import add_templates_command
 from .errors import PqrshearError
 
 __all__ = ["main", "build_parser"]
@@ -77,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "every run, e.g. truth,iterate (default: each run's estimate.expand)")
 
     add_data_commands(sub)  # measure, fit-prior, shear: real data (pqrshear.data.cli)
-    add_templates_command(sub)  # templates of method moments (pqrshear.data.templates)
+    _add_templates(sub)  # templates of method moments
 
     c = sub.add_parser("config", help="print the resolved configuration and its hash")
     c.add_argument("config", nargs="?", help="YAML configuration (default: the built-in "
@@ -90,6 +91,25 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--for", dest="command_for", choices=("run", "measure"), default="run",
                    help="which command's configuration CONFIG is (default run)")
     return p
+
+
+def _add_templates(sub) -> None:
+    t = sub.add_parser("templates", help="build the template set of method moments from a "
+                       "deep file or the simulator", description=_cmd_templates.__doc__)
+    t.add_argument("deep", nargs="?", metavar="DEEP", help="deep (noiseless or much deeper) "
+                   "MEDS or stamp file; without it: the population of the campaign --config")
+    t.add_argument("--out", required=True, help="template FITS file to write")
+    t.add_argument("--config", help="YAML configuration: a measure configuration with DEEP "
+                   "(its moments.* and expansion points), else a campaign's")
+    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   type=override_arg, help="override a configuration key, repeatable (e.g. "
+                   "moments.sigma=0.6)")
+    t.add_argument("--rotations", type=int, metavar="N", help="turns of each stamp by "
+                   "180/N degrees (moments.rotations)")
+    t.add_argument("--parity", action="store_true", help="also each stamp's mirror image "
+                   "(moments.parity)")
+    t.add_argument("--overwrite", action="store_true", help="replace an existing --out")
+    t.add_argument("--quiet", action="store_true", help="print only errors")
 
 
 def _worker_count(text: str) -> int:
@@ -201,6 +221,42 @@ def _cmd_plot(args) -> int:
     return 0
 
 
+def _cmd_templates(args) -> int:
+    """Build the template set of the Fourier-moment method (method moments): from a deep
+    MEDS or stamp file (DEEP, at a measure configuration's expansion points), or from a
+    campaign's simulated population (--config CAMPAIGN.yaml without DEEP).  Too few
+    templates (moments.min_templates) is refused saying how many stamps are needed."""
+    import time
+
+    from .data.runner import check_output_path
+
+    t0 = time.perf_counter()
+    over = list(args.overrides)
+    if args.rotations is not None:
+        over.append(f"moments.rotations={args.rotations}")
+    if args.parity:
+        over.append("moments.parity=true")
+    out = check_output_path(args.out, [p for p in (args.deep, args.config) if p],
+                            args.overwrite)
+    if args.deep:
+        from .config import load_measure_config
+        from .data.templates import templates_from_file
+
+        # the file being written is the set this configuration names (method moments)
+        cfg = load_measure_config(args.config, over + [f"moments.templates={json.dumps(out)}"])
+        ts, report = templates_from_file(args.deep, out, cfg, overwrite=args.overwrite)
+    else:
+        from .campaign.templates import build_campaign_templates
+        from .config import load_config
+
+        ts, report, _ = build_campaign_templates(load_config(args.config, over), out,
+                                                 overwrite=args.overwrite)
+    if not args.quiet:
+        print(f"{out}: {report.summary()} at {len(ts.points)} expansion points, weight "
+              f"sigma {ts.weight.sigma:g} N {ts.weight.N}, in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
 def _cmd_config(args) -> int:
     from .config import Config, MeasureConfig, load_config, load_measure_config
 
@@ -238,7 +294,7 @@ def main(argv=None) -> int:
     printable_output()
     handler = getattr(args, "handler", None) or {
         "run": _cmd_run, "summarize": _cmd_summarize, "pack": _cmd_pack, "plot": _cmd_plot,
-        "config": _cmd_config}[args.command]
+        "config": _cmd_config, "templates": _cmd_templates}[args.command]
     try:
         return handler(args)
     except PqrshearError as exc:

@@ -119,16 +119,10 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
             report.wall_s = time.perf_counter() - t0
             return report
         chash = config.hash()
-        show = config.run.progress if progress is None else progress
-        context = campaign_method_context(config, store.path, report.notes,
-                                          say=_say(stream) if show else None)
+        context = _method_context(config, store.path, report, progress, stream)
         ex = executor or make_executor(config.run, n_workers=n_workers, scheduler=scheduler)
         report.executor = ex.description
-        bar = Progress(len(todo), "tasks", 2 * config.run.pairs_per_task, enabled=show,
-                       stream=stream)
-        notice = compile_notice()
-        if notice and show:
-            bar.write(notice)
+        bar = _task_progress(config, len(todo), progress, stream)
 
         def on_result(i, status, payload):
             report.n_run += 1
@@ -151,10 +145,28 @@ def run_campaign(config: Config, out, *, extend: bool = False, executor=None,
         store.unlock()
 
 
-def _say(stream):
+def _method_context(config: Config, path, report: RunReport, progress, stream) -> dict:
+    """What the tasks add to the configuration to build the method (the template set of
+    method moments, built here for ``templates: auto``; a line on ``stream`` first when
+    progress is shown)."""
+    show = config.run.progress if progress is None else progress
+
     def say(text: str) -> None:
         print(f"pqrshear: {text}", file=stream or sys.stderr, flush=True)
-    return say
+
+    return campaign_method_context(config, path, report.notes, say=say if show else None)
+
+
+def _task_progress(config: Config, n_tasks: int, progress: bool | None, stream) -> Progress:
+    """The tasks' progress bar (``run.progress`` unless ``progress`` says), opening with the
+    numba compile notice when there is one."""
+    show = config.run.progress if progress is None else progress
+    bar = Progress(n_tasks, "tasks", 2 * config.run.pairs_per_task, enabled=show,
+                   stream=stream)
+    notice = compile_notice()
+    if notice and show:
+        bar.write(notice)
+    return bar
 
 
 def _write_error(path, exc: OSError) -> str:

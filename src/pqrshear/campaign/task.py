@@ -34,7 +34,7 @@ from .. import flags as F
 from ..config import Config
 from ..errors import ConfigError, RunError
 from ..estimate import BlockSums
-from ..estimate.points import CENTER_INDEX, N_POINTS, expand_table, expansion_points
+from ..estimate.points import CENTER_INDEX, N_POINTS, expand_table
 from ..io.columns import Column
 from ..methods import MethodResult, make_method
 from ..methods.fit import fit_values
@@ -186,9 +186,9 @@ def population_prior(config: Config):
 
 
 def half_points(config: Config, sign: float = 1.0) -> np.ndarray:
-    """The expansion points of the ``+shear`` half (``sign`` 1) or the ``-shear`` half."""
-    center = np.asarray(config.stencil_center, dtype=np.float64)
-    return expansion_points(sign * center, config.estimate.stencil_step)
+    """The expansion points of the ``+shear`` half (``sign`` 1) or the ``-shear`` half
+    (:meth:`pqrshear.config.Config.half_points`)."""
+    return config.half_points(sign)
 
 
 def measure_pair(config: Config, pair_id: int, rng: np.random.Generator, method=None):

@@ -51,16 +51,9 @@ def template_rng(seed: int) -> np.random.Generator:
 
 def campaign_points(config: Config) -> np.ndarray:
     """Every expansion point a campaign measures at: the ``+shear`` half's stencil, then
-    (``sim.paired_shear``) the ``-shear`` half's points it does not share."""
-    from .task import half_points
-
-    points = half_points(config, 1.0)
-    if config.sim.paired_shear:
-        minus = half_points(config, -1.0)
-        new = [p for p in minus if not np.any(np.all(np.abs(points - p) < 1e-12, axis=1))]
-        if new:
-            points = np.concatenate([points, np.array(new)])
-    return points
+    (``sim.paired_shear``) the ``-shear`` half's points it does not share
+    (:meth:`pqrshear.config.Config.expansion_points`)."""
+    return config.expansion_points()
 
 
 def _template_spec(config: Config):

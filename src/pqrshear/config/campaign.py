@@ -220,6 +220,30 @@ class Config(ConfigTree):
         c = self.estimate.center
         return tuple(self.sim.shear) if c == TRUTH else tuple(c)
 
+    def half_points(self, sign: float = 1.0):
+        """The (10, 2) expansion points of the ``+shear`` half (``sign`` 1: zero, then the
+        stencil about :attr:`stencil_center`) or of the ``-shear`` half (about minus it)."""
+        import numpy as np
+
+        from ..estimate.points import expansion_points
+
+        center = np.asarray(self.stencil_center, dtype=np.float64)
+        return expansion_points(sign * center, self.estimate.stencil_step)
+
+    def expansion_points(self):
+        """Every expansion point the campaign measures at: the ``+shear`` half's, then
+        (``sim.paired_shear``) those of the ``-shear`` half it does not share (zero is
+        shared: 19 points)."""
+        import numpy as np
+
+        points = self.half_points(1.0)
+        if self.sim.paired_shear:
+            new = [p for p in self.half_points(-1.0)
+                   if not np.any(np.all(np.abs(points - p) < 1e-12, axis=1))]
+            if new:
+                points = np.concatenate([points, np.array(new)])
+        return points
+
     @property
     def shape_sigma(self) -> float:
         """The estimator's BA14 width (``prior.shape_sigma``, ``sim``: ``sim.shape_sigma``)."""

@@ -143,6 +143,13 @@ class MeasureConfig(ConfigTree):
     def stencil_center(self) -> tuple:
         return tuple(self.estimate.center)
 
+    def expansion_points(self):
+        """The (10, 2) expansion points: zero, then the stencil about
+        :attr:`stencil_center` (``estimate.stencil_step``)."""
+        from ..estimate.points import expansion_points
+
+        return expansion_points(self.stencil_center, self.estimate.stencil_step)
+
     @property
     def shape_sigma(self) -> float:
         return float(self.prior.shape_sigma)

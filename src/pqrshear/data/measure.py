@@ -42,7 +42,7 @@ import numpy as np
 from .. import flags as F
 from ..config import MeasureConfig
 from ..errors import PqrshearValueError
-from ..estimate.points import expand_table, expansion_points
+from ..estimate.points import expand_table
 from ..io.columns import Column
 from ..methods import make_method
 from ..methods.rows import (
@@ -99,8 +99,9 @@ def rows_dtype(cfg: MeasureConfig | None = None) -> np.dtype:
 
 
 def measure_points(cfg: MeasureConfig) -> np.ndarray:
-    """The (10, 2) expansion shears of a configuration: zero, then the stencil about s0."""
-    return expansion_points(cfg.stencil_center, cfg.estimate.stencil_step)
+    """The (10, 2) expansion shears of a configuration: zero, then the stencil about s0
+    (:meth:`pqrshear.config.MeasureConfig.expansion_points`)."""
+    return cfg.expansion_points()
 
 
 def object_rng(seed: int, index: int) -> np.random.Generator:

@@ -96,15 +96,17 @@ def templates_at(templates: TemplateSet, points) -> TemplateSet:
     if len(idx) == len(templates.points) and np.array_equal(idx, np.arange(len(idx))):
         return templates
     return TemplateSet(templates.weight, templates.points[idx], templates.m[:, idx],
-                       templates.dm[:, idx], templates.d2m[:, idx], templates.shift[:, idx])
+                       templates.dm[:, idx], templates.d2m[:, idx], templates.shift[:, idx],
+                       log_weight=templates.log_weight)
 
 
 def templates_digest(templates: TemplateSet) -> str:
-    """16 hex digits of the sha256 of a set's weight, points and moments (identifies the
-    set a catalog was measured with)."""
+    """16 hex digits of the sha256 of a set's weight, points, moments and population
+    weights (identifies the set a catalog was measured with)."""
     h = hashlib.sha256()
     h.update(repr((templates.weight.sigma, templates.weight.N)).encode())
-    for a in (templates.points, templates.m, templates.dm, templates.d2m):
+    for a in (templates.points, templates.m, templates.dm, templates.d2m,
+              templates.log_weight):
         h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
     return h.hexdigest()[:16]
 
@@ -293,7 +295,7 @@ class MomentMethod:
                        np.ascontiguousarray(np.linalg.inv(cov)),
                        np.ascontiguousarray(sampler.templates.m), cand,
                        float(self.sigma_cut) ** 2, keep)
-        return keep[:n]
+        return np.sort(keep[:n])  # one summation order, whatever the tree's
 
     def measure(self, obs, points, rng=None) -> MethodResult:
         """Moments of ``obs`` and their P, Q, R at ``points`` (some or all of the
@@ -338,16 +340,9 @@ class MomentMethod:
 
 
 def config_points(config) -> np.ndarray:
-    """Every expansion point a configuration measures at: a measurement's stencil, or a
-    campaign's (both halves with ``sim.paired_shear``:
-    :func:`pqrshear.campaign.templates.campaign_points`)."""
-    if hasattr(config, "sim"):
-        from ..campaign.templates import campaign_points
-
-        return campaign_points(config)
-    from ..estimate.points import expansion_points
-
-    return expansion_points(config.stencil_center, config.estimate.stencil_step)
+    """Every expansion point a configuration measures at (its ``expansion_points()``: a
+    measurement's stencil, or a campaign's, both halves with ``sim.paired_shear``)."""
+    return np.asarray(config.expansion_points(), dtype=np.float64)
 
 
 def _name(source) -> str:
