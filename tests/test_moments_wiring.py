@@ -299,3 +299,20 @@ def test_measure_refuses_templates_of_another_weight_or_points(stamp_files, tmp_
     with pytest.raises(TemplateError, match="other expansion points"):
         run_campaign(_campaign(moments={"templates": t}), tmp_path / "camp")
     assert not (tmp_path / "camp").exists()
+
+
+def test_templates_from_a_meds_file_count_what_is_left_out(tmp_path, capsys):
+    """MEDS input through measure's reader (the coadd cutout): 12 blobs in arcsec; a
+    weight too narrow for the pixels leaves every stamp out, counted by reason."""
+    from helpers import meds_hdus, write
+
+    meds = write(meds_hdus(n=12), tmp_path / "deep.meds.fits")
+    out = str(tmp_path / "t.fits")
+    base = ["templates", meds, "--out", out, "--set", "moments.min_templates=10"]
+    assert main(base + ["--set", "moments.sigma=2.0"]) == 0
+    assert "12 templates from 12 of 12 stamps" in capsys.readouterr().out
+    assert TemplateSet.read(out).points.shape == (10, 2)
+    assert main(base + ["--set", "moments.sigma=0.1", "--overwrite"]) == 2
+    err = capsys.readouterr().err
+    assert "0 templates from 0 of 12 stamps" in err and "left out: 12 BAD_INPUT" in err
+    assert TemplateSet.read(out).weight.sigma == 2.0  # the refused build replaced nothing

@@ -53,21 +53,18 @@ def templates_from_file(deep, out, cfg=None, overwrite: bool = False):
     from ..config import load_measure_config
     from ..moments.build import build_templates, write_templates
     from .measure import measure_points
-    from .runner import check_output_path
-    from .sources import input_kind, open_stamps
+    from .runner import _open_source, check_output_path
+    from .sources import input_kind
 
     cfg = load_measure_config() if cfg is None else cfg
     deep = os.path.abspath(os.fspath(deep))
     meds = input_kind(deep) == "meds"
-    opts = {"psf_file": cfg.input.psf_file}
-    if meds:
-        opts["mask_neighbours"] = cfg.input.mask_neighbours
     out = check_output_path(out, [deep] + ([cfg.input.psf_file] if cfg.input.psf_file else []),
                             overwrite)
     m = cfg.moments
     weight = m.weight()
     points = measure_points(cfg)
-    source = open_stamps(deep, "meds" if meds else "stamps", **opts)
+    source = _open_source(cfg, deep, meds)  # measure's reader, with input.*
     try:
         read_opts = {"cutout": cfg.input.cutout, "epochs": "coadd"} if meds else {}
         identity = source.identity()
