@@ -3,8 +3,9 @@
 With ``moments.templates: auto`` a campaign draws its templates from the population it
 simulates, independently of its targets: ``moments.n_templates`` galaxies from the stream
 ``SeedSequence(seed, spawn_key=TEMPLATE_SPAWN_KEY)`` (no pair's stream: those have
-two-element keys, :mod:`.plan`), each rendered without noise at zero shear by the
-simulation's backend on its nominal PSF and pixel grid (drawn with the pixel), and made
+two-element keys, :mod:`pqrshear.campaign.plan`), each rendered without noise at zero
+shear by the simulation's backend on its nominal PSF and pixel grid (drawn with the
+pixel), and made
 into ``moments.rotations x (1 + moments.parity)`` templates at the expansion points of
 both halves of the campaign (the stencil about ``+shear`` and, with ``sim.paired_shear``,
 about ``-shear``).  The set is built once, before the first task, into
