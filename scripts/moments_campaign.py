@@ -39,10 +39,23 @@ from validate_moments import (
 )
 
 from pqrshear import Jacobian, Observation
-from pqrshear.moments import KSigmaWeight, MomentMethod, TemplateSampler, TemplateSet
+from pqrshear.moments import (
+    FluxSelection,
+    KSigmaWeight,
+    MomentMethod,
+    TemplateSampler,
+    TemplateSet,
+    dropped_terms,
+    measure_moments,
+)
 
 GROUPS_PER_CHUNK = 10
 VARIANTS = ("main", "no_centroid_density", "true_centre")
+#: with --select-snr: every target cut at M_F >= snr * sigma_F, dropped ones with the
+#: selection term, and the same kept targets with the dropped ones left out (the control)
+#: and "selected_field": the kept targets with the field's expected-count term, the
+#: likelihood of detections in a field, -sum over placed targets of P_sel(g) (docs)
+SELECTION_VARIANTS = ("selected", "selected_no_term", "selected_field")
 
 
 def _terms(n_obj):
@@ -50,11 +63,19 @@ def _terms(n_obj):
             np.zeros((2, n_obj, 3, 2, 2)))
 
 
-def measure_chunk(chunk, args, method, control, sigma_n, points):
+def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None):
     """Per-group sums of one chunk of ``args.chunk_pairs`` ring pairs."""
+    dropped = {}
+    n_cut = np.zeros(2, dtype=np.int64)
     rng = np.random.default_rng([args.seed, chunk])
     n = args.chunk_pairs
-    terms = {v: _terms(2 * n) for v in (VARIANTS if args.controls else VARIANTS[:1])}
+    names = list(VARIANTS if args.controls else VARIANTS[:1])
+    if selection is not None:
+        names += SELECTION_VARIANTS
+    terms = {v: _terms(2 * n) for v in names}
+    # the expected-count term of each placed target: -dP_sel and +d2P_sel (per run, point)
+    field_q = np.zeros((2, 2 * n, 3, 2))
+    field_c = np.zeros((2, 2 * n, 3, 2, 2))
     flags = np.zeros((2, 2 * n), dtype=np.int64)
     n_used = np.zeros((2, 2 * n), dtype=np.int64)
     weight = method.weight
@@ -80,6 +101,26 @@ def measure_chunk(chunk, args, method, control, sigma_n, points):
                     continue
                 for k, arr in enumerate(terms["main"]):
                     arr[run_i, i] = res.terms[k]
+                if selection is not None:
+                    kept = selection.keeps(res.values["moments"][0])
+                    sigma_flux = float(np.sqrt(res.values["moments_cov"][0, 0]))
+                    drop = dropped.get(sigma_flux)
+                    if drop is None:
+                        drop = dropped[sigma_flux] = dropped_terms(method.templates,
+                                                                   selection, sigma_flux)
+                    cut = res.terms if kept else drop
+                    # a left-out target: P = 1, Q = R = 0 adds nothing to the sums
+                    none = (1.0, 0.0, 0.0)
+                    for k in range(3):
+                        terms["selected"][k][run_i, i] = cut[k]
+                        left = res.terms[k] if kept else none[k]
+                        terms["selected_no_term"][k][run_i, i] = left
+                        terms["selected_field"][k][run_i, i] = left
+                    # d(1 - P_sel) = -dP_sel: the term -P_sel(g) has gradient -dP_sel =
+                    # drop's Q and curvature -d2(-P_sel) = d2P_sel = -drop's R
+                    field_q[run_i, i] = drop[1]
+                    field_c[run_i, i] = -drop[2]
+                    n_cut[run_i] += not kept
                 if args.controls:
                     even, cov = res.values["moments"][:4], res.values["moments_cov"]
                     out = control.pqr(even, cov)
@@ -90,10 +131,15 @@ def measure_chunk(chunk, args, method, control, sigma_n, points):
                         arr[run_i, i] = out[k]
     cpu = time.process_time() - t0
     groups = np.array_split(np.arange(n), GROUPS_PER_CHUNK)
-    save = {"cpu_s": cpu, "n_used": np.percentile(n_used, [10, 50, 90])}
+    save = {"cpu_s": cpu, "n_used": np.percentile(n_used, [10, 50, 90]), "n_cut": n_cut}
     fl, counts = np.unique(flags, return_counts=True)
     save["flag_values"], save["flag_counts"] = fl, counts
     sums = {v: pair_sums(P, Q, R, n) for v, (P, Q, R) in terms.items()}
+    if selection is not None:
+        sqp, scurv, k = sums["selected_field"]
+        for run_i, idx in enumerate((1, 2)):
+            sqp[run_i] += field_q[run_i, :, idx].reshape(n, 2, 2).sum(axis=1)
+            scurv[run_i] += field_c[run_i, :, idx].reshape(n, 2, 2, 2).sum(axis=1)
     # every variant on the pairs usable in all, so that their differences are paired
     keep = np.logical_and.reduce([k for _, _, k in sums.values()])
     for v, (sqp, scurv, _) in sums.items():
@@ -146,6 +192,7 @@ def summarise(out_dir, variants):
         for f, c in zip(d["flag_values"], d["flag_counts"], strict=True):
             flags[int(f)] = flags.get(int(f), 0) + int(c)
     summary["flags"] = {str(k): v for k, v in sorted(flags.items())}
+    summary["targets_cut"] = int(sum(d["n_cut"].sum() for d in data))
     summary["n_templates_used_median"] = float(np.median([d["n_used"][1] for d in data]))
     return summary
 
@@ -160,6 +207,8 @@ def main(argv=None):
     ap.add_argument("--template-file", required=True)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--controls", action="store_true")
+    ap.add_argument("--select-snr", type=float, default=None,
+                    help="cut targets at flux moment M_F >= this times sigma_F")
     ap.add_argument("--flux-copies", type=int, default=1)
     ap.add_argument("--flux-spread", type=float, default=1.0)
     ap.add_argument("--flux-seed", type=int, default=9,
@@ -186,6 +235,16 @@ def main(argv=None):
     method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
     sigma_n = noise_sigma(args.snr)
     control = None
+    selection = None
+    if args.select_snr is not None:
+        # the cut in flux-moment units: the mean, round galaxy's sigma_F on a unit WCS
+        jac = Jacobian.centred((STAMP, STAMP))
+        probe = measure_moments(Observation(render(profile(1.6, 1.0, 0.0, 0.0), jac),
+                                            weight=np.full((STAMP, STAMP), sigma_n ** -2),
+                                            jacobian=jac, psf=psf_observation(jac)),
+                                method.weight)
+        selection = FluxSelection(f_min=args.select_snr * np.sqrt(probe.cov_even[0, 0]))
+        meta["f_min"] = selection.f_min
     for chunk in range(args.chunks):
         path = os.path.join(args.out, f"chunk_{chunk:04d}.npz")
         if os.path.exists(path):
@@ -200,12 +259,12 @@ def main(argv=None):
             chol = method._sampler._chol
             control = TemplateSampler(templates, chol @ chol.T, args.sigma_cut,
                                       centroid_density=False)
-        save = measure_chunk(chunk, args, method, control, sigma_n, points)
+        save = measure_chunk(chunk, args, method, control, sigma_n, points, selection)
         tmp = path + ".tmp.npz"
         np.savez(tmp, **save)
         os.replace(tmp, path)
         print(f"chunk {chunk}: {save['cpu_s']:.0f} s", flush=True)
-    summary = summarise(args.out, VARIANTS)
+    summary = summarise(args.out, VARIANTS + SELECTION_VARIANTS)
     summary.update(meta)
     text = json.dumps(summary, indent=1)
     with open(os.path.join(args.out, "summary.json"), "w") as fh:

@@ -320,3 +320,85 @@ def test_rotated_set_is_isotropic_and_stored_rotations_agree():
     np.testing.assert_allclose(resp[0, 0], resp[1, 1], rtol=1e-12)
     with pytest.raises(TemplateError, match="positive integer"):
         orientations(0)
+
+
+def test_selection_probability_is_monte_carlo_and_its_derivatives_finite_differences(
+        template_set):
+    """P_sel of a flux window against the fraction of 400,000 Monte Carlo targets (template
+    drawn by its weight, M_F with the targets' noise) kept, within 4 binomial standard
+    errors; its gradient and Hessian at zero against central differences over the points
+    1e-3 away (relative error ~h^2, allowed 1e-4); a dropped target's terms are those of
+    1 - P_sel.  Random template weights check the weighting."""
+    from dataclasses import replace
+
+    from pqrshear.moments import FluxSelection, dropped_terms, selection_probability
+
+    ts, _ = template_set
+    rng = np.random.default_rng(5)
+    ts = replace(ts, log_weight=rng.normal(0.0, 0.5, len(ts)))
+    mf = ts.m[:, 0, 0]
+    sigma = 0.1 * np.median(mf)
+    sel = FluxSelection(np.percentile(mf, 30), np.percentile(mf, 90))
+    P, Q, R = selection_probability(ts, sel, sigma)
+    w = np.exp(ts.log_weight)
+    n_mc = 400_000
+    pick = rng.choice(len(ts), n_mc, p=w / w.sum())
+    drawn = mf[pick] + rng.normal(0.0, sigma, n_mc)
+    frac = np.mean((drawn >= sel.f_min) & (drawn <= sel.f_max))
+    se = np.sqrt(frac * (1 - frac) / n_mc)
+    print(f"P_sel {P[0]:.5f}, Monte Carlo {frac:.5f} +- {se:.5f}")
+    assert abs(P[0] - frac) < 4 * se
+    h = ts.points[1, 0]
+    q_fd = np.array([(P[1] - P[2]) / (2 * h), (P[3] - P[4]) / (2 * h)])
+    np.testing.assert_allclose(Q[0], q_fd, rtol=0, atol=1e-4 * np.abs(Q[0]).max())
+    r_fd = np.array([(Q[1] - Q[2]) / (2 * h), (Q[3] - Q[4]) / (2 * h)])
+    np.testing.assert_allclose(R[0], r_fd, rtol=0, atol=1e-4 * np.abs(R[0]).max())
+    Pd, Qd, Rd = dropped_terms(ts, sel, sigma)
+    np.testing.assert_allclose(Pd, 1 - P)
+    np.testing.assert_allclose(Qd, -Q)
+    # one-sided cuts: the open bound contributes 1 or 0 and nothing else
+    lower = selection_probability(ts, FluxSelection(f_min=sel.f_min), sigma)
+    upper = selection_probability(ts, FluxSelection(f_max=sel.f_max), sigma)
+    np.testing.assert_allclose(lower[0] + upper[0] - 1.0, P, atol=1e-12)
+
+
+def test_flux_selection_refuses_bad_bounds():
+    from pqrshear.moments import FluxSelection
+
+    for lo, hi in ((1.0, 1.0), (2.0, 1.0), (np.nan, 1.0), (-np.inf, np.inf)):
+        with pytest.raises(TemplateError, match="flux selection"):
+            FluxSelection(lo, hi)
+    sel = FluxSelection(f_min=0.5)
+    assert sel.keeps(0.5) and not sel.keeps(0.49)
+    assert sel.header()["SELFMAX"][0] == "inf"
+
+
+def test_moment_method_gives_dropped_targets_the_selection_terms(template_set):
+    """A target whose flux moment fails the cut keeps its moments, gets NOT_SELECTED (not a
+    drop flag) and the P, Q, R of 1 - P_sel at its flux noise; one that passes is
+    measured as without a cut; the cut is in the header."""
+    from pqrshear.moments import FluxSelection, dropped_terms
+
+    ts, obs = template_set
+    img = obs[3].image
+    sigma_n = np.sqrt((img ** 2).sum()) / 30.0
+    noisy = Observation(img + np.random.default_rng(4).normal(0, sigma_n, img.shape),
+                        weight=np.full(img.shape, 1.0 / sigma_n ** 2),
+                        jacobian=obs[3].jacobian, psf=obs[3].psf)
+    plain = MomentMethod(ts, min_templates=50).measure(noisy, ts.points)
+    mf = plain.values["moments"][0]
+    below = MomentMethod(ts, min_templates=50, selection=FluxSelection(f_min=1.01 * mf))
+    res = below.measure(noisy, ts.points)
+    assert res.flags & flags.NOT_SELECTED and not res.flags & flags.DEFAULT_DROP_MASK
+    sigma_flux = np.sqrt(res.values["moments_cov"][0, 0])
+    for got, want in zip(res.terms, dropped_terms(ts, below.selection, sigma_flux),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert below.header()["SELFMIN"][0] == pytest.approx(1.01 * mf)
+    above = MomentMethod(ts, min_templates=50, selection=FluxSelection(f_min=0.99 * mf))
+    kept = above.measure(noisy, ts.points)
+    assert not kept.flags & flags.NOT_SELECTED
+    for got, want in zip(kept.terms, plain.terms, strict=True):
+        np.testing.assert_array_equal(got, want)
+    with pytest.raises(TemplateError, match="FluxSelection"):
+        MomentMethod(ts, min_templates=50, selection=(0.0, 1.0))

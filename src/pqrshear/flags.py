@@ -59,6 +59,9 @@ MOMENTS_PSF_SMALL = 2**19
 MOMENTS_MASKED = 2**20
 MOMENTS_NO_CENTRE = 2**21
 FEW_TEMPLATES = 2**22
+# informational: the target's flux moment failed the selection (pqrshear.moments.selection);
+# its P, Q, R are those of a dropped target (1 - P_sel) and it stays in the ensemble
+NOT_SELECTED = 2**23
 
 FLAGS: dict[str, int] = {
     "BAD_INPUT": BAD_INPUT,
@@ -84,6 +87,7 @@ FLAGS: dict[str, int] = {
     "MOMENTS_MASKED": MOMENTS_MASKED,
     "MOMENTS_NO_CENTRE": MOMENTS_NO_CENTRE,
     "FEW_TEMPLATES": FEW_TEMPLATES,
+    "NOT_SELECTED": NOT_SELECTED,
 }
 
 _NAME_OF = {v: k for k, v in FLAGS.items()}

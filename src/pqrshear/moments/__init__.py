@@ -2,7 +2,8 @@
 
 A stamp is compressed to PSF-corrected moments in Fourier space (:mod:`.moments`); a deep
 set of noiseless templates, with their moments' shear derivatives (:mod:`.templates`),
-turns a target's moments into P, Q, R at the expansion points (:mod:`.pqr`);
+turns a target's moments into P, Q, R at the expansion points (:mod:`.pqr`), and a cut
+on the flux moment enters the likelihood exactly (:mod:`.selection`);
 :class:`~pqrshear.moments.method.MomentMethod` is the measurement method.  Conventions and
 derivations: ``docs/moments.md`` and the docstring of :mod:`.moments`.
 """
@@ -22,6 +23,7 @@ from .moments import (
                       moments_of,
 )
 from .pqr import TemplateSampler
+from .selection import FluxSelection, dropped_terms, selection_probability
 from .templates import (
     MIN_TEMPLATES,
     Orientation,
@@ -36,4 +38,5 @@ __all__ = ["EVEN_NAMES", "MOMENT_NAMES", "ODD_NAMES", "KData", "KSigmaWeight", "
            "centre_shift", "deconvolved_transform", "measure_moments", "moment_covariance",
            "moments_of", "MIN_TEMPLATES", "TemplateSet", "sheared_filters",
            "template_moments", "TemplateSampler", "MomentMethod", "Orientation",
-           "orientations", "orient_template"]
+           "orientations", "orient_template", "FluxSelection", "selection_probability",
+           "dropped_terms"]

@@ -19,6 +19,7 @@ from ..io.columns import Column
 from ..methods.base import MethodResult
 from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
+from .selection import FluxSelection, dropped_terms
 from .templates import MIN_TEMPLATES, TemplateSet
 
 __all__ = ["MomentMethod"]
@@ -46,13 +47,18 @@ class MomentMethod:
     correction : {"delta", None}
         Remove the first-order bias of the ratios Q/P and QQ^T/P^2 - R/P that a finite
         template set leaves (:func:`~pqrshear.moments.pqr.delta_corrected`).
+    selection : FluxSelection, optional
+        Keep targets whose flux moment passes this cut; the others get the P, Q, R of a
+        dropped target (``1 - P_sel``, :mod:`pqrshear.moments.selection`) and the flag
+        ``NOT_SELECTED``, and stay in the ensemble.
     """
 
     name: ClassVar[str] = "moments"
 
     def __init__(self, templates: TemplateSet, weight: KSigmaWeight | None = None,
                  sigma_cut: float = 6.0, min_templates: int = MIN_TEMPLATES,
-                 min_used: int = 5, correction: str | None = "delta"):
+                 min_used: int = 5, correction: str | None = "delta",
+                 selection: FluxSelection | None = None):
         if not isinstance(templates, TemplateSet):
             raise TemplateError(f"templates must be a TemplateSet, got "
                                 f"{type(templates).__name__}", templates)
@@ -66,6 +72,11 @@ class MomentMethod:
             raise TemplateError(f"correction must be None or 'delta', got {correction!r}",
                                 correction)
         self.correction = correction
+        if selection is not None and not isinstance(selection, FluxSelection):
+            raise TemplateError(f"selection must be a FluxSelection, got "
+                                f"{type(selection).__name__}", selection)
+        self.selection = selection
+        self._dropped: dict = {}
         self._sampler = None
         self._psf_cache: dict = {}
 
@@ -115,7 +126,8 @@ class MomentMethod:
                 "MWN": (self.weight.N, "moments: k-sigma weight power N"),
                 "MSIGCUT": (self.sigma_cut, "moments: template sigma cut"),
                 "MNTEMPL": (len(self.templates), "moments: templates in the set"),
-                "MCORR": (str(self.correction), "moments: template ratio-bias correction")}
+                "MCORR": (str(self.correction), "moments: template ratio-bias correction"),
+                **({} if self.selection is None else self.selection.header())}
 
     def _values(self, mom=None, n_used=0):
         nan = np.nan
@@ -147,6 +159,8 @@ class MomentMethod:
             return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values())
         if mom.flags & _FATAL:
             return MethodResult(mom.flags, mom.message, self._values(mom))
+        if self.selection is not None and not self.selection.keeps(mom.even[0]):
+            return self._not_selected(mom)
         if self._sampler is None:
             self._sampler = TemplateSampler(self.templates, mom.cov_even, self.sigma_cut)
         P, Q, R, n_used = self._sampler.pqr(mom.even, mom.cov_even,
@@ -161,3 +175,17 @@ class MomentMethod:
             msgs.append("P = 0 at some expansion point: no template near the target")
         return MethodResult(flags, "; ".join(msgs), self._values(mom, n_used),
                             terms=(P, Q, R))
+
+    def _not_selected(self, mom) -> MethodResult:
+        """A dropped target's result: the terms of ``1 - P_sel`` at its flux noise."""
+        sigma_flux = float(np.sqrt(mom.cov_even[0, 0]))
+        terms = self._dropped.get(sigma_flux)
+        if terms is None:
+            if len(self._dropped) > 256:
+                self._dropped.clear()
+            terms = self._dropped[sigma_flux] = dropped_terms(self.templates,
+                                                              self.selection, sigma_flux)
+        msg = (f"flux moment {mom.even[0]:.4g} outside the selection "
+               f"[{self.selection.f_min:g}, {self.selection.f_max:g}]")
+        return MethodResult(mom.flags | F.NOT_SELECTED, msg,
+                            self._values(mom, len(self.templates)), terms=terms)
