@@ -192,7 +192,7 @@ def summarise(out_dir, variants):
         for f, c in zip(d["flag_values"], d["flag_counts"], strict=True):
             flags[int(f)] = flags.get(int(f), 0) + int(c)
     summary["flags"] = {str(k): v for k, v in sorted(flags.items())}
-    summary["targets_cut"] = int(sum(d["n_cut"].sum() for d in data))
+    summary["targets_cut"] = int(sum(d["n_cut"].sum() for d in data if "n_cut" in d))
     summary["n_templates_used_median"] = float(np.median([d["n_used"][1] for d in data]))
     return summary
 

@@ -1,0 +1,107 @@
+"""Write the Fourier-moment validation tables into the docs from the committed results.
+
+Each ``results/moments/<run>/`` holds the chunks and ``summary.json`` of a
+``scripts/moments_campaign.py`` run; the summaries are recomputed from the chunks here
+(so a table cannot disagree with its partial sums), and every
+``<!--table:NAME-->...<!--/table-->`` block in ``docs/moments.md`` and
+``docs/selection.md`` is replaced by its table.  ``--check`` writes nothing and fails
+when a page is out of date.
+
+Run::
+
+    python scripts/moments_table.py [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+
+ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
+RESULTS = os.path.join(ROOT, "results", "moments")
+PAGES = [os.path.join(ROOT, "docs", name) for name in ("moments.md", "selection.md")]
+BLOCK = re.compile(r"(<!--table:(?P<name>[\w-]+)-->\n)(?P<body>.*?)(<!--/table-->)", re.S)
+LABELS = {"main": "no cut", "selected": "cut, with the selection term (placed stamps)",
+          "selected_no_term": "cut, without it (dropped targets left out)",
+          "selected_field": "cut, with the field's expected-count term",
+          "no_centroid_density": "no cut, without the centroid density",
+          "true_centre": "no cut, measured about the noiseless centre"}
+
+
+def _pm(v, e, scale=1e3):
+    return f"{scale * v:+.2f} ± {scale * e:.2f}"
+
+
+def load_runs():
+    """Recomputed summaries of every committed run, by name."""
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from moments_campaign import SELECTION_VARIANTS, VARIANTS, summarise
+
+    runs = {}
+    for name in sorted(os.listdir(RESULTS)) if os.path.isdir(RESULTS) else []:
+        path = os.path.join(RESULTS, name)
+        if not os.path.exists(os.path.join(path, "run.json")):
+            continue
+        with open(os.path.join(path, "run.json")) as fh:
+            meta = json.load(fh)
+        summary = summarise(path, VARIANTS + SELECTION_VARIANTS)
+        summary.update(meta)
+        runs[name] = summary
+    return runs
+
+
+def variants_table(run_name, run):
+    """m, c1, c2 (1e-3) of each variant of one run, and m's paired difference."""
+    pairs = run["chunks"] * run["chunk_pairs"]
+    lines = [f"`{run_name}`: S/N {run['snr']:g}, {pairs:,} ring pairs ({4 * pairs:,} "
+             f"stamps), {run['cpu_s'] / 3600:.2f} core-hours; units 1e-3"
+             + (f"; {run['targets_cut']:,} of {4 * pairs:,} stamps cut at M_F >= "
+                f"{run['select_snr']:g} sigma_F" if run.get("select_snr") else ""),
+             "",
+             "| targets | m | c1 | c2 | m(no cut) - m |",
+             "|---|---|---|---|---|"]
+    for v, label in LABELS.items():
+        if v not in run:
+            continue
+        r = run[v]
+        diff = (_pm(r["main_minus_this"], r["main_minus_this_err"])
+                if "main_minus_this" in r else "-")
+        lines.append(f"| {label} | {_pm(r['m'], r['m_err'])} | {_pm(r['c1'], r['c1_err'])} "
+                     f"| {_pm(r['c2'], r['c2_err'])} | {diff} |")
+    return "\n".join(lines) + "\n"
+
+
+def render(name, runs):
+    if name not in runs:
+        return f"(no committed run `{name}` yet)\n"
+    return variants_table(name, runs[name])
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--check", action="store_true")
+    args = ap.parse_args(argv)
+    runs = load_runs()
+    stale = []
+    for page in PAGES:
+        with open(page) as fh:
+            text = fh.read()
+        new = BLOCK.sub(lambda m: m.group(1) + render(m.group("name"), runs) + m.group(4),
+                        text)
+        if new != text:
+            stale.append(os.path.relpath(page, ROOT))
+            if not args.check:
+                with open(page, "w") as fh:
+                    fh.write(new)
+    if args.check and stale:
+        print(f"out of date: {', '.join(stale)} (run python scripts/moments_table.py)")
+        return 1
+    print(("checked" if args.check else "wrote") + f" {len(PAGES)} pages, {len(runs)} runs")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
