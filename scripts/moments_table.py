@@ -61,6 +61,9 @@ def variants_table(run_name, run):
              + (f"; {run['targets_cut']:,} of {4 * pairs:,} stamps cut at M_F >= "
                 f"{run['select_snr']:g} sigma_F" if run.get("select_snr") else ""),
              "",
+             f"sigma_m per ring pair (sigma_m x sqrt(pairs), no cut): "
+             f"{run['main']['m_err'] * pairs ** 0.5:.2f}",
+             "",
              "| targets | m | c1 | c2 | m(no cut) - m |",
              "|---|---|---|---|---|"]
     for v, label in LABELS.items():
