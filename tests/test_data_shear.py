@@ -38,7 +38,7 @@ def toy_rows(g1, g2, w, center=(0.0, 0.0), step=0.02, correction=None):
     return rows, points
 
 
-def write_toy(path, rows, points, step=0.02, sigma=0.3, extra=None):
+def write_toy(path, rows, points, step=0.02, sigma=0.3, extra=None, header=None):
     if extra:
         dtype = rows.dtype.descr + [(k, "f8") for k in extra if k not in rows.dtype.names]
         new = np.zeros(len(rows), dtype=dtype)
@@ -47,7 +47,7 @@ def write_toy(path, rows, points, step=0.02, sigma=0.3, extra=None):
         for k, v in extra.items():
             new[k] = v
         rows = new
-    write_catalog(path, rows, {"STEP": step, "EXPCEN": 5, "SHSIGMA": sigma},
+    write_catalog(path, rows, {"STEP": step, "EXPCEN": 5, "SHSIGMA": sigma, **(header or {})},
                   {"EXPAND": expand_table(points)})
     return str(path)
 
@@ -128,6 +128,18 @@ def test_incompatible_and_bad_catalogs_are_named(toy, tmp_path):
                      sigma=0.25)
     with pytest.raises(PqrshearValueError, match="differ in shape-prior sigma"):
         read_terms([toy["path"], wide])
+    # catalogs measured with different flux-moment cuts, or one with a cut and one
+    # without, cannot be combined; the same cut can
+    cut = write_toy(tmp_path / "cut.fits", toy["rows"], expansion_points((0, 0), 0.02),
+                    header={"SELFMIN": 0.5, "SELFMAX": "inf"})
+    cut2 = write_toy(tmp_path / "cut2.fits", toy["rows"], expansion_points((0, 0), 0.02),
+                     header={"SELFMIN": 0.5, "SELFMAX": "inf"})
+    other_cut = write_toy(tmp_path / "cut3.fits", toy["rows"], expansion_points((0, 0), 0.02),
+                          header={"SELFMIN": 0.6})
+    for a, b in ((toy["path"], cut), (cut, other_cut)):
+        with pytest.raises(PqrshearValueError, match="differ in selection"):
+            read_terms([a, b])
+    assert read_terms([cut, cut2]) is not None
     with pytest.raises(InputFileError, match="no column.*nosuch"):
         read_terms([toy["path"]], columns=["nosuch"])
     with pytest.raises(InputFileError, match="cannot read FITS"):

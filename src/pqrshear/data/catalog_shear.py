@@ -112,6 +112,17 @@ class CatalogMeta:
     sigma: float | None
     method: str | None
     idsha: str | None
+    #: the flux-moment cut the catalog was measured with, ``(f_min, f_max)``, or None
+    selection: tuple | None = None
+
+
+def _selection(hdr):
+    """``(SELFMIN, SELFMAX)`` as floats (the header writes an infinite bound as text), or
+    None for a catalog measured without a selection."""
+    if "SELFMIN" not in hdr and "SELFMAX" not in hdr:
+        return None
+    return tuple(float(hdr.get(k, default)) for k, default in
+                 (("SELFMIN", "-inf"), ("SELFMAX", "inf")))
 
 
 def open_catalog(path, columns=(), pair_col: str | None = None):
@@ -143,7 +154,8 @@ def open_catalog(path, columns=(), pair_col: str | None = None):
         points = np.column_stack([np.asarray(exp["s1"], float), np.asarray(exp["s2"], float)])
         meta = CatalogMeta(path, cat.n_rows, points, hdr.get("STEP"),
                            int(hdr.get("EXPCEN", hdr.get("EXPTRUTH", CENTER_INDEX))),
-                           hdr.get("SHSIGMA"), hdr.get("METHOD"), hdr.get("IDSHA"))
+                           hdr.get("SHSIGMA"), hdr.get("METHOD"), hdr.get("IDSHA"),
+                           _selection(hdr))
     except Exception:
         cat.close()
         raise
@@ -215,8 +227,9 @@ def check_paths(paths) -> list:
 
 
 def check_compatible(metas) -> None:
-    """Catalogs whose sums can be added: the same expansion points, step and prior width
-    (PqrshearValueError naming two files otherwise); a warning for two catalogs of the same
+    """Catalogs whose sums can be added: the same expansion points, step, prior width and
+    selection (PqrshearValueError naming two files otherwise: the selection term of a
+    catalog's dropped targets holds for its own cut only); a warning for two catalogs of the same
     input objects; InputFileError without ``STEP``."""
     seen = {}
     for m in metas:
@@ -228,7 +241,9 @@ def check_compatible(metas) -> None:
     for m in metas[1:]:
         for what, a, b in (("expansion points", m0.points.tolist(), m.points.tolist()),
                            ("stencil step", m0.step, m.step),
-                           ("shape-prior sigma", m0.sigma, m.sigma)):
+                           ("shape-prior sigma", m0.sigma, m.sigma),
+                           ("selection (the flux-moment cut, header SELFMIN/SELFMAX)",
+                            m0.selection, m.selection)):
             if a != b and not (what == "shape-prior sigma" and None in (a, b)):
                 raise PqrshearValueError(f"{m0.path} and {m.path} differ in {what} ({a} vs "
                                          f"{b}); their sums cannot be combined", (a, b))
