@@ -24,9 +24,12 @@ import time
 
 import numpy as np
 from validate_moments import (
+    POPULATIONS,
     SHEAR,
     STAMP,
+    draw_extra,
     draw_galaxy,
+    galaxy,
     moments_at_true_centre,
     noise_sigma,
     pair_sums,
@@ -82,15 +85,16 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
     t0 = time.process_time()
     for p in range(n):
         hlr, flux, g1, g2 = draw_galaxy(rng)
+        extra = draw_extra(rng, args.population)
         jac = random_jacobian(rng)
         offset = rng.uniform(-0.5, 0.5, 2)
         pobs = psf_observation(jac)
         noises = [rng.normal(0.0, sigma_n, (STAMP, STAMP)) for _ in range(2)]
         wmap = np.full((STAMP, STAMP), 1.0 / sigma_n ** 2)
-        for member, (a, b) in enumerate(((g1, g2), (-g1, -g2))):
+        for member in range(2):
+            intrinsic = galaxy(hlr, flux, g1, g2, extra, args.population, turned=member == 1)
             for run_i, sgn in enumerate((1.0, -1.0)):
-                clean = render(profile(hlr, flux, a, b).shear(g1=sgn * SHEAR, g2=0.0), jac,
-                               offset)
+                clean = render(intrinsic.shear(g1=sgn * SHEAR, g2=0.0), jac, offset)
                 obs = Observation(clean + noises[member], weight=wmap, jacobian=jac,
                                   psf=pobs)
                 i = 2 * p + member
@@ -207,6 +211,7 @@ def main(argv=None):
     ap.add_argument("--template-file", required=True)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--controls", action="store_true")
+    ap.add_argument("--population", default="exp", choices=POPULATIONS)
     ap.add_argument("--select-snr", type=float, default=None,
                     help="cut targets at flux moment M_F >= this times sigma_F")
     ap.add_argument("--flux-copies", type=int, default=1)
@@ -220,6 +225,8 @@ def main(argv=None):
     if os.path.exists(meta_path):
         with open(meta_path) as fh:
             old = json.load(fh)
+        # settings added since the run started take their defaults
+        old = {k: old.get(k, ap.get_default(k)) for k in meta}
         if old != meta:
             raise SystemExit(f"{args.out} holds a run with other settings: {old}")
     else:

@@ -72,6 +72,44 @@ def profile(hlr, flux, g1, g2):
         g1=g1, g2=g2)
 
 
+#: the populations: exponential disks; bulge + disk (de Vaucouleurs bulge of 0.6 times the
+#: disk's half-light radius, the same shape, bulge fraction uniform in [0, 1]); Sersic n
+#: uniform in [0.5, 4] with 10-30 % of the flux in 20 random knots (no symmetry)
+POPULATIONS = ("exp", "bd", "knots")
+
+
+def draw_extra(rng, population):
+    """The population's parameters beyond (hlr, flux, g1, g2); none for exp (so that its
+    random stream is that of the exp-only runs)."""
+    if population == "exp":
+        return ()
+    if population == "bd":
+        return (rng.uniform(0.0, 1.0),)
+    if population == "knots":
+        return (rng.uniform(0.5, 4.0), rng.uniform(0.1, 0.3), int(rng.integers(1, 2**31 - 1)))
+    raise SystemExit(f"unknown population {population!r} (known: {', '.join(POPULATIONS)})")
+
+
+def galaxy(hlr, flux, g1, g2, extra=(), population="exp", turned=False):
+    """The galaxy's intrinsic profile; ``turned``: its ring partner, turned by 90 deg."""
+    if population == "exp":
+        return profile(hlr, flux, -g1, -g2) if turned else profile(hlr, flux, g1, g2)
+    if population == "bd":
+        (fb,) = extra
+        prof = galsim.Add([
+            galsim.DeVaucouleurs(half_light_radius=0.6 * hlr, flux=fb * flux, gsparams=GSP),
+            galsim.Exponential(half_light_radius=hlr, flux=(1 - fb) * flux, gsparams=GSP)],
+            gsparams=GSP).shear(g1=g1, g2=g2)
+    else:
+        n, fk, seed = extra
+        smooth = galsim.Sersic(n=n, half_light_radius=hlr, flux=(1 - fk) * flux,
+                               gsparams=GSP)
+        knots = galsim.RandomKnots(20, half_light_radius=hlr, flux=fk * flux,
+                                   rng=galsim.BaseDeviate(seed), gsparams=GSP)
+        prof = galsim.Add([smooth, knots], gsparams=GSP).shear(g1=g1, g2=g2)
+    return prof.rotate(90 * galsim.degrees) if turned else prof
+
+
 def random_jacobian(rng):
     scale = 1.0 + rng.normal(0.0, 0.03)
     theta = rng.uniform(0.0, np.pi)
@@ -108,7 +146,7 @@ def moments_at_true_centre(clean, obs, weight):
     return moments_of(deconvolved_transform(obs, weight), weight, shift)[:4]
 
 
-def build_templates(n, weight, points, rng, n_rot=None, parity=False):
+def build_templates(n, weight, points, rng, n_rot=None, parity=False, population="exp"):
     """Templates of ``n`` drawn galaxies at unit flux: each rendered in four orientations
     (0, 45, 90, 135 deg) or, with ``n_rot``, rendered once and given the ``n_rot`` turns
     by ``180 / n_rot`` deg (and the parity flips) analytically
@@ -117,8 +155,15 @@ def build_templates(n, weight, points, rng, n_rot=None, parity=False):
     pobs = psf_observation(jac)
     obs = []
     quarters = range(4) if n_rot is None else range(1)
+    if population != "exp" and n_rot is None:
+        raise SystemExit("templates of population bd or knots need --rotations")
     for _ in range(n):
         hlr, _flux, g1, g2 = draw_galaxy(rng)
+        extra = draw_extra(rng, population)
+        if population != "exp":
+            obs.append(Observation(render(galaxy(hlr, 1.0, g1, g2, extra, population), jac),
+                                   jacobian=jac, psf=pobs))
+            continue
         g = complex(g1, g2)
         for quarter in quarters:   # rotations by 45 deg: g -> i^k g
             gr = g * 1j ** quarter
@@ -166,7 +211,8 @@ def run(args):
     else:
         tseed = args.seed + 1 if args.template_seed is None else args.template_seed
         templates = build_templates(args.templates, weight, points,
-                                    np.random.default_rng(tseed), args.rotations, args.parity)
+                                    np.random.default_rng(tseed), args.rotations, args.parity,
+                                    args.population)
         if args.template_file:
             templates.write(args.template_file)
     if args.build_only:
@@ -351,6 +397,9 @@ def main(argv=None):
                     help="seed of the template draw (default: seed + 1)")
     ap.add_argument("--flux-copies", type=int, default=1,
                     help="fluxes drawn for each unit-flux template")
+    ap.add_argument("--population", default="exp", choices=POPULATIONS,
+                    help="the galaxies (templates with --build-only; targets: use "
+                         "moments_campaign.py)")
     ap.add_argument("--flux-spread", type=float, default=1.0,
                     help="draw the templates' log-fluxes this many times wider than the "
                          "population's, with importance weights")
