@@ -4,7 +4,8 @@ Each ``results/moments/<run>/`` holds the chunks and ``summary.json`` of a
 ``scripts/moments_campaign.py`` run; the summaries are recomputed from the chunks here
 (so a table cannot disagree with its partial sums), and every
 ``<!--table:NAME-->...<!--/table-->`` block in ``docs/moments.md`` and
-``docs/selection.md`` is replaced by its table.  ``--check`` writes nothing and fails
+``docs/selection.md`` is replaced by its table, every ``<!--mv:RUN:VARIANT-->`` value
+there and in ``README.md`` by that m.  ``--check`` writes nothing and fails
 when a page is out of date.
 
 Run::
@@ -22,8 +23,12 @@ import sys
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 RESULTS = os.path.join(ROOT, "results", "moments")
-PAGES = [os.path.join(ROOT, "docs", name) for name in ("moments.md", "selection.md")]
+PAGES = [os.path.join(ROOT, "docs", name) for name in ("moments.md", "selection.md")] + [
+    os.path.join(ROOT, "README.md")]
 BLOCK = re.compile(r"(<!--table:(?P<name>[\w-]+)-->\n)(?P<body>.*?)(<!--/table-->)", re.S)
+#: an inline value: ``<!--mv:RUN:VARIANT-->m +- err<!--/mv-->`` (m of that run's variant,
+#: in units of 1e-3)
+VALUE = re.compile(r"(<!--mv:(?P<run>[\w-]+):(?P<variant>\w+)-->)(?P<body>.*?)(<!--/mv-->)")
 LABELS = {"main": "no cut", "selected": "cut, with the selection term (placed stamps)",
           "selected_no_term": "cut, without it (dropped targets left out)",
           "selected_field": "cut, with the field's expected-count term",
@@ -83,6 +88,13 @@ def render(name, runs):
     return variants_table(name, runs[name])
 
 
+def value(run, variant, runs):
+    if run not in runs or variant not in runs[run]:
+        return f"(no committed run {run} {variant})"
+    r = runs[run][variant]
+    return _pm(r["m"], r["m_err"])
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true")
@@ -94,6 +106,8 @@ def main(argv=None):
             text = fh.read()
         new = BLOCK.sub(lambda m: m.group(1) + render(m.group("name"), runs) + m.group(4),
                         text)
+        new = VALUE.sub(lambda m: m.group(1) + value(m.group("run"), m.group("variant"), runs)
+                        + m.group(5), new)
         if new != text:
             stale.append(os.path.relpath(page, ROOT))
             if not args.check:
