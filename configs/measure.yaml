@@ -99,9 +99,11 @@ prior:
   # (pqrshear.priors.full): T (the observed trace, independent of shape and shear: the
   # paper's shape-only P, Q, R), area (the intrinsic trace, independent of the intrinsic
   # shape, under the area-preserving shear of lensing: the full prior) or det (the
-  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear
+  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear;
+  # null (measure's default): not stated, area for the built-in T prior, refused for a T
+  # prior set by hand (pqrshear fit-prior writes the size it finds beside its T prior)
   # [measure]
-  size: area
+  size: null
 
 estimate:
   # the estimate reported as the result: zero (expanded about zero), center (about the

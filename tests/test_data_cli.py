@@ -80,7 +80,7 @@ def test_malformed_input_and_config_exit_2_with_names(tmp_path, capsys):
                          "fit.model=sersic"]) == 2
     assert "config key 'fit.model'" in capsys.readouterr().err
     assert main_measure(["x.fits", "--out", "c.fits", "--print-config", "--set",
-                         "prior.T_mean=0.3"]) == 0
+                         "prior.T_mean=0.3", "--set", "prior.size=det"]) == 0
     assert "T_mean: 0.3" in capsys.readouterr().out
 
 

@@ -146,7 +146,7 @@ def test_fit_prior_finds_the_size_variable_and_its_errors(tmp_path):
     text = fit.to_yaml()
     assert "size: det" in text and "corr(ln T_det, |g|^2)" in text
     assert yaml.safe_load(text)["prior"]["size"] == "det"
-    assert load_measure_config().prior.size == "area"
+    assert load_measure_config().size_variable == "area"  # the built-in T prior
 
 
 # ----------------------------------------------------------------------------- config
@@ -194,7 +194,7 @@ def test_config_hash_and_null_priors():
     a = load_measure_config()
     b = a.replace(["run.n_workers=4", "run.chunk_size=7"])
     assert a.hash() == b.hash() and a.hash(science=False) != b.hash(science=False)
-    assert a.hash() != a.replace({"prior.T_mean": 5.0}).hash()
+    assert a.hash() != a.replace({"prior.T_mean": 5.0, "prior.size": "area"}).hash()
     c = a.replace(["prior.T_mean=null", "prior.cen_sigma=null"])
     jp = c.joint_prior()
     assert jp.T is None and jp.center is None and jp.flux is not None

@@ -1,5 +1,7 @@
 """The built-in unit-pixel priors are refused, before anything is fitted, on data in other
-units (0.26-0.27 arcsec pixels), and kept on unit pixels or when the user set the priors."""
+units (0.26-0.27 arcsec pixels), and kept on unit pixels or when the user set the priors;
+a T prior set by hand must state its size variable (``prior.size``), which ``fit-prior``
+writes beside its T prior."""
 
 from __future__ import annotations
 
@@ -8,8 +10,9 @@ import pytest
 
 from helpers import BOX, PBOX, blob, meds_hdus, write
 from pqrshear import Jacobian, Observation
-from pqrshear.config import load_measure_config
+from pqrshear.config import load_config, load_measure_config
 from pqrshear.data import MEDSFile, measure_file, open_stamps, write_stamps
+from pqrshear.data.cli import main_measure
 from pqrshear.data.prior_units import data_scales, prior_units_problem, uses_default_T_prior
 from pqrshear.errors import ConfigError
 
@@ -53,7 +56,8 @@ def test_default_priors_on_arcsec_pixels_are_refused_before_fitting(tmp_path):
     assert not (tmp_path / "c.fits").exists() and not (tmp_path / "c.fits.parts").exists()
     # priors set by the user, or off (a deep field for fit-prior): not this check's business
     with MEDSFile(meds) as m:
-        for over in ({"prior.T_mean": 0.3, "prior.T_sd": 0.1}, {"prior.T_mean": None}):
+        for over in ({"prior.T_mean": 0.3, "prior.T_sd": 0.1, "prior.size": "det"},
+                     {"prior.T_mean": None}):
             assert prior_units_problem(cfg.replace(over), m, {"epochs": "single"}) is None
 
 
@@ -64,3 +68,48 @@ def test_default_priors_on_unit_pixels_are_kept(tmp_path):
     # unit pixels, but a PSF far larger than the prior's T: 2 (5.5)^2 = 60.5 > 10 x 4
     with open_stamps(_stamps(tmp_path / "w.fits", 1.0, psf_sigma_pix=5.5, psf_box=45)) as src:
         assert "for unit pixels" in prior_units_problem(cfg, src)
+
+
+HAND_T = {"prior.T_mean": 0.27, "prior.T_sd": 0.08}
+
+
+def test_a_hand_set_T_prior_without_its_size_is_refused_in_one_line(tmp_path, capsys):
+    with pytest.raises(ConfigError, match="prior.size: det or area") as err:
+        load_measure_config(overrides=HAND_T)
+    assert err.value.key == "prior.size" and "fit-prior" in str(err.value)
+    assert "\n" not in str(err.value)
+    # the command: exit 2 with that line, before the input is read or anything written
+    meds = tmp_path / "t.meds.fits"
+    write(meds_hdus(n=2), meds)
+    args = [str(meds), "--out", str(tmp_path / "c.fits"), "--no-progress"]
+    assert main_measure(args + [f"--set={k}={v}" for k, v in HAND_T.items()]) == 2
+    msg = capsys.readouterr().err.strip()
+    assert "prior.size" in msg and "fit-prior" in msg and len(msg.splitlines()) == 1
+    assert not (tmp_path / "c.fits").exists() and not (tmp_path / "c.fits.parts").exists()
+    # replace() validates too: no way around it from Python
+    stated = load_measure_config(overrides={**HAND_T, "prior.size": "det"})
+    with pytest.raises(ConfigError, match="prior.size"):
+        stated.replace({"prior.size": None})
+
+
+def test_the_size_fit_prior_wrote_stays_with_its_T_prior(tmp_path):
+    prior = tmp_path / "prior.yaml"  # what fit-prior writes: the size beside the T prior
+    prior.write_text("prior:\n  T_mean: 0.27\n  T_sd: 0.08\n  flux_mean: 90.0\n"
+                     "  flux_sd: 30.0\n  shape_sigma: 0.25\n  size: det\n")
+    cfg = load_measure_config(prior, overrides={"prior.T_mean": 0.3})
+    assert cfg.size_variable == "det" and cfg.joint_prior().size_variable == "det"
+    assert load_measure_config(prior).hash() != load_measure_config(
+        prior, overrides={"prior.size": "area"}).hash()
+
+
+def test_the_size_left_unset_is_area_where_no_T_prior_is_set_by_hand():
+    default = load_measure_config()
+    assert default.prior.size is None and default.size_variable == "area"
+    assert default.joint_prior().size_variable == "area"
+    # the same science, and hash, as the explicit area the default was before
+    assert default.hash() == load_measure_config(overrides={"prior.size": "area"}).hash()
+    assert load_measure_config(overrides={"prior.T_mean": None}).size_variable == "area"
+    # a campaign states it (its default: sim, the simulation's own size variable)
+    assert load_config().prior.size == "sim"
+    with pytest.raises(ConfigError, match="must be stated in a campaign"):
+        load_config(overrides={"prior.size": None})

@@ -264,6 +264,9 @@ class Config(ConfigTree):
         return hash_form(d)
 
     def _cross_check(self) -> Config:
+        if self.prior.size is None:
+            fail("prior.size", "must be stated in a campaign: sim (the simulation's "
+                 "sim.size_under_shear), T, area or det", None)
         c = self.stencil_center
         reach = math.hypot(*c) + math.sqrt(2.0) * self.estimate.stencil_step
         if reach >= 1.0:

@@ -63,7 +63,7 @@ EPOCHS = ("auto", "coadd", "single", "all")
 #: a measurement's own defaults, laid over the shared schema's
 MEASURE_PROFILE: dict[str, Any] = {
     "prior": {"shape_sigma": 0.3, "cen_sigma": 0.1, "T_mean": 4.0, "T_sd": 1.2,
-              "flux_mean": 100.0, "flux_sd": 30.0, "size": "area"},
+              "flux_mean": 100.0, "flux_sd": 30.0, "size": None},
     # real data: the estimate reported is the one iterated from the stencil centre [0, 0]
     # (the expansion about zero is biased by about 1.9 |s|^2)
     "estimate": {"center": [0.0, 0.0], "expand": "iterate"},
@@ -118,6 +118,8 @@ class MeasureConfig(ConfigTree):
             d["input"].pop("epochs")
         if d.get("method") == DEFAULT_METHOD:  # measurements before the key: the model fit
             d.pop("method")
+        # the size not stated (null) is area: the same science as before null existed
+        d["prior"]["size"] = self.size_variable
         return d
 
     seed: int = config_field(314159, "root seed; object k uses SeedSequence(seed, "
@@ -144,8 +146,15 @@ class MeasureConfig(ConfigTree):
 
     @property
     def size_variable(self) -> str:
-        """What the T prior describes (``prior.size``)."""
-        return self.prior.size
+        """What the T prior describes (``prior.size``; not stated: ``area``, which only the
+        built-in T prior or none may leave to the default, :meth:`_cross_check`)."""
+        return self.prior.size or "area"
+
+    @property
+    def builtin_T_prior(self) -> bool:
+        """True when ``prior.T_mean`` and ``prior.T_sd`` are the built-in unit-pixel values."""
+        d = MEASURE_PROFILE["prior"]
+        return self.prior.T_mean == d["T_mean"] and self.prior.T_sd == d["T_sd"]
 
     def joint_prior(self):
         """The :class:`~pqrshear.priors.JointPrior` of the fits (shape slot: the BA prior)."""
@@ -153,13 +162,18 @@ class MeasureConfig(ConfigTree):
 
         p = self.prior
         return JointPrior.from_numbers(p.cen_sigma, p.T_mean, p.T_sd, p.flux_mean, p.flux_sd,
-                                       p.shape_sigma, p.size)
+                                       p.shape_sigma, self.size_variable)
 
     def _cross_check(self) -> MeasureConfig:
         check_correction_sampler(self)
         for key in self.prior.uses_sim():
             fail(f"prior.{key}", "'sim' (the simulated population's) exists in campaigns "
                  "only; give a number", FROM_SIM)
+        p = self.prior
+        if p.size is None and p.T_mean is not None and not self.builtin_T_prior:
+            fail("prior.size", f"a T prior set by hand (prior.T_mean {p.T_mean:g}, prior.T_sd "
+                 f"{p.T_sd:g}) must say what it describes: add prior.size: det or area (the "
+                 "one pqrshear fit-prior found: it writes it beside its T prior)", None)
         if self.estimate.center == TRUTH:
             fail("estimate.center", "'truth' exists in campaigns only; give [s1, s2]", TRUTH)
         est = self.estimate

@@ -358,7 +358,9 @@ class PriorSection:
         "paper's shape-only P, Q, R), area (the intrinsic trace, independent of the "
         "intrinsic shape, under the area-preserving shear of lensing: the full prior) or "
         "det (the determinant size 2 sqrt(det M), which the shear keeps); sim: "
-        "sim.size_under_shear", _choice((FROM_SIM,) + SIZE_VARIABLES))
+        "sim.size_under_shear; null (measure's default): not stated, area for the built-in "
+        "T prior, refused for a T prior set by hand (pqrshear fit-prior writes the size it "
+        "finds beside its T prior)", _choice((None, FROM_SIM) + SIZE_VARIABLES))
 
     def uses_sim(self) -> list[str]:
         """The keys set to ``sim``."""

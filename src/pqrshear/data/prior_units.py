@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from ..config.measure import MEASURE_PROFILE, MeasureConfig
+from ..config.measure import MeasureConfig
 from ..fitting.psf import image_moments
 
 __all__ = ["prior_units_problem", "data_scales", "uses_default_T_prior", "MAX_SCALE_RATIO",
@@ -35,8 +35,7 @@ N_CHECKED = 20
 
 def uses_default_T_prior(cfg: MeasureConfig) -> bool:
     """True when ``prior.T_mean`` and ``prior.T_sd`` are the built-in unit-pixel values."""
-    d = MEASURE_PROFILE["prior"]
-    return cfg.prior.T_mean == d["T_mean"] and cfg.prior.T_sd == d["T_sd"]
+    return cfg.builtin_T_prior
 
 
 def data_scales(source, read_opts: dict | None = None, n: int = N_CHECKED):
