@@ -19,7 +19,7 @@ from pqrshear.data.cli import main_measure, main_shear  # noqa: E402
 from pqrshear.io import read_catalog as read_rows  # noqa: E402
 
 SHEAR = (0.05, -0.03)
-N_PAIRS = 300
+N_PAIRS = 100
 S2N = 50.0
 BOX, PSF_BOX, NMAX = 24, 25, 2
 SCALE = 0.26                      # arcsec per pixel

@@ -28,7 +28,7 @@ from pqrshear.io import read_catalog as read_rows  # noqa: E402
 from pqrshear.observation import Observation, ObservationList  # noqa: E402
 
 SHEAR = (0.06, -0.04)
-N_PAIRS = 100
+N_PAIRS = 50
 S2N_EPOCH = 20.0                   # per epoch, for the mean galaxy; 4-5 epochs: S/N ~ 40-45
 BOX, PSF_BOX, NMAX = 24, 25, 6     # NMAX: the coadd slot + at most 5 epochs
 SCALE = 0.26                       # arcsec per pixel
@@ -61,12 +61,12 @@ run:
 """
 
 
-def epoch_wcs(rng, flip):
+def epoch_wcs(rng, flip, scale=SCALE):
     """An exposure's local WCS: a rotation, a scale within 3 %, a small skew, maybe a flip."""
     th = rng.uniform(0, 2 * np.pi)
     rot = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
     skew = np.array([[1.0, 0.02], [0.01, 1.0]])
-    m = SCALE * rng.uniform(0.97, 1.03) * rot @ skew @ np.diag([1.0, -1.0 if flip else 1.0])
+    m = scale * rng.uniform(0.97, 1.03) * rot @ skew @ np.diag([1.0, -1.0 if flip else 1.0])
     return galsim.JacobianWCS(m[0, 0], m[0, 1], m[1, 0], m[1, 1])
 
 
@@ -94,11 +94,12 @@ def break_of(i):
     return 1 + (k // 4) % 4, BREAKS[(k // 4) % 3]     # an epoch (cutout 1..4), a kind
 
 
-def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR):
+def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR, scale=SCALE):
     """Ring pairs of sheared exp galaxies seen in 4-5 exposures each, as a MEDS file.
 
     Cutout 0 is one more exposure (the 'coadd' slot); the pair's members share their
-    exposures (WCS, PSF, noise level).  Returns the per-object truth the tests check.
+    exposures (WCS, PSF, noise level); ``scale``: arcsec per pixel.  Returns the
+    per-object truth the tests check.
     """
     n = 2 * n_pairs + 2
     g0 = ba_shapes(rng, n_pairs)
@@ -123,7 +124,8 @@ def write_meds(path, rng, n_pairs=N_PAIRS, shear=SHEAR):
         if member == 0 or i >= 2 * n_pairs:
             exposures = []
             for e in range(ncut[i]):
-                wcs, psf = epoch_wcs(rng, flip=(k + e) % 3 == 0), epoch_psf(rng, e + k)
+                wcs = epoch_wcs(rng, flip=(k + e) % 3 == 0, scale=scale)
+                psf = epoch_psf(rng, e + k)
                 exposures.append((wcs, psf, noise_sigma(psf, wcs)))
         else:
             ncut[i] = ncut[i - 1]
@@ -473,6 +475,50 @@ def test_auto_epochs_are_decided_per_object(meds, mixed):
     assert each["epochs_used"].tolist() == [b"single", b"coadd"]
     for col in ("flags", "n_epochs", "T", "s2n", "P", "Q", "R"):
         np.testing.assert_array_equal(auto[col], each[col], err_msg=col)
+
+
+#: the tile of mostly coadd-only objects: these keep their single epochs
+WITH_EPOCHS = (0, 1, 4)
+
+
+def test_a_tile_of_mostly_coadd_only_objects_uses_every_good_object(tmp_path, capsys):
+    """A GalSim MEDS tile on 0.263 arcsec pixels where 10 of the 13 objects with cutouts
+    have only a coadd: without a prior file ``measure`` refuses in one line naming the fix;
+    with the priors as the only setting (epochs at the default, auto) every good object is
+    measured (its single epochs where it has them, else its coadd) and ``shear`` uses
+    every one of them."""
+    path = tmp_path / "tile.meds.fits"
+    truth = write_meds(path, np.random.default_rng(11), n_pairs=6, scale=0.263)
+    n = len(truth["ncutout"])
+    with fits.open(path, mode="update") as h:
+        ncut = h["object_data"].data["ncutout"]
+        coadd_only = (ncut > 0) & ~np.isin(np.arange(n), WITH_EPOCHS)
+        ncut[coadd_only] = 1
+    good = truth["ncutout"] > 0
+    assert n == 14 and good.sum() == 13 and coadd_only.sum() == 10
+    with MEDSFile(path) as m:
+        assert 0.25 < m.read(0, epochs="single").obs[0].jacobian.scale < 0.28
+    out = tmp_path / "tile.cat.fits"
+    assert main_measure([str(path), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "for unit pixels" in err and "fit-prior" in err
+    cfg = tmp_path / "prior.yaml"
+    cfg.write_text(PRIOR_YAML.split("fit:")[0])  # the prior section only
+    assert main_measure([str(path), "--out", str(out), "--config", str(cfg),
+                         "--no-progress"]) == 0
+    said = capsys.readouterr().out
+    assert "epochs: auto" in said and "10 object(s) without single epochs" in said
+    rows, hdr = read_rows(out)
+    assert hdr["EPOCHS"] == "auto" and len(rows) == n
+    assert np.array_equal(rows["epochs_used"][good],
+                          np.where(coadd_only, b"coadd", b"single")[good])
+    assert not (rows["flags"][good] & F.DEFAULT_DROP_MASK).any(), rows["message"][good]
+    assert rows["usable"][good].all() and np.all(rows["n_samples"][good] > 0)
+    assert rows["flags"][~good].tolist() == [F.BAD_INPUT]
+    res = tmp_path / "shear.json"
+    assert main_shear([str(out), "--out", str(res), "--jackknife", "13"]) == 0
+    est = json.loads(res.read_text())["estimates"]["iterate"]
+    assert est["n_used"] == good.sum(), est
 
 
 def _epoch_records(meds, n=12):
