@@ -82,10 +82,11 @@ def _g1_width(fit):
 def test_n_exposures_give_the_width_of_one_deeper_stamp():
     """4 exposures at S/N about 20 each (each its own rotation of the pixel grid)
     against one stamp with half the noise (S/N 40): the same posterior width of g1.
-    The ratio scatters by 16 % per galaxy (the two have their own noise), so over 40
-    galaxies the mean has an error of 2.5 % and the tolerance is 3 sigma, 7.5 %; one
-    exposure alone (negative control) is over 1.6 times as wide (2 for a Gaussian
-    posterior, more at its S/N of 20)."""
+    The ratio scatters by 12 % per galaxy (the two have their own noise; measured 0.127
+    with 4000 importance samples, 0.122 with the 1500 used here, mean 0.9996 and 0.9986),
+    so over 40 galaxies the mean has an error of 2 % and the tolerance, 7.5 %, is about 4
+    sigma; one exposure alone (negative control) is over 1.6 times as wide (2 for a
+    Gaussian posterior, more at its S/N of 20; measured 2.41)."""
     noise = 0.65
     ratios, single = [], []
     for seed in range(40):
@@ -99,7 +100,7 @@ def test_n_exposures_give_the_width_of_one_deeper_stamp():
                                    nsub=4))
         deep = stamp("exp", pars, _rotated(0.0), psf_T=4.0, noise=noise / 2, rng=rng, nsub=4)
         kw = dict(sampler="isample", pixel_integration="box", psf_method="lm",
-                  sampler_kw=dict(n_samples=4000))
+                  sampler_kw=dict(n_samples=1500))
         joint = fit_galaxy(ObservationList(exposures), rng=rng, **kw)
         one = fit_galaxy(deep, rng=rng, **kw)
         alone = fit_galaxy(exposures[0], rng=rng, **kw)
