@@ -16,6 +16,9 @@ is below 1e-4 sigma).  The control, the same integral without the target's ``D(M
 predicts shifts of the opposite sign in ``M_F`` and ``M_R`` and must fail.
 """
 
+import os
+import sys
+
 import numpy as np
 import pytest
 
@@ -27,44 +30,14 @@ from pqrshear.moments import (
     deconvolved_transform,
     measure_moments,
     moment_covariance,
-    moments_of,
 )
 
 galsim = pytest.importorskip("galsim")
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "scripts"))
+from moments_centroid_density import predictions  # noqa: E402
 
 GSP = galsim.GSParams(**MOMENTS_GSPARAMS)
 WEIGHT = KSigmaWeight(**MOMENTS_WEIGHT)
-SIGN = np.array([0.0, 1.0, -1.0, -1.0])
-
-
-def _D(m):
-    return m[1] ** 2 - m[2] ** 2 - m[3] ** 2
-
-
-def _predicted_shift(kd, ce, co, centre, target_density=True, n_grid=41, half=5.0):
-    """Mean of ``M - m_e(centre)`` under the density above, by a sum over translations."""
-    me = moments_of(kd, WEIGHT, centre)[:4]
-    jac = -0.5 * np.array([[me[1] + me[2], me[3]], [me[3], me[1] - me[2]]])
-    jinv = np.linalg.inv(jac)
-    chol = np.linalg.cholesky(jinv @ co @ jinv.T)
-    coi = np.linalg.inv(co)
-    # E[D(M)] and E[M D(M)] for M ~ N(m, C_e): D is quadratic in M
-    tr = 2.0 * (ce[1, 1] - ce[2, 2] - ce[3, 3])
-    num, den = np.zeros(4), 0.0
-    for a in np.linspace(-half, half, n_grid):
-        for b in np.linspace(-half, half, n_grid):
-            m = moments_of(kd, WEIGHT, centre + chol @ np.array([a, b]))
-            w = np.exp(-0.5 * m[4:] @ coi @ m[4:])
-            if target_density:
-                dm = _D(m[:4]) + 0.5 * tr
-                num += w * (m[:4] * dm + ce @ (2.0 * SIGN * m[:4]))
-                den += w * dm
-            else:
-                num += w * m[:4]
-                den += w
-    return num / den - me
-
-
 def test_centred_moments_follow_the_kac_rice_density():
     n = 48
     jac = Jacobian(row0=(n - 1) / 2, col0=(n - 1) / 2, dudcol=0.98, dudrow=0.06,
@@ -97,8 +70,9 @@ def test_centred_moments_follow_the_kac_rice_density():
     shift = draws.mean(axis=0) - m0[:4]
     err = draws.std(axis=0) / np.sqrt(n_real)
 
-    want = _predicted_shift(kd, ce, co, centre)
-    control = _predicted_shift(kd, ce, co, centre, target_density=False)
+    # the grid integral over translations (scripts/moments_centroid_density.py)
+    pred = predictions(kd, WEIGHT, ce, co, centre, n_grid=41, half=5.0)
+    want, control = pred["Kac-Rice integral"], pred["integral without D(M)"]
     print("shift / sigma: MC", np.round(shift / sd, 3), "+-", np.round(err / sd, 3),
           "Kac-Rice", np.round(want / sd, 3), "without D(M)", np.round(control / sd, 3))
     np.testing.assert_array_less(np.abs(shift - want), 4.0 * err)
