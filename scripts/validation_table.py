@@ -23,6 +23,7 @@ import sys
 
 import numpy as np
 import yaml
+from scipy.stats import chi2 as _chi2
 
 from pqrshear.validation import plan as validation_plan
 from pqrshear.validation.plan import BOX_ORDER, BOX_PAIRS, PIXEL_S2N, PSF_SHAPE, pairs_for_sigma
@@ -1279,8 +1280,10 @@ def _target_values(prefix, pair) -> dict:
     }
 
 
-#: exp at S/N 15 with today's settings on galaxies of another seed
+#: exp at S/N 15 with today's settings on galaxies of another seed, and of a third
 RESEED_EXP15 = "target-posterior-exp-s0015-seed1901"
+REPLICATE_EXP15 = "replicate-exp-s0015-seed2026"
+JACKKNIFE_CHECK = os.path.join(ROOT, "results", "jackknife_check.json")
 VALUES.update({
     "reseed_exp15_m": lambda S: _fmt(*m_about(S[RESEED_EXP15])),
     "reseed_exp15_pairs": lambda S: f"{S[RESEED_EXP15]['n_pairs']:,}",
@@ -1290,7 +1293,33 @@ VALUES.update({
         [m_about(S[n]) for n in (TARGET_EXP15[0], RESEED_EXP15)])[:2]),
     "exp15_today_pairs": lambda S: "{:,}".format(
         sum(S[n]["n_pairs"] for n in (TARGET_EXP15[0], RESEED_EXP15))),
+    # issue 34: a third seed, and all three independent exp runs at S/N 15 together
+    "replicate_exp15_m": lambda S: _fmt(*m_about(S[REPLICATE_EXP15])),
+    "replicate_exp15_pairs": lambda S: f"{S[REPLICATE_EXP15]['n_pairs']:,}",
+    "exp15_three_mean": lambda S: _three_exp15(S),
+    "jk_split": lambda S: _jackknife_split(),
 })
+
+
+def chi2_sf(chi2, dof):
+    return float(_chi2.sf(chi2, dof))
+
+
+def _three_exp15(S):
+    mean, err, chi2, dof = weighted_mean(
+        [m_about(S[n]) for n in (TARGET_EXP15[0], RESEED_EXP15, REPLICATE_EXP15)])
+    return (f"{_fmt(mean, err)} (chi^2 = {chi2:.1f} for {dof}, p = {chi2_sf(chi2, dof):.3f}; "
+            f"errors {(chi2 / dof) ** 0.5:.1f} times larger would make it typical)")
+
+
+def _jackknife_split():
+    """The split test of the jackknife errors (``scripts/jackknife_check.py``)."""
+    with open(JACKKNIFE_CHECK) as fh:
+        d = json.load(fh)
+    return (f"chi^2 = {d['chi2']:.1f} for {d['dof']} (p = {d['p']:.2f}) over "
+            f"{len(d['campaigns'])} campaigns split into {d['k']} sets each: errors "
+            f"{(d['chi2'] / d['dof']) ** 0.5:.2f} times too small if all of the excess "
+            "were theirs")
 for _prefix, _pair in (("target", TARGET), ("target_exp", TARGET_EXP),
                        ("target_exp15", TARGET_EXP15), ("target_dev15", TARGET_DEV15),
                        ("target_real15", TARGET_REAL15)):
