@@ -42,6 +42,7 @@ from validate_moments import (
 )
 
 from pqrshear import Jacobian, Observation
+from pqrshear.estimate import jackknife_cov
 from pqrshear.moments import (
     FluxSelection,
     KSigmaWeight,
@@ -159,9 +160,7 @@ def jackknife(qp, curv, pair_stat=None):
     tq, tc = qp.sum(axis=0), curv.sum(axis=0)
     full = stat(tq, tc)
     reps = np.array([stat(tq - qp[k], tc - curv[k]) for k in range(len(qp))])
-    n = len(qp)
-    err = np.sqrt((n - 1) / n * ((reps - reps.mean(0)) ** 2).sum(0))
-    return full, err
+    return full, np.sqrt(np.diag(jackknife_cov(reps)[0]))
 
 
 def summarise(out_dir, variants):

@@ -48,7 +48,8 @@ def load_runs():
     runs = {}
     for name in sorted(os.listdir(RESULTS)) if os.path.isdir(RESULTS) else []:
         path = os.path.join(RESULTS, name)
-        if not os.path.exists(os.path.join(path, "run.json")):
+        if not os.path.exists(os.path.join(path, "run.json")) or not any(
+                f.startswith("chunk_") for f in os.listdir(path)):
             continue
         with open(os.path.join(path, "run.json")) as fh:
             meta = json.load(fh)

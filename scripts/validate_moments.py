@@ -32,7 +32,7 @@ import galsim
 import numpy as np
 
 from pqrshear import Jacobian, Observation
-from pqrshear.estimate import pqr_terms
+from pqrshear.estimate import PQRSums, bias_linear, jackknife_cov, pqr_terms
 from pqrshear.flags import flags_to_string
 from pqrshear.moments import (
     KSigmaWeight,
@@ -336,11 +336,10 @@ def pair_sums(P, Q, R, n_pairs):
 def shear_stats(tq, tc):
     """(m, c1, c2) from the total Q/P (2, 2) and curvature (2, 2, 2) of the two runs."""
     s0 = np.array([[SHEAR, 0.0], [-SHEAR, 0.0]])
-    est = s0 + np.linalg.solve(tc, tq[..., None])[..., 0]          # (2, 2)
-    m = (est[0, 0] - est[1, 0]) / (2 * SHEAR) - 1.0
-    c1 = 0.5 * (est[0, 0] + est[1, 0])
-    c2 = 0.5 * (est[0, 1] + est[1, 1])
-    return np.array([m, c1, c2])
+    est = np.array([PQRSums(sum_qp=q, sum_curv=c, n_used=1, expand=e).shear()[0]
+                    for q, c, e in zip(tq, tc, s0, strict=True)])
+    fit = bias_linear(est, s0, errors=np.ones_like(est))   # two shears: the fit is exact
+    return np.array([fit.m[0], fit.c[0], 0.5 * (est[0, 1] + est[1, 1])])
 
 
 def jackknife(sums, keep, n_groups=100, stat=None):
@@ -356,8 +355,7 @@ def jackknife(sums, keep, n_groups=100, stat=None):
     reps = np.array([stat([(tq - gq[:, k], tc - gc[:, k])
                            for (tq, tc), (gq, gc) in zip(tot, gs, strict=True)])
                      for k in range(n_groups)])
-    err = np.sqrt((n_groups - 1) / n_groups * ((reps - reps.mean(0)) ** 2).sum(0))
-    return full, err
+    return full, np.sqrt(np.diag(jackknife_cov(reps)[0]))
 
 
 def paired_difference(a, b, n_pairs, n_groups=100):
