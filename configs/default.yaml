@@ -177,7 +177,9 @@ prior:
   # (pqrshear.priors.full): T (the observed trace, independent of shape and shear: the
   # paper's shape-only P, Q, R), area (the intrinsic trace, independent of the intrinsic
   # shape, under the area-preserving shear of lensing: the full prior) or det (the
-  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear
+  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear;
+  # null (measure's default): not stated, area for the built-in T prior, refused for a T
+  # prior set by hand (pqrshear fit-prior writes the size it finds beside its T prior)
   size: sim
 
 estimate:
@@ -240,6 +242,12 @@ moments:
   # finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta (the delta
   # method on the template sums) or null (plain)
   correction: delta
+  # keep targets whose flux moment M_F is at least this (the moments' sky flux units); the
+  # others get the P, Q, R of a dropped target (1 - P_sel) and the flag NOT_SELECTED and
+  # stay in the sums (pqrshear.moments.selection); null: no lower cut
+  flux_min: null
+  # keep targets whose flux moment M_F is at most this; null: no upper cut
+  flux_max: null
   # template galaxies drawn from the population (auto), each giving rotations x (1 +
   # parity) templates
   n_templates: 2500

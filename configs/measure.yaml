@@ -99,9 +99,11 @@ prior:
   # (pqrshear.priors.full): T (the observed trace, independent of shape and shear: the
   # paper's shape-only P, Q, R), area (the intrinsic trace, independent of the intrinsic
   # shape, under the area-preserving shear of lensing: the full prior) or det (the
-  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear
+  # determinant size 2 sqrt(det M), which the shear keeps); sim: sim.size_under_shear;
+  # null (measure's default): not stated, area for the built-in T prior, refused for a T
+  # prior set by hand (pqrshear fit-prior writes the size it finds beside its T prior)
   # [measure]
-  size: area
+  size: null
 
 estimate:
   # the estimate reported as the result: zero (expanded about zero), center (about the
@@ -180,6 +182,12 @@ moments:
   # finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta (the delta
   # method on the template sums) or null (plain)
   correction: delta
+  # keep targets whose flux moment M_F is at least this (the moments' sky flux units); the
+  # others get the P, Q, R of a dropped target (1 - P_sel) and the flag NOT_SELECTED and
+  # stay in the sums (pqrshear.moments.selection); null: no lower cut
+  flux_min: null
+  # keep targets whose flux moment M_F is at most this; null: no upper cut
+  flux_max: null
   # building: galaxies (stamps) made into templates, each giving rotations x (1 + parity)
   # templates; null: every usable stamp of the deep file
   n_templates: null

@@ -53,7 +53,7 @@ def main(argv=None) -> int:
         obs += list(pair.obs)
     method.measure(obs[0], points)  # compile, build the tree
     mom = [measure_moments(o, method.weight) for o in obs]
-    sampler = method._sampler(points, mom[0].cov_even)
+    sampler = method._sampler_at(points, mom[0].cov_even)
     for _ in range(2):
         tree = _per_target(lambda m: sampler.candidates(m.even, m.cov_even), mom)
         cut = _per_target(lambda m: method._within_cut(sampler, m.even, m.cov_even), mom)

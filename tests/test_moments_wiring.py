@@ -235,6 +235,18 @@ def test_templates_command_and_measure_with_moments(stamp_files, capsys):
     rows7, _ = read_catalog(cat7)
     for name in ("P", "Q", "R", "n_templates", "flags"):
         np.testing.assert_array_equal(rows[name], rows7[name], err_msg=name)
+    # a flux-moment cut through the configuration: every target above it is dropped
+    # inside the likelihood (NOT_SELECTED, the terms of 1 - P_sel) and stays in the sums
+    from pqrshear import flags
+
+    top = float(np.nanmax(rows["moments"][:, 0]))
+    cut = str(d / "mcut.fits")
+    assert main(["measure", targets, "--out", cut, "--method", "moments", "--templates", t,
+                 "--workers", "1", "--quiet", "--set", f"moments.flux_min={2 * top}"]) == 0
+    rows_cut, hdr_cut = read_catalog(cut)
+    assert hdr_cut["SELFMIN"] == 2 * top
+    assert np.all(rows_cut["flags"] & flags.NOT_SELECTED)
+    _check_terms(rows_cut, rtol=1e-5)
     out = str(d / "shear.json")
     assert main(["shear", cat, "--out", out]) == 0
     with open(out) as fh:
@@ -259,11 +271,11 @@ def test_which_templates_are_summed_does_not_depend_on_the_first_target(stamp_fi
     plain, primed = make_method(cfg), make_method(cfg)
     ref = plain.measure(obs, points)
     cov = np.diag(np.diag(ref.values["moments_cov"])) * np.array([1.0, 30.0, 1.0, 1.0])
-    sampler = primed._sampler(points, cov)           # a tree whitened by another shape
+    sampler = primed._sampler_at(points, cov)           # a tree whitened by another shape
     got = primed.measure(obs, points)
     even = ref.values["moments"][:4]
     raw = sampler.candidates(even, ref.values["moments_cov"])
-    own = plain._sampler(points, None).candidates(even, ref.values["moments_cov"])
+    own = plain._sampler_at(points, None).candidates(even, ref.values["moments_cov"])
     assert len(raw) != len(own)  # the trees' candidates differ ...
     assert got.values["n_templates"] == ref.values["n_templates"]  # ... the sums do not
     for a, b in zip(got.terms, ref.terms, strict=True):

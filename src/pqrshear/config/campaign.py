@@ -293,6 +293,9 @@ class Config(ConfigTree):
         return hash_form(d)
 
     def _cross_check(self) -> Config:
+        if self.prior.size is None:
+            fail("prior.size", "must be stated in a campaign: sim (the simulation's "
+                 "sim.size_under_shear), T, area or det", None)
         c = self.stencil_center
         reach = math.hypot(*c) + math.sqrt(2.0) * self.estimate.stencil_step
         if reach >= 1.0:
@@ -310,6 +313,7 @@ class Config(ConfigTree):
 
     def _check_moments(self) -> None:
         m = self.moments
+        m.selection()  # flux_min < flux_max
         if self.sim.n_epochs != 1:
             fail("sim.n_epochs", "method moments measures one exposure per object; set "
                  "sim.n_epochs: 1", self.sim.n_epochs)

@@ -11,6 +11,7 @@ catalog row and is left out of the science hash.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from ..moments.method import CORRECTIONS, DEFAULT_MIN_USED, DEFAULT_SIGMA_CUT
@@ -102,6 +103,14 @@ class MomentsSection:
         "delta", "finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta "
         "(the delta method on the template sums) or null (plain)",
         lambda k, v: check_choice(k, v, CORRECTIONS))
+    flux_min: float | None = config_field(
+        None, "keep targets whose flux moment M_F is at least this (the moments' sky flux "
+        "units); the others get the P, Q, R of a dropped target (1 - P_sel) and the flag "
+        "NOT_SELECTED and stay in the sums (pqrshear.moments.selection); null: no lower cut",
+        lambda k, v: check_float(k, v, optional=True))
+    flux_max: float | None = config_field(
+        None, "keep targets whose flux moment M_F is at most this; null: no upper cut",
+        lambda k, v: check_float(k, v, optional=True))
     n_templates: int | None = config_field(
         None, "building: galaxies (stamps) made into templates, each giving rotations x "
         "(1 + parity) templates; null: every usable stamp of the deep file",
@@ -122,6 +131,19 @@ class MomentsSection:
                  "scale, in the sky units of the stamps' Jacobians)", None)
         return KSigmaWeight(sigma=float(s), N=self.N, max_deconv=self.max_deconv,
                             max_masked=self.max_masked)
+
+    def selection(self):
+        """The :class:`~pqrshear.moments.selection.FluxSelection` of ``flux_min`` and
+        ``flux_max`` (None without either)."""
+        if self.flux_min is None and self.flux_max is None:
+            return None
+        from ..moments.selection import FluxSelection
+
+        lo = -math.inf if self.flux_min is None else self.flux_min
+        hi = math.inf if self.flux_max is None else self.flux_max
+        if not lo < hi:
+            fail("moments.flux_max", f"must be above moments.flux_min ({lo:g})", hi)
+        return FluxSelection(f_min=lo, f_max=hi)
 
     def build_settings(self) -> dict:
         """What a built template set depends on besides the population and the points."""

@@ -28,6 +28,7 @@ from ..methods.base import MethodResult
 from ._cut_kernels import within_cut
 from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
+from .selection import FluxSelection, dropped_terms
 from .templates import MIN_TEMPLATES, TemplateSet
 
 __all__ = ["MomentMethod", "config_points", "CORRECTIONS", "DEFAULT_SIGMA_CUT", "DEFAULT_MIN_USED",
@@ -135,13 +136,18 @@ class MomentMethod:
     correction : {"delta", None}
         Remove the first-order bias of the ratios Q/P and QQ^T/P^2 - R/P that a finite
         template set leaves (:func:`~pqrshear.moments.pqr.delta_corrected`).
+    selection : FluxSelection, optional
+        Keep targets whose flux moment passes this cut; the others get the P, Q, R of a
+        dropped target (``1 - P_sel``, :mod:`pqrshear.moments.selection`) and the flag
+        ``NOT_SELECTED``, and stay in the ensemble.
     """
 
     name: ClassVar[str] = "moments"
 
     def __init__(self, templates: TemplateSet, weight: KSigmaWeight | None = None,
                  sigma_cut: float = DEFAULT_SIGMA_CUT, min_templates: int = MIN_TEMPLATES,
-                 min_used: int = DEFAULT_MIN_USED, correction: str | None = "delta"):
+                 min_used: int = DEFAULT_MIN_USED, correction: str | None = "delta",
+                 selection: FluxSelection | None = None):
         if not isinstance(templates, TemplateSet):
             raise TemplateError(f"templates must be a TemplateSet, got "
                                 f"{type(templates).__name__}", templates)
@@ -157,7 +163,13 @@ class MomentMethod:
             raise TemplateError(f"correction must be None or 'delta', got {correction!r}",
                                 correction)
         self.correction = correction
+        if selection is not None and not isinstance(selection, FluxSelection):
+            raise TemplateError(f"selection must be a FluxSelection, got "
+                                f"{type(selection).__name__}", selection)
+        self.selection = selection
+        self._dropped: dict = {}
         self._samplers: dict = {}
+        self._sampler: TemplateSampler | None = None
         self._psf_cache: dict = {}
 
     @classmethod
@@ -236,7 +248,7 @@ class MomentMethod:
                               max_masked=section.max_masked)
         return cls(ts, weight, sigma_cut=section.sigma_cut,
                    min_templates=section.min_templates, min_used=section.min_used,
-                   correction=section.correction)
+                   correction=section.correction, selection=section.selection())
 
     def check_points(self, points) -> None:
         """:class:`TemplateError` unless the set holds every one of ``points``."""
@@ -262,7 +274,8 @@ class MomentMethod:
                 "MNTEMPL": (len(self.templates), "moments: templates in the set"),
                 "MCORR": (str(self.correction), "moments: template ratio-bias correction"),
                 "MTMPLSHA": (_digest(self.templates), "moments: sha256 of the template set "
-                                                      "(16 hex)")}
+                                                      "(16 hex)"),
+                **({} if self.selection is None else self.selection.header())}
 
     def _values(self, mom=None, n_used=0):
         nan = np.nan
@@ -274,12 +287,15 @@ class MomentMethod:
                 "moments_cov_odd": mom.cov_odd, "moments_shift": mom.shift,
                 "n_templates": int(n_used), "masked_fraction": mom.masked_fraction}
 
-    def _sampler(self, points, cov):
+    def _sampler_at(self, points, cov) -> TemplateSampler:
+        """The sampler of the set at ``points`` (built with ``cov`` as its reference on
+        first use); also kept as ``_sampler``, the last one used."""
         key = np.asarray(points, dtype=np.float64).tobytes()
         sampler = self._samplers.get(key)
         if sampler is None:
             ts = templates_at(self.templates, points)
             sampler = self._samplers[key] = TemplateSampler(ts, cov, self.sigma_cut)
+        self._sampler = sampler
         return sampler
 
     def _within_cut(self, sampler, target, cov) -> np.ndarray:
@@ -323,7 +339,9 @@ class MomentMethod:
             return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values())
         if mom.flags & _FATAL:
             return MethodResult(mom.flags, mom.message, self._values(mom))
-        sampler = self._sampler(points, mom.cov_even)
+        if self.selection is not None and not self.selection.keeps(mom.even[0]):
+            return self._not_selected(mom, points)
+        sampler = self._sampler_at(points, mom.cov_even)
         cand = self._within_cut(sampler, mom.even, mom.cov_even)
         P, Q, R, n_used = sampler.pqr(mom.even, mom.cov_even, cand=cand,
                                       correction=self.correction)
@@ -338,6 +356,21 @@ class MomentMethod:
         return MethodResult(flags, "; ".join(msgs), self._values(mom, n_used),
                             terms=(P, Q, R))
 
+
+    def _not_selected(self, mom, points) -> MethodResult:
+        """A dropped target's result: the terms of ``1 - P_sel`` at its flux noise."""
+        sigma_flux = float(np.sqrt(mom.cov_even[0, 0]))
+        key = (np.asarray(points, dtype=np.float64).tobytes(), sigma_flux)
+        terms = self._dropped.get(key)
+        if terms is None:
+            if len(self._dropped) > 256:
+                self._dropped.clear()
+            terms = self._dropped[key] = dropped_terms(templates_at(self.templates, points),
+                                                       self.selection, sigma_flux)
+        msg = (f"flux moment {mom.even[0]:.4g} outside the selection "
+               f"[{self.selection.f_min:g}, {self.selection.f_max:g}]")
+        return MethodResult(mom.flags | F.NOT_SELECTED, msg,
+                            self._values(mom, len(self.templates)), terms=terms)
 
 def config_points(config) -> np.ndarray:
     """Every expansion point a configuration measures at (its ``expansion_points()``: a
