@@ -147,7 +147,8 @@ def catalog_header(kind: str, config, method, config_hash: str, own: dict) -> di
         ``"campaign"`` or ``"measure"`` (key ``PQRCAT``).
     config : Config or MeasureConfig
     method : MeasurementMethod
-        Its name (``MEASMETH``) and its own keys (:meth:`header`).
+        Its name (``MEASMETH``) and its own keys
+        (:meth:`~pqrshear.methods.base.MeasurementMethod.header`).
     config_hash : str
         The science hash (``CFGHASH``).
     own : dict
