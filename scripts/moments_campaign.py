@@ -25,6 +25,7 @@ import time
 import numpy as np
 from validate_moments import (
     POPULATIONS,
+    PSFS,
     SHEAR,
     STAMP,
     draw_extra,
@@ -89,13 +90,14 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
         extra = draw_extra(rng, args.population)
         jac = random_jacobian(rng)
         offset = rng.uniform(-0.5, 0.5, 2)
-        pobs = psf_observation(jac)
+        pobs = psf_observation(jac, PSFS[args.psf])
         noises = [rng.normal(0.0, sigma_n, (STAMP, STAMP)) for _ in range(2)]
         wmap = np.full((STAMP, STAMP), 1.0 / sigma_n ** 2)
         for member in range(2):
             intrinsic = galaxy(hlr, flux, g1, g2, extra, args.population, turned=member == 1)
             for run_i, sgn in enumerate((1.0, -1.0)):
-                clean = render(intrinsic.shear(g1=sgn * SHEAR, g2=0.0), jac, offset)
+                clean = render(intrinsic.shear(g1=sgn * SHEAR, g2=0.0), jac, offset,
+                               PSFS[args.psf])
                 obs = Observation(clean + noises[member], weight=wmap, jacobian=jac,
                                   psf=pobs)
                 i = 2 * p + member
@@ -211,6 +213,9 @@ def main(argv=None):
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--controls", action="store_true")
     ap.add_argument("--population", default="exp", choices=POPULATIONS)
+    ap.add_argument("--psf", default="moffat", choices=sorted(PSFS),
+                    help="the targets' PSF (templates are PSF-free: any set serves; the "
+                         "noise is the Moffat runs' at --snr)")
     ap.add_argument("--select-snr", type=float, default=None,
                     help="cut targets at flux moment M_F >= this times sigma_F")
     ap.add_argument("--flux-copies", type=int, default=1)

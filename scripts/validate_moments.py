@@ -121,14 +121,18 @@ def random_jacobian(rng):
                     dvdrow=m[1, 1])
 
 
-def render(prof, jac, offset=(0.0, 0.0)):
+#: the targets' PSFs: the validation's Moffat, or a Kolmogorov of the same FWHM
+PSFS = {"moffat": PSF, "kolmogorov": galsim.Kolmogorov(fwhm=3.0, gsparams=GSP)}
+
+
+def render(prof, jac, offset=(0.0, 0.0), psf=PSF):
     wcs = jac.to_galsim()
-    return galsim.Convolve([prof, PSF], gsparams=GSP).drawImage(
+    return galsim.Convolve([prof, psf], gsparams=GSP).drawImage(
         nx=STAMP, ny=STAMP, wcs=wcs, offset=offset).array
 
 
-def psf_observation(jac):
-    return Observation(PSF.drawImage(nx=STAMP, ny=STAMP, wcs=jac.to_galsim()).array,
+def psf_observation(jac, psf=PSF):
+    return Observation(psf.drawImage(nx=STAMP, ny=STAMP, wcs=jac.to_galsim()).array,
                        jacobian=jac)
 
 
