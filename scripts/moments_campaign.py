@@ -202,6 +202,28 @@ def summarise(out_dir, variants):
     return summary
 
 
+def paired_runs(dir_a, dir_b, variant="main"):
+    """m of two runs on the same targets (the same seed and chunks: their common chunks)
+    and ``m_b - m_a`` with one jackknife over the same groups."""
+    common = sorted(set(f for f in os.listdir(dir_a) if f.startswith("chunk_"))
+                    & set(f for f in os.listdir(dir_b) if f.startswith("chunk_")))
+    if not common:
+        raise SystemExit(f"{dir_a} and {dir_b} have no chunk in common")
+    data = [[np.load(os.path.join(d, f)) for f in common] for d in (dir_a, dir_b)]
+    qp = np.concatenate([np.concatenate([x[f"{variant}_qp"] for x in run]) for run in data],
+                        axis=1)
+    curv = np.concatenate([np.concatenate([x[f"{variant}_curv"] for x in run])
+                           for run in data], axis=1)
+
+    def stat(tq, tc):
+        a, b = shear_stats(tq[:2], tc[:2])[0], shear_stats(tq[2:], tc[2:])[0]
+        return np.array([a, b, b - a])
+
+    full, err = jackknife(qp, curv, stat)
+    return {"chunks": len(common), "m_a": full[0], "m_a_err": err[0], "m_b": full[1],
+            "m_b_err": err[1], "m_b_minus_a": full[2], "m_b_minus_a_err": err[2]}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out")
@@ -209,7 +231,7 @@ def main(argv=None):
     ap.add_argument("--chunks", type=int, default=10)
     ap.add_argument("--chunk-pairs", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=7)
-    ap.add_argument("--template-file", required=True)
+    ap.add_argument("--template-file", default=None)
     ap.add_argument("--sigma-cut", type=float, default=6.0)
     ap.add_argument("--controls", action="store_true")
     ap.add_argument("--population", default="exp", choices=POPULATIONS)
@@ -222,7 +244,15 @@ def main(argv=None):
     ap.add_argument("--flux-spread", type=float, default=1.0)
     ap.add_argument("--flux-seed", type=int, default=9,
                     help="seed of the templates' fluxes (validate_moments.py: seed + 2)")
+    ap.add_argument("--compare", default=None, metavar="OTHER",
+                    help="print m of OUT and of OTHER on their common chunks and the paired "
+                         "difference OTHER - OUT, then stop")
     args = ap.parse_args(argv)
+    if args.compare:
+        print(json.dumps(paired_runs(args.out, args.compare), indent=1))
+        return 0
+    if not args.template_file:
+        ap.error("--template-file is needed to measure")
     os.makedirs(args.out, exist_ok=True)
     meta = {k: v for k, v in vars(args).items() if k not in ("out", "chunks")}
     meta_path = os.path.join(args.out, "run.json")
