@@ -1,4 +1,5 @@
 seed: 2026
+method: fit
 sim:
   model: exp
   bulge_fraction: 0.3
