@@ -29,6 +29,9 @@ BLOCK = re.compile(r"(<!--table:(?P<name>[\w-]+)-->\n)(?P<body>.*?)(<!--/table--
 #: an inline value: ``<!--mv:RUN:VARIANT-->m +- err<!--/mv-->`` (m of that run's variant,
 #: in units of 1e-3)
 VALUE = re.compile(r"(<!--mv:(?P<run>[\w-]+):(?P<variant>\w+)-->)(?P<body>.*?)(<!--/mv-->)")
+#: a paired difference: ``<!--mvpair:RUN_A:RUN_B-->`` is m of B less m of A on their
+#: common chunks (the same targets), 1e-3, and the number of pairs
+PAIR = re.compile(r"(<!--mvpair:(?P<a>[\w-]+):(?P<b>[\w-]+)-->)(?P<body>.*?)(<!--/mvpair-->)")
 LABELS = {"main": "no cut", "selected": "cut, with the selection term (placed stamps)",
           "selected_no_term": "cut, without it (dropped targets left out)",
           "selected_field": "cut, with the field's expected-count term",
@@ -96,6 +99,18 @@ def value(run, variant, runs):
     return _pm(r["m"], r["m_err"])
 
 
+def pair_value(a, b):
+    from moments_campaign import paired_runs
+
+    dirs = [os.path.join(RESULTS, r) for r in (a, b)]
+    if not all(os.path.isdir(d) for d in dirs):
+        return f"(no committed runs {a}, {b})"
+    with open(os.path.join(dirs[0], "run.json")) as fh:
+        pairs = json.load(fh)["chunk_pairs"]
+    r = paired_runs(*dirs)
+    return f"{_pm(r['m_b_minus_a'], r['m_b_minus_a_err'])} on {r['chunks'] * pairs:,} pairs"
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true")
@@ -109,6 +124,8 @@ def main(argv=None):
                         text)
         new = VALUE.sub(lambda m: m.group(1) + value(m.group("run"), m.group("variant"), runs)
                         + m.group(5), new)
+        new = PAIR.sub(lambda m: m.group(1) + pair_value(m.group("a"), m.group("b"))
+                       + m.group(5), new)
         if new != text:
             stale.append(os.path.relpath(page, ROOT))
             if not args.check:
