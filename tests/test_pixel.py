@@ -198,6 +198,7 @@ def test_config_key_and_hash():
     assert d["fit"]["isample"]["target"] == "posterior"
     d.pop("prior")
     d.pop("method")  # the model fit, hash-neutral like the keys above
+    d.pop("moments")  # the moment method's section: out of the hash with method fit
     d["run"]["measure"] = None
     import hashlib
 
