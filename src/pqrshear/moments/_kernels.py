@@ -10,6 +10,54 @@ from .._numba import njit
 
 
 @njit
+def _chi2(target, cinv, m, t, e, d, u):
+    """chi^2 of ``target`` against template ``t`` at point ``e``; ``d`` receives the
+    residual, ``u`` its product with ``cinv``."""
+    for a in range(4):
+        d[a] = target[a] - m[t, e, a]
+    chi2 = 0.0
+    for a in range(4):
+        s = 0.0
+        for b in range(4):
+            s += cinv[a, b] * d[b]
+        u[a] = s
+        chi2 += s * d[a]
+    return chi2
+
+
+@njit
+def within_cut(target, cinv, m, cand, cut2, keep):
+    """Write to ``keep`` the candidates within ``cut2`` (chi^2) of ``target`` at some point
+    (used by :class:`pqrshear.moments.method.MomentMethod`).
+
+    Parameters
+    ----------
+    target : (4,) even moments of the target
+    cinv : (4, 4) inverse noise covariance
+    m : (n, E, >= 4) template moments
+    cand : (n_cand,) int64 template indices
+    cut2 : float, the squared sigma cut
+    keep : (n_cand,) int64 output
+
+    Returns
+    -------
+    int
+        How many of ``keep`` are written (in the order of ``cand``).
+    """
+    n = 0
+    d = np.empty(4)
+    u = np.empty(4)
+    for c in range(cand.shape[0]):
+        t = cand[c]
+        for e in range(m.shape[1]):
+            if _chi2(target, cinv, m, t, e, d, u) <= cut2:
+                keep[n] = t
+                n += 1
+                break
+    return n
+
+
+@njit
 def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, chi2_cut, P, Q, R, S):
     """Add each candidate template's Gaussian likelihood and its shear derivatives.
 
@@ -46,15 +94,7 @@ def template_sum(target, cinv, norm, m, dm, d2m, lw, dlw, d2lw, cand, chi2_cut, 
         t = cand[c]
         used = False
         for e in range(E):
-            for a in range(4):
-                d[a] = target[a] - m[t, e, a]
-            chi2 = 0.0
-            for a in range(4):
-                s = 0.0
-                for b in range(4):
-                    s += cinv[a, b] * d[b]
-                u[a] = s
-                chi2 += s * d[a]
+            chi2 = _chi2(target, cinv, m, t, e, d, u)
             if chi2 < chi2_cut:
                 used = True
             L = norm * math.exp(-0.5 * chi2 + lw[t, e])

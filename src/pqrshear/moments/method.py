@@ -25,7 +25,7 @@ from .. import flags as F
 from ..errors import ObservationError, TemplateError
 from ..io.columns import Column
 from ..methods.base import MethodResult
-from ._cut_kernels import within_cut
+from ._kernels import within_cut
 from .moments import KSigmaWeight, measure_moments
 from .pqr import TemplateSampler
 from .selection import FluxSelection, dropped_terms
