@@ -85,29 +85,19 @@ def _canonical(target: str, module: str | None):
     """The documented name of ``target`` seen from ``module``: a re-export such as
     ``pqrshear.fitting.fit_galaxy`` is documented as ``pqrshear.fitting.galaxy.fit_galaxy``.
     """
-    import importlib
     import inspect
 
     for base in ([module] if module else []) + [None]:
-        name = f"{base}.{target}" if base else target
-        parts = name.split(".")
-        for i in range(len(parts), 0, -1):
-            try:
-                obj = importlib.import_module(".".join(parts[:i]))
-            except ImportError:
-                continue
-            try:
-                for attr in parts[i:]:
-                    obj = getattr(obj, attr)
-            except AttributeError:
-                break
-            if inspect.ismodule(obj):
-                return obj.__name__
-            owner = getattr(obj, "__module__", None)
-            qual = getattr(obj, "__qualname__", None)
-            if owner and qual and owner.startswith("pqrshear"):
-                return f"{owner}.{qual}"
-            break
+        try:
+            obj = _lookup(f"{base}.{target}" if base else target)
+        except LookupError:
+            continue
+        if inspect.ismodule(obj):
+            return obj.__name__
+        owner = getattr(obj, "__module__", None)
+        qual = getattr(obj, "__qualname__", None)
+        if owner and qual and owner.startswith("pqrshear"):
+            return f"{owner}.{qual}"
     return None
 
 

@@ -43,10 +43,10 @@ from validate_moments import (
 )
 
 from pqrshear import Jacobian, Observation
+from pqrshear.errors import PqrshearError
 from pqrshear.estimate import jackknife_cov
 from pqrshear.moments import (
     FluxSelection,
-    KSigmaWeight,
     MomentMethod,
     TemplateSampler,
     TemplateSet,
@@ -253,6 +253,17 @@ def main(argv=None):
         return 0
     if not args.template_file:
         ap.error("--template-file is needed to measure")
+    # the templates first, so that a bad file is named before the run's directory exists;
+    # the file holds unit-flux templates (validate_moments.py --build-only); each copy
+    # gets a flux drawn from the population, as in validate_moments.py
+    points = np.array([[0.0, 0.0], [SHEAR, 0.0], [-SHEAR, 0.0]])
+    try:
+        templates = with_fluxes(TemplateSet.read(args.template_file), args.flux_copies,
+                                np.random.default_rng(args.flux_seed), args.flux_spread)
+        templates.check_compatible(templates.weight, points)
+        method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
+    except PqrshearError as exc:
+        raise SystemExit(f"moments_campaign.py: {exc}") from None
     os.makedirs(args.out, exist_ok=True)
     meta = {k: v for k, v in vars(args).items() if k not in ("out", "chunks")}
     meta_path = os.path.join(args.out, "run.json")
@@ -266,14 +277,6 @@ def main(argv=None):
     else:
         with open(meta_path, "w") as fh:
             json.dump(meta, fh, indent=1)
-    # the file holds unit-flux templates (validate_moments.py --build-only); each copy
-    # gets a flux drawn from the population, as in validate_moments.py
-    templates = with_fluxes(TemplateSet.read(args.template_file), args.flux_copies,
-                            np.random.default_rng(args.flux_seed), args.flux_spread)
-    points = np.array([[0.0, 0.0], [SHEAR, 0.0], [-SHEAR, 0.0]])
-    templates.check_compatible(KSigmaWeight(templates.weight.sigma, templates.weight.N),
-                               points)
-    method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
     sigma_n = noise_sigma(args.snr)
     control = None
     selection = None

@@ -28,7 +28,8 @@ from pqrshear.campaign import format_summary, run_campaign, summarize
 from pqrshear.config import load_config
 from pqrshear.errors import RunError
 from pqrshear.validation import plan as _plan
-from pqrshear.validation.plan import pairs_for_sigma, planned_pairs, prior_overrides
+from pqrshear.validation import runs as _runs
+from pqrshear.validation.runs import pairs_for_sigma, planned_pairs, prior_overrides
 
 __all__ = ["plan", "deep_prior", "pairs_for_sigma", "planned_pairs", "main"]
 
@@ -43,8 +44,8 @@ def plan():
 
 
 def deep_prior(out, fit_missing=True):
-    """:func:`pqrshear.validation.plan.deep_prior`, its refusals as the script's exit."""
-    return _or_exit(_plan.deep_prior, out, fit_missing)
+    """:func:`pqrshear.validation.runs.deep_prior`, its refusals as the script's exit."""
+    return _or_exit(_runs.deep_prior, out, fit_missing)
 
 
 def _or_exit(fn, *args):

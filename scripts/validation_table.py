@@ -25,8 +25,9 @@ import numpy as np
 import yaml
 from scipy.stats import chi2 as _chi2
 
-from pqrshear.validation import plan as validation_plan
-from pqrshear.validation.plan import BOX_ORDER, BOX_PAIRS, PIXEL_S2N, PSF_SHAPE, pairs_for_sigma
+from pqrshear.validation import runs as validation_runs
+from pqrshear.validation.runs import pairs_for_sigma
+from pqrshear.validation.settings import BOX_ORDER, BOX_PAIRS, PIXEL_S2N, PSF_SHAPE
 from pqrshear.validation.tables import (
     c2_about,
     chi2_zero,
@@ -430,7 +431,7 @@ def psf_tables(summaries) -> list:
 
 def deep_prior(name):
     """The ``prior`` section fitted to the deep run ``name`` (``scripts/validate.py``)."""
-    return validation_plan.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
+    return validation_runs.deep_prior(os.path.join(RESULTS, name), fit_missing=False)
 
 
 @functools.cache

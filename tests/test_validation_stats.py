@@ -7,6 +7,7 @@ import os
 import pytest
 
 from pqrshear.validation import plan, tables
+from pqrshear.validation import runs as validation_runs
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 
@@ -59,5 +60,5 @@ def test_the_plan_names_every_run_once():
     assert rows["fig2-exp-s0010"]["set"]["fit.isample.shuffle"] is False
     assert "fit.isample.shuffle" not in rows["boundary-iso-dev-s0010"]["set"]
     # sigma_m of 1 needs one pair (the fewest a run has)
-    assert plan.pairs_for_sigma(os.path.join(ROOT, "results", "validation",
+    assert validation_runs.pairs_for_sigma(os.path.join(ROOT, "results", "validation",
                                              "fig2-exp-s1000"), 1.0) == 1
