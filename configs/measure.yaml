@@ -182,6 +182,10 @@ moments:
   # finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta (the delta
   # method on the template sums) or null (plain)
   correction: delta
+  # sum each target over one of this many consecutive blocks of the set (BFD's
+  # subsampling: the cost of a set this many times smaller, the template-sample error of
+  # the whole set; docs/moments.md); each block must hold min_templates
+  template_blocks: 1
   # keep targets whose flux moment M_F is at least this (the moments' sky flux units); the
   # others get the P, Q, R of a dropped target (1 - P_sel) and the flag NOT_SELECTED and
   # stay in the sums (pqrshear.moments.selection); null: no lower cut

@@ -61,6 +61,8 @@ VARIANTS = ("main", "no_centroid_density", "true_centre")
 #: and "selected_field": the kept targets with the field's expected-count term, the
 #: likelihood of detections in a field, -sum over placed targets of P_sel(g) (docs)
 SELECTION_VARIANTS = ("selected", "selected_no_term", "selected_field")
+#: with --template-groups K: the main terms with each of K blocks of templates left out
+TEMPLATE_GROUP = "without_templates_"
 
 
 def _terms(n_obj):
@@ -77,6 +79,8 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
     names = list(VARIANTS if args.controls else VARIANTS[:1])
     if selection is not None:
         names += SELECTION_VARIANTS
+    n_groups = args.template_groups
+    names += [f"{TEMPLATE_GROUP}{j}" for j in range(n_groups)]
     terms = {v: _terms(2 * n) for v in names}
     # the expected-count term of each placed target: -dP_sel and +d2P_sel (per run, point)
     field_q = np.zeros((2, 2 * n, 3, 2))
@@ -84,6 +88,10 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
     flags = np.zeros((2, 2 * n), dtype=np.int64)
     n_used = np.zeros((2, 2 * n), dtype=np.int64)
     weight = method.weight
+    # with --template-blocks K: pair i of the run sums block i mod K (both members, both
+    # shears), and the pairs of one block are one jackknife group
+    K = args.template_blocks
+    pair_block = (chunk * n + np.arange(n)) % K
     t0 = time.process_time()
     for p in range(n):
         hlr, flux, g1, g2 = draw_galaxy(rng)
@@ -101,20 +109,28 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
                 obs = Observation(clean + noises[member], weight=wmap, jacobian=jac,
                                   psf=pobs)
                 i = 2 * p + member
-                res = method.measure(obs, points)
+                res, deleted = method.measure_delete_groups(
+                    obs, points, n_groups, block=pair_block[p]) if n_groups else (
+                    method.measure(obs, points, block=pair_block[p]), None)
                 flags[run_i, i] = res.flags
                 n_used[run_i, i] = res.values["n_templates"]
                 if res.terms is None:
                     continue
                 for k, arr in enumerate(terms["main"]):
                     arr[run_i, i] = res.terms[k]
+                for j in range(n_groups):
+                    # a target without deleted terms (a dropped one) keeps the full set's
+                    for k, arr in enumerate(terms[f"{TEMPLATE_GROUP}{j}"]):
+                        arr[run_i, i] = res.terms[k] if deleted is None else deleted[k][j]
                 if selection is not None:
                     kept = selection.keeps(res.values["moments"][0])
                     sigma_flux = float(np.sqrt(res.values["moments_cov"][0, 0]))
-                    drop = dropped.get(sigma_flux)
+                    # the set the target was summed over (its block, with blocks)
+                    key = (sigma_flux, pair_block[p])
+                    drop = dropped.get(key)
                     if drop is None:
-                        drop = dropped[sigma_flux] = dropped_terms(method.templates,
-                                                                   selection, sigma_flux)
+                        drop = dropped[key] = dropped_terms(method._sampler.templates,
+                                                            selection, sigma_flux)
                     cut = res.terms if kept else drop
                     # a left-out target: P = 1, Q = R = 0 adds nothing to the sums
                     none = (1.0, 0.0, 0.0)
@@ -137,8 +153,10 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
                     for k, arr in enumerate(terms["true_centre"]):
                         arr[run_i, i] = out[k]
     cpu = time.process_time() - t0
-    groups = np.array_split(np.arange(n), GROUPS_PER_CHUNK)
-    save = {"cpu_s": cpu, "n_used": np.percentile(n_used, [10, 50, 90]), "n_cut": n_cut}
+    groups = [np.flatnonzero(pair_block == b) for b in range(K)] if K > 1 else \
+        np.array_split(np.arange(n), GROUPS_PER_CHUNK)
+    save = {"cpu_s": cpu, "n_used": np.percentile(n_used, [10, 50, 90]), "n_cut": n_cut,
+            "blocks": K}
     fl, counts = np.unique(flags, return_counts=True)
     save["flag_values"], save["flag_counts"] = fl, counts
     sums = {v: pair_sums(P, Q, R, n) for v, (P, Q, R) in terms.items()}
@@ -154,6 +172,15 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
         save[f"{v}_curv"] = np.stack([scurv[:, g][:, keep[g]].sum(axis=1) for g in groups])
         save[f"{v}_kept"] = np.array([keep[g].sum() for g in groups])
     return save
+
+
+def group_sums(data, key):
+    """A run's per-group sums of ``key`` over its chunks: one group per template block
+    (the chunks' block sums added) or ``GROUPS_PER_CHUNK`` per chunk."""
+    arrays = [d[key] for d in data]
+    if "blocks" in data[0] and int(data[0]["blocks"]) > 1:
+        return np.sum(arrays, axis=0)
+    return np.concatenate(arrays)
 
 
 def jackknife(qp, curv, pair_stat=None):
@@ -172,16 +199,14 @@ def summarise(out_dir, variants):
     for v in variants:
         if f"{v}_qp" not in data[0]:
             continue
-        qp = np.concatenate([d[f"{v}_qp"] for d in data])
-        curv = np.concatenate([d[f"{v}_curv"] for d in data])
+        qp, curv = group_sums(data, f"{v}_qp"), group_sums(data, f"{v}_curv")
         full, err = jackknife(qp, curv)
         summary[v] = {"m": full[0], "m_err": err[0], "c1": full[1], "c1_err": err[1],
                       "c2": full[2], "c2_err": err[2],
                       "pairs_kept": int(sum(d[f"{v}_kept"].sum() for d in data))}
         if v != "main":
             # paired: the same groups and pairs
-            mq = np.concatenate([d["main_qp"] for d in data])
-            mc = np.concatenate([d["main_curv"] for d in data])
+            mq, mc = group_sums(data, "main_qp"), group_sums(data, "main_curv")
             both = np.concatenate([qp, mq], axis=1)
             bothc = np.concatenate([curv, mc], axis=1)
 
@@ -192,6 +217,8 @@ def summarise(out_dir, variants):
             d_full, d_err = jackknife(both, bothc, diff)
             summary[v]["main_minus_this"] = d_full[0]
             summary[v]["main_minus_this_err"] = d_err[0]
+    if f"{TEMPLATE_GROUP}0_qp" in data[0] and "main" in summary:
+        summary["main"].update(template_error(data))
     flags = {}
     for d in data:
         for f, c in zip(d["flag_values"], d["flag_counts"], strict=True):
@@ -202,6 +229,22 @@ def summarise(out_dir, variants):
     return summary
 
 
+def template_error(data):
+    """The error of m, c1, c2 from the finite template set: a delete-one-block jackknife
+    over the templates (each block's variant summed over all chunks' kept pairs), and the
+    total error with the targets' jackknife added in quadrature."""
+    K = sum(1 for k in data[0] if k.startswith(TEMPLATE_GROUP) and k.endswith("_qp"))
+    reps = []
+    for j in range(K):
+        v = f"{TEMPLATE_GROUP}{j}"
+        tq, tc = group_sums(data, f"{v}_qp").sum(axis=0), group_sums(data,
+                                                                     f"{v}_curv").sum(axis=0)
+        reps.append(shear_stats(tq, tc))
+    err = np.sqrt(np.diag(jackknife_cov(np.array(reps))[0]))
+    return {"template_groups": K, "m_err_templates": err[0], "c1_err_templates": err[1],
+            "c2_err_templates": err[2]}
+
+
 def paired_runs(dir_a, dir_b, variant="main"):
     """m of two runs on the same targets (the same seed and chunks: their common chunks)
     and ``m_b - m_a`` with one jackknife over the same groups."""
@@ -210,10 +253,12 @@ def paired_runs(dir_a, dir_b, variant="main"):
     if not common:
         raise SystemExit(f"{dir_a} and {dir_b} have no chunk in common")
     data = [[np.load(os.path.join(d, f)) for f in common] for d in (dir_a, dir_b)]
-    qp = np.concatenate([np.concatenate([x[f"{variant}_qp"] for x in run]) for run in data],
-                        axis=1)
-    curv = np.concatenate([np.concatenate([x[f"{variant}_curv"] for x in run])
-                           for run in data], axis=1)
+    shapes = {group_sums(run, f"{variant}_qp").shape[0] for run in data}
+    if len(shapes) > 1:
+        raise SystemExit(f"{dir_a} and {dir_b} group their pairs differently (another "
+                         "--template-blocks): they cannot be paired")
+    qp = np.concatenate([group_sums(run, f"{variant}_qp") for run in data], axis=1)
+    curv = np.concatenate([group_sums(run, f"{variant}_curv") for run in data], axis=1)
 
     def stat(tq, tc):
         a, b = shear_stats(tq[:2], tc[:2])[0], shear_stats(tq[2:], tc[2:])[0]
@@ -244,6 +289,13 @@ def main(argv=None):
     ap.add_argument("--flux-spread", type=float, default=1.0)
     ap.add_argument("--flux-seed", type=int, default=9,
                     help="seed of the templates' fluxes (validate_moments.py: seed + 2)")
+    ap.add_argument("--template-blocks", type=int, default=1, metavar="K",
+                    help="sum each ring pair over one of K blocks of the template set "
+                         "(pair i: block i mod K); the jackknife groups are the blocks, so "
+                         "its error holds the template sample's")
+    ap.add_argument("--template-groups", type=int, default=0, metavar="K",
+                    help="also sum each target without each of K blocks of templates: the "
+                         "summary's m_err_templates, the error from the finite set")
     ap.add_argument("--compare", default=None, metavar="OTHER",
                     help="print m of OUT and of OTHER on their common chunks and the paired "
                          "difference OTHER - OUT, then stop")
@@ -261,7 +313,8 @@ def main(argv=None):
         templates = with_fluxes(TemplateSet.read(args.template_file), args.flux_copies,
                                 np.random.default_rng(args.flux_seed), args.flux_spread)
         templates.check_compatible(templates.weight, points)
-        method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100)
+        method = MomentMethod(templates, sigma_cut=args.sigma_cut, min_templates=100,
+                              template_blocks=args.template_blocks)
     except PqrshearError as exc:
         raise SystemExit(f"moments_campaign.py: {exc}") from None
     os.makedirs(args.out, exist_ok=True)

@@ -5,7 +5,8 @@ Each ``results/moments/<run>/`` holds the chunks and ``summary.json`` of a
 (so a table cannot disagree with its partial sums), and every
 ``<!--table:NAME-->...<!--/table-->`` block in ``docs/moments.md`` and
 ``docs/selection.md`` is replaced by its table, every ``<!--mv:RUN:VARIANT-->`` value
-there and in ``README.md`` by that m.  ``--check`` writes nothing and fails
+there and in ``README.md`` by that m, every ``<!--mvc:RUN-->`` by the m and c1 of the
+campaign ``results/validation/RUN`` (``pqrshear run`` with the moment method).  ``--check`` writes nothing and fails
 when a page is out of date.
 
 Run::
@@ -32,6 +33,11 @@ VALUE = re.compile(r"(<!--mv:(?P<run>[\w-]+):(?P<variant>\w+)-->)(?P<body>.*?)(<
 #: a paired difference: ``<!--mvpair:RUN_A:RUN_B-->`` is m of B less m of A on their
 #: common chunks (the same targets), 1e-3, and the number of pairs
 PAIR = re.compile(r"(<!--mvpair:(?P<a>[\w-]+):(?P<b>[\w-]+)-->)(?P<body>.*?)(<!--/mvpair-->)")
+#: a campaign's row: ``<!--mvc:RUN-->`` is m and c1 (1e-3) of
+#: ``results/validation/RUN/summary.json`` (a ``pqrshear run`` campaign with the moment
+#: method) and its pairs
+CAMPAIGN = re.compile(r"(<!--mvc:(?P<run>[\w-]+)-->)(?P<body>.*?)(<!--/mvc-->)")
+VALIDATION = os.path.join(ROOT, "results", "validation")
 LABELS = {"main": "no cut", "selected": "cut, with the selection term (placed stamps)",
           "selected_no_term": "cut, without it (dropped targets left out)",
           "selected_field": "cut, with the field's expected-count term",
@@ -72,9 +78,17 @@ def variants_table(run_name, run):
              "",
              f"sigma_m per ring pair (sigma_m x sqrt(pairs), no cut): "
              f"{run['main']['m_err'] * pairs ** 0.5:.2f}",
-             "",
-             "| targets | m | c1 | c2 | m(no cut) - m |",
-             "|---|---|---|---|---|"]
+             ""]
+    blocks = int(run.get("template_blocks", 1))
+    if blocks > 1:
+        lines += [f"Each ring pair is summed over one of {blocks} blocks of the template set "
+                  f"(pair i: block i mod {blocks}); the errors are a jackknife over the "
+                  "blocks (each with its pairs), so they hold the template sample's.", ""]
+    if "m_err_templates" in run["main"]:
+        lines += ["The finite template set's share of m's error (a delete-a-block jackknife "
+                  f"over {run['main']['template_groups']} blocks of templates, the targets "
+                  f"fixed): ± {1e3 * run['main']['m_err_templates']:.2f}", ""]
+    lines += ["| targets | m | c1 | c2 | m(no cut) - m |", "|---|---|---|---|---|"]
     for v, label in LABELS.items():
         if v not in run:
             continue
@@ -111,6 +125,19 @@ def pair_value(a, b):
     return f"{_pm(r['m_b_minus_a'], r['m_b_minus_a_err'])} on {r['chunks'] * pairs:,} pairs"
 
 
+def campaign_value(run):
+    path = os.path.join(VALIDATION, run, "summary.json")
+    if not os.path.exists(path):
+        return f"(no committed campaign {run})"
+    with open(path) as fh:
+        summary = json.load(fh)
+    done = "" if summary.get("complete") else (
+        f", {summary['n_tasks_done']} of {summary['n_tasks']} tasks")
+    return (f"m = {_pm(summary['m'][0], summary['m_err'][0])}, c1 = "
+            f"{_pm(summary['c'][0], summary['c_err'][0])} on {summary['n_pairs']:,} pairs"
+            + done)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true")
@@ -124,6 +151,8 @@ def main(argv=None):
                         text)
         new = VALUE.sub(lambda m: m.group(1) + value(m.group("run"), m.group("variant"), runs)
                         + m.group(5), new)
+        new = CAMPAIGN.sub(lambda m: m.group(1) + campaign_value(m.group("run")) + m.group(4),
+                           new)
         new = PAIR.sub(lambda m: m.group(1) + pair_value(m.group("a"), m.group("b"))
                        + m.group(5), new)
         if new != text:

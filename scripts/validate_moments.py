@@ -74,8 +74,10 @@ def profile(hlr, flux, g1, g2):
 
 #: the populations: exponential disks; bulge + disk (de Vaucouleurs bulge of 0.6 times the
 #: disk's half-light radius, the same shape, bulge fraction uniform in [0, 1]); Sersic n
-#: uniform in [0.5, 4] with 10-30 % of the flux in 20 random knots (no symmetry)
+#: uniform in [0.5, 4] (on a grid of SERSIC_STEP) with 10-30 % of the flux in 20 random
+#: knots (no symmetry)
 POPULATIONS = ("exp", "bd", "knots")
+SERSIC_STEP = 0.05
 
 
 def draw_extra(rng, population):
@@ -86,7 +88,10 @@ def draw_extra(rng, population):
     if population == "bd":
         return (rng.uniform(0.0, 1.0),)
     if population == "knots":
-        return (rng.uniform(0.5, 4.0), rng.uniform(0.1, 0.3), int(rng.integers(1, 2**31 - 1)))
+        # n on a grid of 0.05: GalSim tabulates each Sersic index once (0.4 s), so a grid
+        # makes knotty galaxies ten times cheaper to draw
+        n = round(rng.uniform(0.5, 4.0) / SERSIC_STEP) * SERSIC_STEP
+        return (n, rng.uniform(0.1, 0.3), int(rng.integers(1, 2**31 - 1)))
     raise SystemExit(f"unknown population {population!r} (known: {', '.join(POPULATIONS)})")
 
 

@@ -219,6 +219,42 @@ def test_moment_method_measures_and_flags(template_set):
     assert res.flags & flags.PSF_BAD_IMAGE and "share the Jacobian" in res.message
 
 
+def test_template_blocks_sum_one_block_chosen_reproducibly(template_set):
+    """With template_blocks = K a target's terms are those of a method on that block
+    alone; the block comes from ``block``, else the rng, else the moments' hash (the same
+    on a second call); a bad block or too small blocks are refused."""
+    ts, obs = template_set
+    K = 3
+    method = MomentMethod(ts, min_templates=10, template_blocks=K)
+    rng = np.random.default_rng(5)
+    img = obs[8].image
+    sigma_n = np.sqrt((img ** 2).sum()) / 15.0
+    noisy = Observation(img + rng.normal(0, sigma_n, img.shape),
+                        weight=np.full(img.shape, sigma_n ** -2), jacobian=obs[8].jacobian,
+                        psf=obs[8].psf)
+    whole = MomentMethod(ts, min_templates=10).measure(noisy, ts.points).terms
+    parts = []
+    for j in range(K):
+        res = method.measure(noisy, ts.points, block=j)
+        alone = MomentMethod(ts.block(j, K), min_templates=10).measure(noisy, ts.points)
+        for a, b in zip(res.terms, alone.terms, strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-300)
+        assert res.values["n_templates"] == alone.values["n_templates"]
+        parts.append(res.terms[0])
+    # equal blocks of an unweighted set: their P average to the whole set's
+    np.testing.assert_allclose(np.mean(parts, axis=0), whole[0], rtol=1e-10)
+    by_hash = method.measure(noisy, ts.points).terms[0]
+    np.testing.assert_array_equal(by_hash, method.measure(noisy, ts.points).terms[0])
+    assert any(np.array_equal(by_hash, p) for p in parts)
+    drawn = method.measure(noisy, ts.points, np.random.default_rng(1)).terms[0]
+    j = int(np.random.default_rng(1).integers(K))
+    np.testing.assert_array_equal(drawn, parts[j])
+    with pytest.raises(TemplateError, match="block must be in"):
+        method.measure(noisy, ts.points, block=K)
+    with pytest.raises(TemplateError, match="template_blocks"):
+        MomentMethod(ts, min_templates=50, template_blocks=2)
+
+
 def test_moment_method_from_config(tmp_path, template_set):
     ts, _ = template_set
     path = tmp_path / "t.fits"
@@ -263,11 +299,92 @@ def test_delta_correction_is_the_estimators_delta_method(template_set):
         np.testing.assert_allclose(Q0[e] / P0[e], qp[0], rtol=1e-10)
 
 
+def test_delete_group_terms_are_the_sums_of_the_smaller_sets(template_set):
+    """Each delete-one-block result equals P, Q, R of a sampler built on the set without
+    that block (to rounding), and the full result equals pqr(); a block renormalised as
+    if its second-moment sums scaled like P (a wrong delta correction) would fail."""
+    ts, obs = template_set
+    cov = _target_cov(ts, obs[0], snr=15.0)
+    sampler = TemplateSampler(ts, cov, sigma_cut=50.0)   # every template
+    target = ts.m[3, 0, :4] + np.random.default_rng(4).multivariate_normal(np.zeros(4), cov)
+    K = 6
+    (P, Q, R, n_used), (dP, dQ, dR) = sampler.pqr_delete_groups(target, cov, K)
+    want = sampler.pqr(target, cov)
+    assert n_used == want[3] == len(ts)
+    for a, b in zip((P, Q, R), want[:3], strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14 * np.abs(b).max())
+    group = sampler.group_of(K)
+    assert np.array_equal(np.bincount(group), np.full(K, len(ts) // K))
+    for j in range(K):
+        keep = group != j
+        assert np.array_equal(ts.block(j, K).m, ts.m[~keep])
+        sub = TemplateSet(ts.weight, ts.points, ts.m[keep], ts.dm[keep], ts.d2m[keep],
+                          ts.shift[keep])
+        ref = TemplateSampler(sub, cov, sigma_cut=50.0).pqr(target, cov)
+        for a, b in zip((dP[j], dQ[j], dR[j]), ref[:3], strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
+    with pytest.raises(TemplateError, match="n_groups"):
+        sampler.pqr_delete_groups(target, cov, 1)
+
+
 def _asymmetric_galaxy():
     """An offset, sheared disk plus an offset blob: no rotation or parity symmetry."""
     return (galsim.Exponential(half_light_radius=1.5, gsparams=GSP)
             .shear(g1=0.2, g2=-0.1).shift(0.3, -0.2)
             + galsim.Gaussian(sigma=0.8, flux=0.3, gsparams=GSP).shift(-0.9, 0.5))
+
+
+def test_recentred_derivatives_follow_the_moving_centre():
+    """For a template without inversion symmetry the centre that zeroes the odd moments
+    moves with shear: the stored derivatives are those of the re-centred moments, checked
+    against 5-point finite differences (h = 0.01) of templates re-centred at each shear
+    (relative error < 1e-5 for the gradient, < 1e-4 for the Hessian's diagonal; measured
+    7e-9 and 1.5e-8), while the fixed-origin derivatives miss by 9.6e-4 of the gradient
+    (> 3e-4 asserted: the test's power); the shift derivative of the odd moments is the
+    centroid Jacobian."""
+    from pqrshear.moments.moments import centroid_jacobian
+    from pqrshear.moments.templates import (
+        _centre_template,
+        _shear_matrices,
+        _shift_derivatives,
+        centred_derivatives,
+    )
+
+    kd = deconvolved_transform(_obs(_asymmetric_galaxy()), WEIGHT, radius_factor=1.2)
+    g0 = np.array([0.01, -0.02])
+    y0, ok = _centre_template(kd, WEIGHT, g0)
+    assert ok
+    m0, dm, d2m = centred_derivatives(kd, WEIGHT, g0, y0)
+    _, dm_fixed, _ = template_moments(kd, WEIGHT, g0, y0)
+    m_y = _shift_derivatives(kd, WEIGHT, g0, y0)[0]
+    # y is the unsheared shift, y = B x for a shift x of the sheared image
+    B = _shear_matrices(*g0)[0]
+    np.testing.assert_allclose(m_y[4:] @ B, centroid_jacobian(m0[:4]), rtol=1e-8,
+                               atol=1e-10 * m0[0])
+
+    def centred(g):
+        y, conv = _centre_template(kd, WEIGHT, g)
+        assert conv
+        return template_moments(kd, WEIGHT, g, y, derivatives=False)[0]
+
+    h = 0.01
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        f = [centred(g0 + s * e) for s in (-2, -1, 1, 2)]
+        fd = (f[0] - 8 * f[1] + 8 * f[2] - f[3]) / (12 * h)
+        fd2 = (-f[0] + 16 * f[1] - 30 * m0 + 16 * f[2] - f[3]) / (12 * h * h)
+        scale = np.abs(dm[:4, i]).max()
+        assert np.abs(fd[:4] - dm[:4, i]).max() < 1e-5 * scale
+        assert np.abs(fd2[:4] - d2m[:4, i, i]).max() < 1e-4 * np.abs(d2m[:4, i, i]).max()
+        print("centred", np.abs(fd[:4] - dm[:4, i]).max() / scale, "fixed origin",
+              np.abs(fd[:4] - dm_fixed[:4, i]).max() / scale, "hessian",
+              np.abs(fd2[:4] - d2m[:4, i, i]).max() / np.abs(d2m[:4, i, i]).max())
+        assert np.abs(fd[:4] - dm_fixed[:4, i]).max() > 3e-4 * scale
+        np.testing.assert_allclose(dm[4:, i], 0.0, atol=1e-12 * scale)
+    f = {(a, b): centred(g0 + h * np.array([a, b])) for a in (-1, 1) for b in (-1, 1)}
+    fd12 = (f[1, 1] - f[1, -1] - f[-1, 1] + f[-1, -1]) / (4 * h * h)
+    assert np.abs(fd12[:4] - d2m[:4, 0, 1]).max() < 3e-3 * np.abs(d2m[:4, 0, 1]).max()
 
 
 def test_rotated_templates_match_galsim_rotated_images():
@@ -399,6 +516,14 @@ def test_moment_method_gives_dropped_targets_the_selection_terms(template_set):
                          strict=True):
         np.testing.assert_array_equal(got, want)
     assert below.header()["SELFMIN"][0] == pytest.approx(1.01 * mf)
+    # with template blocks a dropped target's terms are those of its block
+    blocked = MomentMethod(ts, min_templates=10, selection=below.selection,
+                           template_blocks=3)
+    res = blocked.measure(noisy, ts.points, block=2)
+    for got, want in zip(res.terms, dropped_terms(ts.block(2, 3), below.selection,
+                                                  sigma_flux), strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert res.values["n_templates"] == len(ts.block(2, 3))
     above = MomentMethod(ts, min_templates=50, selection=FluxSelection(f_min=0.99 * mf))
     kept = above.measure(noisy, ts.points)
     assert not kept.flags & flags.NOT_SELECTED

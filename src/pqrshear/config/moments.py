@@ -103,6 +103,11 @@ class MomentsSection:
         "delta", "finite-template ratio-bias correction of Q/P and QQ^T/P^2 - R/P: delta "
         "(the delta method on the template sums) or null (plain)",
         lambda k, v: check_choice(k, v, CORRECTIONS))
+    template_blocks: int = config_field(
+        1, "sum each target over one of this many consecutive blocks of the set (BFD's "
+        "subsampling: the cost of a set this many times smaller, the template-sample error "
+        "of the whole set; docs/moments.md); each block must hold min_templates",
+        lambda k, v: check_int(k, v, 1, 10**6))
     flux_min: float | None = config_field(
         None, "keep targets whose flux moment M_F is at least this (the moments' sky flux "
         "units); the others get the P, Q, R of a dropped target (1 - P_sel) and the flag "

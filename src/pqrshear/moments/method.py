@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import zlib
 from typing import ClassVar
 
 import numpy as np
@@ -140,6 +141,11 @@ class MomentMethod:
         Keep targets whose flux moment passes this cut; the others get the P, Q, R of a
         dropped target (``1 - P_sel``, :mod:`pqrshear.moments.selection`) and the flag
         ``NOT_SELECTED``, and stay in the ensemble.
+    template_blocks : int
+        Sum each target over one of this many consecutive blocks of the set (BFD's
+        subsampling): the cost of a set ``template_blocks`` times smaller, while over many
+        targets every block is used, so the shear's error from the finite sample is the
+        whole set's.  Each block must hold ``min_templates``.  Default 1 (the whole set).
     """
 
     name: ClassVar[str] = "moments"
@@ -147,7 +153,7 @@ class MomentMethod:
     def __init__(self, templates: TemplateSet, weight: KSigmaWeight | None = None,
                  sigma_cut: float = DEFAULT_SIGMA_CUT, min_templates: int = MIN_TEMPLATES,
                  min_used: int = DEFAULT_MIN_USED, correction: str | None = "delta",
-                 selection: FluxSelection | None = None):
+                 selection: FluxSelection | None = None, template_blocks: int = 1):
         if not isinstance(templates, TemplateSet):
             raise TemplateError(f"templates must be a TemplateSet, got "
                                 f"{type(templates).__name__}", templates)
@@ -167,6 +173,13 @@ class MomentMethod:
             raise TemplateError(f"selection must be a FluxSelection, got "
                                 f"{type(selection).__name__}", selection)
         self.selection = selection
+        blocks = int(template_blocks)
+        if blocks != template_blocks or blocks < 1 or len(templates) // blocks < min_templates:
+            raise TemplateError(
+                f"template_blocks must be a positive integer that leaves each block at "
+                f"least min_templates ({min_templates}) of the {len(templates)} templates, "
+                f"got {template_blocks}", template_blocks)
+        self.template_blocks = blocks
         self._dropped: dict = {}
         self._samplers: dict = {}
         self._sampler: TemplateSampler | None = None
@@ -182,7 +195,8 @@ class MomentMethod:
             A configuration: its ``moments`` section (:mod:`pqrshear.config.moments`).  A
             mapping: ``templates`` (a TemplateSet or the path of a file written by
             :meth:`TemplateSet.write`), and optionally ``sigma_cut``, ``min_templates``,
-            ``min_used``, ``max_deconv``, ``max_masked``, ``correction``.
+            ``min_used``, ``max_deconv``, ``max_masked``, ``correction``,
+            ``template_blocks``.
         templates : TemplateSet or path, optional
             Instead of the configuration's ``moments.templates`` (a campaign passes the
             set it built for ``templates: auto``).
@@ -206,7 +220,7 @@ class MomentMethod:
             return method
         config = dict(config)
         known = {"templates", "sigma_cut", "min_templates", "min_used", "max_deconv",
-                 "max_masked", "correction"}
+                 "max_masked", "correction", "template_blocks"}
         unknown = sorted(set(config) - known)
         if unknown:
             raise TemplateError(f"unknown moments setting(s) {unknown}; known: "
@@ -224,7 +238,8 @@ class MomentMethod:
         return cls(templates, weight, sigma_cut=config.get("sigma_cut", DEFAULT_SIGMA_CUT),
                    min_templates=config.get("min_templates", MIN_TEMPLATES),
                    min_used=config.get("min_used", DEFAULT_MIN_USED),
-                   correction=config.get("correction", "delta"))
+                   correction=config.get("correction", "delta"),
+                   template_blocks=config.get("template_blocks", 1))
 
     @classmethod
     def _from_section(cls, section, templates=None) -> MomentMethod:
@@ -248,7 +263,8 @@ class MomentMethod:
                               max_masked=section.max_masked)
         return cls(ts, weight, sigma_cut=section.sigma_cut,
                    min_templates=section.min_templates, min_used=section.min_used,
-                   correction=section.correction, selection=section.selection())
+                   correction=section.correction, selection=section.selection(),
+                   template_blocks=section.template_blocks)
 
     def check_points(self, points) -> None:
         """:class:`TemplateError` unless the set holds every one of ``points``."""
@@ -272,6 +288,7 @@ class MomentMethod:
                 "MWN": (self.weight.N, "moments: k-sigma weight power N"),
                 "MSIGCUT": (self.sigma_cut, "moments: template sigma cut"),
                 "MNTEMPL": (len(self.templates), "moments: templates in the set"),
+                "MNBLOCK": (self.template_blocks, "moments: blocks, one summed per target"),
                 "MCORR": (str(self.correction), "moments: template ratio-bias correction"),
                 "MTMPLSHA": (_digest(self.templates), "moments: sha256 of the template set "
                                                       "(16 hex)"),
@@ -287,13 +304,15 @@ class MomentMethod:
                 "moments_cov_odd": mom.cov_odd, "moments_shift": mom.shift,
                 "n_templates": int(n_used), "masked_fraction": mom.masked_fraction}
 
-    def _sampler_at(self, points, cov) -> TemplateSampler:
-        """The sampler of the set at ``points`` (built with ``cov`` as its reference on
-        first use); also kept as ``_sampler``, the last one used."""
-        key = np.asarray(points, dtype=np.float64).tobytes()
+    def _sampler_at(self, points, cov, block=0) -> TemplateSampler:
+        """The sampler of the set (or of its ``block``) at ``points`` (built with ``cov``
+        as its reference on first use); also kept as ``_sampler``, the last one used."""
+        key = (np.asarray(points, dtype=np.float64).tobytes(), block)
         sampler = self._samplers.get(key)
         if sampler is None:
             ts = templates_at(self.templates, points)
+            if self.template_blocks > 1:
+                ts = ts.block(block, self.template_blocks)
             sampler = self._samplers[key] = TemplateSampler(ts, cov, self.sigma_cut)
         self._sampler = sampler
         return sampler
@@ -313,38 +332,82 @@ class MomentMethod:
                        float(self.sigma_cut) ** 2, keep)
         return np.sort(keep[:n])  # one summation order, whatever the tree's
 
-    def measure(self, obs, points, rng=None) -> MethodResult:
+    def measure(self, obs, points, rng=None, block: int | None = None) -> MethodResult:
         """Moments of ``obs`` and their P, Q, R at ``points`` (some or all of the
         templates' points).
 
-        ``rng`` is not used (the method draws no random numbers).
+        With ``template_blocks = K > 1`` the sum runs over one block of the set
+        (:meth:`TemplateSet.block`): ``block`` if given (the same for the members of a
+        ring pair, say), else drawn from ``rng``, else chosen by a hash of the target's
+        moments (so that it is reproducible); otherwise ``rng`` and ``block`` are not used.
 
         Raises
         ------
         TemplateError
             ``points`` the template set does not hold (a setting, not an object's problem).
         """
+        return self._measure(obs, points, 0, rng, block)[0]
+
+    def measure_delete_groups(self, obs, points, n_groups: int, rng=None,
+                              block: int | None = None):
+        """:meth:`measure`, and the target's P, Q, R with each of ``n_groups`` blocks of
+        the template set left out (:meth:`TemplateSampler.pqr_delete_groups`, at the cost
+        of one template sum): their spread over a catalog is the shear's error from the
+        finite template set.
+
+        Returns
+        -------
+        result : MethodResult
+        deleted : tuple or None
+            ``(P (K, E), Q (K, E, 2), R (K, E, 2, 2))``; None where the result has no
+            terms or the target was not selected (a dropped target's ``1 - P_sel`` is
+            left out of this error).
+        """
+        return self._measure(obs, points, int(n_groups), rng, block)
+
+    def _block(self, even, rng, block) -> int:
+        K = self.template_blocks
+        if K == 1:
+            return 0
+        if block is not None:
+            if not 0 <= int(block) < K:
+                raise TemplateError(f"block must be in [0, {K}), got {block}", block)
+            return int(block)
+        if rng is not None:
+            return int(rng.integers(K))
+        return zlib.crc32(np.ascontiguousarray(even, dtype=np.float64).tobytes()) % K
+
+    def _measure(self, obs, points, n_groups, rng=None, block=None):
         points_index(self.templates, points)
         if not hasattr(obs, "image"):   # an ObservationList
             if len(obs) != 1:
                 return MethodResult(F.BAD_INPUT, "the moment method measures one exposure; "
-                                    f"got {len(obs)}", self._values(), n_epochs=0)
+                                    f"got {len(obs)}", self._values(), n_epochs=0), None
             obs = obs[0]
         if not obs.has_psf:
             return MethodResult(F.NO_PSF, "the moment method needs the PSF image",
-                                self._values())
+                                self._values()), None
         try:
             mom = measure_moments(obs, self.weight, psf_cache=self._psf_cache)
         except ObservationError as exc:   # the PSF cannot be used with this stamp
-            return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values())
+            return MethodResult(F.PSF_BAD_IMAGE, str(exc), self._values()), None
         if mom.flags & _FATAL:
-            return MethodResult(mom.flags, mom.message, self._values(mom))
+            return MethodResult(mom.flags, mom.message, self._values(mom)), None
+        block = self._block(mom.even, rng, block)
         if self.selection is not None and not self.selection.keeps(mom.even[0]):
-            return self._not_selected(mom, points)
-        sampler = self._sampler_at(points, mom.cov_even)
+            return self._not_selected(mom, points, block), None
+        sampler = self._sampler_at(points, mom.cov_even, block)
         cand = self._within_cut(sampler, mom.even, mom.cov_even)
-        P, Q, R, n_used = sampler.pqr(mom.even, mom.cov_even, cand=cand,
-                                      correction=self.correction)
+        deleted = None
+        if n_groups:
+            if self.correction != "delta":
+                raise TemplateError("the template jackknife needs correction='delta'",
+                                    self.correction)
+            (P, Q, R, n_used), deleted = sampler.pqr_delete_groups(
+                mom.even, mom.cov_even, n_groups, cand=cand)
+        else:
+            P, Q, R, n_used = sampler.pqr(mom.even, mom.cov_even, cand=cand,
+                                          correction=self.correction)
         flags, msgs = mom.flags, [mom.message] if mom.message else []
         if n_used < self.min_used:
             flags |= F.FEW_TEMPLATES
@@ -354,23 +417,30 @@ class MomentMethod:
             flags |= F.P_NONPOSITIVE
             msgs.append("P = 0 at some expansion point: no template near the target")
         return MethodResult(flags, "; ".join(msgs), self._values(mom, n_used),
-                            terms=(P, Q, R))
+                            terms=(P, Q, R)), deleted
 
 
-    def _not_selected(self, mom, points) -> MethodResult:
-        """A dropped target's result: the terms of ``1 - P_sel`` at its flux noise."""
+    def _not_selected(self, mom, points, block=0) -> MethodResult:
+        """A dropped target's result: the terms of ``1 - P_sel`` at its flux noise, over
+        the set (or the block) a kept target would have been summed over."""
         sigma_flux = float(np.sqrt(mom.cov_even[0, 0]))
-        key = (np.asarray(points, dtype=np.float64).tobytes(), sigma_flux)
+        key = (np.asarray(points, dtype=np.float64).tobytes(), sigma_flux, block)
         terms = self._dropped.get(key)
         if terms is None:
             if len(self._dropped) > 256:
                 self._dropped.clear()
-            terms = self._dropped[key] = dropped_terms(templates_at(self.templates, points),
-                                                       self.selection, sigma_flux)
+            ts = templates_at(self.templates, points)
+            if self.template_blocks > 1:
+                ts = ts.block(block, self.template_blocks)
+            terms = self._dropped[key] = dropped_terms(ts, self.selection, sigma_flux)
         msg = (f"flux moment {mom.even[0]:.4g} outside the selection "
                f"[{self.selection.f_min:g}, {self.selection.f_max:g}]")
         return MethodResult(mom.flags | F.NOT_SELECTED, msg,
-                            self._values(mom, len(self.templates)), terms=terms)
+                            self._values(mom, self._block_size(block)), terms=terms)
+
+    def _block_size(self, block) -> int:
+        n, K = len(self.templates), self.template_blocks
+        return (block + 1) * n // K - block * n // K
 
 def config_points(config) -> np.ndarray:
     """Every expansion point a configuration measures at (its ``expansion_points()``: a

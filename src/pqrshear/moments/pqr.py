@@ -112,6 +112,74 @@ class TemplateSampler:
         E = self._E
         P, Q, R = np.zeros(E), np.zeros((E, 2)), np.zeros((E, 2, 2))
         S = np.zeros((E, 9))
+        n_used = self._raw_sum(target, cov, cand, P, Q, R, S)
+        if correction is None:
+            return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())
+        Qc, Rc = delta_corrected(P, Q, R, S)
+        return (P, Qc, Rc, n_used) + (((P, Q, R),) if return_raw else ())
+
+    def group_of(self, n_groups: int) -> np.ndarray:
+        """The group of each template when the set is cut into ``n_groups`` consecutive
+        blocks of (nearly) equal size: a set built template-major (each galaxy's turns
+        consecutive, as :meth:`TemplateSet.with_rotations` stores them) keeps a galaxy's
+        copies in one block when ``n_groups`` divides the number of galaxies."""
+        n = len(self.templates)
+        if not 2 <= n_groups <= n:
+            raise TemplateError(f"n_groups must be in [2, {n}] (the number of templates), "
+                                f"got {n_groups}", n_groups)
+        # the same blocks as TemplateSet.block
+        return (np.arange(n, dtype=np.int64) * n_groups + n_groups - 1) // n
+
+    def pqr_delete_groups(self, target, cov, n_groups: int, cand=None):
+        """P, Q, R of the whole set and of the set with each of ``n_groups`` blocks of
+        templates (:meth:`group_of`) left out: a delete-one-group jackknife over the
+        template sample, whose spread is the shear's error from the finite set.
+
+        Costs one template sum: each block's sums are added once, and a set without block
+        ``j`` is the total less that block's, renormalised to its own size (the delta
+        correction reads only ratios of the sums, so each set is corrected as if it had
+        been summed alone).
+
+        Returns
+        -------
+        full : tuple
+            ``(P, Q, R, n_used)`` as :meth:`pqr` with ``correction="delta"`` returns them
+            (equal to rounding).
+        deleted : tuple
+            ``(P (K, E), Q (K, E, 2), R (K, E, 2, 2))``: the delta-corrected terms without
+            each block.
+        """
+        target = np.ascontiguousarray(target, dtype=np.float64)
+        cov = np.asarray(cov, dtype=np.float64)
+        if cand is None:
+            cand = self.candidates(target, cov)
+        cand = np.sort(np.asarray(cand, dtype=np.int64))
+        group = self.group_of(n_groups)
+        size = np.bincount(group, minlength=n_groups).astype(np.float64)
+        E = self._E
+        K = int(n_groups)
+        P, Q, R, S = (np.zeros((K, E)), np.zeros((K, E, 2)), np.zeros((K, E, 2, 2)),
+                      np.zeros((K, E, 9)))
+        edges = np.searchsorted(group[cand], np.arange(K + 1))
+        n_used = 0
+        for k in range(K):
+            part = cand[edges[k]:edges[k + 1]]
+            n_used += self._raw_sum(target, cov, part, P[k], Q[k], R[k], S[k])
+        full_raw = (P.sum(0), Q.sum(0), R.sum(0), S.sum(0))
+        Qc, Rc = delta_corrected(*full_raw)
+        full = (full_raw[0], Qc, Rc, n_used)
+        n = size.sum()
+        dP, dQ, dR = np.empty_like(P), np.empty_like(Q), np.empty_like(R)
+        for j in range(K):
+            f = n / (n - size[j])
+            raw = [f * (full_raw[i] - a[j]) for i, a in enumerate((P, Q, R))]
+            Sj = f * f * (full_raw[3] - S[j])
+            dP[j] = raw[0]
+            dQ[j], dR[j] = delta_corrected(raw[0], raw[1], raw[2], Sj)
+        return full, (dP, dQ, dR)
+
+    def _raw_sum(self, target, cov, cand, P, Q, R, S) -> int:
+        """The uncorrected sums of :meth:`pqr` over ``cand`` into ``P, Q, R, S``."""
         sign, logdet = np.linalg.slogdet(cov)
         if sign <= 0:
             raise TemplateError("the target's moment covariance is not positive definite",
@@ -121,13 +189,9 @@ class TemplateSampler:
             # the target's own centroid Jacobian: the same for every template and shear
             norm *= abs(target[1] ** 2 - target[2] ** 2 - target[3] ** 2)
         cinv = np.ascontiguousarray(np.linalg.inv(cov))
-        n_used = template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw,
-                              self._dlw, self._d2lw, np.ascontiguousarray(cand, dtype=np.int64),
-                              self.sigma_cut ** 2, P, Q, R, S)
-        if correction is None:
-            return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())
-        Qc, Rc = delta_corrected(P, Q, R, S)
-        return (P, Qc, Rc, n_used) + (((P, Q, R),) if return_raw else ())
+        return template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw,
+                            self._dlw, self._d2lw, np.ascontiguousarray(cand, dtype=np.int64),
+                            self.sigma_cut ** 2, P, Q, R, S)
 
 
 def delta_corrected(P, Q, R, S):

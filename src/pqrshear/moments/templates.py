@@ -8,10 +8,11 @@ symmetric) and, changing variables (``det A = 1``),
     M_a(g) = c sum_grid Phi_a(B k) I(k),   Phi_a = W F_a,   B = A^-1,
 
 so the shear moves into the filter: the first and second derivatives in ``(g1, g2)`` are
-further weighted sums of the same deconvolved transform (:func:`sheared_filters`).  The
-derivatives are taken at a fixed position of the unsheared template (the shear acts about
-its centre at the expansion point): at each expansion point ``g_e`` the template is first
-shifted so that its sheared odd moments vanish there.
+further weighted sums of the same deconvolved transform (:func:`sheared_filters`).  At
+each expansion point ``g_e`` the template is first shifted so that its sheared odd moments
+vanish there; :func:`template_moments` differentiates about that fixed position, and a
+template's stored derivatives are those of the re-centred template, whose centre moves
+with ``g`` when it lacks inversion symmetry (:func:`centred_derivatives`).
 
 A :class:`TemplateSet` keeps, for every template and expansion point, the six moments,
 their gradient and Hessian in ``g``, and the shift that centres it; it is tied to its
@@ -30,6 +31,7 @@ from ..observation import Observation
 from .moments import KSigmaWeight, centroid_jacobian, deconvolved_transform
 
 __all__ = ["TemplateSet", "sheared_filters", "template_moments", "template_from_kdata",
+           "centred_derivatives",
            "MIN_TEMPLATES", "Orientation", "orientations", "orient_template"]
 
 #: fewest templates a set may have by default (see docs/moments.md)
@@ -153,8 +155,59 @@ def _centre_template(kd, weight, g, max_iter=30, tol=1e-12):
     return B @ x0, False
 
 
+def _shift_derivatives(kd, weight, g, shift):
+    """First and second derivatives of the six moments at ``g`` in the unsheared shift
+    ``y`` (a translation multiplies the transform by ``exp(i k.y)``, so each derivative is
+    a factor ``i k_a``), and the mixed ``g``-``y`` derivatives: ``m_y (6, 2)``,
+    ``m_yy (6, 2, 2)``, ``m_gy (6, 2, 2)`` (index order: moment, g, y)."""
+    Ik = kd.I * np.exp(1j * (kd.ku * shift[0] + kd.kv * shift[1]))
+    phi, dphi, _ = _filters_at(kd, weight, g)
+    k = np.stack([kd.ku, kd.kv])
+    Iy = 1j * k * Ik                                   # (2, n)
+    Iyy = -k[:, None] * k[None, :] * Ik                # (2, 2, n)
+    even, odd = slice(0, 4), slice(4, 6)
+    m_y = np.empty((6, 2))
+    m_gy = np.empty((6, 2, 2))
+    m_yy = np.empty((6, 2, 2))
+    m_y[even] = kd.c * np.einsum("xn,an->xa", phi[even], Iy.real)
+    m_y[odd] = -kd.c * np.einsum("xn,an->xa", phi[odd], Iy.imag)
+    m_gy[even] = kd.c * np.einsum("xin,an->xia", dphi[even], Iy.real)
+    m_gy[odd] = -kd.c * np.einsum("xin,an->xia", dphi[odd], Iy.imag)
+    m_yy[even] = kd.c * np.einsum("xn,abn->xab", phi[even], Iyy.real)
+    m_yy[odd] = -kd.c * np.einsum("xn,abn->xab", phi[odd], Iyy.imag)
+    return m_y, m_yy, m_gy
+
+
+def centred_derivatives(kd, weight: KSigmaWeight, g, shift):
+    """Moments at ``g`` about the centring ``shift`` and the shear derivatives of the
+    moments of the *re-centred* template: the shift ``y(g)`` that keeps its odd moments at
+    zero moves with ``g`` (implicit function theorem, ``dy/dg = -G_y^-1 G_g`` with ``G``
+    the odd moments), which adds ``m_y dy/dg`` to the gradient and the corresponding terms
+    to the Hessian.  For a template with inversion symmetry ``G_g = 0`` and nothing
+    changes; for one without (knots, lopsided disks) the targets, which are centred at
+    every shear, follow these derivatives.
+
+    Returns
+    -------
+    m (6,), dm (6, 2), d2m (6, 2, 2)
+        The odd rows of ``dm`` and ``d2m`` vanish (to rounding).
+    """
+    m, F_g, F_gg = template_moments(kd, weight, g, shift)
+    m_y, m_yy, m_gy = _shift_derivatives(kd, weight, g, shift)
+    G_y_inv = np.linalg.inv(m_y[4:])
+    dy = -G_y_inv @ F_g[4:]                                            # (a, i)
+    dm = F_g + m_y @ dy
+    mixed = np.einsum("xia,aj->xij", m_gy, dy)
+    second = (F_gg + mixed + mixed.transpose(0, 2, 1)
+              + np.einsum("xab,ai,bj->xij", m_yy, dy, dy))
+    d2y = -np.einsum("ab,bij->aij", G_y_inv, second[4:])
+    d2m = second + np.einsum("xa,aij->xij", m_y, d2y)
+    return m, dm, d2m
+
+
 def template_from_kdata(kd, weight: KSigmaWeight, points):
-    """Moments, derivatives and centring shift of one template at every expansion point.
+    """Moments, derivatives and centring shift of one template at every expansion point
+    (the derivatives those of the re-centred template: :func:`centred_derivatives`).
 
     Returns
     -------
@@ -170,7 +223,7 @@ def template_from_kdata(kd, weight: KSigmaWeight, points):
     for e, g in enumerate(points):
         y, conv = _centre_template(kd, weight, g)
         ok &= conv
-        m[e], dm[e], d2m[e] = template_moments(kd, weight, g, y)
+        m[e], dm[e], d2m[e] = centred_derivatives(kd, weight, g, y)
         shift[e] = y
     return m, dm, d2m, shift, ok
 
@@ -455,6 +508,20 @@ class TemplateSet:
         return TemplateSet(self.weight, self.points,
                            *(a.reshape((n,) + a.shape[2:]) for a in stack),
                            log_weight=np.repeat(self.log_weight, len(copies)))
+
+    def block(self, j: int, n_blocks: int) -> TemplateSet:
+        """Block ``j`` of ``n_blocks`` consecutive blocks of (nearly) equal size, a set of
+        its own (its population weights renormalised to a mean of one).  A set built
+        template-major (each galaxy's turns consecutive) keeps a galaxy's copies in one
+        block when ``n_blocks`` divides the number of galaxies."""
+        n = len(self)
+        if not (1 <= n_blocks <= n and 0 <= j < n_blocks):
+            raise TemplateError(f"block {j} of {n_blocks}: need 0 <= j < n_blocks <= {n} "
+                                "(the number of templates)", (j, n_blocks))
+        lo, hi = j * n // n_blocks, (j + 1) * n // n_blocks
+        return TemplateSet(self.weight, self.points, self.m[lo:hi], self.dm[lo:hi],
+                           self.d2m[lo:hi], self.shift[lo:hi],
+                           log_weight=self.log_weight[lo:hi])
 
     # files ------------------------------------------------------------------------------
     def write(self, path, overwrite: bool = False) -> None:

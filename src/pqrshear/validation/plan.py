@@ -123,6 +123,7 @@ from .settings import (
     FIG2_PAIRS,
     LIKELIHOOD_TARGET,
     MERGE_PAIRS_S10,
+    MOMENTS_PAIRS,
     PAIR_WCS,
     PIXEL_PAIRS,
     PIXEL_S2N,
@@ -654,9 +655,26 @@ def _target_runs(files: PlanFiles) -> list[dict]:
     return runs
 
 
+def _moments_runs(files: PlanFiles) -> list[dict]:
+    """The Fourier-moment method through the campaign path (``pqrshear run``): GalSim exp
+    and dev galaxies, a Moffat 3.5 PSF with its pixel, a WCS per pair, area-preserving
+    paired shear (+-0.02), templates drawn from the population (``auto``: 10,000 galaxies
+    x 4 turns, each target summed over one of 4 blocks)."""
+    runs = []
+    for model in ("exp", "dev"):
+        runs.append(dict(name=f"moments-{model}-s0030", path=files.fig2(model, 23),
+                         set={"method": "moments", **PSFS["moffat35"], **AREA, **PAIR_WCS,
+                              "sim.s2n": 30.0, "sim.shear": [0.02, 0.0],
+                              "sim.paired_shear": True, "sim.stamp_size": 48,
+                              "moments.templates": "auto", "moments.n_templates": 10000,
+                              "moments.rotations": 4, "moments.template_blocks": 4,
+                              "sim.n_pairs": MOMENTS_PAIRS, "run.pairs_per_task": 250}))
+    return runs
+
+
 #: the families of runs committed before the sampler's later keys (SAMPLER_KEYS_ADDED)
 _BEFORE_SAMPLER_KEYS = (_figure1_runs, _figure2_runs, _model_and_sampler_runs, _size_runs,
                         _psf_runs, _pixel_grid_runs, _deep_prior_runs, _bulge_disk_runs,
                         _psf_model_runs, _paired_and_epoch_runs)
 #: and those run after it, with today's defaults
-_AFTER_SAMPLER_KEYS = (_boundary_and_merge_runs, _target_runs)
+_AFTER_SAMPLER_KEYS = (_boundary_and_merge_runs, _target_runs, _moments_runs)

@@ -23,6 +23,8 @@ PAIR_WCS = {"sim.wcs_distortion": 0.05, "sim.epoch_psf_T_scatter": 0.0,
             "sim.epoch_psf_shape_sd": 0.0}
 EPOCH_FIT = {"fit.psf_fit": "lm", "fit.psf_ngauss": 1, "fit.pixel_integration": "box"}
 EPOCH_PAIRS = 8000
+#: ring pairs of the moment method's campaign rows (sigma_m ~ 0.2 / sqrt(pairs) at S/N 30)
+MOMENTS_PAIRS = 10000
 PSF_MODELS = [("em", 2, 0), ("em", 3, 0), ("em", 5, 0), ("em", 3, "box"), ("lm", 2, "box"),
               ("lm", 3, "box"), ("lm", 5, "box"), ("lm", 3, 0), ("lm_free", 3, "box")]
 AREA_PAIRS = {("exp", 15): 21000, ("exp", 23): 7000, ("exp", 53): 2000, ("exp", 1000): 2000,
