@@ -129,8 +129,9 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
                     key = (sigma_flux, pair_block[p])
                     drop = dropped.get(key)
                     if drop is None:
-                        drop = dropped[key] = dropped_terms(method._sampler.templates,
-                                                            selection, sigma_flux)
+                        own = method.templates if K == 1 else method.templates.block(
+                            pair_block[p], K)
+                        drop = dropped[key] = dropped_terms(own, selection, sigma_flux)
                     cut = res.terms if kept else drop
                     # a left-out target: P = 1, Q = R = 0 adds nothing to the sums
                     none = (1.0, 0.0, 0.0)
@@ -165,9 +166,13 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
         for run_i, idx in enumerate((1, 2)):
             sqp[run_i] += field_q[run_i, :, idx].reshape(n, 2, 2).sum(axis=1)
             scurv[run_i] += field_c[run_i, :, idx].reshape(n, 2, 2, 2).sum(axis=1)
-    # every variant on the pairs usable in all, so that their differences are paired
-    keep = np.logical_and.reduce([k for _, _, k in sums.values()])
-    for v, (sqp, scurv, _) in sums.items():
+    # every variant on the pairs usable in all, so that their differences are paired; a
+    # set with a block of templates left out may lose a pair the others keep: it is left
+    # out of that set's sums only
+    common = np.logical_and.reduce([k for v, (_, _, k) in sums.items()
+                                    if not v.startswith(TEMPLATE_GROUP)])
+    for v, (sqp, scurv, own) in sums.items():
+        keep = common & own if v.startswith(TEMPLATE_GROUP) else common
         save[f"{v}_qp"] = np.stack([sqp[:, g][:, keep[g]].sum(axis=1) for g in groups])
         save[f"{v}_curv"] = np.stack([scurv[:, g][:, keep[g]].sum(axis=1) for g in groups])
         save[f"{v}_kept"] = np.array([keep[g].sum() for g in groups])
@@ -230,9 +235,9 @@ def summarise(out_dir, variants):
 
 
 def template_error(data):
-    """The error of m, c1, c2 from the finite template set: a delete-one-block jackknife
-    over the templates (each block's variant summed over all chunks' kept pairs), and the
-    total error with the targets' jackknife added in quadrature."""
+    """The error of m, c1, c2 from the finite template set, the targets fixed: a
+    delete-one-block jackknife over the templates (each block's variant summed over all
+    chunks' kept pairs)."""
     K = sum(1 for k in data[0] if k.startswith(TEMPLATE_GROUP) and k.endswith("_qp"))
     reps = []
     for j in range(K):
@@ -253,8 +258,8 @@ def paired_runs(dir_a, dir_b, variant="main"):
     if not common:
         raise SystemExit(f"{dir_a} and {dir_b} have no chunk in common")
     data = [[np.load(os.path.join(d, f)) for f in common] for d in (dir_a, dir_b)]
-    shapes = {group_sums(run, f"{variant}_qp").shape[0] for run in data}
-    if len(shapes) > 1:
+    blocks = {int(run[0]["blocks"]) if "blocks" in run[0] else 1 for run in data}
+    if len(blocks) > 1:
         raise SystemExit(f"{dir_a} and {dir_b} group their pairs differently (another "
                          "--template-blocks): they cannot be paired")
     qp = np.concatenate([group_sums(run, f"{variant}_qp") for run in data], axis=1)
@@ -305,6 +310,14 @@ def main(argv=None):
         return 0
     if not args.template_file:
         ap.error("--template-file is needed to measure")
+    if args.template_groups < 0 or args.template_groups == 1:
+        ap.error("--template-groups must be 0 (none) or at least 2")
+    if args.controls and args.template_blocks > 1:
+        ap.error("--controls sums over the whole set: not with --template-blocks")
+    if args.flux_copies > 1 and (args.template_blocks > 1 or args.template_groups):
+        # the copies of one galaxy would fall in different blocks, which are then not
+        # independent samples of the population
+        ap.error("--flux-copies > 1 cannot be split into template blocks or groups")
     # the templates first, so that a bad file is named before the run's directory exists;
     # the file holds unit-flux templates (validate_moments.py --build-only); each copy
     # gets a flux drawn from the population, as in validate_moments.py

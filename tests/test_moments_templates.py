@@ -323,6 +323,18 @@ def test_delete_group_terms_are_the_sums_of_the_smaller_sets(template_set):
         ref = TemplateSampler(sub, cov, sigma_cut=50.0).pqr(target, cov)
         for a, b in zip((dP[j], dQ[j], dR[j]), ref[:3], strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
+    # a weighted set: each smaller set renormalised to its own mean weight
+    lw = np.random.default_rng(6).normal(0.0, 0.5, len(ts))
+    wts = TemplateSet(ts.weight, ts.points, ts.m, ts.dm, ts.d2m, ts.shift, log_weight=lw)
+    _, (dP, dQ, dR) = TemplateSampler(wts, cov, sigma_cut=50.0).pqr_delete_groups(
+        target, cov, K)
+    for j in range(K):
+        keep = group != j
+        sub = TemplateSet(ts.weight, ts.points, ts.m[keep], ts.dm[keep], ts.d2m[keep],
+                          ts.shift[keep], log_weight=lw[keep])
+        ref = TemplateSampler(sub, cov, sigma_cut=50.0).pqr(target, cov)
+        for a, b in zip((dP[j], dQ[j], dR[j]), ref[:3], strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-10, atol=1e-12 * np.abs(b).max())
     with pytest.raises(TemplateError, match="n_groups"):
         sampler.pqr_delete_groups(target, cov, 1)
 

@@ -367,12 +367,12 @@ class MomentMethod:
 
     def _block(self, even, rng, block) -> int:
         K = self.template_blocks
-        if K == 1:
-            return 0
         if block is not None:
             if not 0 <= int(block) < K:
                 raise TemplateError(f"block must be in [0, {K}), got {block}", block)
             return int(block)
+        if K == 1:
+            return 0
         if rng is not None:
             return int(rng.integers(K))
         return zlib.crc32(np.ascontiguousarray(even, dtype=np.float64).tobytes()) % K

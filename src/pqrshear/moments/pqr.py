@@ -155,7 +155,11 @@ class TemplateSampler:
             cand = self.candidates(target, cov)
         cand = np.sort(np.asarray(cand, dtype=np.int64))
         group = self.group_of(n_groups)
-        size = np.bincount(group, minlength=n_groups).astype(np.float64)
+        # each block's share of the population weights (its template count when
+        # unweighted): a set without block j is renormalised to its own mean weight, as
+        # TemplateSet.block and a set built alone would be
+        size = np.bincount(group, weights=np.exp(self.templates.log_weight),
+                           minlength=n_groups)
         E = self._E
         K = int(n_groups)
         P, Q, R, S = (np.zeros((K, E)), np.zeros((K, E, 2)), np.zeros((K, E, 2, 2)),

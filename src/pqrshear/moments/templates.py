@@ -194,6 +194,10 @@ def centred_derivatives(kd, weight: KSigmaWeight, g, shift):
     """
     m, F_g, F_gg = template_moments(kd, weight, g, shift)
     m_y, m_yy, m_gy = _shift_derivatives(kd, weight, g, shift)
+    det = np.linalg.det(m_y[4:])
+    if not (np.isfinite(det) and abs(det) > 1e-300):
+        raise TemplateError("a template's odd moments do not change with its position "
+                            "(singular centroid Jacobian): it cannot be centred", det)
     G_y_inv = np.linalg.inv(m_y[4:])
     dy = -G_y_inv @ F_g[4:]                                            # (a, i)
     dm = F_g + m_y @ dy
@@ -536,6 +540,7 @@ class TemplateSet:
         hdr["WSIGMA"] = (self.weight.sigma, "k-sigma weight sigma (sky units)")
         hdr["WN"] = (self.weight.N, "k-sigma weight power N")
         hdr["NTEMPL"] = (len(self), "number of templates")
+        hdr["MDERIV"] = ("centred", "shear derivatives of the re-centred template")
         hdus = [fits.PrimaryHDU(header=hdr)]
         for name in ("points", "m", "dm", "d2m", "shift", "log_weight"):
             hdus.append(fits.ImageHDU(np.ascontiguousarray(getattr(self, name)),
