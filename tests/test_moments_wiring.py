@@ -158,6 +158,31 @@ def test_campaign_builds_its_templates_once_resumes_and_summarizes(tmp_path):
         np.testing.assert_array_equal(rows[name], other[name])
 
 
+def test_a_campaign_in_template_blocks_reuses_the_set_and_sums_fewer(tmp_path):
+    """moments.template_blocks: 3 with the same set (given as the file an auto campaign
+    built): the header says so, every target sums at most a block's worth of templates
+    (the block size bounds n_templates), the rows differ from the whole set's, and a
+    second run gives the same rows (the block is drawn from each pair's stream)."""
+    whole = tmp_path / "whole"
+    run_campaign(_campaign(), whole)
+    path = str(whole / TEMPLATE_FILE)
+    rows_all, _ = read_catalog(whole / "catalogs" / "task-000000.fits")
+    runs = []
+    for name in ("a", "b"):
+        cfg = _campaign(moments={"templates": path, "template_blocks": 3,
+                                 "min_templates": 100})
+        assert run_campaign(cfg, tmp_path / name).complete
+        runs.append(read_catalog(tmp_path / name / "catalogs" / "task-000000.fits"))
+    (rows, hdr), (again, _) = runs
+    assert hdr["MNBLOCK"] == 3 and hdr["MNTEMPL"] == 300
+    used = rows["usable"][:, 0]
+    assert np.all(rows["n_templates"][used] <= 100)
+    assert np.any(rows["n_templates"] < rows_all["n_templates"])
+    for name in ("P", "Q", "R", "n_templates"):
+        np.testing.assert_array_equal(rows[name], again[name])
+    _check_terms(rows)
+
+
 def test_a_template_file_from_other_settings_is_refused(tmp_path):
     cfg = _campaign()
     (tmp_path / "c").mkdir()
