@@ -1,4 +1,5 @@
-"""The ``pqrshear`` command line: ``run``, ``summarize``, ``pack``, ``plot``, ``config``, and
+"""The ``pqrshear`` command line: ``run``, ``summarize``, ``pack``, ``seal``, ``plot``,
+``config``, and
 for real data ``measure``, ``fit-prior``, ``shear`` (:mod:`pqrshear.data.cli`) and
 ``templates``: the template set of ``method: moments`` from a deep file
 (:mod:`pqrshear.data.templates`) or a campaign's population
@@ -16,6 +17,7 @@ Examples::
     pqrshear run cfg.yaml --out runs/x --scheduler tcp://10.0.0.5:8786
     pqrshear summarize runs/dev10
     pqrshear pack runs/dev10                       # its sums files into runs/dev10/sums.npz
+    pqrshear seal runs/dev10                       # finished: keep its jackknife groups only
     pqrshear plot runs/fig2/* --out fig2.png       # writes fig2.png and fig2.pdf
     pqrshear config --keys run                     # every key, its default and meaning
     pqrshear templates deep.fits --out t.fits --config m.yaml   # method moments' templates
@@ -37,7 +39,8 @@ DEFAULT_OUT = "pqrshear-run"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The argument parser (run, summarize, plot, config, measure, fit-prior, shear)."""
+    """The argument parser (run, summarize, pack, seal, plot, config, measure, fit-prior,
+    shear, templates)."""
     p = argparse.ArgumentParser(prog="pqrshear", description="Bayesian weak-lensing shear "
                                 "(BA14): ring-test campaigns and real data")
     p.add_argument("--version", action="version", version=f"pqrshear {__version__}")
@@ -68,6 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
     k.add_argument("--dry-run", action="store_true", help="check only; write and remove "
                    "nothing")
+
+    sl = sub.add_parser("seal", help="keep only a finished campaign's jackknife-group sums "
+                        "(checked; it can no longer be resumed or extended)")
+    sl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
+    sl.add_argument("--dry-run", action="store_true", help="check only; write and remove "
+                    "nothing")
 
     pl = sub.add_parser("plot", help="draw Figure 1 or 2 from campaign directories")
     pl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
@@ -206,6 +215,29 @@ def _cmd_pack(args) -> int:
     return status
 
 
+def _cmd_seal(args) -> int:
+    from .campaign import seal_campaign
+
+    status = 0
+    for path in args.dirs:
+        try:
+            r = seal_campaign(path, dry_run=args.dry_run)
+        except PqrshearError as exc:
+            _err(str(exc))
+            status = 2
+            continue
+        groups = f"{r.n_tasks} tasks, {r.n_blocks} blocks in {r.n_groups} jackknife groups"
+        if not r.n_files:
+            print(f"{r.path}: already sealed ({groups}, sealed.npz {r.seal_bytes} bytes); "
+                  "summary.json reproduced")
+            continue
+        did = "would seal" if args.dry_run else "sealed"
+        print(f"{r.path}: {did} {groups} into sealed.npz ({r.seal_bytes} bytes), replacing "
+              f"{r.n_files} per-task sums files ({r.removed_bytes} bytes); summary.json "
+              "reproduced")
+    return status
+
+
 def _cmd_plot(args) -> int:
     from .plots import plot_campaigns
 
@@ -293,7 +325,8 @@ def main(argv=None) -> int:
 
     printable_output()
     handler = getattr(args, "handler", None) or {
-        "run": _cmd_run, "summarize": _cmd_summarize, "pack": _cmd_pack, "plot": _cmd_plot,
+        "run": _cmd_run, "summarize": _cmd_summarize, "pack": _cmd_pack, "seal": _cmd_seal,
+        "plot": _cmd_plot,
         "config": _cmd_config, "templates": _cmd_templates}[args.command]
     try:
         return handler(args)

@@ -24,6 +24,7 @@ __all__ = [
     "RunError",
     "CampaignError",
     "PackError",
+    "SealError",
     "InputFileError",
     "OutputFileError",
     "MomentsError",
@@ -138,6 +139,12 @@ CampaignError = RunError
 class PackError(RunError):
     """A campaign's packed partial sums (``sums.npz``) cannot be read, or a campaign cannot
     be packed; the message names the file and the task."""
+
+
+class SealError(RunError):
+    """A sealed campaign (``sealed.npz``: the sums of its jackknife groups only) cannot be
+    read, cannot be sealed, or was asked for what sealing dropped (a task's sums, a
+    resume, another number of groups); the message names the directory and the way out."""
 
 
 class InputFileError(PqrshearError, OSError):

@@ -13,13 +13,15 @@ execution to :mod:`pqrshear.runtime`.  Modules: :mod:`.plan` (tasks and seeds),
 :mod:`pqrshear.methods`, per-object terms, partial sums), :mod:`.store`
 (directory, manifest, resume), :mod:`.runner`, :mod:`.summary`, :mod:`.paired` (paired
 comparison of two campaigns on the same galaxies), :mod:`.packed` and :mod:`.pack` (a
-campaign's partial sums packed into one file).
+campaign's partial sums packed into one file), :mod:`.sealed` and :mod:`.seal` (a finished
+campaign's sums kept as its jackknife groups' alone).
 """
 
 from .pack import PackReport, pack_campaign
 from .paired import compare_campaigns, opposite_shears
 from .plan import Task, pair_rng, plan_tasks
 from .runner import RunReport, run_campaign
+from .seal import SealReport, seal_campaign
 from .store import CampaignDir
 from .summary import TIMING_KEYS, format_summary, summarize
 from .task import (
@@ -40,4 +42,5 @@ __all__ = [
     "compare_campaigns",
     "opposite_shears",
     "pack_campaign", "PackReport",
+    "seal_campaign", "SealReport",
 ]

@@ -26,10 +26,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import PackError, RunError
+from ..errors import PackError, RunError, SealError
 from ..io import atomic_write_bytes
 from ..runtime.workdir import expand_ranges
 from .packed import PackedSums, pack_bytes
+from .sealed import SEAL_FILE, UNSEAL_HINT
 from .store import CampaignDir
 from .summary import SUMMARY_FILE, TIMING_KEYS, summarize
 
@@ -199,11 +200,17 @@ def pack_campaign(path, dry_run: bool = False) -> PackReport:
     PackError
         A sums file is missing, altered or unreadable, or the pack would not reproduce the
         files or the summary (naming what); the directory is left as it was.
+    SealError
+        The campaign is sealed (:mod:`.seal`): it has no per-task sums.
     RunError
         Not a campaign, or another run holds its lock.
     """
     store = CampaignDir(path)
     store.manifest()
+    if store.sealed() is not None:
+        raise SealError(f"{store.path} is sealed ({SEAL_FILE} keeps only its jackknife "
+                        f"groups' sums): there are no per-task sums to pack; {UNSEAL_HINT}",
+                        value=store.path)
     store.lock()
     try:
         texts, files = _gather(store)

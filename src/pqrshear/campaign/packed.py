@@ -124,6 +124,12 @@ def pack_bytes(texts: dict[int, bytes]) -> bytes:
                                           np.full_like(points, np.nan) for k in order])
         for field in _BLOCK_FIELDS:
             arrays[f"{h}.{field}"] = np.concatenate([getattr(p, field) for _, p in parts])
+    return npz_bytes(arrays)
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """A ``.npz`` archive of ``{name: array}``, each member LZMA-compressed, with fixed
+    dates (the same arrays give the same bytes)."""
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w") as zf:
         for name, array in arrays.items():
@@ -132,6 +138,28 @@ def pack_bytes(texts: dict[int, bytes]) -> bytes:
             info.external_attr = 0o644 << 16
             zf.writestr(info, _npy(array))
     return buf.getvalue()
+
+
+def read_npz(source, path: str, what: str, error=PackError) -> dict:
+    """Every member of a ``.npz`` archive (a path or its bytes), read whole (so that its
+    CRC-32 is checked); ``error`` naming ``path`` (``what``: the kind of file) when it is
+    missing, truncated or altered."""
+    data = isinstance(source, bytes | bytearray)
+    try:
+        with zipfile.ZipFile(io.BytesIO(source) if data else source) as zf:
+            arrays = {}
+            for info in zf.infolist():
+                if not info.filename.endswith(".npy"):
+                    raise ValueError(f"unexpected member {info.filename!r}")
+                raw = zf.read(info)  # a whole member: its CRC-32 is checked
+                arrays[info.filename[:-4]] = np.lib.format.read_array(
+                    io.BytesIO(raw), allow_pickle=False)
+    except FileNotFoundError:
+        raise error(f"{path}: no such file ({what})", value=path) from None
+    except (OSError, EOFError, ValueError, zipfile.BadZipFile, lzma.LZMAError,
+            NotImplementedError) as exc:
+        raise error(f"{path}: unreadable {what} ({exc}); {_FIX_HINT}", value=path) from None
+    return arrays
 
 
 class PackedSums:
@@ -154,21 +182,7 @@ class PackedSums:
     def __init__(self, source, name: str | None = None):
         data = isinstance(source, bytes | bytearray)
         self.path = name or ("<packed sums>" if data else os.fspath(source))
-        try:
-            with zipfile.ZipFile(io.BytesIO(source) if data else source) as zf:
-                arrays = {}
-                for info in zf.infolist():
-                    if not info.filename.endswith(".npy"):
-                        raise ValueError(f"unexpected member {info.filename!r}")
-                    raw = zf.read(info)  # a whole member: its CRC-32 is checked
-                    arrays[info.filename[:-4]] = np.lib.format.read_array(
-                        io.BytesIO(raw), allow_pickle=False)
-        except FileNotFoundError:
-            raise PackError(f"{self.path}: no such packed-sums file", value=self.path) from None
-        except (OSError, EOFError, ValueError, zipfile.BadZipFile, lzma.LZMAError,
-                NotImplementedError) as exc:
-            raise PackError(f"{self.path}: unreadable packed partial sums ({exc}); "
-                            f"{_FIX_HINT}", value=self.path) from None
+        arrays = read_npz(source, self.path, "packed partial sums")
         try:
             self._load(arrays)
         except (KeyError, ValueError, TypeError, IndexError) as exc:

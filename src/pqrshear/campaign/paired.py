@@ -8,6 +8,9 @@ plans differ where one was grown from a size that is not a multiple of
 ``pairs_per_task``) and leaves the others out.  The difference in m then has a far
 smaller error than either m: the jackknife below leaves out the same block from both runs
 at once.
+
+A sealed campaign (:mod:`.sealed`) keeps only its jackknife groups: it is compared on all
+of its tasks, with the number of groups it was sealed with, or refused naming why.
 """
 
 from __future__ import annotations
@@ -22,16 +25,17 @@ from .store import CampaignDir
 __all__ = ["compare_campaigns", "opposite_shears"]
 
 
-def _blocks(store: CampaignDir, tasks, ranges) -> BlockSums:
-    """The block sums of tasks ``tasks``, which must cover the pairs ``ranges``."""
-    records = [store.read_task(k) for k in tasks]
+def _blocks(store: CampaignDir, tasks, ranges, max_groups: int) -> BlockSums:
+    """The block sums of tasks ``tasks``, which must cover the pairs ``ranges`` (of a
+    sealed campaign: its jackknife groups, which must be of all its tasks)."""
+    sums, _, records = store.combined_sums(tasks, max_groups)
     for rec, (first, n) in zip(records, ranges, strict=True):
         if rec.n_pairs != n or rec.first_pair not in (first, -1):  # -1: not recorded
             raise RunError(f"{store.path}: task {rec.index} holds pairs {rec.first_pair}.."
                            f"{rec.first_pair + rec.n_pairs - 1}, not {first}..{first + n - 1} "
                            "as its plan says; run the campaign again to check its files",
                            value=rec.index)
-    return BlockSums.concat([rec.sums for rec in records])
+    return sums
 
 
 def _done_ranges(store: CampaignDir, config) -> dict:
@@ -73,7 +77,7 @@ def _paired_estimates(dirs, expand, max_groups, opposite=False):
               "iterate": "iterate"}.get(expand)
     if method is None:
         raise RunError(f"expand must be truth, zero or iterate; got {expand!r}", expand)
-    ests = [estimate(_blocks(st, [r[k] for k in common], common), method,
+    ests = [estimate(_blocks(st, [r[k] for k in common], common, max_groups), method,
                      cfgs[0].estimate.stencil_step, max_groups, cfgs[0].estimate.tol,
                      cfgs[0].estimate.max_iter) for st, r in zip(stores, ranges, strict=True)]
     return ests, true, common

@@ -11,6 +11,9 @@ Layout::
     DIR/sums/task-K.json       its partial sums and timing: the task's *done marker*
     DIR/sums.npz               the sums files of finished tasks packed into one file
                                (:mod:`.packed`, :func:`~pqrshear.campaign.pack_campaign`)
+    DIR/sealed.npz             instead of the two above in a sealed campaign: the sums of
+                               its jackknife groups only (:mod:`.sealed`,
+                               :func:`~pqrshear.campaign.seal_campaign`)
     DIR/summary.json           written by :func:`~pqrshear.campaign.summarize`
 
 A task is done when its sums file exists and verifies (:mod:`pqrshear.runtime.workdir`):
@@ -26,6 +29,12 @@ campaign writes its new tasks as files (pack it again to fold them in).  On ever
 each packed task's sums must rebuild the bytes of its sums file that the manifest
 recorded; a pack that does not is a :class:`~pqrshear.errors.PackError` naming it (a pack
 is never removed or rewritten by a run).
+
+A sealed campaign reads its tasks' sums together (:meth:`CampaignDir.combined_sums`), never
+one task's (:meth:`CampaignDir.read_task` refuses); it cannot be resumed or extended
+(:meth:`CampaignDir.prepare` refuses, naming the way out).  A directory with both a seal
+and per-task sums (a seal interrupted before it removed them) is refused until
+``pqrshear seal`` finishes it.
 
 Rules for an existing directory: the science hash (:meth:`~pqrshear.config.Config.hash`)
 must match, else the run is refused naming the keys that differ; a larger ``sim.n_pairs``
@@ -46,13 +55,14 @@ from dataclasses import dataclass
 
 from ..config import EXECUTOR_KEYS, Config, stored_config
 from ..config.schema import read_yaml
-from ..errors import ConfigError, PackError, PqrshearValueError, RunError
+from ..errors import ConfigError, PackError, PqrshearValueError, RunError, SealError
 from ..estimate import BlockSums
 from ..io import atomic_write_json, atomic_write_text, write_catalog
 from ..io.columns import describe_columns
 from ..runtime.workdir import WorkDir, diff_keys, expand_ranges
 from .packed import PACK_FILE, PackedSums
 from .plan import Task, check_task_count, plan_tasks
+from .sealed import SEAL_FILE, UNSEAL_HINT, SealedSums, TaskInfo
 from .task import TaskOutput
 
 __all__ = ["CampaignDir", "TaskRecord", "MANIFEST", "FORMAT"]
@@ -86,19 +96,26 @@ class CampaignDir(WorkDir):
     packed : PackedSums, optional
         Read the packed sums from this instead of ``DIR/sums.npz``, and no sums file: a
         view of a pack being checked before it replaces them (:mod:`.pack`).
+    sealed : SealedSums or False, optional
+        Read the campaign from this seal alone (a seal being checked before it replaces
+        the per-task sums, :mod:`.seal`); False: ignore ``DIR/sealed.npz`` (the per-task
+        sums of a campaign being sealed).  Default: ``DIR/sealed.npz`` if there is one.
     """
 
     required_keys = ("config",)
 
-    def __init__(self, path, packed: PackedSums | None = None):
+    def __init__(self, path, packed: PackedSums | None = None,
+                 sealed: SealedSums | bool | None = None):
         super().__init__(path, FORMAT, "campaign", unit="task")
         self.catalog_dir = os.path.join(self.path, "catalogs")
         self.sums_dir = os.path.join(self.path, "sums")
         self.pack_path = os.path.join(self.path, PACK_FILE)
         self.breaks: list[int] = []
         self.config_: Config | None = None
-        self._read_files = packed is None
+        self.seal_path = os.path.join(self.path, SEAL_FILE)
+        self._read_files = packed is None and not isinstance(sealed, SealedSums)
         self._packed = _UNREAD if packed is None else packed
+        self._sealed = _UNREAD if sealed is None else (sealed or None)
 
     def is_fresh(self) -> bool:
         """True when the directory holds nothing but what a start that never finished a
@@ -154,6 +171,28 @@ class CampaignDir(WorkDir):
                 else None
         return self._packed
 
+    def sealed(self) -> SealedSums | None:
+        """The sealed sums (``DIR/sealed.npz``, read once), None for a campaign that is not
+        sealed; SealError if it cannot be read, or if per-task sums lie beside it."""
+        if self._sealed is _UNREAD:
+            self._sealed = SealedSums(self.seal_path) if os.path.isfile(self.seal_path) \
+                else None
+            if self._sealed is not None and (self._present(self.sums_dir, "json")
+                                             or os.path.isfile(self.pack_path)):
+                self._sealed = _UNREAD
+                raise SealError(f"{self.path} holds both {SEAL_FILE} and per-task sums "
+                                f"(sums/ or sums.npz): run `pqrshear seal {self.path}` to "
+                                f"finish sealing it, or remove {SEAL_FILE} to read the "
+                                "per-task sums", value=self.path)
+        return self._sealed
+
+    def _refuse_sealed(self, what: str) -> None:
+        """SealError if the campaign is sealed: ``what`` needs its per-task sums."""
+        if self._sealed is not None and (self._sealed is not _UNREAD
+                                         or os.path.isfile(self.seal_path)):
+            raise SealError(f"{self.path} is sealed ({SEAL_FILE} keeps only its jackknife "
+                            f"groups' sums): {what}; {UNSEAL_HINT}", value=self.path)
+
     def task_files(self) -> set[int]:
         """Tasks with a sums file."""
         return self._present(self.sums_dir, "json") if self._read_files else set()
@@ -161,6 +200,9 @@ class CampaignDir(WorkDir):
     def done_indices(self) -> set[int]:
         """Tasks with a sums file or packed sums (verified by :meth:`prepare` when a run
         starts)."""
+        sealed = self.sealed()
+        if sealed is not None:
+            return sealed.indices()
         packed = self.packed()
         return self.task_files() | (packed.indices() if packed is not None else set())
 
@@ -172,7 +214,8 @@ class CampaignDir(WorkDir):
 
     def task_text(self, index: int) -> bytes:
         """The bytes of task ``index``'s sums file (rebuilt from the pack for a packed
-        task); OSError if it has none."""
+        task); OSError if it has none, SealError for a sealed campaign."""
+        self._refuse_sealed(f"the sums file of task {index} cannot be rebuilt")
         if self._packed_only(index):
             return self.packed().task_text(index)
         with open(self.sums_path(index), "rb") as fh:
@@ -184,7 +227,9 @@ class CampaignDir(WorkDir):
         return plan_tasks(cfg.sim.n_pairs, cfg.run.pairs_per_task, self.breaks)
 
     def read_task(self, index: int) -> TaskRecord:
-        """The partial sums of one finished task (RunError naming the file if unreadable)."""
+        """The partial sums of one finished task (RunError naming the file if unreadable;
+        SealError for a sealed campaign, which keeps no task's sums)."""
+        self._refuse_sealed(f"the partial sums of task {index} are not kept")
         if self._packed_only(index):
             return self._record(self.packed().record(index))
         path = self.sums_path(index)
@@ -194,6 +239,36 @@ class CampaignDir(WorkDir):
         except (OSError, ValueError, KeyError, TypeError, PqrshearValueError) as exc:
             raise RunError(f"{path}: unreadable partial sums ({exc}); run the campaign "
                            "again to redo this task", value=path) from None
+
+    def combined_sums(self, indices, max_groups: int):
+        """The partial sums of tasks ``indices`` stacked in that order, for estimates with
+        at most ``max_groups`` jackknife groups.
+
+        Returns
+        -------
+        sums : BlockSums
+            The blocks of the tasks (of a sealed campaign: its jackknife groups, which give
+            the same estimates with ``max_groups``).
+        sums_minus : BlockSums or None
+            The same of the -shear halves (None unless every task has one).
+        tasks : list of TaskInfo
+            What each task's sums file says besides its sums (pairs, timing).
+
+        Raises
+        ------
+        RunError
+            A task's sums cannot be read; SealError for a sealed campaign asked for a part
+            of its tasks or another ``max_groups``.
+        """
+        sealed = self.sealed()
+        if sealed is not None:
+            return sealed.combined(indices, max_groups, where=self.path)
+        records = [self.read_task(k) for k in indices]
+        sums = BlockSums.concat([r.sums for r in records])
+        minus = (BlockSums.concat([r.sums_minus for r in records])
+                 if all(r.sums_minus is not None for r in records) else None)
+        return sums, minus, [TaskInfo(r.index, r.first_pair, r.n_pairs, r.timing)
+                             for r in records]
 
     @staticmethod
     def _record(d: dict) -> TaskRecord:
@@ -232,6 +307,9 @@ class CampaignDir(WorkDir):
         """
         if os.path.exists(self.path) and not os.path.isdir(self.path):
             raise RunError(f"{self.path} exists and is not a directory", value=self.path)
+        if os.path.isfile(self.seal_path):
+            self._sealed = _UNREAD
+            self._refuse_sealed("it cannot be resumed or extended")
         check_task_count(config.sim.n_pairs, config.run.pairs_per_task)  # before any file
         man = self._manifest_or_rebuild(config)
         if man is not None:

@@ -1,9 +1,9 @@
 """Summaries of a campaign from its partial sums alone: shear, jackknife errors, m and c.
 
 :func:`summarize` reads only ``manifest.json`` and the partial sums (the ``sums/`` files
-and the packed ``sums.npz``, never the catalogs), so a campaign spread over several
-machines can be summarised from the small files, and an extended campaign simply has
-more of them.  The main result uses
+and the packed ``sums.npz``, or a sealed campaign's ``sealed.npz``; never the catalogs),
+so a campaign spread over several machines can be summarised from the small files, and an
+extended campaign simply has more of them.  The main result uses
 ``estimate.expand``; ``by_expand`` holds all three (``zero``, ``truth``, ``iterate``),
 which is what Figure 1 needs from a single run.  Timing keys (``seconds_per_object``,
 ``wall_seconds_per_object``, ``cpu_seconds``) differ between runs of one configuration;
@@ -124,12 +124,15 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     done = sorted(k for k in store.done_indices() if k < len(tasks))
     if not done:
         raise RunError(f"{store.path}: no finished task to summarise", value=store.path)
-    records = [store.read_task(k) for k in done]
-    blocks = BlockSums.concat([r.sums for r in records])
-    paired = cfg.sim.paired_shear
-    minus = BlockSums.concat([r.sums_minus for r in records]) if paired else None
     est = cfg.estimate
     groups = int(max_groups or est.max_jackknife_groups)
+    blocks, minus, records = store.combined_sums(done, groups)
+    paired = cfg.sim.paired_shear
+    if not paired:
+        minus = None
+    elif minus is None:
+        raise RunError(f"{store.path}: a paired-shear campaign whose tasks lack their -shear "
+                       "sums; run it again to redo them", value=store.path)
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
 
     names = _names(cfg)

@@ -410,6 +410,17 @@ class BlockSums:
         return (np.add.reduceat(self.sum_qp, starts, axis=0),
                 np.add.reduceat(self.sum_curv, starts, axis=0))
 
+    def merged(self, max_groups: int) -> BlockSums:
+        """The blocks merged into at most ``max_groups`` jackknife groups, every field
+        summed over each group as :meth:`grouped` sums ``sum_qp`` and ``sum_curv`` (the
+        same floats, to the bit): estimates from the merged sums with ``max_groups``
+        equal those from these."""
+        starts = group_starts(self.n_blocks, max_groups)
+        return BlockSums(self.points, *(np.add.reduceat(getattr(self, a), starts, axis=0)
+                                        for a in ("sum_qp", "sum_curv", "n_used",
+                                                  "n_unusable", "n_objects", "n_flagged",
+                                                  "n_rejected", "n_pairs")))
+
     def to_dict(self) -> dict:
         """Plain lists for JSON (floats round-trip exactly)."""
         return {

@@ -1,0 +1,176 @@
+"""Sealing a finished campaign: its per-task sums replaced by its jackknife groups' sums.
+
+:func:`seal_campaign` writes ``DIR/sealed.npz`` (:mod:`.sealed`) and only when it has
+checked it removes the per-task sums (``sums/task-K.json`` and ``sums.npz``):
+
+1. the campaign must be finished (every task of its plan done, none beyond it) and have a
+   ``summary.json``; every sums file and packed task must match the checksum the manifest
+   recorded for it (as :func:`~pqrshear.campaign.pack_campaign` checks);
+2. the summary from the seal alone must equal the one from the per-task sums (every
+   float, to the bit, timings included) and reproduce ``summary.json`` to 1e-12 (the
+   shear, m, c and their errors; every count exactly);
+3. then the seal is written atomically, read back from the disk, and the per-task sums
+   are removed.
+
+A failure at any step leaves the directory as it was.  The campaign's lock is held
+throughout.  Sealing a sealed campaign checks its seal against ``summary.json`` again and
+changes nothing; one interrupted before it removed the per-task sums is finished (the
+same sums give the same seal, byte for byte).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass
+
+from ..errors import SealError
+from ..io import atomic_write_bytes
+from .pack import _gather, _summary_or_error, summary_differences
+from .sealed import SealedSums, seal_bytes
+from .store import CampaignDir
+from .summary import SUMMARY_FILE
+
+__all__ = ["seal_campaign", "SealReport"]
+
+
+@dataclass(frozen=True)
+class SealReport:
+    """What :func:`seal_campaign` did.
+
+    Attributes
+    ----------
+    path : str
+        The campaign directory.
+    n_tasks : int
+        Tasks sealed.
+    n_blocks : int
+        Their blocks (of the +shear half).
+    n_groups : int
+        The jackknife groups kept.
+    n_files : int
+        Per-task sums files removed (``sums/task-K.json`` and ``sums.npz``; would be, for
+        ``dry_run``).
+    removed_bytes : int
+        Their size.
+    seal_bytes : int
+        The seal's size.
+    written : bool
+        The seal was written (or finished) and the per-task sums removed (False for
+        ``dry_run`` or an already sealed campaign).
+    """
+
+    path: str
+    n_tasks: int
+    n_blocks: int
+    n_groups: int
+    n_files: int
+    removed_bytes: int
+    seal_bytes: int
+    written: bool
+
+
+def _committed_summary(store: CampaignDir) -> dict:
+    path = os.path.join(store.path, SUMMARY_FILE)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            return json.load(fh)
+    except FileNotFoundError:
+        raise SealError(f"{store.path} has no {SUMMARY_FILE} to check a seal against; run "
+                        f"`pqrshear summarize {store.path}`, then seal", value=path) from None
+    except (OSError, ValueError) as exc:
+        raise SealError(f"{path} is unreadable ({exc}); nothing was sealed",
+                        value=path) from None
+
+
+def _check_reproduces(store: CampaignDir, seal: SealedSums, committed: dict) -> dict:
+    """The summary from ``seal`` alone; SealError unless it reproduces ``committed``."""
+    summary = _summary_or_error(CampaignDir(store.path, sealed=seal))
+    diff = (["the seal gives no summary: " + summary] if isinstance(summary, str)
+            else summary_differences(summary, committed))
+    if diff:
+        raise SealError(f"{os.path.join(store.path, SUMMARY_FILE)} is not reproduced by "
+                        f"{seal.path} ({'; '.join(diff[:3])}); nothing was removed",
+                        value=diff)
+    return summary
+
+
+def seal_campaign(path, dry_run: bool = False) -> SealReport:
+    """Seal a finished campaign: keep only its jackknife groups' sums, checked.
+
+    Parameters
+    ----------
+    path : path-like
+        Campaign directory (finished, with its ``summary.json``; packed or not).
+    dry_run : bool
+        Check everything but write and remove nothing.
+
+    Returns
+    -------
+    SealReport
+
+    Raises
+    ------
+    SealError
+        Not finished, no ``summary.json``, or the seal would not reproduce it (naming
+        what); a sums file missing or altered (a PackError); the directory is left as it
+        was.
+    RunError
+        Not a campaign, or another run holds its lock.
+    """
+    store = CampaignDir(path, sealed=False)  # the per-task sums, whatever lies beside
+    store.manifest()
+    store.lock()
+    try:
+        committed = _committed_summary(store)
+        cfg = store.config()
+        n_tasks = len(store.tasks(cfg))
+        max_groups = int(cfg.estimate.max_jackknife_groups)
+        old = SealedSums(store.seal_path) if os.path.isfile(store.seal_path) else None
+        files = sorted(store.task_files())
+        packed = os.path.isfile(store.pack_path)
+        if old is not None and not files and not packed:  # sealed already: check it
+            _check_reproduces(store, old, committed)
+            return SealReport(store.path, len(old.tasks), old.n_blocks["sums"],
+                              old.n_groups, 0, 0, os.path.getsize(store.seal_path), False)
+        texts, _ = _gather(store)
+        beyond = sorted(k for k in texts if k >= n_tasks)
+        missing = sorted(set(range(n_tasks)) - set(texts))
+        if missing or beyond:
+            why = (f"{n_tasks - len(missing)} of its {n_tasks} tasks are done" if missing
+                   else f"it holds tasks beyond its plan ({beyond[:3]})")
+            raise SealError(f"{store.path} is not finished ({why}); only a finished "
+                            "campaign can be sealed: run it to the end, then seal",
+                            value=missing or beyond)
+        data = seal_bytes(texts, max_groups)
+        new = SealedSums(data, name=f"the new {store.seal_path}")
+        before = _summary_or_error(store)
+        after = _check_reproduces(store, new, committed)
+        if json.dumps(before) != json.dumps(after):  # NaN-safe, exact
+            raise SealError(f"{store.path}: the summary from the seal differs from the one "
+                            "from the per-task sums; nothing was written", value=store.path)
+        if old is not None and open(store.seal_path, "rb").read() != data:
+            raise SealError(f"{store.seal_path} differs from the seal of the per-task sums "
+                            "beside it; remove the one that is wrong", value=store.seal_path)
+        removed = [store.sums_path(k) for k in files] + ([store.pack_path] if packed else [])
+        removed_bytes = sum(os.path.getsize(p) for p in removed)
+        report = SealReport(store.path, n_tasks, new.n_blocks["sums"], new.n_groups,
+                            len(removed), removed_bytes, len(data), not dry_run)
+        if dry_run:
+            return report
+        if old is None:
+            atomic_write_bytes(store.seal_path, data)
+        with open(store.seal_path, "rb") as fh:
+            if fh.read() != data:
+                os.unlink(store.seal_path)
+                raise SealError(f"{store.seal_path} did not read back as written (removed); "
+                                "the per-task sums are kept", value=store.seal_path)
+        for p in removed:
+            os.unlink(p)
+        try:
+            os.rmdir(store.sums_dir)
+        except OSError:
+            pass
+        return report
+    finally:
+        store.unlock()
