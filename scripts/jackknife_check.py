@@ -25,6 +25,7 @@ from scipy.stats import chi2 as chi2_dist
 
 from pqrshear.campaign.store import CampaignDir
 from pqrshear.campaign.summary import _estimates, _names
+from pqrshear.errors import PqrshearError
 from pqrshear.estimate.sums import BlockSums
 
 
@@ -34,7 +35,7 @@ def split_m(path, k):
     cfg = store.config()
     tasks = store.tasks(cfg)
     done = sorted(i for i in store.done_indices() if i < len(tasks))
-    records = [store.read_task(i) for i in done]
+    records = [store.read_task(i) for i in done]  # a sealed campaign: SealError
     names = _names(cfg)
     main = {m: n for n, m in names.items()}[cfg.estimate.expand]
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
@@ -59,7 +60,10 @@ def main(argv=None):
     tot, dof = 0.0, 0
     rows = []
     for path in args.campaigns:
-        m, n = split_m(path, args.k)
+        try:
+            m, n = split_m(path, args.k)
+        except PqrshearError as exc:  # e.g. sealed: no task's own sums
+            raise SystemExit(f"jackknife_check: {exc}") from None
         w = 1.0 / m[:, 1] ** 2
         mean = (w * m[:, 0]).sum() / w.sum()
         c2 = float((w * (m[:, 0] - mean) ** 2).sum())

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -26,16 +25,21 @@ def main(argv=None) -> int:
 
     from pqrshear.campaign import CampaignDir
     from pqrshear.campaign.task import run_task
+    from pqrshear.errors import PqrshearError
 
     store = CampaignDir(args.dir)
     cfg = store.config()
+    try:  # the sums file, or the bytes a pack rebuilds; a sealed campaign has neither
+        stored = json.loads(store.task_text(args.task))
+    except (PqrshearError, OSError) as exc:
+        print(f"{args.dir} task {args.task}: no committed sums to compare with ({exc})",
+              file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     out = run_task(cfg, store.tasks(cfg)[args.task])
     new = {"sums": out.sums.to_dict()}
     if out.sums_minus is not None:
         new["sums_minus"] = out.sums_minus.to_dict()
-    with open(os.path.join(args.dir, "sums", f"task-{args.task:06d}.json")) as fh:
-        stored = json.load(fh)
     same = all(new[k] == stored.get(k) for k in new)
     if args.out:
         with open(args.out, "w") as fh:

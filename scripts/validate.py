@@ -4,7 +4,9 @@ Each run is a campaign directory under ``results/validation/NAME`` (catalogs are
 there too but not committed: ``*.fits`` is ignored; the partial sums in ``sums/`` (or
 packed in ``sums.npz`` by ``pqrshear pack``, read the same), the manifest, the resolved
 config and ``summary.json`` are committed, so any machine can extend a point with
-``--scale``).  Rerunning skips finished work.
+``--scale``).  Rerunning skips finished work.  A sealed run (``pqrshear seal``: its
+jackknife groups' sums alone) is finished for good: it is skipped at its own size, and
+growing it is refused, naming the way out.
 
     python scripts/validate.py                      # everything, in plan order
     python scripts/validate.py --only fig2-exp      # runs whose name starts so
@@ -26,7 +28,7 @@ import time
 
 from pqrshear.campaign import format_summary, run_campaign, summarize
 from pqrshear.config import load_config
-from pqrshear.errors import RunError
+from pqrshear.errors import RunError, SealError
 from pqrshear.validation import plan as _plan
 from pqrshear.validation import runs as _runs
 from pqrshear.validation.runs import pairs_for_sigma, planned_pairs, prior_overrides
@@ -108,6 +110,13 @@ def main(argv=None) -> int:
         try:
             report = run_campaign(cfg, out, extend=True, n_workers=args.workers,
                                   scheduler=args.scheduler, progress=False)
+        except SealError as exc:
+            if cfg.sim.n_pairs == planned_pairs(out):
+                print(f"== {r['name']}: sealed (finished); skipped", flush=True)
+            else:
+                print(f"== {r['name']}: {exc}", flush=True)
+                status = 1
+            continue
         except KeyboardInterrupt:
             print(f"== {r['name']}: interrupted; finished tasks are kept, rerun to resume",
                   flush=True)

@@ -150,10 +150,10 @@ def test_the_check_catches_a_corrupted_seal(campaign, monkeypatch, rel):
     """A seal with one task's sum off (by 1e-6: the summary moves by 5e-9; by 1e-10:
     within 1e-12 of summary.json, but not the bits the per-task sums give) is refused
     before anything is written or removed."""
-    def corrupted(texts, max_groups):
+    def corrupted(texts, max_groups, parts=()):
         d = json.loads(texts[3])
         d["sums"]["sum_qp"][1][5][0] *= 1 + rel
-        return seal_bytes({**texts, 3: json.dumps(d).encode()}, max_groups)
+        return seal_bytes({**texts, 3: json.dumps(d).encode()}, max_groups, parts)
 
     monkeypatch.setattr(seal_module, "seal_bytes", corrupted)
     kept = tree(campaign)
@@ -208,7 +208,7 @@ def test_what_sealing_drops_is_refused_in_one_line(campaign, capsys):
     store = CampaignDir(campaign)
     with pytest.raises(SealError, match="task 2 are not kept"):
         store.read_task(2)
-    with pytest.raises(SealError, match="not of 3 of them"):
+    with pytest.raises(SealError, match="not of these 3"):
         store.combined_sums([0, 1, 2], GROUPS)
     with pytest.raises(SealError, match="sealed with 7 jackknife groups"):
         summarize(campaign, write=False, max_groups=5)
@@ -242,9 +242,17 @@ def test_compared_campaigns_sealed_on_all_their_tasks(tmp_path, campaign):
     assert compare_campaigns(campaign, other, max_groups=GROUPS) == before
     with pytest.raises(SealError, match="sealed with 7 jackknife groups"):
         compare_campaigns(campaign, other)  # 1000 groups: not what it keeps
-    seal_campaign(other)  # 10 tasks, 6 in common: the seal has no part of them
-    with pytest.raises(SealError, match="not of 6 of them"):
+    seal_campaign(other)  # 10 tasks, 6 in common: the seal keeps no part of them
+    with pytest.raises(SealError, match="not of these 6"):
         compare_campaigns(campaign, other, max_groups=GROUPS)
+    shutil.rmtree(other)
+    run(cfg_for(**{"sim.s2n": 30, "sim.n_pairs": 95}), other)
+    summarize(other)
+    report = seal_campaign(other, compare_with=[campaign])  # keeps the 6 in common too
+    assert report.n_parts == 1 and report.n_tasks == 10
+    assert compare_campaigns(campaign, other, max_groups=GROUPS) == before
+    assert SealedSums(os.path.join(other, SEAL_FILE)).parts() == [list(range(6))]
+    assert not seal_campaign(other, compare_with=[campaign]).written
 
 
 def test_the_cli_seals(campaign, capsys):

@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
     sl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
     sl.add_argument("--dry-run", action="store_true", help="check only; write and remove "
                     "nothing")
+    sl.add_argument("--compare-with", action="append", default=[], metavar="OTHER",
+                    help="a campaign it is compared with on a part of its tasks: keep the "
+                    "groups of the tasks they share too (repeatable)")
 
     pl = sub.add_parser("plot", help="draw Figure 1 or 2 from campaign directories")
     pl.add_argument("dirs", nargs="+", metavar="DIR", help="campaign directories")
@@ -221,12 +224,13 @@ def _cmd_seal(args) -> int:
     status = 0
     for path in args.dirs:
         try:
-            r = seal_campaign(path, dry_run=args.dry_run)
+            r = seal_campaign(path, dry_run=args.dry_run, compare_with=args.compare_with)
         except PqrshearError as exc:
             _err(str(exc))
             status = 2
             continue
-        groups = f"{r.n_tasks} tasks, {r.n_blocks} blocks in {r.n_groups} jackknife groups"
+        groups = (f"{r.n_tasks} tasks, {r.n_blocks} blocks in {r.n_groups} jackknife groups"
+                  + (f" (and {r.n_parts} part(s) for comparisons)" if r.n_parts else ""))
         if not r.n_files:
             print(f"{r.path}: already sealed ({groups}, sealed.npz {r.seal_bytes} bytes); "
                   "summary.json reproduced")

@@ -18,7 +18,7 @@ campaign's sums kept as its jackknife groups' alone).
 """
 
 from .pack import PackReport, pack_campaign
-from .paired import compare_campaigns, opposite_shears
+from .paired import compare_campaigns, opposite_shears, shared_tasks
 from .plan import Task, pair_rng, plan_tasks
 from .runner import RunReport, run_campaign
 from .seal import SealReport, seal_campaign
@@ -40,7 +40,7 @@ __all__ = [
     "import_measure", "run_task", "TaskOutput",
     "CampaignDir", "RunReport", "run_campaign", "summarize", "format_summary", "TIMING_KEYS",
     "compare_campaigns",
-    "opposite_shears",
+    "opposite_shears", "shared_tasks",
     "pack_campaign", "PackReport",
     "seal_campaign", "SealReport",
 ]

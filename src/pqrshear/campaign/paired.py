@@ -22,7 +22,7 @@ from ..estimate import BlockSums, combine_estimates, estimate, m_and_c
 from ..estimate.bias import opposite_shear_bias
 from .store import CampaignDir
 
-__all__ = ["compare_campaigns", "opposite_shears"]
+__all__ = ["compare_campaigns", "opposite_shears", "shared_tasks"]
 
 
 def _blocks(store: CampaignDir, tasks, ranges, max_groups: int) -> BlockSums:
@@ -45,11 +45,19 @@ def _done_ranges(store: CampaignDir, config) -> dict:
             if t.index in done}
 
 
+def shared_tasks(store: CampaignDir, other) -> list[int]:
+    """The finished tasks of ``store`` that cover the same pairs as finished tasks of
+    ``other`` (a path or CampaignDir): the tasks a comparison of the two uses."""
+    other = other if isinstance(other, CampaignDir) else CampaignDir(other)
+    mine, theirs = (_done_ranges(st, st.config()) for st in (store, other))
+    return sorted(mine[r] for r in set(mine) & set(theirs))
+
+
 def _paired_estimates(dirs, expand, max_groups, opposite=False):
     """Estimates of campaigns on the same galaxies over their common tasks, the first
     campaign's true shear and the common tasks' ``(first_pair, n_pairs)``; with
     ``opposite``, the campaigns come in (+g, -g) twins."""
-    stores = [CampaignDir(d) for d in dirs]
+    stores = [d if isinstance(d, CampaignDir) else CampaignDir(d) for d in dirs]
     cfgs = [st.config() for st in stores]
     keys = ("seed", "run.pairs_per_task", "estimate.blocks_per_task") + (
         ("estimate.stencil_step",) if expand == "iterate" else ())
@@ -92,7 +100,7 @@ def compare_campaigns(dir_a, dir_b, expand: str = "truth", max_groups: int = 100
 
     Parameters
     ----------
-    dir_a, dir_b : path-like
+    dir_a, dir_b : path-like or CampaignDir
         Campaign directories with the same seed, ``run.pairs_per_task`` and
         ``estimate.blocks_per_task``.
     expand : {"truth", "zero", "iterate"}

@@ -9,7 +9,11 @@ checked it removes the per-task sums (``sums/task-K.json`` and ``sums.npz``):
 2. the summary from the seal alone must equal the one from the per-task sums (every
    float, to the bit, timings included) and reproduce ``summary.json`` to 1e-12 (the
    shear, m, c and their errors; every count exactly);
-3. then the seal is written atomically, read back from the disk, and the per-task sums
+3. with ``compare_with``, the seal also keeps the groups of the tasks the campaign shares
+   with each campaign named (a comparison's part, :func:`~pqrshear.campaign.shared_tasks`),
+   and :func:`~pqrshear.campaign.compare_campaigns` of the two from the seal must equal
+   the one from the per-task sums (every float);
+4. then the seal is written atomically, read back from the disk, and the per-task sums
    are removed.
 
 A failure at any step leaves the directory as it was.  The campaign's lock is held
@@ -27,6 +31,7 @@ from dataclasses import dataclass
 from ..errors import SealError
 from ..io import atomic_write_bytes
 from .pack import _gather, _summary_or_error, summary_differences
+from .paired import compare_campaigns, shared_tasks
 from .sealed import SealedSums, seal_bytes
 from .store import CampaignDir
 from .summary import SUMMARY_FILE
@@ -47,7 +52,9 @@ class SealReport:
     n_blocks : int
         Their blocks (of the +shear half).
     n_groups : int
-        The jackknife groups kept.
+        The jackknife groups kept (of all the tasks).
+    n_parts : int
+        Parts of the tasks kept besides, for comparisons.
     n_files : int
         Per-task sums files removed (``sums/task-K.json`` and ``sums.npz``; would be, for
         ``dry_run``).
@@ -64,6 +71,7 @@ class SealReport:
     n_tasks: int
     n_blocks: int
     n_groups: int
+    n_parts: int
     n_files: int
     removed_bytes: int
     seal_bytes: int
@@ -95,7 +103,7 @@ def _check_reproduces(store: CampaignDir, seal: SealedSums, committed: dict) -> 
     return summary
 
 
-def seal_campaign(path, dry_run: bool = False) -> SealReport:
+def seal_campaign(path, dry_run: bool = False, compare_with=()) -> SealReport:
     """Seal a finished campaign: keep only its jackknife groups' sums, checked.
 
     Parameters
@@ -104,6 +112,9 @@ def seal_campaign(path, dry_run: bool = False) -> SealReport:
         Campaign directory (finished, with its ``summary.json``; packed or not).
     dry_run : bool
         Check everything but write and remove nothing.
+    compare_with : sequence of path-like
+        Campaigns it is compared with on a part of its tasks: the groups of the tasks it
+        shares with each are kept too (checked by comparing the two).
 
     Returns
     -------
@@ -131,8 +142,12 @@ def seal_campaign(path, dry_run: bool = False) -> SealReport:
         packed = os.path.isfile(store.pack_path)
         if old is not None and not files and not packed:  # sealed already: check it
             _check_reproduces(store, old, committed)
+            for other in compare_with:  # a part it does not keep: SealError
+                compare_campaigns(CampaignDir(store.path, sealed=old), other,
+                                  max_groups=max_groups)
             return SealReport(store.path, len(old.tasks), old.n_blocks["sums"],
-                              old.n_groups, 0, 0, os.path.getsize(store.seal_path), False)
+                              old.n_groups, len(old.parts()), 0, 0,
+                              os.path.getsize(store.seal_path), False)
         texts, _ = _gather(store)
         beyond = sorted(k for k in texts if k >= n_tasks)
         missing = sorted(set(range(n_tasks)) - set(texts))
@@ -142,20 +157,36 @@ def seal_campaign(path, dry_run: bool = False) -> SealReport:
             raise SealError(f"{store.path} is not finished ({why}); only a finished "
                             "campaign can be sealed: run it to the end, then seal",
                             value=missing or beyond)
-        data = seal_bytes(texts, max_groups)
+        parts = []
+        for other in compare_with:
+            part = shared_tasks(store, other)
+            if not part:
+                raise SealError(f"{store.path} shares no finished task with {other}; "
+                                "nothing was sealed", value=other)
+            if part != list(range(n_tasks)) and part not in parts:
+                parts.append(part)
+        data = seal_bytes(texts, max_groups, parts)
         new = SealedSums(data, name=f"the new {store.seal_path}")
         before = _summary_or_error(store)
         after = _check_reproduces(store, new, committed)
         if json.dumps(before) != json.dumps(after):  # NaN-safe, exact
             raise SealError(f"{store.path}: the summary from the seal differs from the one "
                             "from the per-task sums; nothing was written", value=store.path)
+        sealed_view = CampaignDir(store.path, sealed=new)
+        for other in compare_with:
+            a = compare_campaigns(store, other, max_groups=max_groups)
+            b = compare_campaigns(sealed_view, other, max_groups=max_groups)
+            if json.dumps(a) != json.dumps(b):
+                raise SealError(f"{store.path}: its comparison with {other} from the seal "
+                                f"differs from the one from the per-task sums ({b} != {a}); "
+                                "nothing was written", value=other)
         if old is not None and open(store.seal_path, "rb").read() != data:
             raise SealError(f"{store.seal_path} differs from the seal of the per-task sums "
                             "beside it; remove the one that is wrong", value=store.seal_path)
         removed = [store.sums_path(k) for k in files] + ([store.pack_path] if packed else [])
         removed_bytes = sum(os.path.getsize(p) for p in removed)
         report = SealReport(store.path, n_tasks, new.n_blocks["sums"], new.n_groups,
-                            len(removed), removed_bytes, len(data), not dry_run)
+                            len(parts), len(removed), removed_bytes, len(data), not dry_run)
         if dry_run:
             return report
         if old is None:
