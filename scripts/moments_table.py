@@ -135,7 +135,7 @@ def campaign_value(run):
         f", {summary['n_tasks_done']} of {summary['n_tasks']} tasks")
     return (f"m = {_pm(summary['m'][0], summary['m_err'][0])}, c1 = "
             f"{_pm(summary['c'][0], summary['c_err'][0])} on {summary['n_pairs']:,} pairs"
-            + done)
+            + done + f", {1e3 * summary['seconds_per_object']:.1f} ms of CPU per object")
 
 
 def main(argv=None):
