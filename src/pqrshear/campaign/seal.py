@@ -141,45 +141,13 @@ def seal_campaign(path, dry_run: bool = False, compare_with=()) -> SealReport:
         files = sorted(store.task_files())
         packed = os.path.isfile(store.pack_path)
         if old is not None and not files and not packed:  # sealed already: check it
-            _check_reproduces(store, old, committed)
-            for other in compare_with:  # a part it does not keep: SealError
-                compare_campaigns(CampaignDir(store.path, sealed=old), other,
-                                  max_groups=max_groups)
-            return SealReport(store.path, len(old.tasks), old.n_blocks["sums"],
-                              old.n_groups, len(old.parts()), 0, 0,
-                              os.path.getsize(store.seal_path), False)
+            return _recheck(store, old, committed, compare_with, max_groups)
         texts, _ = _gather(store)
-        beyond = sorted(k for k in texts if k >= n_tasks)
-        missing = sorted(set(range(n_tasks)) - set(texts))
-        if missing or beyond:
-            why = (f"{n_tasks - len(missing)} of its {n_tasks} tasks are done" if missing
-                   else f"it holds tasks beyond its plan ({beyond[:3]})")
-            raise SealError(f"{store.path} is not finished ({why}); only a finished "
-                            "campaign can be sealed: run it to the end, then seal",
-                            value=missing or beyond)
-        parts = []
-        for other in compare_with:
-            part = shared_tasks(store, other)
-            if not part:
-                raise SealError(f"{store.path} shares no finished task with {other}; "
-                                "nothing was sealed", value=other)
-            if part != list(range(n_tasks)) and part not in parts:
-                parts.append(part)
+        _require_finished(store, texts, n_tasks)
+        parts = _shared_parts(store, compare_with, n_tasks)
         data = seal_bytes(texts, max_groups, parts)
         new = SealedSums(data, name=f"the new {store.seal_path}")
-        before = _summary_or_error(store)
-        after = _check_reproduces(store, new, committed)
-        if json.dumps(before) != json.dumps(after):  # NaN-safe, exact
-            raise SealError(f"{store.path}: the summary from the seal differs from the one "
-                            "from the per-task sums; nothing was written", value=store.path)
-        sealed_view = CampaignDir(store.path, sealed=new)
-        for other in compare_with:
-            a = compare_campaigns(store, other, max_groups=max_groups)
-            b = compare_campaigns(sealed_view, other, max_groups=max_groups)
-            if json.dumps(a) != json.dumps(b):
-                raise SealError(f"{store.path}: its comparison with {other} from the seal "
-                                f"differs from the one from the per-task sums ({b} != {a}); "
-                                "nothing was written", value=other)
+        _verify(store, new, committed, compare_with, max_groups)
         if old is not None and open(store.seal_path, "rb").read() != data:
             raise SealError(f"{store.seal_path} differs from the seal of the per-task sums "
                             "beside it; remove the one that is wrong", value=store.seal_path)
@@ -187,21 +155,76 @@ def seal_campaign(path, dry_run: bool = False, compare_with=()) -> SealReport:
         removed_bytes = sum(os.path.getsize(p) for p in removed)
         report = SealReport(store.path, n_tasks, new.n_blocks["sums"], new.n_groups,
                             len(parts), len(removed), removed_bytes, len(data), not dry_run)
-        if dry_run:
-            return report
-        if old is None:
-            atomic_write_bytes(store.seal_path, data)
-        with open(store.seal_path, "rb") as fh:
-            if fh.read() != data:
-                os.unlink(store.seal_path)
-                raise SealError(f"{store.seal_path} did not read back as written (removed); "
-                                "the per-task sums are kept", value=store.seal_path)
-        for p in removed:
-            os.unlink(p)
-        try:
-            os.rmdir(store.sums_dir)
-        except OSError:
-            pass
+        if not dry_run:
+            _write(store, data, write=old is None, removed=removed)
         return report
     finally:
         store.unlock()
+
+
+def _recheck(store, old, committed, compare_with, max_groups) -> SealReport:
+    """A sealed campaign sealed again: check it, change nothing."""
+    _check_reproduces(store, old, committed)
+    for other in compare_with:  # a part it does not keep: SealError
+        compare_campaigns(CampaignDir(store.path, sealed=old), other, max_groups=max_groups)
+    return SealReport(store.path, len(old.tasks), old.n_blocks["sums"], old.n_groups,
+                      len(old.parts()), 0, 0, os.path.getsize(store.seal_path), False)
+
+
+def _require_finished(store, texts, n_tasks) -> None:
+    beyond = sorted(k for k in texts if k >= n_tasks)
+    missing = sorted(set(range(n_tasks)) - set(texts))
+    if missing or beyond:
+        why = (f"{n_tasks - len(missing)} of its {n_tasks} tasks are done" if missing
+               else f"it holds tasks beyond its plan ({beyond[:3]})")
+        raise SealError(f"{store.path} is not finished ({why}); only a finished "
+                        "campaign can be sealed: run it to the end, then seal",
+                        value=missing or beyond)
+
+
+def _shared_parts(store, compare_with, n_tasks) -> list:
+    """The task lists shared with each campaign it is compared with (other than all)."""
+    parts = []
+    for other in compare_with:
+        part = shared_tasks(store, other)
+        if not part:
+            raise SealError(f"{store.path} shares no finished task with {other}; "
+                            "nothing was sealed", value=other)
+        if part != list(range(n_tasks)) and part not in parts:
+            parts.append(part)
+    return parts
+
+
+def _verify(store, new, committed, compare_with, max_groups) -> None:
+    """The seal gives the committed summary, the per-task sums' summary exactly, and the
+    same comparisons; else SealError (nothing written)."""
+    before = _summary_or_error(store)
+    after = _check_reproduces(store, new, committed)
+    if json.dumps(before) != json.dumps(after):  # NaN-safe, exact
+        raise SealError(f"{store.path}: the summary from the seal differs from the one "
+                        "from the per-task sums; nothing was written", value=store.path)
+    sealed_view = CampaignDir(store.path, sealed=new)
+    for other in compare_with:
+        a = compare_campaigns(store, other, max_groups=max_groups)
+        b = compare_campaigns(sealed_view, other, max_groups=max_groups)
+        if json.dumps(a) != json.dumps(b):
+            raise SealError(f"{store.path}: its comparison with {other} from the seal "
+                            f"differs from the one from the per-task sums ({b} != {a}); "
+                            "nothing was written", value=other)
+
+
+def _write(store, data, write: bool, removed) -> None:
+    """Write the seal (unless it is there already), read it back, then remove the sums."""
+    if write:
+        atomic_write_bytes(store.seal_path, data)
+    with open(store.seal_path, "rb") as fh:
+        if fh.read() != data:
+            os.unlink(store.seal_path)
+            raise SealError(f"{store.seal_path} did not read back as written (removed); "
+                            "the per-task sums are kept", value=store.seal_path)
+    for p in removed:
+        os.unlink(p)
+    try:
+        os.rmdir(store.sums_dir)
+    except OSError:
+        pass

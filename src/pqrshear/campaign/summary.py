@@ -121,18 +121,10 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     man = store.manifest()
     cfg = store.config()
     tasks = store.tasks(cfg)
-    done = sorted(k for k in store.done_indices() if k < len(tasks))
-    if not done:
-        raise RunError(f"{store.path}: no finished task to summarise", value=store.path)
     est = cfg.estimate
     groups = int(max_groups or est.max_jackknife_groups)
-    blocks, minus, records = store.combined_sums(done, groups)
+    done, blocks, minus, records = _done_sums(store, cfg, len(tasks), groups)
     paired = cfg.sim.paired_shear
-    if not paired:
-        minus = None
-    elif minus is None:
-        raise RunError(f"{store.path}: a paired-shear campaign whose tasks lack their -shear "
-                       "sums; run it again to redo them", value=store.path)
     true = np.asarray(cfg.sim.shear, dtype=np.float64)
 
     names = _names(cfg)
@@ -170,6 +162,21 @@ def summarize(path, write: bool = True, max_groups: int | None = None) -> dict:
     if write:
         atomic_write_json(os.path.join(store.path, SUMMARY_FILE), out)
     return out
+
+
+def _done_sums(store, cfg, n_tasks: int, groups: int):
+    """The finished tasks and their sums: ``(done, blocks, minus, records)`` (``minus``
+    None unless the campaign pairs its shears)."""
+    done = sorted(k for k in store.done_indices() if k < n_tasks)
+    if not done:
+        raise RunError(f"{store.path}: no finished task to summarise", value=store.path)
+    blocks, minus, records = store.combined_sums(done, groups)
+    if not cfg.sim.paired_shear:
+        minus = None
+    elif minus is None:
+        raise RunError(f"{store.path}: a paired-shear campaign whose tasks lack their -shear "
+                       "sums; run it again to redo them", value=store.path)
+    return done, blocks, minus, records
 
 
 def _estimates(cfg, names: dict, blocks: BlockSums, minus: BlockSums | None, groups: int,
