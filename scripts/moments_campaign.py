@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import time
 
 import numpy as np
@@ -147,10 +148,11 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
                     n_cut[run_i] += not kept
                 if args.controls:
                     even, cov = res.values["moments"][:4], res.values["moments_cov"]
-                    out = control.pqr(even, cov)
+                    out = control[pair_block[p]].pqr(even, cov)
                     for k, arr in enumerate(terms["no_centroid_density"]):
                         arr[run_i, i] = out[k]
-                    out = control.pqr(moments_at_true_centre(clean, obs, weight), cov)
+                    out = control[pair_block[p]].pqr(moments_at_true_centre(clean, obs,
+                                                                           weight), cov)
                     for k, arr in enumerate(terms["true_centre"]):
                         arr[run_i, i] = out[k]
     cpu = time.process_time() - t0
@@ -179,6 +181,12 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
     return save
 
 
+def chunk_files(out_dir):
+    """The run's finished chunks (``chunk_NNNN.npz``; a write cut short leaves only a
+    temporary file, which is not one)."""
+    return sorted(f for f in os.listdir(out_dir) if re.fullmatch(r"chunk_\d{4}\.npz", f))
+
+
 def group_sums(data, key):
     """A run's per-group sums of ``key`` over its chunks: one group per template block
     (the chunks' block sums added) or ``GROUPS_PER_CHUNK`` per chunk."""
@@ -198,7 +206,7 @@ def jackknife(qp, curv, pair_stat=None):
 
 
 def summarise(out_dir, variants):
-    files = sorted(f for f in os.listdir(out_dir) if f.startswith("chunk_"))
+    files = chunk_files(out_dir)
     data = [np.load(os.path.join(out_dir, f)) for f in files]
     summary = {"chunks": len(files), "cpu_s": float(sum(d["cpu_s"] for d in data))}
     for v in variants:
@@ -253,8 +261,7 @@ def template_error(data):
 def paired_runs(dir_a, dir_b, variant="main"):
     """m of two runs on the same targets (the same seed and chunks: their common chunks)
     and ``m_b - m_a`` with one jackknife over the same groups."""
-    common = sorted(set(f for f in os.listdir(dir_a) if f.startswith("chunk_"))
-                    & set(f for f in os.listdir(dir_b) if f.startswith("chunk_")))
+    common = sorted(set(chunk_files(dir_a)) & set(chunk_files(dir_b)))
     if not common:
         raise SystemExit(f"{dir_a} and {dir_b} have no chunk in common")
     data = [[np.load(os.path.join(d, f)) for f in common] for d in (dir_a, dir_b)]
@@ -279,6 +286,9 @@ def main(argv=None):
     ap.add_argument("out")
     ap.add_argument("--snr", type=float, default=15.0)
     ap.add_argument("--chunks", type=int, default=10)
+    ap.add_argument("--first-chunk", type=int, default=0,
+                    help="start at this chunk (a second process on the same run measures "
+                         "its later chunks; each skips the chunks already written)")
     ap.add_argument("--chunk-pairs", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--template-file", default=None)
@@ -312,8 +322,6 @@ def main(argv=None):
         ap.error("--template-file is needed to measure")
     if args.template_groups < 0 or args.template_groups == 1:
         ap.error("--template-groups must be 0 (none) or at least 2")
-    if args.controls and args.template_blocks > 1:
-        ap.error("--controls sums over the whole set: not with --template-blocks")
     if args.flux_copies > 1 and (args.template_blocks > 1 or args.template_groups):
         # the copies of one galaxy would fall in different blocks, which are then not
         # independent samples of the population
@@ -331,7 +339,7 @@ def main(argv=None):
     except PqrshearError as exc:
         raise SystemExit(f"moments_campaign.py: {exc}") from None
     os.makedirs(args.out, exist_ok=True)
-    meta = {k: v for k, v in vars(args).items() if k not in ("out", "chunks")}
+    meta = {k: v for k, v in vars(args).items() if k not in ("out", "chunks", "first_chunk")}
     meta_path = os.path.join(args.out, "run.json")
     if os.path.exists(meta_path):
         with open(meta_path) as fh:
@@ -355,7 +363,7 @@ def main(argv=None):
                                 method.weight)
         selection = FluxSelection(f_min=args.select_snr * np.sqrt(probe.cov_even[0, 0]))
         meta["f_min"] = selection.f_min
-    for chunk in range(args.chunks):
+    for chunk in range(args.first_chunk, args.chunks):
         path = os.path.join(args.out, f"chunk_{chunk:04d}.npz")
         if os.path.exists(path):
             continue
@@ -367,8 +375,11 @@ def main(argv=None):
                                        weight=np.full((STAMP, STAMP), sigma_n ** -2),
                                        jacobian=jac, psf=psf_observation(jac)), points)
             chol = method._sampler._chol
-            control = TemplateSampler(templates, chol @ chol.T, args.sigma_cut,
-                                      centroid_density=False)
+            # one control sampler per block: each pair's controls sum its own block
+            K = args.template_blocks
+            control = [TemplateSampler(templates if K == 1 else templates.block(b, K),
+                                       chol @ chol.T, args.sigma_cut,
+                                       centroid_density=False) for b in range(K)]
         save = measure_chunk(chunk, args, method, control, sigma_n, points, selection)
         tmp = path + ".tmp.npz"
         np.savez(tmp, **save)

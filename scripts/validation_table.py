@@ -263,7 +263,9 @@ def tables(summaries) -> str:
                   "| run | backend | sampler | S/N | m | objects | core-seconds per object | "
                   "core-hours |", "|---|---|---|---|---|---|---|---|"]
         for n, s in other.items():
-            lines.append(f"| {n} | {s['backend']} | {s['sampler']} | {s['s2n']:g} | "
+            # a method other than the model fit draws no samples: its name instead
+            sampler = s["sampler"] if s.get("method", "fit") == "fit" else s["method"]
+            lines.append(f"| {n} | {s['backend']} | {sampler} | {s['s2n']:g} | "
                          f"{_fmt(*m_about(s))} | {s['n_objects']} | "
                          f"{s['seconds_per_object']:.4f} | {core_hours(s):.2f} |")
         lines.append("")

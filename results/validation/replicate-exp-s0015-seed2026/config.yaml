@@ -81,6 +81,21 @@ estimate:
   - EMPTY_IMAGE
   blocks_per_task: 10
   max_jackknife_groups: 1000
+moments:
+  templates: auto
+  sigma: 2.5
+  N: 8
+  sigma_cut: 6.0
+  min_templates: 200
+  min_used: 5
+  max_deconv: 5.0
+  max_masked: 0.02
+  correction: delta
+  flux_min: null
+  flux_max: null
+  n_templates: 2500
+  rotations: 4
+  parity: false
 run:
   n_workers: null
   scheduler: null
