@@ -6,8 +6,8 @@ Each ``results/moments/<run>/`` holds the chunks and ``summary.json`` of a
 ``<!--table:NAME-->...<!--/table-->`` block in ``docs/moments.md`` and
 ``docs/selection.md`` is replaced by its table, every ``<!--mv:RUN:VARIANT-->`` value
 there and in ``README.md`` by that m, every ``<!--mvc:RUN-->`` by the m and c1 of the
-campaign ``results/validation/RUN`` (``pqrshear run`` with the moment method).  ``--check`` writes nothing and fails
-when a page is out of date.
+campaign ``results/validation/RUN`` (``pqrshear run`` with the moment method).
+``--check`` writes nothing and fails when a page is out of date.
 
 Run::
 

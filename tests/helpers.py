@@ -315,3 +315,14 @@ def assert_sums_rerun(new, committed, min_same=RERUN_MIN_SAME):
 MOMENTS_GSPARAMS = dict(folding_threshold=1e-3, maxk_threshold=1e-5, kvalue_accuracy=1e-8,
                         xvalue_accuracy=1e-8, maximum_fft_size=16384)
 MOMENTS_WEIGHT = dict(sigma=2.5, N=8)
+
+
+def tree(path):
+    """Every file of a directory (lock aside) with its bytes."""
+    out = {}
+    for root, _dirs, files in os.walk(path):
+        for n in files:
+            if n != ".lock":
+                p = os.path.join(root, n)
+                out[os.path.relpath(p, path)] = open(p, "rb").read()
+    return out

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import pytest
 
-from helpers import failing_measure, fake_measure, flagging_measure
+from helpers import failing_measure, fake_measure, flagging_measure, tree
 from pqrshear.campaign import (
     CampaignDir,
     from_fit_result,
@@ -516,27 +516,18 @@ def test_small_files_alone_resume_and_extend(reference, tmp_path, monkeypatch):
     assert sums_without_timing(out) == sums_without_timing(reference)
 
 
-def _snapshot(path):
-    snap = {}
-    for folder, _, files in os.walk(path):
-        for n in files:
-            if n != ".lock":
-                p = os.path.join(folder, n)
-                snap[p] = read_bytes(p)
-    return snap
-
 
 def test_changed_config_refused_and_directory_untouched(reference, tmp_path):
     out = tmp_path / "c"
     shutil.copytree(reference, out)
-    before = _snapshot(out)
+    before = tree(out)
     with pytest.raises(RunError) as err:
         run(cfg_for(**{"sim.s2n": 30}), out)
     assert "sim.s2n" in str(err.value)
     with pytest.raises(ConfigError) as err:
         run(cfg_for(**{"sim.n_pairs": 50}), out, extend=True)
     assert err.value.key == "sim.n_pairs"
-    assert _snapshot(out) == before
+    assert tree(out) == before
     # executor settings may change: nothing to run, nothing rewritten but the manifest
     report = run_campaign(cfg_for(**{"run.n_workers": 3}), out, measure=fake_measure)
     assert report.n_run == 0 and report.n_skipped == 6

@@ -13,7 +13,7 @@ import shutil
 import numpy as np
 import pytest
 
-from helpers import fake_measure
+from helpers import fake_measure, tree
 from pqrshear.campaign import CampaignDir, pack_campaign, run_campaign, summarize
 from pqrshear.campaign.pack import summary_differences
 from pqrshear.campaign.packed import PACK_FILE, PackedSums, pack_bytes
@@ -43,17 +43,6 @@ def sums_files(path):
     if not os.path.isdir(folder):
         return {}
     return {n: open(os.path.join(folder, n), "rb").read() for n in sorted(os.listdir(folder))}
-
-
-def tree(path):
-    """Every file of a directory (lock aside) with its bytes."""
-    out = {}
-    for root, _dirs, files in os.walk(path):
-        for n in files:
-            if n != ".lock":
-                p = os.path.join(root, n)
-                out[os.path.relpath(p, path)] = open(p, "rb").read()
-    return out
 
 
 def without_timing(s):

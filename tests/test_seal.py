@@ -15,7 +15,7 @@ import shutil
 import numpy as np
 import pytest
 
-from helpers import failing_measure, fake_measure
+from helpers import failing_measure, fake_measure, tree
 from pqrshear.campaign import (
     CampaignDir,
     compare_campaigns,
@@ -46,17 +46,6 @@ def cfg_for(**over):
 
 def run(cfg, out, measure=fake_measure, **kw):
     return run_campaign(cfg, out, measure=measure, executor=SerialExecutor(), **kw)
-
-
-def tree(path):
-    """Every file of a directory (lock aside) with its bytes."""
-    out = {}
-    for root, _dirs, files in os.walk(path):
-        for n in files:
-            if n != ".lock":
-                p = os.path.join(root, n)
-                out[os.path.relpath(p, path)] = open(p, "rb").read()
-    return out
 
 
 def texts_of(path):

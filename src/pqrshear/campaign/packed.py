@@ -162,6 +162,21 @@ def read_npz(source, path: str, what: str, error=PackError) -> dict:
     return arrays
 
 
+def load_checked(obj, source, name, kind: str, error) -> None:
+    """Read ``source`` (a path or bytes) whole into ``obj._load``, setting ``obj.path``;
+    an unreadable or inconsistent file is ``error`` naming it, what is wrong and the fix.
+    ``kind`` names the file (``"packed sums"``)."""
+    data = isinstance(source, bytes | bytearray)
+    obj.path = name or (f"<{kind}>" if data else os.fspath(source))
+    arrays = read_npz(source, obj.path, f"{kind.split()[0]} partial sums", error=error)
+    try:
+        obj._load(arrays)
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
+        what = f"no member {exc}" if isinstance(exc, KeyError) else str(exc)
+        raise error(f"{obj.path}: not a consistent {kind.replace(' ', '-')} file ({what}); "
+                    f"{_FIX_HINT}", value=obj.path) from None
+
+
 class PackedSums:
     """The tasks of a packed-sums file, read and checked whole on construction.
 
@@ -180,15 +195,7 @@ class PackedSums:
     """
 
     def __init__(self, source, name: str | None = None):
-        data = isinstance(source, bytes | bytearray)
-        self.path = name or ("<packed sums>" if data else os.fspath(source))
-        arrays = read_npz(source, self.path, "packed partial sums")
-        try:
-            self._load(arrays)
-        except (KeyError, ValueError, TypeError, IndexError) as exc:
-            what = f"no member {exc}" if isinstance(exc, KeyError) else str(exc)
-            raise PackError(f"{self.path}: not a consistent packed-sums file ({what}); "
-                            f"{_FIX_HINT}", value=self.path) from None
+        load_checked(self, source, name, "packed sums", PackError)
 
     def _load(self, arrays: dict) -> None:
         if int(arrays["format"]) != PACK_FORMAT:

@@ -40,7 +40,6 @@ the parts it was sealed with (each a few hundred kB).
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +47,7 @@ import numpy as np
 from ..errors import PqrshearValueError, SealError
 from ..estimate import BlockSums
 from ..estimate.sums import group_starts
-from .packed import HALVES, npz_bytes, read_npz
+from .packed import HALVES, load_checked, npz_bytes
 
 __all__ = ["SealedSums", "TaskInfo", "seal_bytes", "SEAL_FILE", "SEAL_FORMAT", "UNSEAL_HINT"]
 
@@ -164,16 +163,7 @@ class SealedSums:
     """
 
     def __init__(self, source, name: str | None = None):
-        data = isinstance(source, bytes | bytearray)
-        self.path = name or ("<sealed sums>" if data else os.fspath(source))
-        arrays = read_npz(source, self.path, "sealed partial sums", error=SealError)
-        try:
-            self._load(arrays)
-        except (KeyError, ValueError, TypeError, IndexError) as exc:
-            what = f"no member {exc}" if isinstance(exc, KeyError) else str(exc)
-            raise SealError(f"{self.path}: not a consistent sealed-sums file ({what}); "
-                            "restore it from version control (git checkout -- PATH)",
-                            value=self.path) from None
+        load_checked(self, source, name, "sealed sums", SealError)
 
     def _load(self, arrays: dict) -> None:
         if int(arrays["format"]) != SEAL_FORMAT:
