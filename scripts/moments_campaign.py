@@ -130,9 +130,8 @@ def measure_chunk(chunk, args, method, control, sigma_n, points, selection=None)
                     key = (sigma_flux, pair_block[p])
                     drop = dropped.get(key)
                     if drop is None:
-                        own = method.templates if K == 1 else method.templates.block(
-                            pair_block[p], K)
-                        drop = dropped[key] = dropped_terms(own, selection, sigma_flux)
+                        drop = dropped[key] = dropped_terms(
+                            method.block_set(points, pair_block[p]), selection, sigma_flux)
                     cut = res.terms if kept else drop
                     # a left-out target: P = 1, Q = R = 0 adds nothing to the sums
                     none = (1.0, 0.0, 0.0)
@@ -320,6 +319,8 @@ def main(argv=None):
         return 0
     if not args.template_file:
         ap.error("--template-file is needed to measure")
+    if args.first_chunk < 0:
+        ap.error("--first-chunk must be 0 or more")
     if args.template_groups < 0 or args.template_groups == 1:
         ap.error("--template-groups must be 0 (none) or at least 2")
     if args.flux_copies > 1 and (args.template_blocks > 1 or args.template_groups):
@@ -377,9 +378,9 @@ def main(argv=None):
             chol = method._sampler._chol
             # one control sampler per block: each pair's controls sum its own block
             K = args.template_blocks
-            control = [TemplateSampler(templates if K == 1 else templates.block(b, K),
-                                       chol @ chol.T, args.sigma_cut,
-                                       centroid_density=False) for b in range(K)]
+            control = [TemplateSampler(method.block_set(points, b), chol @ chol.T,
+                                       args.sigma_cut, centroid_density=False)
+                       for b in range(K)]
         save = measure_chunk(chunk, args, method, control, sigma_n, points, selection)
         tmp = path + ".tmp.npz"
         np.savez(tmp, **save)

@@ -219,6 +219,21 @@ def test_moment_method_measures_and_flags(template_set):
     assert res.flags & flags.PSF_BAD_IMAGE and "share the Jacobian" in res.message
 
 
+def test_concatenated_sets_are_their_blocks(template_set):
+    """Two sets joined: the blocks of the whole are the parts (a jackknife or block run
+    over the joined set sees each part), and sets of other points are refused by index."""
+    ts, _ = template_set
+    a, b = ts.block(0, 2), ts.block(1, 2)
+    joined = TemplateSet.concatenate([a, b])
+    for k in ("m", "dm", "d2m", "shift", "log_weight"):
+        np.testing.assert_array_equal(getattr(joined, k), getattr(ts, k))
+    other = TemplateSet(ts.weight, ts.points + 0.01, ts.m, ts.dm, ts.d2m, ts.shift)
+    with pytest.raises(TemplateError, match="template set 1 cannot join set 0"):
+        TemplateSet.concatenate([ts, other])
+    with pytest.raises(TemplateError, match="no template sets"):
+        TemplateSet.concatenate([])
+
+
 def test_template_blocks_sum_one_block_chosen_reproducibly(template_set):
     """With template_blocks = K a target's terms are those of a method on that block
     alone; the block comes from ``block``, else the rng, else the moments' hash (the same

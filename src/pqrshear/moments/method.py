@@ -182,6 +182,7 @@ class MomentMethod:
         self.template_blocks = blocks
         self._dropped: dict = {}
         self._samplers: dict = {}
+        self._sets: dict = {}
         self._sampler: TemplateSampler | None = None
         self._psf_cache: dict = {}
 
@@ -304,16 +305,26 @@ class MomentMethod:
                 "moments_cov_odd": mom.cov_odd, "moments_shift": mom.shift,
                 "n_templates": int(n_used), "masked_fraction": mom.masked_fraction}
 
+    def block_set(self, points, block: int = 0) -> TemplateSet:
+        """The templates a target in ``block`` is summed over, at ``points`` (the whole set
+        with ``template_blocks = 1``); built once per points and block."""
+        key = (np.asarray(points, dtype=np.float64).tobytes(), int(block))
+        ts = self._sets.get(key)
+        if ts is None:
+            ts = templates_at(self.templates, points)
+            if self.template_blocks > 1:
+                ts = ts.block(int(block), self.template_blocks)
+            self._sets[key] = ts
+        return ts
+
     def _sampler_at(self, points, cov, block=0) -> TemplateSampler:
         """The sampler of the set (or of its ``block``) at ``points`` (built with ``cov``
         as its reference on first use); also kept as ``_sampler``, the last one used."""
         key = (np.asarray(points, dtype=np.float64).tobytes(), block)
         sampler = self._samplers.get(key)
         if sampler is None:
-            ts = templates_at(self.templates, points)
-            if self.template_blocks > 1:
-                ts = ts.block(block, self.template_blocks)
-            sampler = self._samplers[key] = TemplateSampler(ts, cov, self.sigma_cut)
+            sampler = self._samplers[key] = TemplateSampler(self.block_set(points, block),
+                                                            cov, self.sigma_cut)
         self._sampler = sampler
         return sampler
 
@@ -429,18 +440,13 @@ class MomentMethod:
         if terms is None:
             if len(self._dropped) > 256:
                 self._dropped.clear()
-            ts = templates_at(self.templates, points)
-            if self.template_blocks > 1:
-                ts = ts.block(block, self.template_blocks)
-            terms = self._dropped[key] = dropped_terms(ts, self.selection, sigma_flux)
+            terms = self._dropped[key] = dropped_terms(self.block_set(points, block),
+                                                       self.selection, sigma_flux)
         msg = (f"flux moment {mom.even[0]:.4g} outside the selection "
                f"[{self.selection.f_min:g}, {self.selection.f_max:g}]")
         return MethodResult(mom.flags | F.NOT_SELECTED, msg,
-                            self._values(mom, self._block_size(block)), terms=terms)
-
-    def _block_size(self, block) -> int:
-        n, K = len(self.templates), self.template_blocks
-        return (block + 1) * n // K - block * n // K
+                            self._values(mom, len(self.block_set(points, block))),
+                            terms=terms)
 
 def config_points(config) -> np.ndarray:
     """Every expansion point a configuration measures at (its ``expansion_points()``: a

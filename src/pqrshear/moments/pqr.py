@@ -25,7 +25,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import TemplateError
 from ._kernels import delta_correct, template_sum
-from .templates import TemplateSet
+from .templates import TemplateSet, block_edges
 
 __all__ = ["TemplateSampler"]
 
@@ -112,7 +112,7 @@ class TemplateSampler:
         E = self._E
         P, Q, R = np.zeros(E), np.zeros((E, 2)), np.zeros((E, 2, 2))
         S = np.zeros((E, 9))
-        n_used = self._raw_sum(target, cov, cand, P, Q, R, S)
+        n_used = self._raw_sum(target, *self._metric(target, cov), cand, P, Q, R, S)
         if correction is None:
             return (P, Q, R, n_used) + (((P, Q, R),) if return_raw else ())
         Qc, Rc = delta_corrected(P, Q, R, S)
@@ -127,8 +127,8 @@ class TemplateSampler:
         if not 2 <= n_groups <= n:
             raise TemplateError(f"n_groups must be in [2, {n}] (the number of templates), "
                                 f"got {n_groups}", n_groups)
-        # the same blocks as TemplateSet.block
-        return (np.arange(n, dtype=np.int64) * n_groups + n_groups - 1) // n
+        edges = block_edges(n, n_groups)
+        return np.repeat(np.arange(n_groups, dtype=np.int64), np.diff(edges))
 
     def pqr_delete_groups(self, target, cov, n_groups: int, cand=None):
         """P, Q, R of the whole set and of the set with each of ``n_groups`` blocks of
@@ -165,10 +165,11 @@ class TemplateSampler:
         P, Q, R, S = (np.zeros((K, E)), np.zeros((K, E, 2)), np.zeros((K, E, 2, 2)),
                       np.zeros((K, E, 9)))
         edges = np.searchsorted(group[cand], np.arange(K + 1))
+        cinv, norm = self._metric(target, cov)
         n_used = 0
         for k in range(K):
             part = cand[edges[k]:edges[k + 1]]
-            n_used += self._raw_sum(target, cov, part, P[k], Q[k], R[k], S[k])
+            n_used += self._raw_sum(target, cinv, norm, part, P[k], Q[k], R[k], S[k])
         full_raw = (P.sum(0), Q.sum(0), R.sum(0), S.sum(0))
         Qc, Rc = delta_corrected(*full_raw)
         full = (full_raw[0], Qc, Rc, n_used)
@@ -182,8 +183,8 @@ class TemplateSampler:
             dQ[j], dR[j] = delta_corrected(raw[0], raw[1], raw[2], Sj)
         return full, (dP, dQ, dR)
 
-    def _raw_sum(self, target, cov, cand, P, Q, R, S) -> int:
-        """The uncorrected sums of :meth:`pqr` over ``cand`` into ``P, Q, R, S``."""
+    def _metric(self, target, cov):
+        """``C^-1`` and the normalisation of the template sum for one target."""
         sign, logdet = np.linalg.slogdet(cov)
         if sign <= 0:
             raise TemplateError("the target's moment covariance is not positive definite",
@@ -192,7 +193,10 @@ class TemplateSampler:
         if self.centroid_density:
             # the target's own centroid Jacobian: the same for every template and shear
             norm *= abs(target[1] ** 2 - target[2] ** 2 - target[3] ** 2)
-        cinv = np.ascontiguousarray(np.linalg.inv(cov))
+        return np.ascontiguousarray(np.linalg.inv(cov)), norm
+
+    def _raw_sum(self, target, cinv, norm, cand, P, Q, R, S) -> int:
+        """The uncorrected sums of :meth:`pqr` over ``cand`` into ``P, Q, R, S``."""
         return template_sum(target, cinv, norm, self._m, self._dm, self._d2m, self._lw,
                             self._dlw, self._d2lw, np.ascontiguousarray(cand, dtype=np.int64),
                             self.sigma_cut ** 2, P, Q, R, S)

@@ -31,7 +31,7 @@ from ..observation import Observation
 from .moments import KSigmaWeight, centroid_jacobian, deconvolved_transform
 
 __all__ = ["TemplateSet", "sheared_filters", "template_moments", "template_from_kdata",
-           "centred_derivatives",
+           "centred_derivatives", "block_edges",
            "MIN_TEMPLATES", "Orientation", "orientations", "orient_template"]
 
 #: fewest templates a set may have by default (see docs/moments.md)
@@ -317,6 +317,16 @@ def orient_template(orientation: Orientation, m, dm, d2m, shift):
             np.einsum("ab,...b->...a", S, shift))
 
 
+def block_edges(n: int, n_blocks: int) -> np.ndarray:
+    """The ``n_blocks + 1`` edges of ``n_blocks`` consecutive blocks of (nearly) equal size
+    of ``n`` templates: block ``j`` is ``[edges[j], edges[j + 1])`` (the one definition of
+    :meth:`TemplateSet.block` and of the template jackknife's groups)."""
+    if not 1 <= n_blocks <= n:
+        raise TemplateError(f"{n_blocks} blocks of {n} templates: need 1 <= blocks <= "
+                            f"{n} (the number of templates)", n_blocks)
+    return np.arange(n_blocks + 1, dtype=np.int64) * n // n_blocks
+
+
 def _radius_factor(points) -> float:
     gmax = float(np.max(np.hypot(points[:, 0], points[:, 1]))) if len(points) else 0.0
     # the largest stretch of B^-1 = A: (1 + |g|) / sqrt(1 - |g|^2), plus a grid cell
@@ -513,16 +523,39 @@ class TemplateSet:
                            *(a.reshape((n,) + a.shape[2:]) for a in stack),
                            log_weight=np.repeat(self.log_weight, len(copies)))
 
+    @classmethod
+    def concatenate(cls, sets) -> TemplateSet:
+        """One set of several built with the same weight at the same expansion points (in
+        order, each set's population weights kept relative to its own mean).
+
+        Raises
+        ------
+        TemplateError
+            No set, or sets of other weights or points (naming which).
+        """
+        sets = list(sets)
+        if not sets:
+            raise TemplateError("no template sets to concatenate", 0)
+        first = sets[0]
+        for i, ts in enumerate(sets[1:], 1):
+            try:
+                ts.check_compatible(first.weight, first.points)
+            except TemplateError as exc:
+                raise TemplateError(f"template set {i} cannot join set 0: {exc.message}",
+                                    i) from None
+        arrays = [np.concatenate([getattr(ts, k) for ts in sets])
+                  for k in ("m", "dm", "d2m", "shift", "log_weight")]
+        return cls(first.weight, first.points, *arrays[:4], log_weight=arrays[4])
+
     def block(self, j: int, n_blocks: int) -> TemplateSet:
         """Block ``j`` of ``n_blocks`` consecutive blocks of (nearly) equal size, a set of
         its own (its population weights renormalised to a mean of one).  A set built
         template-major (each galaxy's turns consecutive) keeps a galaxy's copies in one
         block when ``n_blocks`` divides the number of galaxies."""
         n = len(self)
-        if not (1 <= n_blocks <= n and 0 <= j < n_blocks):
-            raise TemplateError(f"block {j} of {n_blocks}: need 0 <= j < n_blocks <= {n} "
-                                "(the number of templates)", (j, n_blocks))
-        lo, hi = j * n // n_blocks, (j + 1) * n // n_blocks
+        if not 0 <= j < n_blocks:
+            raise TemplateError(f"block {j} of {n_blocks}: need 0 <= j < n_blocks", (j, n_blocks))
+        lo, hi = block_edges(n, n_blocks)[j:j + 2]
         return TemplateSet(self.weight, self.points, self.m[lo:hi], self.dm[lo:hi],
                            self.d2m[lo:hi], self.shift[lo:hi],
                            log_weight=self.log_weight[lo:hi])
